@@ -1,0 +1,75 @@
+// gemm_common.wgsl — shared prelude of the GEMM family (prepended to each variant).
+//
+//   C[b](m, n) = (accumulate ? C[b](m, n) : 0) + act( Σ_k A[b](m, k) · B[b](k, n) + bias[n] )
+//
+// Operands are strided views into flat f32 buffers, so transposes, batches and
+// slices of larger buffers need no copies:
+//   A(m, k) = a[a_off + b·a_bs + m·a_rs + k·a_cs]
+//   B(k, n) = b[b_off + b·b_bs + k·b_rs + n·b_cs]
+//   C(m, n) = c[c_off + b·c_bs + m·c_rs + n]
+//
+// Bindings (group 0):
+//   0 a      storage read       f32 (or vec4<f32> in the vec4 variant), A's buffer
+//   1 b      storage read       f32 (or vec4<f32>), B's buffer
+//   2 bias   storage read       f32 [bias_off + n], read only when HAS_BIAS
+//   3 c      storage read_write f32 (or vec4<f32>), C's buffer
+//   4 p      uniform            GemmParams (mirrors `GemmParams` in src/gpu/gemm/mod.rs)
+//
+// Workgroup size WG_X × WG_Y is a per-adapter choice (pipeline-overridable).
+
+struct GemmParams {
+    m: u32, n: u32, k: u32, flags: u32,
+    a_off: u32, a_rs: u32, a_cs: u32, a_bs: u32,
+    b_off: u32, b_rs: u32, b_cs: u32, b_bs: u32,
+    c_off: u32, c_rs: u32, c_bs: u32, bias_off: u32,
+}
+
+const ACT_MASK: u32 = 3u;     // 0 none, 1 ReLU, 2 GELU (exact erf form)
+const HAS_BIAS: u32 = 4u;
+const ACCUMULATE: u32 = 8u;
+
+override WG_X: u32 = 8u;
+override WG_Y: u32 = 8u;
+
+@group(0) @binding(2) var<storage, read> bias: array<f32>;
+@group(0) @binding(4) var<uniform> p: GemmParams;
+
+// erf by Abramowitz & Stegun 7.1.26 (|error| ≤ 1.5e-7): WGSL has no erf, and
+// PyTorch's nn.GELU() is the exact erf form, not the tanh approximation.
+fn erf_approx(x: f32) -> f32 {
+    let z = abs(x);
+    let t = 1.0 / (1.0 + 0.3275911 * z);
+    let poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
+    return sign(x) * (1.0 - poly * exp(-z * z));
+}
+
+fn gelu(x: f32) -> f32 {
+    return 0.5 * x * (1.0 + erf_approx(x * 0.70710678118654752));
+}
+
+fn activate(v: vec4<f32>) -> vec4<f32> {
+    switch (p.flags & ACT_MASK) {
+        case 1u: { return max(v, vec4<f32>(0.0)); }
+        case 2u: { return vec4<f32>(gelu(v.x), gelu(v.y), gelu(v.z), gelu(v.w)); }
+        default: { return v; }
+    }
+}
+
+fn bias_at(col: u32) -> f32 {
+    if ((p.flags & HAS_BIAS) != 0u && col < p.n) {
+        return bias[p.bias_off + col];
+    }
+    return 0.0;
+}
+
+// Bias for columns col0 .. col0+3 (zero past the last column).
+fn bias4(col0: u32) -> vec4<f32> {
+    return vec4<f32>(bias_at(col0), bias_at(col0 + 1u), bias_at(col0 + 2u), bias_at(col0 + 3u));
+}
+
+// The four rows starting at row0, clamped to the last row so that loads stay
+// in bounds; rows past the edge are computed but never stored.
+fn clamped4(first: u32, count: u32) -> vec4<u32> {
+    let last = count - 1u;
+    return vec4<u32>(first, min(first + 1u, last), min(first + 2u, last), min(first + 3u, last));
+}

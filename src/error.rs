@@ -1,0 +1,89 @@
+//! The library's one error type. Every fallible call returns `Result<T>`; the
+//! message names the thing that was wrong and what was expected.
+
+use std::path::PathBuf;
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// No adapter matched the requested choice.
+    #[error("no {wanted} adapter found (looked for {looked_for}; adapters present: {present}). {hint}")]
+    NoAdapter {
+        wanted: String,
+        looked_for: String,
+        present: String,
+        hint: String,
+    },
+
+    /// `--adapter` / `AVOID_ADAPTER` held something we do not understand.
+    #[error("unknown adapter choice {0:?}: expected one of auto, gpu, software")]
+    BadAdapterChoice(String),
+
+    #[error("could not open a device on adapter {adapter:?}: {message}")]
+    RequestDevice { adapter: String, message: String },
+
+    /// A wgpu validation error caught by an error scope (never a panic).
+    #[error("GPU validation error in {context}: {message}")]
+    Validation { context: String, message: String },
+
+    #[error("GPU out of memory in {context}")]
+    OutOfMemory { context: String },
+
+    /// A GPU error reported outside any error scope (device lost, internal error).
+    #[error("GPU error: {0}")]
+    Device(String),
+
+    /// A tensor or argument with the wrong shape.
+    #[error("shape mismatch for {what}: expected {expected}, got {got}")]
+    Shape {
+        what: String,
+        expected: String,
+        got: String,
+    },
+
+    /// An argument outside what an operation supports.
+    #[error("invalid argument {what}: {why}")]
+    InvalidArgument { what: String, why: String },
+
+    /// The adapter lacks a feature the operation needs.
+    #[error("the adapter does not support {feature}: {why}")]
+    Unsupported { feature: String, why: String },
+
+    #[error("reading back {what} from the GPU failed: {message}")]
+    Readback { what: String, message: String },
+
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+
+    #[error("{what}: {message}")]
+    Format { what: String, message: String },
+}
+
+impl Error {
+    pub fn shape(what: impl Into<String>, expected: impl ToString, got: impl ToString) -> Self {
+        Error::Shape {
+            what: what.into(),
+            expected: expected.to_string(),
+            got: got.to_string(),
+        }
+    }
+
+    pub fn invalid(what: impl Into<String>, why: impl Into<String>) -> Self {
+        Error::InvalidArgument {
+            what: what.into(),
+            why: why.into(),
+        }
+    }
+
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

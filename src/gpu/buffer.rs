@@ -1,0 +1,162 @@
+//! Typed GPU tensors: a storage buffer with an element type and a shape.
+
+use std::marker::PhantomData;
+
+use bytemuck::Pod;
+use wgpu::util::DeviceExt;
+
+use crate::error::{Error, Result};
+use crate::gpu::{counters, Gpu};
+
+/// Buffers are padded to this many bytes so that kernels may read them as
+/// `array<vec4<..>>` and copies meet wgpu's 4-byte alignment.
+const PAD: u64 = 16;
+
+pub struct GpuTensor<T: Pod> {
+    buffer: wgpu::Buffer,
+    shape: Vec<usize>,
+    label: String,
+    _element: PhantomData<T>,
+}
+
+fn element_count(shape: &[usize]) -> usize {
+    shape.iter().product()
+}
+
+fn padded_bytes<T>(len: usize) -> u64 {
+    let bytes = (len * std::mem::size_of::<T>()) as u64;
+    bytes.div_ceil(PAD).max(1) * PAD
+}
+
+const USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
+    .union(wgpu::BufferUsages::COPY_SRC)
+    .union(wgpu::BufferUsages::COPY_DST);
+
+impl<T: Pod> GpuTensor<T> {
+    pub fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+    pub fn len(&self) -> usize {
+        element_count(&self.shape)
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Bytes of data (without the padding).
+    pub fn bytes(&self) -> u64 {
+        (self.len() * std::mem::size_of::<T>()) as u64
+    }
+    pub fn label(&self) -> &str {
+        &self.label
+    }
+    pub fn buffer(&self) -> &wgpu::Buffer {
+        &self.buffer
+    }
+
+    /// Errors unless the tensor has exactly `shape`.
+    pub fn expect_shape(&self, what: &str, shape: &[usize]) -> Result<()> {
+        if self.shape == shape {
+            Ok(())
+        } else {
+            Err(Error::shape(
+                format!("{what} ({})", self.label),
+                format!("{shape:?}"),
+                format!("{:?}", self.shape),
+            ))
+        }
+    }
+}
+
+impl Gpu {
+    /// A tensor holding `data`, which must have `shape`'s element count.
+    pub fn tensor<T: Pod>(&self, label: &str, shape: &[usize], data: &[T]) -> Result<GpuTensor<T>> {
+        check_len(label, shape, data.len())?;
+        let mut bytes = bytemuck::cast_slice::<T, u8>(data).to_vec();
+        bytes.resize(padded_bytes::<T>(data.len()) as usize, 0);
+        let buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: &bytes,
+            usage: USAGE,
+        });
+        counters::add_upload();
+        Ok(self.wrap(buffer, label, shape))
+    }
+
+    /// A zero-filled tensor (wgpu zero-initialises new buffers).
+    pub fn zeros<T: Pod>(&self, label: &str, shape: &[usize]) -> GpuTensor<T> {
+        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: padded_bytes::<T>(element_count(shape)),
+            usage: USAGE,
+            mapped_at_creation: false,
+        });
+        self.wrap(buffer, label, shape)
+    }
+
+    /// A tensor with every element set to `value` (tests use it to poison outputs).
+    pub fn filled<T: Pod>(&self, label: &str, shape: &[usize], value: T) -> Result<GpuTensor<T>> {
+        self.tensor(label, shape, &vec![value; element_count(shape)])
+    }
+
+    fn wrap<T: Pod>(&self, buffer: wgpu::Buffer, label: &str, shape: &[usize]) -> GpuTensor<T> {
+        GpuTensor {
+            buffer,
+            shape: shape.to_vec(),
+            label: label.to_string(),
+            _element: PhantomData,
+        }
+    }
+
+    /// Overwrites the whole tensor with `data` (queued; ordered before the next submit).
+    pub fn write<T: Pod>(&self, tensor: &GpuTensor<T>, data: &[T]) -> Result<()> {
+        check_len(&tensor.label, &tensor.shape, data.len())?;
+        self.write_at(tensor, 0, data)
+    }
+
+    /// Writes `data` starting at element `offset`.
+    pub fn write_at<T: Pod>(&self, tensor: &GpuTensor<T>, offset: usize, data: &[T]) -> Result<()> {
+        if offset + data.len() > tensor.len() {
+            return Err(Error::shape(
+                format!("write into {}", tensor.label),
+                format!("at most {} elements after offset {offset}", tensor.len() - offset.min(tensor.len())),
+                format!("{} elements", data.len()),
+            ));
+        }
+        let size = std::mem::size_of::<T>();
+        let bytes = bytemuck::cast_slice::<T, u8>(data);
+        let start = (offset * size) as u64;
+        if start % 4 != 0 || bytes.len() % 4 != 0 {
+            return Err(Error::invalid(
+                format!("write into {}", tensor.label),
+                "offset and length must cover whole 4-byte words",
+            ));
+        }
+        if bytes.is_empty() {
+            return Ok(());
+        }
+        self.scoped("write_buffer", || {
+            self.queue.write_buffer(&tensor.buffer, start, bytes);
+        })?;
+        counters::add_upload();
+        Ok(())
+    }
+
+    /// Reads a tensor back (through a staging buffer made for this one call;
+    /// use a [`crate::gpu::Readback`] to reuse one in a loop).
+    pub fn read<T: Pod>(&self, tensor: &GpuTensor<T>) -> Result<Vec<T>> {
+        crate::gpu::Readback::new().read(self, tensor)
+    }
+}
+
+fn check_len(label: &str, shape: &[usize], len: usize) -> Result<()> {
+    let want = element_count(shape);
+    if want == len {
+        Ok(())
+    } else {
+        Err(Error::shape(
+            format!("data for {label}"),
+            format!("{want} elements for shape {shape:?}"),
+            format!("{len} elements"),
+        ))
+    }
+}

@@ -1,0 +1,87 @@
+//! Counts of GPU work (dispatches, passes, submits, uploads, readbacks) made by
+//! the current thread, so a test or benchmark can check that a recorded step
+//! stays within its budget: `let (out, used) = counters::count(|| step());`.
+//!
+//! Thread-local so that parallel tests sharing one device do not see each
+//! other's work; the work of one step is recorded on one thread.
+
+use std::cell::Cell;
+use std::fmt;
+use std::ops::Sub;
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counts {
+    /// Compute dispatches recorded.
+    pub dispatches: u64,
+    /// Compute passes opened.
+    pub passes: u64,
+    /// Queue submits.
+    pub submits: u64,
+    /// Host → GPU writes (`write_buffer`, buffers created with contents).
+    pub uploads: u64,
+    /// GPU → host readbacks (map + copy out).
+    pub readbacks: u64,
+}
+
+impl Sub for Counts {
+    type Output = Counts;
+    fn sub(self, o: Counts) -> Counts {
+        Counts {
+            dispatches: self.dispatches - o.dispatches,
+            passes: self.passes - o.passes,
+            submits: self.submits - o.submits,
+            uploads: self.uploads - o.uploads,
+            readbacks: self.readbacks - o.readbacks,
+        }
+    }
+}
+
+impl fmt::Display for Counts {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} dispatches in {} passes, {} submits, {} uploads, {} readbacks",
+            self.dispatches, self.passes, self.submits, self.uploads, self.readbacks
+        )
+    }
+}
+
+thread_local! {
+    static COUNTS: Cell<Counts> = Cell::new(Counts::default());
+}
+
+fn bump(f: impl FnOnce(&mut Counts)) {
+    COUNTS.with(|c| {
+        let mut v = c.get();
+        f(&mut v);
+        c.set(v);
+    });
+}
+
+pub(crate) fn add_dispatch() {
+    bump(|c| c.dispatches += 1);
+}
+pub(crate) fn add_pass() {
+    bump(|c| c.passes += 1);
+}
+pub(crate) fn add_submit() {
+    bump(|c| c.submits += 1);
+}
+pub(crate) fn add_upload() {
+    bump(|c| c.uploads += 1);
+}
+pub(crate) fn add_readback() {
+    bump(|c| c.readbacks += 1);
+}
+
+/// The totals so far on this thread.
+pub fn snapshot() -> Counts {
+    COUNTS.with(|c| c.get())
+}
+
+/// Runs `f` and returns what it used.
+pub fn count<T>(f: impl FnOnce() -> T) -> (T, Counts) {
+    let before = snapshot();
+    let out = f();
+    (out, snapshot() - before)
+}

@@ -1,0 +1,9 @@
+//! avoid-everything: a GPU-native engine for *Avoid Everything* (MπFormer +
+//! ROPE) on wgpu. See DESIGN.md in the shared folder and the README.
+
+pub mod bench;
+pub mod error;
+pub mod gpu;
+pub mod testing;
+
+pub use error::{Error, Result};

@@ -1,0 +1,143 @@
+//! The kernel test harness: a shared device, seeded inputs, poisoned outputs
+//! and tolerance checks, so a kernel-vs-CPU test is a few lines:
+//!
+//! ```ignore
+//! let gpu = testing::gpu();
+//! let mut rng = testing::rng(7);
+//! let x = testing::uniform(&mut rng, n, -1.0, 1.0);
+//! let out = testing::poisoned(gpu, "out", &[n]);
+//! /* record the kernel, run it */
+//! testing::assert_close("my kernel", &gpu.read(&out)?, &cpu_twin(&x), Tolerance::rel(1e-5));
+//! ```
+
+use std::sync::OnceLock;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::gpu::{Gpu, GpuTensor};
+
+/// One device per test binary, opened from `AVOID_ADAPTER` (default `auto`).
+/// Panics with the adapter error if none can be opened: tests need one.
+pub fn gpu() -> &'static Gpu {
+    static GPU: OnceLock<Gpu> = OnceLock::new();
+    GPU.get_or_init(|| match Gpu::from_env() {
+        Ok(g) => g,
+        Err(e) => panic!("tests need a GPU adapter: {e}"),
+    })
+}
+
+pub type TestRng = ChaCha8Rng;
+
+pub fn rng(seed: u64) -> TestRng {
+    ChaCha8Rng::seed_from_u64(seed)
+}
+
+/// `n` floats uniform in [lo, hi).
+pub fn uniform(rng: &mut TestRng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+    (0..n).map(|_| rng.random_range(lo..hi)).collect()
+}
+
+/// The value outputs are poisoned with before a kernel runs: NaN, so any
+/// element the kernel fails to write fails every comparison.
+pub const POISON: f32 = f32::NAN;
+
+/// An f32 tensor of `shape` filled with [`POISON`].
+pub fn poisoned(gpu: &Gpu, label: &str, shape: &[usize]) -> GpuTensor<f32> {
+    gpu.filled(label, shape, POISON).expect("poisoned tensor")
+}
+
+/// `|got − want| ≤ abs + rel·|want|` for every element.
+#[derive(Clone, Copy, Debug)]
+pub struct Tolerance {
+    pub abs: f32,
+    pub rel: f32,
+}
+
+impl Tolerance {
+    pub const EXACT: Tolerance = Tolerance { abs: 0.0, rel: 0.0 };
+    pub fn rel(rel: f32) -> Self {
+        Tolerance { abs: 0.0, rel }
+    }
+    pub fn abs(abs: f32) -> Self {
+        Tolerance { abs, rel: 0.0 }
+    }
+}
+
+/// How far `got` is from `want`.
+#[derive(Clone, Debug)]
+pub struct Comparison {
+    pub len: usize,
+    pub failures: usize,
+    pub max_abs: f32,
+    pub max_rel: f32,
+    /// The first few failing elements: (index, got, want).
+    pub first: Vec<(usize, f32, f32)>,
+}
+
+pub fn compare(got: &[f32], want: &[f32], tol: Tolerance) -> Comparison {
+    compare_with(got, want, |_, w| tol.abs + tol.rel * w.abs())
+}
+
+/// Like [`compare`], with a per-element bound `bound(index, want)`.
+pub fn compare_with(got: &[f32], want: &[f32], bound: impl Fn(usize, f32) -> f32) -> Comparison {
+    assert_eq!(got.len(), want.len(), "compared slices differ in length");
+    let mut c = Comparison { len: got.len(), failures: 0, max_abs: 0.0, max_rel: 0.0, first: vec![] };
+    for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
+        let err = (g - w).abs();
+        // NaN (a poisoned, unwritten element) compares false: count it as a failure.
+        let ok = err <= bound(i, w);
+        if err.is_finite() {
+            c.max_abs = c.max_abs.max(err);
+            if w != 0.0 {
+                c.max_rel = c.max_rel.max(err / w.abs());
+            }
+        }
+        if !ok {
+            c.failures += 1;
+            if c.first.len() < 8 {
+                c.first.push((i, g, w));
+            }
+        }
+    }
+    c
+}
+
+#[track_caller]
+pub fn assert_comparison(what: &str, c: &Comparison) {
+    assert!(
+        c.failures == 0,
+        "{what}: {} of {} elements out of tolerance (max abs err {:e}, max rel err {:e}); first (index, got, want): {:?}",
+        c.failures,
+        c.len,
+        c.max_abs,
+        c.max_rel,
+        c.first
+    );
+}
+
+#[track_caller]
+pub fn assert_close(what: &str, got: &[f32], want: &[f32], tol: Tolerance) {
+    assert_comparison(what, &compare(got, want, tol));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn comparison_catches_poison_and_excess_error() {
+        let want = [1.0, 2.0, 3.0];
+        assert_eq!(compare(&[1.0, 2.0, 3.0], &want, Tolerance::EXACT).failures, 0);
+        assert_eq!(compare(&[1.0, POISON, 3.0], &want, Tolerance::rel(1.0)).failures, 1);
+        let c = compare(&[1.0, 2.1, 3.0], &want, Tolerance::rel(1e-3));
+        assert_eq!((c.failures, c.first[0].0), (1, 1));
+        assert_eq!(compare(&[1.0, 2.1, 3.0], &want, Tolerance::abs(0.2)).failures, 0);
+    }
+
+    #[test]
+    fn seeded_inputs_repeat() {
+        assert_eq!(uniform(&mut rng(3), 5, -1.0, 1.0), uniform(&mut rng(3), 5, -1.0, 1.0));
+        assert_ne!(uniform(&mut rng(3), 5, -1.0, 1.0), uniform(&mut rng(4), 5, -1.0, 1.0));
+    }
+}

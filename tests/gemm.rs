@@ -1,0 +1,209 @@
+//! GEMM kernels against their CPU twin (`gpu::gemm::cpu`) on seeded random
+//! inputs at odd shapes, every variant, with outputs poisoned first.
+//!
+//! Tolerance: |gpu − cpu| ≤ 2e-6·Σ_k|a||b| + 1e-6·|cpu|. The CPU twin sums in
+//! f64; float32 summation over K terms in a different order errs by about
+//! √K·ε·Σ|a||b| (ε = 6e-8): at K = 2048 that is ~3e-6, so 2e-6 is loose enough
+//! for random-order error yet 100× tighter than a single wrong term would be.
+//! The GELU epilogue's erf approximation adds ≤ 1.5e-7·|x|.
+
+use avoid_everything::gpu::gemm::{cpu, Activation, Gemm, GemmSpec, GemmTuning, GemmVariant};
+use avoid_everything::gpu::{counters, Gpu, Recorder};
+use avoid_everything::testing::{self, compare_with, TestRng};
+
+fn run_case(gpu: &Gpu, rng: &mut TestRng, spec: GemmSpec, variant: GemmVariant) {
+    let (na, nb, nbias, nc) = spec.spans();
+    let a = testing::uniform(rng, na, -1.0, 1.0);
+    let b = testing::uniform(rng, nb, -1.0, 1.0);
+    let bias = spec.bias.then(|| testing::uniform(rng, nbias, -1.0, 1.0));
+    // C starts as data; the elements the GEMM must write are poisoned unless
+    // it accumulates into them. Elements outside the view must stay as they were.
+    let mut c0 = testing::uniform(rng, nc, -1.0, 1.0);
+    if !spec.accumulate {
+        for i in view_indices(&spec) {
+            c0[i] = testing::POISON;
+        }
+    }
+
+    let ga = gpu.tensor("a", &[na], &a).unwrap();
+    let gb = gpu.tensor("b", &[nb], &b).unwrap();
+    let gbias = bias.as_ref().map(|v| gpu.tensor("bias", &[nbias], v).unwrap());
+    let gc = gpu.tensor("c", &[nc], &c0).unwrap();
+    let gemm = Gemm::with_variant(gpu, spec, variant, GemmTuning::for_gpu(gpu), &ga, &gb, gbias.as_ref(), &gc)
+        .unwrap_or_else(|e| panic!("{variant:?} {spec:?}: {e}"));
+    let mut rec = Recorder::new(gpu, "gemm test");
+    gemm.record(&mut rec);
+    rec.run().unwrap();
+    let got = gpu.read(&gc).unwrap();
+
+    let mut want = c0.clone();
+    cpu::gemm(&spec, &a, &b, bias.as_deref(), &mut want);
+    let scale = cpu::magnitude(&spec, &a, &b, bias.as_deref());
+    // Elements of C outside the view (strided C) keep their initial value.
+    let cmp = compare_with(&got, &want, |i, w| {
+        let acc = if spec.accumulate || c0[i].is_finite() { c0[i].abs() } else { 0.0 };
+        2e-6 * (scale[i] + acc) + 1e-6 * w.abs()
+    });
+    testing::assert_comparison(&format!("{variant:?} M={} K={} N={} {spec:?}", spec.m, spec.k, spec.n), &cmp);
+}
+
+/// Indices of C that the GEMM writes.
+fn view_indices(spec: &GemmSpec) -> Vec<usize> {
+    let c = spec.c;
+    let mut out = Vec::new();
+    for batch in 0..spec.batch {
+        for i in 0..spec.m {
+            for j in 0..spec.n {
+                out.push(c.offset + batch * c.batch_stride + i * c.row_stride + j);
+            }
+        }
+    }
+    out
+}
+
+/// The shapes MπFormer uses (M×K×N) plus awkward ones.
+const SHAPES: &[(usize, usize, usize)] = &[
+    (1, 7, 512),     // joint token
+    (100, 512, 2048), // transformer FF up
+    (6272, 7, 64),   // SA1 first layer, per source point
+    (1, 512, 7),     // action decoder
+    (3, 5, 2),
+    (37, 13, 29),
+    (33, 64, 65),
+];
+
+#[test]
+fn strided_matches_cpu_at_odd_shapes() {
+    let gpu = testing::gpu();
+    let mut rng = testing::rng(11);
+    for &(m, k, n) in SHAPES {
+        run_case(gpu, &mut rng, GemmSpec::new(m, k, n), GemmVariant::Strided);
+    }
+}
+
+#[test]
+fn vec4_matches_cpu_where_it_applies() {
+    let gpu = testing::gpu();
+    let mut rng = testing::rng(12);
+    for &(m, k, n) in &[(1, 8, 512), (100, 512, 2048), (98, 260, 516), (5, 4, 4), (37, 12, 20), (131, 64, 68)] {
+        run_case(gpu, &mut rng, GemmSpec::new(m, k, n), GemmVariant::Vec4);
+    }
+}
+
+#[test]
+fn auto_variant_choice_follows_the_layout() {
+    let gpu = testing::gpu();
+    let a = gpu.zeros::<f32>("a", &[100 * 512]);
+    let b = gpu.zeros::<f32>("b", &[512 * 12]);
+    let c = gpu.zeros::<f32>("c", &[100 * 12]);
+    let aligned = Gemm::new(gpu, GemmSpec::new(100, 512, 12), &a, &b, None, &c).unwrap();
+    assert_eq!(aligned.variant(), GemmVariant::Vec4);
+    let odd = Gemm::new(gpu, GemmSpec::new(100, 512, 7), &a, &b, None, &c).unwrap();
+    assert_eq!(odd.variant(), GemmVariant::Strided);
+}
+
+#[test]
+fn transposes_bias_activations_and_batches() {
+    let gpu = testing::gpu();
+    let mut rng = testing::rng(13);
+    for act in [Activation::None, Activation::Relu, Activation::Gelu] {
+        let (m, k, n) = (19, 24, 36);
+        let specs = [
+            GemmSpec::new(m, k, n).with_bias().activation(act),
+            GemmSpec::new(m, k, n).trans_a().with_bias().activation(act),
+            GemmSpec::new(m, k, n).trans_b().with_bias().activation(act),
+            GemmSpec::new(m, k, n).trans_a().trans_b().activation(act),
+            GemmSpec::new(m, k, n).batched(3).with_bias().activation(act),
+            GemmSpec::new(m, k, n).trans_b().batched(5).accumulate().activation(act),
+        ];
+        for spec in specs {
+            run_case(gpu, &mut rng, spec, GemmVariant::Strided);
+            if spec.fits_vec4() {
+                run_case(gpu, &mut rng, spec, GemmVariant::Vec4);
+            }
+        }
+    }
+}
+
+#[test]
+fn gelu_is_the_exact_erf_form_over_a_wide_range() {
+    // GELU(x) on x in [-8, 8] through a 1×1×N product with A = 1.
+    let gpu = testing::gpu();
+    let n = 4001;
+    let xs: Vec<f32> = (0..n).map(|i| -8.0 + 16.0 * i as f32 / (n - 1) as f32).collect();
+    let spec = GemmSpec::new(1, 1, n).activation(Activation::Gelu);
+    let a = gpu.tensor("one", &[1], &[1.0f32]).unwrap();
+    let b = gpu.tensor("x", &[n], &xs).unwrap();
+    let c = testing::poisoned(gpu, "gelu", &[n]);
+    let gemm = Gemm::new(gpu, spec, &a, &b, None, &c).unwrap();
+    let mut rec = Recorder::new(gpu, "gelu");
+    gemm.record(&mut rec);
+    rec.run().unwrap();
+    let got = gpu.read(&c).unwrap();
+    let want: Vec<f32> = xs.iter().map(|&x| cpu::activate(x as f64, Activation::Gelu) as f32).collect();
+    // erf approximation error 1.5e-7, times |x|/2, plus f32 rounding.
+    testing::assert_close("gelu", &got, &want, testing::Tolerance { abs: 1e-6, rel: 1e-6 });
+}
+
+#[test]
+fn strided_views_write_only_their_slice() {
+    // C is a 6-column slice (columns 3..9) of a 10-column buffer; B is a slice too.
+    let gpu = testing::gpu();
+    let mut rng = testing::rng(14);
+    let mut spec = GemmSpec::new(9, 5, 6);
+    spec.b.offset = 7;
+    spec.b.row_stride = 11;
+    spec.c.offset = 3;
+    spec.c.row_stride = 10;
+    run_case(gpu, &mut rng, spec, GemmVariant::Strided);
+}
+
+#[test]
+fn bad_shapes_are_typed_errors() {
+    let gpu = testing::gpu();
+    let a = gpu.zeros::<f32>("a", &[10 * 4]);
+    let b = gpu.zeros::<f32>("b", &[4 * 3]);
+    let c = gpu.zeros::<f32>("c", &[10 * 3]);
+    let short_c = gpu.zeros::<f32>("c", &[29]);
+    assert!(Gemm::new(gpu, GemmSpec::new(10, 4, 3), &a, &b, None, &c).is_ok());
+    let err = Gemm::new(gpu, GemmSpec::new(10, 4, 3), &a, &b, None, &short_c).err().unwrap();
+    assert!(err.to_string().contains("operand C") && err.to_string().contains("at least 30"), "{err}");
+    let err = Gemm::new(gpu, GemmSpec::new(10, 4, 3).with_bias(), &a, &b, None, &c).err().unwrap();
+    assert!(err.to_string().contains("bias"), "{err}");
+    let err = Gemm::with_variant(gpu, GemmSpec::new(10, 4, 3), GemmVariant::Vec4, GemmTuning::for_gpu(gpu), &a, &b, None, &c)
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("vec4"), "{err}");
+    let err = Gemm::new(gpu, GemmSpec::new(0, 4, 3), &a, &b, None, &c).err().unwrap();
+    assert!(err.to_string().contains("positive"), "{err}");
+}
+
+#[test]
+fn a_chain_of_gemms_is_one_submit() {
+    // A two-layer MLP recorded into one encoder: one pass, one submit.
+    let gpu = testing::gpu();
+    let mut rng = testing::rng(15);
+    let x = gpu.tensor("x", &[64 * 16], &testing::uniform(&mut rng, 64 * 16, -1.0, 1.0)).unwrap();
+    let w1 = gpu.tensor("w1", &[16 * 32], &testing::uniform(&mut rng, 16 * 32, -1.0, 1.0)).unwrap();
+    let w2 = gpu.tensor("w2", &[32 * 8], &testing::uniform(&mut rng, 32 * 8, -1.0, 1.0)).unwrap();
+    let h = gpu.zeros::<f32>("h", &[64 * 32]);
+    let y = gpu.zeros::<f32>("y", &[64 * 8]);
+    let l1 = Gemm::new(gpu, GemmSpec::new(64, 16, 32).activation(Activation::Relu), &x, &w1, None, &h).unwrap();
+    let l2 = Gemm::new(gpu, GemmSpec::new(64, 32, 8), &h, &w2, None, &y).unwrap();
+    let ((), used) = counters::count(|| {
+        let mut rec = Recorder::new(gpu, "mlp");
+        l1.record(&mut rec);
+        l2.record(&mut rec);
+        rec.run().unwrap();
+    });
+    assert_eq!((used.dispatches, used.passes, used.submits), (2, 1, 1), "{used}");
+    assert_eq!(used.uploads + used.readbacks, 0, "{used}");
+    // And the chained result is right.
+    let xs = gpu.read(&x).unwrap();
+    let (w1s, w2s) = (gpu.read(&w1).unwrap(), gpu.read(&w2).unwrap());
+    let mut hs = vec![0.0; 64 * 32];
+    cpu::gemm(&GemmSpec::new(64, 16, 32).activation(Activation::Relu), &xs, &w1s, None, &mut hs);
+    let mut ys = vec![0.0; 64 * 8];
+    cpu::gemm(&GemmSpec::new(64, 32, 8), &hs, &w2s, None, &mut ys);
+    testing::assert_close("mlp", &gpu.read(&y).unwrap(), &ys, testing::Tolerance { abs: 1e-4, rel: 1e-5 });
+}
