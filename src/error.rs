@@ -8,7 +8,9 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// No adapter matched the requested choice.
-    #[error("no {wanted} adapter found (looked for {looked_for}; adapters present: {present}). {hint}")]
+    #[error(
+        "no {wanted} adapter found (looked for {looked_for}; adapters present: {present}). {hint}"
+    )]
     NoAdapter {
         wanted: String,
         looked_for: String,

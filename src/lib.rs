@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod error;
+pub mod fsutil;
 pub mod gpu;
 pub mod testing;
 

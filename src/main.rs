@@ -1,1 +1,121 @@
-fn main() {}
+//! `avoid`: the command line. Thin: parse, call the library, print.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+
+use avoid_everything::bench;
+use avoid_everything::fsutil::write_atomic;
+use avoid_everything::gpu::{list_adapters, AdapterChoice, Gpu, GpuInfo};
+
+#[derive(Parser)]
+#[command(
+    name = "avoid",
+    version,
+    about = "Avoid Everything (MπFormer + ROPE) on wgpu"
+)]
+struct Cli {
+    /// Which adapter to run on: auto (a GPU if there is one, else the CPU
+    /// driver), gpu, or software (Mesa lavapipe on Vulkan).
+    #[arg(long, global = true, env = "AVOID_ADAPTER", default_value = "auto")]
+    adapter: AdapterChoice,
+
+    /// Print only results (no progress).
+    #[arg(short, long, global = true)]
+    quiet: bool,
+
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Describe the adapter (name, backend, driver, compute features and limits).
+    Info {
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run a benchmark and print its table.
+    Bench {
+        #[command(subcommand)]
+        which: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// GFLOP/s of the GEMM kernels at MπFormer's shapes, beside a CPU GEMM.
+    Gemm {
+        /// Timed runs per shape (after one warm-up).
+        #[arg(long, default_value_t = 5)]
+        reps: usize,
+        /// Three shapes instead of all eleven.
+        #[arg(long)]
+        quick: bool,
+        /// Where to write the JSON report.
+        #[arg(long, default_value = "bench-out/gemm.json")]
+        json: PathBuf,
+    },
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Info { json } => info(cli.adapter, json),
+        Command::Bench {
+            which: BenchCommand::Gemm { reps, quick, json },
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let opts = bench::gemm::Options {
+                reps,
+                shapes: if quick {
+                    bench::gemm::QUICK
+                } else {
+                    bench::gemm::MPIFORMER
+                },
+            };
+            let bar = progress_bar(cli.quiet, opts.shapes.len());
+            let report = bench::gemm::run(&gpu, &opts, |s| {
+                bar.set_message(s.what);
+                bar.inc(1);
+            })?;
+            bar.finish_and_clear();
+            print!("{report}");
+            write_atomic(&json, serde_json::to_string_pretty(&report)?.as_bytes())?;
+            if !cli.quiet {
+                eprintln!("wrote {}", json.display());
+            }
+            Ok(())
+        }
+    }
+}
+
+fn info(choice: AdapterChoice, json: bool) -> Result<()> {
+    let gpu = Gpu::new(choice).with_context(|| format!("opening the {choice} adapter"))?;
+    let info = GpuInfo::of(&gpu);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&info)?);
+        return Ok(());
+    }
+    println!("Chosen with --adapter {choice}:\n");
+    print!("{info}");
+    println!("\nAll adapters on this machine:");
+    for line in list_adapters() {
+        println!("- {line}");
+    }
+    Ok(())
+}
+
+fn progress_bar(quiet: bool, len: usize) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
+            .expect("valid template"),
+    );
+    bar
+}

@@ -1,7 +1,7 @@
 //! The kernel test harness: a shared device, seeded inputs, poisoned outputs
 //! and tolerance checks, so a kernel-vs-CPU test is a few lines:
 //!
-//! ```ignore
+//! ```text
 //! let gpu = testing::gpu();
 //! let mut rng = testing::rng(7);
 //! let x = testing::uniform(&mut rng, n, -1.0, 1.0);
@@ -82,7 +82,13 @@ pub fn compare(got: &[f32], want: &[f32], tol: Tolerance) -> Comparison {
 /// Like [`compare`], with a per-element bound `bound(index, want)`.
 pub fn compare_with(got: &[f32], want: &[f32], bound: impl Fn(usize, f32) -> f32) -> Comparison {
     assert_eq!(got.len(), want.len(), "compared slices differ in length");
-    let mut c = Comparison { len: got.len(), failures: 0, max_abs: 0.0, max_rel: 0.0, first: vec![] };
+    let mut c = Comparison {
+        len: got.len(),
+        failures: 0,
+        max_abs: 0.0,
+        max_rel: 0.0,
+        first: vec![],
+    };
     for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
         let err = (g - w).abs();
         // NaN (a poisoned, unwritten element) compares false: count it as a failure.
@@ -128,16 +134,31 @@ mod tests {
     #[test]
     fn comparison_catches_poison_and_excess_error() {
         let want = [1.0, 2.0, 3.0];
-        assert_eq!(compare(&[1.0, 2.0, 3.0], &want, Tolerance::EXACT).failures, 0);
-        assert_eq!(compare(&[1.0, POISON, 3.0], &want, Tolerance::rel(1.0)).failures, 1);
+        assert_eq!(
+            compare(&[1.0, 2.0, 3.0], &want, Tolerance::EXACT).failures,
+            0
+        );
+        assert_eq!(
+            compare(&[1.0, POISON, 3.0], &want, Tolerance::rel(1.0)).failures,
+            1
+        );
         let c = compare(&[1.0, 2.1, 3.0], &want, Tolerance::rel(1e-3));
         assert_eq!((c.failures, c.first[0].0), (1, 1));
-        assert_eq!(compare(&[1.0, 2.1, 3.0], &want, Tolerance::abs(0.2)).failures, 0);
+        assert_eq!(
+            compare(&[1.0, 2.1, 3.0], &want, Tolerance::abs(0.2)).failures,
+            0
+        );
     }
 
     #[test]
     fn seeded_inputs_repeat() {
-        assert_eq!(uniform(&mut rng(3), 5, -1.0, 1.0), uniform(&mut rng(3), 5, -1.0, 1.0));
-        assert_ne!(uniform(&mut rng(3), 5, -1.0, 1.0), uniform(&mut rng(4), 5, -1.0, 1.0));
+        assert_eq!(
+            uniform(&mut rng(3), 5, -1.0, 1.0),
+            uniform(&mut rng(3), 5, -1.0, 1.0)
+        );
+        assert_ne!(
+            uniform(&mut rng(3), 5, -1.0, 1.0),
+            uniform(&mut rng(4), 5, -1.0, 1.0)
+        );
     }
 }

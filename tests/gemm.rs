@@ -27,10 +27,21 @@ fn run_case(gpu: &Gpu, rng: &mut TestRng, spec: GemmSpec, variant: GemmVariant) 
 
     let ga = gpu.tensor("a", &[na], &a).unwrap();
     let gb = gpu.tensor("b", &[nb], &b).unwrap();
-    let gbias = bias.as_ref().map(|v| gpu.tensor("bias", &[nbias], v).unwrap());
+    let gbias = bias
+        .as_ref()
+        .map(|v| gpu.tensor("bias", &[nbias], v).unwrap());
     let gc = gpu.tensor("c", &[nc], &c0).unwrap();
-    let gemm = Gemm::with_variant(gpu, spec, variant, GemmTuning::for_gpu(gpu), &ga, &gb, gbias.as_ref(), &gc)
-        .unwrap_or_else(|e| panic!("{variant:?} {spec:?}: {e}"));
+    let gemm = Gemm::with_variant(
+        gpu,
+        spec,
+        variant,
+        GemmTuning::for_gpu(gpu),
+        &ga,
+        &gb,
+        gbias.as_ref(),
+        &gc,
+    )
+    .unwrap_or_else(|e| panic!("{variant:?} {spec:?}: {e}"));
     let mut rec = Recorder::new(gpu, "gemm test");
     gemm.record(&mut rec);
     rec.run().unwrap();
@@ -41,10 +52,20 @@ fn run_case(gpu: &Gpu, rng: &mut TestRng, spec: GemmSpec, variant: GemmVariant) 
     let scale = cpu::magnitude(&spec, &a, &b, bias.as_deref());
     // Elements of C outside the view (strided C) keep their initial value.
     let cmp = compare_with(&got, &want, |i, w| {
-        let acc = if spec.accumulate || c0[i].is_finite() { c0[i].abs() } else { 0.0 };
+        let acc = if spec.accumulate || c0[i].is_finite() {
+            c0[i].abs()
+        } else {
+            0.0
+        };
         2e-6 * (scale[i] + acc) + 1e-6 * w.abs()
     });
-    testing::assert_comparison(&format!("{variant:?} M={} K={} N={} {spec:?}", spec.m, spec.k, spec.n), &cmp);
+    testing::assert_comparison(
+        &format!(
+            "{variant:?} M={} K={} N={} {spec:?}",
+            spec.m, spec.k, spec.n
+        ),
+        &cmp,
+    );
 }
 
 /// Indices of C that the GEMM writes.
@@ -63,10 +84,10 @@ fn view_indices(spec: &GemmSpec) -> Vec<usize> {
 
 /// The shapes MπFormer uses (M×K×N) plus awkward ones.
 const SHAPES: &[(usize, usize, usize)] = &[
-    (1, 7, 512),     // joint token
+    (1, 7, 512),      // joint token
     (100, 512, 2048), // transformer FF up
-    (6272, 7, 64),   // SA1 first layer, per source point
-    (1, 512, 7),     // action decoder
+    (6272, 7, 64),    // SA1 first layer, per source point
+    (1, 512, 7),      // action decoder
     (3, 5, 2),
     (37, 13, 29),
     (33, 64, 65),
@@ -85,7 +106,14 @@ fn strided_matches_cpu_at_odd_shapes() {
 fn vec4_matches_cpu_where_it_applies() {
     let gpu = testing::gpu();
     let mut rng = testing::rng(12);
-    for &(m, k, n) in &[(1, 8, 512), (100, 512, 2048), (98, 260, 516), (5, 4, 4), (37, 12, 20), (131, 64, 68)] {
+    for &(m, k, n) in &[
+        (1, 8, 512),
+        (100, 512, 2048),
+        (98, 260, 516),
+        (5, 4, 4),
+        (37, 12, 20),
+        (131, 64, 68),
+    ] {
         run_case(gpu, &mut rng, GemmSpec::new(m, k, n), GemmVariant::Vec4);
     }
 }
@@ -113,8 +141,15 @@ fn transposes_bias_activations_and_batches() {
             GemmSpec::new(m, k, n).trans_a().with_bias().activation(act),
             GemmSpec::new(m, k, n).trans_b().with_bias().activation(act),
             GemmSpec::new(m, k, n).trans_a().trans_b().activation(act),
-            GemmSpec::new(m, k, n).batched(3).with_bias().activation(act),
-            GemmSpec::new(m, k, n).trans_b().batched(5).accumulate().activation(act),
+            GemmSpec::new(m, k, n)
+                .batched(3)
+                .with_bias()
+                .activation(act),
+            GemmSpec::new(m, k, n)
+                .trans_b()
+                .batched(5)
+                .accumulate()
+                .activation(act),
         ];
         for spec in specs {
             run_case(gpu, &mut rng, spec, GemmVariant::Strided);
@@ -130,7 +165,9 @@ fn gelu_is_the_exact_erf_form_over_a_wide_range() {
     // GELU(x) on x in [-8, 8] through a 1×1×N product with A = 1.
     let gpu = testing::gpu();
     let n = 4001;
-    let xs: Vec<f32> = (0..n).map(|i| -8.0 + 16.0 * i as f32 / (n - 1) as f32).collect();
+    let xs: Vec<f32> = (0..n)
+        .map(|i| -8.0 + 16.0 * i as f32 / (n - 1) as f32)
+        .collect();
     let spec = GemmSpec::new(1, 1, n).activation(Activation::Gelu);
     let a = gpu.tensor("one", &[1], &[1.0f32]).unwrap();
     let b = gpu.tensor("x", &[n], &xs).unwrap();
@@ -140,9 +177,20 @@ fn gelu_is_the_exact_erf_form_over_a_wide_range() {
     gemm.record(&mut rec);
     rec.run().unwrap();
     let got = gpu.read(&c).unwrap();
-    let want: Vec<f32> = xs.iter().map(|&x| cpu::activate(x as f64, Activation::Gelu) as f32).collect();
+    let want: Vec<f32> = xs
+        .iter()
+        .map(|&x| cpu::activate(x as f64, Activation::Gelu) as f32)
+        .collect();
     // erf approximation error 1.5e-7, times |x|/2, plus f32 rounding.
-    testing::assert_close("gelu", &got, &want, testing::Tolerance { abs: 1e-6, rel: 1e-6 });
+    testing::assert_close(
+        "gelu",
+        &got,
+        &want,
+        testing::Tolerance {
+            abs: 1e-6,
+            rel: 1e-6,
+        },
+    );
 }
 
 #[test]
@@ -166,15 +214,33 @@ fn bad_shapes_are_typed_errors() {
     let c = gpu.zeros::<f32>("c", &[10 * 3]);
     let short_c = gpu.zeros::<f32>("c", &[29]);
     assert!(Gemm::new(gpu, GemmSpec::new(10, 4, 3), &a, &b, None, &c).is_ok());
-    let err = Gemm::new(gpu, GemmSpec::new(10, 4, 3), &a, &b, None, &short_c).err().unwrap();
-    assert!(err.to_string().contains("operand C") && err.to_string().contains("at least 30"), "{err}");
-    let err = Gemm::new(gpu, GemmSpec::new(10, 4, 3).with_bias(), &a, &b, None, &c).err().unwrap();
-    assert!(err.to_string().contains("bias"), "{err}");
-    let err = Gemm::with_variant(gpu, GemmSpec::new(10, 4, 3), GemmVariant::Vec4, GemmTuning::for_gpu(gpu), &a, &b, None, &c)
+    let err = Gemm::new(gpu, GemmSpec::new(10, 4, 3), &a, &b, None, &short_c)
         .err()
         .unwrap();
+    assert!(
+        err.to_string().contains("operand C") && err.to_string().contains("at least 30"),
+        "{err}"
+    );
+    let err = Gemm::new(gpu, GemmSpec::new(10, 4, 3).with_bias(), &a, &b, None, &c)
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("bias"), "{err}");
+    let err = Gemm::with_variant(
+        gpu,
+        GemmSpec::new(10, 4, 3),
+        GemmVariant::Vec4,
+        GemmTuning::for_gpu(gpu),
+        &a,
+        &b,
+        None,
+        &c,
+    )
+    .err()
+    .unwrap();
     assert!(err.to_string().contains("vec4"), "{err}");
-    let err = Gemm::new(gpu, GemmSpec::new(0, 4, 3), &a, &b, None, &c).err().unwrap();
+    let err = Gemm::new(gpu, GemmSpec::new(0, 4, 3), &a, &b, None, &c)
+        .err()
+        .unwrap();
     assert!(err.to_string().contains("positive"), "{err}");
 }
 
@@ -183,12 +249,38 @@ fn a_chain_of_gemms_is_one_submit() {
     // A two-layer MLP recorded into one encoder: one pass, one submit.
     let gpu = testing::gpu();
     let mut rng = testing::rng(15);
-    let x = gpu.tensor("x", &[64 * 16], &testing::uniform(&mut rng, 64 * 16, -1.0, 1.0)).unwrap();
-    let w1 = gpu.tensor("w1", &[16 * 32], &testing::uniform(&mut rng, 16 * 32, -1.0, 1.0)).unwrap();
-    let w2 = gpu.tensor("w2", &[32 * 8], &testing::uniform(&mut rng, 32 * 8, -1.0, 1.0)).unwrap();
+    let x = gpu
+        .tensor(
+            "x",
+            &[64 * 16],
+            &testing::uniform(&mut rng, 64 * 16, -1.0, 1.0),
+        )
+        .unwrap();
+    let w1 = gpu
+        .tensor(
+            "w1",
+            &[16 * 32],
+            &testing::uniform(&mut rng, 16 * 32, -1.0, 1.0),
+        )
+        .unwrap();
+    let w2 = gpu
+        .tensor(
+            "w2",
+            &[32 * 8],
+            &testing::uniform(&mut rng, 32 * 8, -1.0, 1.0),
+        )
+        .unwrap();
     let h = gpu.zeros::<f32>("h", &[64 * 32]);
     let y = gpu.zeros::<f32>("y", &[64 * 8]);
-    let l1 = Gemm::new(gpu, GemmSpec::new(64, 16, 32).activation(Activation::Relu), &x, &w1, None, &h).unwrap();
+    let l1 = Gemm::new(
+        gpu,
+        GemmSpec::new(64, 16, 32).activation(Activation::Relu),
+        &x,
+        &w1,
+        None,
+        &h,
+    )
+    .unwrap();
     let l2 = Gemm::new(gpu, GemmSpec::new(64, 32, 8), &h, &w2, None, &y).unwrap();
     let ((), used) = counters::count(|| {
         let mut rec = Recorder::new(gpu, "mlp");
@@ -196,14 +288,32 @@ fn a_chain_of_gemms_is_one_submit() {
         l2.record(&mut rec);
         rec.run().unwrap();
     });
-    assert_eq!((used.dispatches, used.passes, used.submits), (2, 1, 1), "{used}");
+    assert_eq!(
+        (used.dispatches, used.passes, used.submits),
+        (2, 1, 1),
+        "{used}"
+    );
     assert_eq!(used.uploads + used.readbacks, 0, "{used}");
     // And the chained result is right.
     let xs = gpu.read(&x).unwrap();
     let (w1s, w2s) = (gpu.read(&w1).unwrap(), gpu.read(&w2).unwrap());
     let mut hs = vec![0.0; 64 * 32];
-    cpu::gemm(&GemmSpec::new(64, 16, 32).activation(Activation::Relu), &xs, &w1s, None, &mut hs);
+    cpu::gemm(
+        &GemmSpec::new(64, 16, 32).activation(Activation::Relu),
+        &xs,
+        &w1s,
+        None,
+        &mut hs,
+    );
     let mut ys = vec![0.0; 64 * 8];
     cpu::gemm(&GemmSpec::new(64, 32, 8), &hs, &w2s, None, &mut ys);
-    testing::assert_close("mlp", &gpu.read(&y).unwrap(), &ys, testing::Tolerance { abs: 1e-4, rel: 1e-5 });
+    testing::assert_close(
+        "mlp",
+        &gpu.read(&y).unwrap(),
+        &ys,
+        testing::Tolerance {
+            abs: 1e-4,
+            rel: 1e-5,
+        },
+    );
 }

@@ -122,9 +122,9 @@ pub(crate) fn select(instance: &wgpu::Instance, choice: AdapterChoice) -> Result
                 present.join("; ")
             },
             hint: match choice {
-                AdapterChoice::Gpu => format!(
-                    "Check the GPU driver, or run with --adapter software. {INSTALL_HINT}"
-                ),
+                AdapterChoice::Gpu => {
+                    format!("Check the GPU driver, or run with --adapter software. {INSTALL_HINT}")
+                }
                 _ => INSTALL_HINT.to_string(),
             },
         })
@@ -153,8 +153,14 @@ mod tests {
 
     #[test]
     fn parses_choices_and_rejects_others() {
-        assert_eq!("auto".parse::<AdapterChoice>().unwrap(), AdapterChoice::Auto);
-        assert_eq!(" GPU ".parse::<AdapterChoice>().unwrap(), AdapterChoice::Gpu);
+        assert_eq!(
+            "auto".parse::<AdapterChoice>().unwrap(),
+            AdapterChoice::Auto
+        );
+        assert_eq!(
+            " GPU ".parse::<AdapterChoice>().unwrap(),
+            AdapterChoice::Gpu
+        );
         assert_eq!(
             "software".parse::<AdapterChoice>().unwrap(),
             AdapterChoice::Software
@@ -164,19 +170,7 @@ mod tests {
     }
 
     fn info(device_type: wgpu::DeviceType, backend: wgpu::Backend) -> wgpu::AdapterInfo {
-        wgpu::AdapterInfo {
-            name: "x".into(),
-            vendor: 0,
-            device: 0,
-            device_type,
-            device_pci_bus_id: String::new(),
-            driver: String::new(),
-            driver_info: String::new(),
-            backend,
-            subgroup_min_size: 1,
-            subgroup_max_size: 1,
-            transient_saves_memory: None,
-        }
+        wgpu::AdapterInfo::new(device_type, backend)
     }
 
     #[test]
@@ -185,12 +179,18 @@ mod tests {
         if wgpu::Backends::from_env().is_some() {
             return; // WGPU_BACKEND widens what software may use; the rule below assumes it unset.
         }
-        assert_eq!(rank(AdapterChoice::Auto, &info(DiscreteGpu, Vulkan)), Some(0));
+        assert_eq!(
+            rank(AdapterChoice::Auto, &info(DiscreteGpu, Vulkan)),
+            Some(0)
+        );
         assert!(rank(AdapterChoice::Auto, &info(IntegratedGpu, Metal)).unwrap() < 10);
         assert_eq!(rank(AdapterChoice::Auto, &info(Cpu, Vulkan)), Some(10));
         assert_eq!(rank(AdapterChoice::Auto, &info(Cpu, Gl)), None);
         assert_eq!(rank(AdapterChoice::Gpu, &info(Cpu, Vulkan)), None);
-        assert_eq!(rank(AdapterChoice::Software, &info(DiscreteGpu, Vulkan)), None);
+        assert_eq!(
+            rank(AdapterChoice::Software, &info(DiscreteGpu, Vulkan)),
+            None
+        );
         assert_eq!(rank(AdapterChoice::Software, &info(Cpu, Vulkan)), Some(10));
     }
 }

@@ -73,11 +73,13 @@ impl Gpu {
         check_len(label, shape, data.len())?;
         let mut bytes = bytemuck::cast_slice::<T, u8>(data).to_vec();
         bytes.resize(padded_bytes::<T>(data.len()) as usize, 0);
-        let buffer = self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents: &bytes,
-            usage: USAGE,
-        });
+        let buffer = self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: &bytes,
+                usage: USAGE,
+            });
         counters::add_upload();
         Ok(self.wrap(buffer, label, shape))
     }
@@ -118,14 +120,17 @@ impl Gpu {
         if offset + data.len() > tensor.len() {
             return Err(Error::shape(
                 format!("write into {}", tensor.label),
-                format!("at most {} elements after offset {offset}", tensor.len() - offset.min(tensor.len())),
+                format!(
+                    "at most {} elements after offset {offset}",
+                    tensor.len() - offset.min(tensor.len())
+                ),
                 format!("{} elements", data.len()),
             ));
         }
         let size = std::mem::size_of::<T>();
         let bytes = bytemuck::cast_slice::<T, u8>(data);
         let start = (offset * size) as u64;
-        if start % 4 != 0 || bytes.len() % 4 != 0 {
+        if !start.is_multiple_of(4) || !bytes.len().is_multiple_of(4) {
             return Err(Error::invalid(
                 format!("write into {}", tensor.label),
                 "offset and length must cover whole 4-byte words",

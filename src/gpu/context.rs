@@ -140,7 +140,12 @@ impl Gpu {
     /// The pipeline for `desc`, compiled on first use and cached after.
     pub fn kernel(&self, desc: &KernelDesc) -> Result<Arc<Kernel>> {
         let key = desc.key();
-        if let Some(k) = self.kernels.lock().expect("kernel cache poisoned").get(&key) {
+        if let Some(k) = self
+            .kernels
+            .lock()
+            .expect("kernel cache poisoned")
+            .get(&key)
+        {
             return Ok(k.clone());
         }
         let kernel = Arc::new(Kernel::compile(self, desc)?);

@@ -23,10 +23,16 @@ pub struct GpuInfo {
 
 const FEATURES: &[(&str, wgpu::Features)] = &[
     ("TIMESTAMP_QUERY", wgpu::Features::TIMESTAMP_QUERY),
-    ("TIMESTAMP_QUERY_INSIDE_ENCODERS", wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS),
+    (
+        "TIMESTAMP_QUERY_INSIDE_ENCODERS",
+        wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS,
+    ),
     ("SUBGROUP", wgpu::Features::SUBGROUP),
     ("SHADER_F16", wgpu::Features::SHADER_F16),
-    ("SHADER_FLOAT32_ATOMIC", wgpu::Features::SHADER_FLOAT32_ATOMIC),
+    (
+        "SHADER_FLOAT32_ATOMIC",
+        wgpu::Features::SHADER_FLOAT32_ATOMIC,
+    ),
 ];
 
 impl GpuInfo {
@@ -36,15 +42,39 @@ impl GpuInfo {
         let enabled = gpu.features();
         let l = gpu.limits();
         let limits = vec![
-            ("max_storage_buffer_binding_size", l.max_storage_buffer_binding_size as u64),
+            (
+                "max_storage_buffer_binding_size",
+                l.max_storage_buffer_binding_size,
+            ),
             ("max_buffer_size", l.max_buffer_size),
-            ("max_storage_buffers_per_shader_stage", l.max_storage_buffers_per_shader_stage as u64),
-            ("max_uniform_buffer_binding_size", l.max_uniform_buffer_binding_size as u64),
-            ("max_compute_workgroup_storage_size", l.max_compute_workgroup_storage_size as u64),
-            ("max_compute_invocations_per_workgroup", l.max_compute_invocations_per_workgroup as u64),
-            ("max_compute_workgroup_size_x", l.max_compute_workgroup_size_x as u64),
-            ("max_compute_workgroups_per_dimension", l.max_compute_workgroups_per_dimension as u64),
-            ("min_storage_buffer_offset_alignment", l.min_storage_buffer_offset_alignment as u64),
+            (
+                "max_storage_buffers_per_shader_stage",
+                l.max_storage_buffers_per_shader_stage as u64,
+            ),
+            (
+                "max_uniform_buffer_binding_size",
+                l.max_uniform_buffer_binding_size,
+            ),
+            (
+                "max_compute_workgroup_storage_size",
+                l.max_compute_workgroup_storage_size as u64,
+            ),
+            (
+                "max_compute_invocations_per_workgroup",
+                l.max_compute_invocations_per_workgroup as u64,
+            ),
+            (
+                "max_compute_workgroup_size_x",
+                l.max_compute_workgroup_size_x as u64,
+            ),
+            (
+                "max_compute_workgroups_per_dimension",
+                l.max_compute_workgroups_per_dimension as u64,
+            ),
+            (
+                "min_storage_buffer_offset_alignment",
+                l.min_storage_buffer_offset_alignment as u64,
+            ),
         ];
         GpuInfo {
             name: info.name.clone(),
@@ -60,7 +90,10 @@ impl GpuInfo {
                 .filter(|(_, f)| offered.contains(*f))
                 .map(|(n, f)| (n.to_string(), enabled.contains(*f)))
                 .collect(),
-            limits: limits.into_iter().map(|(n, v)| (n.to_string(), v)).collect(),
+            limits: limits
+                .into_iter()
+                .map(|(n, v)| (n.to_string(), v))
+                .collect(),
         }
     }
 }
@@ -72,10 +105,22 @@ impl fmt::Display for GpuInfo {
         writeln!(f, "| backend | {} |", self.backend)?;
         writeln!(f, "| device type | {} |", self.device_type)?;
         writeln!(f, "| driver | {} {} |", self.driver, self.driver_info)?;
-        writeln!(f, "| vendor / device | {:#06x} / {:#06x} |", self.vendor, self.device)?;
-        writeln!(f, "| subgroup size | {}..{} |", self.subgroup_sizes.0, self.subgroup_sizes.1)?;
+        writeln!(
+            f,
+            "| vendor / device | {:#06x} / {:#06x} |",
+            self.vendor, self.device
+        )?;
+        writeln!(
+            f,
+            "| subgroup size | {}..{} |",
+            self.subgroup_sizes.0, self.subgroup_sizes.1
+        )?;
         for (name, on) in &self.features {
-            writeln!(f, "| {name} | {} |", if *on { "enabled" } else { "offered" })?;
+            writeln!(
+                f,
+                "| {name} | {} |",
+                if *on { "enabled" } else { "offered" }
+            )?;
         }
         for (name, v) in &self.limits {
             writeln!(f, "| {name} | {v} |")?;

@@ -47,7 +47,11 @@ impl KernelDesc {
         KernelKey {
             label: self.label,
             entry: self.entry,
-            constants: self.constants.iter().map(|(n, v)| (*n, v.to_bits())).collect(),
+            constants: self
+                .constants
+                .iter()
+                .map(|(n, v)| (*n, v.to_bits()))
+                .collect(),
         }
     }
 }
@@ -207,9 +211,10 @@ pub fn groups_for(n: usize, per_group: usize) -> u32 {
 pub fn uniform<T: bytemuck::Pod>(gpu: &Gpu, label: &str, value: &T) -> wgpu::Buffer {
     use wgpu::util::DeviceExt;
     crate::gpu::counters::add_upload();
-    gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some(label),
-        contents: bytemuck::bytes_of(value),
-        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-    })
+    gpu.device
+        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::bytes_of(value),
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        })
 }

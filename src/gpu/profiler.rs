@@ -103,7 +103,10 @@ impl Profiler {
 
     /// Timestamp writes for the next dispatch, or `None` once the set is full
     /// (later dispatches then run untimed).
-    pub(crate) fn next_writes(&mut self, label: &str) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
+    pub(crate) fn next_writes(
+        &mut self,
+        label: &str,
+    ) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
         let i = self.labels.len() as u32;
         if i >= self.capacity {
             return None;
@@ -132,16 +135,25 @@ impl Profiler {
             return Ok(ProfileReport::default());
         }
         let (tx, rx) = std::sync::mpsc::channel();
-        self.staging.map_async(wgpu::MapMode::Read, 0..n * 8, move |r| {
-            let _ = tx.send(r);
-        });
+        self.staging
+            .map_async(wgpu::MapMode::Read, 0..n * 8, move |r| {
+                let _ = tx.send(r);
+            });
         gpu.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| Error::Device(e.to_string()))?;
-        let fail = |m: String| Error::Readback { what: "timestamps".into(), message: m };
-        rx.recv().map_err(|e| fail(e.to_string()))?.map_err(|e| fail(e.to_string()))?;
+        let fail = |m: String| Error::Readback {
+            what: "timestamps".into(),
+            message: m,
+        };
+        rx.recv()
+            .map_err(|e| fail(e.to_string()))?
+            .map_err(|e| fail(e.to_string()))?;
         let ticks: Vec<u64> = {
-            let view = self.staging.get_mapped_range(0..n * 8).map_err(|e| fail(e.to_string()))?;
+            let view = self
+                .staging
+                .get_mapped_range(0..n * 8)
+                .map_err(|e| fail(e.to_string()))?;
             bytemuck::pod_collect_to_vec(&view[..])
         };
         self.staging.unmap();
@@ -153,13 +165,20 @@ impl Profiler {
             let ns = ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * self.period_ns;
             let e = by_label.entry(label.clone()).or_insert_with(|| {
                 order.push(label.clone());
-                ProfileEntry { label: label.clone(), calls: 0, total_ns: 0.0 }
+                ProfileEntry {
+                    label: label.clone(),
+                    calls: 0,
+                    total_ns: 0.0,
+                }
             });
             e.calls += 1;
             e.total_ns += ns;
         }
         Ok(ProfileReport {
-            entries: order.into_iter().map(|l| by_label.remove(&l).expect("label seen")).collect(),
+            entries: order
+                .into_iter()
+                .map(|l| by_label.remove(&l).expect("label seen"))
+                .collect(),
         })
     }
 }

@@ -29,9 +29,11 @@ impl Readback {
         }
         let copy = bytes.div_ceil(4) * 4;
         let staging = self.staging_for(gpu, copy);
-        let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("readback"),
-        });
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("readback"),
+            });
         encoder.copy_buffer_to_buffer(tensor.buffer(), 0, staging, 0, Some(copy));
         let index = gpu.submit_buffers("readback copy", vec![encoder.finish()])?;
 
@@ -42,12 +44,21 @@ impl Readback {
         gpu.wait(index)?;
         let what = || tensor.label().to_string();
         rx.recv()
-            .map_err(|e| Error::Readback { what: what(), message: e.to_string() })?
-            .map_err(|e| Error::Readback { what: what(), message: e.to_string() })?;
+            .map_err(|e| Error::Readback {
+                what: what(),
+                message: e.to_string(),
+            })?
+            .map_err(|e| Error::Readback {
+                what: what(),
+                message: e.to_string(),
+            })?;
         let out = {
             let view = staging
                 .get_mapped_range(0..copy)
-                .map_err(|e| Error::Readback { what: what(), message: e.to_string() })?;
+                .map_err(|e| Error::Readback {
+                    what: what(),
+                    message: e.to_string(),
+                })?;
             // The mapped bytes need not be aligned for T: copy through pod_collect.
             bytemuck::pod_collect_to_vec::<u8, T>(&view[..bytes as usize])
         };

@@ -17,9 +17,9 @@ pub struct Recorder<'a> {
 
 impl<'a> Recorder<'a> {
     pub fn new(gpu: &'a Gpu, label: &str) -> Self {
-        let encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some(label),
-        });
+        let encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
         Recorder {
             gpu,
             label: label.to_string(),
@@ -47,10 +47,12 @@ impl<'a> Recorder<'a> {
         if let Some(profiler) = self.profiler.as_deref_mut() {
             self.pass = None;
             let writes = profiler.next_writes(&d.label);
-            let mut pass = self.encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some(&d.label),
-                timestamp_writes: writes,
-            });
+            let mut pass = self
+                .encoder
+                .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some(&d.label),
+                    timestamp_writes: writes,
+                });
             counters::add_pass();
             pass.set_pipeline(d.kernel.pipeline());
             pass.set_bind_group(0, &d.bind_group, &[]);
@@ -90,7 +92,8 @@ impl<'a> Recorder<'a> {
         }
         let bytes = src.bytes().div_ceil(4) * 4;
         if bytes > 0 {
-            self.encoder().copy_buffer_to_buffer(src.buffer(), 0, dst.buffer(), 0, Some(bytes));
+            self.encoder()
+                .copy_buffer_to_buffer(src.buffer(), 0, dst.buffer(), 0, Some(bytes));
         }
         Ok(())
     }

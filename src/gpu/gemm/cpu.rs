@@ -20,8 +20,10 @@ pub fn gemm(spec: &GemmSpec, a: &[f32], b: &[f32], bias: Option<&[f32]>, c: &mut
             for j in 0..spec.n {
                 let mut sum = 0.0f64;
                 for k in 0..spec.k {
-                    let ai = sa.offset + batch * sa.batch_stride + i * sa.row_stride + k * sa.col_stride;
-                    let bi = sb.offset + batch * sb.batch_stride + k * sb.row_stride + j * sb.col_stride;
+                    let ai =
+                        sa.offset + batch * sa.batch_stride + i * sa.row_stride + k * sa.col_stride;
+                    let bi =
+                        sb.offset + batch * sb.batch_stride + k * sb.row_stride + j * sb.col_stride;
                     sum += a[ai] as f64 * b[bi] as f64;
                 }
                 if let Some(bias) = bias {
@@ -29,7 +31,11 @@ pub fn gemm(spec: &GemmSpec, a: &[f32], b: &[f32], bias: Option<&[f32]>, c: &mut
                 }
                 let ci = sc.offset + batch * sc.batch_stride + i * sc.row_stride + j;
                 let v = activate(sum, spec.activation);
-                c[ci] = if spec.accumulate { (c[ci] as f64 + v) as f32 } else { v as f32 };
+                c[ci] = if spec.accumulate {
+                    (c[ci] as f64 + v) as f32
+                } else {
+                    v as f32
+                };
             }
         }
     }
@@ -41,7 +47,11 @@ pub fn magnitude(spec: &GemmSpec, a: &[f32], b: &[f32], bias: Option<&[f32]>) ->
     let abs_a: Vec<f32> = a.iter().map(|x| x.abs()).collect();
     let abs_b: Vec<f32> = b.iter().map(|x| x.abs()).collect();
     let abs_bias: Option<Vec<f32>> = bias.map(|v| v.iter().map(|x| x.abs()).collect());
-    let plain = GemmSpec { activation: Activation::None, accumulate: false, ..*spec };
+    let plain = GemmSpec {
+        activation: Activation::None,
+        accumulate: false,
+        ..*spec
+    };
     let mut out = vec![0.0f32; spec.spans().3];
     gemm(&plain, &abs_a, &abs_b, abs_bias.as_deref(), &mut out);
     out

@@ -51,11 +51,21 @@ pub struct Operand {
 impl Operand {
     /// A contiguous row-major `rows × cols` matrix.
     pub fn row_major(cols: usize) -> Self {
-        Operand { offset: 0, row_stride: cols, col_stride: 1, batch_stride: 0 }
+        Operand {
+            offset: 0,
+            row_stride: cols,
+            col_stride: 1,
+            batch_stride: 0,
+        }
     }
     /// The transpose of a contiguous row-major matrix with `stored_cols` columns.
     pub fn transposed(stored_cols: usize) -> Self {
-        Operand { offset: 0, row_stride: 1, col_stride: stored_cols, batch_stride: 0 }
+        Operand {
+            offset: 0,
+            row_stride: 1,
+            col_stride: stored_cols,
+            batch_stride: 0,
+        }
     }
     /// One past the largest element index touched by a `rows × cols × batch` view.
     fn span(&self, rows: usize, cols: usize, batch: usize) -> usize {
@@ -69,7 +79,9 @@ impl Operand {
             + 1
     }
     fn aligned4(&self) -> bool {
-        self.offset % 4 == 0 && self.row_stride % 4 == 0 && self.batch_stride % 4 == 0
+        self.offset.is_multiple_of(4)
+            && self.row_stride.is_multiple_of(4)
+            && self.batch_stride.is_multiple_of(4)
     }
 }
 
@@ -107,12 +119,18 @@ impl GemmSpec {
     }
     /// A is stored K×M (row-major) and used transposed.
     pub fn trans_a(mut self) -> Self {
-        self.a = Operand { offset: self.a.offset, ..Operand::transposed(self.m) };
+        self.a = Operand {
+            offset: self.a.offset,
+            ..Operand::transposed(self.m)
+        };
         self
     }
     /// B is stored N×K (row-major), as PyTorch stores a Linear weight.
     pub fn trans_b(mut self) -> Self {
-        self.b = Operand { offset: self.b.offset, ..Operand::transposed(self.k) };
+        self.b = Operand {
+            offset: self.b.offset,
+            ..Operand::transposed(self.k)
+        };
         self
     }
     /// `batch` independent products over contiguous, back-to-back matrices.
@@ -153,8 +171,8 @@ impl GemmSpec {
 
     /// Whether the vec4 variant can run this layout.
     pub fn fits_vec4(&self) -> bool {
-        self.k % 4 == 0
-            && self.n % 4 == 0
+        self.k.is_multiple_of(4)
+            && self.n.is_multiple_of(4)
             && self.a.col_stride == 1
             && self.b.col_stride == 1
             && self.a.aligned4()
@@ -164,10 +182,16 @@ impl GemmSpec {
 
     fn check(&self, lens: (usize, usize, usize, usize)) -> Result<()> {
         if self.m == 0 || self.n == 0 || self.k == 0 || self.batch == 0 {
-            return Err(Error::invalid("GEMM shape", format!("M, N, K and batch must be positive, got {self:?}")));
+            return Err(Error::invalid(
+                "GEMM shape",
+                format!("M, N, K and batch must be positive, got {self:?}"),
+            ));
         }
         if self.c.col_stride != 1 {
-            return Err(Error::invalid("GEMM output", "C must have unit column stride"));
+            return Err(Error::invalid(
+                "GEMM output",
+                "C must have unit column stride",
+            ));
         }
         let need = self.spans();
         let names = ["A", "B", "bias", "C"];
@@ -176,13 +200,19 @@ impl GemmSpec {
         for i in 0..4 {
             if have[i] < need[i] {
                 return Err(Error::shape(
-                    format!("GEMM operand {} (M={}, N={}, K={}, batch={})", names[i], self.m, self.n, self.k, self.batch),
+                    format!(
+                        "GEMM operand {} (M={}, N={}, K={}, batch={})",
+                        names[i], self.m, self.n, self.k, self.batch
+                    ),
                     format!("at least {} elements", need[i]),
                     format!("{} elements", have[i]),
                 ));
             }
             if need[i] > u32::MAX as usize {
-                return Err(Error::invalid(format!("GEMM operand {}", names[i]), "indices exceed u32"));
+                return Err(Error::invalid(
+                    format!("GEMM operand {}", names[i]),
+                    "indices exceed u32",
+                ));
             }
         }
         Ok(())
@@ -269,7 +299,9 @@ impl GemmTuning {
         if gpu.is_software() {
             GemmTuning { workgroup: (8, 8) }
         } else {
-            GemmTuning { workgroup: (16, 16) }
+            GemmTuning {
+                workgroup: (16, 16),
+            }
         }
     }
 }
@@ -292,7 +324,11 @@ impl Gemm {
         bias: Option<&GpuTensor<f32>>,
         c: &GpuTensor<f32>,
     ) -> Result<Self> {
-        let variant = if spec.fits_vec4() { GemmVariant::Vec4 } else { GemmVariant::Strided };
+        let variant = if spec.fits_vec4() {
+            GemmVariant::Vec4
+        } else {
+            GemmVariant::Strided
+        };
         Self::with_variant(gpu, spec, variant, GemmTuning::for_gpu(gpu), a, b, bias, c)
     }
 
@@ -310,7 +346,11 @@ impl Gemm {
         if spec.bias != bias.is_some() {
             return Err(Error::invalid(
                 "GEMM bias",
-                if spec.bias { "the spec asks for a bias but none was given" } else { "a bias was given but the spec has none (use with_bias)" },
+                if spec.bias {
+                    "the spec asks for a bias but none was given"
+                } else {
+                    "a bias was given but the spec has none (use with_bias)"
+                },
             ));
         }
         spec.check((a.len(), b.len(), bias.map_or(0, |t| t.len()), c.len()))?;
@@ -347,7 +387,12 @@ impl Gemm {
             &[a.buffer(), b.buffer(), bias_buffer, c.buffer(), &params],
             grid,
         )?;
-        Ok(Gemm { spec, variant, dispatch, _params: params })
+        Ok(Gemm {
+            spec,
+            variant,
+            dispatch,
+            _params: params,
+        })
     }
 
     pub fn spec(&self) -> &GemmSpec {
@@ -378,7 +423,11 @@ mod tests {
         assert!(s.fits_vec4());
         assert!(!GemmSpec::new(5, 7, 12).fits_vec4());
         assert!(!GemmSpec::new(5, 8, 12).trans_b().fits_vec4());
-        let t = GemmSpec::new(3, 4, 5).trans_a().trans_b().batched(2).with_bias();
+        let t = GemmSpec::new(3, 4, 5)
+            .trans_a()
+            .trans_b()
+            .batched(2)
+            .with_bias();
         // A stored 4×3, B stored 5×4, two batches each.
         assert_eq!(t.spans(), (24, 40, 5, 30));
     }

@@ -1,0 +1,272 @@
+//! The GPU runtime on whatever adapter `AVOID_ADAPTER` picks: tensors,
+//! readback, kernels and their cache, error scopes, counters, the profiler.
+
+use avoid_everything::gpu::{
+    counters, Access, AdapterChoice, Gpu, KernelDesc, Profiler, Readback, Recorder,
+};
+use avoid_everything::testing;
+use avoid_everything::Error;
+
+/// out[i] = in[i] * 2 + 1 for i < n; binding 2 is declared but never read,
+/// to prove explicit layouts keep it.
+const DOUBLE: &str = r#"
+@group(0) @binding(0) var<storage, read> src: array<f32>;
+@group(0) @binding(1) var<storage, read_write> dst: array<f32>;
+@group(0) @binding(2) var<storage, read> unused: array<f32>;
+@group(0) @binding(3) var<uniform> n: vec4<u32>;
+@compute @workgroup_size(64)
+fn double_plus_one(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x < n.x) { dst[gid.x] = src[gid.x] * 2.0 + 1.0; }
+}
+"#;
+const DOUBLE_BINDINGS: &[Access] = &[
+    Access::Read,
+    Access::ReadWrite,
+    Access::Read,
+    Access::Uniform,
+];
+
+fn double_desc() -> KernelDesc {
+    KernelDesc {
+        label: "double",
+        sources: &[DOUBLE],
+        entry: "double_plus_one",
+        bindings: DOUBLE_BINDINGS,
+        constants: vec![],
+    }
+}
+
+#[test]
+fn tensors_round_trip_at_odd_lengths() {
+    let gpu = testing::gpu();
+    let mut rng = testing::rng(1);
+    for n in [1usize, 3, 4, 17, 1001] {
+        let data = testing::uniform(&mut rng, n, -5.0, 5.0);
+        let t = gpu.tensor("t", &[n], &data).unwrap();
+        assert_eq!(gpu.read(&t).unwrap(), data);
+        let ints: Vec<u32> = (0..n as u32).map(|i| i * 7 + 1).collect();
+        let u = gpu.tensor("u", &[n, 1], &ints).unwrap();
+        assert_eq!(gpu.read(&u).unwrap(), ints);
+    }
+    let empty = gpu.tensor::<f32>("empty", &[0, 3], &[]).unwrap();
+    assert!(gpu.read(&empty).unwrap().is_empty());
+}
+
+#[test]
+fn writes_check_lengths_and_land() {
+    let gpu = testing::gpu();
+    let t = gpu.zeros::<f32>("t", &[2, 3]);
+    assert_eq!(gpu.read(&t).unwrap(), vec![0.0; 6]);
+    gpu.write(&t, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap();
+    gpu.write_at(&t, 4, &[9.0, 8.0]).unwrap();
+    assert_eq!(gpu.read(&t).unwrap(), vec![1.0, 2.0, 3.0, 4.0, 9.0, 8.0]);
+    let err = gpu.write(&t, &[1.0; 5]).unwrap_err();
+    assert!(
+        matches!(err, Error::Shape { .. }) && err.to_string().contains("6 elements"),
+        "{err}"
+    );
+    let err = gpu.write_at(&t, 5, &[1.0, 2.0]).unwrap_err();
+    assert!(matches!(err, Error::Shape { .. }), "{err}");
+    let err = gpu.tensor("bad", &[2, 2], &[1.0f32; 3]).err().unwrap();
+    assert!(
+        err.to_string().contains("bad") && err.to_string().contains("4 elements"),
+        "{err}"
+    );
+    assert!(t.expect_shape("t", &[2, 3]).is_ok());
+    assert!(t.expect_shape("t", &[3, 2]).is_err());
+}
+
+#[test]
+fn readback_reuses_its_staging_buffer() {
+    let gpu = testing::gpu();
+    let big = gpu.tensor("big", &[300], &vec![1.5f32; 300]).unwrap();
+    let small = gpu.tensor("small", &[7], &[2.5f32; 7]).unwrap();
+    let mut rb = Readback::new();
+    assert_eq!(rb.capacity(), 0);
+    assert_eq!(rb.read(gpu, &big).unwrap(), vec![1.5; 300]);
+    let cap = rb.capacity();
+    assert!(cap >= 1200);
+    let (out, used) = counters::count(|| {
+        for _ in 0..5 {
+            assert_eq!(rb.read(gpu, &small).unwrap(), vec![2.5; 7]);
+        }
+        rb.read(gpu, &big).unwrap()
+    });
+    assert_eq!(out, vec![1.5; 300]);
+    assert_eq!(rb.capacity(), cap, "the staging buffer was replaced");
+    assert_eq!((used.readbacks, used.submits), (6, 6));
+}
+
+#[test]
+fn kernels_are_cached_and_keep_unused_bindings() {
+    let gpu = testing::gpu();
+    let k1 = gpu.kernel(&double_desc()).unwrap();
+    let k2 = gpu.kernel(&double_desc()).unwrap();
+    assert!(std::sync::Arc::ptr_eq(&k1, &k2));
+
+    let n = 130usize;
+    let src: Vec<f32> = (0..n).map(|i| i as f32).collect();
+    let a = gpu.tensor("src", &[n], &src).unwrap();
+    let out = testing::poisoned(gpu, "dst", &[n]);
+    let unused = gpu.zeros::<f32>("unused", &[4]);
+    let params = avoid_everything::gpu::uniform(gpu, "n", &[n as u32, 0, 0, 0]);
+    let d = k1
+        .dispatch(
+            gpu,
+            "double",
+            &[a.buffer(), out.buffer(), unused.buffer(), &params],
+            [avoid_everything::gpu::groups_for(n, 64), 1, 1],
+        )
+        .unwrap();
+    let ((), used) = counters::count(|| {
+        let mut rec = Recorder::new(gpu, "three doubles");
+        rec.dispatch(&d);
+        rec.dispatch(&d);
+        rec.dispatch(&d);
+        rec.run().unwrap();
+    });
+    assert_eq!(
+        (used.dispatches, used.passes, used.submits),
+        (3, 1, 1),
+        "{used}"
+    );
+    let want: Vec<f32> = src.iter().map(|x| x * 2.0 + 1.0).collect();
+    testing::assert_close(
+        "double",
+        &gpu.read(&out).unwrap(),
+        &want,
+        testing::Tolerance::EXACT,
+    );
+
+    let err = k1
+        .dispatch(gpu, "short", &[a.buffer(), out.buffer()], [1, 1, 1])
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("4 buffers"), "{err}");
+    let err = k1
+        .dispatch(
+            gpu,
+            "huge",
+            &[a.buffer(), out.buffer(), unused.buffer(), &params],
+            [1 << 20, 1, 1],
+        )
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("per dimension"), "{err}");
+}
+
+#[test]
+fn bad_wgsl_is_an_error_not_a_panic() {
+    let gpu = testing::gpu();
+    let desc = KernelDesc {
+        label: "broken",
+        sources: &["@compute @workgroup_size(1) fn main() { let x: f32 = undefined_thing; }"],
+        entry: "main",
+        bindings: &[],
+        constants: vec![],
+    };
+    let err = gpu.kernel(&desc).err().expect("bad WGSL must fail");
+    assert!(matches!(err, Error::Validation { .. }), "{err}");
+    assert!(err.to_string().contains("broken"), "{err}");
+    // The device is still usable afterwards.
+    let t = gpu.tensor("after", &[2], &[1.0f32, 2.0]).unwrap();
+    assert_eq!(gpu.read(&t).unwrap(), vec![1.0, 2.0]);
+}
+
+#[test]
+fn an_invalid_step_fails_at_submit_with_a_validation_error() {
+    // The same buffer bound read-only and read-write in one dispatch conflicts.
+    let gpu = testing::gpu();
+    let k = gpu.kernel(&double_desc()).unwrap();
+    let a = gpu.zeros::<f32>("aliased", &[64]);
+    let params = avoid_everything::gpu::uniform(gpu, "n", &[64u32, 0, 0, 0]);
+    let made = k.dispatch(
+        gpu,
+        "aliased",
+        &[a.buffer(), a.buffer(), a.buffer(), &params],
+        [1, 1, 1],
+    );
+    let result = made.and_then(|d| {
+        let mut rec = Recorder::new(gpu, "aliased step");
+        rec.dispatch(&d);
+        rec.run()
+    });
+    let err = result.expect_err("aliasing must be rejected");
+    assert!(matches!(err, Error::Validation { .. }), "{err}");
+}
+
+#[test]
+fn profiler_times_each_labelled_dispatch() {
+    let gpu = testing::gpu();
+    if !gpu.has_timestamps() {
+        let err = Profiler::new(gpu, 4).err().unwrap();
+        assert!(matches!(err, Error::Unsupported { .. }));
+        return;
+    }
+    let k = gpu.kernel(&double_desc()).unwrap();
+    let n = 1 << 16;
+    let a = gpu.zeros::<f32>("a", &[n]);
+    let b = gpu.zeros::<f32>("b", &[n]);
+    let params = avoid_everything::gpu::uniform(gpu, "n", &[n as u32, 0, 0, 0]);
+    let groups = [avoid_everything::gpu::groups_for(n, 64), 1, 1];
+    let first = k
+        .dispatch(
+            gpu,
+            "first",
+            &[a.buffer(), b.buffer(), a.buffer(), &params],
+            groups,
+        )
+        .unwrap();
+    let second = k
+        .dispatch(
+            gpu,
+            "second",
+            &[b.buffer(), a.buffer(), b.buffer(), &params],
+            groups,
+        )
+        .unwrap();
+    let mut profiler = Profiler::new(gpu, 8).unwrap();
+    let mut rec = Recorder::profiled(gpu, "profiled", &mut profiler);
+    rec.dispatch(&first);
+    rec.dispatch(&second);
+    rec.dispatch(&first);
+    rec.run().unwrap();
+    let report = profiler.report(gpu).unwrap();
+    let labels: Vec<_> = report
+        .entries
+        .iter()
+        .map(|e| (e.label.as_str(), e.calls))
+        .collect();
+    assert_eq!(labels, vec![("first", 2), ("second", 1)]);
+    assert!(report.entries.iter().all(|e| e.total_ns > 0.0), "{report}");
+    assert!(report.to_string().contains("| first | 2 |"));
+}
+
+#[test]
+fn choosing_a_gpu_where_none_exists_names_what_was_looked_for() {
+    match Gpu::new(AdapterChoice::Gpu) {
+        Ok(gpu) => assert!(!gpu.is_software(), "--adapter gpu gave a CPU adapter"),
+        Err(err) => {
+            let text = err.to_string();
+            assert!(matches!(err, Error::NoAdapter { .. }), "{text}");
+            assert!(
+                text.contains("hardware GPU") && text.contains("mesa-vulkan-drivers"),
+                "{text}"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_software_choice_gives_a_cpu_adapter() {
+    match Gpu::new(AdapterChoice::Software) {
+        Ok(gpu) => {
+            assert!(gpu.is_software());
+            if std::env::var_os("WGPU_BACKEND").is_none() {
+                assert_eq!(gpu.adapter_info().backend, wgpu::Backend::Vulkan);
+            }
+        }
+        // Without lavapipe the error must say how to install it.
+        Err(err) => assert!(err.to_string().contains("install"), "{err}"),
+    }
+}
