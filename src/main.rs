@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use avoid_everything::bench;
 use avoid_everything::fsutil::write_atomic;
 use avoid_everything::gpu::{list_adapters, AdapterChoice, Gpu, GpuInfo};
+use avoid_everything::robot::{Robot, RobotFiles};
 
 #[derive(Parser)]
 #[command(
@@ -37,10 +38,36 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The robot: forward kinematics, point sets.
+    Robot {
+        #[command(subcommand)]
+        which: RobotCommand,
+    },
     /// Run a benchmark and print its table.
     Bench {
         #[command(subcommand)]
         which: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum RobotCommand {
+    /// Print the named link frames, the target (right_gripper) pose and, with
+    /// --spheres, the collision spheres at a configuration, as JSON.
+    Fk {
+        /// Seven joint angles in radians, comma-separated (default: the neutral pose).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        q: Option<Vec<f64>>,
+        #[arg(long)]
+        spheres: bool,
+    },
+    /// Re-sample the robot's point sets from its sphere model and write them.
+    Points {
+        #[arg(long, default_value = "assets/panda/points.safetensors")]
+        out: PathBuf,
+        /// Seed (default: the one in robot.json, which made the shipped file).
+        #[arg(long)]
+        seed: Option<u64>,
     },
 }
 
@@ -64,6 +91,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info { json } => info(cli.adapter, json),
+        Command::Robot { which } => robot(which),
         Command::Bench {
             which: BenchCommand::Gemm { reps, quick, json },
         } => {
@@ -90,6 +118,35 @@ fn main() -> Result<()> {
             Ok(())
         }
     }
+}
+
+fn robot(which: RobotCommand) -> Result<()> {
+    match which {
+        RobotCommand::Fk { q, spheres } => {
+            let robot = Robot::panda()?;
+            let q = q.unwrap_or_else(|| robot.neutral.clone());
+            let report = avoid_everything::robot::report::fk_report(&robot, &q, spheres)?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
+        }
+        RobotCommand::Points { out, seed } => {
+            // Built without the shipped point file, so a broken one can be replaced.
+            let robot = Robot::from_files(RobotFiles {
+                points: None,
+                ..RobotFiles::panda()
+            })?;
+            let sets = robot.sample_point_sets(seed)?;
+            write_atomic(&out, &sets.to_safetensors()?)?;
+            println!(
+                "wrote {} ({} robot, {} loss-source, {} gripper points; {})",
+                out.display(),
+                sets.robot.len(),
+                sets.loss_source.len(),
+                sets.gripper.len(),
+                sets.source
+            );
+        }
+    }
+    Ok(())
 }
 
 fn info(choice: AdapterChoice, json: bool) -> Result<()> {

@@ -1,0 +1,1 @@
+//! Batched FK on the GPU (next).

@@ -1,0 +1,16 @@
+//! The robot as data: the URDF chain, joint limits and normalisation, the
+//! sphere model, point sets, CPU FK, and batched FK on the GPU.
+
+pub mod chain;
+pub mod kinematics;
+pub mod limits;
+pub mod model;
+pub mod points;
+pub mod report;
+pub mod spheres;
+
+pub use chain::{Chain, ChainJoint, JointKind};
+pub use limits::JointLimits;
+pub use model::{Robot, RobotFiles};
+pub use points::{PointSet, PointSets};
+pub use spheres::{Sphere, SphereModel};
