@@ -1,1 +1,0 @@
-//! Batched FK on the GPU (next).
