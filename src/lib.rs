@@ -6,6 +6,7 @@ pub mod error;
 pub mod fsutil;
 pub mod gpu;
 pub mod robot;
+pub mod scene;
 pub mod testing;
 
 pub use error::{Error, Result};

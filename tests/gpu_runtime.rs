@@ -270,3 +270,38 @@ fn the_software_choice_gives_a_cpu_adapter() {
         Err(err) => assert!(err.to_string().contains("install"), "{err}"),
     }
 }
+
+#[test]
+fn a_step_reads_several_tensors_with_one_submit_and_one_map() {
+    let gpu = testing::gpu();
+    let k = gpu.kernel(&double_desc()).unwrap();
+    let n = 300usize;
+    let src: Vec<f32> = (0..n).map(|i| i as f32 * 0.5).collect();
+    let a = gpu.tensor("src", &[n], &src).unwrap();
+    let out = testing::poisoned(gpu, "dst", &[n]);
+    let ints = gpu.tensor("ints", &[3], &[7u32, 8, 9]).unwrap();
+    let params = avoid_everything::gpu::uniform(gpu, "n", &[n as u32, 0, 0, 0]);
+    let d = k
+        .dispatch(
+            gpu,
+            "double",
+            &[a.buffer(), out.buffer(), a.buffer(), &params],
+            [avoid_everything::gpu::groups_for(n, 64), 1, 1],
+        )
+        .unwrap();
+    let mut rb = Readback::new();
+    let (readout, used) = counters::count(|| {
+        let mut rec = Recorder::new(gpu, "step with reads");
+        rec.dispatch(&d);
+        let t_out = rec.read(&out);
+        let t_ints = rec.read(&ints);
+        let t_src = rec.read(&a);
+        let r = rec.run_and_read(&mut rb).unwrap();
+        (r.get(&t_out), r.get(&t_ints), r.get(&t_src))
+    });
+    assert_eq!((used.submits, used.readbacks), (1, 1), "{used}");
+    let want: Vec<f32> = src.iter().map(|x| x * 2.0 + 1.0).collect();
+    assert_eq!(readout.0, want);
+    assert_eq!(readout.1, vec![7, 8, 9]);
+    assert_eq!(readout.2, src);
+}

@@ -12,6 +12,7 @@ mod kernel;
 mod profiler;
 mod readback;
 mod recorder;
+pub mod reduce;
 
 pub use adapter::{describe as describe_adapter, AdapterChoice, ADAPTER_ENV, INSTALL_HINT};
 pub use buffer::GpuTensor;
@@ -19,5 +20,5 @@ pub use context::Gpu;
 pub use info::{list_adapters, GpuInfo};
 pub use kernel::{groups_for, uniform, Access, Dispatch, Kernel, KernelDesc};
 pub use profiler::{ProfileEntry, ProfileReport, Profiler};
-pub use readback::Readback;
+pub use readback::{ReadTicket, Readback, Readout};
 pub use recorder::Recorder;

@@ -1,14 +1,79 @@
 //! GPU → host reads through a staging buffer that is kept and reused, so a
 //! control loop reading Δq every step allocates nothing after the first read.
+//!
+//! A step reads its results without a second submit: `rec.read(&tensor)`
+//! queues a copy and returns a ticket, `rec.run_and_read(&mut readback)`
+//! appends the copies to the step's encoder, submits once, maps the staging
+//! buffer once, and the tickets pick their data out of the `Readout`.
+
+use std::marker::PhantomData;
 
 use bytemuck::Pod;
 
 use crate::error::{Error, Result};
 use crate::gpu::{counters, Gpu, GpuTensor};
 
+/// Copies are placed at this alignment inside the staging buffer.
+const SEGMENT_ALIGN: u64 = 256;
+
 #[derive(Default)]
 pub struct Readback {
     staging: Option<wgpu::Buffer>,
+}
+
+/// A copy queued on a recorder: where its bytes will sit in the staging buffer.
+pub struct ReadTicket<T> {
+    offset: u64,
+    bytes: u64,
+    _element: PhantomData<T>,
+}
+
+/// A queued copy of a whole tensor (source, byte count).
+pub(crate) struct PendingRead {
+    pub(crate) source: wgpu::Buffer,
+    pub(crate) label: String,
+    pub(crate) offset: u64,
+    pub(crate) bytes: u64,
+}
+
+/// The bytes of one step's reads.
+pub struct Readout {
+    bytes: Vec<u8>,
+}
+
+impl Readout {
+    pub fn get<T: Pod>(&self, ticket: &ReadTicket<T>) -> Vec<T> {
+        let (a, b) = (
+            ticket.offset as usize,
+            (ticket.offset + ticket.bytes) as usize,
+        );
+        bytemuck::pod_collect_to_vec(&self.bytes[a..b])
+    }
+}
+
+/// Queues a read of `tensor` after `queued` earlier ones.
+pub(crate) fn queue<T: Pod>(
+    queued: &[PendingRead],
+    tensor: &GpuTensor<T>,
+) -> (PendingRead, ReadTicket<T>) {
+    let end = queued
+        .last()
+        .map_or(0, |p| p.offset + p.bytes.div_ceil(4) * 4);
+    let offset = end.div_ceil(SEGMENT_ALIGN) * SEGMENT_ALIGN;
+    let bytes = tensor.bytes();
+    (
+        PendingRead {
+            source: tensor.buffer().clone(),
+            label: tensor.label().to_string(),
+            offset,
+            bytes,
+        },
+        ReadTicket {
+            offset,
+            bytes,
+            _element: PhantomData,
+        },
+    )
 }
 
 impl Readback {
@@ -21,50 +86,75 @@ impl Readback {
         self.staging.as_ref().map_or(0, |b| b.size())
     }
 
-    /// Copies the whole tensor back to the host.
+    /// Copies the whole tensor back to the host (one submit of its own).
     pub fn read<T: Pod>(&mut self, gpu: &Gpu, tensor: &GpuTensor<T>) -> Result<Vec<T>> {
-        let bytes = tensor.bytes();
-        if bytes == 0 {
-            return Ok(Vec::new());
-        }
-        let copy = bytes.div_ceil(4) * 4;
-        let staging = self.staging_for(gpu, copy);
-        let mut encoder = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("readback"),
-            });
-        encoder.copy_buffer_to_buffer(tensor.buffer(), 0, staging, 0, Some(copy));
-        let index = gpu.submit_buffers("readback copy", vec![encoder.finish()])?;
+        let mut rec = crate::gpu::Recorder::new(gpu, "readback");
+        let ticket = rec.read(tensor);
+        let out = rec.run_and_read(self)?;
+        Ok(out.get(&ticket))
+    }
 
+    /// Records the queued copies into `encoder` (growing the staging buffer first).
+    pub(crate) fn encode(
+        &mut self,
+        gpu: &Gpu,
+        encoder: &mut wgpu::CommandEncoder,
+        reads: &[PendingRead],
+    ) -> u64 {
+        let total = reads
+            .last()
+            .map_or(0, |p| p.offset + p.bytes.div_ceil(4) * 4);
+        if total == 0 {
+            return 0;
+        }
+        let staging = self.staging_for(gpu, total);
+        for r in reads {
+            let copy = r.bytes.div_ceil(4) * 4;
+            if copy > 0 {
+                encoder.copy_buffer_to_buffer(&r.source, 0, staging, r.offset, Some(copy));
+            }
+        }
+        total
+    }
+
+    /// After the submit that carried the copies: maps the staging buffer once
+    /// and copies `total` bytes out.
+    pub(crate) fn collect(
+        &mut self,
+        gpu: &Gpu,
+        index: wgpu::SubmissionIndex,
+        total: u64,
+        what: &str,
+    ) -> Result<Readout> {
+        if total == 0 {
+            gpu.wait(index)?;
+            return Ok(Readout { bytes: Vec::new() });
+        }
+        let staging = self
+            .staging
+            .as_ref()
+            .expect("encode made the staging buffer");
         let (tx, rx) = std::sync::mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, 0..copy, move |r| {
+        staging.map_async(wgpu::MapMode::Read, 0..total, move |r| {
             let _ = tx.send(r);
         });
         gpu.wait(index)?;
-        let what = || tensor.label().to_string();
+        let fail = |m: String| Error::Readback {
+            what: what.to_string(),
+            message: m,
+        };
         rx.recv()
-            .map_err(|e| Error::Readback {
-                what: what(),
-                message: e.to_string(),
-            })?
-            .map_err(|e| Error::Readback {
-                what: what(),
-                message: e.to_string(),
-            })?;
-        let out = {
+            .map_err(|e| fail(e.to_string()))?
+            .map_err(|e| fail(e.to_string()))?;
+        let bytes = {
             let view = staging
-                .get_mapped_range(0..copy)
-                .map_err(|e| Error::Readback {
-                    what: what(),
-                    message: e.to_string(),
-                })?;
-            // The mapped bytes need not be aligned for T: copy through pod_collect.
-            bytemuck::pod_collect_to_vec::<u8, T>(&view[..bytes as usize])
+                .get_mapped_range(0..total)
+                .map_err(|e| fail(e.to_string()))?;
+            view.to_vec()
         };
         staging.unmap();
         counters::add_readback();
-        Ok(out)
+        Ok(Readout { bytes })
     }
 
     fn staging_for(&mut self, gpu: &Gpu, bytes: u64) -> &wgpu::Buffer {

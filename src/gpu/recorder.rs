@@ -5,7 +5,8 @@
 
 use crate::error::Result;
 use crate::gpu::profiler::Profiler;
-use crate::gpu::{counters, Dispatch, Gpu, GpuTensor};
+use crate::gpu::readback::{self, PendingRead, ReadTicket, Readout};
+use crate::gpu::{counters, Dispatch, Gpu, GpuTensor, Readback};
 
 pub struct Recorder<'a> {
     gpu: &'a Gpu,
@@ -13,6 +14,7 @@ pub struct Recorder<'a> {
     encoder: wgpu::CommandEncoder,
     pass: Option<wgpu::ComputePass<'static>>,
     profiler: Option<&'a mut Profiler>,
+    reads: Vec<PendingRead>,
 }
 
 impl<'a> Recorder<'a> {
@@ -26,6 +28,7 @@ impl<'a> Recorder<'a> {
             encoder,
             pass: None,
             profiler: None,
+            reads: Vec::new(),
         }
     }
 
@@ -105,16 +108,50 @@ impl<'a> Recorder<'a> {
         &mut self.encoder
     }
 
+    /// Queues a read of `tensor` at the end of the step (see `run_and_read`).
+    pub fn read<T: bytemuck::Pod>(&mut self, tensor: &GpuTensor<T>) -> ReadTicket<T> {
+        let (pending, ticket) = readback::queue(&self.reads, tensor);
+        self.reads.push(pending);
+        ticket
+    }
+
     /// Submits everything recorded, once; returns the submission to wait on.
-    pub fn submit(mut self) -> Result<wgpu::SubmissionIndex> {
+    /// Reads queued with `read` need `run_and_read` instead.
+    pub fn submit(self) -> Result<wgpu::SubmissionIndex> {
+        debug_assert!(self.reads.is_empty(), "queued reads need run_and_read");
+        self.finish_and_submit(None).map(|(index, _)| index)
+    }
+
+    fn finish_and_submit(
+        mut self,
+        readback: Option<&mut Readback>,
+    ) -> Result<(wgpu::SubmissionIndex, u64)> {
         self.pass = None;
         if let Some(profiler) = self.profiler.take() {
             profiler.resolve(&mut self.encoder);
         }
         let gpu = self.gpu;
+        let total = match readback {
+            Some(rb) => rb.encode(gpu, &mut self.encoder, &self.reads),
+            None => 0,
+        };
         let context = format!("submitting {}", self.label);
         let buffer = gpu.scoped(&context, || self.encoder.finish())?;
-        gpu.submit_buffers(&context, vec![buffer])
+        Ok((gpu.submit_buffers(&context, vec![buffer])?, total))
+    }
+
+    /// Submits once with the queued reads appended, waits, and maps the results
+    /// once: one submit and one readback for the whole step.
+    pub fn run_and_read(self, readback: &mut Readback) -> Result<Readout> {
+        let gpu = self.gpu;
+        let what = self
+            .reads
+            .iter()
+            .map(|r| r.label.as_str())
+            .collect::<Vec<_>>()
+            .join(", ");
+        let (index, total) = self.finish_and_submit(Some(readback))?;
+        readback.collect(gpu, index, total, &what)
     }
 
     /// Submits and waits for completion.

@@ -7,6 +7,7 @@ pub mod limits;
 pub mod model;
 pub mod points;
 pub mod report;
+pub mod self_collision;
 pub mod spheres;
 
 pub use chain::{Chain, ChainJoint, JointKind};
