@@ -2,6 +2,7 @@
 //! sphere model, point sets, CPU FK, and batched FK on the GPU.
 
 pub mod chain;
+pub mod ik;
 pub mod kinematics;
 pub mod limits;
 pub mod model;

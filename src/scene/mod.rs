@@ -2,8 +2,11 @@
 //! collision kernels, environment generators and problems.
 
 pub mod collision;
+pub mod env;
 pub mod obstacles;
 pub mod primitives;
+pub mod problem;
 
 pub use obstacles::Obstacles;
 pub use primitives::{Cuboid, Cylinder, Primitive};
+pub use problem::{Problem, ProblemSet};
