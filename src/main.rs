@@ -9,6 +9,8 @@ use avoid_everything::bench;
 use avoid_everything::fsutil::write_atomic;
 use avoid_everything::gpu::{list_adapters, AdapterChoice, Gpu, GpuInfo};
 use avoid_everything::robot::{Robot, RobotFiles};
+use avoid_everything::scene::env::{EnvKind, EnvOptions};
+use avoid_everything::scene::ProblemSet;
 
 #[derive(Parser)]
 #[command(
@@ -42,6 +44,24 @@ enum Command {
     Robot {
         #[command(subcommand)]
         which: RobotCommand,
+    },
+    /// Generate problems (cubby or tabletop) and a picture of each.
+    Scene {
+        #[arg(long, default_value = "cubby")]
+        env: EnvKind,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = 1)]
+        count: usize,
+        /// Folder for problems.json and problem_NNNN.png.
+        #[arg(long)]
+        out: PathBuf,
+        /// Collision-free IK retries per candidate (official: 1000).
+        #[arg(long, default_value_t = 1000)]
+        ik_retries: usize,
+        /// Skip the pictures.
+        #[arg(long)]
+        no_pictures: bool,
     },
     /// Run a benchmark and print its table.
     Bench {
@@ -92,6 +112,14 @@ fn main() -> Result<()> {
     match cli.command {
         Command::Info { json } => info(cli.adapter, json),
         Command::Robot { which } => robot(which),
+        Command::Scene {
+            env,
+            seed,
+            count,
+            out,
+            ik_retries,
+            no_pictures,
+        } => scene(env, seed, count, &out, ik_retries, !no_pictures, cli.quiet),
         Command::Bench {
             which: BenchCommand::Gemm { reps, quick, json },
         } => {
@@ -144,6 +172,45 @@ fn robot(which: RobotCommand) -> Result<()> {
                 sets.gripper.len(),
                 sets.source
             );
+        }
+    }
+    Ok(())
+}
+
+fn scene(
+    env: EnvKind,
+    seed: u64,
+    count: usize,
+    out: &std::path::Path,
+    ik_retries: usize,
+    pictures: bool,
+    quiet: bool,
+) -> Result<()> {
+    let robot = Robot::panda()?;
+    let opts = EnvOptions {
+        ik_retries,
+        ..EnvOptions::default()
+    };
+    let bar = progress_bar(quiet, count);
+    bar.set_message(format!("{env} problems"));
+    let problems =
+        avoid_everything::scene::env::generate_set(&robot, env, seed, count, &opts, &|| {
+            bar.inc(1)
+        })?;
+    bar.finish_and_clear();
+    let set = ProblemSet::new(problems);
+    let path = out.join("problems.json");
+    set.save(&path)?;
+    println!(
+        "wrote {} ({count} {env} problems, seed {seed})",
+        path.display()
+    );
+    if pictures {
+        for (i, p) in set.problems.iter().enumerate() {
+            let img = avoid_everything::render::problem_picture(&robot, p, 640, 480)?;
+            let png = out.join(format!("problem_{i:04}.png"));
+            avoid_everything::render::save_png(&img, &png)?;
+            println!("wrote {}", png.display());
         }
     }
     Ok(())

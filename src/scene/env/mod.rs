@@ -104,3 +104,24 @@ pub fn generate(
         ),
     ))
 }
+
+/// Problems 0..count of the set made with `seed`, in parallel; `progress` is
+/// called once per finished problem.
+pub fn generate_set(
+    robot: &Robot,
+    kind: EnvKind,
+    seed: u64,
+    count: usize,
+    opts: &EnvOptions,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<Problem>> {
+    use rayon::prelude::*;
+    (0..count as u64)
+        .into_par_iter()
+        .map(|i| {
+            let p = generate(robot, kind, seed, i, opts);
+            progress();
+            p
+        })
+        .collect()
+}
