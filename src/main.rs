@@ -93,6 +93,16 @@ enum RobotCommand {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Batched FK + spheres + robot points (B = 1, 1024, 16384) and collision checks per second.
+    Kinematics {
+        #[arg(long, default_value_t = 5)]
+        reps: usize,
+        /// Batch sizes, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,1024,16384")]
+        batches: Vec<usize>,
+        #[arg(long, default_value = "bench-out/kinematics.json")]
+        json: PathBuf,
+    },
     /// GFLOP/s of the GEMM kernels at MπFormer's shapes, beside a CPU GEMM.
     Gemm {
         /// Timed runs per shape (after one warm-up).
@@ -120,6 +130,29 @@ fn main() -> Result<()> {
             ik_retries,
             no_pictures,
         } => scene(env, seed, count, &out, ik_retries, !no_pictures, cli.quiet),
+        Command::Bench {
+            which:
+                BenchCommand::Kinematics {
+                    reps,
+                    batches,
+                    json,
+                },
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let bar = progress_bar(cli.quiet, 2 * batches.len());
+            let report =
+                bench::kinematics::run(&gpu, &bench::kinematics::Options { reps, batches }, |m| {
+                    bar.set_message(m.to_string());
+                    bar.inc(1);
+                })?;
+            bar.finish_and_clear();
+            print!("{report}");
+            write_atomic(&json, serde_json::to_string_pretty(&report)?.as_bytes())?;
+            if !cli.quiet {
+                eprintln!("wrote {}", json.display());
+            }
+            Ok(())
+        }
         Command::Bench {
             which: BenchCommand::Gemm { reps, quick, json },
         } => {

@@ -249,7 +249,7 @@ impl GpuRobot {
         );
         self.place.dispatch(
             gpu,
-            "place_points",
+            format!("place_points ({n} points)"),
             &[
                 points.local.buffer(),
                 points.frame_of.buffer(),

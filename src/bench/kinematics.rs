@@ -1,0 +1,277 @@
+//! `avoid bench kinematics`: batched FK + sphere centres + the 2048-point robot
+//! cloud for B configurations, and batched collision checks per second, beside
+//! the f64 CPU reference measured in the same run.
+//!
+//! Large batches are split into chunks whose point cloud fits one storage
+//! binding (128 MiB on lavapipe); all chunks are recorded into one submit.
+
+use std::fmt;
+use std::time::{Duration, Instant};
+
+use crate::bench::median;
+use crate::error::Result;
+use crate::gpu::{Dispatch, Gpu, GpuInfo, Profiler, Recorder};
+use crate::robot::ik::random_configuration;
+use crate::robot::kinematics::{FkStep, GpuRobot};
+use crate::robot::Robot;
+use crate::scene::collision::{CollisionCheck, CollisionRule};
+use crate::scene::env::cubby::CubbyParams;
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Row {
+    pub what: String,
+    pub batch: usize,
+    pub chunks: usize,
+    pub gpu_wall_ms: f64,
+    pub gpu_kernel_ms: Option<f64>,
+    /// Kernel time of the FK dispatches alone (frames only), ms.
+    pub fk_kernel_ms: Option<f64>,
+    pub configs_per_s: f64,
+    /// The same work on the CPU (f64, one thread), median ms.
+    pub cpu_ms: f64,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Report {
+    pub adapter: GpuInfo,
+    pub reps: usize,
+    pub rows: Vec<Row>,
+}
+
+pub struct Options {
+    pub reps: usize,
+    pub batches: Vec<usize>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            reps: 5,
+            batches: vec![1, 1024, 16384],
+        }
+    }
+}
+
+/// One chunk: FK, then spheres and robot points placed on its frames.
+struct Chunk {
+    fk: FkStep,
+    dispatches: Vec<Dispatch>,
+    _outputs: (crate::gpu::GpuTensor<f32>, crate::gpu::GpuTensor<f32>),
+}
+
+pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report> {
+    let robot = Robot::panda()?;
+    let gr = GpuRobot::new(gpu, &robot)?;
+    let points = gr.upload_points(gpu, &robot.points.robot, 0.0)?;
+    let spheres = gr.upload_spheres(gpu, &robot.spheres.scene)?;
+    let (np, ns) = (points.len(), spheres.len());
+    let max_binding = gpu.limits().max_storage_buffer_binding_size as usize;
+    let max_chunk = (max_binding / (np * 16)).max(1);
+    let mut rng = crate::testing::rng(7);
+    let limits = robot.real_limits.clone();
+    let mut rows = Vec::new();
+    let mut profiler = if gpu.has_timestamps() {
+        Some(Profiler::new(gpu, 2048)?)
+    } else {
+        None
+    };
+
+    for &batch in &opts.batches {
+        progress(&format!("FK + spheres + points, B = {batch}"));
+        let q: Vec<f64> = (0..batch)
+            .flat_map(|_| random_configuration(&limits, &mut rng))
+            .collect();
+        // The largest power of two whose cloud fits one binding.
+        let chunk = batch.min(1 << (usize::BITS - 1 - max_chunk.leading_zeros()));
+        let mut chunks = Vec::new();
+        for start in (0..batch).step_by(chunk) {
+            let b = chunk.min(batch - start);
+            let fk = gr.arm_fk(gpu, b)?;
+            let q32: Vec<f32> = q[start * 7..(start + b) * 7]
+                .iter()
+                .map(|&v| v as f32)
+                .collect();
+            fk.set_configurations(gpu, &q32)?;
+            let cloud = gpu.zeros::<f32>("bench cloud", &[b, np, 4]);
+            let centres = gpu.zeros::<f32>("bench spheres", &[b, ns, 4]);
+            let dispatches = vec![
+                gr.place(gpu, &fk, &spheres, &centres, 0, ns)?,
+                gr.place(gpu, &fk, &points, &cloud, 0, np)?,
+            ];
+            chunks.push(Chunk {
+                fk,
+                dispatches,
+                _outputs: (cloud, centres),
+            });
+        }
+        let record = |rec: &mut Recorder| {
+            for c in &chunks {
+                c.fk.record(rec);
+                for d in &c.dispatches {
+                    rec.dispatch(d);
+                }
+            }
+        };
+        let (wall, kernel, fk_only) = time_steps(gpu, opts.reps, profiler.as_mut(), &record)?;
+        let mut cpu_out = vec![0.0f32; batch * (np + ns) * 4];
+        let cpu = time_cpu(opts.reps, || {
+            cpu_fk_spheres_points(&robot, &q, &mut cpu_out)
+        });
+        rows.push(Row {
+            what: "FK + 58 spheres + 2048 robot points".into(),
+            batch,
+            chunks: chunks.len(),
+            gpu_wall_ms: wall * 1e3,
+            gpu_kernel_ms: kernel.map(|k| k * 1e3),
+            fk_kernel_ms: fk_only.map(|k| k * 1e3),
+            configs_per_s: batch as f64 / wall,
+            cpu_ms: cpu * 1e3,
+        });
+    }
+
+    // Scene + self collision checks against one cubby (8 boxes), end to end:
+    // upload q, FK, spheres, SDF, self pairs, minima, one readback.
+    let scene = CubbyParams::sample(&mut rng).obstacles();
+    for &batch in opts.batches.iter().filter(|&&b| b > 1) {
+        progress(&format!("collision checks, B = {batch}"));
+        let mut check =
+            CollisionCheck::new(gpu, &gr, batch, 1, scene.len(), CollisionRule::EVALUATION)?;
+        check.scenes.set(gpu, &[&scene])?;
+        let q: Vec<f64> = (0..batch)
+            .flat_map(|_| random_configuration(&limits, &mut rng))
+            .collect();
+        let q32: Vec<f32> = q.iter().map(|&v| v as f32).collect();
+        check.check(gpu, &q32)?; // warm-up
+        let mut walls = Vec::new();
+        for _ in 0..opts.reps {
+            let t = Instant::now();
+            check.check(gpu, &q32)?;
+            walls.push(t.elapsed());
+        }
+        let wall = median(&mut walls).as_secs_f64();
+        let cpu = time_cpu(opts.reps.min(3), || {
+            for c in q.chunks(7) {
+                let _ = crate::scene::collision::cpu::check(
+                    &robot,
+                    &scene,
+                    c,
+                    CollisionRule::EVALUATION,
+                );
+            }
+        });
+        rows.push(Row {
+            what: "collision check (scene + self), upload to flags".into(),
+            batch,
+            chunks: 1,
+            gpu_wall_ms: wall * 1e3,
+            gpu_kernel_ms: None,
+            fk_kernel_ms: None,
+            configs_per_s: batch as f64 / wall,
+            cpu_ms: cpu * 1e3,
+        });
+    }
+    Ok(Report {
+        adapter: GpuInfo::of(gpu),
+        reps: opts.reps,
+        rows,
+    })
+}
+
+/// Median wall seconds, median kernel seconds and median FK-only kernel seconds.
+fn time_steps(
+    gpu: &Gpu,
+    reps: usize,
+    mut profiler: Option<&mut Profiler>,
+    record: &dyn Fn(&mut Recorder),
+) -> Result<(f64, Option<f64>, Option<f64>)> {
+    let mut warm = Recorder::new(gpu, "kinematics warm-up");
+    record(&mut warm);
+    warm.run()?;
+    let (mut walls, mut kernels, mut fks) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..reps.max(1) {
+        let t = Instant::now();
+        let mut rec = match profiler.as_deref_mut() {
+            Some(p) => Recorder::profiled(gpu, "kinematics", p),
+            None => Recorder::new(gpu, "kinematics"),
+        };
+        record(&mut rec);
+        rec.run()?;
+        walls.push(t.elapsed());
+        if let Some(p) = profiler.as_deref() {
+            let report = p.report(gpu)?;
+            kernels.push(Duration::from_nanos(report.total_ns() as u64));
+            fks.push(Duration::from_nanos(
+                report.get("fk_frames").map_or(0.0, |e| e.total_ns) as u64,
+            ));
+        }
+    }
+    let kernel = (!kernels.is_empty()).then(|| median(&mut kernels).as_secs_f64());
+    let fk = (!fks.is_empty()).then(|| median(&mut fks).as_secs_f64());
+    Ok((median(&mut walls).as_secs_f64(), kernel, fk))
+}
+
+fn time_cpu(reps: usize, mut f: impl FnMut()) -> f64 {
+    let mut times: Vec<Duration> = (0..reps.max(1))
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed()
+        })
+        .collect();
+    median(&mut times).as_secs_f64()
+}
+
+/// The CPU twin of the timed GPU work: FK, then sphere centres and robot
+/// points written out (as the GPU writes them), f64 inside.
+fn cpu_fk_spheres_points(robot: &Robot, q: &[f64], out: &mut [f32]) {
+    let frames = robot.points.robot.frames(&robot.chain).unwrap_or_default();
+    let mut k = 0;
+    let mut put = |p: glam::DVec3, w: f32| {
+        out[k..k + 4].copy_from_slice(&[p.x as f32, p.y as f32, p.z as f32, w]);
+        k += 4;
+    };
+    for c in q.chunks(7) {
+        let Ok(poses) = robot.fk(c) else { continue };
+        for s in &robot.spheres.scene {
+            put(poses[s.frame].transform_point3(s.centre), s.radius as f32);
+        }
+        for (p, &f) in robot.points.robot.points.iter().zip(&frames) {
+            put(
+                poses[f as usize].transform_point3(glam::DVec3::new(
+                    p[0] as f64,
+                    p[1] as f64,
+                    p[2] as f64,
+                )),
+                0.0,
+            );
+        }
+    }
+    std::hint::black_box(&out);
+}
+
+impl fmt::Display for Report {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "Kinematics on {} ({}, {}), median of {} runs; CPU = our f64 reference, one thread.\n",
+            self.adapter.name, self.adapter.backend, self.adapter.driver_info, self.reps
+        )?;
+        writeln!(f, "| work | B | chunks | GPU wall ms | GPU kernel ms | of which FK frames ms | configs/s | CPU ms |")?;
+        writeln!(f, "|---|---:|---:|---:|---:|---:|---:|---:|")?;
+        for r in &self.rows {
+            writeln!(
+                f,
+                "| {} | {} | {} | {:.3} | {} | {} | {:.0} | {:.3} |",
+                r.what,
+                r.batch,
+                r.chunks,
+                r.gpu_wall_ms,
+                r.gpu_kernel_ms.map_or("–".into(), |k| format!("{k:.3}")),
+                r.fk_kernel_ms.map_or("–".into(), |k| format!("{k:.3}")),
+                r.configs_per_s,
+                r.cpu_ms
+            )?;
+        }
+        Ok(())
+    }
+}
