@@ -76,3 +76,111 @@ fn bench_gemm_prints_a_table_and_writes_json() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn robot_fk_prints_the_target_pose_and_spheres() {
+    let out = avoid()
+        .args(["robot", "fk", "--q", "0,0,0,0,0,0,0", "--spheres"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let p: Vec<f64> = v["target"]["position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!(
+        (p[0] - 0.088).abs() < 1e-6 && p[1].abs() < 1e-6 && (p[2] - 0.826).abs() < 1e-6,
+        "{p:?}"
+    );
+    assert_eq!(v["frames"].as_array().unwrap().len(), 14);
+    assert_eq!(v["spheres"].as_array().unwrap().len(), 58);
+    let out = avoid()
+        .args(["robot", "fk", "--q", "0,0,0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("7 joints"));
+}
+
+#[test]
+fn scene_writes_problems_and_pictures() {
+    let dir = std::env::temp_dir().join(format!("avoid-scene-{}", std::process::id()));
+    let out = avoid()
+        .args([
+            "scene",
+            "--env",
+            "tabletop",
+            "--seed",
+            "4",
+            "--count",
+            "2",
+            "--ik-retries",
+            "100",
+            "-q",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let set = avoid_everything::scene::ProblemSet::load(&dir.join("problems.json"), 7).unwrap();
+    assert_eq!(set.problems.len(), 2);
+    for i in 0..2 {
+        let img = image::open(dir.join(format!("problem_{i:04}.png"))).unwrap();
+        assert_eq!((img.width(), img.height()), (1280, 480));
+    }
+    let out = avoid()
+        .args(["scene", "--env", "kitchen", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("cubby or tabletop")
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bench_kinematics_prints_a_table() {
+    let dir = std::env::temp_dir().join(format!("avoid-kin-{}", std::process::id()));
+    let out = avoid()
+        .args([
+            "bench",
+            "kinematics",
+            "--batches",
+            "1,64",
+            "--reps",
+            "1",
+            "-q",
+            "--json",
+        ])
+        .arg(dir.join("k.json"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("| FK + 58 spheres + 2048 robot points | 64 |"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("| collision check (scene + self), upload to flags | 64 |"),
+        "{stdout}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
