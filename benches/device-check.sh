@@ -26,5 +26,6 @@ cargo test --release --quiet 2>&1 | grep -E "test result|FAILED|panicked" | tee 
 
 # Benchmarks: one table each.
 ./target/release/avoid -q bench gemm --reps 20 --json "$out/gemm.json" | tee -a "$out/device-check.md"
+./target/release/avoid -q bench kinematics --reps 20 --json "$out/kinematics.json" | tee -a "$out/device-check.md"
 
 echo "total: $(( $(date +%s) - t0 )) s" | tee -a "$out/device-check.md"
