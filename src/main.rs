@@ -146,12 +146,7 @@ fn main() -> Result<()> {
                     bar.inc(1);
                 })?;
             bar.finish_and_clear();
-            print!("{report}");
-            write_atomic(&json, serde_json::to_string_pretty(&report)?.as_bytes())?;
-            if !cli.quiet {
-                eprintln!("wrote {}", json.display());
-            }
-            Ok(())
+            print_and_save(&report, &json, cli.quiet)
         }
         Command::Bench {
             which: BenchCommand::Gemm { reps, quick, json },
@@ -171,14 +166,23 @@ fn main() -> Result<()> {
                 bar.inc(1);
             })?;
             bar.finish_and_clear();
-            print!("{report}");
-            write_atomic(&json, serde_json::to_string_pretty(&report)?.as_bytes())?;
-            if !cli.quiet {
-                eprintln!("wrote {}", json.display());
-            }
-            Ok(())
+            print_and_save(&report, &json, cli.quiet)
         }
     }
+}
+
+/// Prints a benchmark's table and writes its JSON.
+fn print_and_save(
+    report: &(impl std::fmt::Display + serde::Serialize),
+    json: &std::path::Path,
+    quiet: bool,
+) -> Result<()> {
+    print!("{report}");
+    write_atomic(json, serde_json::to_string_pretty(report)?.as_bytes())?;
+    if !quiet {
+        eprintln!("wrote {}", json.display());
+    }
+    Ok(())
 }
 
 fn robot(which: RobotCommand) -> Result<()> {

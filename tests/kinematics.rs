@@ -68,7 +68,6 @@ fn fk_frames_and_placed_points_match_the_cpu_twin() {
     });
     assert_eq!((used.dispatches, used.submits), (3, 1), "{used}");
 
-    let n_frames = robot.chain.frames.len();
     let roots = vec![DMat4::IDENTITY; batch];
     let want_frames = cpu::fk_frames(
         &robot,

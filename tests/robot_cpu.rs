@@ -1,5 +1,7 @@
 //! The Panda as data on the CPU: chain, FK test vectors, limits, spheres, point sets.
 
+#![allow(clippy::approx_constant)] // the published test vectors are quoted to 5 digits
+
 use avoid_everything::robot::{Robot, RobotFiles};
 use glam::{DMat4, DVec3};
 
@@ -123,8 +125,8 @@ fn limits_and_normalisation() {
     assert!((p.upper[3] - (-0.0698 * 0.95)).abs() < 1e-12 && (p.lower[5] - 0.475).abs() < 1e-12);
     let n = r.real_limits.normalize(&r.neutral).unwrap();
     let back = r.real_limits.unnormalize(&n).unwrap();
-    for j in 0..7 {
-        assert!((back[j] - r.neutral[j]).abs() < 1e-12);
+    for (b, q) in back.iter().zip(&r.neutral) {
+        assert!((b - q).abs() < 1e-12);
     }
     assert_eq!(
         r.real_limits.normalize(&r.real_limits.lower).unwrap(),

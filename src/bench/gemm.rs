@@ -2,12 +2,11 @@
 //! uses, beside a CPU GEMM (matrixmultiply, one thread) measured in the same run.
 
 use std::fmt;
-use std::time::{Duration, Instant};
 
-use crate::bench::median;
+use crate::bench::{time_cpu, time_step};
 use crate::error::Result;
 use crate::gpu::gemm::{Gemm, GemmSpec, GemmTuning, GemmVariant};
-use crate::gpu::{Gpu, GpuInfo, Profiler, Recorder};
+use crate::gpu::{Gpu, GpuInfo, Profiler};
 
 /// One benchmarked product: C (M×N) = A (M×K) · B (K×N).
 #[derive(Clone, Copy, Debug)]
@@ -99,7 +98,7 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&Shape)) -> Resul
         let mut rng = crate::testing::rng(1000 + i as u64);
         let a = crate::testing::uniform(&mut rng, s.m * s.k, -1.0, 1.0);
         let b = crate::testing::uniform(&mut rng, s.k * s.n, -1.0, 1.0);
-        let (want, cpu_s) = time_cpu(s, &a, &b, reps);
+        let (want, cpu_s) = time_cpu_gemm(s, &a, &b, reps);
         let spec = GemmSpec::new(s.m, s.k, s.n);
         let variants: &[GemmVariant] = if spec.fits_vec4() {
             &[GemmVariant::Vec4, GemmVariant::Strided]
@@ -144,7 +143,7 @@ fn time_gpu(
     a: &[f32],
     b: &[f32],
     reps: usize,
-    mut profiler: Option<&mut Profiler>,
+    profiler: Option<&mut Profiler>,
 ) -> Result<(Vec<f32>, f64, Option<f64>)> {
     let ga = gpu.tensor("a", &[spec.m, spec.k], a)?;
     let gb = gpu.tensor("b", &[spec.k, spec.n], b)?;
@@ -160,39 +159,14 @@ fn time_gpu(
         &gc,
     )?;
 
-    // The first run compiles the pipeline (lavapipe JITs at first dispatch).
-    let mut warm = Recorder::new(gpu, "gemm warm-up");
-    gemm.record(&mut warm);
-    warm.run()?;
-
-    let mut walls = Vec::with_capacity(reps);
-    let mut kernels = Vec::with_capacity(reps);
-    for _ in 0..reps {
-        let start = Instant::now();
-        let mut rec = match profiler.as_deref_mut() {
-            Some(p) => Recorder::profiled(gpu, "gemm", p),
-            None => Recorder::new(gpu, "gemm"),
-        };
-        gemm.record(&mut rec);
-        rec.run()?;
-        walls.push(start.elapsed());
-        if let Some(p) = profiler.as_deref() {
-            kernels.push(Duration::from_nanos(p.report(gpu)?.total_ns() as u64));
-        }
-    }
-    let kernel = (!kernels.is_empty()).then(|| median(&mut kernels).as_secs_f64());
-    Ok((gpu.read(&gc)?, median(&mut walls).as_secs_f64(), kernel))
+    let times = time_step(gpu, reps, profiler, &|rec| gemm.record(rec))?;
+    Ok((gpu.read(&gc)?, times.wall_s, times.kernel_s()))
 }
 
-fn time_cpu(s: &Shape, a: &[f32], b: &[f32], reps: usize) -> (Vec<f32>, f64) {
+fn time_cpu_gemm(s: &Shape, a: &[f32], b: &[f32], reps: usize) -> (Vec<f32>, f64) {
     let mut c = vec![0.0f32; s.m * s.n];
-    let mut times = Vec::with_capacity(reps);
-    for _ in 0..reps {
-        let start = Instant::now();
-        cpu_sgemm(s, a, b, &mut c);
-        times.push(start.elapsed());
-    }
-    (c, median(&mut times).as_secs_f64())
+    let t = time_cpu(reps, || cpu_sgemm(s, a, b, &mut c));
+    (c, t)
 }
 
 fn cpu_sgemm(s: &Shape, a: &[f32], b: &[f32], c: &mut [f32]) {

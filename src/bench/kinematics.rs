@@ -6,9 +6,9 @@
 //! binding (128 MiB on lavapipe); all chunks are recorded into one submit.
 
 use std::fmt;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
-use crate::bench::median;
+use crate::bench::{median, time_cpu, time_step};
 use crate::error::Result;
 use crate::gpu::{Dispatch, Gpu, GpuInfo, Profiler, Recorder};
 use crate::robot::ik::random_configuration;
@@ -112,7 +112,8 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<
                 }
             }
         };
-        let (wall, kernel, fk_only) = time_steps(gpu, opts.reps, profiler.as_mut(), &record)?;
+        let times = time_step(gpu, opts.reps, profiler.as_mut(), &record)?;
+        let (wall, kernel, fk_only) = (times.wall_s, times.kernel_s(), times.label_s("fk_frames"));
         let mut cpu_out = vec![0.0f32; batch * (np + ns) * 4];
         let cpu = time_cpu(opts.reps, || {
             cpu_fk_spheres_points(&robot, &q, &mut cpu_out)
@@ -175,50 +176,6 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<
         reps: opts.reps,
         rows,
     })
-}
-
-/// Median wall seconds, median kernel seconds and median FK-only kernel seconds.
-fn time_steps(
-    gpu: &Gpu,
-    reps: usize,
-    mut profiler: Option<&mut Profiler>,
-    record: &dyn Fn(&mut Recorder),
-) -> Result<(f64, Option<f64>, Option<f64>)> {
-    let mut warm = Recorder::new(gpu, "kinematics warm-up");
-    record(&mut warm);
-    warm.run()?;
-    let (mut walls, mut kernels, mut fks) = (Vec::new(), Vec::new(), Vec::new());
-    for _ in 0..reps.max(1) {
-        let t = Instant::now();
-        let mut rec = match profiler.as_deref_mut() {
-            Some(p) => Recorder::profiled(gpu, "kinematics", p),
-            None => Recorder::new(gpu, "kinematics"),
-        };
-        record(&mut rec);
-        rec.run()?;
-        walls.push(t.elapsed());
-        if let Some(p) = profiler.as_deref() {
-            let report = p.report(gpu)?;
-            kernels.push(Duration::from_nanos(report.total_ns() as u64));
-            fks.push(Duration::from_nanos(
-                report.get("fk_frames").map_or(0.0, |e| e.total_ns) as u64,
-            ));
-        }
-    }
-    let kernel = (!kernels.is_empty()).then(|| median(&mut kernels).as_secs_f64());
-    let fk = (!fks.is_empty()).then(|| median(&mut fks).as_secs_f64());
-    Ok((median(&mut walls).as_secs_f64(), kernel, fk))
-}
-
-fn time_cpu(reps: usize, mut f: impl FnMut()) -> f64 {
-    let mut times: Vec<Duration> = (0..reps.max(1))
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed()
-        })
-        .collect();
-    median(&mut times).as_secs_f64()
 }
 
 /// The CPU twin of the timed GPU work: FK, then sphere centres and robot

@@ -135,20 +135,9 @@ impl Picture {
 
     /// The gripper's spheres with its target frame at `pose`.
     pub fn gripper(mut self, robot: &Robot, pose: DMat4, colour: [f64; 3]) -> Self {
-        let frames = robot.gripper_fk(pose);
-        let below: Vec<usize> = robot
-            .chain
-            .subtree(robot.gripper_root)
-            .map(|j| robot.chain.joints[j].child)
-            .collect();
-        for s in robot
-            .spheres
-            .scene
-            .iter()
-            .filter(|s| below.contains(&s.frame))
-        {
+        for (c, r) in robot.gripper_spheres(pose) {
             self.objects.push(Object {
-                shape: Shape::Sphere(frames[s.frame].transform_point3(s.centre), s.radius),
+                shape: Shape::Sphere(c, r),
                 colour,
             });
         }

@@ -66,8 +66,9 @@ fn solve(mut a: [[f64; 8]; 8], mut b: [f64; 8], n: usize) -> Option<[f64; 8]> {
         b.swap(c, p);
         for r in c + 1..n {
             let f = a[r][c] / a[c][c];
-            for k in c..n {
-                a[r][k] -= f * a[c][k];
+            let pivot_row = a[c];
+            for (k, v) in a[r].iter_mut().enumerate().take(n).skip(c) {
+                *v -= f * pivot_row[k];
             }
             b[r] -= f * b[c];
         }

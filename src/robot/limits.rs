@@ -18,6 +18,8 @@ impl JointLimits {
                 upper.len(),
             ));
         }
+        // Written negated so that NaN bounds are refused too.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if let Some(j) = (0..lower.len()).find(|&j| !(lower[j] < upper[j])) {
             return Err(Error::invalid(
                 "joint limits",
@@ -45,7 +47,8 @@ impl JointLimits {
         }
     }
 
-    fn check(&self, q: &[f64]) -> Result<()> {
+    /// Errors unless `q` has one finite value per joint.
+    pub fn check(&self, q: &[f64]) -> Result<()> {
         if q.len() != self.dof() {
             return Err(Error::shape(
                 "joint configuration",

@@ -233,19 +233,7 @@ impl Robot {
 
     /// The chain's variables for arm configuration `q`: q then the finger opening.
     pub fn variables(&self, q: &[f64]) -> Result<Vec<f64>> {
-        if q.len() != self.dof() {
-            return Err(Error::shape(
-                "joint configuration",
-                format!("{} joints", self.dof()),
-                q.len(),
-            ));
-        }
-        if let Some(j) = q.iter().position(|v| !v.is_finite()) {
-            return Err(Error::invalid(
-                "joint configuration",
-                format!("joint {} is {}", j + 1, q[j]),
-            ));
-        }
+        self.real_limits.check(q)?;
         let mut v = q.to_vec();
         v.push(self.finger_opening);
         Ok(v)
@@ -274,6 +262,23 @@ impl Robot {
         vars[self.dof()] = self.finger_opening;
         self.chain
             .forward_from(&vars, self.gripper_root, self.gripper_root_pose(target))
+    }
+
+    /// The gripper's scene spheres (hand and fingers; 22 for the Panda) in the
+    /// world, with the target frame at `target`: (centre, radius).
+    pub fn gripper_spheres(&self, target: DMat4) -> Vec<(glam::DVec3, f64)> {
+        let frames = self.gripper_fk(target);
+        let below: Vec<usize> = self
+            .chain
+            .subtree(self.gripper_root)
+            .map(|j| self.chain.joints[j].child)
+            .collect();
+        self.spheres
+            .scene
+            .iter()
+            .filter(|s| below.contains(&s.frame))
+            .map(|s| (frames[s.frame].transform_point3(s.centre), s.radius))
+            .collect()
     }
 
     /// Samples fresh point sets from the sphere model with the configured seed

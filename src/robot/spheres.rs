@@ -54,6 +54,8 @@ impl SphereModel {
             entries
                 .iter()
                 .map(|e| {
+                    // Negated so that a NaN radius is refused too.
+                    #[allow(clippy::neg_cmp_op_on_partial_ord)]
                     if !(e.radius > 0.0) {
                         return Err(Error::Format {
                             what: "spheres.json".into(),

@@ -125,7 +125,7 @@ impl GpuScenes {
         out: &GpuTensor<f32>,
     ) -> Result<Dispatch> {
         let configs_per_scene = batch.div_ceil(self.n_scenes);
-        if batch % self.n_scenes != 0 {
+        if !batch.is_multiple_of(self.n_scenes) {
             return Err(Error::invalid(
                 "SDF batch",
                 format!(

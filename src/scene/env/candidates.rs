@@ -20,22 +20,11 @@ pub struct Candidate {
 /// Whether the gripper's spheres (hand and fingers) placed with the target
 /// frame at `pose` keep `buffer` from every obstacle (sdf ≥ r + buffer).
 pub fn gripper_clear(robot: &Robot, scene: &Obstacles, pose: DMat4, buffer: f64) -> bool {
-    let frames = robot.gripper_fk(pose);
-    let below: Vec<usize> = robot
-        .chain
-        .subtree(robot.gripper_root)
-        .map(|j| robot.chain.joints[j].child)
-        .collect();
     let prims = scene.primitives();
     robot
-        .spheres
-        .scene
+        .gripper_spheres(pose)
         .iter()
-        .filter(|s| below.contains(&s.frame))
-        .all(|s| {
-            let c = frames[s.frame].transform_point3(s.centre);
-            prims.iter().all(|p| p.sdf(c) >= s.radius + buffer)
-        })
+        .all(|&(c, r)| prims.iter().all(|p| p.sdf(c) >= r + buffer))
 }
 
 /// Gripper check, then collision-free IK; `close_to` picks the nearest of all
