@@ -5,6 +5,7 @@ pub mod bench;
 pub mod error;
 pub mod fsutil;
 pub mod gpu;
+pub mod model;
 pub mod render;
 pub mod robot;
 pub mod scene;
