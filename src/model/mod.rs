@@ -3,3 +3,4 @@
 
 pub mod ball_query;
 pub mod fps;
+pub mod sa;

@@ -1,0 +1,34 @@
+// sa_common.wgsl — prelude of sa_gather/sa_edges/sa_pool.wgsl: the gather and pooling steps of a set-abstraction layer (the
+// Linear layers between them are GEMMs).
+//
+// gather_rows: out[b·k + i, c] = src[b·n + idx[b·k + i], c] for rows of `width`
+//   f32 (centre positions and features for the next layer).
+//   grid (⌈k·width/64⌉, B); bindings 1 src f32, 2 idx u32 [B·k], 3 out f32.
+//
+// edge_hidden: for edge slot s of centre i (example b), with source
+//   j = nbr[(b·k + i)·S + s] (an empty slot reuses slot 0, which always holds a
+//   neighbour, so the max over slots equals the max over real edges):
+//   h[(b·k + i)·S + s, c] = relu(src_part[b·n + j, c] − centre_part[b·k + i, c])
+//   This is the first Linear (BatchNorm folded) applied to [x_j, pos_j − pos_i],
+//   split into a per-source and a per-centre product. vec4 over c (width % 4 = 0).
+//   grid (⌈k·S·width/4/64⌉, B); bindings 1 src_part vec4, 2 centre_part vec4,
+//   3 nbr u32, 4 h vec4.
+//
+// max_pool: out[b·k + i, c] = max over s < S of h[(b·k + i)·S + s, c] (vec4).
+//   grid (⌈k·width/4/64⌉, B); bindings 1 h vec4, 2 out vec4.
+//
+// Binding 0 of each is the uniform Params below.
+
+struct Params {
+    n: u32,
+    k: u32,
+    batch: u32,
+    width: u32,
+    slots: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+// One uniform block for the three kernels (mirrors SaParams in src/model/sa.rs).
+@group(0) @binding(0) var<uniform> p: Params;
