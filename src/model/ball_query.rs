@@ -38,7 +38,7 @@ pub fn ball_query(
     nbr: &GpuTensor<u32>,
     count: &GpuTensor<u32>,
 ) -> Result<Dispatch> {
-    if !(radius > 0.0) || max_neighbours == 0 {
+    if radius.is_nan() || radius <= 0.0 || max_neighbours == 0 {
         return Err(Error::invalid(
             "ball query",
             format!("radius {radius} and max_neighbours {max_neighbours} must be positive"),

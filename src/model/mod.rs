@@ -1,6 +1,9 @@
-//! Models: MπFormer's point operations (FPS, ball query) so far; the set
-//! abstraction, transformer, weights and configs come next (issue 4).
+//! Models. MπFormer's building blocks so far: FPS, ball query, the
+//! set-abstraction layer, embeddings and token assembly, LayerNorm and
+//! attention (the full forward, weights and configs come next, issue 4).
 
 pub mod ball_query;
 pub mod fps;
 pub mod sa;
+pub mod tokens;
+pub mod transformer;

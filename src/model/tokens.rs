@@ -1,0 +1,235 @@
+//! Input embeddings and token assembly (`shaders/tokens*.wgsl`): per-point
+//! features (label embedding + robot point ids), and the 100-token sequence —
+//! 98 point tokens with the 3-D positional encoding, the joint token (a GEMM
+//! writes it), the action token. With CPU twins.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::{Error, Result};
+use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc};
+
+const COMMON: &str = include_str!("../../shaders/tokens.wgsl");
+const FEATURES: &str = include_str!("../../shaders/tokens_features.wgsl");
+const ASSEMBLE: &str = include_str!("../../shaders/tokens_assemble.wgsl");
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    batch: u32,
+    points: u32,
+    width: u32,
+    robot_points: u32,
+    frequencies: u32,
+    _pad: [u32; 3],
+}
+
+/// Frequencies of the positional encoding for width d: ⌈d/6⌉.
+pub fn frequencies(d: usize) -> usize {
+    d.div_ceil(6)
+}
+
+/// Binds point_features: `cloud` [B, N, 4] (w = label) → `x` [B, N, F].
+#[allow(clippy::too_many_arguments)]
+pub fn point_features(
+    gpu: &Gpu,
+    cloud: &GpuTensor<f32>,
+    batch: usize,
+    n: usize,
+    label_embedding: &GpuTensor<f32>,
+    point_id: &GpuTensor<f32>,
+    robot_points: usize,
+    x: &GpuTensor<f32>,
+) -> Result<Dispatch> {
+    let f = label_embedding.len() / 3;
+    if label_embedding.len() != 3 * f
+        || point_id.len() != robot_points * f
+        || cloud.len() < batch * n * 4
+        || x.len() < batch * n * f
+        || robot_points > n
+    {
+        return Err(Error::shape(
+            "point features",
+            format!("3×F labels, {robot_points}×F ids, {batch}×{n} points"),
+            format!(
+                "{} / {} / {} / {}",
+                label_embedding.len(),
+                point_id.len(),
+                cloud.len(),
+                x.len()
+            ),
+        ));
+    }
+    let kernel = gpu.kernel(&KernelDesc {
+        label: "point_features",
+        sources: &[COMMON, FEATURES],
+        entry: "point_features",
+        bindings: &[
+            Access::Uniform,
+            Access::Read,
+            Access::Read,
+            Access::Read,
+            Access::ReadWrite,
+        ],
+        constants: vec![],
+    })?;
+    let params = uniform(
+        gpu,
+        "features params",
+        &Params {
+            batch: batch as u32,
+            points: n as u32,
+            width: f as u32,
+            robot_points: robot_points as u32,
+            frequencies: 0,
+            _pad: [0; 3],
+        },
+    );
+    kernel.dispatch(
+        gpu,
+        "point_features",
+        &[
+            &params,
+            cloud.buffer(),
+            label_embedding.buffer(),
+            point_id.buffer(),
+            x.buffer(),
+        ],
+        [groups_for(n, 64), batch as u32, 1],
+    )
+}
+
+/// Binds point_tokens: `feat` [B, T, d], `pos` [B, T, 4] → `tok` [B, T+2, d]
+/// (rows T+1 = `action`; row T left for the joint-token GEMM).
+#[allow(clippy::too_many_arguments)]
+pub fn point_tokens(
+    gpu: &Gpu,
+    feat: &GpuTensor<f32>,
+    pos: &GpuTensor<f32>,
+    batch: usize,
+    t: usize,
+    d: usize,
+    type0: &GpuTensor<f32>,
+    action: &GpuTensor<f32>,
+    bounds: &GpuTensor<f32>,
+    tok: &GpuTensor<f32>,
+) -> Result<Dispatch> {
+    if feat.len() < batch * t * d
+        || pos.len() < batch * t * 4
+        || type0.len() != d
+        || action.len() != d
+        || bounds.len() != 6
+        || tok.len() < batch * (t + 2) * d
+    {
+        return Err(Error::shape(
+            "token assembly",
+            format!("B {batch}, T {t}, d {d}"),
+            format!("feat {}, pos {}, tok {}", feat.len(), pos.len(), tok.len()),
+        ));
+    }
+    let kernel = gpu.kernel(&KernelDesc {
+        label: "point_tokens",
+        sources: &[COMMON, ASSEMBLE],
+        entry: "point_tokens",
+        bindings: &[
+            Access::Uniform,
+            Access::Read,
+            Access::Read,
+            Access::Read,
+            Access::Read,
+            Access::Read,
+            Access::ReadWrite,
+        ],
+        constants: vec![],
+    })?;
+    let params = uniform(
+        gpu,
+        "tokens params",
+        &Params {
+            batch: batch as u32,
+            points: t as u32,
+            width: d as u32,
+            robot_points: 0,
+            frequencies: frequencies(d) as u32,
+            _pad: [0; 3],
+        },
+    );
+    kernel.dispatch(
+        gpu,
+        "point_tokens",
+        &[
+            &params,
+            feat.buffer(),
+            pos.buffer(),
+            type0.buffer(),
+            action.buffer(),
+            bounds.buffer(),
+            tok.buffer(),
+        ],
+        [groups_for((t + 2) * d, 64), batch as u32, 1],
+    )
+}
+
+pub mod cpu {
+    use super::frequencies;
+    use std::f64::consts::PI;
+
+    /// PositionEncoding3D (spec-models §1.2.5) of one position, width d.
+    pub fn positional_encoding(p: [f32; 3], lo: [f32; 3], hi: [f32; 3], d: usize) -> Vec<f64> {
+        let f_count = frequencies(d);
+        let mut e = Vec::with_capacity(6 * f_count);
+        for c in 0..3 {
+            let u = 2.0 * PI * ((p[c] as f64 - lo[c] as f64) / (hi[c] as f64 - lo[c] as f64) - 0.5);
+            for f in 0..f_count {
+                let a = u * PI / 10000f64.powf(f as f64 / f_count as f64);
+                e.push(a.sin());
+                e.push(a.cos());
+            }
+        }
+        e.truncate(d);
+        e
+    }
+
+    pub fn point_features(
+        labels: &[f32],
+        label_embedding: &[f32],
+        point_id: &[f32],
+        robot_points: usize,
+    ) -> Vec<f32> {
+        let f = label_embedding.len() / 3;
+        let mut x = Vec::with_capacity(labels.len() * f);
+        for (i, &l) in labels.iter().enumerate() {
+            let l = l.round().clamp(0.0, 2.0) as usize;
+            x.extend((0..f).map(|c| {
+                label_embedding[l * f + c]
+                    + if i < robot_points {
+                        point_id[i * f + c]
+                    } else {
+                        0.0
+                    }
+            }));
+        }
+        x
+    }
+
+    /// One example's tokens [T+2, d]; the joint row (T) is left at zero.
+    pub fn point_tokens(
+        feat: &[f32],
+        pos: &[[f32; 3]],
+        type0: &[f32],
+        action: &[f32],
+        lo: [f32; 3],
+        hi: [f32; 3],
+        d: usize,
+    ) -> Vec<f32> {
+        let t = pos.len();
+        let mut tok = vec![0.0f32; (t + 2) * d];
+        for (i, p) in pos.iter().enumerate() {
+            let pe = positional_encoding(*p, lo, hi, d);
+            for c in 0..d {
+                tok[i * d + c] = (feat[i * d + c] as f64 + (pe[c] + type0[c] as f64)) as f32;
+            }
+        }
+        tok[(t + 1) * d..].copy_from_slice(action);
+        tok
+    }
+}
