@@ -24,10 +24,11 @@ import argparse
 import json
 import os
 import pickle
-import struct
 import sys
 
 import numpy as np
+
+from st_io import write_safetensors
 
 ARM_LINKS = [
     "panda_link0", "panda_link1", "panda_link2", "panda_link3", "panda_link4", "panda_link5",
@@ -71,27 +72,6 @@ def point_set(table, keys, links, path):
         points.append(pc)
         link_of.append(np.full(len(pc), label, dtype=np.uint32))
     return np.concatenate(points).astype(np.float32), np.concatenate(link_of), list(links)
-
-
-def write_safetensors(path, tensors, metadata):
-    header, blobs, offset = {}, [], 0
-    for name in sorted(tensors):
-        arr = np.ascontiguousarray(tensors[name])
-        dtype = {np.dtype(np.float32): "F32", np.dtype(np.uint32): "U32"}[arr.dtype]
-        data = arr.tobytes()
-        header[name] = {"dtype": dtype, "shape": list(arr.shape), "data_offsets": [offset, offset + len(data)]}
-        blobs.append(data)
-        offset += len(data)
-    header["__metadata__"] = metadata
-    text = json.dumps(header, separators=(",", ":")).encode()
-    text += b" " * ((8 - len(text) % 8) % 8)
-    tmp = path + ".tmp"
-    with open(tmp, "wb") as f:
-        f.write(struct.pack("<Q", len(text)))
-        f.write(text)
-        for b in blobs:
-            f.write(b)
-    os.replace(tmp, path)
 
 
 def main():

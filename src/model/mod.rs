@@ -3,7 +3,10 @@
 //! attention (the full forward, weights and configs come next, issue 4).
 
 pub mod ball_query;
+pub mod config;
 pub mod fps;
+pub mod mpiformer;
 pub mod sa;
 pub mod tokens;
 pub mod transformer;
+pub mod weights;

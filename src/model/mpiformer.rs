@@ -1,0 +1,380 @@
+//! The MπFormer forward on the GPU, written out as the sequence of dispatches
+//! it records (spec-models §1.2): point features → SA1 → SA2 → SA3 → tokens
+//! (positional encoding, joint token, action token) → pre-norm encoder layers
+//! → final LayerNorm of the action token → decoder → Δq̃.
+//!
+//! The last encoder layer computes only the action token's query, output
+//! projection, LayerNorm and FF (the other tokens are never read again).
+//! Everything is allocated once per (weights, batch); `record` adds one
+//! forward to a step.
+
+use crate::error::{Error, Result};
+use crate::gpu::gemm::{Activation, Gemm, GemmSpec, Operand};
+use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
+use crate::model::config::MpiFormerConfig;
+use crate::model::sa::{SaLayer, SaShape};
+use crate::model::tokens::{point_features, point_tokens};
+use crate::model::transformer::{attention, layernorm, AttnShape, Rows};
+use crate::model::weights::MpiFormerWeights;
+
+enum Step {
+    Dispatch(Dispatch),
+    Gemm(Gemm),
+    Sa(usize),
+    /// Copies the assembled tokens into the residual stream.
+    CopyTokens,
+}
+
+pub struct MpiFormer {
+    pub config: MpiFormerConfig,
+    pub batch: usize,
+    /// Input: [B, N, 4], xyz and the label (0 robot, 1 obstacle, 2 target) as w.
+    pub cloud: GpuTensor<f32>,
+    /// Input: [B, 7], normalised joints.
+    pub q: GpuTensor<f32>,
+    /// Stages, for parity checks: per-point features [B, N, F] …
+    pub point_features: GpuTensor<f32>,
+    /// … the three SA layers …
+    pub sa: Vec<SaLayer>,
+    /// … the token sequence before the encoder [B, L, d] …
+    pub tokens: GpuTensor<f32>,
+    /// … the encoder output for the action token (after the final LayerNorm) [B, d] …
+    pub encoded: GpuTensor<f32>,
+    /// … and the output Δq̃ [B, 7].
+    pub delta: GpuTensor<f32>,
+    residual: GpuTensor<f32>,
+    steps: Vec<Step>,
+    _keep: Vec<GpuTensor<f32>>,
+}
+
+/// Wᵀ of a [out, in] matrix, row-major [in, out].
+fn transpose(w: &[f32], outputs: usize, inputs: usize) -> Vec<f32> {
+    let mut t = vec![0.0; w.len()];
+    for o in 0..outputs {
+        for i in 0..inputs {
+            t[i * outputs + o] = w[o * inputs + i];
+        }
+    }
+    t
+}
+
+impl MpiFormer {
+    pub fn new(gpu: &Gpu, w: &MpiFormerWeights, batch: usize) -> Result<Self> {
+        let c = w.config.clone();
+        c.validate()?;
+        if batch == 0 {
+            return Err(Error::invalid("MπFormer batch", "must be at least 1"));
+        }
+        let (d, n, l, ff) = (c.d_model, c.points(), c.tokens(), c.ff_width);
+        let t = l - 2;
+        let mut keep = Vec::new();
+        let up = |name: &str, shape: &[usize], data: &[f32]| -> Result<GpuTensor<f32>> {
+            gpu.tensor(name, shape, data)
+        };
+
+        let cloud = gpu.zeros::<f32>("cloud", &[batch, n, 4]);
+        let q = gpu.zeros::<f32>("q", &[batch, 7]);
+        let feats = gpu.zeros::<f32>("point features", &[batch, n, c.feature_dim]);
+        let label_embedding = up(
+            "label embedding",
+            &[3, c.feature_dim],
+            w.get("point_cloud_embedder.feature_encoder.weight"),
+        )?;
+        let point_id = up(
+            "point ids",
+            &[c.robot_points, c.feature_dim],
+            w.get("point_cloud_embedder.point_id_embedding"),
+        )?;
+        let mut steps = vec![Step::Dispatch(point_features(
+            gpu,
+            &cloud,
+            batch,
+            n,
+            &label_embedding,
+            &point_id,
+            c.robot_points,
+            &feats,
+        )?)];
+
+        let sizes = c.sa_points();
+        let mut sa: Vec<SaLayer> = Vec::new();
+        for i in 0..3 {
+            let shape = SaShape {
+                batch,
+                n: sizes[i],
+                ratio: c.sa_ratio,
+                radius: c.sa_radii[i],
+                max_neighbours: c.max_neighbours,
+            };
+            let layer = {
+                let (pos, x) = if i == 0 {
+                    (&cloud, &feats)
+                } else {
+                    (&sa[i - 1].centres, &sa[i - 1].features)
+                };
+                SaLayer::new(gpu, &w.sa(i), shape, pos, x)?
+            };
+            sa.push(layer);
+            steps.push(Step::Sa(i));
+        }
+
+        // Tokens: point tokens + action token, then the joint token by GEMM
+        // (its bias carries the joint type embedding).
+        let types = w.get("token_type_embedding.weight");
+        let type0 = up("type 0", &[d], &types[..d])?;
+        let action: Vec<f32> = w
+            .get("action_tokens")
+            .iter()
+            .zip(&types[2 * d..3 * d])
+            .map(|(a, b)| a + b)
+            .collect();
+        let action = up("action token", &[d], &action)?;
+        let b = c.pc_bounds;
+        let bounds = up(
+            "pc bounds",
+            &[6],
+            &[b[0][0], b[0][1], b[0][2], b[1][0], b[1][1], b[1][2]],
+        )?;
+        let tokens = gpu.zeros::<f32>("tokens", &[batch, l, d]);
+        steps.push(Step::Dispatch(point_tokens(
+            gpu,
+            &sa[2].features,
+            &sa[2].centres,
+            batch,
+            t,
+            d,
+            &type0,
+            &action,
+            &bounds,
+            &tokens,
+        )?));
+        let joint_w = up(
+            "joint Wᵀ",
+            &[7, d],
+            &transpose(w.get("feature_embedder.weight"), d, 7),
+        )?;
+        let joint_b: Vec<f32> = w
+            .get("feature_embedder.bias")
+            .iter()
+            .zip(&types[d..2 * d])
+            .map(|(a, b)| a + b)
+            .collect();
+        let joint_b = up("joint bias", &[d], &joint_b)?;
+        let mut joint = GemmSpec::new(batch, 7, d).with_bias();
+        joint.c = Operand {
+            offset: t * d,
+            row_stride: l * d,
+            col_stride: 1,
+            batch_stride: 0,
+        };
+        steps.push(Step::Gemm(Gemm::new(
+            gpu,
+            joint,
+            &q,
+            &joint_w,
+            Some(&joint_b),
+            &tokens,
+        )?));
+        steps.push(Step::CopyTokens);
+        keep.extend([
+            label_embedding,
+            point_id,
+            type0,
+            action,
+            bounds,
+            joint_w,
+            joint_b,
+        ]);
+
+        // Encoder. The residual stream x is [B, L, d].
+        let x = gpu.zeros::<f32>("residual", &[batch, l, d]);
+        let z = gpu.zeros::<f32>("normed", &[batch * l, d]);
+        let qkv = gpu.zeros::<f32>("qkv", &[batch * l, 3 * d]);
+        let att = gpu.zeros::<f32>("attention", &[batch * l, d]);
+        let hidden = gpu.zeros::<f32>("ff hidden", &[batch * l, ff]);
+        let all_rows = Rows::contiguous(batch * l, d);
+        let action_rows = Rows {
+            rows: batch,
+            width: d,
+            offset: (l - 1) * d,
+            row_stride: l * d,
+        };
+        // The action token's rows of a [B, L, width] buffer, as a GEMM operand.
+        let action_view = |width: usize| Operand {
+            offset: (l - 1) * width,
+            row_stride: l * width,
+            col_stride: 1,
+            batch_stride: 0,
+        };
+        for layer in 0..c.n_layers {
+            let p = format!("encoder.layers.{layer}");
+            let last = layer + 1 == c.n_layers;
+            let g1 = up("ln1 γ", &[d], w.get(&format!("{p}.norm_self_attn.weight")))?;
+            let b1 = up("ln1 β", &[d], w.get(&format!("{p}.norm_self_attn.bias")))?;
+            steps.push(Step::Dispatch(layernorm(gpu, &x, all_rows, &g1, &b1, &z)?));
+            let mut wqkv = Vec::with_capacity(3 * d * d);
+            let mut bqkv = Vec::with_capacity(3 * d);
+            for part in ["query", "key", "value"] {
+                wqkv.extend_from_slice(w.get(&format!("{p}.self_attn.{part}.linear.weight")));
+                bqkv.extend_from_slice(w.get(&format!("{p}.self_attn.{part}.linear.bias")));
+            }
+            let wqkv = up("Wqkvᵀ", &[d, 3 * d], &transpose(&wqkv, 3 * d, d))?;
+            let bqkv = up("bqkv", &[3 * d], &bqkv)?;
+            steps.push(Step::Gemm(Gemm::new(
+                gpu,
+                GemmSpec::new(batch * l, d, 3 * d).with_bias(),
+                &z,
+                &wqkv,
+                Some(&bqkv),
+                &qkv,
+            )?));
+            let shape = AttnShape {
+                batch,
+                tokens: l,
+                heads: c.n_heads,
+                head_dim: c.head_dim(),
+                q_begin: if last { l - 1 } else { 0 },
+            };
+            steps.push(Step::Dispatch(attention(gpu, &qkv, shape, &att)?));
+            let wo = up(
+                "Woᵀ",
+                &[d, d],
+                &transpose(w.get(&format!("{p}.self_attn.output.weight")), d, d),
+            )?;
+            let bo = up("bo", &[d], w.get(&format!("{p}.self_attn.output.bias")))?;
+            let g2 = up("ln2 γ", &[d], w.get(&format!("{p}.norm_ff.weight")))?;
+            let b2 = up("ln2 β", &[d], w.get(&format!("{p}.norm_ff.bias")))?;
+            let w1 = up(
+                "W1ᵀ",
+                &[d, ff],
+                &transpose(w.get(&format!("{p}.feed_forward.layer1.weight")), ff, d),
+            )?;
+            let bf1 = up("b1", &[ff], w.get(&format!("{p}.feed_forward.layer1.bias")))?;
+            let w2 = up(
+                "W2ᵀ",
+                &[ff, d],
+                &transpose(w.get(&format!("{p}.feed_forward.layer2.weight")), d, ff),
+            )?;
+            let bf2 = up("b2", &[d], w.get(&format!("{p}.feed_forward.layer2.bias")))?;
+            if last {
+                // Only the action token: rows L−1 of every example.
+                let mut out = GemmSpec::new(batch, d, d).with_bias().accumulate();
+                out.a = action_view(d);
+                out.c = action_view(d);
+                steps.push(Step::Gemm(Gemm::new(gpu, out, &att, &wo, Some(&bo), &x)?));
+                steps.push(Step::Dispatch(layernorm(
+                    gpu,
+                    &x,
+                    action_rows,
+                    &g2,
+                    &b2,
+                    &z,
+                )?));
+                steps.push(Step::Gemm(Gemm::new(
+                    gpu,
+                    GemmSpec::new(batch, d, ff)
+                        .with_bias()
+                        .activation(Activation::Gelu),
+                    &z,
+                    &w1,
+                    Some(&bf1),
+                    &hidden,
+                )?));
+                let mut down = GemmSpec::new(batch, ff, d).with_bias().accumulate();
+                down.c = action_view(d);
+                steps.push(Step::Gemm(Gemm::new(
+                    gpu,
+                    down,
+                    &hidden,
+                    &w2,
+                    Some(&bf2),
+                    &x,
+                )?));
+            } else {
+                steps.push(Step::Gemm(Gemm::new(
+                    gpu,
+                    GemmSpec::new(batch * l, d, d).with_bias().accumulate(),
+                    &att,
+                    &wo,
+                    Some(&bo),
+                    &x,
+                )?));
+                steps.push(Step::Dispatch(layernorm(gpu, &x, all_rows, &g2, &b2, &z)?));
+                steps.push(Step::Gemm(Gemm::new(
+                    gpu,
+                    GemmSpec::new(batch * l, d, ff)
+                        .with_bias()
+                        .activation(Activation::Gelu),
+                    &z,
+                    &w1,
+                    Some(&bf1),
+                    &hidden,
+                )?));
+                steps.push(Step::Gemm(Gemm::new(
+                    gpu,
+                    GemmSpec::new(batch * l, ff, d).with_bias().accumulate(),
+                    &hidden,
+                    &w2,
+                    Some(&bf2),
+                    &x,
+                )?));
+            }
+            keep.extend([g1, b1, wqkv, bqkv, wo, bo, g2, b2, w1, bf1, w2, bf2]);
+        }
+        let gn = up("final γ", &[d], w.get("encoder.norm.weight"))?;
+        let bn = up("final β", &[d], w.get("encoder.norm.bias"))?;
+        let encoded = gpu.zeros::<f32>("encoded", &[batch, d]);
+        steps.push(Step::Dispatch(layernorm(
+            gpu,
+            &x,
+            action_rows,
+            &gn,
+            &bn,
+            &encoded,
+        )?));
+        let wd = up(
+            "decoder Wᵀ",
+            &[d, 7],
+            &transpose(w.get("action_decoder.weight"), 7, d),
+        )?;
+        let bd = up("decoder bias", &[7], w.get("action_decoder.bias"))?;
+        let delta = gpu.zeros::<f32>("delta q", &[batch, 7]);
+        steps.push(Step::Gemm(Gemm::new(
+            gpu,
+            GemmSpec::new(batch, d, 7).with_bias(),
+            &encoded,
+            &wd,
+            Some(&bd),
+            &delta,
+        )?));
+        keep.extend([gn, bn, wd, bd, z, qkv, att, hidden]);
+
+        Ok(MpiFormer {
+            config: c,
+            batch,
+            cloud,
+            q,
+            point_features: feats,
+            sa,
+            tokens,
+            encoded,
+            delta,
+            residual: x,
+            steps,
+            _keep: keep,
+        })
+    }
+
+    /// Records one forward (the inputs must already be written).
+    pub fn record(&self, rec: &mut Recorder) -> Result<()> {
+        for step in &self.steps {
+            match step {
+                Step::Dispatch(d) => rec.dispatch(d),
+                Step::Gemm(g) => g.record(rec),
+                Step::Sa(i) => self.sa[*i].record(rec),
+                Step::CopyTokens => rec.copy(&self.tokens, &self.residual)?,
+            }
+        }
+        Ok(())
+    }
+}

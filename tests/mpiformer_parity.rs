@@ -1,0 +1,205 @@
+//! MπFormer on the GPU against the PyTorch reference (tools/reference/
+//! mpiformer_reference.py, written from the spec), stage by stage, on the
+//! committed small-config fixture (and the full-size one when
+//! AVOID_FULL_FIXTURE names it). Indices must match exactly.
+//!
+//! Float tolerances (abs + rel·|want|), 1e-5 + 1e-5 for SA outputs, tokens,
+//! encoder output and Δq: measured on the small fixture the largest errors are
+//! 9e-8 (SA features), 8e-7 (tokens: f32 sin/cos of angles up to π²) and
+//! 2.4e-7 (encoder, Δq; 3e-7 relative) — rounding of a reordered f32
+//! computation. A wrong index, column order or fold errs by far more.
+//! Point features and centre positions must be bit-exact.
+
+use std::collections::BTreeMap;
+
+use avoid_everything::gpu::Recorder;
+use avoid_everything::model::ball_query::EMPTY;
+use avoid_everything::model::mpiformer::MpiFormer;
+use avoid_everything::model::weights::{MpiFormerWeights, Tensor};
+use avoid_everything::testing::{self, Tolerance};
+use safetensors::SafeTensors;
+
+const TOL: Tolerance = Tolerance {
+    abs: 1e-5,
+    rel: 1e-5,
+};
+
+struct Fixture {
+    bytes: Vec<u8>,
+}
+
+impl Fixture {
+    fn st(&self) -> SafeTensors<'_> {
+        SafeTensors::deserialize(&self.bytes).unwrap()
+    }
+    fn f32(&self, name: &str) -> (Vec<usize>, Vec<f32>) {
+        let st = self.st();
+        let t = st.tensor(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        (t.shape().to_vec(), bytemuck::pod_collect_to_vec(t.data()))
+    }
+    fn i64(&self, name: &str) -> Vec<i64> {
+        bytemuck::pod_collect_to_vec(self.st().tensor(name).unwrap().data())
+    }
+    /// The weights, re-serialised under their official names and loaded strictly.
+    fn weights(&self) -> MpiFormerWeights {
+        let (_, header) = SafeTensors::read_metadata(&self.bytes).unwrap();
+        let config = header.metadata().as_ref().unwrap()["config"].clone();
+        let st = self.st();
+        let mut tensors = BTreeMap::new();
+        for name in st.names() {
+            if let Some(short) = name.strip_prefix("w.") {
+                let (shape, data) = self.f32(name);
+                tensors.insert(format!("mpiformer.{short}"), Tensor { shape, data });
+            }
+        }
+        let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
+            .iter()
+            .map(|(n, t)| {
+                (
+                    n.clone(),
+                    safetensors::tensor::TensorView::new(
+                        safetensors::Dtype::F32,
+                        t.shape.clone(),
+                        bytemuck::cast_slice(&t.data),
+                    )
+                    .unwrap(),
+                )
+            })
+            .collect();
+        let meta = std::collections::HashMap::from([("config".to_string(), config)]);
+        let bytes = safetensors::serialize(views, Some(meta)).unwrap();
+        MpiFormerWeights::from_safetensors(&bytes, None)
+            .expect("the reference's weights load strictly")
+    }
+}
+
+fn check(fixture: &Fixture) {
+    let gpu = testing::gpu();
+    let w = fixture.weights();
+    let c = w.config.clone();
+    let (shape, cloud) = fixture.f32("point_cloud");
+    let (_, labels) = fixture.f32("point_cloud_labels");
+    let (_, q) = fixture.f32("q");
+    let (batch, n) = (shape[0], shape[1]);
+    let model = MpiFormer::new(gpu, &w, batch).unwrap();
+    let cloud4: Vec<f32> = (0..batch * n)
+        .flat_map(|i| [cloud[3 * i], cloud[3 * i + 1], cloud[3 * i + 2], labels[i]])
+        .collect();
+    gpu.write(&model.cloud, &cloud4).unwrap();
+    gpu.write(&model.q, &q).unwrap();
+    let mut rec = Recorder::new(gpu, "mpiformer");
+    model.record(&mut rec).unwrap();
+    rec.run().unwrap();
+
+    let close = |what: &str, got: &[f32], name: &str, tol: Tolerance| {
+        let (_, want) = fixture.f32(name);
+        testing::assert_close(what, got, &want, tol);
+    };
+    close(
+        "point features",
+        &gpu.read(&model.point_features).unwrap(),
+        "stage.point_features",
+        Tolerance::EXACT,
+    );
+    for (i, layer) in model.sa.iter().enumerate() {
+        let s = format!("stage.sa{}", i + 1);
+        let idx: Vec<u32> = fixture
+            .i64(&format!("{s}.idx"))
+            .iter()
+            .map(|&v| v as u32)
+            .collect();
+        assert_eq!(
+            gpu.read(&layer.idx).unwrap(),
+            idx,
+            "SA{} FPS indices",
+            i + 1
+        );
+        let count: Vec<u32> = fixture
+            .i64(&format!("{s}.count"))
+            .iter()
+            .map(|&v| v as u32)
+            .collect();
+        assert_eq!(
+            gpu.read(&layer.count).unwrap(),
+            count,
+            "SA{} neighbour counts",
+            i + 1
+        );
+        let nbr: Vec<u32> = fixture
+            .i64(&format!("{s}.nbr"))
+            .iter()
+            .map(|&v| if v < 0 { EMPTY } else { v as u32 })
+            .collect();
+        assert_eq!(gpu.read(&layer.nbr).unwrap(), nbr, "SA{} neighbours", i + 1);
+        close(
+            &format!("SA{} features", i + 1),
+            &gpu.read(&layer.features).unwrap(),
+            &format!("{s}.features"),
+            TOL,
+        );
+        let centres: Vec<f32> = gpu
+            .read(&layer.centres)
+            .unwrap()
+            .chunks(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect();
+        close(
+            &format!("SA{} centres", i + 1),
+            &centres,
+            &format!("{s}.pos"),
+            Tolerance::EXACT,
+        );
+    }
+    close(
+        "tokens",
+        &gpu.read(&model.tokens).unwrap(),
+        "stage.tokens",
+        TOL,
+    );
+    close(
+        "encoder output",
+        &gpu.read(&model.encoded).unwrap(),
+        "stage.encoded",
+        TOL,
+    );
+    close(
+        "delta q",
+        &gpu.read(&model.delta).unwrap(),
+        "stage.delta_q",
+        TOL,
+    );
+    assert_eq!(c.tokens(), model.tokens.shape()[1]);
+}
+
+#[test]
+fn small_mpiformer_matches_the_pytorch_reference_stage_by_stage() {
+    let bytes = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/assets/fixtures/mpiformer_small.safetensors"
+    ))
+    .unwrap();
+    check(&Fixture { bytes });
+}
+
+#[test]
+fn full_size_fixture_when_present() {
+    // The full fixture is ~100 MB: made by `tools/reference/mpiformer_reference.py --config full`,
+    // not committed. Without it this test checks the small fixture's config instead.
+    match std::env::var_os("AVOID_FULL_FIXTURE") {
+        Some(path) => check(&Fixture {
+            bytes: std::fs::read(path).unwrap(),
+        }),
+        None => {
+            let bytes = std::fs::read(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/assets/fixtures/mpiformer_small.safetensors"
+            ))
+            .unwrap();
+            let w = Fixture { bytes }.weights();
+            assert_eq!(
+                (w.config.d_model, w.config.n_layers, w.config.tokens()),
+                (64, 2, 15)
+            );
+        }
+    }
+}
