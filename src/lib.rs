@@ -6,6 +6,7 @@ pub mod error;
 pub mod fsutil;
 pub mod gpu;
 pub mod model;
+pub mod policy;
 pub mod render;
 pub mod robot;
 pub mod scene;

@@ -87,13 +87,13 @@ impl MpiFormerConfig {
 
     pub fn validate(&self) -> Result<()> {
         let bad = |why: String| Err(Error::invalid("MπFormer config", why));
-        if self.n_heads == 0 || self.d_model % self.n_heads != 0 {
+        if self.n_heads == 0 || !self.d_model.is_multiple_of(self.n_heads) {
             return bad(format!(
                 "d_model {} is not divisible by {} heads",
                 self.d_model, self.n_heads
             ));
         }
-        if self.d_model % 4 != 0 || self.ff_width % 4 != 0 {
+        if !self.d_model.is_multiple_of(4) || !self.ff_width.is_multiple_of(4) {
             return bad(format!(
                 "d_model {} and ff_width {} must be multiples of 4",
                 self.d_model, self.ff_width

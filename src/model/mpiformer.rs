@@ -42,6 +42,8 @@ pub struct MpiFormer {
     pub encoded: GpuTensor<f32>,
     /// … and the output Δq̃ [B, 7].
     pub delta: GpuTensor<f32>,
+    /// [lo xyz, hi xyz] of the positional encoding (from the config; `avoid infer` may override).
+    pub bounds: GpuTensor<f32>,
     residual: GpuTensor<f32>,
     steps: Vec<Step>,
     _keep: Vec<GpuTensor<f32>>,
@@ -176,15 +178,7 @@ impl MpiFormer {
             &tokens,
         )?));
         steps.push(Step::CopyTokens);
-        keep.extend([
-            label_embedding,
-            point_id,
-            type0,
-            action,
-            bounds,
-            joint_w,
-            joint_b,
-        ]);
+        keep.extend([label_embedding, point_id, type0, action, joint_w, joint_b]);
 
         // Encoder. The residual stream x is [B, L, d].
         let x = gpu.zeros::<f32>("residual", &[batch, l, d]);
@@ -359,6 +353,7 @@ impl MpiFormer {
             tokens,
             encoded,
             delta,
+            bounds,
             residual: x,
             steps,
             _keep: keep,

@@ -1,0 +1,210 @@
+//! The control-loop API: one observation in, one joint delta out.
+//!
+//! `Policy::new` allocates everything once for a batch size. `step` writes the
+//! configurations, target poses and obstacle points, records FK (robot points
+//! at q into slots 0..R of the cloud, gripper points at the target into the
+//! last slots), the whole MπFormer forward, and the read of Δq̃ into one
+//! encoder, submits once and maps once. Radians in, radians out: joints are
+//! normalised with the Real limits inside.
+
+use glam::{DMat3, DMat4};
+
+use crate::error::{Error, Result};
+use crate::gpu::{Dispatch, Gpu, Readback, Recorder};
+use crate::model::mpiformer::MpiFormer;
+use crate::model::weights::MpiFormerWeights;
+use crate::robot::kinematics::{FkStep, GpuPointSet, GpuRobot};
+use crate::robot::Robot;
+
+/// What the policy sees for one problem.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<'a> {
+    /// Joint angles, radians.
+    pub q: &'a [f64],
+    /// World ← target frame (right_gripper) pose.
+    pub target: DMat4,
+    /// Obstacle surface points, exactly the model's obstacle count.
+    pub obstacle_points: &'a [[f32; 3]],
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointDelta {
+    /// The model's output Δq̃ (normalised).
+    pub delta_normalized: Vec<f64>,
+    /// q for the next step: unnormalise(clamp(q̃ + Δq̃, −1, 1)), radians.
+    pub next_q: Vec<f64>,
+    /// next_q − q, radians.
+    pub delta: Vec<f64>,
+}
+
+pub struct Policy {
+    pub model: MpiFormer,
+    robot: Robot,
+    gpu_robot: GpuRobot,
+    arm: FkStep,
+    gripper: FkStep,
+    _points: (GpuPointSet, GpuPointSet),
+    place: (Dispatch, Dispatch),
+    readback: Readback,
+}
+
+/// Errors unless `m` is a rigid transform (orthonormal rotation, det 1, last row 0 0 0 1).
+pub fn check_rigid(m: DMat4, what: &str) -> Result<()> {
+    let r = DMat3::from_mat4(m);
+    let err = (r * r.transpose() - DMat3::IDENTITY)
+        .to_cols_array()
+        .iter()
+        .fold(0.0f64, |a, v| a.max(v.abs()));
+    let row = m.row(3);
+    if !m.to_cols_array().iter().all(|v| v.is_finite())
+        || err > 1e-4
+        || (r.determinant() - 1.0).abs() > 1e-4
+        || (row - glam::DVec4::new(0.0, 0.0, 0.0, 1.0))
+            .abs()
+            .max_element()
+            > 1e-9
+    {
+        return Err(Error::invalid(
+            what,
+            format!(
+                "not a rigid transform (‖RRᵀ − I‖ = {err:.1e}, det {:.6}, last row {row:?})",
+                r.determinant()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+impl Policy {
+    pub fn new(gpu: &Gpu, weights: &MpiFormerWeights, robot: &Robot, batch: usize) -> Result<Self> {
+        let c = &weights.config;
+        let (rp, gp) = (robot.points.robot.len(), robot.points.gripper.len());
+        if rp != c.robot_points || gp != c.target_points {
+            return Err(Error::invalid(
+                "policy",
+                format!(
+                    "the model expects {} robot and {} target points; the robot has {rp} and {gp}",
+                    c.robot_points, c.target_points
+                ),
+            ));
+        }
+        let model = MpiFormer::new(gpu, weights, batch)?;
+        let gpu_robot = GpuRobot::new(gpu, robot)?;
+        let arm = gpu_robot.arm_fk(gpu, batch)?;
+        let gripper = gpu_robot.gripper_fk(gpu, batch)?;
+        let robot_pts = gpu_robot.upload_points(gpu, &robot.points.robot, 0.0)?;
+        let gripper_pts = gpu_robot.upload_points(gpu, &robot.points.gripper, 2.0)?;
+        let n = c.points();
+        let place_robot = gpu_robot.place(gpu, &arm, &robot_pts, &model.cloud, 0, n)?;
+        let place_gripper = gpu_robot.place(
+            gpu,
+            &gripper,
+            &gripper_pts,
+            &model.cloud,
+            c.robot_points + c.obstacle_points,
+            n,
+        )?;
+        Ok(Policy {
+            model,
+            robot: robot.clone(),
+            gpu_robot,
+            arm,
+            gripper,
+            _points: (robot_pts, gripper_pts),
+            place: (place_robot, place_gripper),
+            readback: Readback::new(),
+        })
+    }
+
+    pub fn batch(&self) -> usize {
+        self.model.batch
+    }
+
+    pub fn gpu_robot(&self) -> &GpuRobot {
+        &self.gpu_robot
+    }
+
+    /// One policy step for `batch` observations: one submit, one readback.
+    pub fn step(&mut self, gpu: &Gpu, obs: &[Observation]) -> Result<Vec<JointDelta>> {
+        let c = self.model.config.clone();
+        let b = self.model.batch;
+        if obs.len() != b {
+            return Err(Error::shape("observations", b, obs.len()));
+        }
+        let limits = &self.robot.real_limits;
+        let mut q32 = Vec::with_capacity(b * 7);
+        let mut qn = Vec::with_capacity(b * 7);
+        let mut targets = Vec::with_capacity(b);
+        for (i, o) in obs.iter().enumerate() {
+            limits.check(o.q)?;
+            if !limits.contains(o.q) {
+                return Err(Error::invalid(
+                    format!("observation {i} configuration"),
+                    format!("{:?} is outside the joint limits", o.q),
+                ));
+            }
+            check_rigid(o.target, &format!("observation {i} target pose"))?;
+            if o.obstacle_points.len() != c.obstacle_points {
+                return Err(Error::shape(
+                    format!("observation {i} obstacle points"),
+                    c.obstacle_points,
+                    o.obstacle_points.len(),
+                ));
+            }
+            if let Some(p) = o
+                .obstacle_points
+                .iter()
+                .position(|p| p.iter().any(|v| !v.is_finite()))
+            {
+                return Err(Error::invalid(
+                    format!("observation {i} obstacle points"),
+                    format!("point {p} is not finite"),
+                ));
+            }
+            q32.extend(o.q.iter().map(|&v| v as f32));
+            qn.extend(limits.clamp_and_normalize(o.q)?.iter().map(|&v| v as f32));
+            targets.push(o.target);
+        }
+        self.arm.set_configurations(gpu, &q32)?;
+        self.gripper.set_configurations(gpu, &vec![0.0; b * 7])?;
+        self.gripper.set_roots(gpu, &targets)?;
+        gpu.write(&self.model.q, &qn)?;
+        let n = c.points();
+        for (i, o) in obs.iter().enumerate() {
+            let pts: Vec<f32> = o
+                .obstacle_points
+                .iter()
+                .flat_map(|p| [p[0], p[1], p[2], 1.0])
+                .collect();
+            gpu.write_at(&self.model.cloud, (i * n + c.robot_points) * 4, &pts)?;
+        }
+
+        let mut rec = Recorder::new(gpu, "policy step");
+        self.arm.record(&mut rec);
+        self.gripper.record(&mut rec);
+        rec.dispatch(&self.place.0);
+        rec.dispatch(&self.place.1);
+        self.model.record(&mut rec)?;
+        let ticket = rec.read(&self.model.delta);
+        let delta = rec.run_and_read(&mut self.readback)?.get(&ticket);
+
+        (0..b)
+            .map(|i| {
+                let dn: Vec<f64> = delta[i * 7..(i + 1) * 7]
+                    .iter()
+                    .map(|&v| v as f64)
+                    .collect();
+                let next_n: Vec<f64> = (0..7)
+                    .map(|j| (qn[i * 7 + j] as f64 + dn[j]).clamp(-1.0, 1.0))
+                    .collect();
+                let next_q = limits.unnormalize(&next_n)?;
+                let delta = next_q.iter().zip(obs[i].q).map(|(a, b)| a - b).collect();
+                Ok(JointDelta {
+                    delta_normalized: dn,
+                    next_q,
+                    delta,
+                })
+            })
+            .collect()
+    }
+}
