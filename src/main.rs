@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use avoid_everything::bench;
 use avoid_everything::fsutil::write_atomic;
 use avoid_everything::gpu::{list_adapters, AdapterChoice, Gpu, GpuInfo};
+use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::{Robot, RobotFiles};
 use avoid_everything::scene::env::{EnvKind, EnvOptions};
 use avoid_everything::scene::ProblemSet;
@@ -62,6 +63,19 @@ enum Command {
         /// Skip the pictures.
         #[arg(long)]
         no_pictures: bool,
+    },
+    /// One MπFormer step on a saved observation (the official forward arguments) → delta_q.
+    Infer {
+        #[arg(long)]
+        weights: PathBuf,
+        /// safetensors with point_cloud [B,N,3], point_cloud_labels [B,N,1], q [B,7], bounds [2,3].
+        #[arg(long)]
+        input: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Attention heads, for official state dicts (which carry no config).
+        #[arg(long)]
+        heads: Option<usize>,
     },
     /// Run a benchmark and print its table.
     Bench {
@@ -122,6 +136,25 @@ fn main() -> Result<()> {
     match cli.command {
         Command::Info { json } => info(cli.adapter, json),
         Command::Robot { which } => robot(which),
+        Command::Infer {
+            weights,
+            input,
+            out,
+            heads,
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let read =
+                |p: &PathBuf| std::fs::read(p).with_context(|| format!("reading {}", p.display()));
+            let w = MpiFormerWeights::from_safetensors(&read(&weights)?, heads)
+                .with_context(|| format!("loading {}", weights.display()))?;
+            let bytes = avoid_everything::model::infer::infer(&gpu, &w, &read(&input)?)
+                .with_context(|| format!("running {}", input.display()))?;
+            write_atomic(&out, &bytes)?;
+            if !cli.quiet {
+                eprintln!("wrote {}", out.display());
+            }
+            Ok(())
+        }
         Command::Scene {
             env,
             seed,

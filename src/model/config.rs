@@ -102,6 +102,8 @@ impl MpiFormerConfig {
         if self.n_layers == 0 || self.robot_points == 0 || self.points() < 8 {
             return bad("needs at least one layer and some points".into());
         }
+        // Negated so that NaN bounds are refused too.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if (0..3).any(|c| !(self.pc_bounds[1][c] > self.pc_bounds[0][c])) {
             return bad(format!("pc_bounds {:?} are empty", self.pc_bounds));
         }

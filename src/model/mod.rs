@@ -5,6 +5,7 @@
 pub mod ball_query;
 pub mod config;
 pub mod fps;
+pub mod infer;
 pub mod mpiformer;
 pub mod sa;
 pub mod tokens;

@@ -1,0 +1,106 @@
+//! `avoid infer`: one MπFormer step on a saved observation holding the
+//! official `forward` arguments — `point_cloud` [B, N, 3], `point_cloud_labels`
+//! [B, N, 1] (0 robot, 1 obstacle, 2 target, as float), `q` [B, 7] normalised,
+//! `bounds` [2, 3] — writing `delta_q` [B, 7] (normalised), so any official
+//! batch can be checked against us directly.
+
+use std::collections::HashMap;
+
+use crate::error::{Error, Result};
+use crate::gpu::{Gpu, Readback, Recorder};
+use crate::model::mpiformer::MpiFormer;
+use crate::model::weights::MpiFormerWeights;
+
+fn fail(m: String) -> Error {
+    Error::Format {
+        what: "observation".into(),
+        message: m,
+    }
+}
+
+/// An input tensor by name: f32, with its shape checked by `check`.
+fn input(
+    st: &safetensors::SafeTensors,
+    name: &str,
+    check: impl Fn(&[usize]) -> bool,
+    expected: &str,
+) -> Result<(Vec<usize>, Vec<f32>)> {
+    let t = st
+        .tensor(name)
+        .map_err(|_| fail(format!("missing key {name:?} ({expected})")))?;
+    if t.dtype() != safetensors::Dtype::F32 || !check(t.shape()) {
+        return Err(fail(format!(
+            "{name} is {:?} {:?}; expected f32 {expected}",
+            t.dtype(),
+            t.shape()
+        )));
+    }
+    let data: Vec<f32> = bytemuck::pod_collect_to_vec(t.data());
+    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+        return Err(fail(format!(
+            "{name} holds a non-finite value at element {i}"
+        )));
+    }
+    Ok((t.shape().to_vec(), data))
+}
+
+/// Runs one step; returns the output file's bytes.
+pub fn infer(gpu: &Gpu, weights: &MpiFormerWeights, observation: &[u8]) -> Result<Vec<u8>> {
+    let st = safetensors::SafeTensors::deserialize(observation).map_err(|e| fail(e.to_string()))?;
+    let (shape, cloud) = input(
+        &st,
+        "point_cloud",
+        |s| s.len() == 3 && s[2] == 3 && s[0] > 0,
+        "[B, N, 3]",
+    )?;
+    let (b, n) = (shape[0], shape[1]);
+    let (_, labels) = input(
+        &st,
+        "point_cloud_labels",
+        |s| s == [b, n, 1],
+        &format!("[{b}, {n}, 1]"),
+    )?;
+    let (_, q) = input(&st, "q", |s| s == [b, 7], &format!("[{b}, 7]"))?;
+    let (_, bounds) = input(&st, "bounds", |s| s == [2, 3], "[2, 3]")?;
+    if let Some(i) = labels
+        .iter()
+        .position(|&l| l != 0.0 && l != 1.0 && l != 2.0)
+    {
+        return Err(fail(format!(
+            "point_cloud_labels[{i}] is {}; labels are 0, 1 or 2",
+            labels[i]
+        )));
+    }
+    let mut config = weights.config.clone();
+    if n < config.robot_points + config.target_points {
+        return Err(fail(format!(
+            "{n} points cannot hold the model's {} robot and {} target points",
+            config.robot_points, config.target_points
+        )));
+    }
+    // The cloud size is the caller's; only the robot block is fixed by the weights.
+    config.obstacle_points = n - config.robot_points - config.target_points;
+    let w = MpiFormerWeights {
+        config,
+        tensors: weights.tensors.clone(),
+    };
+    let model = MpiFormer::new(gpu, &w, b)?;
+    let cloud4: Vec<f32> = (0..b * n)
+        .flat_map(|i| [cloud[3 * i], cloud[3 * i + 1], cloud[3 * i + 2], labels[i]])
+        .collect();
+    gpu.write(&model.cloud, &cloud4)?;
+    gpu.write(&model.q, &q)?;
+    gpu.write(&model.bounds, &bounds)?;
+    let mut rec = Recorder::new(gpu, "infer");
+    model.record(&mut rec)?;
+    let ticket = rec.read(&model.delta);
+    let delta = rec.run_and_read(&mut Readback::new())?.get(&ticket);
+    let view = safetensors::tensor::TensorView::new(
+        safetensors::Dtype::F32,
+        vec![b, 7],
+        bytemuck::cast_slice(&delta),
+    )
+    .map_err(|e| fail(e.to_string()))?;
+    let meta = HashMap::from([("source".to_string(), "avoid infer".to_string())]);
+    safetensors::serialize([("delta_q", view)], Some(meta)).map_err(|e| fail(e.to_string()))
+}
