@@ -107,6 +107,18 @@ enum RobotCommand {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Policy step latency (p50/p99) and throughput for the full MπFormer, with a per-op breakdown.
+    Policy {
+        #[arg(long, default_value_t = 10)]
+        reps: usize,
+        #[arg(long, value_delimiter = ',', default_value = "1,16,64")]
+        batches: Vec<usize>,
+        /// Use the small test configuration instead of the paper's.
+        #[arg(long)]
+        small: bool,
+        #[arg(long, default_value = "bench-out/policy.json")]
+        json: PathBuf,
+    },
     /// Batched FK + spheres + robot points (B = 1, 1024, 16384) and collision checks per second.
     Kinematics {
         #[arg(long, default_value_t = 5)]
@@ -163,6 +175,43 @@ fn main() -> Result<()> {
             ik_retries,
             no_pictures,
         } => scene(env, seed, count, &out, ik_retries, !no_pictures, cli.quiet),
+        Command::Bench {
+            which:
+                BenchCommand::Policy {
+                    reps,
+                    batches,
+                    small,
+                    json,
+                },
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let bar = progress_bar(cli.quiet, batches.len());
+            let config = if small {
+                avoid_everything::model::config::MpiFormerConfig {
+                    d_model: 64,
+                    n_layers: 2,
+                    ff_width: 256,
+                    obstacle_points: 512,
+                    ..Default::default()
+                }
+            } else {
+                Default::default()
+            };
+            let report = bench::policy::run(
+                &gpu,
+                &bench::policy::Options {
+                    reps,
+                    batches,
+                    config,
+                },
+                |m| {
+                    bar.set_message(m.to_string());
+                    bar.inc(1);
+                },
+            )?;
+            bar.finish_and_clear();
+            print_and_save(&report, &json, cli.quiet)
+        }
         Command::Bench {
             which:
                 BenchCommand::Kinematics {

@@ -184,3 +184,35 @@ fn bench_kinematics_prints_a_table() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn bench_policy_reports_latency_counts_and_a_breakdown() {
+    let dir = std::env::temp_dir().join(format!("avoid-pol-{}", std::process::id()));
+    let out = avoid()
+        .args([
+            "bench",
+            "policy",
+            "--small",
+            "--batches",
+            "1",
+            "--reps",
+            "2",
+            "-q",
+            "--json",
+        ])
+        .arg(dir.join("p.json"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("p.json")).unwrap()).unwrap();
+    let row = &v["rows"][0];
+    assert_eq!(row["submits"], 1);
+    assert!(row["p50_ms"].as_f64().unwrap() > 0.0 && row["dispatches"].as_u64().unwrap() > 30);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("| attention |"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -3,6 +3,7 @@
 
 pub mod gemm;
 pub mod kinematics;
+pub mod policy;
 
 use std::time::{Duration, Instant};
 

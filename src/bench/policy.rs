@@ -1,0 +1,164 @@
+//! `avoid bench policy`: step latency (p50/p99) and throughput of the full
+//! control-loop step — FK for the robot and target points, the whole MπFormer
+//! forward, one readback — with a per-dispatch GPU-time breakdown and the
+//! dispatch and submit counts of a step.
+
+use std::fmt;
+use std::time::{Duration, Instant};
+
+use crate::error::Result;
+use crate::gpu::{counters, Gpu, GpuInfo, ProfileReport, Profiler, Recorder};
+use crate::model::config::MpiFormerConfig;
+use crate::model::weights::MpiFormerWeights;
+use crate::policy::{Observation, Policy};
+use crate::robot::Robot;
+use crate::scene::env::cubby::CubbyParams;
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Row {
+    pub batch: usize,
+    pub p50_ms: Option<f64>,
+    pub p99_ms: Option<f64>,
+    pub steps_per_s: Option<f64>,
+    pub dispatches: u64,
+    pub submits: u64,
+    /// Why the batch could not run here (a binding limit on this adapter, say).
+    pub error: Option<String>,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Report {
+    pub adapter: GpuInfo,
+    pub config: MpiFormerConfig,
+    pub reps: usize,
+    pub rows: Vec<Row>,
+    /// GPU time per dispatch label of one batch-1 step.
+    pub breakdown: Option<ProfileReport>,
+}
+
+pub struct Options {
+    pub reps: usize,
+    pub batches: Vec<usize>,
+    pub config: MpiFormerConfig,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            reps: 10,
+            batches: vec![1, 16, 64],
+            config: MpiFormerConfig::default(),
+        }
+    }
+}
+
+fn percentile(sorted: &[Duration], p: f64) -> f64 {
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i].as_secs_f64() * 1e3
+}
+
+pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report> {
+    let robot = Robot::panda()?;
+    let mut rng = crate::testing::rng(5);
+    let weights = MpiFormerWeights::random(opts.config.clone(), &mut rng)?;
+    let scene = CubbyParams::sample(&mut rng).obstacles();
+    let obstacles = scene.surface_points(opts.config.obstacle_points, &mut rng)?;
+    let target = robot.target_pose(&robot.neutral)?;
+    let mut rows = Vec::new();
+    let mut breakdown = None;
+    for &batch in &opts.batches {
+        progress(&format!("policy step, B = {batch}"));
+        let attempt = (|| -> Result<Row> {
+            let mut policy = Policy::new(gpu, &weights, &robot, batch)?;
+            let obs: Vec<Observation> = (0..batch)
+                .map(|_| Observation {
+                    q: &robot.neutral,
+                    target,
+                    obstacle_points: &obstacles,
+                })
+                .collect();
+            policy.step(gpu, &obs)?; // warm-up: pipelines compile at first dispatch
+            let (_, used) = counters::count(|| policy.step(gpu, &obs));
+            let mut times = Vec::with_capacity(opts.reps);
+            for _ in 0..opts.reps.max(1) {
+                let t = Instant::now();
+                policy.step(gpu, &obs)?;
+                times.push(t.elapsed());
+            }
+            times.sort();
+            if batch == 1 && gpu.has_timestamps() {
+                let mut profiler = Profiler::new(gpu, 512)?;
+                let mut rec = Recorder::profiled(gpu, "profiled step", &mut profiler);
+                policy.model.record(&mut rec)?;
+                rec.run()?;
+                breakdown = Some(profiler.report(gpu)?);
+            }
+            let p50 = percentile(&times, 0.5);
+            Ok(Row {
+                batch,
+                p50_ms: Some(p50),
+                p99_ms: Some(percentile(&times, 0.99)),
+                steps_per_s: Some(batch as f64 * 1e3 / p50),
+                dispatches: used.dispatches,
+                submits: used.submits,
+                error: None,
+            })
+        })();
+        rows.push(attempt.unwrap_or_else(|e| Row {
+            batch,
+            p50_ms: None,
+            p99_ms: None,
+            steps_per_s: None,
+            dispatches: 0,
+            submits: 0,
+            error: Some(e.to_string()),
+        }));
+    }
+    Ok(Report {
+        adapter: GpuInfo::of(gpu),
+        config: opts.config.clone(),
+        reps: opts.reps,
+        rows,
+        breakdown,
+    })
+}
+
+impl fmt::Display for Report {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let c = &self.config;
+        writeln!(
+            f,
+            "Policy step (FK + MπFormer d {}, {} layers, {} points + one readback) on {} ({}), {} timed steps after a warm-up; random weights.\n",
+            c.d_model, c.n_layers, c.points(), self.adapter.name, self.adapter.backend, self.reps
+        )?;
+        writeln!(
+            f,
+            "| batch | p50 ms | p99 ms | examples/s | dispatches | submits |"
+        )?;
+        writeln!(f, "|---:|---:|---:|---:|---:|---:|")?;
+        for r in &self.rows {
+            match &r.error {
+                Some(e) => writeln!(f, "| {} | – | – | – | – | – | ", r.batch)
+                    .and_then(|_| writeln!(f, "\n(B = {}: {e})\n", r.batch))?,
+                None => writeln!(
+                    f,
+                    "| {} | {:.1} | {:.1} | {:.1} | {} | {} |",
+                    r.batch,
+                    r.p50_ms.unwrap_or(0.0),
+                    r.p99_ms.unwrap_or(0.0),
+                    r.steps_per_s.unwrap_or(0.0),
+                    r.dispatches,
+                    r.submits
+                )?,
+            }
+        }
+        if let Some(b) = &self.breakdown {
+            writeln!(
+                f,
+                "\nGPU time per dispatch label, one batch-1 forward (timestamp queries):\n"
+            )?;
+            write!(f, "{b}")?;
+        }
+        Ok(())
+    }
+}
