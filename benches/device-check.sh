@@ -27,5 +27,12 @@ cargo test --release --quiet 2>&1 | grep -E "test result|FAILED|panicked" | tee 
 # Benchmarks: one table each.
 ./target/release/avoid -q bench gemm --reps 20 --json "$out/gemm.json" | tee -a "$out/device-check.md"
 ./target/release/avoid -q bench kinematics --reps 20 --json "$out/kinematics.json" | tee -a "$out/device-check.md"
+./target/release/avoid -q bench policy --reps 50 --json "$out/policy.json" | tee -a "$out/device-check.md"
+# The full-size parity fixture (needs torch + numpy on the machine; skipped when absent).
+if python3 -c "import torch, numpy" 2>/dev/null; then
+  python3 tools/reference/mpiformer_reference.py --config full --batch 1 --out "$out/mpiformer_full.safetensors" && \
+    AVOID_FULL_FIXTURE="$out/mpiformer_full.safetensors" cargo test --release --quiet --test mpiformer_parity 2>&1 | grep -E "test result|FAILED" | tee -a "$out/device-check.md"
+  rm -f "$out/mpiformer_full.safetensors"
+fi
 
 echo "total: $(( $(date +%s) - t0 )) s" | tee -a "$out/device-check.md"
