@@ -43,6 +43,21 @@ pub(crate) struct KernelKey {
 }
 
 impl KernelDesc {
+    /// A kernel whose entry point is named like its label, with no override constants.
+    pub fn plain(
+        entry: &'static str,
+        sources: &'static [&'static str],
+        bindings: &'static [Access],
+    ) -> Self {
+        KernelDesc {
+            label: entry,
+            sources,
+            entry,
+            bindings,
+            constants: vec![],
+        }
+    }
+
     pub(crate) fn key(&self) -> KernelKey {
         KernelKey {
             label: self.label,

@@ -64,18 +64,16 @@ pub fn row_min(
             ),
         ));
     }
-    let kernel = gpu.kernel(&KernelDesc {
-        label: "row_min",
-        sources: &[SRC],
-        entry: "row_min",
-        bindings: &[
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "row_min",
+        &[SRC],
+        &[
             Access::Read,
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
         ],
-        constants: vec![],
-    })?;
+    ))?;
     let params = uniform(
         gpu,
         "row_min params",

@@ -61,19 +61,17 @@ pub fn ball_query(
             ),
         ));
     }
-    let kernel = gpu.kernel(&KernelDesc {
-        label: "ball_query",
-        sources: &[SRC],
-        entry: "ball_query",
-        bindings: &[
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "ball_query",
+        &[SRC],
+        &[
             Access::Read,
             Access::Read,
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
         ],
-        constants: vec![],
-    })?;
+    ))?;
     let params = uniform(
         gpu,
         "ball params",

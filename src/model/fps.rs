@@ -78,19 +78,17 @@ impl Fps {
                 format!("{} floats, {} indices", pos.len(), out.len()),
             ));
         }
-        let kernel = gpu.kernel(&KernelDesc {
-            label: "fps",
-            sources: &[SRC],
-            entry: "fps",
-            bindings: &[
+        let kernel = gpu.kernel(&KernelDesc::plain(
+            "fps",
+            &[SRC],
+            &[
                 Access::Read,
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Read,
                 Access::Uniform,
             ],
-            constants: vec![],
-        })?;
+        ))?;
         let scratch = gpu.zeros::<f32>("fps distances", &[batch, n]);
         let starts = gpu.zeros::<u32>("fps starts", &[batch]);
         let params = uniform(

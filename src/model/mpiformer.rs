@@ -62,8 +62,8 @@ fn transpose(w: &[f32], outputs: usize, inputs: usize) -> Vec<f32> {
 
 impl MpiFormer {
     pub fn new(gpu: &Gpu, w: &MpiFormerWeights, batch: usize) -> Result<Self> {
+        w.validate()?;
         let c = w.config.clone();
-        c.validate()?;
         if batch == 0 {
             return Err(Error::invalid("MπFormer batch", "must be at least 1"));
         }

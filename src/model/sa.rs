@@ -169,21 +169,6 @@ enum Step {
     Gemm(Gemm),
 }
 
-fn sa_kernel(
-    gpu: &Gpu,
-    entry: &'static str,
-    sources: &'static [&'static str],
-    bindings: &'static [Access],
-) -> Result<std::sync::Arc<crate::gpu::Kernel>> {
-    gpu.kernel(&KernelDesc {
-        label: entry,
-        sources,
-        entry,
-        bindings,
-        constants: vec![],
-    })
-}
-
 impl SaLayer {
     pub fn new(
         gpu: &Gpu,
@@ -266,8 +251,7 @@ impl SaLayer {
                 },
             )
         };
-        let gather = sa_kernel(
-            gpu,
+        let gather = gpu.kernel(&KernelDesc::plain(
             "gather_rows",
             &[COMMON, GATHER],
             &[
@@ -276,9 +260,8 @@ impl SaLayer {
                 Access::Read,
                 Access::ReadWrite,
             ],
-        )?;
-        let edges = sa_kernel(
-            gpu,
+        ))?;
+        let edges = gpu.kernel(&KernelDesc::plain(
             "edge_hidden",
             &[COMMON, EDGES],
             &[
@@ -288,13 +271,12 @@ impl SaLayer {
                 Access::Read,
                 Access::ReadWrite,
             ],
-        )?;
-        let pool = sa_kernel(
-            gpu,
+        ))?;
+        let pool = gpu.kernel(&KernelDesc::plain(
             "max_pool",
             &[COMMON, POOL],
             &[Access::Uniform, Access::Read, Access::ReadWrite],
-        )?;
+        ))?;
         let (p4, ph, po) = (params(4), params(h1), params(c_out));
         let steps = vec![
             Step::Dispatch(ball_query(

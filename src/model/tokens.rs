@@ -59,19 +59,17 @@ pub fn point_features(
             ),
         ));
     }
-    let kernel = gpu.kernel(&KernelDesc {
-        label: "point_features",
-        sources: &[COMMON, FEATURES],
-        entry: "point_features",
-        bindings: &[
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "point_features",
+        &[COMMON, FEATURES],
+        &[
             Access::Uniform,
             Access::Read,
             Access::Read,
             Access::Read,
             Access::ReadWrite,
         ],
-        constants: vec![],
-    })?;
+    ))?;
     let params = uniform(
         gpu,
         "features params",
@@ -126,11 +124,10 @@ pub fn point_tokens(
             format!("feat {}, pos {}, tok {}", feat.len(), pos.len(), tok.len()),
         ));
     }
-    let kernel = gpu.kernel(&KernelDesc {
-        label: "point_tokens",
-        sources: &[COMMON, ASSEMBLE],
-        entry: "point_tokens",
-        bindings: &[
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "point_tokens",
+        &[COMMON, ASSEMBLE],
+        &[
             Access::Uniform,
             Access::Read,
             Access::Read,
@@ -139,8 +136,7 @@ pub fn point_tokens(
             Access::Read,
             Access::ReadWrite,
         ],
-        constants: vec![],
-    })?;
+    ))?;
     let params = uniform(
         gpu,
         "tokens params",

@@ -87,19 +87,17 @@ pub fn layernorm(
             ),
         ));
     }
-    let kernel = gpu.kernel(&KernelDesc {
-        label: "layernorm",
-        sources: &[LN],
-        entry: "layernorm",
-        bindings: &[
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "layernorm",
+        &[LN],
+        &[
             Access::Read,
             Access::Read,
             Access::Read,
             Access::ReadWrite,
             Access::Uniform,
         ],
-        constants: vec![],
-    })?;
+    ))?;
     let params = uniform(
         gpu,
         "ln params",
@@ -153,13 +151,11 @@ pub fn attention(
             format!("qkv {}, out {}", qkv.len(), out.len()),
         ));
     }
-    let kernel = gpu.kernel(&KernelDesc {
-        label: "attention",
-        sources: &[ATTN],
-        entry: "attention",
-        bindings: &[Access::Read, Access::ReadWrite, Access::Uniform],
-        constants: vec![],
-    })?;
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "attention",
+        &[ATTN],
+        &[Access::Read, Access::ReadWrite, Access::Uniform],
+    ))?;
     let params = uniform(
         gpu,
         "attention params",

@@ -232,12 +232,22 @@ impl MpiFormerWeights {
         if let Some(h) = heads {
             config.n_heads = h;
         }
-        config.validate()?;
-        let want = expected(&config);
+        let weights = MpiFormerWeights {
+            config,
+            tensors: found,
+        };
+        weights.validate()?;
+        Ok(weights)
+    }
+
+    /// Every expected tensor present with its shape and length, and nothing else.
+    pub fn validate(&self) -> Result<()> {
+        self.config.validate()?;
+        let want = expected(&self.config);
         for (name, shape) in &want {
-            match found.get(name) {
+            match self.tensors.get(name) {
                 None => return Err(fail(format!("missing tensor {name} (shape {shape:?})"))),
-                Some(t) if &t.shape != shape => {
+                Some(t) if &t.shape != shape || t.data.len() != shape.iter().product::<usize>() => {
                     return Err(fail(format!(
                         "tensor {name} has shape {:?}, expected {shape:?}",
                         t.shape
@@ -246,13 +256,14 @@ impl MpiFormerWeights {
                 _ => {}
             }
         }
-        if let Some(extra) = found.keys().find(|k| !want.iter().any(|(n, _)| n == *k)) {
+        if let Some(extra) = self
+            .tensors
+            .keys()
+            .find(|k| !want.iter().any(|(n, _)| n == *k))
+        {
             return Err(fail(format!("unexpected tensor {extra}")));
         }
-        Ok(MpiFormerWeights {
-            config,
-            tensors: found,
-        })
+        Ok(())
     }
 }
 

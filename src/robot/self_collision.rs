@@ -67,19 +67,17 @@ impl SelfPairs {
                 format!("{} floats in, {} out", spheres.len(), out.len()),
             ));
         }
-        let kernel = gpu.kernel(&KernelDesc {
-            label: "self_clearance",
-            sources: &[SRC],
-            entry: "self_clearance",
-            bindings: &[
+        let kernel = gpu.kernel(&KernelDesc::plain(
+            "self_clearance",
+            &[SRC],
+            &[
                 Access::Read,
                 Access::Read,
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
             ],
-            constants: vec![],
-        })?;
+        ))?;
         let params = uniform(
             gpu,
             "self params",

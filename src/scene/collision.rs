@@ -143,18 +143,16 @@ impl GpuScenes {
                 format!("{} floats in, {} out", points.len(), out.len()),
             ));
         }
-        let kernel = gpu.kernel(&KernelDesc {
-            label: "points_sdf",
-            sources: &[SDF],
-            entry: "points_sdf",
-            bindings: &[
+        let kernel = gpu.kernel(&KernelDesc::plain(
+            "points_sdf",
+            &[SDF],
+            &[
                 Access::Read,
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
             ],
-            constants: vec![],
-        })?;
+        ))?;
         let params = uniform(
             gpu,
             "sdf params",

@@ -131,20 +131,8 @@ impl GpuRobot {
             })
             .collect();
         let joints = gpu.tensor("joint table", &[table.len()], &table)?;
-        let fk = gpu.kernel(&KernelDesc {
-            label: "fk_frames",
-            sources: &[FK],
-            entry: "fk_frames",
-            bindings: RW5,
-            constants: vec![],
-        })?;
-        let place = gpu.kernel(&KernelDesc {
-            label: "place_points",
-            sources: &[PLACE],
-            entry: "place_points",
-            bindings: RW5,
-            constants: vec![],
-        })?;
+        let fk = gpu.kernel(&KernelDesc::plain("fk_frames", &[FK], RW5))?;
+        let place = gpu.kernel(&KernelDesc::plain("place_points", &[PLACE], RW5))?;
         Ok(GpuRobot {
             robot: robot.clone(),
             joints,
