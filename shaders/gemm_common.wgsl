@@ -1,6 +1,12 @@
 // gemm_common.wgsl — shared prelude of the GEMM family (prepended to each variant).
 //
-//   C[b](m, n) = (accumulate ? C[b](m, n) : 0) + act( Σ_k A[b](m, k) · B[b](k, n) + bias[n] )
+//   C[b](m, n) = (accumulate ? C[b](m, n) : 0) + act( Σ_k Â[b](m, k) · B[b](k, n) + bias[n] )
+//
+// with Â = A, or with ROW_NORM each row of A normalised as LayerNorm does
+// without its affine part, Â(m, ·) = (A(m, ·) − μ_m)/√(σ²_m + eps) — computed as
+// (A·B)(m, n)/σ_m − μ_m/σ_m · Σ_k B(k, n), the row statistics and column sums
+// gathered from the loads the product makes anyway. A model folds LayerNorm's
+// γ into B's rows and β·B into the bias, so a LayerNorm + Linear is one GEMM.
 //
 // Operands are strided views into flat f32 buffers, so transposes, batches and
 // slices of larger buffers need no copies:
@@ -22,11 +28,13 @@ struct GemmParams {
     a_off: u32, a_rs: u32, a_cs: u32, a_bs: u32,
     b_off: u32, b_rs: u32, b_cs: u32, b_bs: u32,
     c_off: u32, c_rs: u32, c_bs: u32, bias_off: u32,
+    eps: f32, _p0: u32, _p1: u32, _p2: u32,
 }
 
 const ACT_MASK: u32 = 3u;     // 0 none, 1 ReLU, 2 GELU (exact erf form)
 const HAS_BIAS: u32 = 4u;
 const ACCUMULATE: u32 = 8u;
+const ROW_NORM: u32 = 16u;
 
 override WG_X: u32 = 8u;
 override WG_Y: u32 = 8u;
@@ -53,6 +61,21 @@ fn activate(v: vec4<f32>) -> vec4<f32> {
         case 2u: { return vec4<f32>(gelu(v.x), gelu(v.y), gelu(v.z), gelu(v.w)); }
         default: { return v; }
     }
+}
+
+fn row_norm_on() -> bool {
+    return (p.flags & ROW_NORM) != 0u;
+}
+
+// acc / σ − μ / σ · colsum for a row with Σa = stats.x and Σa² = stats.y over K.
+fn normalise(acc: vec4<f32>, colsum: vec4<f32>, stats: vec2<f32>) -> vec4<f32> {
+    if (!row_norm_on()) {
+        return acc;
+    }
+    let k = f32(p.k);
+    let mean = stats.x / k;
+    let inv = inverseSqrt(max(stats.y / k - mean * mean, 0.0) + p.eps);
+    return acc * inv - colsum * (mean * inv);
 }
 
 fn bias_at(col: u32) -> f32 {

@@ -13,11 +13,11 @@
 @group(0) @binding(1) var<storage, read> b: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> c: array<vec4<f32>>;
 
-fn store4(row: u32, col4: u32, batch: u32, acc: vec4<f32>) {
+fn store4(row: u32, col4: u32, batch: u32, acc: vec4<f32>, colsum: vec4<f32>, stats: vec2<f32>) {
     if (row >= p.m || col4 * 4u >= p.n) {
         return;
     }
-    var v = activate(acc + bias4(col4 * 4u));
+    var v = activate(normalise(acc, colsum, stats) + bias4(col4 * 4u));
     let index = (p.c_off + batch * p.c_bs + row * p.c_rs) / 4u + col4;
     if ((p.flags & ACCUMULATE) != 0u) {
         v = v + c[index];
@@ -49,6 +49,13 @@ fn gemm_vec4(@builtin(global_invocation_id) gid: vec3<u32>) {
     var acc21 = vec4<f32>(0.0);
     var acc30 = vec4<f32>(0.0);
     var acc31 = vec4<f32>(0.0);
+    // Row sums and sums of squares of A, column sums of B (for ROW_NORM).
+    var sums = vec4<f32>(0.0);
+    var squares = vec4<f32>(0.0);
+    var cs0 = vec4<f32>(0.0);
+    var cs1 = vec4<f32>(0.0);
+    let norm = row_norm_on();
+    let ones = vec4<f32>(1.0);
     let k4 = p.k / 4u;
     for (var kk = 0u; kk < k4; kk = kk + 1u) {
         let a0 = a[a_base.x + kk];
@@ -75,13 +82,23 @@ fn gemm_vec4(@builtin(global_invocation_id) gid: vec3<u32>) {
         acc21 = fma(vec4<f32>(a2.w), b31, fma(vec4<f32>(a2.z), b21, fma(vec4<f32>(a2.y), b11, fma(vec4<f32>(a2.x), b01, acc21))));
         acc30 = fma(vec4<f32>(a3.w), b30, fma(vec4<f32>(a3.z), b20, fma(vec4<f32>(a3.y), b10, fma(vec4<f32>(a3.x), b00, acc30))));
         acc31 = fma(vec4<f32>(a3.w), b31, fma(vec4<f32>(a3.z), b21, fma(vec4<f32>(a3.y), b11, fma(vec4<f32>(a3.x), b01, acc31))));
+        if (norm) {
+            sums = sums + vec4<f32>(dot(a0, ones), dot(a1, ones), dot(a2, ones), dot(a3, ones));
+            squares = squares + vec4<f32>(dot(a0, a0), dot(a1, a1), dot(a2, a2), dot(a3, a3));
+            cs0 = cs0 + b00 + b10 + b20 + b30;
+            cs1 = cs1 + b01 + b11 + b21 + b31;
+        }
     }
-    store4(row0, col4, batch, acc00);
-    store4(row0, col4 + 1u, batch, acc01);
-    store4(row0 + 1u, col4, batch, acc10);
-    store4(row0 + 1u, col4 + 1u, batch, acc11);
-    store4(row0 + 2u, col4, batch, acc20);
-    store4(row0 + 2u, col4 + 1u, batch, acc21);
-    store4(row0 + 3u, col4, batch, acc30);
-    store4(row0 + 3u, col4 + 1u, batch, acc31);
+    let st0 = vec2<f32>(sums.x, squares.x);
+    let st1 = vec2<f32>(sums.y, squares.y);
+    let st2 = vec2<f32>(sums.z, squares.z);
+    let st3 = vec2<f32>(sums.w, squares.w);
+    store4(row0, col4, batch, acc00, cs0, st0);
+    store4(row0, col4 + 1u, batch, acc01, cs1, st0);
+    store4(row0 + 1u, col4, batch, acc10, cs0, st1);
+    store4(row0 + 1u, col4 + 1u, batch, acc11, cs1, st1);
+    store4(row0 + 2u, col4, batch, acc20, cs0, st2);
+    store4(row0 + 2u, col4 + 1u, batch, acc21, cs1, st2);
+    store4(row0 + 3u, col4, batch, acc30, cs0, st3);
+    store4(row0 + 3u, col4 + 1u, batch, acc31, cs1, st3);
 }

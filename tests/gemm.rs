@@ -317,3 +317,66 @@ fn a_chain_of_gemms_is_one_submit() {
         },
     );
 }
+
+#[test]
+fn row_norm_is_layernorm_before_the_product() {
+    // Rows with an offset and spread like a residual stream. Tolerance
+    // 1e-4·(1 + |want|): the kernel forms (A·B)/σ − μ/σ·ΣB in f32, so
+    // rounding scales with the un-normalised product (|μ|·√K·|B|), not with
+    // the result; measured ≤ 7e-6 here.
+    let gpu = testing::gpu();
+    let mut rng = testing::rng(16);
+    let cases = [(100, 512, 1536), (37, 64, 20), (5, 12, 7)];
+    for (m, k, n) in cases {
+        let mut a = testing::uniform(&mut rng, m * k, -2.0, 2.0);
+        for (i, v) in a.iter_mut().enumerate() {
+            *v += 0.3 * ((i / k) % 5) as f32 - 0.6;
+        }
+        let b = testing::uniform(&mut rng, k * n, -0.1, 0.1);
+        let bias = testing::uniform(&mut rng, n, -0.5, 0.5);
+        let spec = GemmSpec::new(m, k, n)
+            .row_norm(1e-5)
+            .with_bias()
+            .activation(Activation::Gelu);
+        let (ga, gb, gbias) = (
+            gpu.tensor("a", &[m * k], &a).unwrap(),
+            gpu.tensor("b", &[k * n], &b).unwrap(),
+            gpu.tensor("bias", &[n], &bias).unwrap(),
+        );
+        let mut want = vec![0.0; m * n];
+        cpu::gemm(&spec, &a, &b, Some(&bias), &mut want);
+        for variant in [GemmVariant::Strided, GemmVariant::Vec4] {
+            if variant == GemmVariant::Vec4 && !spec.fits_vec4() {
+                continue;
+            }
+            let gc = testing::poisoned(gpu, "c", &[m * n]);
+            let g = Gemm::with_variant(
+                gpu,
+                spec,
+                variant,
+                GemmTuning::for_gpu(gpu),
+                &ga,
+                &gb,
+                Some(&gbias),
+                &gc,
+            )
+            .unwrap();
+            let mut rec = Recorder::new(gpu, "row norm");
+            g.record(&mut rec);
+            rec.run().unwrap();
+            let cmp = testing::compare(
+                &gpu.read(&gc).unwrap(),
+                &want,
+                testing::Tolerance {
+                    abs: 1e-4,
+                    rel: 1e-4,
+                },
+            );
+            println!(
+                "row_norm {variant:?} {m}x{k}x{n}: max abs {:e}",
+                cmp.max_abs
+            );
+            testing::assert_comparison(&format!("row_norm {variant:?} {m}x{k}x{n}"), &cmp);
+        }
+    }
+}

@@ -4,10 +4,11 @@
 //! AVOID_FULL_FIXTURE names it). Indices must match exactly.
 //!
 //! Float tolerances (abs + rel·|want|), 1e-5 + 1e-5 for SA outputs, tokens,
-//! encoder output and Δq: measured on the small fixture the largest errors are
-//! 9e-8 (SA features), 8e-7 (tokens: f32 sin/cos of angles up to π²) and
-//! 2.4e-7 (encoder, Δq; 3e-7 relative) — rounding of a reordered f32
-//! computation. A wrong index, column order or fold errs by far more.
+//! encoder output and Δq: the largest errors measured are 1.2e-7 (SA
+//! features), 1.8e-6 (tokens: f32 sin/cos of angles up to π²), 1.7e-6
+//! (encoder output, LayerNorms folded into the GEMMs) and 4e-7 (Δq), on the
+//! full-size fixture — rounding of a reordered f32 computation. A wrong
+//! index, column order or fold errs by far more.
 //! Point features and centre positions must be bit-exact.
 
 use std::collections::BTreeMap;

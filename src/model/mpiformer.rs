@@ -14,7 +14,7 @@ use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::config::MpiFormerConfig;
 use crate::model::sa::{SaLayer, SaShape};
 use crate::model::tokens::{point_features, point_tokens};
-use crate::model::transformer::{attention, layernorm, AttnShape, Rows};
+use crate::model::transformer::{attention, layernorm, AttnShape, Rows, LN_EPS};
 use crate::model::weights::MpiFormerWeights;
 
 enum Step {
@@ -47,6 +47,26 @@ pub struct MpiFormer {
     residual: GpuTensor<f32>,
     steps: Vec<Step>,
     _keep: Vec<GpuTensor<f32>>,
+}
+
+/// LayerNorm(γ, β) followed by a Linear with Wᵀ [in, out] and bias b, as
+/// a GEMM on normalised rows: (diag(γ)·Wᵀ, b + βᵀ·Wᵀ).
+fn fold_layernorm(
+    wt: &[f32],
+    bias: &[f32],
+    (gamma, beta): (&[f32], &[f32]),
+) -> (Vec<f32>, Vec<f32>) {
+    let (inputs, outputs) = (gamma.len(), bias.len());
+    let mut w = vec![0.0f32; wt.len()];
+    let mut b: Vec<f64> = bias.iter().map(|&v| v as f64).collect();
+    for k in 0..inputs {
+        for n in 0..outputs {
+            let v = wt[k * outputs + n] as f64;
+            w[k * outputs + n] = (gamma[k] as f64 * v) as f32;
+            b[n] += beta[k] as f64 * v;
+        }
+    }
+    (w, b.into_iter().map(|v| v as f32).collect())
 }
 
 /// Wᵀ of a [out, in] matrix, row-major [in, out].
@@ -180,13 +200,12 @@ impl MpiFormer {
         steps.push(Step::CopyTokens);
         keep.extend([label_embedding, point_id, type0, action, joint_w, joint_b]);
 
-        // Encoder. The residual stream x is [B, L, d].
+        // Encoder. The residual stream x is [B, L, d]. Each LayerNorm is folded
+        // into the GEMM that follows it (row_norm; γ and β in its weights).
         let x = gpu.zeros::<f32>("residual", &[batch, l, d]);
-        let z = gpu.zeros::<f32>("normed", &[batch * l, d]);
         let qkv = gpu.zeros::<f32>("qkv", &[batch * l, 3 * d]);
         let att = gpu.zeros::<f32>("attention", &[batch * l, d]);
         let hidden = gpu.zeros::<f32>("ff hidden", &[batch * l, ff]);
-        let all_rows = Rows::contiguous(batch * l, d);
         let action_rows = Rows {
             rows: batch,
             width: d,
@@ -203,21 +222,35 @@ impl MpiFormer {
         for layer in 0..c.n_layers {
             let p = format!("encoder.layers.{layer}");
             let last = layer + 1 == c.n_layers;
-            let g1 = up("ln1 γ", &[d], w.get(&format!("{p}.norm_self_attn.weight")))?;
-            let b1 = up("ln1 β", &[d], w.get(&format!("{p}.norm_self_attn.bias")))?;
-            steps.push(Step::Dispatch(layernorm(gpu, &x, all_rows, &g1, &b1, &z)?));
+            // Rows the layer's second half works on: all tokens, or the action token's.
+            let (rows, view) = if last {
+                (batch, Some(action_view(d)))
+            } else {
+                (batch * l, None)
+            };
+            let ln = |name: &str| {
+                (
+                    w.get(&format!("{p}.{name}.weight")),
+                    w.get(&format!("{p}.{name}.bias")),
+                )
+            };
+
             let mut wqkv = Vec::with_capacity(3 * d * d);
             let mut bqkv = Vec::with_capacity(3 * d);
             for part in ["query", "key", "value"] {
                 wqkv.extend_from_slice(w.get(&format!("{p}.self_attn.{part}.linear.weight")));
                 bqkv.extend_from_slice(w.get(&format!("{p}.self_attn.{part}.linear.bias")));
             }
-            let wqkv = up("Wqkvᵀ", &[d, 3 * d], &transpose(&wqkv, 3 * d, d))?;
+            let (wqkv, bqkv) =
+                fold_layernorm(&transpose(&wqkv, 3 * d, d), &bqkv, ln("norm_self_attn"));
+            let wqkv = up("LN·Wqkvᵀ", &[d, 3 * d], &wqkv)?;
             let bqkv = up("bqkv", &[3 * d], &bqkv)?;
             steps.push(Step::Gemm(Gemm::new(
                 gpu,
-                GemmSpec::new(batch * l, d, 3 * d).with_bias(),
-                &z,
+                GemmSpec::new(batch * l, d, 3 * d)
+                    .row_norm(LN_EPS)
+                    .with_bias(),
+                &x,
                 &wqkv,
                 Some(&bqkv),
                 &qkv,
@@ -230,90 +263,78 @@ impl MpiFormer {
                 q_begin: if last { l - 1 } else { 0 },
             };
             steps.push(Step::Dispatch(attention(gpu, &qkv, shape, &att)?));
+
             let wo = up(
                 "Woᵀ",
                 &[d, d],
                 &transpose(w.get(&format!("{p}.self_attn.output.weight")), d, d),
             )?;
             let bo = up("bo", &[d], w.get(&format!("{p}.self_attn.output.bias")))?;
-            let g2 = up("ln2 γ", &[d], w.get(&format!("{p}.norm_ff.weight")))?;
-            let b2 = up("ln2 β", &[d], w.get(&format!("{p}.norm_ff.bias")))?;
-            let w1 = up(
-                "W1ᵀ",
-                &[d, ff],
+            let (w1, bf1) = fold_layernorm(
                 &transpose(w.get(&format!("{p}.feed_forward.layer1.weight")), ff, d),
-            )?;
-            let bf1 = up("b1", &[ff], w.get(&format!("{p}.feed_forward.layer1.bias")))?;
+                w.get(&format!("{p}.feed_forward.layer1.bias")),
+                ln("norm_ff"),
+            );
+            let w1 = up("LN·W1ᵀ", &[d, ff], &w1)?;
+            let bf1 = up("b1", &[ff], &bf1)?;
             let w2 = up(
                 "W2ᵀ",
                 &[ff, d],
                 &transpose(w.get(&format!("{p}.feed_forward.layer2.weight")), d, ff),
             )?;
             let bf2 = up("b2", &[d], w.get(&format!("{p}.feed_forward.layer2.bias")))?;
-            if last {
-                // Only the action token: rows L−1 of every example.
-                let mut out = GemmSpec::new(batch, d, d).with_bias().accumulate();
-                out.a = action_view(d);
-                out.c = action_view(d);
-                steps.push(Step::Gemm(Gemm::new(gpu, out, &att, &wo, Some(&bo), &x)?));
-                steps.push(Step::Dispatch(layernorm(
-                    gpu,
-                    &x,
-                    action_rows,
-                    &g2,
-                    &b2,
-                    &z,
-                )?));
-                steps.push(Step::Gemm(Gemm::new(
-                    gpu,
-                    GemmSpec::new(batch, d, ff)
+            let on_rows = |mut spec: GemmSpec, a_rows: bool, c_rows: bool| {
+                if let Some(v) = view {
+                    if a_rows {
+                        spec.a = v;
+                    }
+                    if c_rows {
+                        spec.c = v;
+                    }
+                }
+                spec
+            };
+            // x += out(att); x += FF2(GELU(FF1(LN(x)))), on `rows` rows.
+            steps.push(Step::Gemm(Gemm::new(
+                gpu,
+                on_rows(
+                    GemmSpec::new(rows, d, d).with_bias().accumulate(),
+                    true,
+                    true,
+                ),
+                &att,
+                &wo,
+                Some(&bo),
+                &x,
+            )?));
+            steps.push(Step::Gemm(Gemm::new(
+                gpu,
+                on_rows(
+                    GemmSpec::new(rows, d, ff)
+                        .row_norm(LN_EPS)
                         .with_bias()
                         .activation(Activation::Gelu),
-                    &z,
-                    &w1,
-                    Some(&bf1),
-                    &hidden,
-                )?));
-                let mut down = GemmSpec::new(batch, ff, d).with_bias().accumulate();
-                down.c = action_view(d);
-                steps.push(Step::Gemm(Gemm::new(
-                    gpu,
-                    down,
-                    &hidden,
-                    &w2,
-                    Some(&bf2),
-                    &x,
-                )?));
-            } else {
-                steps.push(Step::Gemm(Gemm::new(
-                    gpu,
-                    GemmSpec::new(batch * l, d, d).with_bias().accumulate(),
-                    &att,
-                    &wo,
-                    Some(&bo),
-                    &x,
-                )?));
-                steps.push(Step::Dispatch(layernorm(gpu, &x, all_rows, &g2, &b2, &z)?));
-                steps.push(Step::Gemm(Gemm::new(
-                    gpu,
-                    GemmSpec::new(batch * l, d, ff)
-                        .with_bias()
-                        .activation(Activation::Gelu),
-                    &z,
-                    &w1,
-                    Some(&bf1),
-                    &hidden,
-                )?));
-                steps.push(Step::Gemm(Gemm::new(
-                    gpu,
-                    GemmSpec::new(batch * l, ff, d).with_bias().accumulate(),
-                    &hidden,
-                    &w2,
-                    Some(&bf2),
-                    &x,
-                )?));
-            }
-            keep.extend([g1, b1, wqkv, bqkv, wo, bo, g2, b2, w1, bf1, w2, bf2]);
+                    true,
+                    false,
+                ),
+                &x,
+                &w1,
+                Some(&bf1),
+                &hidden,
+            )?));
+            steps.push(Step::Gemm(Gemm::new(
+                gpu,
+                on_rows(
+                    GemmSpec::new(rows, ff, d).with_bias().accumulate(),
+                    false,
+                    true,
+                ),
+                &hidden,
+                &w2,
+                Some(&bf2),
+                &x,
+            )?));
+            keep.extend([wqkv, bqkv, wo, bo, w1, bf1, w2, bf2]);
         }
         let gn = up("final γ", &[d], w.get("encoder.norm.weight"))?;
         let bn = up("final β", &[d], w.get("encoder.norm.bias"))?;
@@ -341,7 +362,7 @@ impl MpiFormer {
             Some(&bd),
             &delta,
         )?));
-        keep.extend([gn, bn, wd, bd, z, qkv, att, hidden]);
+        keep.extend([gn, bn, wd, bd, qkv, att, hidden]);
 
         Ok(MpiFormer {
             config: c,

@@ -17,15 +17,33 @@ pub fn gemm(spec: &GemmSpec, a: &[f32], b: &[f32], bias: Option<&[f32]>, c: &mut
     let (sa, sb, sc) = (spec.a, spec.b, spec.c);
     for batch in 0..spec.batch {
         for i in 0..spec.m {
-            for j in 0..spec.n {
-                let mut sum = 0.0f64;
-                for k in 0..spec.k {
-                    let ai =
-                        sa.offset + batch * sa.batch_stride + i * sa.row_stride + k * sa.col_stride;
-                    let bi =
-                        sb.offset + batch * sb.batch_stride + k * sb.row_stride + j * sb.col_stride;
-                    sum += a[ai] as f64 * b[bi] as f64;
+            let row: Vec<f64> = (0..spec.k)
+                .map(|k| {
+                    a[sa.offset + batch * sa.batch_stride + i * sa.row_stride + k * sa.col_stride]
+                        as f64
+                })
+                .collect();
+            // With row_norm: LayerNorm without the affine part, then the product.
+            let row = match spec.row_norm {
+                None => row,
+                Some(eps) => {
+                    let mean = row.iter().sum::<f64>() / spec.k as f64;
+                    let var = row.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / spec.k as f64;
+                    let inv = 1.0 / (var + eps as f64).sqrt();
+                    row.iter().map(|v| (v - mean) * inv).collect()
                 }
+            };
+            for j in 0..spec.n {
+                let mut sum: f64 = row
+                    .iter()
+                    .enumerate()
+                    .map(|(k, av)| {
+                        av * b[sb.offset
+                            + batch * sb.batch_stride
+                            + k * sb.row_stride
+                            + j * sb.col_stride] as f64
+                    })
+                    .sum();
                 if let Some(bias) = bias {
                     sum += bias[j] as f64;
                 }
@@ -48,6 +66,7 @@ pub fn magnitude(spec: &GemmSpec, a: &[f32], b: &[f32], bias: Option<&[f32]>) ->
     let abs_b: Vec<f32> = b.iter().map(|x| x.abs()).collect();
     let abs_bias: Option<Vec<f32>> = bias.map(|v| v.iter().map(|x| x.abs()).collect());
     let plain = GemmSpec {
+        row_norm: None,
         activation: Activation::None,
         accumulate: false,
         ..*spec

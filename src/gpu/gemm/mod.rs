@@ -99,6 +99,9 @@ pub struct GemmSpec {
     pub activation: Activation,
     pub bias: bool,
     pub accumulate: bool,
+    /// Normalise each row of A over K first (LayerNorm without its affine
+    /// part; fold γ into B and β·B into the bias), with this eps.
+    pub row_norm: Option<f32>,
 }
 
 impl GemmSpec {
@@ -115,6 +118,7 @@ impl GemmSpec {
             activation: Activation::None,
             bias: false,
             accumulate: false,
+            row_norm: None,
         }
     }
     /// A is stored K×M (row-major) and used transposed.
@@ -152,6 +156,11 @@ impl GemmSpec {
     /// C += act(A·B + bias) instead of C = ….
     pub fn accumulate(mut self) -> Self {
         self.accumulate = true;
+        self
+    }
+    /// Rows of A normalised (mean 0, variance 1, with `eps`) before the product.
+    pub fn row_norm(mut self, eps: f32) -> Self {
+        self.row_norm = Some(eps);
         self
     }
 
@@ -239,6 +248,8 @@ pub(crate) struct GemmParams {
     c_rs: u32,
     c_bs: u32,
     bias_off: u32,
+    eps: f32,
+    _pad: [u32; 3],
 }
 
 impl GemmParams {
@@ -248,7 +259,10 @@ impl GemmParams {
             Activation::Relu => 1,
             Activation::Gelu => 2,
         };
-        let flags = act | if spec.bias { 4 } else { 0 } | if spec.accumulate { 8 } else { 0 };
+        let flags = act
+            | if spec.bias { 4 } else { 0 }
+            | if spec.accumulate { 8 } else { 0 }
+            | if spec.row_norm.is_some() { 16 } else { 0 };
         let u = |v: usize| v as u32;
         GemmParams {
             m: u(spec.m),
@@ -267,6 +281,8 @@ impl GemmParams {
             c_rs: u(spec.c.row_stride),
             c_bs: u(spec.c.batch_stride),
             bias_off: 0,
+            eps: spec.row_norm.unwrap_or(0.0),
+            _pad: [0; 3],
         }
     }
 }
@@ -412,8 +428,8 @@ mod tests {
 
     #[test]
     fn params_match_the_wgsl_struct_size() {
-        // 16 u32 fields in shaders/gemm_common.wgsl.
-        assert_eq!(std::mem::size_of::<GemmParams>(), 64);
+        // 20 four-byte fields in shaders/gemm_common.wgsl.
+        assert_eq!(std::mem::size_of::<GemmParams>(), 80);
     }
 
     #[test]
