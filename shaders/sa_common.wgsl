@@ -8,11 +8,11 @@
 // edge_hidden: for edge slot s of centre i (example b), with source
 //   j = nbr[(b·k + i)·S + s] (an empty slot reuses slot 0, which always holds a
 //   neighbour, so the max over slots equals the max over real edges):
-//   h[(b·k + i)·S + s, c] = relu(src_part[b·n + j, c] − centre_part[b·k + i, c])
+//   h[(b·k + i)·S + s, c] = relu(src_part[b·n + j, c] − (pos_i · W_pos)[c])
 //   This is the first Linear (BatchNorm folded) applied to [x_j, pos_j − pos_i],
-//   split into a per-source and a per-centre product. vec4 over c (width % 4 = 0).
-//   grid (⌈k·S·width/4/64⌉, B); bindings 1 src_part vec4, 2 centre_part vec4,
-//   3 nbr u32, 4 h vec4.
+//   split into a per-source product (a GEMM) and the per-centre one, done here.
+//   vec4 over c (width % 4 = 0). grid (⌈k·S·width/4/64⌉, B); bindings
+//   1 src_part vec4, 2 centres vec4 [B·k], 3 W_pos vec4 [3, width/4], 4 nbr u32, 5 h vec4.
 //
 // max_pool: out[b·k + i, c] = max over s < S of h[(b·k + i)·S + s, c] (vec4).
 //   grid (⌈k·width/4/64⌉, B); bindings 1 h vec4, 2 out vec4.

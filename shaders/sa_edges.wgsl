@@ -1,9 +1,10 @@
 // sa_edges.wgsl — edge_hidden (see sa_common.wgsl).
 
 @group(0) @binding(1) var<storage, read> src_part: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> centre_part: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> nbr: array<u32>;
-@group(0) @binding(4) var<storage, read_write> h: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> centres: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> w_pos: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> nbr: array<u32>;
+@group(0) @binding(5) var<storage, read_write> h: array<vec4<f32>>;
 
 @compute @workgroup_size(64)
 fn edge_hidden(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -21,6 +22,9 @@ fn edge_hidden(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (j == 0xffffffffu) {
         j = nbr[centre * p.slots];
     }
-    let v = src_part[(b * p.n + j) * w4 + c4] - centre_part[centre * w4 + c4];
+    // The per-centre part of the first Linear: pos_i · W_pos (W_pos is [3, width]).
+    let c = centres[centre].xyz;
+    let centre_part = c.x * w_pos[c4] + c.y * w_pos[w4 + c4] + c.z * w_pos[2u * w4 + c4];
+    let v = src_part[(b * p.n + j) * w4 + c4] - centre_part;
     h[(b * p.k * p.slots + slot) * w4 + c4] = max(v, vec4<f32>(0.0));
 }

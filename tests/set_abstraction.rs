@@ -43,7 +43,7 @@ fn check_layer(channels: [usize; 4], batch: usize, n: usize, radius: f32, seed: 
         layer.record(&mut rec);
         rec.run().unwrap();
     });
-    assert_eq!((used.dispatches, used.submits), (10, 1), "{used}");
+    assert_eq!((used.dispatches, used.submits), (9, 1), "{used}");
 
     let k = layer.k;
     let (got_idx, got_centres, got) = (

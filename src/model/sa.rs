@@ -4,9 +4,10 @@
 //!
 //! On the GPU the BatchNorms (eval mode) are folded into the Linears, and the
 //! first Linear is split into a per-source product (x_j, pos_j) and a
-//! per-centre one (pos_i), so only layers 2 and 3 run per edge:
-//! fps, ball_query, gather (centre positions), 2 GEMMs per source (features,
-//! positions), 1 GEMM per centre, edge_hidden, 2 GEMMs per edge, max_pool.
+//! per-centre one (pos_i, three multiply-adds that edge_hidden does itself),
+//! so only layers 2 and 3 run per edge: fps, ball_query, gather (centre
+//! positions), 2 GEMMs per source (features, positions), edge_hidden, 2 GEMMs
+//! per edge, max_pool.
 //! `cpu::set_abstraction` is the plain, unfolded reference.
 
 use bytemuck::{Pod, Zeroable};
@@ -204,7 +205,7 @@ impl SaLayer {
             ));
         }
         let k = kept(n, ratio);
-        let (bn, bk, be) = (batch * n, batch * k, batch * k * s);
+        let (bn, be) = (batch * n, batch * k * s);
         let idx = gpu.zeros::<u32>("sa fps indices", &[batch, k]);
         let nbr = gpu.zeros::<u32>("sa neighbours", &[batch, k, s]);
         let count = gpu.zeros::<u32>("sa counts", &[batch, k]);
@@ -227,7 +228,6 @@ impl SaLayer {
         let b3 = gpu.tensor("sa b3", &[c_out], &l3.bias)?;
 
         let src_part = gpu.zeros::<f32>("sa per-source", &[bn, h1]);
-        let centre_part = gpu.zeros::<f32>("sa per-centre", &[bk, h1]);
         let e1 = gpu.zeros::<f32>("sa edges 1", &[be, h1]);
         let e2 = gpu.zeros::<f32>("sa edges 2", &[be, h2]);
         let e3 = gpu.zeros::<f32>("sa edges 3", &[be, c_out]);
@@ -235,8 +235,6 @@ impl SaLayer {
         // Positions are vec4 rows: a K = 3 view with row stride 4.
         let mut pos_spec = GemmSpec::new(bn, 3, h1).accumulate();
         pos_spec.a.row_stride = 4;
-        let mut centre_spec = GemmSpec::new(bk, 3, h1);
-        centre_spec.a.row_stride = 4;
         let params = |width: usize| {
             uniform(
                 gpu,
@@ -269,6 +267,7 @@ impl SaLayer {
                 Access::Read,
                 Access::Read,
                 Access::Read,
+                Access::Read,
                 Access::ReadWrite,
             ],
         ))?;
@@ -297,21 +296,14 @@ impl SaLayer {
                 &src_part,
             )?),
             Step::Gemm(Gemm::new(gpu, pos_spec, pos, &w1p, None, &src_part)?),
-            Step::Gemm(Gemm::new(
-                gpu,
-                centre_spec,
-                &centres,
-                &w1p,
-                None,
-                &centre_part,
-            )?),
             Step::Dispatch(edges.dispatch(
                 gpu,
                 "sa edge_hidden",
                 &[
                     &ph,
                     src_part.buffer(),
-                    centre_part.buffer(),
+                    centres.buffer(),
+                    w1p.buffer(),
                     nbr.buffer(),
                     e1.buffer(),
                 ],
@@ -352,25 +344,12 @@ impl SaLayer {
             centres,
             features,
             steps,
-            _keep: vec![
-                w1x,
-                w1p,
-                b1,
-                w2,
-                b2,
-                w3,
-                b3,
-                src_part,
-                centre_part,
-                e1,
-                e2,
-                e3,
-            ],
+            _keep: vec![w1x, w1p, b1, w2, b2, w3, b3, src_part, e1, e2, e3],
         })
     }
 
     /// FPS, ball query, centre gather, the per-source and per-centre GEMMs,
-    /// edge_hidden, the two per-edge GEMMs, max_pool: 10 dispatches.
+    /// edge_hidden, the two per-edge GEMMs, max_pool: 9 dispatches.
     pub fn record(&self, rec: &mut Recorder) {
         rec.dispatch(self.fps.dispatch());
         for step in &self.steps {
