@@ -348,7 +348,7 @@ impl SaLayer {
         })
     }
 
-    /// FPS, ball query, centre gather, the per-source and per-centre GEMMs,
+    /// FPS, ball query, centre gather, the two per-source GEMMs (features, positions),
     /// edge_hidden, the two per-edge GEMMs, max_pool: 9 dispatches.
     pub fn record(&self, rec: &mut Recorder) {
         rec.dispatch(self.fps.dispatch());
