@@ -17,7 +17,10 @@
 // max_pool: out[b·k + i, c] = max over s < S of h[(b·k + i)·S + s, c] (vec4).
 //   grid (⌈k·width/4/64⌉, B); bindings 1 h vec4, 2 out vec4.
 //
-// Binding 0 of each is the uniform Params below.
+// Binding 0 of each is the uniform Params below. edge_hidden and max_pool run
+// on a chunk of examples first .. first + batch: their h buffer holds only the
+// chunk's edges, while sources, centres, neighbours and outputs are indexed by
+// the example's place in the whole batch.
 
 struct Params {
     n: u32,
@@ -25,9 +28,9 @@ struct Params {
     batch: u32,
     width: u32,
     slots: u32,
+    first: u32,      // edge_hidden / max_pool: the chunk's first example (b below counts from it)
     _pad0: u32,
     _pad1: u32,
-    _pad2: u32,
 }
 
 // One uniform block for the three kernels (mirrors SaParams in src/model/sa.rs).

@@ -10,10 +10,11 @@
 fn edge_hidden(@builtin(global_invocation_id) gid: vec3<u32>) {
     let w4 = p.width / 4u;
     let e = gid.x;
-    let b = gid.y;
-    if (e >= p.k * p.slots * w4 || b >= p.batch) {
+    let local = gid.y;
+    if (e >= p.k * p.slots * w4 || local >= p.batch) {
         return;
     }
+    let b = p.first + local;
     let c4 = e % w4;
     let slot = e / w4;          // centre i · S + s within the example
     let i = slot / p.slots;
@@ -26,5 +27,5 @@ fn edge_hidden(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = centres[centre].xyz;
     let centre_part = c.x * w_pos[c4] + c.y * w_pos[w4 + c4] + c.z * w_pos[2u * w4 + c4];
     let v = src_part[(b * p.n + j) * w4 + c4] - centre_part;
-    h[(b * p.k * p.slots + slot) * w4 + c4] = max(v, vec4<f32>(0.0));
+    h[(local * p.k * p.slots + slot) * w4 + c4] = max(v, vec4<f32>(0.0));
 }

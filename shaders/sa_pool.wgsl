@@ -7,15 +7,15 @@
 fn max_pool(@builtin(global_invocation_id) gid: vec3<u32>) {
     let w4 = p.width / 4u;
     let e = gid.x;
-    let b = gid.y;
-    if (e >= p.k * w4 || b >= p.batch) {
+    let local = gid.y;
+    if (e >= p.k * w4 || local >= p.batch) {
         return;
     }
-    let centre = b * p.k + e / w4;
+    let centre = local * p.k + e / w4;      // within the chunk's edge buffer
     let c4 = e % w4;
     var m = h[(centre * p.slots) * w4 + c4];
     for (var s = 1u; s < p.slots; s = s + 1u) {
         m = max(m, h[(centre * p.slots + s) * w4 + c4]);
     }
-    out[centre * w4 + c4] = m;
+    out[(p.first * p.k + centre) * w4 + c4] = m;
 }

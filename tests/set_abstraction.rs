@@ -12,7 +12,15 @@ use avoid_everything::model::sa::{cpu, SaLayer, SaShape, SaWeights};
 use avoid_everything::testing::{self, Tolerance};
 use rand::Rng;
 
-fn check_layer(channels: [usize; 4], batch: usize, n: usize, radius: f32, seed: u64) {
+fn check_layer(
+    channels: [usize; 4],
+    batch: usize,
+    n: usize,
+    radius: f32,
+    seed: u64,
+    max_edge_bytes: Option<u64>,
+    chunks: u64,
+) {
     let gpu = testing::gpu();
     let mut rng = testing::rng(seed);
     let w = SaWeights::random(&mut rng, channels);
@@ -36,6 +44,7 @@ fn check_layer(channels: [usize; 4], batch: usize, n: usize, radius: f32, seed: 
         ratio: 0.25,
         radius,
         max_neighbours: 64,
+        max_edge_bytes,
     };
     let layer = SaLayer::new(gpu, &w, shape, &pos, &gx).unwrap();
     let ((), used) = counters::count(|| {
@@ -43,7 +52,12 @@ fn check_layer(channels: [usize; 4], batch: usize, n: usize, radius: f32, seed: 
         layer.record(&mut rec);
         rec.run().unwrap();
     });
-    assert_eq!((used.dispatches, used.submits), (9, 1), "{used}");
+    // FPS, ball query, gather, 2 source GEMMs, then 4 per edge chunk.
+    assert_eq!(
+        (used.dispatches, used.submits),
+        (5 + 4 * chunks, 1),
+        "{used}"
+    );
 
     let k = layer.k;
     let (got_idx, got_centres, got) = (
@@ -90,13 +104,22 @@ fn check_layer(channels: [usize; 4], batch: usize, n: usize, radius: f32, seed: 
 
 #[test]
 fn sa1_widths_match_the_reference() {
-    check_layer([4 + 3, 64, 64, 64], 2, 1001, 0.05, 81);
-    check_layer([4 + 3, 64, 64, 64], 1, 700, 0.3, 82);
+    check_layer([4 + 3, 64, 64, 64], 2, 1001, 0.05, 81, None, 1);
+    check_layer([4 + 3, 64, 64, 64], 1, 700, 0.3, 82, None, 1);
 }
 
 #[test]
 fn sa2_widths_match_the_reference() {
-    check_layer([64 + 3, 128, 128, 256], 2, 392, 0.3, 83);
+    check_layer([64 + 3, 128, 128, 256], 2, 392, 0.3, 83, None, 1);
+}
+
+#[test]
+fn the_edge_stage_runs_in_chunks_that_fit_the_binding_limit() {
+    // One example's widest edge buffer: 175 centres × 64 slots × 64 × 4 B = 2.9 MB;
+    // a 3 MB limit forces one example per chunk.
+    check_layer([4 + 3, 64, 64, 64], 3, 700, 0.3, 85, Some(3_000_000), 3);
+    // Two examples per chunk, the last chunk short.
+    check_layer([4 + 3, 64, 64, 64], 3, 700, 0.3, 86, Some(6_000_000), 2);
 }
 
 #[test]

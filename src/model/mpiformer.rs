@@ -127,6 +127,7 @@ impl MpiFormer {
                 ratio: c.sa_ratio,
                 radius: c.sa_radii[i],
                 max_neighbours: c.max_neighbours,
+                max_edge_bytes: None,
             };
             let layer = {
                 let (pos, x) = if i == 0 {

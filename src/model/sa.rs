@@ -134,7 +134,9 @@ struct SaParams {
     batch: u32,
     width: u32,
     slots: u32,
-    _pad: [u32; 3],
+    /// First example of the dispatch (the edge stage runs in chunks).
+    first: u32,
+    _pad: [u32; 2],
 }
 
 /// Geometry of one layer.
@@ -146,6 +148,9 @@ pub struct SaShape {
     pub ratio: f64,
     pub radius: f32,
     pub max_neighbours: usize,
+    /// Largest per-edge buffer allowed (bytes); the edge stage runs in chunks of
+    /// examples that fit. `None`: the adapter's storage-binding limit.
+    pub max_edge_bytes: Option<u64>,
 }
 
 /// One SA layer bound to its inputs: `pos` [B, n, 4], `x` [B, n, C_in];
@@ -184,6 +189,7 @@ impl SaLayer {
             ratio,
             radius,
             max_neighbours: s,
+            max_edge_bytes,
         } = shape;
         let (c_in, h1, h2, c_out) = (
             w.in_features(),
@@ -205,7 +211,11 @@ impl SaLayer {
             ));
         }
         let k = kept(n, ratio);
-        let (bn, be) = (batch * n, batch * k * s);
+        // Examples per edge chunk: the widest per-edge buffer must fit one binding.
+        let limit = max_edge_bytes.unwrap_or(gpu.limits().max_storage_buffer_binding_size as u64);
+        let per_example = (k * s * h1.max(h2).max(c_out) * 4) as u64;
+        let chunk = ((limit / per_example.max(1)) as usize).clamp(1, batch);
+        let (bn, be) = (batch * n, chunk * k * s);
         let idx = gpu.zeros::<u32>("sa fps indices", &[batch, k]);
         let nbr = gpu.zeros::<u32>("sa neighbours", &[batch, k, s]);
         let count = gpu.zeros::<u32>("sa counts", &[batch, k]);
@@ -235,17 +245,19 @@ impl SaLayer {
         // Positions are vec4 rows: a K = 3 view with row stride 4.
         let mut pos_spec = GemmSpec::new(bn, 3, h1).accumulate();
         pos_spec.a.row_stride = 4;
-        let params = |width: usize| {
+        // `examples` examples starting at `first` (the edge stage's chunks).
+        let params = |width: usize, first: usize, examples: usize| {
             uniform(
                 gpu,
                 "sa params",
                 &SaParams {
                     n: n as u32,
                     k: k as u32,
-                    batch: batch as u32,
+                    batch: examples as u32,
                     width: width as u32,
                     slots: s as u32,
-                    _pad: [0; 3],
+                    first: first as u32,
+                    _pad: [0; 2],
                 },
             )
         };
@@ -276,8 +288,8 @@ impl SaLayer {
             &[COMMON, POOL],
             &[Access::Uniform, Access::Read, Access::ReadWrite],
         ))?;
-        let (p4, ph, po) = (params(4), params(h1), params(c_out));
-        let steps = vec![
+        let p4 = params(4, 0, batch);
+        let mut steps = vec![
             Step::Dispatch(ball_query(
                 gpu, pos, &idx, batch, n, k, radius, s, &nbr, &count,
             )?),
@@ -296,7 +308,14 @@ impl SaLayer {
                 &src_part,
             )?),
             Step::Gemm(Gemm::new(gpu, pos_spec, pos, &w1p, None, &src_part)?),
-            Step::Dispatch(edges.dispatch(
+        ];
+        // The per-edge stage, chunk by chunk through the same edge buffers.
+        let mut uniforms = vec![p4];
+        for first in (0..batch).step_by(chunk) {
+            let examples = chunk.min(batch - first);
+            let edges_here = examples * k * s;
+            let (ph, po) = (params(h1, first, examples), params(c_out, first, examples));
+            steps.push(Step::Dispatch(edges.dispatch(
                 gpu,
                 "sa edge_hidden",
                 &[
@@ -307,33 +326,35 @@ impl SaLayer {
                     nbr.buffer(),
                     e1.buffer(),
                 ],
-                [groups_for(k * s * h1 / 4, 64), batch as u32, 1],
-            )?),
-            Step::Gemm(Gemm::new(
+                [groups_for(k * s * h1 / 4, 64), examples as u32, 1],
+            )?));
+            steps.push(Step::Gemm(Gemm::new(
                 gpu,
-                GemmSpec::new(be, h1, h2)
+                GemmSpec::new(edges_here, h1, h2)
                     .with_bias()
                     .activation(Activation::Relu),
                 &e1,
                 &w2,
                 Some(&b2),
                 &e2,
-            )?),
-            Step::Gemm(Gemm::new(
+            )?));
+            steps.push(Step::Gemm(Gemm::new(
                 gpu,
-                GemmSpec::new(be, h2, c_out).with_bias(),
+                GemmSpec::new(edges_here, h2, c_out).with_bias(),
                 &e2,
                 &w3,
                 Some(&b3),
                 &e3,
-            )?),
-            Step::Dispatch(pool.dispatch(
+            )?));
+            steps.push(Step::Dispatch(pool.dispatch(
                 gpu,
                 "sa max_pool",
                 &[&po, e3.buffer(), features.buffer()],
-                [groups_for(k * c_out / 4, 64), batch as u32, 1],
-            )?),
-        ];
+                [groups_for(k * c_out / 4, 64), examples as u32, 1],
+            )?));
+            uniforms.extend([ph, po]);
+        }
+        drop(uniforms); // bound into the dispatches, which keep them alive
         Ok(SaLayer {
             shape,
             k,
@@ -349,7 +370,8 @@ impl SaLayer {
     }
 
     /// FPS, ball query, centre gather, the two per-source GEMMs (features, positions),
-    /// edge_hidden, the two per-edge GEMMs, max_pool: 9 dispatches.
+    /// then per chunk of examples edge_hidden, the two per-edge GEMMs and
+    /// max_pool: 9 dispatches when one chunk holds the batch.
     pub fn record(&self, rec: &mut Recorder) {
         rec.dispatch(self.fps.dispatch());
         for step in &self.steps {
