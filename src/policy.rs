@@ -92,6 +92,8 @@ impl Policy {
         let gpu_robot = GpuRobot::new(gpu, robot)?;
         let arm = gpu_robot.arm_fk(gpu, batch)?;
         let gripper = gpu_robot.gripper_fk(gpu, batch)?;
+        // The gripper subtree reads only the finger opening: write it once.
+        gripper.set_configurations(gpu, &vec![0.0; batch * robot.dof()])?;
         let robot_pts = gpu_robot.upload_points(gpu, &robot.points.robot, 0.0)?;
         let gripper_pts = gpu_robot.upload_points(gpu, &robot.points.gripper, 2.0)?;
         let n = c.points();
@@ -166,7 +168,6 @@ impl Policy {
             targets.push(o.target);
         }
         self.arm.set_configurations(gpu, &q32)?;
-        self.gripper.set_configurations(gpu, &vec![0.0; b * 7])?;
         self.gripper.set_roots(gpu, &targets)?;
         gpu.write(&self.model.q, &qn)?;
         let n = c.points();
