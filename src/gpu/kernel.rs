@@ -217,6 +217,17 @@ impl Dispatch {
     }
 }
 
+/// Elements a strided batch touches: `count` runs of `len` elements, run i
+/// starting at `offset + i·stride` (0 when there are none). Bounds checks of
+/// kernels that read or write batched slices of larger buffers use it.
+pub fn strided_span(count: usize, len: usize, offset: usize, stride: usize) -> usize {
+    if count == 0 || len == 0 {
+        0
+    } else {
+        offset + (count - 1) * stride + len
+    }
+}
+
 /// Workgroups needed to cover `n` items with `per_group` items per workgroup.
 pub fn groups_for(n: usize, per_group: usize) -> u32 {
     n.div_ceil(per_group.max(1)).max(1) as u32
@@ -232,4 +243,19 @@ pub fn uniform<T: bytemuck::Pod>(gpu: &Gpu, label: &str, value: &T) -> wgpu::Buf
             contents: bytemuck::bytes_of(value),
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn strided_span_counts_the_last_run_once() {
+        assert_eq!(strided_span(0, 5, 3, 10), 0);
+        assert_eq!(strided_span(3, 0, 3, 10), 0);
+        assert_eq!(strided_span(1, 5, 3, 10), 8);
+        // Runs at 2, 12, 22 of 4 elements each: the last ends at 26.
+        assert_eq!(strided_span(3, 4, 2, 10), 26);
+        assert_eq!((groups_for(0, 64), groups_for(65, 64)), (1, 2));
+    }
 }

@@ -18,7 +18,7 @@ pub use adapter::{describe as describe_adapter, AdapterChoice, ADAPTER_ENV, INST
 pub use buffer::GpuTensor;
 pub use context::Gpu;
 pub use info::{list_adapters, GpuInfo};
-pub use kernel::{groups_for, uniform, Access, Dispatch, Kernel, KernelDesc};
+pub use kernel::{groups_for, strided_span, uniform, Access, Dispatch, Kernel, KernelDesc};
 pub use profiler::{ProfileEntry, ProfileReport, Profiler};
 pub use readback::{ReadTicket, Readback, Readout};
 pub use recorder::Recorder;

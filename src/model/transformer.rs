@@ -5,7 +5,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc};
+use crate::gpu::{groups_for, strided_span, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc};
 
 const LN: &str = include_str!("../../shaders/layernorm.wgsl");
 const ATTN: &str = include_str!("../../shaders/attention.wgsl");
@@ -65,11 +65,7 @@ pub fn layernorm(
     beta: &GpuTensor<f32>,
     out: &GpuTensor<f32>,
 ) -> Result<Dispatch> {
-    let need = if rows.rows == 0 {
-        0
-    } else {
-        rows.offset + (rows.rows - 1) * rows.row_stride + rows.width
-    };
+    let need = strided_span(rows.rows, rows.width, rows.offset, rows.row_stride);
     if x.len() < need
         || gamma.len() != rows.width
         || beta.len() != rows.width

@@ -2,7 +2,7 @@
 //! self-collision sphere, its clearance to the spheres it is tested against.
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc};
+use crate::gpu::{groups_for, strided_span, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc};
 use crate::robot::SphereModel;
 
 const SRC: &str = include_str!("../../shaders/self_collision.wgsl");
@@ -60,7 +60,7 @@ impl SelfPairs {
         out: &GpuTensor<f32>,
     ) -> Result<Dispatch> {
         let n = self.n_spheres;
-        if spheres.len() < 4 * (offset + (batch.max(1) - 1) * stride + n) || out.len() < batch * n {
+        if spheres.len() < 4 * strided_span(batch, n, offset, stride) || out.len() < batch * n {
             return Err(Error::shape(
                 "self-collision buffers",
                 format!("{batch} configurations of {n} spheres"),

@@ -8,7 +8,8 @@ use glam::DVec3;
 use crate::error::{Error, Result};
 use crate::gpu::reduce::{row_min, Comparison};
 use crate::gpu::{
-    groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Readback, Recorder,
+    groups_for, strided_span, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Readback,
+    Recorder,
 };
 use crate::robot::kinematics::{FkStep, GpuRobot};
 use crate::robot::self_collision::SelfPairs;
@@ -134,7 +135,7 @@ impl GpuScenes {
                 ),
             ));
         }
-        if points.len() < 4 * (offset + (batch.max(1) - 1) * stride + n_points)
+        if points.len() < 4 * strided_span(batch, n_points, offset, stride)
             || out.len() < batch * n_points
         {
             return Err(Error::shape(

@@ -15,7 +15,8 @@ use glam::DMat4;
 
 use crate::error::{Error, Result};
 use crate::gpu::{
-    groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, Kernel, KernelDesc, Recorder,
+    groups_for, strided_span, uniform, Access, Dispatch, Gpu, GpuTensor, Kernel, KernelDesc,
+    Recorder,
 };
 use crate::robot::chain::JointKind;
 use crate::robot::{PointSet, Robot, Sphere};
@@ -205,11 +206,7 @@ impl GpuRobot {
         stride: usize,
     ) -> Result<Dispatch> {
         let n = points.len();
-        let need = if fk.batch == 0 || n == 0 {
-            0
-        } else {
-            offset + (fk.batch - 1) * stride + n
-        };
+        let need = strided_span(fk.batch, n, offset, stride);
         if out.len() < need * 4 {
             return Err(Error::shape(
                 format!("point output {}", out.label()),
