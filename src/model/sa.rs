@@ -175,6 +175,179 @@ enum Step {
     Gemm(Gemm),
 }
 
+/// Examples `first .. first + examples` of a batch whose examples have `n`
+/// sources, `k` centres and `slots` neighbour slots: one chunk of the edge stage.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EdgeChunk {
+    pub n: usize,
+    pub k: usize,
+    pub slots: usize,
+    pub first: usize,
+    pub examples: usize,
+}
+
+fn sa_params(
+    gpu: &Gpu,
+    n: usize,
+    k: usize,
+    examples: usize,
+    width: usize,
+    slots: usize,
+    first: usize,
+) -> wgpu::Buffer {
+    let u = |v: usize| v as u32;
+    uniform(
+        gpu,
+        "sa params",
+        &SaParams {
+            n: u(n),
+            k: u(k),
+            batch: u(examples),
+            width: u(width),
+            slots: u(slots),
+            first: u(first),
+            _pad: [0; 2],
+        },
+    )
+}
+
+/// Binds gather_rows: `out[b, i, :] = src[b, idx[b, i], :]` for rows of `width` f32.
+#[allow(clippy::too_many_arguments)]
+pub fn gather_rows(
+    gpu: &Gpu,
+    src: &GpuTensor<f32>,
+    idx: &GpuTensor<u32>,
+    batch: usize,
+    n: usize,
+    k: usize,
+    width: usize,
+    out: &GpuTensor<f32>,
+) -> Result<Dispatch> {
+    if src.len() < batch * n * width || idx.len() < batch * k || out.len() < batch * k * width {
+        return Err(Error::shape(
+            "gather_rows buffers",
+            format!("B {batch}, n {n}, k {k}, width {width}"),
+            format!("{} / {} / {}", src.len(), idx.len(), out.len()),
+        ));
+    }
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "gather_rows",
+        &[COMMON, GATHER],
+        &[
+            Access::Uniform,
+            Access::Read,
+            Access::Read,
+            Access::ReadWrite,
+        ],
+    ))?;
+    let params = sa_params(gpu, n, k, batch, width, 0, 0);
+    kernel.dispatch(
+        gpu,
+        "sa gather centres",
+        &[&params, src.buffer(), idx.buffer(), out.buffer()],
+        [groups_for(k * width, 64), batch as u32, 1],
+    )
+}
+
+/// Binds edge_hidden for one chunk: `h` [examples·k·slots, width] from the
+/// per-source product `src_part` [B·n, width], `centres` [B·k, 4], `w_pos`
+/// [3, width] and the neighbour lists `nbr` [B·k·slots].
+pub fn edge_hidden(
+    gpu: &Gpu,
+    src_part: &GpuTensor<f32>,
+    centres: &GpuTensor<f32>,
+    w_pos: &GpuTensor<f32>,
+    nbr: &GpuTensor<u32>,
+    c: EdgeChunk,
+    h: &GpuTensor<f32>,
+) -> Result<Dispatch> {
+    let width = w_pos.len() / 3;
+    let batch = c.first + c.examples;
+    if !width.is_multiple_of(4)
+        || w_pos.len() != 3 * width
+        || src_part.len() < batch * c.n * width
+        || centres.len() < batch * c.k * 4
+        || nbr.len() < batch * c.k * c.slots
+        || h.len() < c.examples * c.k * c.slots * width
+    {
+        return Err(Error::shape(
+            "edge_hidden buffers",
+            format!("{c:?}, width {width} (a multiple of 4)"),
+            format!(
+                "{} / {} / {} / {} / {}",
+                src_part.len(),
+                centres.len(),
+                w_pos.len(),
+                nbr.len(),
+                h.len()
+            ),
+        ));
+    }
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "edge_hidden",
+        &[COMMON, EDGES],
+        &[
+            Access::Uniform,
+            Access::Read,
+            Access::Read,
+            Access::Read,
+            Access::Read,
+            Access::ReadWrite,
+        ],
+    ))?;
+    let params = sa_params(gpu, c.n, c.k, c.examples, width, c.slots, c.first);
+    kernel.dispatch(
+        gpu,
+        "sa edge_hidden",
+        &[
+            &params,
+            src_part.buffer(),
+            centres.buffer(),
+            w_pos.buffer(),
+            nbr.buffer(),
+            h.buffer(),
+        ],
+        [
+            groups_for(c.k * c.slots * width / 4, 64),
+            c.examples as u32,
+            1,
+        ],
+    )
+}
+
+/// Binds max_pool for one chunk: `out[first + b, i, :]` = max over the slots of
+/// the chunk's `h` [examples·k·slots, width].
+pub fn max_pool(
+    gpu: &Gpu,
+    h: &GpuTensor<f32>,
+    c: EdgeChunk,
+    width: usize,
+    out: &GpuTensor<f32>,
+) -> Result<Dispatch> {
+    if !width.is_multiple_of(4)
+        || h.len() < c.examples * c.k * c.slots * width
+        || out.len() < (c.first + c.examples) * c.k * width
+    {
+        return Err(Error::shape(
+            "max_pool buffers",
+            format!("{c:?}, width {width} (a multiple of 4)"),
+            format!("h {}, out {}", h.len(), out.len()),
+        ));
+    }
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "max_pool",
+        &[COMMON, POOL],
+        &[Access::Uniform, Access::Read, Access::ReadWrite],
+    ))?;
+    let params = sa_params(gpu, c.n, c.k, c.examples, width, c.slots, c.first);
+    kernel.dispatch(
+        gpu,
+        "sa max_pool",
+        &[&params, h.buffer(), out.buffer()],
+        [groups_for(c.k * width / 4, 64), c.examples as u32, 1],
+    )
+}
+
 impl SaLayer {
     pub fn new(
         gpu: &Gpu,
@@ -212,7 +385,7 @@ impl SaLayer {
         }
         let k = kept(n, ratio);
         // Examples per edge chunk: the widest per-edge buffer must fit one binding.
-        let limit = max_edge_bytes.unwrap_or(gpu.limits().max_storage_buffer_binding_size as u64);
+        let limit = max_edge_bytes.unwrap_or(gpu.limits().max_storage_buffer_binding_size);
         let per_example = (k * s * h1.max(h2).max(c_out) * 4) as u64;
         let chunk = ((limit / per_example.max(1)) as usize).clamp(1, batch);
         let (bn, be) = (batch * n, chunk * k * s);
@@ -245,60 +418,11 @@ impl SaLayer {
         // Positions are vec4 rows: a K = 3 view with row stride 4.
         let mut pos_spec = GemmSpec::new(bn, 3, h1).accumulate();
         pos_spec.a.row_stride = 4;
-        // `examples` examples starting at `first` (the edge stage's chunks).
-        let params = |width: usize, first: usize, examples: usize| {
-            uniform(
-                gpu,
-                "sa params",
-                &SaParams {
-                    n: n as u32,
-                    k: k as u32,
-                    batch: examples as u32,
-                    width: width as u32,
-                    slots: s as u32,
-                    first: first as u32,
-                    _pad: [0; 2],
-                },
-            )
-        };
-        let gather = gpu.kernel(&KernelDesc::plain(
-            "gather_rows",
-            &[COMMON, GATHER],
-            &[
-                Access::Uniform,
-                Access::Read,
-                Access::Read,
-                Access::ReadWrite,
-            ],
-        ))?;
-        let edges = gpu.kernel(&KernelDesc::plain(
-            "edge_hidden",
-            &[COMMON, EDGES],
-            &[
-                Access::Uniform,
-                Access::Read,
-                Access::Read,
-                Access::Read,
-                Access::Read,
-                Access::ReadWrite,
-            ],
-        ))?;
-        let pool = gpu.kernel(&KernelDesc::plain(
-            "max_pool",
-            &[COMMON, POOL],
-            &[Access::Uniform, Access::Read, Access::ReadWrite],
-        ))?;
-        let p4 = params(4, 0, batch);
         let mut steps = vec![
             Step::Dispatch(ball_query(
                 gpu, pos, &idx, batch, n, k, radius, s, &nbr, &count,
             )?),
-            Step::Dispatch(gather.dispatch(
-                gpu,
-                "sa gather centres",
-                &[&p4, pos.buffer(), idx.buffer(), centres.buffer()],
-                [groups_for(k * 4, 64), batch as u32, 1],
-            )?),
+            Step::Dispatch(gather_rows(gpu, pos, &idx, batch, n, k, 4, &centres)?),
             Step::Gemm(Gemm::new(
                 gpu,
                 GemmSpec::new(bn, c_in, h1).with_bias(),
@@ -310,23 +434,18 @@ impl SaLayer {
             Step::Gemm(Gemm::new(gpu, pos_spec, pos, &w1p, None, &src_part)?),
         ];
         // The per-edge stage, chunk by chunk through the same edge buffers.
-        let mut uniforms = vec![p4];
         for first in (0..batch).step_by(chunk) {
             let examples = chunk.min(batch - first);
             let edges_here = examples * k * s;
-            let (ph, po) = (params(h1, first, examples), params(c_out, first, examples));
-            steps.push(Step::Dispatch(edges.dispatch(
-                gpu,
-                "sa edge_hidden",
-                &[
-                    &ph,
-                    src_part.buffer(),
-                    centres.buffer(),
-                    w1p.buffer(),
-                    nbr.buffer(),
-                    e1.buffer(),
-                ],
-                [groups_for(k * s * h1 / 4, 64), examples as u32, 1],
+            let chunk_of = EdgeChunk {
+                n,
+                k,
+                slots: s,
+                first,
+                examples,
+            };
+            steps.push(Step::Dispatch(edge_hidden(
+                gpu, &src_part, &centres, &w1p, &nbr, chunk_of, &e1,
             )?));
             steps.push(Step::Gemm(Gemm::new(
                 gpu,
@@ -346,15 +465,10 @@ impl SaLayer {
                 Some(&b3),
                 &e3,
             )?));
-            steps.push(Step::Dispatch(pool.dispatch(
-                gpu,
-                "sa max_pool",
-                &[&po, e3.buffer(), features.buffer()],
-                [groups_for(k * c_out / 4, 64), examples as u32, 1],
+            steps.push(Step::Dispatch(max_pool(
+                gpu, &e3, chunk_of, c_out, &features,
             )?));
-            uniforms.extend([ph, po]);
         }
-        drop(uniforms); // bound into the dispatches, which keep them alive
         Ok(SaLayer {
             shape,
             k,
@@ -384,7 +498,71 @@ impl SaLayer {
 }
 
 pub mod cpu {
-    use super::{SaWeights, BN_EPS};
+    use super::{EdgeChunk, SaWeights, BN_EPS};
+    use crate::model::ball_query::EMPTY;
+
+    /// gather_rows: out[b, i, :] = src[b, idx[b, i], :].
+    pub fn gather_rows(
+        src: &[f32],
+        idx: &[u32],
+        batch: usize,
+        n: usize,
+        k: usize,
+        width: usize,
+    ) -> Vec<f32> {
+        (0..batch * k)
+            .flat_map(|r| {
+                let row = (r / k) * n + idx[r] as usize;
+                src[row * width..(row + 1) * width].to_vec()
+            })
+            .collect()
+    }
+
+    /// edge_hidden for one chunk: relu(src_part[j] − pos_i·W_pos), an empty slot
+    /// taking slot 0's source.
+    pub fn edge_hidden(
+        src_part: &[f32],
+        centres: &[f32],
+        w_pos: &[f32],
+        nbr: &[u32],
+        c: EdgeChunk,
+    ) -> Vec<f32> {
+        let width = w_pos.len() / 3;
+        let mut h = Vec::with_capacity(c.examples * c.k * c.slots * width);
+        for b in c.first..c.first + c.examples {
+            for i in 0..c.k {
+                let centre = b * c.k + i;
+                let p = &centres[centre * 4..centre * 4 + 3];
+                for s in 0..c.slots {
+                    let mut j = nbr[centre * c.slots + s];
+                    if j == EMPTY {
+                        j = nbr[centre * c.slots];
+                    }
+                    let src = (b * c.n + j as usize) * width;
+                    h.extend((0..width).map(|o| {
+                        let centre_part = (0..3)
+                            .map(|d| p[d] as f64 * w_pos[d * width + o] as f64)
+                            .sum::<f64>();
+                        ((src_part[src + o] as f64 - centre_part).max(0.0)) as f32
+                    }));
+                }
+            }
+        }
+        h
+    }
+
+    /// max_pool for one chunk: [examples·k, width] maxima over the slots.
+    pub fn max_pool(h: &[f32], c: EdgeChunk, width: usize) -> Vec<f32> {
+        (0..c.examples * c.k)
+            .flat_map(|centre| {
+                (0..width).map(move |o| {
+                    (0..c.slots)
+                        .map(|s| h[(centre * c.slots + s) * width + o])
+                        .fold(f32::NEG_INFINITY, f32::max)
+                })
+            })
+            .collect()
+    }
 
     /// The layer as the official PointNetConv computes it, in f64 with the
     /// BatchNorms unfolded: for centre i, max over its neighbours j of
