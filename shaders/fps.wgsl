@@ -1,84 +1,129 @@
-// fps.wgsl — furthest point sampling, one workgroup per example.
+// fps.wgsl — furthest point sampling down a hierarchy of up to three levels,
+// one workgroup per example.
 //
-// For example b (workgroup b): start at starts[b]; keep each point's running
-// minimum squared distance to the selected set (initialised to 5e4, as the
-// official kernel); k − 1 times pick the point with the largest running
-// minimum. Ties go to the lowest index (the official CUDA kernel breaks ties
-// by thread, its CPU kernel by lowest index; with float positions ties are
-// rare). Output: indices local to the example, in selection order.
+// Level 0 samples k0 of the example's n0 points `pos`; level l > 0 samples k_l
+// of level l − 1's centres. Each level writes its indices (local to its
+// sources, in selection order) and its centres' positions, which the next
+// level reads: the whole sampling hierarchy of the encoder is one dispatch,
+// since it depends on positions only.
 //
-// Each iteration: every invocation scans points t, t+WG, … (update + local
-// arg-max), then a tree reduction in workgroup memory; k − 1 iterations are
-// the sequential latency floor of the encoder.
+// One level: start at starts[l·B + b]; keep each source's running minimum
+// squared distance to the selected set (initialised to 5e4, as the official
+// kernel); k − 1 times pick the source with the largest running minimum. Ties
+// go to the lowest index (the official CUDA kernel breaks ties by thread, its
+// CPU kernel by lowest index; with float positions ties are rare).
 //
-// Bindings: 0 pos    storage read       vec4 [B·n] (xyz, w unused), example-major
-//           1 dist   storage read_write f32 [B·n] scratch
-//           2 out    storage read_write u32 [B·k]
-//           3 starts storage read       u32 [B]
-//           4 p      uniform            FpsParams (mirrors src/model/fps.rs)
+// Each iteration: every invocation scans sources t, t+WG, … (update + local
+// arg-max), then a tree reduction in workgroup memory; the Σ(k_l − 1)
+// iterations are the sequential latency floor of the encoder.
+//
+// Bindings: 0 pos     storage read       vec4 [B·n0] (xyz; w unused), example-major
+//           1 dist    storage read_write f32 [B·n0] scratch
+//           2 idx     storage read_write u32: level l is the block [B, k_l] at idx_offset[l]
+//           3 starts  storage read       u32 [levels·B]
+//           4 centres0, 5 centres1, 6 centres2  storage read_write vec4 [B·k_l]
+//             (unused levels get a dummy buffer)
+//           7 p       uniform            FpsParams (mirrors src/model/sampling.rs)
 
 struct FpsParams {
-    n: u32,
-    k: u32,
     batch: u32,
+    levels: u32,
+    n0: u32,
     _pad: u32,
+    k: vec4<u32>,
+    idx_offset: vec4<u32>,
 }
 
 const WG: u32 = 256u;
 
 @group(0) @binding(0) var<storage, read> pos: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> dist: array<f32>;
-@group(0) @binding(2) var<storage, read_write> out: array<u32>;
+@group(0) @binding(2) var<storage, read_write> idx: array<u32>;
 @group(0) @binding(3) var<storage, read> starts: array<u32>;
-@group(0) @binding(4) var<uniform> p: FpsParams;
+@group(0) @binding(4) var<storage, read_write> centres0: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read_write> centres1: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read_write> centres2: array<vec4<f32>>;
+@group(0) @binding(7) var<uniform> p: FpsParams;
 
 var<workgroup> best_val: array<f32, WG>;
 var<workgroup> best_idx: array<u32, WG>;
+
+// Source i of `level` (global index: example-major).
+fn source(level: u32, i: u32) -> vec4<f32> {
+    switch level {
+        case 0u: { return pos[i]; }
+        case 1u: { return centres0[i]; }
+        default: { return centres1[i]; }
+    }
+}
+
+fn write_centre(level: u32, i: u32, v: vec4<f32>) {
+    switch level {
+        case 0u: { centres0[i] = v; }
+        case 1u: { centres1[i] = v; }
+        default: { centres2[i] = v; }
+    }
+}
 
 @compute @workgroup_size(256)
 fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let b = wid.x;
     let t = lid.x;
-    let base = b * p.n;
-    for (var i = t; i < p.n; i = i + WG) {
-        dist[base + i] = 5e4;
-    }
-    var last = starts[b];
-    if (t == 0u) {
-        out[b * p.k] = last;
-    }
-    for (var s = 1u; s < p.k; s = s + 1u) {
-        let c = pos[base + last].xyz;
-        var bv = -1.0;
-        var bi = 0u;
-        for (var i = t; i < p.n; i = i + WG) {
-            let e = pos[base + i].xyz - c;
-            let d = min(dist[base + i], dot(e, e));
-            dist[base + i] = d;
-            if (d > bv) {
-                bv = d;
-                bi = i;
-            }
+    var n = p.n0;
+    for (var level = 0u; level < p.levels; level = level + 1u) {
+        let k = p.k[level];
+        let src = b * n;
+        // Each example's scratch is its own n0 slots on every level (workgroups
+        // run levels out of step with each other).
+        let scratch = b * p.n0;
+        let out = p.idx_offset[level] + b * k;
+        let dst = b * k;
+        for (var i = t; i < n; i = i + WG) {
+            dist[scratch + i] = 5e4;
         }
-        best_val[t] = bv;
-        best_idx[t] = bi;
-        workgroupBarrier();
-        for (var stride = WG / 2u; stride > 0u; stride = stride / 2u) {
-            if (t < stride) {
-                let ov = best_val[t + stride];
-                let oi = best_idx[t + stride];
-                let mv = best_val[t];
-                if (ov > mv || (ov == mv && oi < best_idx[t])) {
-                    best_val[t] = ov;
-                    best_idx[t] = oi;
+        var last = starts[level * p.batch + b];
+        var c = source(level, src + last);
+        if (t == 0u) {
+            idx[out] = last;
+            write_centre(level, dst, c);
+        }
+        for (var s = 1u; s < k; s = s + 1u) {
+            var bv = -1.0;
+            var bi = 0u;
+            for (var i = t; i < n; i = i + WG) {
+                let e = source(level, src + i).xyz - c.xyz;
+                let d = min(dist[scratch + i], dot(e, e));
+                dist[scratch + i] = d;
+                if (d > bv) {
+                    bv = d;
+                    bi = i;
                 }
+            }
+            best_val[t] = bv;
+            best_idx[t] = bi;
+            workgroupBarrier();
+            for (var stride = WG / 2u; stride > 0u; stride = stride / 2u) {
+                if (t < stride) {
+                    let ov = best_val[t + stride];
+                    let oi = best_idx[t + stride];
+                    let mv = best_val[t];
+                    if (ov > mv || (ov == mv && oi < best_idx[t])) {
+                        best_val[t] = ov;
+                        best_idx[t] = oi;
+                    }
+                }
+                workgroupBarrier();
+            }
+            last = best_idx[0];
+            c = source(level, src + last);
+            if (t == 0u) {
+                idx[out + s] = last;
+                write_centre(level, dst + s, c);
             }
             workgroupBarrier();
         }
-        last = best_idx[0];
-        if (t == 0u) {
-            out[b * p.k + s] = last;
-        }
-        workgroupBarrier();
+        // The next level's sources are this level's centres, written by invocation 0.
+        storageBarrier();
+        n = k;
     }
 }

@@ -1,18 +1,16 @@
-// sa_common.wgsl — prelude of sa_gather/sa_edges/sa_pool.wgsl: the gather and pooling steps of a set-abstraction layer (the
+// sa_common.wgsl — prelude of sa_edges/sa_pool.wgsl: the edge and pooling steps of a set-abstraction layer (the
 // Linear layers between them are GEMMs).
-//
-// gather_rows: out[b·k + i, c] = src[b·n + idx[b·k + i], c] for rows of `width`
-//   f32 (centre positions and features for the next layer).
-//   grid (⌈k·width/64⌉, B); bindings 1 src f32, 2 idx u32 [B·k], 3 out f32.
 //
 // edge_hidden: for edge slot s of centre i (example b), with source
 //   j = nbr[(b·k + i)·S + s] (an empty slot reuses slot 0, which always holds a
 //   neighbour, so the max over slots equals the max over real edges):
-//   h[(b·k + i)·S + s, c] = relu(src_part[b·n + j, c] − (pos_i · W_pos)[c])
+//   h[(b·k + i)·S + s, c] = relu(src_part[b·n + j, c] + ((pos_j − pos_i) · W_pos)[c])
 //   This is the first Linear (BatchNorm folded) applied to [x_j, pos_j − pos_i],
-//   split into a per-source product (a GEMM) and the per-centre one, done here.
+//   split into a per-source product over x_j (a GEMM) and the position part, done here.
+//   The layer's lists start at nbr_offset in the shared neighbour tensor.
 //   vec4 over c (width % 4 = 0). grid (⌈k·S·width/4/64⌉, B); bindings
-//   1 src_part vec4, 2 centres vec4 [B·k], 3 W_pos vec4 [3, width/4], 4 nbr u32, 5 h vec4.
+//   1 src_part vec4, 2 pos vec4 [B·n] (sources), 3 centres vec4 [B·k],
+//   4 W_pos vec4 [3, width/4], 5 nbr u32, 6 h vec4.
 //
 // max_pool: out[b·k + i, c] = max over s < S of h[(b·k + i)·S + s, c] (vec4).
 //   grid (⌈k·width/4/64⌉, B); bindings 1 h vec4, 2 out vec4.
@@ -28,10 +26,10 @@ struct Params {
     batch: u32,
     width: u32,
     slots: u32,
-    first: u32,      // edge_hidden / max_pool: the chunk's first example (b below counts from it)
+    first: u32,      // the chunk's first example (b below counts from it)
+    nbr_offset: u32, // edge_hidden: the layer's block in the neighbour tensor
     _pad0: u32,
-    _pad1: u32,
 }
 
-// One uniform block for the three kernels (mirrors SaParams in src/model/sa.rs).
+// One uniform block for both kernels (mirrors SaParams in src/model/sa.rs).
 @group(0) @binding(0) var<uniform> p: Params;

@@ -1,10 +1,11 @@
 // sa_edges.wgsl — edge_hidden (see sa_common.wgsl).
 
 @group(0) @binding(1) var<storage, read> src_part: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> centres: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> w_pos: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> nbr: array<u32>;
-@group(0) @binding(5) var<storage, read_write> h: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> pos: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> centres: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> w_pos: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> nbr: array<u32>;
+@group(0) @binding(6) var<storage, read_write> h: array<vec4<f32>>;
 
 @compute @workgroup_size(64)
 fn edge_hidden(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -19,13 +20,14 @@ fn edge_hidden(@builtin(global_invocation_id) gid: vec3<u32>) {
     let slot = e / w4;          // centre i · S + s within the example
     let i = slot / p.slots;
     let centre = b * p.k + i;
-    var j = nbr[b * p.k * p.slots + slot];
+    var j = nbr[p.nbr_offset + b * p.k * p.slots + slot];
     if (j == 0xffffffffu) {
-        j = nbr[centre * p.slots];
+        j = nbr[p.nbr_offset + centre * p.slots];
     }
-    // The per-centre part of the first Linear: pos_i · W_pos (W_pos is [3, width]).
-    let c = centres[centre].xyz;
-    let centre_part = c.x * w_pos[c4] + c.y * w_pos[w4 + c4] + c.z * w_pos[2u * w4 + c4];
-    let v = src_part[(b * p.n + j) * w4 + c4] - centre_part;
+    let row = b * p.n + j;
+    // The position part of the first Linear: (pos_j − pos_i) · W_pos ([3, width]).
+    let d = pos[row].xyz - centres[centre].xyz;
+    let pos_part = d.x * w_pos[c4] + d.y * w_pos[w4 + c4] + d.z * w_pos[2u * w4 + c4];
+    let v = src_part[row * w4 + c4] + pos_part;
     h[(local * p.k * p.slots + slot) * w4 + c4] = max(v, vec4<f32>(0.0));
 }

@@ -104,34 +104,25 @@ fn check(fixture: &Fixture) {
     );
     for (i, layer) in model.sa.iter().enumerate() {
         let s = format!("stage.sa{}", i + 1);
+        let lists = model.sampling.read_level(gpu, i).unwrap();
         let idx: Vec<u32> = fixture
             .i64(&format!("{s}.idx"))
             .iter()
             .map(|&v| v as u32)
             .collect();
-        assert_eq!(
-            gpu.read(&layer.idx).unwrap(),
-            idx,
-            "SA{} FPS indices",
-            i + 1
-        );
+        assert_eq!(lists.idx, idx, "SA{} FPS indices", i + 1);
         let count: Vec<u32> = fixture
             .i64(&format!("{s}.count"))
             .iter()
             .map(|&v| v as u32)
             .collect();
-        assert_eq!(
-            gpu.read(&layer.count).unwrap(),
-            count,
-            "SA{} neighbour counts",
-            i + 1
-        );
+        assert_eq!(lists.count, count, "SA{} neighbour counts", i + 1);
         let nbr: Vec<u32> = fixture
             .i64(&format!("{s}.nbr"))
             .iter()
             .map(|&v| if v < 0 { EMPTY } else { v as u32 })
             .collect();
-        assert_eq!(gpu.read(&layer.nbr).unwrap(), nbr, "SA{} neighbours", i + 1);
+        assert_eq!(lists.nbr, nbr, "SA{} neighbours", i + 1);
         close(
             &format!("SA{} features", i + 1),
             &gpu.read(&layer.features).unwrap(),
@@ -139,7 +130,7 @@ fn check(fixture: &Fixture) {
             TOL,
         );
         let centres: Vec<f32> = gpu
-            .read(&layer.centres)
+            .read(&model.sampling.centres[i])
             .unwrap()
             .chunks(4)
             .flat_map(|p| [p[0], p[1], p[2]])

@@ -1,8 +1,10 @@
-//! FPS and ball query on the GPU against their CPU twins: indices exactly.
+//! The sampling hierarchy (FPS and ball query, every level in one dispatch
+//! each) on the GPU against the CPU twins: indices exactly.
 
-use avoid_everything::gpu::Recorder;
-use avoid_everything::model::ball_query::{self, ball_query, EMPTY};
-use avoid_everything::model::fps::{self, kept, Fps, FpsStart};
+use avoid_everything::gpu::{counters, Recorder};
+use avoid_everything::model::ball_query;
+use avoid_everything::model::fps::{self, kept, FpsStart};
+use avoid_everything::model::sampling::{Sampling, SamplingShape};
 use avoid_everything::testing;
 use rand::Rng;
 
@@ -29,35 +31,95 @@ fn upload(
     gpu.tensor("points", &[pts.len(), 4], &flat).unwrap()
 }
 
-#[test]
-fn fps_matches_the_cpu_twin_index_for_index() {
+/// The CPU twins down the same hierarchy: per level, (idx, nbr, count, centres) of each example.
+fn cpu_hierarchy(
+    pts: &[[f32; 3]],
+    radii: &[f32],
+    starts: &[u32],
+    max: usize,
+) -> Vec<(Vec<u32>, Vec<u32>, Vec<u32>, Vec<[f32; 3]>)> {
+    let mut sources = pts.to_vec();
+    radii
+        .iter()
+        .zip(starts)
+        .map(|(&r, &start)| {
+            let k = kept(sources.len(), 0.25);
+            let idx = fps::cpu::fps(&sources, k, start);
+            let (nbr, count) = ball_query::cpu::ball_query(&sources, &idx, r, max);
+            let centres: Vec<[f32; 3]> = idx.iter().map(|&i| sources[i as usize]).collect();
+            sources = centres.clone();
+            (idx, nbr, count, centres)
+        })
+        .collect()
+}
+
+/// Runs the sampling hierarchy on `batch` clouds of `n` points and checks every
+/// level against the CPU twins: indices, neighbours and counts exactly, centres
+/// bit for bit. Returns the number of saturated balls per level.
+fn check_sampling(seed: u64, batch: usize, n: usize, radii: &[f32], start: FpsStart) -> Vec<usize> {
     let gpu = testing::gpu();
-    let mut rng = testing::rng(71);
-    for (batch, n) in [(3, 1001), (2, 6272), (1, 5)] {
-        let k = kept(n, 0.25);
-        let pts = clouds(&mut rng, batch, n);
-        let pos = upload(gpu, &pts);
-        let out = gpu.filled::<u32>("fps out", &[batch, k], EMPTY).unwrap();
-        let f = Fps::new(gpu, &pos, batch, n, k, &out).unwrap();
+    let mut rng = testing::rng(seed);
+    let max = 64;
+    let pts = clouds(&mut rng, batch, n);
+    let pos = upload(gpu, &pts);
+    let shape = SamplingShape {
+        batch,
+        n,
+        ratio: 0.25,
+        radii: radii.to_vec(),
+        max_neighbours: max,
+    };
+    let sampling = Sampling::new(gpu, &pos, &shape).unwrap();
+    sampling.set_start(gpu, start).unwrap();
+    let ((), used) = counters::count(|| {
+        let mut rec = Recorder::new(gpu, "sampling");
+        sampling.record(&mut rec);
+        rec.run().unwrap();
+    });
+    assert_eq!(used.dispatches, 2, "FPS and ball query, all levels: {used}");
+    let starts = sampling.start_indices(start);
+    let mut saturated = vec![0; radii.len()];
+    for b in 0..batch {
+        let ex_starts: Vec<u32> = starts.iter().map(|s| s[b]).collect();
+        let want = cpu_hierarchy(&pts[b * n..(b + 1) * n], radii, &ex_starts, max);
+        for (l, (idx, nbr, count, centres)) in want.iter().enumerate() {
+            let lists = sampling.read_level(gpu, l).unwrap();
+            let k = idx.len();
+            let what = format!("level {l}, example {b}, n {n}, {start:?}");
+            assert_eq!(&lists.idx[b * k..(b + 1) * k], &idx[..], "FPS {what}");
+            let mut unique = idx.clone();
+            unique.sort_unstable();
+            unique.dedup();
+            assert_eq!(unique.len(), k, "FPS picked a point twice, {what}");
+            assert_eq!(
+                &lists.count[b * k..(b + 1) * k],
+                &count[..],
+                "counts {what}"
+            );
+            assert_eq!(
+                &lists.nbr[b * k * max..(b + 1) * k * max],
+                &nbr[..],
+                "neighbours {what}"
+            );
+            // Every centre is inside its own ball, so no ball is empty.
+            assert!(count.iter().all(|&c| c >= 1), "{what}");
+            saturated[l] += count.iter().filter(|&&c| c as usize == max).count();
+            let got: Vec<[f32; 3]> = gpu.read(&sampling.centres[l]).unwrap()
+                [b * k * 4..(b + 1) * k * 4]
+                .chunks(4)
+                .map(|p| [p[0], p[1], p[2]])
+                .collect();
+            assert_eq!(&got, centres, "centres {what}");
+        }
+    }
+    saturated
+}
+
+#[test]
+fn one_level_of_fps_and_ball_query_matches_the_cpu_twins() {
+    for (seed, batch, n) in [(71, 3, 1001), (72, 1, 5), (73, 2, 777)] {
         for start in [FpsStart::First, FpsStart::Seeded(9)] {
-            f.set_start(gpu, start).unwrap();
-            let mut rec = Recorder::new(gpu, "fps");
-            rec.dispatch(f.dispatch());
-            rec.run().unwrap();
-            let got = gpu.read(&out).unwrap();
-            let starts = start.starts(batch, n);
-            for b in 0..batch {
-                let want = fps::cpu::fps(&pts[b * n..(b + 1) * n], k, starts[b]);
-                assert_eq!(
-                    &got[b * k..(b + 1) * k],
-                    &want[..],
-                    "example {b}, n {n}, {start:?}"
-                );
-                let mut unique = want.clone();
-                unique.sort_unstable();
-                unique.dedup();
-                assert_eq!(unique.len(), k, "FPS picked a point twice");
-            }
+            check_sampling(seed, batch, n, &[0.3], start);
         }
     }
     assert_eq!(
@@ -67,50 +129,36 @@ fn fps_matches_the_cpu_twin_index_for_index() {
 }
 
 #[test]
-fn ball_query_matches_the_cpu_twin_and_truncates_by_index() {
+fn the_three_level_hierarchy_matches_the_cpu_twins_and_truncates_by_index() {
+    // The encoder's own sizes and radii, at batch 2.
+    let saturated = check_sampling(74, 2, 6272, &[0.05, 0.3, 0.5], FpsStart::First);
+    assert!(
+        saturated[1] > 0 && saturated[2] > 0,
+        "the large radii must overflow some balls: {saturated:?}"
+    );
+    check_sampling(75, 3, 900, &[0.1, 0.2], FpsStart::Seeded(4));
+}
+
+#[test]
+fn bad_sampling_shapes_are_refused() {
     let gpu = testing::gpu();
-    let mut rng = testing::rng(72);
-    let (batch, n, k, max) = (3, 777, 201, 64);
-    let pts = clouds(&mut rng, batch, n);
-    let centres: Vec<u32> = (0..batch * k)
-        .map(|_| rng.random_range(0..n as u32))
-        .collect();
-    let pos = upload(gpu, &pts);
-    let idx = gpu.tensor("centres", &[batch, k], &centres).unwrap();
-    for radius in [0.05f32, 0.3] {
-        let nbr = gpu.filled::<u32>("nbr", &[batch, k, max], 7).unwrap();
-        let count = gpu.filled::<u32>("count", &[batch, k], 999).unwrap();
-        let d = ball_query(gpu, &pos, &idx, batch, n, k, radius, max, &nbr, &count).unwrap();
-        let mut rec = Recorder::new(gpu, "ball");
-        rec.dispatch(&d);
-        rec.run().unwrap();
-        let (got_n, got_c) = (gpu.read(&nbr).unwrap(), gpu.read(&count).unwrap());
-        let mut truncated = 0;
-        for b in 0..batch {
-            let (want_n, want_c) = ball_query::cpu::ball_query(
-                &pts[b * n..(b + 1) * n],
-                &centres[b * k..(b + 1) * k],
-                radius,
-                max,
-            );
-            assert_eq!(
-                &got_c[b * k..(b + 1) * k],
-                &want_c[..],
-                "counts, example {b}, r {radius}"
-            );
-            assert_eq!(
-                &got_n[b * k * max..(b + 1) * k * max],
-                &want_n[..],
-                "neighbours, example {b}, r {radius}"
-            );
-            truncated += want_c.iter().filter(|&&c| c as usize == max).count();
-            // Every centre is inside its own ball, so no ball is empty.
-            assert!(want_c.iter().all(|&c| c >= 1));
-        }
-        if radius > 0.1 {
-            assert!(truncated > 0, "the large radius must overflow some balls");
-        }
+    let pos = gpu.zeros::<f32>("pos", &[2, 10, 4]);
+    let shape = |batch, n, radii: Vec<f32>, max| SamplingShape {
+        batch,
+        n,
+        ratio: 0.25,
+        radii,
+        max_neighbours: max,
+    };
+    for bad in [
+        shape(2, 10, vec![], 64),
+        shape(2, 10, vec![0.1; 4], 64),
+        shape(2, 10, vec![-0.1], 64),
+        shape(2, 10, vec![f32::NAN], 64),
+        shape(2, 10, vec![0.1], 0),
+        shape(3, 10, vec![0.1], 64),
+        shape(0, 10, vec![0.1], 64),
+    ] {
+        assert!(Sampling::new(gpu, &pos, &bad).is_err(), "{bad:?}");
     }
-    let bad = gpu.zeros::<u32>("nbr", &[1]);
-    assert!(ball_query(gpu, &pos, &idx, batch, n, k, 0.1, max, &bad, &bad).is_err());
 }

@@ -1,5 +1,4 @@
-//! The set-abstraction layer's own kernels (gather_rows, edge_hidden,
-//! max_pool) against their CPU twins, on a chunk that does not start at the
+//! The set-abstraction layer's own kernels (edge_hidden, max_pool) against their CPU twins, on a chunk that does not start at the
 //! first example, with poisoned outputs and empty neighbour slots.
 
 use avoid_everything::gpu::{Dispatch, Recorder};
@@ -16,29 +15,6 @@ fn run(d: &Dispatch) {
 }
 
 #[test]
-fn gather_rows_copies_the_indexed_rows() {
-    let gpu = testing::gpu();
-    let mut rng = testing::rng(121);
-    let (batch, n, k, width) = (3, 37, 11, 6);
-    let src = testing::uniform(&mut rng, batch * n * width, -1.0, 1.0);
-    let idx: Vec<u32> = (0..batch * k)
-        .map(|_| rng.random_range(0..n as u32))
-        .collect();
-    let (gs, gi) = (
-        gpu.tensor("src", &[src.len()], &src).unwrap(),
-        gpu.tensor("idx", &[idx.len()], &idx).unwrap(),
-    );
-    let out = testing::poisoned(gpu, "out", &[batch * k * width]);
-    run(&sa::gather_rows(gpu, &gs, &gi, batch, n, k, width, &out).unwrap());
-    testing::assert_close(
-        "gather_rows",
-        &gpu.read(&out).unwrap(),
-        &cpu::gather_rows(&src, &idx, batch, n, k, width),
-        Tolerance::EXACT,
-    );
-}
-
-#[test]
 fn edge_hidden_and_max_pool_match_on_an_offset_chunk() {
     // f32 products of three terms against f64: 1e-6 abs on unit-scale values.
     let gpu = testing::gpu();
@@ -50,27 +26,32 @@ fn edge_hidden_and_max_pool_match_on_an_offset_chunk() {
         slots,
         first: 1,
         examples: 2,
+        nbr_offset: 5,
     };
     let src_part = testing::uniform(&mut rng, batch * n * width, -1.0, 1.0);
+    let pos = testing::uniform(&mut rng, batch * n * 4, -0.5, 0.5);
     let centres = testing::uniform(&mut rng, batch * k * 4, -0.5, 0.5);
     let w_pos = testing::uniform(&mut rng, 3 * width, -1.0, 1.0);
-    // Each centre keeps 1..=slots neighbours, the rest of its slots empty.
-    let mut nbr = vec![EMPTY; batch * k * slots];
+    // Each centre keeps 1..=slots neighbours, the rest of its slots empty; the
+    // lists start at nbr_offset (garbage before it).
+    let mut nbr = vec![7u32; chunk.nbr_offset];
+    nbr.extend(vec![EMPTY; batch * k * slots]);
     for c in 0..batch * k {
         for s in 0..rng.random_range(1..=slots) {
-            nbr[c * slots + s] = rng.random_range(0..n as u32);
+            nbr[chunk.nbr_offset + c * slots + s] = rng.random_range(0..n as u32);
         }
     }
     let t = |name: &str, v: &[f32]| gpu.tensor(name, &[v.len()], v).unwrap();
-    let (gsrc, gcen, gw) = (
+    let (gsrc, gpos, gcen, gw) = (
         t("src", &src_part),
+        t("pos", &pos),
         t("centres", &centres),
         t("w_pos", &w_pos),
     );
     let gnbr = gpu.tensor("nbr", &[nbr.len()], &nbr).unwrap();
     let h = testing::poisoned(gpu, "h", &[chunk.examples * k * slots * width]);
-    run(&sa::edge_hidden(gpu, &gsrc, &gcen, &gw, &gnbr, chunk, &h).unwrap());
-    let want_h = cpu::edge_hidden(&src_part, &centres, &w_pos, &nbr, chunk);
+    run(&sa::edge_hidden(gpu, &gsrc, &gpos, &gcen, &gw, &gnbr, chunk, &h).unwrap());
+    let want_h = cpu::edge_hidden(&src_part, &pos, &centres, &w_pos, &nbr, chunk);
     let got_h = gpu.read(&h).unwrap();
     testing::assert_close("edge_hidden", &got_h, &want_h, Tolerance::abs(1e-6));
 
@@ -88,6 +69,7 @@ fn edge_hidden_and_max_pool_match_on_an_offset_chunk() {
     assert!(sa::edge_hidden(
         gpu,
         &gsrc,
+        &gpos,
         &gcen,
         &gw,
         &gnbr,

@@ -1,4 +1,4 @@
-//! A set-abstraction layer on the GPU (BatchNorm folded, first Linear split,
+//! A set-abstraction layer on the GPU after its sampling (BatchNorm folded, first Linear split,
 //! per-edge GEMMs, max pool) against the unfolded f64 PointNetConv reference.
 //!
 //! Tolerance |gpu − cpu| ≤ 2e-4 + 1e-4·|cpu|: three f32 Linears of width ≤ 256
@@ -8,7 +8,8 @@
 use avoid_everything::gpu::{counters, Recorder};
 use avoid_everything::model::ball_query;
 use avoid_everything::model::fps;
-use avoid_everything::model::sa::{cpu, SaLayer, SaShape, SaWeights};
+use avoid_everything::model::sa::{cpu, SaLayer, SaWeights};
+use avoid_everything::model::sampling::{Sampling, SamplingShape};
 use avoid_everything::testing::{self, Tolerance};
 use rand::Rng;
 
@@ -38,31 +39,32 @@ fn check_layer(
     let flat: Vec<f32> = pts.iter().flat_map(|p| [p[0], p[1], p[2], 0.0]).collect();
     let pos = gpu.tensor("pos", &[batch, n, 4], &flat).unwrap();
     let gx = gpu.tensor("x", &[batch, n, c_in], &x).unwrap();
-    let shape = SaShape {
+    let shape = SamplingShape {
         batch,
         n,
         ratio: 0.25,
-        radius,
+        radii: vec![radius],
         max_neighbours: 64,
-        max_edge_bytes,
     };
-    let layer = SaLayer::new(gpu, &w, shape, &pos, &gx).unwrap();
+    let sampling = Sampling::new(gpu, &pos, &shape).unwrap();
+    let layer = SaLayer::new(gpu, &w, &sampling, 0, &pos, &gx, max_edge_bytes).unwrap();
     let ((), used) = counters::count(|| {
         let mut rec = Recorder::new(gpu, "sa");
+        sampling.record(&mut rec);
         layer.record(&mut rec);
         rec.run().unwrap();
     });
-    // FPS, ball query, gather, 2 source GEMMs, then 4 per edge chunk.
+    // FPS and ball query, the source GEMM, then 4 per edge chunk.
     assert_eq!(
         (used.dispatches, used.submits),
-        (5 + 4 * chunks, 1),
+        (3 + 4 * chunks, 1),
         "{used}"
     );
 
-    let k = layer.k;
+    let k = layer.level.k;
     let (got_idx, got_centres, got) = (
-        gpu.read(&layer.idx).unwrap(),
-        gpu.read(&layer.centres).unwrap(),
+        sampling.read_level(gpu, 0).unwrap().idx,
+        gpu.read(&sampling.centres[0]).unwrap(),
         gpu.read(&layer.features).unwrap(),
     );
     let c_out = w.out_features();

@@ -8,6 +8,7 @@ pub mod fps;
 pub mod infer;
 pub mod mpiformer;
 pub mod sa;
+pub mod sampling;
 pub mod tokens;
 pub mod transformer;
 pub mod weights;

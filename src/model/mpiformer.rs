@@ -12,7 +12,8 @@ use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec, Operand};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::config::MpiFormerConfig;
-use crate::model::sa::{SaLayer, SaShape};
+use crate::model::sa::SaLayer;
+use crate::model::sampling::{Sampling, SamplingShape};
 use crate::model::tokens::{point_features, point_tokens};
 use crate::model::transformer::{attention, layernorm, AttnShape, Rows, LN_EPS};
 use crate::model::weights::MpiFormerWeights;
@@ -20,6 +21,8 @@ use crate::model::weights::MpiFormerWeights;
 enum Step {
     Dispatch(Dispatch),
     Gemm(Gemm),
+    /// FPS down all three levels, then every ball query.
+    Sampling,
     Sa(usize),
     /// Copies the assembled tokens into the residual stream.
     CopyTokens,
@@ -34,6 +37,8 @@ pub struct MpiFormer {
     pub q: GpuTensor<f32>,
     /// Stages, for parity checks: per-point features [B, N, F] …
     pub point_features: GpuTensor<f32>,
+    /// … the sampling hierarchy (centres, indices, neighbour lists) …
+    pub sampling: Sampling,
     /// … the three SA layers …
     pub sa: Vec<SaLayer>,
     /// … the token sequence before the encoder [B, L, d] …
@@ -118,24 +123,27 @@ impl MpiFormer {
             &feats,
         )?)];
 
-        let sizes = c.sa_points();
+        let sampling = Sampling::new(
+            gpu,
+            &cloud,
+            &SamplingShape {
+                batch,
+                n,
+                ratio: c.sa_ratio,
+                radii: c.sa_radii.to_vec(),
+                max_neighbours: c.max_neighbours,
+            },
+        )?;
+        steps.push(Step::Sampling);
         let mut sa: Vec<SaLayer> = Vec::new();
         for i in 0..3 {
-            let shape = SaShape {
-                batch,
-                n: sizes[i],
-                ratio: c.sa_ratio,
-                radius: c.sa_radii[i],
-                max_neighbours: c.max_neighbours,
-                max_edge_bytes: None,
-            };
             let layer = {
                 let (pos, x) = if i == 0 {
                     (&cloud, &feats)
                 } else {
-                    (&sa[i - 1].centres, &sa[i - 1].features)
+                    (&sampling.centres[i - 1], &sa[i - 1].features)
                 };
-                SaLayer::new(gpu, &w.sa(i), shape, pos, x)?
+                SaLayer::new(gpu, &w.sa(i), &sampling, i, pos, x, None)?
             };
             sa.push(layer);
             steps.push(Step::Sa(i));
@@ -162,7 +170,7 @@ impl MpiFormer {
         steps.push(Step::Dispatch(point_tokens(
             gpu,
             &sa[2].features,
-            &sa[2].centres,
+            &sampling.centres[2],
             batch,
             t,
             d,
@@ -371,6 +379,7 @@ impl MpiFormer {
             cloud,
             q,
             point_features: feats,
+            sampling,
             sa,
             tokens,
             encoded,
@@ -388,6 +397,7 @@ impl MpiFormer {
             match step {
                 Step::Dispatch(d) => rec.dispatch(d),
                 Step::Gemm(g) => g.record(rec),
+                Step::Sampling => self.sampling.record(rec),
                 Step::Sa(i) => self.sa[*i].record(rec),
                 Step::CopyTokens => rec.copy(&self.tokens, &self.residual)?,
             }

@@ -1,13 +1,13 @@
 //! A set-abstraction layer of MπFormer's PointNet++ encoder (spec-models
-//! §1.2.2): FPS → ball query → for each edge j → i the MLP
-//! Lin–BN–ReLU–Lin–BN–ReLU–Lin of [x_j, pos_j − pos_i] → max over edges.
+//! §1.2.2): for each edge j → i of the ball query the MLP
+//! Lin–BN–ReLU–Lin–BN–ReLU–Lin of [x_j, pos_j − pos_i], then the max over the
+//! edges. The centres and neighbour lists come from `model::sampling`.
 //!
 //! On the GPU the BatchNorms (eval mode) are folded into the Linears, and the
-//! first Linear is split into a per-source product (x_j, pos_j) and a
-//! per-centre one (pos_i, three multiply-adds that edge_hidden does itself),
-//! so only layers 2 and 3 run per edge: fps, ball_query, gather (centre
-//! positions), 2 GEMMs per source (features, positions), edge_hidden, 2 GEMMs
-//! per edge, max_pool.
+//! first Linear is split into a per-source GEMM over the features x_j and the
+//! position part (pos_j − pos_i)·W_pos, three multiply-adds per output that
+//! edge_hidden does itself; so only layers 2 and 3 run per edge: the source
+//! GEMM, edge_hidden, two GEMMs per edge, max_pool.
 //! `cpu::set_abstraction` is the plain, unfolded reference.
 
 use bytemuck::{Pod, Zeroable};
@@ -16,11 +16,9 @@ use rand::Rng;
 use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
-use crate::model::ball_query::ball_query;
-use crate::model::fps::{kept, Fps, FpsStart};
+use crate::model::sampling::{Level, Sampling};
 
 const COMMON: &str = include_str!("../../shaders/sa_common.wgsl");
-const GATHER: &str = include_str!("../../shaders/sa_gather.wgsl");
 const EDGES: &str = include_str!("../../shaders/sa_edges.wgsl");
 const POOL: &str = include_str!("../../shaders/sa_pool.wgsl");
 
@@ -136,34 +134,17 @@ struct SaParams {
     slots: u32,
     /// First example of the dispatch (the edge stage runs in chunks).
     first: u32,
-    _pad: [u32; 2],
+    /// Where the layer's block starts in the shared neighbour tensor.
+    nbr_offset: u32,
+    _pad: u32,
 }
 
-/// Geometry of one layer.
-#[derive(Clone, Copy, Debug)]
-pub struct SaShape {
-    pub batch: usize,
-    /// Source points per example.
-    pub n: usize,
-    pub ratio: f64,
-    pub radius: f32,
-    pub max_neighbours: usize,
-    /// Largest per-edge buffer allowed (bytes); the edge stage runs in chunks of
-    /// examples that fit. `None`: the adapter's storage-binding limit.
-    pub max_edge_bytes: Option<u64>,
-}
-
-/// One SA layer bound to its inputs: `pos` [B, n, 4], `x` [B, n, C_in];
-/// outputs `centres` [B, k, 4] (positions, FPS order) and `features` [B, k, C_out].
+/// One layer bound to sampling level `level`: sources `pos` [B, n, 4] and
+/// their features `x` [B, n, C_in] in, `features` [B, k, C_out] out (the
+/// centres are the sampling level's).
 pub struct SaLayer {
-    pub shape: SaShape,
-    pub k: usize,
-    pub fps: Fps,
-    /// FPS indices [B, k], neighbours [B, k, S], counts [B, k].
-    pub idx: GpuTensor<u32>,
-    pub nbr: GpuTensor<u32>,
-    pub count: GpuTensor<u32>,
-    pub centres: GpuTensor<f32>,
+    pub batch: usize,
+    pub level: Level,
     pub features: GpuTensor<f32>,
     steps: Vec<Step>,
     _keep: Vec<GpuTensor<f32>>,
@@ -184,77 +165,36 @@ pub struct EdgeChunk {
     pub slots: usize,
     pub first: usize,
     pub examples: usize,
+    /// Where the layer's lists start in the neighbour tensor.
+    pub nbr_offset: usize,
 }
 
-fn sa_params(
-    gpu: &Gpu,
-    n: usize,
-    k: usize,
-    examples: usize,
-    width: usize,
-    slots: usize,
-    first: usize,
-) -> wgpu::Buffer {
+fn sa_params(gpu: &Gpu, c: EdgeChunk, width: usize) -> wgpu::Buffer {
     let u = |v: usize| v as u32;
     uniform(
         gpu,
         "sa params",
         &SaParams {
-            n: u(n),
-            k: u(k),
-            batch: u(examples),
+            n: u(c.n),
+            k: u(c.k),
+            batch: u(c.examples),
             width: u(width),
-            slots: u(slots),
-            first: u(first),
-            _pad: [0; 2],
+            slots: u(c.slots),
+            first: u(c.first),
+            nbr_offset: u(c.nbr_offset),
+            _pad: 0,
         },
     )
 }
 
-/// Binds gather_rows: `out[b, i, :] = src[b, idx[b, i], :]` for rows of `width` f32.
-#[allow(clippy::too_many_arguments)]
-pub fn gather_rows(
-    gpu: &Gpu,
-    src: &GpuTensor<f32>,
-    idx: &GpuTensor<u32>,
-    batch: usize,
-    n: usize,
-    k: usize,
-    width: usize,
-    out: &GpuTensor<f32>,
-) -> Result<Dispatch> {
-    if src.len() < batch * n * width || idx.len() < batch * k || out.len() < batch * k * width {
-        return Err(Error::shape(
-            "gather_rows buffers",
-            format!("B {batch}, n {n}, k {k}, width {width}"),
-            format!("{} / {} / {}", src.len(), idx.len(), out.len()),
-        ));
-    }
-    let kernel = gpu.kernel(&KernelDesc::plain(
-        "gather_rows",
-        &[COMMON, GATHER],
-        &[
-            Access::Uniform,
-            Access::Read,
-            Access::Read,
-            Access::ReadWrite,
-        ],
-    ))?;
-    let params = sa_params(gpu, n, k, batch, width, 0, 0);
-    kernel.dispatch(
-        gpu,
-        "sa gather centres",
-        &[&params, src.buffer(), idx.buffer(), out.buffer()],
-        [groups_for(k * width, 64), batch as u32, 1],
-    )
-}
-
 /// Binds edge_hidden for one chunk: `h` [examples·k·slots, width] from the
-/// per-source product `src_part` [B·n, width], `centres` [B·k, 4], `w_pos`
-/// [3, width] and the neighbour lists `nbr` [B·k·slots].
+/// per-source product `src_part` [B·n, width], the sources `pos` [B·n, 4], the
+/// `centres` [B·k, 4], `w_pos` [3, width] and the neighbour lists in `nbr`.
+#[allow(clippy::too_many_arguments)]
 pub fn edge_hidden(
     gpu: &Gpu,
     src_part: &GpuTensor<f32>,
+    pos: &GpuTensor<f32>,
     centres: &GpuTensor<f32>,
     w_pos: &GpuTensor<f32>,
     nbr: &GpuTensor<u32>,
@@ -266,16 +206,18 @@ pub fn edge_hidden(
     if !width.is_multiple_of(4)
         || w_pos.len() != 3 * width
         || src_part.len() < batch * c.n * width
+        || pos.len() < batch * c.n * 4
         || centres.len() < batch * c.k * 4
-        || nbr.len() < batch * c.k * c.slots
+        || nbr.len() < c.nbr_offset + batch * c.k * c.slots
         || h.len() < c.examples * c.k * c.slots * width
     {
         return Err(Error::shape(
             "edge_hidden buffers",
             format!("{c:?}, width {width} (a multiple of 4)"),
             format!(
-                "{} / {} / {} / {} / {}",
+                "{} / {} / {} / {} / {} / {}",
                 src_part.len(),
+                pos.len(),
                 centres.len(),
                 w_pos.len(),
                 nbr.len(),
@@ -292,16 +234,18 @@ pub fn edge_hidden(
             Access::Read,
             Access::Read,
             Access::Read,
+            Access::Read,
             Access::ReadWrite,
         ],
     ))?;
-    let params = sa_params(gpu, c.n, c.k, c.examples, width, c.slots, c.first);
+    let params = sa_params(gpu, c, width);
     kernel.dispatch(
         gpu,
         "sa edge_hidden",
         &[
             &params,
             src_part.buffer(),
+            pos.buffer(),
             centres.buffer(),
             w_pos.buffer(),
             nbr.buffer(),
@@ -339,7 +283,7 @@ pub fn max_pool(
         &[COMMON, POOL],
         &[Access::Uniform, Access::Read, Access::ReadWrite],
     ))?;
-    let params = sa_params(gpu, c.n, c.k, c.examples, width, c.slots, c.first);
+    let params = sa_params(gpu, c, width);
     kernel.dispatch(
         gpu,
         "sa max_pool",
@@ -349,21 +293,24 @@ pub fn max_pool(
 }
 
 impl SaLayer {
+    /// Binds the layer to sampling level `level` of `sampling`, whose sources
+    /// are `pos` with features `x`. The per-edge stage runs in chunks of
+    /// examples whose widest edge buffer fits `max_edge_bytes` (default: the
+    /// adapter's storage-binding limit).
     pub fn new(
         gpu: &Gpu,
         w: &SaWeights,
-        shape: SaShape,
+        sampling: &Sampling,
+        level: usize,
         pos: &GpuTensor<f32>,
         x: &GpuTensor<f32>,
+        max_edge_bytes: Option<u64>,
     ) -> Result<Self> {
-        let SaShape {
-            batch,
-            n,
-            ratio,
-            radius,
-            max_neighbours: s,
-            max_edge_bytes,
-        } = shape;
+        let lv = *sampling.levels.get(level).ok_or_else(|| {
+            Error::invalid("SA sampling level", format!("{level} does not exist"))
+        })?;
+        let (batch, n, k, s) = (sampling.batch, lv.n, lv.k, sampling.max_neighbours);
+        let centres = &sampling.centres[level];
         let (c_in, h1, h2, c_out) = (
             w.in_features(),
             w.lins[0].outputs,
@@ -383,21 +330,14 @@ impl SaLayer {
                 format!("{} and {} floats", x.len(), pos.len()),
             ));
         }
-        let k = kept(n, ratio);
         // Examples per edge chunk: the widest per-edge buffer must fit one binding.
         let limit = max_edge_bytes.unwrap_or(gpu.limits().max_storage_buffer_binding_size);
         let per_example = (k * s * h1.max(h2).max(c_out) * 4) as u64;
         let chunk = ((limit / per_example.max(1)) as usize).clamp(1, batch);
         let (bn, be) = (batch * n, chunk * k * s);
-        let idx = gpu.zeros::<u32>("sa fps indices", &[batch, k]);
-        let nbr = gpu.zeros::<u32>("sa neighbours", &[batch, k, s]);
-        let count = gpu.zeros::<u32>("sa counts", &[batch, k]);
-        let centres = gpu.zeros::<f32>("sa centres", &[batch, k, 4]);
         let features = gpu.zeros::<f32>("sa features", &[batch, k, c_out]);
-        let fps = Fps::new(gpu, pos, batch, n, k, &idx)?;
-        fps.set_start(gpu, FpsStart::First)?;
 
-        // Folded weights; the first Linear split into feature and position columns.
+        // Folded weights; the first Linear split into feature and position rows.
         let l1 = w.lins[0].fold(&w.norms[0]);
         let l2 = w.lins[1].fold(&w.norms[1]);
         let l3 = &w.lins[2];
@@ -415,24 +355,14 @@ impl SaLayer {
         let e2 = gpu.zeros::<f32>("sa edges 2", &[be, h2]);
         let e3 = gpu.zeros::<f32>("sa edges 3", &[be, c_out]);
 
-        // Positions are vec4 rows: a K = 3 view with row stride 4.
-        let mut pos_spec = GemmSpec::new(bn, 3, h1).accumulate();
-        pos_spec.a.row_stride = 4;
-        let mut steps = vec![
-            Step::Dispatch(ball_query(
-                gpu, pos, &idx, batch, n, k, radius, s, &nbr, &count,
-            )?),
-            Step::Dispatch(gather_rows(gpu, pos, &idx, batch, n, k, 4, &centres)?),
-            Step::Gemm(Gemm::new(
-                gpu,
-                GemmSpec::new(bn, c_in, h1).with_bias(),
-                x,
-                &w1x,
-                Some(&b1),
-                &src_part,
-            )?),
-            Step::Gemm(Gemm::new(gpu, pos_spec, pos, &w1p, None, &src_part)?),
-        ];
+        let mut steps = vec![Step::Gemm(Gemm::new(
+            gpu,
+            GemmSpec::new(bn, c_in, h1).with_bias(),
+            x,
+            &w1x,
+            Some(&b1),
+            &src_part,
+        )?)];
         // The per-edge stage, chunk by chunk through the same edge buffers.
         for first in (0..batch).step_by(chunk) {
             let examples = chunk.min(batch - first);
@@ -443,9 +373,17 @@ impl SaLayer {
                 slots: s,
                 first,
                 examples,
+                nbr_offset: lv.nbr_offset,
             };
             steps.push(Step::Dispatch(edge_hidden(
-                gpu, &src_part, &centres, &w1p, &nbr, chunk_of, &e1,
+                gpu,
+                &src_part,
+                pos,
+                centres,
+                &w1p,
+                &sampling.nbr,
+                chunk_of,
+                &e1,
             )?));
             steps.push(Step::Gemm(Gemm::new(
                 gpu,
@@ -470,24 +408,17 @@ impl SaLayer {
             )?));
         }
         Ok(SaLayer {
-            shape,
-            k,
-            fps,
-            idx,
-            nbr,
-            count,
-            centres,
+            batch,
+            level: lv,
             features,
             steps,
             _keep: vec![w1x, w1p, b1, w2, b2, w3, b3, src_part, e1, e2, e3],
         })
     }
 
-    /// FPS, ball query, centre gather, the two per-source GEMMs (features, positions),
-    /// then per chunk of examples edge_hidden, the two per-edge GEMMs and
-    /// max_pool: 9 dispatches when one chunk holds the batch.
+    /// The per-source GEMM, then per chunk of examples edge_hidden, the two
+    /// per-edge GEMMs and max_pool: 5 dispatches when one chunk holds the batch.
     pub fn record(&self, rec: &mut Recorder) {
-        rec.dispatch(self.fps.dispatch());
         for step in &self.steps {
             match step {
                 Step::Dispatch(d) => rec.dispatch(d),
@@ -501,33 +432,18 @@ pub mod cpu {
     use super::{EdgeChunk, SaWeights, BN_EPS};
     use crate::model::ball_query::EMPTY;
 
-    /// gather_rows: out[b, i, :] = src[b, idx[b, i], :].
-    pub fn gather_rows(
-        src: &[f32],
-        idx: &[u32],
-        batch: usize,
-        n: usize,
-        k: usize,
-        width: usize,
-    ) -> Vec<f32> {
-        (0..batch * k)
-            .flat_map(|r| {
-                let row = (r / k) * n + idx[r] as usize;
-                src[row * width..(row + 1) * width].to_vec()
-            })
-            .collect()
-    }
-
-    /// edge_hidden for one chunk: relu(src_part[j] − pos_i·W_pos), an empty slot
-    /// taking slot 0's source.
+    /// edge_hidden for one chunk: relu(src_part[j] + (pos_j − pos_i)·W_pos), an
+    /// empty slot taking slot 0's source.
     pub fn edge_hidden(
         src_part: &[f32],
+        pos: &[f32],
         centres: &[f32],
         w_pos: &[f32],
         nbr: &[u32],
         c: EdgeChunk,
     ) -> Vec<f32> {
         let width = w_pos.len() / 3;
+        let nbr = &nbr[c.nbr_offset..];
         let mut h = Vec::with_capacity(c.examples * c.k * c.slots * width);
         for b in c.first..c.first + c.examples {
             for i in 0..c.k {
@@ -538,12 +454,13 @@ pub mod cpu {
                     if j == EMPTY {
                         j = nbr[centre * c.slots];
                     }
-                    let src = (b * c.n + j as usize) * width;
+                    let row = b * c.n + j as usize;
+                    let q = &pos[row * 4..row * 4 + 3];
                     h.extend((0..width).map(|o| {
-                        let centre_part = (0..3)
-                            .map(|d| p[d] as f64 * w_pos[d * width + o] as f64)
+                        let pos_part = (0..3)
+                            .map(|d| (q[d] as f64 - p[d] as f64) * w_pos[d * width + o] as f64)
                             .sum::<f64>();
-                        ((src_part[src + o] as f64 - centre_part).max(0.0)) as f32
+                        ((src_part[row * width + o] as f64 + pos_part).max(0.0)) as f32
                     }));
                 }
             }
