@@ -9,12 +9,14 @@
 // point_tokens: one invocation per (element e of tokens 0 … T+1, example b):
 //   t = e / d, c = e % d;
 //   t < T:      tok[b, t, c] = feat[b, t, c] + (PE(pos[b, t])[c] + type0[c])
+//   t = T:      tok[b, t, c] = joint_bias[c] + Σ_k q[b, k] · joint_wt[k, c] (the joint
+//               token: the joint embedding, its bias holding the type embedding)
 //   t = T + 1:  tok[b, t, c] = action[c] (the action token with its type embedding, summed at load)
-//   t = T (the joint token) is written by its GEMM, whose bias holds type1.
 //   PE: u = 2π((pos − lo)/(hi − lo) − 0.5); F = ⌈d/6⌉ frequencies; a = u·π / 10000^(f/F);
 //   channel c: coordinate c / 2F, frequency (c % 2F) / 2, sin for even c % 2F, cos for odd.
-//   Bindings: 0 p Params, 1 feat f32 [B, T, d], 2 pos vec4 [B, T], 3 type0 f32 [d],
-//             4 action f32 [d], 5 bounds f32 [6] (lo xyz, hi xyz), 6 tok f32 [B, T+2, d]
+//   Bindings: 0 p Params, 1 feat f32 [B, T, d], 2 pos vec4 [B, T], 3 q f32 [B, 7],
+//             4 consts f32 [10, d] (rows type0, action, joint_bias, joint_wt[0..7]),
+//             5 bounds f32 [6] (lo xyz, hi xyz), 6 tok f32 [B, T+2, d]
 
 struct Params {
     batch: u32,

@@ -2,8 +2,8 @@
 
 @group(0) @binding(1) var<storage, read> feat: array<f32>;
 @group(0) @binding(2) var<storage, read> pos: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> type0: array<f32>;
-@group(0) @binding(4) var<storage, read> action: array<f32>;
+@group(0) @binding(3) var<storage, read> q: array<f32>;
+@group(0) @binding(4) var<storage, read> consts: array<f32>;
 @group(0) @binding(5) var<storage, read> bounds: array<f32>;
 @group(0) @binding(6) var<storage, read_write> tok: array<f32>;
 
@@ -22,10 +22,15 @@ fn point_tokens(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = e % d;
     let out = (b * (t_count + 2u) + t) * d + c;
     if (t == t_count + 1u) {
-        tok[out] = action[c];
+        tok[out] = consts[d + c];
         return;
     }
     if (t == t_count) {
+        var acc = consts[2u * d + c];
+        for (var k = 0u; k < 7u; k = k + 1u) {
+            acc = acc + q[b * 7u + k] * consts[(3u + k) * d + c];
+        }
+        tok[out] = acc;
         return;
     }
     let two_f = 2u * p.frequencies;
@@ -40,5 +45,5 @@ fn point_tokens(@builtin(global_invocation_id) gid: vec3<u32>) {
     if ((c % two_f) % 2u == 1u) {
         pe = cos(a);
     }
-    tok[out] = feat[(b * t_count + t) * d + c] + (pe + type0[c]);
+    tok[out] = feat[(b * t_count + t) * d + c] + (pe + consts[c]);
 }

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use avoid_everything::bench;
 use avoid_everything::fsutil::write_atomic;
 use avoid_everything::gpu::{list_adapters, AdapterChoice, Gpu, GpuInfo};
+use avoid_everything::model::fps::FpsStart;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::{Robot, RobotFiles};
 use avoid_everything::scene::env::{EnvKind, EnvOptions};
@@ -76,6 +77,10 @@ enum Command {
         /// Attention heads, for official state dicts (which carry no config).
         #[arg(long)]
         heads: Option<usize>,
+        /// Start FPS at seeded random indices (as the official random_start=True)
+        /// instead of index 0.
+        #[arg(long)]
+        fps_seed: Option<u64>,
     },
     /// Run a benchmark and print its table.
     Bench {
@@ -153,13 +158,15 @@ fn main() -> Result<()> {
             input,
             out,
             heads,
+            fps_seed,
         } => {
             let gpu = Gpu::new(cli.adapter)?;
             let read =
                 |p: &PathBuf| std::fs::read(p).with_context(|| format!("reading {}", p.display()));
             let w = MpiFormerWeights::from_safetensors(&read(&weights)?, heads)
                 .with_context(|| format!("loading {}", weights.display()))?;
-            let bytes = avoid_everything::model::infer::infer(&gpu, &w, &read(&input)?)
+            let start = fps_seed.map_or(FpsStart::First, FpsStart::Seeded);
+            let bytes = avoid_everything::model::infer::infer(&gpu, &w, &read(&input)?, start)
                 .with_context(|| format!("running {}", input.display()))?;
             write_atomic(&out, &bytes)?;
             if !cli.quiet {

@@ -1,19 +1,19 @@
 //! The control-loop API: one observation in, one joint delta out.
 //!
 //! `Policy::new` allocates everything once for a batch size. `step` writes the
-//! configurations, target poses and obstacle points, records FK (robot points
-//! at q into slots 0..R of the cloud, gripper points at the target into the
-//! last slots), the whole MπFormer forward, and the read of Δq̃ into one
+//! configurations, target poses and obstacle points, records FK and placement
+//! (robot points at q into slots 0..R of the cloud, gripper points on the
+//! target pose into the last slots), the whole MπFormer forward, and the read of Δq̃ into one
 //! encoder, submits once and maps once. Radians in, radians out: joints are
 //! normalised with the Real limits inside.
 
 use glam::{DMat3, DMat4};
 
 use crate::error::{Error, Result};
-use crate::gpu::{Dispatch, Gpu, Readback, Recorder};
+use crate::gpu::{Dispatch, Gpu, GpuTensor, Readback, Recorder};
 use crate::model::mpiformer::MpiFormer;
 use crate::model::weights::MpiFormerWeights;
-use crate::robot::kinematics::{FkStep, GpuPointSet, GpuRobot};
+use crate::robot::kinematics::{pose_rows, FkStep, GpuPointSet, GpuRobot, POSE_FLOATS};
 use crate::robot::Robot;
 
 /// What the policy sees for one problem.
@@ -42,7 +42,8 @@ pub struct Policy {
     robot: Robot,
     gpu_robot: GpuRobot,
     arm: FkStep,
-    gripper: FkStep,
+    /// [B, 12]: the target poses the gripper points are placed on.
+    targets: GpuTensor<f32>,
     _points: (GpuPointSet, GpuPointSet),
     place: (Dispatch, Dispatch),
     readback: Readback,
@@ -91,16 +92,16 @@ impl Policy {
         let model = MpiFormer::new(gpu, weights, batch)?;
         let gpu_robot = GpuRobot::new(gpu, robot)?;
         let arm = gpu_robot.arm_fk(gpu, batch)?;
-        let gripper = gpu_robot.gripper_fk(gpu, batch)?;
-        // The gripper subtree reads only the finger opening: write it once.
-        gripper.set_configurations(gpu, &vec![0.0; batch * robot.dof()])?;
+        // The gripper at the target is rigid (its finger opening is fixed):
+        // its points live in the target frame and go straight onto the pose.
+        let targets = gpu.zeros::<f32>("target poses", &[batch, POSE_FLOATS]);
         let robot_pts = gpu_robot.upload_points(gpu, &robot.points.robot, 0.0)?;
-        let gripper_pts = gpu_robot.upload_points(gpu, &robot.points.gripper, 2.0)?;
+        let gripper_pts = gpu_robot.upload_points_at_target(gpu, &robot.points.gripper, 2.0)?;
         let n = c.points();
         let place_robot = gpu_robot.place(gpu, &arm, &robot_pts, &model.cloud, 0, n)?;
-        let place_gripper = gpu_robot.place(
+        let place_gripper = gpu_robot.place_on_poses(
             gpu,
-            &gripper,
+            &targets,
             &gripper_pts,
             &model.cloud,
             c.robot_points + c.obstacle_points,
@@ -111,7 +112,7 @@ impl Policy {
             robot: robot.clone(),
             gpu_robot,
             arm,
-            gripper,
+            targets,
             _points: (robot_pts, gripper_pts),
             place: (place_robot, place_gripper),
             readback: Readback::new(),
@@ -168,7 +169,11 @@ impl Policy {
             targets.push(o.target);
         }
         self.arm.set_configurations(gpu, &q32)?;
-        self.gripper.set_roots(gpu, &targets)?;
+        let poses: Vec<f32> = targets
+            .iter()
+            .flat_map(|p| pose_rows(*p).concat())
+            .collect();
+        gpu.write(&self.targets, &poses)?;
         gpu.write(&self.model.q, &qn)?;
         let n = c.points();
         for (i, o) in obs.iter().enumerate() {
@@ -182,7 +187,6 @@ impl Policy {
 
         let mut rec = Recorder::new(gpu, "policy step");
         self.arm.record(&mut rec);
-        self.gripper.record(&mut rec);
         rec.dispatch(&self.place.0);
         rec.dispatch(&self.place.1);
         self.model.record(&mut rec)?;

@@ -2,6 +2,7 @@
 //! fixture's inputs through weights saved as an official state dict (no
 //! config: it is inferred from the shapes) reproduce the reference's Δq̃.
 
+use avoid_everything::model::fps::FpsStart;
 use std::collections::BTreeMap;
 use std::process::Command;
 
@@ -56,9 +57,17 @@ fn infer_reproduces_the_reference_from_an_official_state_dict() {
         ),
         (64, 2, 256, 256)
     );
-    let out = infer(gpu, &w, &fixture).unwrap();
-    let got = SafeTensors::deserialize(&out).unwrap();
-    let delta: Vec<f32> = bytemuck::pod_collect_to_vec(got.tensor("delta_q").unwrap().data());
+    let delta_of = |start| {
+        let out = infer(gpu, &w, &fixture, start).unwrap();
+        let got = SafeTensors::deserialize(&out).unwrap();
+        bytemuck::pod_collect_to_vec::<u8, f32>(got.tensor("delta_q").unwrap().data())
+    };
+    let delta = delta_of(FpsStart::First);
+    // A seeded random start (the official default) samples other centres: a
+    // different output, the same for the same seed.
+    let seeded = delta_of(FpsStart::Seeded(5));
+    assert_ne!(seeded, delta);
+    assert_eq!(seeded, delta_of(FpsStart::Seeded(5)));
     let st = SafeTensors::deserialize(&fixture).unwrap();
     let want: Vec<f32> = bytemuck::pod_collect_to_vec(st.tensor("stage.delta_q").unwrap().data());
     testing::assert_close(

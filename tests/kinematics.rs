@@ -7,7 +7,7 @@
 //! sign or order (those err by ≥ 1e-3).
 
 use avoid_everything::gpu::{counters, Recorder};
-use avoid_everything::robot::kinematics::{cpu, GpuRobot, POSE_FLOATS};
+use avoid_everything::robot::kinematics::{cpu, pose_rows, GpuRobot, POSE_FLOATS};
 use avoid_everything::robot::Robot;
 use avoid_everything::testing::{self, Tolerance};
 use glam::DMat4;
@@ -151,12 +151,28 @@ fn gripper_points_at_target_poses_match_the_arm_at_those_poses() {
     let pts = gr.upload_points(gpu, &robot.points.gripper, 2.0).unwrap();
     let out = testing::poisoned(gpu, "gripper", &[batch, 128, 4]);
     let place = gr.place(gpu, &grip, &pts, &out, 0, 128).unwrap();
+    // The FK-free path the policy takes: points in the target frame, placed on
+    // the poses, into slots 5.. of a stride-140 buffer.
+    let poses: Vec<f32> = targets
+        .iter()
+        .flat_map(|p| pose_rows(*p).concat())
+        .collect();
+    let gposes = gpu.tensor("poses", &[batch, POSE_FLOATS], &poses).unwrap();
+    let at_target = gr
+        .upload_points_at_target(gpu, &robot.points.gripper, 2.0)
+        .unwrap();
+    let rigid = gpu.filled("rigid", &[batch, 140, 4], 9.0f32).unwrap();
+    let place_rigid = gr
+        .place_on_poses(gpu, &gposes, &at_target, &rigid, 5, 140)
+        .unwrap();
     let mut rec = Recorder::new(gpu, "gripper");
     grip.record(&mut rec);
     rec.dispatch(&place);
+    rec.dispatch(&place_rigid);
     rec.run().unwrap();
 
     let got = gpu.read(&out).unwrap();
+    let got_rigid = gpu.read(&rigid).unwrap();
     let frames_of = robot.points.gripper.frames(&robot.chain).unwrap();
     for b in 0..batch {
         let qb: Vec<f64> = q[b * 7..b * 7 + 7].iter().map(|&v| v as f64).collect();
@@ -182,6 +198,14 @@ fn gripper_points_at_target_poses_match_the_arm_at_those_poses() {
             &want,
             TOL,
         );
+        let row = &got_rigid[b * 560..(b + 1) * 560];
+        testing::assert_close(
+            &format!("gripper points on the pose, config {b}"),
+            &row[20..20 + 512],
+            &want,
+            TOL,
+        );
+        assert!(row[..20].iter().chain(&row[532..]).all(|&v| v == 9.0));
     }
     // Frames outside the gripper subtree are never written.
     let frames = gpu.read(&grip.frames).unwrap();

@@ -150,7 +150,7 @@ fn check(fixture: &Fixture) {
     );
     close(
         "encoder output",
-        &gpu.read(&model.encoded).unwrap(),
+        &model.read_encoded(gpu).unwrap(),
         "stage.encoded",
         TOL,
     );

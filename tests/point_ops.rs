@@ -31,13 +31,11 @@ fn upload(
     gpu.tensor("points", &[pts.len(), 4], &flat).unwrap()
 }
 
-/// The CPU twins down the same hierarchy: per level, (idx, nbr, count, centres) of each example.
-fn cpu_hierarchy(
-    pts: &[[f32; 3]],
-    radii: &[f32],
-    starts: &[u32],
-    max: usize,
-) -> Vec<(Vec<u32>, Vec<u32>, Vec<u32>, Vec<[f32; 3]>)> {
+/// One level of one example from the CPU twins: indices, neighbours, counts, centres.
+type CpuLevel = (Vec<u32>, Vec<u32>, Vec<u32>, Vec<[f32; 3]>);
+
+/// The CPU twins down the same hierarchy, level by level.
+fn cpu_hierarchy(pts: &[[f32; 3]], radii: &[f32], starts: &[u32], max: usize) -> Vec<CpuLevel> {
     let mut sources = pts.to_vec();
     radii
         .iter()

@@ -212,3 +212,31 @@ fn bad_observations_are_typed_errors() {
         .to_string()
         .contains("robot"));
 }
+
+#[test]
+fn a_step_at_the_papers_depth_stays_within_64_dispatches() {
+    // The count depends on the structure, not the widths: 8 layers as the paper,
+    // narrow ones. Per step: FK + 2 placements; point features; FPS + ball
+    // query (all levels); 5 per SA layer; tokens; 5 per encoder layer; decoder.
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let mut rng = testing::rng(103);
+    let config = MpiFormerConfig {
+        n_layers: 8,
+        ..small_config()
+    };
+    let w = MpiFormerWeights::random(config, &mut rng).unwrap();
+    let mut policy = Policy::new(gpu, &w, &robot, 1).unwrap();
+    let scene = CubbyParams::sample(&mut rng).obstacles();
+    let obstacles = scene.surface_points(512, &mut rng).unwrap();
+    let q = robot.neutral.clone();
+    let obs = [Observation {
+        q: &q,
+        target: robot.target_pose(&q).unwrap(),
+        obstacle_points: &obstacles,
+    }];
+    let (_, used) = counters::count(|| policy.step(gpu, &obs).unwrap());
+    let planned = 3 + 1 + 2 + 3 * 5 + 1 + 8 * 5 + 1;
+    assert_eq!(used.dispatches, planned, "{used}");
+    assert!(used.dispatches <= 64 && used.submits == 1, "{used}");
+}

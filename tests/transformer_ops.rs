@@ -157,8 +157,8 @@ fn point_tokens_match_the_cpu_twin() {
             ]
         })
         .collect();
-    let type0 = testing::uniform(&mut rng, d, -1.0, 1.0);
-    let action = testing::uniform(&mut rng, d, -1.0, 1.0);
+    let consts = testing::uniform(&mut rng, tokens::TOKEN_CONSTANT_ROWS * d, -1.0, 1.0);
+    let q = testing::uniform(&mut rng, batch * 7, -1.0, 1.0);
     let bounds = [-1.5f32, -1.5, -0.1, 1.5, 1.5, 1.5];
     let gfeat = gpu.tensor("feat", &[batch, t, d], &feat).unwrap();
     let gpos = gpu
@@ -170,26 +170,24 @@ fn point_tokens_match_the_cpu_twin() {
                 .collect::<Vec<_>>(),
         )
         .unwrap();
-    let (gt0, ga, gb) = (
-        gpu.tensor("t0", &[d], &type0).unwrap(),
-        gpu.tensor("a", &[d], &action).unwrap(),
+    let (gq, gc, gb) = (
+        gpu.tensor("q", &[batch, 7], &q).unwrap(),
+        gpu.tensor("consts", &[consts.len()], &consts).unwrap(),
         gpu.tensor("bounds", &[6], &bounds).unwrap(),
     );
-    let tok = gpu.filled("tok", &[batch, t + 2, d], 7.0f32).unwrap();
-    run(&tokens::point_tokens(gpu, &gfeat, &gpos, batch, t, d, &gt0, &ga, &gb, &tok).unwrap());
+    let tok = testing::poisoned(gpu, "tok", &[batch, t + 2, d]);
+    run(&tokens::point_tokens(gpu, &gfeat, &gpos, &gq, batch, t, d, &gc, &gb, &tok).unwrap());
     let got = gpu.read(&tok).unwrap();
     for b in 0..batch {
-        let mut want = tokens::cpu::point_tokens(
+        let want = tokens::cpu::point_tokens(
             &feat[b * t * d..(b + 1) * t * d],
             &pos[b * t..(b + 1) * t],
-            &type0,
-            &action,
+            &q[b * 7..(b + 1) * 7],
+            &consts,
             [-1.5, -1.5, -0.1],
             [1.5, 1.5, 1.5],
             d,
         );
-        // The joint row is the GEMM's: the kernel leaves it as it was.
-        want[t * d..(t + 1) * d].fill(7.0);
         testing::assert_close(
             &format!("tokens {b}"),
             &got[b * (t + 2) * d..(b + 1) * (t + 2) * d],

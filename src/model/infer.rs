@@ -8,6 +8,7 @@ use std::collections::HashMap;
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Readback, Recorder};
+use crate::model::fps::FpsStart;
 use crate::model::mpiformer::MpiFormer;
 use crate::model::weights::MpiFormerWeights;
 
@@ -44,8 +45,14 @@ fn input(
     Ok((t.shape().to_vec(), data))
 }
 
-/// Runs one step; returns the output file's bytes.
-pub fn infer(gpu: &Gpu, weights: &MpiFormerWeights, observation: &[u8]) -> Result<Vec<u8>> {
+/// Runs one step with FPS starting at `start` on every level; returns the
+/// output file's bytes.
+pub fn infer(
+    gpu: &Gpu,
+    weights: &MpiFormerWeights,
+    observation: &[u8],
+    start: FpsStart,
+) -> Result<Vec<u8>> {
     let st = safetensors::SafeTensors::deserialize(observation).map_err(|e| fail(e.to_string()))?;
     let (shape, cloud) = input(
         &st,
@@ -85,6 +92,7 @@ pub fn infer(gpu: &Gpu, weights: &MpiFormerWeights, observation: &[u8]) -> Resul
         tensors: weights.tensors.clone(),
     };
     let model = MpiFormer::new(gpu, &w, b)?;
+    model.sampling.set_start(gpu, start)?;
     let cloud4: Vec<f32> = (0..b * n)
         .flat_map(|i| [cloud[3 * i], cloud[3 * i + 1], cloud[3 * i + 2], labels[i]])
         .collect();

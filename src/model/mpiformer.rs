@@ -1,7 +1,7 @@
 //! The MπFormer forward on the GPU, written out as the sequence of dispatches
 //! it records (spec-models §1.2): point features → SA1 → SA2 → SA3 → tokens
 //! (positional encoding, joint token, action token) → pre-norm encoder layers
-//! → final LayerNorm of the action token → decoder → Δq̃.
+//! → final LayerNorm of the action token and decoder (one GEMM) → Δq̃.
 //!
 //! The last encoder layer computes only the action token's query, output
 //! projection, LayerNorm and FF (the other tokens are never read again).
@@ -14,8 +14,8 @@ use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::config::MpiFormerConfig;
 use crate::model::sa::SaLayer;
 use crate::model::sampling::{Sampling, SamplingShape};
-use crate::model::tokens::{point_features, point_tokens};
-use crate::model::transformer::{attention, layernorm, AttnShape, Rows, LN_EPS};
+use crate::model::tokens::{point_features, point_tokens, token_constants, TOKEN_CONSTANT_ROWS};
+use crate::model::transformer::{self, attention, AttnShape, Rows, LN_EPS};
 use crate::model::weights::MpiFormerWeights;
 
 enum Step {
@@ -43,13 +43,15 @@ pub struct MpiFormer {
     pub sa: Vec<SaLayer>,
     /// … the token sequence before the encoder [B, L, d] …
     pub tokens: GpuTensor<f32>,
-    /// … the encoder output for the action token (after the final LayerNorm) [B, d] …
-    pub encoded: GpuTensor<f32>,
+    /// … the residual stream [B, L, d] (after the encoder, its action-token rows
+    /// are the encoder output before the final LayerNorm; see `read_encoded`) …
+    pub residual: GpuTensor<f32>,
     /// … and the output Δq̃ [B, 7].
     pub delta: GpuTensor<f32>,
     /// [lo xyz, hi xyz] of the positional encoding (from the config; `avoid infer` may override).
     pub bounds: GpuTensor<f32>,
-    residual: GpuTensor<f32>,
+    /// The final LayerNorm's (γ, β), for `read_encoded`.
+    final_norm: (Vec<f32>, Vec<f32>),
     steps: Vec<Step>,
     _keep: Vec<GpuTensor<f32>>,
 }
@@ -149,17 +151,27 @@ impl MpiFormer {
             steps.push(Step::Sa(i));
         }
 
-        // Tokens: point tokens + action token, then the joint token by GEMM
-        // (its bias carries the joint type embedding).
+        // Tokens: point tokens, the joint token and the action token in one
+        // kernel (the joint and action tokens carry their type embeddings).
         let types = w.get("token_type_embedding.weight");
-        let type0 = up("type 0", &[d], &types[..d])?;
         let action: Vec<f32> = w
             .get("action_tokens")
             .iter()
             .zip(&types[2 * d..3 * d])
             .map(|(a, b)| a + b)
             .collect();
-        let action = up("action token", &[d], &action)?;
+        let joint_b: Vec<f32> = w
+            .get("feature_embedder.bias")
+            .iter()
+            .zip(&types[d..2 * d])
+            .map(|(a, b)| a + b)
+            .collect();
+        let joint_wt = transpose(w.get("feature_embedder.weight"), d, 7);
+        let consts = up(
+            "token constants",
+            &[TOKEN_CONSTANT_ROWS, d],
+            &token_constants(&types[..d], &action, &joint_b, &joint_wt),
+        )?;
         let b = c.pc_bounds;
         let bounds = up(
             "pc bounds",
@@ -171,43 +183,16 @@ impl MpiFormer {
             gpu,
             &sa[2].features,
             &sampling.centres[2],
+            &q,
             batch,
             t,
             d,
-            &type0,
-            &action,
+            &consts,
             &bounds,
             &tokens,
         )?));
-        let joint_w = up(
-            "joint Wᵀ",
-            &[7, d],
-            &transpose(w.get("feature_embedder.weight"), d, 7),
-        )?;
-        let joint_b: Vec<f32> = w
-            .get("feature_embedder.bias")
-            .iter()
-            .zip(&types[d..2 * d])
-            .map(|(a, b)| a + b)
-            .collect();
-        let joint_b = up("joint bias", &[d], &joint_b)?;
-        let mut joint = GemmSpec::new(batch, 7, d).with_bias();
-        joint.c = Operand {
-            offset: t * d,
-            row_stride: l * d,
-            col_stride: 1,
-            batch_stride: 0,
-        };
-        steps.push(Step::Gemm(Gemm::new(
-            gpu,
-            joint,
-            &q,
-            &joint_w,
-            Some(&joint_b),
-            &tokens,
-        )?));
         steps.push(Step::CopyTokens);
-        keep.extend([label_embedding, point_id, type0, action, joint_w, joint_b]);
+        keep.extend([label_embedding, point_id, consts]);
 
         // Encoder. The residual stream x is [B, L, d]. Each LayerNorm is folded
         // into the GEMM that follows it (row_norm; γ and β in its weights).
@@ -215,12 +200,6 @@ impl MpiFormer {
         let qkv = gpu.zeros::<f32>("qkv", &[batch * l, 3 * d]);
         let att = gpu.zeros::<f32>("attention", &[batch * l, d]);
         let hidden = gpu.zeros::<f32>("ff hidden", &[batch * l, ff]);
-        let action_rows = Rows {
-            rows: batch,
-            width: d,
-            offset: (l - 1) * d,
-            row_stride: l * d,
-        };
         // The action token's rows of a [B, L, width] buffer, as a GEMM operand.
         let action_view = |width: usize| Operand {
             offset: (l - 1) * width,
@@ -345,33 +324,26 @@ impl MpiFormer {
             )?));
             keep.extend([wqkv, bqkv, wo, bo, w1, bf1, w2, bf2]);
         }
-        let gn = up("final γ", &[d], w.get("encoder.norm.weight"))?;
-        let bn = up("final β", &[d], w.get("encoder.norm.bias"))?;
-        let encoded = gpu.zeros::<f32>("encoded", &[batch, d]);
-        steps.push(Step::Dispatch(layernorm(
-            gpu,
-            &x,
-            action_rows,
-            &gn,
-            &bn,
-            &encoded,
-        )?));
-        let wd = up(
-            "decoder Wᵀ",
-            &[d, 7],
+        // The final LayerNorm of the action token, folded into the decoder GEMM.
+        let (wd, bd) = fold_layernorm(
             &transpose(w.get("action_decoder.weight"), 7, d),
-        )?;
-        let bd = up("decoder bias", &[7], w.get("action_decoder.bias"))?;
+            w.get("action_decoder.bias"),
+            (w.get("encoder.norm.weight"), w.get("encoder.norm.bias")),
+        );
+        let wd = up("LN·decoder Wᵀ", &[d, 7], &wd)?;
+        let bd = up("decoder bias", &[7], &bd)?;
         let delta = gpu.zeros::<f32>("delta q", &[batch, 7]);
+        let mut decode = GemmSpec::new(batch, d, 7).row_norm(LN_EPS).with_bias();
+        decode.a = action_view(d);
         steps.push(Step::Gemm(Gemm::new(
             gpu,
-            GemmSpec::new(batch, d, 7).with_bias(),
-            &encoded,
+            decode,
+            &x,
             &wd,
             Some(&bd),
             &delta,
         )?));
-        keep.extend([gn, bn, wd, bd, qkv, att, hidden]);
+        keep.extend([wd, bd, qkv, att, hidden]);
 
         Ok(MpiFormer {
             config: c,
@@ -382,13 +354,37 @@ impl MpiFormer {
             sampling,
             sa,
             tokens,
-            encoded,
             delta,
             bounds,
             residual: x,
+            final_norm: (
+                w.get("encoder.norm.weight").to_vec(),
+                w.get("encoder.norm.bias").to_vec(),
+            ),
             steps,
             _keep: keep,
         })
+    }
+
+    /// The encoder output for the action token after the final LayerNorm
+    /// [B, d], after a forward ran: the GPU folds that LayerNorm into the
+    /// decoder, so this applies it on the CPU to the residual stream (a stage
+    /// for parity checks, not for the hot path).
+    pub fn read_encoded(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        let (l, d) = (self.config.tokens(), self.config.d_model);
+        let rows = Rows {
+            rows: self.batch,
+            width: d,
+            offset: (l - 1) * d,
+            row_stride: l * d,
+        };
+        let x = gpu.read(&self.residual)?;
+        Ok(transformer::cpu::layernorm(
+            &x,
+            rows,
+            &self.final_norm.0,
+            &self.final_norm.1,
+        ))
     }
 
     /// Records one forward (the inputs must already be written).

@@ -1,7 +1,7 @@
 //! Input embeddings and token assembly (`shaders/tokens*.wgsl`): per-point
 //! features (label embedding + robot point ids), and the 100-token sequence —
-//! 98 point tokens with the 3-D positional encoding, the joint token (a GEMM
-//! writes it), the action token. With CPU twins.
+//! 98 point tokens with the 3-D positional encoding, the joint token, the
+//! action token. With CPU twins.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -96,32 +96,56 @@ pub fn point_features(
     )
 }
 
-/// Binds point_tokens: `feat` [B, T, d], `pos` [B, T, 4] → `tok` [B, T+2, d]
-/// (rows T+1 = `action`; row T left for the joint-token GEMM).
+/// Rows of the constants tensor point_tokens reads ([TOKEN_CONSTANT_ROWS, d]):
+/// the point type embedding, the action token (its type embedding summed in),
+/// the joint token's bias (its type embedding summed in), then the joint
+/// embedding's Wᵀ [7, d].
+pub const TOKEN_CONSTANT_ROWS: usize = 3 + 7;
+
+/// Packs the constants of point_tokens in the order of [`TOKEN_CONSTANT_ROWS`].
+pub fn token_constants(
+    type0: &[f32],
+    action: &[f32],
+    joint_bias: &[f32],
+    joint_wt: &[f32],
+) -> Vec<f32> {
+    [type0, action, joint_bias, joint_wt].concat()
+}
+
+/// Binds point_tokens: `feat` [B, T, d], `pos` [B, T, 4] and the normalised
+/// joints `q` [B, 7] → `tok` [B, T+2, d]: the point tokens, the joint token
+/// (row T) and the action token (row T+1); `consts` as [`token_constants`].
 #[allow(clippy::too_many_arguments)]
 pub fn point_tokens(
     gpu: &Gpu,
     feat: &GpuTensor<f32>,
     pos: &GpuTensor<f32>,
+    q: &GpuTensor<f32>,
     batch: usize,
     t: usize,
     d: usize,
-    type0: &GpuTensor<f32>,
-    action: &GpuTensor<f32>,
+    consts: &GpuTensor<f32>,
     bounds: &GpuTensor<f32>,
     tok: &GpuTensor<f32>,
 ) -> Result<Dispatch> {
     if feat.len() < batch * t * d
         || pos.len() < batch * t * 4
-        || type0.len() != d
-        || action.len() != d
+        || q.len() < batch * 7
+        || consts.len() != TOKEN_CONSTANT_ROWS * d
         || bounds.len() != 6
         || tok.len() < batch * (t + 2) * d
     {
         return Err(Error::shape(
             "token assembly",
             format!("B {batch}, T {t}, d {d}"),
-            format!("feat {}, pos {}, tok {}", feat.len(), pos.len(), tok.len()),
+            format!(
+                "feat {}, pos {}, q {}, constants {}, tok {}",
+                feat.len(),
+                pos.len(),
+                q.len(),
+                consts.len(),
+                tok.len()
+            ),
         ));
     }
     let kernel = gpu.kernel(&KernelDesc::plain(
@@ -156,8 +180,8 @@ pub fn point_tokens(
             &params,
             feat.buffer(),
             pos.buffer(),
-            type0.buffer(),
-            action.buffer(),
+            q.buffer(),
+            consts.buffer(),
             bounds.buffer(),
             tok.buffer(),
         ],
@@ -207,16 +231,19 @@ pub mod cpu {
         x
     }
 
-    /// One example's tokens [T+2, d]; the joint row (T) is left at zero.
+    /// One example's tokens [T+2, d] from its joints `q` (normalised) and the
+    /// constants of `token_constants`.
     pub fn point_tokens(
         feat: &[f32],
         pos: &[[f32; 3]],
-        type0: &[f32],
-        action: &[f32],
+        q: &[f32],
+        consts: &[f32],
         lo: [f32; 3],
         hi: [f32; 3],
         d: usize,
     ) -> Vec<f32> {
+        let row = |r: usize| &consts[r * d..(r + 1) * d];
+        let (type0, action, joint_bias) = (row(0), row(1), row(2));
         let t = pos.len();
         let mut tok = vec![0.0f32; (t + 2) * d];
         for (i, p) in pos.iter().enumerate() {
@@ -224,6 +251,10 @@ pub mod cpu {
             for c in 0..d {
                 tok[i * d + c] = (feat[i * d + c] as f64 + (pe[c] + type0[c] as f64)) as f32;
             }
+        }
+        for c in 0..d {
+            let dot: f64 = (0..7).map(|k| q[k] as f64 * row(3 + k)[c] as f64).sum();
+            tok[t * d + c] = (joint_bias[c] as f64 + dot) as f32;
         }
         tok[(t + 1) * d..].copy_from_slice(action);
         tok

@@ -160,6 +160,37 @@ impl GpuRobot {
         })
     }
 
+    /// Uploads a point set of the gripper (finger opening fixed) expressed in
+    /// the target frame, every point on frame 0: placed on a batch of target
+    /// poses ([`GpuRobot::place_on_poses`]) they are the gripper at each target,
+    /// with no FK pass.
+    pub fn upload_points_at_target(
+        &self,
+        gpu: &Gpu,
+        set: &PointSet,
+        w: f32,
+    ) -> Result<GpuPointSet> {
+        let frames = self.robot.gripper_fk(DMat4::IDENTITY);
+        let frame_of = set.frames(&self.robot.chain)?;
+        let local: Vec<f32> = set
+            .points
+            .iter()
+            .zip(&frame_of)
+            .flat_map(|(p, &f)| {
+                let v = frames[f as usize].transform_point3(glam::DVec3::new(
+                    p[0] as f64,
+                    p[1] as f64,
+                    p[2] as f64,
+                ));
+                [v.x as f32, v.y as f32, v.z as f32, w]
+            })
+            .collect();
+        Ok(GpuPointSet {
+            local: gpu.tensor("points at target", &[set.len(), 4], &local)?,
+            frame_of: gpu.zeros::<u32>("target frame", &[set.len()]),
+        })
+    }
+
     /// Uploads spheres as points whose w is the radius.
     pub fn upload_spheres(&self, gpu: &Gpu, spheres: &[Sphere]) -> Result<GpuPointSet> {
         let local: Vec<f32> = spheres
@@ -205,8 +236,48 @@ impl GpuRobot {
         offset: usize,
         stride: usize,
     ) -> Result<Dispatch> {
+        let n_frames = self.robot.chain.frames.len();
+        self.place_on(
+            gpu, &fk.frames, fk.batch, n_frames, points, out, offset, stride,
+        )
+    }
+
+    /// Places points whose frame is 0 (see [`GpuRobot::upload_points_at_target`])
+    /// on one pose per example, `poses` [B, 12] (rows of [R | t], as `pose_rows`).
+    pub fn place_on_poses(
+        &self,
+        gpu: &Gpu,
+        poses: &GpuTensor<f32>,
+        points: &GpuPointSet,
+        out: &GpuTensor<f32>,
+        offset: usize,
+        stride: usize,
+    ) -> Result<Dispatch> {
+        let batch = poses.len() / POSE_FLOATS;
+        if batch == 0 || poses.len() != batch * POSE_FLOATS {
+            return Err(Error::shape(
+                "poses to place on",
+                format!("B × {POSE_FLOATS} floats"),
+                poses.len(),
+            ));
+        }
+        self.place_on(gpu, poses, batch, 1, points, out, offset, stride)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn place_on(
+        &self,
+        gpu: &Gpu,
+        frames: &GpuTensor<f32>,
+        batch: usize,
+        n_frames: usize,
+        points: &GpuPointSet,
+        out: &GpuTensor<f32>,
+        offset: usize,
+        stride: usize,
+    ) -> Result<Dispatch> {
         let n = points.len();
-        let need = strided_span(fk.batch, n, offset, stride);
+        let need = strided_span(batch, n, offset, stride);
         if out.len() < need * 4 {
             return Err(Error::shape(
                 format!("point output {}", out.label()),
@@ -214,7 +285,7 @@ impl GpuRobot {
                 out.len() / 4,
             ));
         }
-        if stride < n && fk.batch > 1 {
+        if stride < n && batch > 1 {
             return Err(Error::invalid(
                 "point output stride",
                 format!("{stride} is less than the {n} points per configuration"),
@@ -224,9 +295,9 @@ impl GpuRobot {
             gpu,
             "place params",
             &PlaceParams {
-                batch: fk.batch as u32,
+                batch: batch as u32,
                 n_points: n as u32,
-                n_frames: self.robot.chain.frames.len() as u32,
+                n_frames: n_frames as u32,
                 out_offset: offset as u32,
                 out_stride: stride as u32,
                 _pad: [0; 3],
@@ -238,11 +309,11 @@ impl GpuRobot {
             &[
                 points.local.buffer(),
                 points.frame_of.buffer(),
-                fk.frames.buffer(),
+                frames.buffer(),
                 out.buffer(),
                 &params,
             ],
-            [groups_for(n, 64), fk.batch as u32, 1],
+            [groups_for(n, 64), batch as u32, 1],
         )
     }
 }
