@@ -18,7 +18,8 @@
 // iterations are the sequential latency floor of the encoder.
 //
 // Bindings: 0 pos     storage read       vec4 [B·n0] (xyz; w unused), example-major
-//           1 dist    storage read_write f32 [B·n0] scratch
+//           1 work    storage read_write vec4 [B·n0] scratch: the level's sources
+//                     (xyz) and their running minimum distance (w)
 //           2 idx     storage read_write u32: level l is the block [B, k_l] at idx_offset[l]
 //           3 starts  storage read       u32 [levels·B]
 //           4 centres0, 5 centres1, 6 centres2  storage read_write vec4 [B·k_l]
@@ -37,7 +38,7 @@ struct FpsParams {
 const WG: u32 = 256u;
 
 @group(0) @binding(0) var<storage, read> pos: array<vec4<f32>>;
-@group(0) @binding(1) var<storage, read_write> dist: array<f32>;
+@group(0) @binding(1) var<storage, read_write> work: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> idx: array<u32>;
 @group(0) @binding(3) var<storage, read> starts: array<u32>;
 @group(0) @binding(4) var<storage, read_write> centres0: array<vec4<f32>>;
@@ -78,22 +79,26 @@ fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid:
         let scratch = b * p.n0;
         let out = p.idx_offset[level] + b * k;
         let dst = b * k;
+        // Copy the level's sources next to their distances, so the hot loop
+        // reads one buffer without branching on the level.
         for (var i = t; i < n; i = i + WG) {
-            dist[scratch + i] = 5e4;
+            work[scratch + i] = vec4<f32>(source(level, src + i).xyz, 5e4);
         }
+        workgroupBarrier();
         var last = starts[level * p.batch + b];
-        var c = source(level, src + last);
         if (t == 0u) {
             idx[out] = last;
-            write_centre(level, dst, c);
+            write_centre(level, dst, source(level, src + last));
         }
+        var c = work[scratch + last].xyz;
         for (var s = 1u; s < k; s = s + 1u) {
             var bv = -1.0;
             var bi = 0u;
             for (var i = t; i < n; i = i + WG) {
-                let e = source(level, src + i).xyz - c.xyz;
-                let d = min(dist[scratch + i], dot(e, e));
-                dist[scratch + i] = d;
+                let w = work[scratch + i];
+                let e = w.xyz - c;
+                let d = min(w.w, dot(e, e));
+                work[scratch + i].w = d;
                 if (d > bv) {
                     bv = d;
                     bi = i;
@@ -115,10 +120,10 @@ fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid:
                 workgroupBarrier();
             }
             last = best_idx[0];
-            c = source(level, src + last);
+            c = work[scratch + last].xyz;
             if (t == 0u) {
                 idx[out + s] = last;
-                write_centre(level, dst + s, c);
+                write_centre(level, dst + s, source(level, src + last));
             }
             workgroupBarrier();
         }

@@ -176,7 +176,7 @@ impl Sampling {
         let nbr = gpu.zeros::<u32>("ball neighbours", &[nbr_len]);
         let count = gpu.zeros::<u32>("ball counts", &[idx_len]);
         let starts = gpu.zeros::<u32>("fps starts", &[levels.len(), batch]);
-        let dist = gpu.zeros::<f32>("fps distances", &[batch, n]);
+        let work = gpu.zeros::<f32>("fps sources and distances", &[batch, n, 4]);
         let dummy = gpu.zeros::<f32>("unused level", &[4]);
         let bound: Vec<&GpuTensor<f32>> = (0..MAX_LEVELS)
             .map(|l| centres.get(l).unwrap_or(&dummy))
@@ -215,7 +215,7 @@ impl Sampling {
             format!("fps {n}→{}", ks.join("→")),
             &[
                 pos.buffer(),
-                dist.buffer(),
+                work.buffer(),
                 idx.buffer(),
                 starts.buffer(),
                 bound[0].buffer(),
@@ -279,7 +279,7 @@ impl Sampling {
             starts,
             fps,
             ball,
-            _keep: vec![dist, dummy],
+            _keep: vec![work, dummy],
         };
         sampling.set_start(gpu, FpsStart::First)?;
         Ok(sampling)
