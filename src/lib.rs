@@ -9,6 +9,7 @@ pub mod model;
 pub mod policy;
 pub mod render;
 pub mod robot;
+pub mod rollout;
 pub mod scene;
 pub mod testing;
 

@@ -1,12 +1,13 @@
-//! Models. MπFormer's building blocks so far: FPS, ball query, the
-//! set-abstraction layer, embeddings and token assembly, LayerNorm and
-//! attention (the full forward, weights and configs come next, issue 4).
+//! Models: MπFormer (its building blocks — sampling, set abstraction,
+//! embeddings and tokens, LayerNorm and attention — the forward, weights and
+//! configs) and the `PolicyNet` seam the rollouts drive.
 
 pub mod ball_query;
 pub mod config;
 pub mod fps;
 pub mod infer;
 pub mod mpiformer;
+pub mod net;
 pub mod sa;
 pub mod sampling;
 pub mod tokens;

@@ -401,3 +401,28 @@ impl MpiFormer {
         Ok(())
     }
 }
+
+impl crate::model::net::PolicyNet for MpiFormer {
+    fn batch(&self) -> usize {
+        self.batch
+    }
+    fn layout(&self) -> crate::model::net::CloudLayout {
+        crate::model::net::CloudLayout {
+            robot: self.config.robot_points,
+            obstacles: self.config.obstacle_points,
+            target: self.config.target_points,
+        }
+    }
+    fn cloud(&self) -> &GpuTensor<f32> {
+        &self.cloud
+    }
+    fn joints(&self) -> &GpuTensor<f32> {
+        &self.q
+    }
+    fn delta(&self) -> &GpuTensor<f32> {
+        &self.delta
+    }
+    fn record(&self, rec: &mut Recorder) -> Result<()> {
+        MpiFormer::record(self, rec)
+    }
+}

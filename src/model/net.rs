@@ -1,0 +1,42 @@
+//! What a rollout needs of a policy network on the GPU, so MπFormer and
+//! MπNets plug into the same loop: its input cloud, its joint input, its
+//! output Δq̃ and a way to record one forward.
+
+use crate::error::Result;
+use crate::gpu::{GpuTensor, Recorder};
+
+/// Where each kind of point sits in a network's input cloud (per example:
+/// robot points, then obstacle points, then target points).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CloudLayout {
+    pub robot: usize,
+    pub obstacles: usize,
+    pub target: usize,
+}
+
+impl CloudLayout {
+    pub fn points(&self) -> usize {
+        self.robot + self.obstacles + self.target
+    }
+    /// First slot of the obstacle block.
+    pub fn obstacle_offset(&self) -> usize {
+        self.robot
+    }
+    /// First slot of the target block.
+    pub fn target_offset(&self) -> usize {
+        self.robot + self.obstacles
+    }
+}
+
+pub trait PolicyNet {
+    fn batch(&self) -> usize;
+    fn layout(&self) -> CloudLayout;
+    /// [B, N, 4]: xyz and the label (0 robot, 1 obstacle, 2 target) as w.
+    fn cloud(&self) -> &GpuTensor<f32>;
+    /// [B, 7] normalised joints in.
+    fn joints(&self) -> &GpuTensor<f32>;
+    /// [B, 7] normalised Δq̃ out.
+    fn delta(&self) -> &GpuTensor<f32>;
+    /// Records one forward reading `cloud` and `joints`, writing `delta`.
+    fn record(&self, rec: &mut Recorder) -> Result<()>;
+}

@@ -1,0 +1,347 @@
+//! The per-step bookkeeping kernels of a batched rollout (`shaders/rollout*.wgsl`):
+//! `advance` turns Δq̃ into the candidate next state (and its radians for FK and
+//! the trajectory); `status` judges the checked state (reaching, collisions)
+//! and commits it. With CPU twins.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::{Error, Result};
+use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc};
+use crate::robot::JointLimits;
+
+const COMMON: &str = include_str!("../../shaders/rollout.wgsl");
+const ADVANCE: &str = include_str!("../../shaders/rollout_advance.wgsl");
+const STATUS: &str = include_str!("../../shaders/rollout_status.wgsl");
+
+/// "No index yet" in [`Status`].
+pub const NONE: u32 = u32::MAX;
+
+/// The official reaching rule (spec-models §6.4): strictly within 1 cm and 15°.
+pub const REACH_POSITION_M: f32 = 0.01;
+pub const REACH_ANGLE_DEG: f32 = 15.0;
+
+/// Per-problem rollout state (the `Status` struct of rollout.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct Status {
+    /// Index of the newest state in the trajectory.
+    pub steps: u32,
+    pub first_reach: u32,
+    pub scene_hit: u32,
+    pub self_hit: u32,
+    pub first_scene: u32,
+    /// ROPE: still rolling out.
+    pub running: u32,
+    pub _pad: [u32; 2],
+}
+
+impl Status {
+    /// Before the start state is checked.
+    pub fn fresh(running: bool) -> Self {
+        Status {
+            steps: 0,
+            first_reach: NONE,
+            scene_hit: 0,
+            self_hit: 0,
+            first_scene: NONE,
+            running: running as u32,
+            _pad: [0; 2],
+        }
+    }
+}
+
+/// How `status` treats a checked state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StatusMode {
+    /// Every state becomes current; collisions count up to the first reaching state.
+    Evaluation,
+    /// A problem stops at its first scene collision (keeping the preceding
+    /// state) or at reaching.
+    Rope,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    batch: u32,
+    mode: u32,
+    initial: u32,
+    n_vars: u32,
+    n_frames: u32,
+    target_frame: u32,
+    traj_len: u32,
+    _pad0: u32,
+    pos_tol: f32,
+    ang_tol_deg: f32,
+    _pad1: [u32; 2],
+    lo: [f32; 8],
+    hi: [f32; 8],
+}
+
+/// What the kernels need to know besides their buffers.
+#[derive(Clone, Debug)]
+pub struct StepShape {
+    pub batch: usize,
+    pub mode: StatusMode,
+    pub n_vars: usize,
+    pub n_frames: usize,
+    pub target_frame: usize,
+    /// States per trajectory (start included).
+    pub traj_len: usize,
+    pub limits: JointLimits,
+}
+
+fn params(gpu: &Gpu, s: &StepShape, initial: bool) -> Result<wgpu::Buffer> {
+    if s.limits.dof() != 7 || s.batch == 0 || s.traj_len < 2 || s.n_vars < 7 {
+        return Err(Error::invalid(
+            "rollout step",
+            format!(
+                "needs 7 joints, a batch and at least 2 states; got {} joints, batch {}, {} states",
+                s.limits.dof(),
+                s.batch,
+                s.traj_len
+            ),
+        ));
+    }
+    let mut lo = [0.0f32; 8];
+    let mut hi = [0.0f32; 8];
+    for j in 0..7 {
+        lo[j] = s.limits.lower[j] as f32;
+        hi[j] = s.limits.upper[j] as f32;
+    }
+    let u = |v: usize| v as u32;
+    Ok(uniform(
+        gpu,
+        "rollout params",
+        &Params {
+            batch: u(s.batch),
+            mode: (s.mode == StatusMode::Rope) as u32,
+            initial: initial as u32,
+            n_vars: u(s.n_vars),
+            n_frames: u(s.n_frames),
+            target_frame: u(s.target_frame),
+            traj_len: u(s.traj_len),
+            _pad0: 0,
+            pos_tol: REACH_POSITION_M,
+            ang_tol_deg: REACH_ANGLE_DEG,
+            _pad1: [0; 2],
+            lo,
+            hi,
+        },
+    ))
+}
+
+/// The buffers both kernels work on.
+pub struct StepBuffers<'a> {
+    /// [B, 7] the policy's output Δq̃.
+    pub delta: &'a GpuTensor<f32>,
+    /// [B, 7] the current normalised state (the policy's input).
+    pub qn: &'a GpuTensor<f32>,
+    /// [B, 7] the candidate next state.
+    pub cand: &'a GpuTensor<f32>,
+    /// [B, n_vars] FK variables (radians; fingers untouched).
+    pub vars: &'a GpuTensor<f32>,
+    /// [B, T, 7] radians.
+    pub traj: &'a GpuTensor<f32>,
+    pub status: &'a GpuTensor<Status>,
+    /// [B, n_frames, 12] FK frames of the checked state.
+    pub frames: &'a GpuTensor<f32>,
+    /// [B, 12] target poses.
+    pub targets: &'a GpuTensor<f32>,
+    /// [2, B] collision flags: scene, then self.
+    pub flags: &'a GpuTensor<u32>,
+}
+
+fn check_sizes(s: &StepShape, b: &StepBuffers) -> Result<()> {
+    let n = s.batch;
+    let ok = b.delta.len() >= n * 7
+        && b.qn.len() >= n * 7
+        && b.cand.len() >= n * 7
+        && b.vars.len() >= n * s.n_vars
+        && b.traj.len() >= n * s.traj_len * 7
+        && b.status.len() >= n
+        && b.frames.len() >= n * s.n_frames * 12
+        && b.targets.len() >= n * 12
+        && b.flags.len() >= 2 * n
+        && s.target_frame < s.n_frames;
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::shape(
+            "rollout step buffers",
+            format!(
+                "batch {n}, {} vars, {} frames, {} states",
+                s.n_vars, s.n_frames, s.traj_len
+            ),
+            "smaller buffers",
+        ))
+    }
+}
+
+/// Binds advance.
+pub fn advance(gpu: &Gpu, s: &StepShape, b: &StepBuffers) -> Result<Dispatch> {
+    check_sizes(s, b)?;
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "rollout_advance",
+        &[COMMON, ADVANCE],
+        &[
+            Access::Read,
+            Access::ReadWrite,
+            Access::ReadWrite,
+            Access::ReadWrite,
+            Access::ReadWrite,
+            Access::ReadWrite,
+            Access::Uniform,
+        ],
+    ))?;
+    let p = params(gpu, s, false)?;
+    kernel.dispatch(
+        gpu,
+        "rollout advance",
+        &[
+            b.delta.buffer(),
+            b.qn.buffer(),
+            b.cand.buffer(),
+            b.vars.buffer(),
+            b.traj.buffer(),
+            b.status.buffer(),
+            &p,
+        ],
+        [groups_for(s.batch, 64), 1, 1],
+    )
+}
+
+/// Binds status; `initial` judges the start state (no step taken, nothing committed).
+pub fn status(gpu: &Gpu, s: &StepShape, b: &StepBuffers, initial: bool) -> Result<Dispatch> {
+    check_sizes(s, b)?;
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "rollout_status",
+        &[COMMON, STATUS],
+        &[
+            Access::Read,
+            Access::Read,
+            Access::Read,
+            Access::Read,
+            Access::ReadWrite,
+            Access::ReadWrite,
+            Access::Uniform,
+        ],
+    ))?;
+    let p = params(gpu, s, initial)?;
+    kernel.dispatch(
+        gpu,
+        if initial {
+            "rollout status (start)"
+        } else {
+            "rollout status"
+        },
+        &[
+            b.frames.buffer(),
+            b.targets.buffer(),
+            b.flags.buffer(),
+            b.cand.buffer(),
+            b.qn.buffer(),
+            b.status.buffer(),
+            &p,
+        ],
+        [groups_for(s.batch, 64), 1, 1],
+    )
+}
+
+pub mod cpu {
+    use super::{Status, StatusMode, NONE, REACH_ANGLE_DEG, REACH_POSITION_M};
+    use crate::robot::JointLimits;
+
+    /// advance for one problem: (cand, radians) from the state and Δq̃, or None
+    /// when a ROPE problem is inactive.
+    pub fn advance(
+        qn: &[f32],
+        delta: &[f32],
+        limits: &JointLimits,
+        st: &Status,
+        mode: StatusMode,
+    ) -> Option<(Vec<f32>, Vec<f32>)> {
+        if mode == StatusMode::Rope && st.running == 0 {
+            return None;
+        }
+        let cand: Vec<f32> = (0..7)
+            .map(|j| (qn[j] + delta[j]).clamp(-1.0, 1.0))
+            .collect();
+        let rad = (0..7)
+            .map(|j| {
+                let (lo, hi) = (limits.lower[j] as f32, limits.upper[j] as f32);
+                (cand[j] + 1.0) / 2.0 * (hi - lo) + lo
+            })
+            .collect();
+        Some((cand, rad))
+    }
+
+    /// The reaching rule on 3×4 pose rows (FK frame, target), in f64.
+    pub fn reaches(frame: &[f32], target: &[f32]) -> bool {
+        let at = |m: &[f32], r: usize, c: usize| m[r * 4 + c] as f64;
+        let pos = (0..3)
+            .map(|r| (at(frame, r, 3) - at(target, r, 3)).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let tr: f64 = (0..3)
+            .flat_map(|r| (0..3).map(move |c| (r, c)))
+            .map(|(r, c)| at(frame, r, c) * at(target, r, c))
+            .sum();
+        let ang = ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+        pos < REACH_POSITION_M as f64 && ang.abs() < REACH_ANGLE_DEG as f64
+    }
+
+    /// status for one problem: the new status and whether the candidate is committed.
+    pub fn status(
+        st: &Status,
+        reached: bool,
+        scene: bool,
+        self_hit: bool,
+        mode: StatusMode,
+        initial: bool,
+        traj_len: u32,
+    ) -> Option<(Status, bool)> {
+        if mode == StatusMode::Rope && st.running == 0 {
+            return None;
+        }
+        let mut st = *st;
+        if !initial {
+            st.steps = (st.steps + 1).min(traj_len - 1);
+        }
+        let t = st.steps;
+        let mut commit = !initial;
+        match mode {
+            StatusMode::Evaluation => {
+                if st.first_reach == NONE {
+                    if scene {
+                        st.scene_hit = 1;
+                        if st.first_scene == NONE {
+                            st.first_scene = t;
+                        }
+                    }
+                    if self_hit {
+                        st.self_hit = 1;
+                    }
+                    if reached {
+                        st.first_reach = t;
+                    }
+                }
+            }
+            StatusMode::Rope => {
+                if scene {
+                    st.scene_hit = 1;
+                    st.first_scene = t;
+                    st.running = 0;
+                    commit = false;
+                } else if reached {
+                    st.first_reach = t;
+                    st.running = 0;
+                }
+                if self_hit {
+                    st.self_hit = 1;
+                }
+            }
+        }
+        Some((st, commit))
+    }
+}

@@ -1,0 +1,8 @@
+//! Batched closed-loop rollouts on the GPU: the paper's evaluation rollout and
+//! ROPE's `rollout_until_collisions` (`engine`), their per-step kernels
+//! (`kernels`), and ROPE's correction of colliding states (`correct`).
+
+pub mod engine;
+pub mod kernels;
+
+pub use engine::{Outcome, Rollout, RolloutMode, RolloutProblem, RolloutRun};
