@@ -2,7 +2,9 @@
 //! ROPE) on wgpu. See DESIGN.md in the shared folder and the README.
 
 pub mod bench;
+pub mod demo;
 pub mod error;
+pub mod eval;
 pub mod fsutil;
 pub mod gpu;
 pub mod model;

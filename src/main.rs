@@ -82,6 +82,41 @@ enum Command {
         #[arg(long)]
         fps_seed: Option<u64>,
     },
+    /// Roll out the policy on every problem of a set and report the paper's
+    /// metrics (SR, SCR, RSR) beside the released code's.
+    Eval {
+        #[arg(long)]
+        weights: PathBuf,
+        /// problems.json (ours) or an .hdf5 file in the official layout.
+        #[arg(long)]
+        problems: PathBuf,
+        /// Problems rolled out at once.
+        #[arg(long, default_value_t = 16)]
+        batch: usize,
+        /// Folder for eval.md, eval.json and problems.csv.
+        #[arg(long, default_value = "eval-out")]
+        out: PathBuf,
+        /// Attention heads, for official state dicts (which carry no config).
+        #[arg(long)]
+        heads: Option<usize>,
+        /// Seed of the obstacle points sampled on the primitives.
+        #[arg(long, default_value_t = 0)]
+        observation_seed: u64,
+    },
+    /// The demo: a built-in problem set, batched rollouts, metrics, pictures.
+    Demo {
+        /// Problems per environment (cubby and tabletop).
+        #[arg(long, default_value_t = 3)]
+        per_env: usize,
+        /// auto: the paper's model on a GPU, a small one on a software adapter.
+        #[arg(long, default_value = "auto")]
+        model: avoid_everything::demo::DemoModel,
+        /// Folder for the pictures.
+        #[arg(long, default_value = "demo-out")]
+        out: PathBuf,
+        #[arg(long)]
+        no_pictures: bool,
+    },
     /// Run a benchmark and print its table.
     Bench {
         #[command(subcommand)]
@@ -172,6 +207,54 @@ fn main() -> Result<()> {
             if !cli.quiet {
                 eprintln!("wrote {}", out.display());
             }
+            Ok(())
+        }
+        Command::Eval {
+            weights,
+            problems,
+            batch,
+            out,
+            heads,
+            observation_seed,
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let w = MpiFormerWeights::from_safetensors(
+                &std::fs::read(&weights)
+                    .with_context(|| format!("reading {}", weights.display()))?,
+                heads,
+            )
+            .with_context(|| format!("loading {}", weights.display()))?;
+            eval(
+                &gpu,
+                &w,
+                &weights,
+                &problems,
+                batch,
+                &out,
+                observation_seed,
+                cli.quiet,
+            )
+        }
+        Command::Demo {
+            per_env,
+            model,
+            out,
+            no_pictures,
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let bar = spinner(cli.quiet);
+            let report = avoid_everything::demo::run(
+                &gpu,
+                &avoid_everything::demo::DemoOptions {
+                    per_env,
+                    model,
+                    out,
+                    pictures: !no_pictures,
+                },
+                &mut |m| bar.set_message(m),
+            )?;
+            bar.finish_and_clear();
+            print!("{}", report.text());
             Ok(())
         }
         Command::Scene {
@@ -340,6 +423,85 @@ fn scene(
         }
     }
     Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn eval(
+    gpu: &Gpu,
+    w: &MpiFormerWeights,
+    weights: &std::path::Path,
+    problems: &std::path::Path,
+    batch: usize,
+    out: &std::path::Path,
+    observation_seed: u64,
+    quiet: bool,
+) -> Result<()> {
+    use avoid_everything::eval::{self, report};
+    let full = Robot::panda()?;
+    let robot = eval::robot_for(&full, &w.config)?;
+    let set = eval::load_problems(problems, &full)
+        .with_context(|| format!("loading {}", problems.display()))?;
+    let batch = batch.clamp(1, set.len().max(1));
+    let net = avoid_everything::model::mpiformer::MpiFormer::new(gpu, w, batch)?;
+    let mut rollout = avoid_everything::rollout::Rollout::new(
+        gpu,
+        net,
+        &robot,
+        avoid_everything::rollout::RolloutMode::EVALUATION,
+        eval::max_primitives(&set),
+    )?;
+    let bar = progress_bar(quiet, 1);
+    let evaluation = eval::evaluate(
+        gpu,
+        &mut rollout,
+        &robot,
+        &set,
+        eval::Observe::FullyObserved {
+            seed: observation_seed,
+        },
+        &mut |done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        },
+    )?;
+    bar.finish_and_clear();
+    let info = report::RunInfo {
+        adapter: avoid_everything::gpu::GpuInfo::of(gpu).summary(),
+        model: format!(
+            "{} (d {}, {} layers, {} points)",
+            weights.display(),
+            w.config.d_model,
+            w.config.n_layers,
+            w.config.points()
+        ),
+        problems_source: problems.display().to_string(),
+        steps: 70,
+        batch,
+    };
+    let md = report::markdown(&info, &evaluation);
+    print!("{md}");
+    write_atomic(&out.join("eval.md"), md.as_bytes())?;
+    write_atomic(
+        &out.join("eval.json"),
+        report::json(&info, &evaluation).as_bytes(),
+    )?;
+    write_atomic(
+        &out.join("problems.csv"),
+        report::csv(&evaluation).as_bytes(),
+    )?;
+    if !quiet {
+        eprintln!("wrote {}/eval.md, eval.json, problems.csv", out.display());
+    }
+    Ok(())
+}
+
+fn spinner(quiet: bool) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    bar
 }
 
 fn info(choice: AdapterChoice, json: bool) -> Result<()> {

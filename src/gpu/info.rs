@@ -36,6 +36,11 @@ const FEATURES: &[(&str, wgpu::Features)] = &[
 ];
 
 impl GpuInfo {
+    /// One line for report headers: "name (backend, device type)".
+    pub fn summary(&self) -> String {
+        format!("{} ({}, {})", self.name, self.backend, self.device_type)
+    }
+
     pub fn of(gpu: &Gpu) -> Self {
         let info = gpu.adapter_info();
         let offered = gpu.adapter().features();

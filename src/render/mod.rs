@@ -2,6 +2,7 @@
 //! at its start configuration, the gripper at the target) writing PNGs.
 
 pub mod raycast;
+pub mod trajectory;
 
 use std::path::Path;
 
@@ -240,25 +241,40 @@ pub fn problem_picture(
     width: u32,
     height: u32,
 ) -> Result<image::RgbImage> {
-    let tabletop = problem.env == Some(crate::scene::env::EnvKind::Tabletop);
-    // On a tabletop the first two primitives are the tables; the rest are objects.
-    let pic = Picture::default()
-        .obstacles_coloured(&problem.obstacles, |i| {
-            if tabletop && i >= 2 {
-                OBJECTS[i % OBJECTS.len()]
-            } else {
-                OBSTACLE
-            }
-        })
+    let pic = scene_picture(problem)
         .robot(robot, &problem.start, ROBOT)?
         .gripper(robot, problem.target.matrix(), TARGET);
-    let second = if tabletop {
+    Ok(two_views(&pic, problem, width, height))
+}
+
+/// A problem's obstacles, tabletop objects in their own colours.
+pub fn scene_picture(problem: &crate::scene::Problem) -> Picture {
+    let tabletop = problem.env == Some(crate::scene::env::EnvKind::Tabletop);
+    // On a tabletop the first two primitives are the tables; the rest are objects.
+    Picture::default().obstacles_coloured(&problem.obstacles, |i| {
+        if tabletop && i >= 2 {
+            OBJECTS[i % OBJECTS.len()]
+        } else {
+            OBSTACLE
+        }
+    })
+}
+
+/// The overview beside the front view (cubbies: the top shelf hides them from
+/// above) or the top view (tables).
+pub fn two_views(
+    pic: &Picture,
+    problem: &crate::scene::Problem,
+    width: u32,
+    height: u32,
+) -> image::RgbImage {
+    let second = if problem.env == Some(crate::scene::env::EnvKind::Tabletop) {
         Camera::top(width, height)
     } else {
         Camera::front(width, height)
     };
-    Ok(side_by_side(&[
+    side_by_side(&[
         pic.render(&Camera::overview(width, height)),
         pic.render(&second),
-    ]))
+    ])
 }

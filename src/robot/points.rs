@@ -45,6 +45,16 @@ impl PointSet {
             .collect::<Result<_>>()?;
         Ok(self.link_of.iter().map(|&l| by_label[l as usize]).collect())
     }
+    /// Every `step`-th point (0, step, 2·step, …): a smaller set with the same
+    /// per-link proportions when the points are grouped by link.
+    pub fn every(&self, step: usize) -> PointSet {
+        let keep: Vec<usize> = (0..self.len()).step_by(step.max(1)).collect();
+        PointSet {
+            points: keep.iter().map(|&i| self.points[i]).collect(),
+            link_of: keep.iter().map(|&i| self.link_of[i]).collect(),
+            links: self.links.clone(),
+        }
+    }
     /// The set without the points of `link` (labels keep their meaning).
     pub fn without_link(&self, link: &str) -> PointSet {
         let drop = self.links.iter().position(|l| l == link).map(|i| i as u32);
