@@ -10,15 +10,7 @@
 //           1 points storage read       vec4 [...]
 //           2 out    storage read_write f32 [B, n_points]
 //           3 p      uniform            SdfParams (mirrors src/scene/collision.rs)
-
-struct Primitive {
-    centre: vec4<f32>,   // xyz
-    size: vec4<f32>,     // cuboid: half extents; cylinder: (radius, half height, 0)
-    inv0: vec4<f32>,     // rows of Rᵀ (world → local rotation)
-    inv1: vec4<f32>,
-    inv2: vec4<f32>,
-    info: vec4<u32>,     // x = kind: 0 none (padding), 1 cuboid, 2 cylinder
-}
+// Primitive, primitive_sdf and FAR come from sdf_common.wgsl.
 
 struct SdfParams {
     batch: u32,
@@ -35,19 +27,6 @@ struct SdfParams {
 @group(0) @binding(1) var<storage, read> points: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> out: array<f32>;
 @group(0) @binding(3) var<uniform> p: SdfParams;
-
-const FAR: f32 = 3.4e38;
-
-fn primitive_sdf(q: Primitive, x: vec3<f32>) -> f32 {
-    let d = x - q.centre.xyz;
-    let u = vec3<f32>(dot(q.inv0.xyz, d), dot(q.inv1.xyz, d), dot(q.inv2.xyz, d));
-    if (q.info.x == 1u) {
-        let e = abs(u) - q.size.xyz;
-        return length(max(e, vec3<f32>(0.0))) + min(max(e.x, max(e.y, e.z)), 0.0);
-    }
-    let e = vec2<f32>(length(u.xy) - q.size.x, abs(u.z) - q.size.y);
-    return length(max(e, vec2<f32>(0.0))) + min(max(e.x, e.y), 0.0);
-}
 
 @compute @workgroup_size(64)
 fn points_sdf(@builtin(global_invocation_id) gid: vec3<u32>) {

@@ -49,7 +49,7 @@ pub struct DemoOptions {
 impl Default for DemoOptions {
     fn default() -> Self {
         DemoOptions {
-            per_env: 3,
+            per_env: 2,
             model: DemoModel::Auto,
             out: PathBuf::from("demo-out"),
             pictures: true,

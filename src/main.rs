@@ -106,7 +106,7 @@ enum Command {
     /// The demo: a built-in problem set, batched rollouts, metrics, pictures.
     Demo {
         /// Problems per environment (cubby and tabletop).
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 2)]
         per_env: usize,
         /// auto: the paper's model on a GPU, a small one on a software adapter.
         #[arg(long, default_value = "auto")]

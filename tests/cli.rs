@@ -216,3 +216,34 @@ fn bench_policy_reports_latency_counts_and_a_breakdown() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("| attention |"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn the_demo_runs_says_it_is_untrained_and_draws_each_problem() {
+    let dir = std::env::temp_dir().join(format!("avoid-demo-{}", std::process::id()));
+    let out = avoid()
+        .args(["demo", "-q", "--per-env", "1", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("UNTRAINED"), "{stdout}");
+    assert!(
+        stdout.contains("RSR — reaching within 1 cm and 15°"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("batched policy steps per second"),
+        "{stdout}"
+    );
+    for i in 0..2 {
+        let png = dir.join(format!("demo_{i:02}.png"));
+        let img = image::open(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
+        assert_eq!((img.width(), img.height()), (960, 360));
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

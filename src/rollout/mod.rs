@@ -2,6 +2,7 @@
 //! ROPE's `rollout_until_collisions` (`engine`), their per-step kernels
 //! (`kernels`), and ROPE's correction of colliding states (`correct`).
 
+pub mod correct;
 pub mod engine;
 pub mod kernels;
 

@@ -15,6 +15,7 @@ use crate::robot::kinematics::{FkStep, GpuRobot};
 use crate::robot::self_collision::SelfPairs;
 use crate::scene::{Obstacles, Primitive};
 
+const SDF_COMMON: &str = include_str!("../../shaders/sdf_common.wgsl");
 const SDF: &str = include_str!("../../shaders/sdf.wgsl");
 
 /// The `Primitive` struct of sdf.wgsl.
@@ -146,7 +147,7 @@ impl GpuScenes {
         }
         let kernel = gpu.kernel(&KernelDesc::plain(
             "points_sdf",
-            &[SDF],
+            &[SDF_COMMON, SDF],
             &[
                 Access::Read,
                 Access::Read,

@@ -1,0 +1,443 @@
+//! ROPE's `optimize_supervision` on the GPU (spec-models §6.5): pull colliding
+//! configurations out of collision by descending the summed hinge loss
+//! Σ max(0, margin − clearance) over the scene spheres, its gradient through
+//! the FK Jacobian (`shaders/hinge*.wgsl`).
+//!
+//! The released code creates a fresh `torch.optim.Adam(lr = 1e-3)` every
+//! iteration, so each step is Adam's first: about 1 mrad per joint in the sign
+//! of the gradient. That is the default; `Optimizer::Adam` keeps its state
+//! across iterations (with optional decoupled weight decay), as the paper
+//! describes. Per iteration: FK → loss and gradient → one readback of the
+//! losses → the rule (give up if Σ loss > 0.5 · K; done if Σ loss ≤ 0) → the
+//! update, clamped to the Real limits. All configurations succeed together or
+//! not at all, as in the released code.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::{Error, Result};
+use crate::gpu::{
+    groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Readback, Recorder,
+};
+use crate::robot::kinematics::{FkStep, GpuRobot};
+use crate::robot::{JointKind, Robot};
+use crate::scene::collision::GpuScenes;
+use crate::scene::Obstacles;
+
+const SDF_COMMON: &str = include_str!("../../shaders/sdf_common.wgsl");
+const COMMON: &str = include_str!("../../shaders/hinge.wgsl");
+const GRAD: &str = include_str!("../../shaders/hinge_grad.wgsl");
+const UPDATE: &str = include_str!("../../shaders/hinge_update.wgsl");
+
+/// How each iteration moves the configurations.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Optimizer {
+    /// The released code: a fresh Adam each iteration (≈ lr · sign(g)).
+    FreshAdam { lr: f32 },
+    /// Adam with persistent moments; `weight_decay` > 0 makes it AdamW.
+    Adam { lr: f32, weight_decay: f32 },
+}
+
+/// The released code's settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CorrectOptions {
+    pub margin: f32,
+    pub max_iterations: usize,
+    /// Give up when Σ loss > this × the number of configurations.
+    pub give_up_per_config: f32,
+    pub optimizer: Optimizer,
+}
+
+impl Default for CorrectOptions {
+    fn default() -> Self {
+        CorrectOptions {
+            margin: 0.001,
+            max_iterations: 200,
+            give_up_per_config: 0.5,
+            optimizer: Optimizer::FreshAdam { lr: 1e-3 },
+        }
+    }
+}
+
+/// How a correction ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Correction {
+    /// Every sphere of every configuration clears the scene by ≥ margin.
+    Succeeded {
+        configs: Vec<Vec<f64>>,
+        iterations: usize,
+    },
+    /// Σ loss exceeded the give-up threshold at this iteration.
+    GaveUp { loss: f64, iteration: usize },
+    /// No zero loss within the iteration budget.
+    Exhausted { loss: f64 },
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct HingeParams {
+    batch: u32,
+    n_spheres: u32,
+    n_frames: u32,
+    max_prims: u32,
+    margin: f32,
+    _pad: [u32; 3],
+    axes: [[f32; 4]; 7],
+    children: [u32; 8],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct UpdateParams {
+    batch: u32,
+    n_vars: u32,
+    mode: u32,
+    _pad0: u32,
+    lr: f32,
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
+    weight_decay: f32,
+    _pad1: [u32; 3],
+    lo: [f32; 8],
+    hi: [f32; 8],
+}
+
+/// Per scene sphere: its frame and the mask of arm joints above it; per arm
+/// joint: its child frame, local axis and drive multiplier.
+pub fn jacobian_tables(robot: &Robot) -> Result<(Vec<[u32; 4]>, [[f32; 4]; 7], [u32; 8])> {
+    let chain = &robot.chain;
+    let mut axes = [[0.0f32; 4]; 7];
+    let mut children = [0u32; 8];
+    let mut joint_of_child = vec![None; chain.frames.len()];
+    for (k, j) in chain.joints.iter().enumerate() {
+        joint_of_child[j.child] = Some(k);
+        if let (Some(d), JointKind::Revolute) = (j.drive, j.kind) {
+            if d.variable < 7 {
+                axes[d.variable] = [
+                    j.axis.x as f32,
+                    j.axis.y as f32,
+                    j.axis.z as f32,
+                    d.multiplier as f32,
+                ];
+                children[d.variable] = j.child as u32;
+            }
+        }
+    }
+    if axes
+        .iter()
+        .any(|a| a[0] == 0.0 && a[1] == 0.0 && a[2] == 0.0)
+    {
+        return Err(Error::invalid(
+            "robot",
+            "the correction needs seven revolute arm joints",
+        ));
+    }
+    let info = robot
+        .spheres
+        .scene
+        .iter()
+        .map(|s| {
+            let mut mask = 0u32;
+            let mut f = s.frame;
+            while let Some(k) = joint_of_child[f] {
+                let j = &chain.joints[k];
+                if let (Some(d), JointKind::Revolute) = (j.drive, j.kind) {
+                    if d.variable < 7 {
+                        mask |= 1 << d.variable;
+                    }
+                }
+                f = j.parent;
+            }
+            [s.frame as u32, mask, 0, 0]
+        })
+        .collect();
+    Ok((info, axes, children))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn update_dispatch(
+    gpu: &Gpu,
+    robot: &Robot,
+    batch: usize,
+    opt: Optimizer,
+    fk: &FkStep,
+    out: &GpuTensor<f32>,
+    s: &GpuTensor<f32>,
+    state: &GpuTensor<f32>,
+) -> Result<Dispatch> {
+    let (mode, lr, weight_decay) = match opt {
+        Optimizer::FreshAdam { lr } => (0, lr, 0.0),
+        Optimizer::Adam { lr, weight_decay } => (1, lr, weight_decay),
+    };
+    let limits = &robot.real_limits;
+    let mut lo = [0.0f32; 8];
+    let mut hi = [0.0f32; 8];
+    for j in 0..7 {
+        lo[j] = limits.lower[j] as f32;
+        hi[j] = limits.upper[j] as f32;
+    }
+    let kernel = gpu.kernel(&KernelDesc::plain(
+        "hinge_update",
+        &[COMMON, UPDATE],
+        &[
+            Access::Read,
+            Access::ReadWrite,
+            Access::ReadWrite,
+            Access::ReadWrite,
+            Access::Uniform,
+        ],
+    ))?;
+    let params = uniform(
+        gpu,
+        "hinge update params",
+        &UpdateParams {
+            batch: batch as u32,
+            n_vars: (fk.vars.len() / batch) as u32,
+            mode,
+            _pad0: 0,
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay,
+            _pad1: [0; 3],
+            lo,
+            hi,
+        },
+    );
+    kernel.dispatch(
+        gpu,
+        "hinge_update",
+        &[
+            out.buffer(),
+            s.buffer(),
+            state.buffer(),
+            fk.vars.buffer(),
+            &params,
+        ],
+        [groups_for(batch, 64), 1, 1],
+    )
+}
+
+/// The correction engine for up to `batch` configurations at once, with its
+/// options fixed.
+pub struct Corrector {
+    pub batch: usize,
+    pub opts: CorrectOptions,
+    robot: Robot,
+    fk: FkStep,
+    scenes: GpuScenes,
+    /// [B, 8]: loss, then the gradient.
+    pub out: GpuTensor<f32>,
+    s: GpuTensor<f32>,
+    state: GpuTensor<f32>,
+    grad: Dispatch,
+    update: Dispatch,
+    readback: Readback,
+    _keep: (GpuTensor<f32>, GpuTensor<[u32; 4]>),
+}
+
+impl Corrector {
+    pub fn new(
+        gpu: &Gpu,
+        robot: &Robot,
+        batch: usize,
+        max_prims: usize,
+        opts: CorrectOptions,
+    ) -> Result<Self> {
+        if batch == 0 {
+            return Err(Error::invalid("corrector batch", "must be at least 1"));
+        }
+        let gr = GpuRobot::new(gpu, robot)?;
+        let fk = gr.arm_fk(gpu, batch)?;
+        let scenes = GpuScenes::new(gpu, batch, max_prims.max(1))?;
+        let (info, axes, children) = jacobian_tables(robot)?;
+        let spheres: Vec<f32> = robot
+            .spheres
+            .scene
+            .iter()
+            .flat_map(|s| {
+                [
+                    s.centre.x as f32,
+                    s.centre.y as f32,
+                    s.centre.z as f32,
+                    s.radius as f32,
+                ]
+            })
+            .collect();
+        let spheres = gpu.tensor("correction spheres", &[info.len(), 4], &spheres)?;
+        let info_t = gpu.tensor("correction sphere info", &[info.len()], &info)?;
+        let out = gpu.zeros::<f32>("hinge loss and gradient", &[batch, 8]);
+        let s = gpu.zeros::<f32>("corrected configurations", &[batch, 7]);
+        let state = gpu.zeros::<f32>("adam state", &[batch, 16]);
+        let kernel = gpu.kernel(&KernelDesc::plain(
+            "hinge_grad",
+            &[SDF_COMMON, COMMON, GRAD],
+            &[
+                Access::Read,
+                Access::Read,
+                Access::Read,
+                Access::Read,
+                Access::ReadWrite,
+                Access::Uniform,
+            ],
+        ))?;
+        let params = uniform(
+            gpu,
+            "hinge params",
+            &HingeParams {
+                batch: batch as u32,
+                n_spheres: info.len() as u32,
+                n_frames: robot.chain.frames.len() as u32,
+                max_prims: scenes.max_prims as u32,
+                margin: opts.margin,
+                _pad: [0; 3],
+                axes,
+                children,
+            },
+        );
+        let grad = kernel.dispatch(
+            gpu,
+            "hinge_grad",
+            &[
+                fk.frames.buffer(),
+                spheres.buffer(),
+                info_t.buffer(),
+                scenes.prims.buffer(),
+                out.buffer(),
+                &params,
+            ],
+            [groups_for(batch, 64), 1, 1],
+        )?;
+        let update = update_dispatch(gpu, robot, batch, opts.optimizer, &fk, &out, &s, &state)?;
+        Ok(Corrector {
+            batch,
+            opts,
+            robot: robot.clone(),
+            fk,
+            scenes,
+            out,
+            s,
+            state,
+            grad,
+            update,
+            readback: Readback::new(),
+            _keep: (spheres, info_t),
+        })
+    }
+
+    /// Loads configurations (radians, clamped to the Real limits) and their scenes;
+    /// slots past `configs.len()` repeat the last one.
+    fn load(&self, gpu: &Gpu, configs: &[Vec<f64>], scenes: &[&Obstacles]) -> Result<()> {
+        let b = self.batch;
+        if configs.is_empty() || configs.len() > b || scenes.len() != configs.len() {
+            return Err(Error::shape(
+                "configurations to correct",
+                format!("1 to {b}, one scene each"),
+                configs.len(),
+            ));
+        }
+        let pick = |i: usize| i.min(configs.len() - 1);
+        let mut s = Vec::with_capacity(b * 7);
+        for i in 0..b {
+            s.extend(
+                self.robot
+                    .real_limits
+                    .clamp(&configs[pick(i)])?
+                    .iter()
+                    .map(|&v| v as f32),
+            );
+        }
+        let all: Vec<&Obstacles> = (0..b).map(|i| scenes[pick(i)]).collect();
+        self.scenes.set(gpu, &all)?;
+        self.fk.set_configurations(gpu, &s)?;
+        gpu.write(&self.s, &s)?;
+        gpu.write(&self.state, &vec![0.0; b * 16])
+    }
+
+    /// Loss and gradient at `configs` (radians, clamped to the Real limits)
+    /// against their scenes: per configuration (loss, ∂loss/∂q).
+    pub fn loss_and_gradient(
+        &mut self,
+        gpu: &Gpu,
+        configs: &[Vec<f64>],
+        scenes: &[&Obstacles],
+    ) -> Result<Vec<(f64, [f64; 7])>> {
+        self.load(gpu, configs, scenes)?;
+        let mut rec = Recorder::new(gpu, "hinge loss");
+        self.fk.record(&mut rec);
+        rec.dispatch(&self.grad);
+        let t = rec.read(&self.out);
+        let out = rec.run_and_read(&mut self.readback)?.get(&t);
+        Ok((0..configs.len())
+            .map(|i| {
+                let mut g = [0.0; 7];
+                for j in 0..7 {
+                    g[j] = out[i * 8 + 1 + j] as f64;
+                }
+                (out[i * 8] as f64, g)
+            })
+            .collect())
+    }
+
+    /// Corrects `configs` (radians) jointly against their scenes.
+    pub fn correct(
+        &mut self,
+        gpu: &Gpu,
+        configs: &[Vec<f64>],
+        scenes: &[&Obstacles],
+    ) -> Result<Correction> {
+        let opts = self.opts;
+        self.load(gpu, configs, scenes)?;
+        let k = configs.len();
+        let mut loss = f64::INFINITY;
+        for iteration in 0..opts.max_iterations {
+            let mut rec = Recorder::new(gpu, "hinge iteration");
+            self.fk.record(&mut rec);
+            rec.dispatch(&self.grad);
+            let t_out = rec.read(&self.out);
+            let t_s = rec.read(&self.s);
+            let read = rec.run_and_read(&mut self.readback)?;
+            let out = read.get(&t_out);
+            loss = (0..k).map(|i| out[i * 8] as f64).sum();
+            if loss > opts.give_up_per_config as f64 * k as f64 {
+                return Ok(Correction::GaveUp { loss, iteration });
+            }
+            if loss <= 0.0 {
+                let s = read.get(&t_s);
+                return Ok(Correction::Succeeded {
+                    configs: (0..k)
+                        .map(|i| s[i * 7..i * 7 + 7].iter().map(|&v| v as f64).collect())
+                        .collect(),
+                    iterations: iteration,
+                });
+            }
+            let mut rec = Recorder::new(gpu, "hinge update");
+            rec.dispatch(&self.update);
+            rec.submit()?;
+        }
+        Ok(Correction::Exhausted { loss })
+    }
+}
+
+pub mod cpu {
+    use crate::error::Result;
+    use crate::robot::Robot;
+    use crate::scene::Obstacles;
+
+    /// The hinge loss Σ max(0, margin − clearance) over the scene spheres, in f64.
+    pub fn hinge_loss(robot: &Robot, scene: &Obstacles, q: &[f64], margin: f64) -> Result<f64> {
+        let poses = robot.fk(q)?;
+        let prims = scene.primitives();
+        Ok(robot
+            .spheres
+            .scene
+            .iter()
+            .map(|s| {
+                let c = poses[s.frame].transform_point3(s.centre);
+                let d = prims.iter().map(|p| p.sdf(c)).fold(f64::INFINITY, f64::min);
+                (margin - (d - s.radius)).max(0.0)
+            })
+            .sum())
+    }
+}
