@@ -103,6 +103,44 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         observation_seed: u64,
     },
+    /// ROPE's batched half: roll the policy out from expert states, correct the
+    /// colliding states on the GPU, write the corrected examples.
+    RopeCollect {
+        #[arg(long)]
+        weights: PathBuf,
+        /// An .hdf5 file in the official layout with expert trajectories
+        /// (global_solutions or hybrid_solutions).
+        #[arg(long)]
+        data: PathBuf,
+        /// The corrected examples (safetensors).
+        #[arg(long)]
+        out: PathBuf,
+        /// Expert states rolled out at once (the released code's b).
+        #[arg(long, default_value_t = 10)]
+        batch: usize,
+        /// At most this many expert states, drawn at random.
+        #[arg(long, default_value_t = 1000)]
+        max_states: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// released: a fresh Adam each iteration (≈ 1 mrad sign steps, as the
+        /// released code); adam: Adam with persistent state (the paper's).
+        #[arg(long, default_value = "released")]
+        optimizer: CorrectionOptimizer,
+        /// Attention heads, for official state dicts (which carry no config).
+        #[arg(long)]
+        heads: Option<usize>,
+    },
+    /// Write seeded random (untrained) MπFormer weights with their config.
+    InitWeights {
+        #[arg(long)]
+        out: PathBuf,
+        /// The demo's small model (d 64, 2 layers, 512 robot and 512 obstacle points).
+        #[arg(long)]
+        small: bool,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// The demo: a built-in problem set, batched rollouts, metrics, pictures.
     Demo {
         /// Problems per environment (cubby and tabletop).
@@ -122,6 +160,12 @@ enum Command {
         #[command(subcommand)]
         which: BenchCommand,
     },
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum CorrectionOptimizer {
+    Released,
+    Adam,
 }
 
 #[derive(Subcommand)]
@@ -234,6 +278,49 @@ fn main() -> Result<()> {
                 observation_seed,
                 cli.quiet,
             )
+        }
+        Command::RopeCollect {
+            weights,
+            data,
+            out,
+            batch,
+            max_states,
+            seed,
+            optimizer,
+            heads,
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let w = MpiFormerWeights::from_safetensors(
+                &std::fs::read(&weights)
+                    .with_context(|| format!("reading {}", weights.display()))?,
+                heads,
+            )
+            .with_context(|| format!("loading {}", weights.display()))?;
+            let optimizer = match optimizer {
+                CorrectionOptimizer::Released => {
+                    avoid_everything::rollout::correct::Optimizer::FreshAdam { lr: 1e-3 }
+                }
+                CorrectionOptimizer::Adam => avoid_everything::rollout::correct::Optimizer::Adam {
+                    lr: 1e-3,
+                    weight_decay: 0.0,
+                },
+            };
+            rope_collect(
+                &gpu, &w, &data, &out, batch, max_states, seed, optimizer, cli.quiet,
+            )
+        }
+        Command::InitWeights { out, small, seed } => {
+            use rand::SeedableRng;
+            let config = if small {
+                avoid_everything::demo::small_model(&Robot::panda()?).0
+            } else {
+                Default::default()
+            };
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let w = MpiFormerWeights::random(config, &mut rng)?;
+            write_atomic(&out, &w.to_safetensors()?)?;
+            println!("wrote {} (untrained, seed {seed})", out.display());
+            Ok(())
         }
         Command::Demo {
             per_env,
@@ -492,6 +579,78 @@ fn eval(
     if !quiet {
         eprintln!("wrote {}/eval.md, eval.json, problems.csv", out.display());
     }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn rope_collect(
+    gpu: &Gpu,
+    w: &MpiFormerWeights,
+    data: &std::path::Path,
+    out: &std::path::Path,
+    batch: usize,
+    max_states: usize,
+    seed: u64,
+    optimizer: avoid_everything::rollout::correct::Optimizer,
+    quiet: bool,
+) -> Result<()> {
+    use avoid_everything::rollout::{collect, correct, Rollout, RolloutMode};
+    let full = Robot::panda()?;
+    let robot = avoid_everything::eval::robot_for(&full, &w.config)?;
+    let bytes = std::fs::read(data).with_context(|| format!("reading {}", data.display()))?;
+    let file = avoid_everything::eval::official::read_file(&bytes, &full)
+        .with_context(|| format!("loading {}", data.display()))?;
+    if file.key == "satisfiable_problems" {
+        anyhow::bail!(
+            "{} holds only start and goal (satisfiable_problems); rope-collect needs expert trajectories (global_solutions or hybrid_solutions)",
+            data.display()
+        );
+    }
+    let max_prims = avoid_everything::eval::max_primitives(&file.problems);
+    let net = avoid_everything::model::mpiformer::MpiFormer::new(gpu, w, batch.max(1))?;
+    let mut rollout = Rollout::new(gpu, net, &robot, RolloutMode::ROPE, max_prims)?;
+    let opts = collect::CollectOptions {
+        max_states,
+        seed,
+        observe: avoid_everything::eval::Observe::FullyObserved { seed },
+        correct: correct::CorrectOptions {
+            optimizer,
+            ..correct::CorrectOptions::default()
+        },
+    };
+    let group = ((0.2 * batch as f64) as usize).max(1);
+    let mut corrector = correct::Corrector::new(gpu, &robot, group, max_prims, opts.correct)?;
+    let bar = progress_bar(quiet, 1);
+    let (examples, stats) = collect::collect(
+        gpu,
+        &mut rollout,
+        &mut corrector,
+        &robot,
+        &file.problems,
+        &file.rows,
+        &opts,
+        &mut |done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        },
+    )?;
+    bar.finish_and_clear();
+    let bytes = collect::to_safetensors(
+        &examples,
+        &file.problems,
+        &stats,
+        &data.display().to_string(),
+    )?;
+    write_atomic(out, &bytes)?;
+    println!("| count | value |\n|---|---:|");
+    for (k, v) in serde_json::to_value(&stats)?.as_object().expect("a struct") {
+        println!("| {k} | {v} |");
+    }
+    println!(
+        "wrote {} ({} corrected examples)",
+        out.display(),
+        examples.len()
+    );
     Ok(())
 }
 

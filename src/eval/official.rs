@@ -129,6 +129,20 @@ fn quaternion(q: &[f64]) -> [f64; 4] {
 
 /// Every problem of an official file, in file order.
 pub fn problems(bytes: &[u8], robot: &Robot) -> Result<Vec<Problem>> {
+    Ok(read_file(bytes, robot)?.problems)
+}
+
+/// An official file's problems and, per problem, its valid rows of the
+/// start/target key (an expert trajectory, or start and goal).
+pub struct OfficialData {
+    pub problems: Vec<Problem>,
+    /// The key the rows came from.
+    pub key: &'static str,
+    pub rows: Vec<Vec<Vec<f64>>>,
+}
+
+/// Reads an official file.
+pub fn read_file(bytes: &[u8], robot: &Robot) -> Result<OfficialData> {
     let file = Hdf5File::from_bytes(bytes).map_err(|e| bad(format!("not an HDF5 file ({e})")))?;
     let (cshape, centres) = read(&file, "cuboid_centers")?;
     let n = *cshape
@@ -155,7 +169,7 @@ pub fn problems(bytes: &[u8], robot: &Robot) -> Result<Vec<Problem>> {
         None
     };
 
-    let (starts, goals) = endpoints(&file, n, robot.dof())?;
+    let (key, rows) = valid_rows(&file, n, robot.dof())?;
     let env = if has(&file, "env_type") {
         let (s, v) = read(&file, "env_type")?;
         expect("env_type", &s, n, None)?;
@@ -164,7 +178,7 @@ pub fn problems(bytes: &[u8], robot: &Robot) -> Result<Vec<Problem>> {
         None
     };
 
-    (0..n)
+    let problems = (0..n)
         .map(|i| {
             let mut obstacles = Obstacles::default();
             for m in 0..mc {
@@ -199,8 +213,9 @@ pub fn problems(bytes: &[u8], robot: &Robot) -> Result<Vec<Problem>> {
             obstacles
                 .validate()
                 .map_err(|e| bad(format!("problem {i}: {e}")))?;
-            let target = robot.target_pose(&goals[i])?;
-            let mut p = Problem::new(obstacles, starts[i].clone(), target, Some(goals[i].clone()));
+            let (start, goal) = (&rows[i][0], rows[i].last().expect("at least 2 rows"));
+            let target = robot.target_pose(goal)?;
+            let mut p = Problem::new(obstacles, start.clone(), target, Some(goal.clone()));
             p.index = Some(i as u64);
             p.env = match env.as_ref().map(|v| v[i] as i64) {
                 Some(1) => Some(EnvKind::Tabletop),
@@ -209,7 +224,12 @@ pub fn problems(bytes: &[u8], robot: &Robot) -> Result<Vec<Problem>> {
             };
             Ok(p)
         })
-        .collect()
+        .collect::<Result<Vec<_>>>()?;
+    Ok(OfficialData {
+        problems,
+        key,
+        rows,
+    })
 }
 
 fn same(key: &str, m: usize, expected: usize) -> Result<()> {
@@ -222,8 +242,12 @@ fn same(key: &str, m: usize, expected: usize) -> Result<()> {
     }
 }
 
-/// Start and target configurations of every problem.
-fn endpoints(file: &Hdf5File, n: usize, dof: usize) -> Result<(Vec<Vec<f64>>, Vec<Vec<f64>>)> {
+/// Rows per problem, each a configuration.
+type Rows = Vec<Vec<Vec<f64>>>;
+
+/// The valid rows of every problem (row 0 the start, the last the target
+/// configuration) and the key they came from.
+fn valid_rows(file: &Hdf5File, n: usize, dof: usize) -> Result<(&'static str, Rows)> {
     let key = ["satisfiable_problems", "global_solutions", "hybrid_solutions"]
         .into_iter()
         .find(|k| has(file, k))
@@ -258,7 +282,9 @@ fn endpoints(file: &Hdf5File, n: usize, dof: usize) -> Result<(Vec<Vec<f64>>, Ve
     };
     let row = |i: usize, t: usize| rows[(i * len + t) * dof..(i * len + t + 1) * dof].to_vec();
     Ok((
-        (0..n).map(|i| row(i, 0)).collect(),
-        (0..n).map(|i| row(i, lengths[i] - 1)).collect(),
+        key,
+        (0..n)
+            .map(|i| (0..lengths[i].max(2)).map(|t| row(i, t)).collect())
+            .collect(),
     ))
 }
