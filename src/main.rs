@@ -203,6 +203,22 @@ enum BenchCommand {
         #[arg(long, default_value = "bench-out/policy.json")]
         json: PathBuf,
     },
+    /// Policy steps per second in batched rollouts, and ROPE corrections per second.
+    Rollout {
+        #[arg(long, value_delimiter = ',', default_value = "1,16,64,256")]
+        batches: Vec<usize>,
+        /// Policy steps per timed rollout.
+        #[arg(long, default_value_t = 3)]
+        steps: usize,
+        /// The demo's small model instead of the paper's.
+        #[arg(long)]
+        small: bool,
+        /// Configurations corrected jointly, per row.
+        #[arg(long, value_delimiter = ',', default_value = "1,8,32")]
+        corrections: Vec<usize>,
+        #[arg(long, default_value = "bench-out/rollout.json")]
+        json: PathBuf,
+    },
     /// Batched FK + spheres + robot points (B = 1, 1024, 16384) and collision checks per second.
     Kinematics {
         #[arg(long, default_value_t = 5)]
@@ -380,6 +396,41 @@ fn main() -> Result<()> {
                     reps,
                     batches,
                     config,
+                },
+                |m| {
+                    bar.set_message(m.to_string());
+                    bar.inc(1);
+                },
+            )?;
+            bar.finish_and_clear();
+            print_and_save(&report, &json, cli.quiet)
+        }
+        Command::Bench {
+            which:
+                BenchCommand::Rollout {
+                    batches,
+                    steps,
+                    small,
+                    corrections,
+                    json,
+                },
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let full = Robot::panda()?;
+            let (config, robot) = if small {
+                avoid_everything::demo::small_model(&full)
+            } else {
+                (Default::default(), full)
+            };
+            let bar = progress_bar(cli.quiet, batches.len() + corrections.len());
+            let report = bench::rollout::run(
+                &gpu,
+                &bench::rollout::Options {
+                    batches,
+                    steps,
+                    config,
+                    robot,
+                    correction_sizes: corrections,
                 },
                 |m| {
                     bar.set_message(m.to_string());

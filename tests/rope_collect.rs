@@ -82,7 +82,10 @@ fn rope_collect_writes_corrected_examples_clear_of_their_scenes() {
     let stats: serde_json::Value = serde_json::from_str(&meta["stats"]).unwrap();
     let n = |k: &str| stats[k].as_u64().unwrap() as usize;
     assert_eq!(n("expert_states"), 10);
-    assert!(n("collisions") > 0, "an untrained policy collides in these scenes: {stats}");
+    assert!(
+        n("collisions") > 0,
+        "an untrained policy collides in these scenes: {stats}"
+    );
     assert_eq!(n("rollouts") + n("skipped_reaching"), 10);
     assert_eq!(
         n("corrections_succeeded") + n("corrections_given_up") + n("corrections_exhausted"),

@@ -4,6 +4,7 @@
 pub mod gemm;
 pub mod kinematics;
 pub mod policy;
+pub mod rollout;
 
 use std::time::{Duration, Instant};
 
