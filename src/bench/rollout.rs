@@ -197,23 +197,26 @@ impl fmt::Display for Report {
         }
         writeln!(
             f,
-            "\nROPE corrections (released optimiser, shallow collisions in a cubby, corrected jointly):\n"
+            "\nROPE corrections (released optimiser; shallow collisions in a cubby, corrected \
+             jointly, so they succeed together or not at all: one stuck configuration exhausts \
+             the 200 iterations):\n"
         )?;
         writeln!(
             f,
-            "| configs | iterations | outcome | s | corrections/s | iterations/s |"
+            "| configs | iterations | outcome | s | corrections/s | config-iterations/s |"
         )?;
         writeln!(f, "|---:|---:|---|---:|---:|---:|")?;
         for r in &self.corrections {
             writeln!(
                 f,
-                "| {} | {} | {} | {:.3} | {:.1} | {:.1} |",
+                "| {} | {} | {} | {:.3} | {} | {:.0} |",
                 r.configs,
                 r.iterations,
                 r.outcome,
                 r.seconds,
-                r.corrections_per_s,
-                r.iterations_per_s
+                r.corrections_per_s
+                    .map_or("–".into(), |v| format!("{v:.1}")),
+                r.config_iterations_per_s
             )?;
         }
         Ok(())
