@@ -247,3 +247,46 @@ fn the_demo_runs_says_it_is_untrained_and_draws_each_problem() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn bench_rollout_prints_rollout_and_correction_tables() {
+    let json =
+        std::env::temp_dir().join(format!("avoid-bench-rollout-{}.json", std::process::id()));
+    let out = avoid()
+        .args([
+            "bench",
+            "rollout",
+            "-q",
+            "--small",
+            "--batches",
+            "1",
+            "--steps",
+            "2",
+            "--corrections",
+            "1",
+            "--json",
+        ])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("| batch | steps | ms per step | problem-steps/s |"),
+        "{stdout}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let row = &report["rollouts"][0];
+    assert_eq!(
+        (row["batch"].as_u64(), row["steps"].as_u64()),
+        (Some(1), Some(2))
+    );
+    assert!(row["ms_per_step"].as_f64().unwrap() > 0.0);
+    assert_eq!(report["corrections"][0]["configs"].as_u64(), Some(1));
+    std::fs::remove_file(&json).ok();
+}
