@@ -152,7 +152,9 @@ fn a_deep_collision_gives_up_at_once() {
         cylinders: vec![],
     };
     let mut c = Corrector::new(gpu, &robot, 2, 1, CorrectOptions::default()).unwrap();
-    let r = c.correct(gpu, &[robot.neutral.clone()], &[&block]).unwrap();
+    let r = c
+        .correct(gpu, std::slice::from_ref(&robot.neutral), &[&block])
+        .unwrap();
     match r {
         Correction::GaveUp { loss, iteration } => {
             assert_eq!(iteration, 0);

@@ -23,7 +23,7 @@ fn f32s(v: &[f64]) -> Vec<f64> {
 #[test]
 fn the_official_training_layout_loads_as_the_problems_it_was_written_from() {
     let robot = Robot::panda().unwrap();
-    let source = ProblemSet::load(&format!("{FIXTURES}/official_source.json").as_ref(), 7).unwrap();
+    let source = ProblemSet::load(format!("{FIXTURES}/official_source.json").as_ref(), 7).unwrap();
     let got = load_problems(format!("{FIXTURES}/official_train.hdf5").as_ref(), &robot).unwrap();
     assert_eq!(got.len(), source.problems.len());
     for (i, (g, s)) in got.iter().zip(&source.problems).enumerate() {
@@ -72,7 +72,7 @@ fn the_official_training_layout_loads_as_the_problems_it_was_written_from() {
 #[test]
 fn the_inference_layout_loads_without_cylinder_keys() {
     let robot = Robot::panda().unwrap();
-    let source = ProblemSet::load(&format!("{FIXTURES}/official_source.json").as_ref(), 7).unwrap();
+    let source = ProblemSet::load(format!("{FIXTURES}/official_source.json").as_ref(), 7).unwrap();
     let got = load_problems(
         format!("{FIXTURES}/official_inference.hdf5").as_ref(),
         &robot,

@@ -194,12 +194,12 @@ fn step_kernels_match_their_cpu_twins() {
     }
 }
 
+/// A scene, starts, targets and the obstacle points the policy sees.
+type Problems = (Obstacles, Vec<Vec<f64>>, Vec<DMat4>, Vec<[f32; 3]>);
+
 /// Two problems in a cubby: one whose target is its own start (reached at
 /// once), one elsewhere.
-fn problems(
-    robot: &Robot,
-    rng: &mut testing::TestRng,
-) -> (Obstacles, Vec<Vec<f64>>, Vec<DMat4>, Vec<[f32; 3]>) {
+fn problems(robot: &Robot, rng: &mut testing::TestRng) -> Problems {
     let scene = CubbyParams::sample(rng).obstacles();
     let points = scene.surface_points(512, rng).unwrap();
     let q0 = robot.neutral.clone();
@@ -266,9 +266,9 @@ fn an_evaluation_rollout_matches_the_control_loop_and_the_cpu_checks() {
     }
     for (i, o) in run.outcomes.iter().enumerate() {
         assert_eq!(o.trajectory.len(), steps + 1);
-        for t in 0..=steps {
-            let got: Vec<f32> = o.trajectory[t].iter().map(|&v| v as f32).collect();
-            let want: Vec<f32> = want_traj[t][i].iter().map(|&v| v as f32).collect();
+        for (t, (state, want)) in o.trajectory.iter().zip(&want_traj).enumerate() {
+            let got: Vec<f32> = state.iter().map(|&v| v as f32).collect();
+            let want: Vec<f32> = want[i].iter().map(|&v| v as f32).collect();
             testing::assert_close(
                 &format!("problem {i}, state {t}"),
                 &got,

@@ -122,9 +122,13 @@ pub fn collect<N: PolicyNet>(
     let mut examples = Vec::new();
     for (c, chunk) in states.chunks(b).enumerate() {
         for s in chunk {
-            if !points.contains_key(&s.problem) {
-                let p = observe(opts.observe, &problems[s.problem], s.problem, n_obstacles)?;
-                points.insert(s.problem, p);
+            if let std::collections::hash_map::Entry::Vacant(slot) = points.entry(s.problem) {
+                slot.insert(observe(
+                    opts.observe,
+                    &problems[s.problem],
+                    s.problem,
+                    n_obstacles,
+                )?);
             }
         }
         let targets: Vec<_> = chunk
@@ -221,11 +225,7 @@ pub fn to_safetensors(
         .unwrap_or(0);
     let mut t: Vec<(&str, Vec<usize>, Vec<f32>)> = Vec::new();
     let flat = |f: &dyn Fn(&CorrectedExample) -> Vec<f64>| -> Vec<f32> {
-        examples
-            .iter()
-            .flat_map(|e| f(e))
-            .map(|v| v as f32)
-            .collect()
+        examples.iter().flat_map(f).map(|v| v as f32).collect()
     };
     t.push(("configuration", vec![m, 7], flat(&|e| e.state.clone())));
     t.push(("supervision", vec![m, 7], flat(&|e| e.next.clone())));

@@ -102,9 +102,12 @@ struct UpdateParams {
     hi: [f32; 8],
 }
 
-/// Per scene sphere: its frame and the mask of arm joints above it; per arm
-/// joint: its child frame, local axis and drive multiplier.
-pub fn jacobian_tables(robot: &Robot) -> Result<(Vec<[u32; 4]>, [[f32; 4]; 7], [u32; 8])> {
+/// What the Jacobian needs: per scene sphere [frame, mask of the arm joints
+/// above it, 0, 0]; per arm joint its local axis and drive multiplier, and its
+/// child frame.
+pub type JacobianTables = (Vec<[u32; 4]>, [[f32; 4]; 7], [u32; 8]);
+
+pub fn jacobian_tables(robot: &Robot) -> Result<JacobianTables> {
     let chain = &robot.chain;
     let mut axes = [[0.0f32; 4]; 7];
     let mut children = [0u32; 8];
