@@ -28,6 +28,9 @@ cargo test --release --quiet 2>&1 | grep -E "test result|FAILED|panicked" | tee 
 ./target/release/avoid -q bench gemm --reps 20 --json "$out/gemm.json" | tee -a "$out/device-check.md"
 ./target/release/avoid -q bench kinematics --reps 20 --json "$out/kinematics.json" | tee -a "$out/device-check.md"
 ./target/release/avoid -q bench policy --reps 50 --json "$out/policy.json" | tee -a "$out/device-check.md"
+./target/release/avoid -q bench rollout --steps 10 --json "$out/rollout.json" | tee -a "$out/device-check.md"
+# The demo on the paper's model, timed (pictures skipped: they are CPU work).
+( time ./target/release/avoid -q demo --model full --no-pictures ) 2>&1 | tee -a "$out/device-check.md"
 # The full-size parity fixture (needs torch + numpy on the machine; skipped when absent).
 if python3 -c "import torch, numpy" 2>/dev/null; then
   python3 tools/reference/mpiformer_reference.py --config full --batch 1 --out "$out/mpiformer_full.safetensors" && \

@@ -8,8 +8,10 @@
 // since it depends on positions only.
 //
 // One level: start at starts[l·B + b]; keep each source's running minimum
-// squared distance to the selected set (initialised to 5e4, as the official
-// kernel); k − 1 times pick the source with the largest running minimum. Ties
+// squared distance to the selected set (initialised to init_dist: 5e4 as
+// torch_cluster, 1e10 as pointnet2_ops); k − 1 times pick the source with the
+// largest running minimum, never one with ‖p‖² ≤ skip_r2 (pointnet2_ops skips
+// points within √1e-3 of the origin; −1 turns it off). Ties
 // go to the lowest index (the official CUDA kernel breaks ties by thread, its
 // CPU kernel by lowest index; with float positions ties are rare).
 //
@@ -33,6 +35,10 @@ struct FpsParams {
     _pad: u32,
     k: vec4<u32>,
     idx_offset: vec4<u32>,
+    init_dist: f32,      // running distances start here (torch_cluster 5e4, pointnet2_ops 1e10)
+    skip_r2: f32,        // sources with ‖p‖² ≤ skip_r2 are never picked (pointnet2_ops: 1e-3; else −1)
+    _pad1: u32,
+    _pad2: u32,
 }
 
 const WG: u32 = 256u;
@@ -82,7 +88,7 @@ fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid:
         // Copy the level's sources next to their distances, so the hot loop
         // reads one buffer without branching on the level.
         for (var i = t; i < n; i = i + WG) {
-            work[scratch + i] = vec4<f32>(source(level, src + i).xyz, 5e4);
+            work[scratch + i] = vec4<f32>(source(level, src + i).xyz, p.init_dist);
         }
         workgroupBarrier();
         var last = starts[level * p.batch + b];
@@ -96,6 +102,9 @@ fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid:
             var bi = 0u;
             for (var i = t; i < n; i = i + WG) {
                 let w = work[scratch + i];
+                if (dot(w.xyz, w.xyz) <= p.skip_r2) {
+                    continue;
+                }
                 let e = w.xyz - c;
                 let d = min(w.w, dot(e, e));
                 work[scratch + i].w = d;

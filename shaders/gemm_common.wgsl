@@ -31,7 +31,8 @@ struct GemmParams {
     eps: f32, _p0: u32, _p1: u32, _p2: u32,
 }
 
-const ACT_MASK: u32 = 3u;     // 0 none, 1 ReLU, 2 GELU (exact erf form)
+const ACT_MASK: u32 = 3u;     // 0 none, 1 ReLU, 2 GELU (exact erf form), 3 LeakyReLU(0.01)
+const LEAKY_SLOPE: f32 = 0.01;
 const HAS_BIAS: u32 = 4u;
 const ACCUMULATE: u32 = 8u;
 const ROW_NORM: u32 = 16u;
@@ -59,6 +60,7 @@ fn activate(v: vec4<f32>) -> vec4<f32> {
     switch (p.flags & ACT_MASK) {
         case 1u: { return max(v, vec4<f32>(0.0)); }
         case 2u: { return vec4<f32>(gelu(v.x), gelu(v.y), gelu(v.z), gelu(v.w)); }
+        case 3u: { return select(v * LEAKY_SLOPE, v, v > vec4<f32>(0.0)); }
         default: { return v; }
     }
 }

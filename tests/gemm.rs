@@ -134,7 +134,12 @@ fn auto_variant_choice_follows_the_layout() {
 fn transposes_bias_activations_and_batches() {
     let gpu = testing::gpu();
     let mut rng = testing::rng(13);
-    for act in [Activation::None, Activation::Relu, Activation::Gelu] {
+    for act in [
+        Activation::None,
+        Activation::Relu,
+        Activation::Gelu,
+        Activation::LeakyRelu,
+    ] {
         let (m, k, n) = (19, 24, 36);
         let specs = [
             GemmSpec::new(m, k, n).with_bias().activation(act),

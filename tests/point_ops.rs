@@ -3,7 +3,7 @@
 
 use avoid_everything::gpu::{counters, Recorder};
 use avoid_everything::model::ball_query;
-use avoid_everything::model::fps::{self, kept, FpsStart};
+use avoid_everything::model::fps::{self, kept, FpsRule, FpsStart};
 use avoid_everything::model::sampling::{Sampling, SamplingShape};
 use avoid_everything::testing;
 use rand::Rng;
@@ -35,14 +35,22 @@ fn upload(
 type CpuLevel = (Vec<u32>, Vec<u32>, Vec<u32>, Vec<[f32; 3]>);
 
 /// The CPU twins down the same hierarchy, level by level.
-fn cpu_hierarchy(pts: &[[f32; 3]], radii: &[f32], starts: &[u32], max: usize) -> Vec<CpuLevel> {
+fn cpu_hierarchy(
+    pts: &[[f32; 3]],
+    radii: &[f32],
+    starts: &[u32],
+    max: usize,
+    rule: FpsRule,
+    counts: Option<&[usize]>,
+) -> Vec<CpuLevel> {
     let mut sources = pts.to_vec();
     radii
         .iter()
         .zip(starts)
-        .map(|(&r, &start)| {
-            let k = kept(sources.len(), 0.25);
-            let idx = fps::cpu::fps(&sources, k, start);
+        .enumerate()
+        .map(|(l, (&r, &start))| {
+            let k = counts.map_or_else(|| kept(sources.len(), 0.25), |c| c[l]);
+            let idx = fps::cpu::fps_with(&sources, k, start, rule);
             let (nbr, count) = ball_query::cpu::ball_query(&sources, &idx, r, max);
             let centres: Vec<[f32; 3]> = idx.iter().map(|&i| sources[i as usize]).collect();
             sources = centres.clone();
@@ -55,15 +63,43 @@ fn cpu_hierarchy(pts: &[[f32; 3]], radii: &[f32], starts: &[u32], max: usize) ->
 /// level against the CPU twins: indices, neighbours and counts exactly, centres
 /// bit for bit. Returns the number of saturated balls per level.
 fn check_sampling(seed: u64, batch: usize, n: usize, radii: &[f32], start: FpsStart) -> Vec<usize> {
+    check_sampling_with(
+        seed,
+        batch,
+        n,
+        radii,
+        start,
+        FpsRule::TorchCluster,
+        None,
+        64,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn check_sampling_with(
+    seed: u64,
+    batch: usize,
+    n: usize,
+    radii: &[f32],
+    start: FpsStart,
+    rule: FpsRule,
+    counts: Option<Vec<usize>>,
+    max: usize,
+) -> Vec<usize> {
     let gpu = testing::gpu();
     let mut rng = testing::rng(seed);
-    let max = 64;
-    let pts = clouds(&mut rng, batch, n);
+    let mut pts = clouds(&mut rng, batch, n);
+    // A few points at the origin: pointnet2_ops' FPS never picks them.
+    for p in pts.iter_mut().skip(3).step_by(97) {
+        *p = [0.01, -0.01, 0.0];
+    }
     let pos = upload(gpu, &pts);
     let shape = SamplingShape {
         batch,
         n,
         ratio: 0.25,
+        counts: counts.clone(),
+        rule,
         radii: radii.to_vec(),
         max_neighbours: max,
     };
@@ -79,7 +115,16 @@ fn check_sampling(seed: u64, batch: usize, n: usize, radii: &[f32], start: FpsSt
     let mut saturated = vec![0; radii.len()];
     for b in 0..batch {
         let ex_starts: Vec<u32> = starts.iter().map(|s| s[b]).collect();
-        let want = cpu_hierarchy(&pts[b * n..(b + 1) * n], radii, &ex_starts, max);
+        let ex = &pts[b * n..(b + 1) * n];
+        let want = cpu_hierarchy(ex, radii, &ex_starts, max, rule, counts.as_deref());
+        if rule == FpsRule::Pointnet2 {
+            let near = |i: u32| ex[i as usize].iter().map(|v| v * v).sum::<f32>() <= 1e-3;
+            assert!(
+                !want[0].0.iter().any(|&i| near(i)),
+                "pointnet2 never picks a point near the origin"
+            );
+            assert!((0..n as u32).any(near), "the cloud has such points");
+        }
         for (l, (idx, nbr, count, centres)) in want.iter().enumerate() {
             let lists = sampling.read_level(gpu, l).unwrap();
             let k = idx.len();
@@ -138,6 +183,21 @@ fn the_three_level_hierarchy_matches_the_cpu_twins_and_truncates_by_index() {
 }
 
 #[test]
+fn pointnet2_rules_with_fixed_counts_match_the_cpu_twins() {
+    // MπNets: 512 then 128 centres, 128 neighbour slots.
+    check_sampling_with(
+        76,
+        2,
+        2000,
+        &[0.05, 0.3],
+        FpsStart::First,
+        FpsRule::Pointnet2,
+        Some(vec![512, 128]),
+        128,
+    );
+}
+
+#[test]
 fn bad_sampling_shapes_are_refused() {
     let gpu = testing::gpu();
     let pos = gpu.zeros::<f32>("pos", &[2, 10, 4]);
@@ -145,6 +205,8 @@ fn bad_sampling_shapes_are_refused() {
         batch,
         n,
         ratio: 0.25,
+        counts: None,
+        rule: FpsRule::TorchCluster,
         radii,
         max_neighbours: max,
     };

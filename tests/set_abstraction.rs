@@ -7,7 +7,7 @@
 
 use avoid_everything::gpu::{counters, Recorder};
 use avoid_everything::model::ball_query;
-use avoid_everything::model::fps;
+use avoid_everything::model::fps::{self, FpsRule};
 use avoid_everything::model::sa::{cpu, SaLayer, SaWeights};
 use avoid_everything::model::sampling::{Sampling, SamplingShape};
 use avoid_everything::testing::{self, Tolerance};
@@ -43,6 +43,8 @@ fn check_layer(
         batch,
         n,
         ratio: 0.25,
+        counts: None,
+        rule: FpsRule::TorchCluster,
         radii: vec![radius],
         max_neighbours: 64,
     };

@@ -7,6 +7,7 @@ mod buffer;
 mod context;
 pub mod counters;
 pub mod gemm;
+pub mod groupnorm;
 mod info;
 mod kernel;
 mod profiler;

@@ -12,6 +12,7 @@ use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec, Operand};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::config::MpiFormerConfig;
+use crate::model::fps::FpsRule;
 use crate::model::sa::SaLayer;
 use crate::model::sampling::{Sampling, SamplingShape};
 use crate::model::tokens::{point_features, point_tokens, token_constants, TOKEN_CONSTANT_ROWS};
@@ -132,6 +133,8 @@ impl MpiFormer {
                 batch,
                 n,
                 ratio: c.sa_ratio,
+                counts: None,
+                rule: FpsRule::TorchCluster,
                 radii: c.sa_radii.to_vec(),
                 max_neighbours: c.max_neighbours,
             },

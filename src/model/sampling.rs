@@ -13,7 +13,7 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
-use crate::model::fps::{kept, FpsStart};
+use crate::model::fps::{kept, FpsRule, FpsStart};
 
 const FPS: &str = include_str!("../../shaders/fps.wgsl");
 const BALL: &str = include_str!("../../shaders/ball_query.wgsl");
@@ -30,6 +30,9 @@ struct FpsParams {
     _pad: u32,
     k: [u32; 4],
     idx_offset: [u32; 4],
+    init_dist: f32,
+    skip_r2: f32,
+    _pad1: [u32; 2],
 }
 
 #[repr(C)]
@@ -46,12 +49,16 @@ struct BallParams {
 }
 
 /// What to sample: `n` points per example, then each level keeps
-/// ceil(ratio · its sources) and gathers up to `max_neighbours` within its radius.
+/// ceil(ratio · its sources) (or `counts[l]`) and gathers up to
+/// `max_neighbours` within its radius, by `rule`'s FPS.
 #[derive(Clone, Debug)]
 pub struct SamplingShape {
     pub batch: usize,
     pub n: usize,
     pub ratio: f64,
+    /// Centres per level instead of the ratio (MπNets: 512, 128).
+    pub counts: Option<Vec<usize>>,
+    pub rule: FpsRule,
     /// One radius per level (1 to 3 levels).
     pub radii: Vec<f32>,
     pub max_neighbours: usize,
@@ -107,9 +114,17 @@ impl Sampling {
             batch,
             n,
             ratio,
+            ref counts,
+            rule,
             ref radii,
             max_neighbours: s,
         } = *shape;
+        if counts.as_ref().is_some_and(|c| c.len() != radii.len()) {
+            return Err(Error::invalid(
+                "sampling",
+                "needs one centre count per radius",
+            ));
+        }
         if batch == 0 || n == 0 || radii.is_empty() || radii.len() > MAX_LEVELS || s == 0 {
             return Err(Error::invalid(
                 "sampling",
@@ -135,12 +150,14 @@ impl Sampling {
         }
         let mut levels = Vec::with_capacity(radii.len());
         let (mut sources, mut idx_len, mut nbr_len) = (n, 0, 0);
-        for &radius in radii {
-            let k = kept(sources, ratio);
+        for (l, &radius) in radii.iter().enumerate() {
+            let k = counts
+                .as_ref()
+                .map_or_else(|| kept(sources, ratio), |c| c[l]);
             if k == 0 || k > sources {
                 return Err(Error::invalid(
-                    "FPS ratio",
-                    format!("{ratio} keeps {k} of {sources} points"),
+                    "FPS centres",
+                    format!("level {l} keeps {k} of {sources} points"),
                 ));
             }
             levels.push(Level {
@@ -207,6 +224,9 @@ impl Sampling {
                 _pad: 0,
                 k: four(levels.iter().map(|l| u(l.k))),
                 idx_offset: four(levels.iter().map(|l| u(l.idx_offset))),
+                init_dist: rule.constants().0,
+                skip_r2: rule.constants().1,
+                _pad1: [0; 2],
             },
         );
         let ks: Vec<String> = levels.iter().map(|l| l.k.to_string()).collect();

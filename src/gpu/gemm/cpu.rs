@@ -8,6 +8,13 @@ pub fn activate(x: f64, activation: Activation) -> f64 {
         Activation::None => x,
         Activation::Relu => x.max(0.0),
         Activation::Gelu => 0.5 * x * (1.0 + libm::erf(x / std::f64::consts::SQRT_2)),
+        Activation::LeakyRelu => {
+            if x > 0.0 {
+                x
+            } else {
+                super::LEAKY_SLOPE as f64 * x
+            }
+        }
     }
 }
 

@@ -36,7 +36,12 @@ pub enum Activation {
     Relu,
     /// The exact erf form (PyTorch's `nn.GELU()` default).
     Gelu,
+    /// max(x, 0) + LEAKY_SLOPE · min(x, 0) (PyTorch's default slope; MπNets').
+    LeakyRelu,
 }
+
+/// The negative slope of `Activation::LeakyRelu`.
+pub const LEAKY_SLOPE: f32 = 0.01;
 
 /// Where a matrix operand lives in its flat buffer: element (r, c) of batch b
 /// is at `offset + b·batch_stride + r·row_stride + c·col_stride`.
@@ -258,6 +263,7 @@ impl GemmParams {
             Activation::None => 0,
             Activation::Relu => 1,
             Activation::Gelu => 2,
+            Activation::LeakyRelu => 3,
         };
         let flags = act
             | if spec.bias { 4 } else { 0 }
