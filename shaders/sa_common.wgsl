@@ -4,7 +4,8 @@
 // edge_hidden: for edge slot s of centre i (example b), with source
 //   j = nbr[(b·k + i)·S + s] (an empty slot reuses slot 0, which always holds a
 //   neighbour, so the max over slots equals the max over real edges):
-//   h[(b·k + i)·S + s, c] = relu(src_part[b·n + j, c] + ((pos_j − pos_i) · W_pos)[c])
+//   h[(b·k + i)·S + s, c] = act(src_part[b·n + j, c] + ((pos_j − pos_i) · W_pos)[c]),
+//   act ReLU or LeakyReLU(0.01) (W_pos may carry a scale: MπNets' 1/r)
 //   This is the first Linear (BatchNorm folded) applied to [x_j, pos_j − pos_i],
 //   split into a per-source product over x_j (a GEMM) and the position part, done here.
 //   The layer's lists start at nbr_offset in the shared neighbour tensor.
@@ -28,7 +29,7 @@ struct Params {
     slots: u32,
     first: u32,      // the chunk's first example (b below counts from it)
     nbr_offset: u32, // edge_hidden: the layer's block in the neighbour tensor
-    _pad0: u32,
+    act: u32,        // edge_hidden: 0 ReLU, 1 LeakyReLU(0.01)
 }
 
 // One uniform block for both kernels (mirrors SaParams in src/model/sa.rs).

@@ -29,5 +29,9 @@ fn edge_hidden(@builtin(global_invocation_id) gid: vec3<u32>) {
     let d = pos[row].xyz - centres[centre].xyz;
     let pos_part = d.x * w_pos[c4] + d.y * w_pos[w4 + c4] + d.z * w_pos[2u * w4 + c4];
     let v = src_part[row * w4 + c4] + pos_part;
-    h[(local * p.k * p.slots + slot) * w4 + c4] = max(v, vec4<f32>(0.0));
+    var out = max(v, vec4<f32>(0.0));
+    if (p.act == 1u) {
+        out = select(v * 0.01, v, v > vec4<f32>(0.0));
+    }
+    h[(local * p.k * p.slots + slot) * w4 + c4] = out;
 }

@@ -1,6 +1,7 @@
 //! The set-abstraction layer's own kernels (edge_hidden, max_pool) against their CPU twins, on a chunk that does not start at the
 //! first example, with poisoned outputs and empty neighbour slots.
 
+use avoid_everything::gpu::gemm::Activation;
 use avoid_everything::gpu::{Dispatch, Recorder};
 use avoid_everything::model::ball_query::EMPTY;
 use avoid_everything::model::sa::{self, cpu, EdgeChunk};
@@ -50,10 +51,18 @@ fn edge_hidden_and_max_pool_match_on_an_offset_chunk() {
     );
     let gnbr = gpu.tensor("nbr", &[nbr.len()], &nbr).unwrap();
     let h = testing::poisoned(gpu, "h", &[chunk.examples * k * slots * width]);
-    run(&sa::edge_hidden(gpu, &gsrc, &gpos, &gcen, &gw, &gnbr, chunk, &h).unwrap());
-    let want_h = cpu::edge_hidden(&src_part, &pos, &centres, &w_pos, &nbr, chunk);
+    for act in [Activation::LeakyRelu, Activation::Relu] {
+        run(&sa::edge_hidden(gpu, &gsrc, &gpos, &gcen, &gw, &gnbr, chunk, act, &h).unwrap());
+        let want_h = cpu::edge_hidden(&src_part, &pos, &centres, &w_pos, &nbr, chunk, act);
+        let got_h = gpu.read(&h).unwrap();
+        testing::assert_close(
+            &format!("edge_hidden {act:?}"),
+            &got_h,
+            &want_h,
+            Tolerance::abs(1e-6),
+        );
+    }
     let got_h = gpu.read(&h).unwrap();
-    testing::assert_close("edge_hidden", &got_h, &want_h, Tolerance::abs(1e-6));
 
     // Pool the chunk into rows first.. of a whole-batch output; other rows untouched.
     let out = gpu.filled("pooled", &[batch * k * width], 5.0f32).unwrap();
@@ -77,6 +86,7 @@ fn edge_hidden_and_max_pool_match_on_an_offset_chunk() {
             examples: 4,
             ..chunk
         },
+        Activation::Relu,
         &h
     )
     .is_err());

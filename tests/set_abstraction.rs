@@ -63,7 +63,7 @@ fn check_layer(
         "{used}"
     );
 
-    let k = layer.level.k;
+    let k = layer.k;
     let (got_idx, got_centres, got) = (
         sampling.read_level(gpu, 0).unwrap().idx,
         gpu.read(&sampling.centres[0]).unwrap(),

@@ -33,6 +33,17 @@ const USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
     .union(wgpu::BufferUsages::COPY_DST);
 
 impl<T: Pod> GpuTensor<T> {
+    /// A second handle to the same GPU memory (for a model that keeps the
+    /// buffers it bound alive alongside the stage outputs it exposes).
+    pub fn clone_handle(&self) -> GpuTensor<T> {
+        GpuTensor {
+            buffer: self.buffer.clone(),
+            shape: self.shape.clone(),
+            label: self.label.clone(),
+            _element: PhantomData,
+        }
+    }
+
     pub fn shape(&self) -> &[usize] {
         &self.shape
     }

@@ -7,6 +7,7 @@ pub mod config;
 pub mod fps;
 pub mod infer;
 pub mod mpiformer;
+pub mod mpinets;
 pub mod net;
 pub mod sa;
 pub mod sampling;

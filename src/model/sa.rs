@@ -14,7 +14,7 @@ use bytemuck::{Pod, Zeroable};
 use rand::Rng;
 
 use crate::error::{Error, Result};
-use crate::gpu::gemm::{Activation, Gemm, GemmSpec};
+use crate::gpu::gemm::{Activation, Gemm, GemmSpec, Operand};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
 use crate::model::sampling::{Level, Sampling};
 
@@ -136,7 +136,8 @@ struct SaParams {
     first: u32,
     /// Where the layer's block starts in the shared neighbour tensor.
     nbr_offset: u32,
-    _pad: u32,
+    /// edge_hidden's activation: 0 ReLU, 1 LeakyReLU(0.01).
+    act: u32,
 }
 
 /// One layer bound to sampling level `level`: sources `pos` [B, n, 4] and
@@ -144,7 +145,9 @@ struct SaParams {
 /// centres are the sampling level's).
 pub struct SaLayer {
     pub batch: usize,
-    pub level: Level,
+    /// Sources and centres per example.
+    pub n: usize,
+    pub k: usize,
     pub features: GpuTensor<f32>,
     steps: Vec<Step>,
     _keep: Vec<GpuTensor<f32>>,
@@ -169,7 +172,7 @@ pub struct EdgeChunk {
     pub nbr_offset: usize,
 }
 
-fn sa_params(gpu: &Gpu, c: EdgeChunk, width: usize) -> wgpu::Buffer {
+fn sa_params(gpu: &Gpu, c: EdgeChunk, width: usize, act: u32) -> wgpu::Buffer {
     let u = |v: usize| v as u32;
     uniform(
         gpu,
@@ -182,7 +185,7 @@ fn sa_params(gpu: &Gpu, c: EdgeChunk, width: usize) -> wgpu::Buffer {
             slots: u(c.slots),
             first: u(c.first),
             nbr_offset: u(c.nbr_offset),
-            _pad: 0,
+            act,
         },
     )
 }
@@ -199,9 +202,20 @@ pub fn edge_hidden(
     w_pos: &GpuTensor<f32>,
     nbr: &GpuTensor<u32>,
     c: EdgeChunk,
+    act: Activation,
     h: &GpuTensor<f32>,
 ) -> Result<Dispatch> {
     let width = w_pos.len() / 3;
+    let act = match act {
+        Activation::Relu => 0,
+        Activation::LeakyRelu => 1,
+        other => {
+            return Err(Error::invalid(
+                "edge_hidden activation",
+                format!("{other:?} is not supported (ReLU or LeakyReLU)"),
+            ))
+        }
+    };
     let batch = c.first + c.examples;
     if !width.is_multiple_of(4)
         || w_pos.len() != 3 * width
@@ -238,7 +252,7 @@ pub fn edge_hidden(
             Access::ReadWrite,
         ],
     ))?;
-    let params = sa_params(gpu, c, width);
+    let params = sa_params(gpu, c, width, act);
     kernel.dispatch(
         gpu,
         "sa edge_hidden",
@@ -283,7 +297,7 @@ pub fn max_pool(
         &[COMMON, POOL],
         &[Access::Uniform, Access::Read, Access::ReadWrite],
     ))?;
-    let params = sa_params(gpu, c, width);
+    let params = sa_params(gpu, c, width, 0);
     kernel.dispatch(
         gpu,
         "sa max_pool",
@@ -292,8 +306,84 @@ pub fn max_pool(
     )
 }
 
+/// How a layer's MLP is wired.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SaSpec {
+    /// After the first two Linears.
+    pub hidden: Activation,
+    /// After the third, before the max.
+    pub last: Activation,
+    /// The relative positions are multiplied by this (MπNets: 1/r).
+    pub pos_scale: f32,
+    /// The first Linear's input is [xyz, features] (MπNets) rather than
+    /// [features, xyz] (MπFormer).
+    pub xyz_first: bool,
+}
+
+impl SaSpec {
+    /// PointNetConv with PyG's MLP: [x_j, pos_j − pos_i], ReLU, ReLU, plain.
+    pub const MPIFORMER: SaSpec = SaSpec {
+        hidden: Activation::Relu,
+        last: Activation::None,
+        pos_scale: 1.0,
+        xyz_first: false,
+    };
+
+    /// pointnet2_ops' PointnetSAModule: [(p_j − c_i)/r, x_j], LeakyReLU(0.01) after each.
+    pub fn mpinets(radius: f32) -> SaSpec {
+        SaSpec {
+            hidden: Activation::LeakyRelu,
+            last: Activation::LeakyRelu,
+            pos_scale: 1.0 / radius,
+            xyz_first: true,
+        }
+    }
+}
+
+/// Where a layer's edges come from: `k` centres [B, k, 4] per example over
+/// `n` sources, each with `slots` neighbour slots in `nbr` from `nbr_offset`.
+#[derive(Clone, Copy)]
+pub struct SaGeometry<'a> {
+    pub batch: usize,
+    pub n: usize,
+    pub k: usize,
+    pub slots: usize,
+    pub centres: &'a GpuTensor<f32>,
+    pub nbr: &'a GpuTensor<u32>,
+    pub nbr_offset: usize,
+}
+
+impl<'a> SaGeometry<'a> {
+    /// Level `level` of a sampling hierarchy.
+    pub fn level(sampling: &'a Sampling, level: usize) -> Result<Self> {
+        let lv: Level = *sampling.levels.get(level).ok_or_else(|| {
+            Error::invalid("SA sampling level", format!("{level} does not exist"))
+        })?;
+        Ok(SaGeometry {
+            batch: sampling.batch,
+            n: lv.n,
+            k: lv.k,
+            slots: sampling.max_neighbours,
+            centres: &sampling.centres[level],
+            nbr: &sampling.nbr,
+            nbr_offset: lv.nbr_offset,
+        })
+    }
+}
+
+impl SaWeights {
+    /// The three Linears with the BatchNorms folded in.
+    pub fn folded(&self) -> [Linear; 3] {
+        [
+            self.lins[0].fold(&self.norms[0]),
+            self.lins[1].fold(&self.norms[1]),
+            self.lins[2].clone(),
+        ]
+    }
+}
+
 impl SaLayer {
-    /// Binds the layer to sampling level `level` of `sampling`, whose sources
+    /// MπFormer's layer on sampling level `level` of `sampling`, whose sources
     /// are `pos` with features `x`. The per-edge stage runs in chunks of
     /// examples whose widest edge buffer fits `max_edge_bytes` (default: the
     /// adapter's storage-binding limit).
@@ -306,16 +396,37 @@ impl SaLayer {
         x: &GpuTensor<f32>,
         max_edge_bytes: Option<u64>,
     ) -> Result<Self> {
-        let lv = *sampling.levels.get(level).ok_or_else(|| {
-            Error::invalid("SA sampling level", format!("{level} does not exist"))
-        })?;
-        let (batch, n, k, s) = (sampling.batch, lv.n, lv.k, sampling.max_neighbours);
-        let centres = &sampling.centres[level];
+        let geometry = SaGeometry::level(sampling, level)?;
+        SaLayer::build(
+            gpu,
+            &w.folded(),
+            SaSpec::MPIFORMER,
+            geometry,
+            pos,
+            (x, None),
+            max_edge_bytes,
+        )
+    }
+
+    /// A layer of any wiring: Linears `lins` (normalisation folded), the
+    /// sources `pos` [B, n, 4], their features `x` — contiguous [B, n, C_in],
+    /// or the view `x.1` into another buffer (MπNets' label column of the cloud).
+    pub fn build(
+        gpu: &Gpu,
+        lins: &[Linear; 3],
+        spec: SaSpec,
+        g: SaGeometry,
+        pos: &GpuTensor<f32>,
+        x: (&GpuTensor<f32>, Option<Operand>),
+        max_edge_bytes: Option<u64>,
+    ) -> Result<Self> {
+        let (batch, n, k, s) = (g.batch, g.n, g.k, g.slots);
+        let (x, x_view) = x;
         let (c_in, h1, h2, c_out) = (
-            w.in_features(),
-            w.lins[0].outputs,
-            w.lins[1].outputs,
-            w.out_features(),
+            lins[0].inputs - 3,
+            lins[0].outputs,
+            lins[1].outputs,
+            lins[2].outputs,
         );
         if [h1, h2, c_out].iter().any(|c| c % 4 != 0) {
             return Err(Error::invalid(
@@ -323,11 +434,19 @@ impl SaLayer {
                 format!("hidden and output widths must be multiples of 4, got {h1}, {h2}, {c_out}"),
             ));
         }
-        if x.len() != batch * n * c_in || pos.len() != batch * n * 4 {
+        let x_fits = match x_view {
+            None => x.len() == batch * n * c_in,
+            Some(v) => {
+                x.len() >= v.offset + (batch * n - 1) * v.row_stride + (c_in - 1) * v.col_stride + 1
+            }
+        };
+        if !x_fits || pos.len() != batch * n * 4 || g.centres.len() < batch * k * 4 {
             return Err(Error::shape(
                 "SA inputs",
-                format!("x [{batch}, {n}, {c_in}] and pos [{batch}, {n}, 4]"),
-                format!("{} and {} floats", x.len(), pos.len()),
+                format!(
+                    "x [{batch}, {n}, {c_in}], pos [{batch}, {n}, 4], centres [{batch}, {k}, 4]"
+                ),
+                format!("{}, {} and {} floats", x.len(), pos.len(), g.centres.len()),
             ));
         }
         // Examples per edge chunk: the widest per-edge buffer must fit one binding.
@@ -337,13 +456,17 @@ impl SaLayer {
         let (bn, be) = (batch * n, chunk * k * s);
         let features = gpu.zeros::<f32>("sa features", &[batch, k, c_out]);
 
-        // Folded weights; the first Linear split into feature and position rows.
-        let l1 = w.lins[0].fold(&w.norms[0]);
-        let l2 = w.lins[1].fold(&w.norms[1]);
-        let l3 = &w.lins[2];
-        let t1 = l1.transposed(); // [c_in + 3, h1]: rows 0..c_in features, then x, y, z
-        let w1x = gpu.tensor("sa w1 features", &[c_in, h1], &t1[..c_in * h1])?;
-        let w1p = gpu.tensor("sa w1 positions", &[3, h1], &t1[c_in * h1..])?;
+        // The first Linear split into feature and position rows of Wᵀ [3 + c_in, h1].
+        let [l1, l2, l3] = lins;
+        let t1 = l1.transposed();
+        let (xyz_rows, feature_rows) = if spec.xyz_first {
+            (0..3 * h1, 3 * h1..(3 + c_in) * h1)
+        } else {
+            (c_in * h1..(c_in + 3) * h1, 0..c_in * h1)
+        };
+        let w_pos: Vec<f32> = t1[xyz_rows].iter().map(|v| v * spec.pos_scale).collect();
+        let w1x = gpu.tensor("sa w1 features", &[c_in, h1], &t1[feature_rows])?;
+        let w1p = gpu.tensor("sa w1 positions", &[3, h1], &w_pos)?;
         let b1 = gpu.tensor("sa b1", &[h1], &l1.bias)?;
         let w2 = gpu.tensor("sa w2", &[h1, h2], &l2.transposed())?;
         let b2 = gpu.tensor("sa b2", &[h2], &l2.bias)?;
@@ -355,9 +478,13 @@ impl SaLayer {
         let e2 = gpu.zeros::<f32>("sa edges 2", &[be, h2]);
         let e3 = gpu.zeros::<f32>("sa edges 3", &[be, c_out]);
 
+        let mut source_spec = GemmSpec::new(bn, c_in, h1).with_bias();
+        if let Some(v) = x_view {
+            source_spec.a = v;
+        }
         let mut steps = vec![Step::Gemm(Gemm::new(
             gpu,
-            GemmSpec::new(bn, c_in, h1).with_bias(),
+            source_spec,
             x,
             &w1x,
             Some(&b1),
@@ -373,23 +500,24 @@ impl SaLayer {
                 slots: s,
                 first,
                 examples,
-                nbr_offset: lv.nbr_offset,
+                nbr_offset: g.nbr_offset,
             };
             steps.push(Step::Dispatch(edge_hidden(
                 gpu,
                 &src_part,
                 pos,
-                centres,
+                g.centres,
                 &w1p,
-                &sampling.nbr,
+                g.nbr,
                 chunk_of,
+                spec.hidden,
                 &e1,
             )?));
             steps.push(Step::Gemm(Gemm::new(
                 gpu,
                 GemmSpec::new(edges_here, h1, h2)
                     .with_bias()
-                    .activation(Activation::Relu),
+                    .activation(spec.hidden),
                 &e1,
                 &w2,
                 Some(&b2),
@@ -397,7 +525,9 @@ impl SaLayer {
             )?));
             steps.push(Step::Gemm(Gemm::new(
                 gpu,
-                GemmSpec::new(edges_here, h2, c_out).with_bias(),
+                GemmSpec::new(edges_here, h2, c_out)
+                    .with_bias()
+                    .activation(spec.last),
                 &e2,
                 &w3,
                 Some(&b3),
@@ -409,7 +539,8 @@ impl SaLayer {
         }
         Ok(SaLayer {
             batch,
-            level: lv,
+            n,
+            k,
             features,
             steps,
             _keep: vec![w1x, w1p, b1, w2, b2, w3, b3, src_part, e1, e2, e3],
@@ -430,6 +561,8 @@ impl SaLayer {
 
 pub mod cpu {
     use super::{EdgeChunk, SaWeights, BN_EPS};
+    use crate::gpu::gemm::cpu::activate;
+    use crate::gpu::gemm::Activation;
     use crate::model::ball_query::EMPTY;
 
     /// edge_hidden for one chunk: relu(src_part[j] + (pos_j − pos_i)·W_pos), an
@@ -441,6 +574,7 @@ pub mod cpu {
         w_pos: &[f32],
         nbr: &[u32],
         c: EdgeChunk,
+        act: Activation,
     ) -> Vec<f32> {
         let width = w_pos.len() / 3;
         let nbr = &nbr[c.nbr_offset..];
@@ -460,7 +594,7 @@ pub mod cpu {
                         let pos_part = (0..3)
                             .map(|d| (q[d] as f64 - p[d] as f64) * w_pos[d * width + o] as f64)
                             .sum::<f64>();
-                        ((src_part[row * width + o] as f64 + pos_part).max(0.0)) as f32
+                        activate(src_part[row * width + o] as f64 + pos_part, act) as f32
                     }));
                 }
             }

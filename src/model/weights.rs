@@ -195,34 +195,7 @@ impl MpiFormerWeights {
 
     /// Strict load; `heads` overrides the head count when the file has no config.
     pub fn from_safetensors(bytes: &[u8], heads: Option<usize>) -> Result<Self> {
-        let (_, header) =
-            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| fail(e.to_string()))?;
-        let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| fail(e.to_string()))?;
-        let mut found: BTreeMap<String, Tensor> = BTreeMap::new();
-        for name in st.names() {
-            let short = name.strip_prefix(PREFIX).unwrap_or(name).to_string();
-            if short.ends_with("num_batches_tracked") {
-                continue;
-            }
-            let view = st.tensor(name).map_err(|e| fail(format!("{name}: {e}")))?;
-            if view.dtype() != safetensors::Dtype::F32 {
-                return Err(fail(format!("{name} has dtype {:?}; expected F32 (convert with tools/convert_checkpoint.py)", view.dtype())));
-            }
-            let data: Vec<f32> = bytemuck::pod_collect_to_vec(view.data());
-            if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-                return Err(fail(format!(
-                    "{name} holds a non-finite value at element {i}"
-                )));
-            }
-            found.insert(
-                short,
-                Tensor {
-                    shape: view.shape().to_vec(),
-                    data,
-                },
-            );
-        }
-        let meta = header.metadata().clone().unwrap_or_default();
+        let (found, meta) = read_tensors(bytes, PREFIX, "MπFormer weights")?;
         let mut config = match meta.get("config") {
             Some(text) => {
                 serde_json::from_str(text).map_err(|e| fail(format!("metadata config: {e}")))?
@@ -243,28 +216,81 @@ impl MpiFormerWeights {
     /// Every expected tensor present with its shape and length, and nothing else.
     pub fn validate(&self) -> Result<()> {
         self.config.validate()?;
-        let want = expected(&self.config);
-        for (name, shape) in &want {
-            match self.tensors.get(name) {
-                None => return Err(fail(format!("missing tensor {name} (shape {shape:?})"))),
-                Some(t) if &t.shape != shape || t.data.len() != shape.iter().product::<usize>() => {
-                    return Err(fail(format!(
-                        "tensor {name} has shape {:?}, expected {shape:?}",
-                        t.shape
-                    )))
-                }
-                _ => {}
-            }
-        }
-        if let Some(extra) = self
-            .tensors
-            .keys()
-            .find(|k| !want.iter().any(|(n, _)| n == *k))
-        {
-            return Err(fail(format!("unexpected tensor {extra}")));
-        }
-        Ok(())
+        check_tensors(&expected(&self.config), &self.tensors, "MπFormer weights")
     }
+}
+
+/// Every f32 tensor of a safetensors file (names without `prefix`; BatchNorm
+/// `num_batches_tracked` counters dropped) and its metadata. `what` names the
+/// file kind in errors.
+pub fn read_tensors(
+    bytes: &[u8],
+    prefix: &str,
+    what: &str,
+) -> Result<(BTreeMap<String, Tensor>, HashMap<String, String>)> {
+    let fail = |m: String| Error::Format {
+        what: what.into(),
+        message: m,
+    };
+    let (_, header) =
+        safetensors::SafeTensors::read_metadata(bytes).map_err(|e| fail(e.to_string()))?;
+    let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| fail(e.to_string()))?;
+    let mut found: BTreeMap<String, Tensor> = BTreeMap::new();
+    for name in st.names() {
+        let short = name.strip_prefix(prefix).unwrap_or(name).to_string();
+        if short.ends_with("num_batches_tracked") {
+            continue;
+        }
+        let view = st.tensor(name).map_err(|e| fail(format!("{name}: {e}")))?;
+        if view.dtype() != safetensors::Dtype::F32 {
+            return Err(fail(format!(
+                "{name} has dtype {:?}; expected F32 (convert with tools/convert_checkpoint.py)",
+                view.dtype()
+            )));
+        }
+        let data: Vec<f32> = bytemuck::pod_collect_to_vec(view.data());
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(fail(format!(
+                "{name} holds a non-finite value at element {i}"
+            )));
+        }
+        found.insert(
+            short,
+            Tensor {
+                shape: view.shape().to_vec(),
+                data,
+            },
+        );
+    }
+    Ok((found, header.metadata().clone().unwrap_or_default()))
+}
+
+/// Strictness: every tensor of `want` in `found` with its shape, and nothing else.
+pub fn check_tensors(
+    want: &[(String, Vec<usize>)],
+    found: &BTreeMap<String, Tensor>,
+    what: &str,
+) -> Result<()> {
+    let fail = |m: String| Error::Format {
+        what: what.into(),
+        message: m,
+    };
+    for (name, shape) in want {
+        match found.get(name) {
+            None => return Err(fail(format!("missing tensor {name} (shape {shape:?})"))),
+            Some(t) if &t.shape != shape || t.data.len() != shape.iter().product::<usize>() => {
+                return Err(fail(format!(
+                    "tensor {name} has shape {:?}, expected {shape:?}",
+                    t.shape
+                )))
+            }
+            _ => {}
+        }
+    }
+    if let Some(extra) = found.keys().find(|k| !want.iter().any(|(n, _)| n == *k)) {
+        return Err(fail(format!("unexpected tensor {extra}")));
+    }
+    Ok(())
 }
 
 /// d_model, layers, FF width and the point-id shape from an official state dict.

@@ -1,0 +1,88 @@
+//! MπNets' configuration: the paper's model and a small one for tests. The
+//! widths are all in the state dict; the point counts, centres and radii are
+//! not (an official state dict gets the paper's).
+
+use crate::error::{Error, Result};
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MpiNetsConfig {
+    pub robot_points: usize,
+    pub obstacle_points: usize,
+    pub target_points: usize,
+    /// FPS centres of SA1 and SA2.
+    pub sa_centres: [usize; 2],
+    pub sa_radii: [f32; 2],
+    /// Ball-query slots (pointnet2_ops' nsample).
+    pub max_neighbours: usize,
+    /// Channel lists of the three SA MLPs (inputs include the 3 xyz).
+    pub sa_channels: [[usize; 4]; 3],
+    /// fc_layer widths: SA3's output, the two GroupNorm'd layers, the pc code.
+    pub fc: [usize; 4],
+    pub groups: usize,
+    /// feature_encoder widths, 7 first.
+    pub joint_encoder: Vec<usize>,
+    /// decoder widths: pc code + joint code first, 7 last.
+    pub decoder: Vec<usize>,
+}
+
+impl Default for MpiNetsConfig {
+    /// The paper's model: 2048 / 4096 / 128 points, 19.1 M parameters.
+    fn default() -> Self {
+        MpiNetsConfig {
+            robot_points: 2048,
+            obstacle_points: 4096,
+            target_points: 128,
+            sa_centres: [512, 128],
+            sa_radii: [0.05, 0.3],
+            max_neighbours: 128,
+            sa_channels: [[4, 64, 64, 64], [67, 128, 128, 256], [259, 512, 512, 1024]],
+            fc: [1024, 4096, 2048, 2048],
+            groups: 16,
+            joint_encoder: vec![7, 32, 64, 128, 128, 64],
+            decoder: vec![2112, 512, 256, 128, 7],
+        }
+    }
+}
+
+impl MpiNetsConfig {
+    pub fn points(&self) -> usize {
+        self.robot_points + self.obstacle_points + self.target_points
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let bad = |why: String| Err(Error::invalid("MπNets config", why));
+        let [s1, s2, s3] = self.sa_channels;
+        if s1[0] != 4 || s2[0] != s1[3] + 3 || s3[0] != s2[3] + 3 || self.fc[0] != s3[3] {
+            return bad(format!(
+                "SA channels {:?} and fc {:?} do not chain (SA1 takes xyz + label)",
+                self.sa_channels, self.fc
+            ));
+        }
+        let (je, de) = (&self.joint_encoder, &self.decoder);
+        if je.first() != Some(&7)
+            || de.last() != Some(&7)
+            || de.first() != Some(&(self.fc[3] + je.last().copied().unwrap_or(0)))
+            || je.len() < 2
+            || de.len() < 2
+        {
+            return bad(format!(
+                "joint encoder {je:?} and decoder {de:?} must run 7 → … and pc code + joint code → … → 7"
+            ));
+        }
+        if self.groups == 0
+            || !self.fc[1].is_multiple_of(self.groups)
+            || !self.fc[2].is_multiple_of(self.groups)
+        {
+            return bad(format!(
+                "fc widths {:?} do not split into {} groups",
+                self.fc, self.groups
+            ));
+        }
+        let c = self.sa_centres;
+        if c[0] == 0 || c[0] > self.points() || c[1] == 0 || c[1] > c[0] || self.max_neighbours == 0
+        {
+            return bad(format!("centres {c:?} of {} points", self.points()));
+        }
+        Ok(())
+    }
+}
