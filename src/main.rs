@@ -65,11 +65,13 @@ enum Command {
         #[arg(long)]
         no_pictures: bool,
     },
-    /// One MπFormer step on a saved observation (the official forward arguments) → delta_q.
+    /// One MπFormer or MπNets step on a saved observation (the official forward
+    /// arguments) → delta_q; the weights say which model.
     Infer {
         #[arg(long)]
         weights: PathBuf,
-        /// safetensors with point_cloud [B,N,3], point_cloud_labels [B,N,1], q [B,7], bounds [2,3].
+        /// safetensors with the forward arguments: MπFormer point_cloud [B,N,3],
+        /// point_cloud_labels [B,N,1], q [B,7], bounds [2,3]; MπNets xyz [B,N,4], q [B,7].
         #[arg(long)]
         input: PathBuf,
         #[arg(long)]
@@ -258,8 +260,11 @@ fn main() -> Result<()> {
             let gpu = Gpu::new(cli.adapter)?;
             let read =
                 |p: &PathBuf| std::fs::read(p).with_context(|| format!("reading {}", p.display()));
-            let w = MpiFormerWeights::from_safetensors(&read(&weights)?, heads)
-                .with_context(|| format!("loading {}", weights.display()))?;
+            let w = avoid_everything::model::any::ModelWeights::from_safetensors(
+                &read(&weights)?,
+                heads,
+            )
+            .with_context(|| format!("loading {}", weights.display()))?;
             let start = fps_seed.map_or(FpsStart::First, FpsStart::Seeded);
             let bytes = avoid_everything::model::infer::infer(&gpu, &w, &read(&input)?, start)
                 .with_context(|| format!("running {}", input.display()))?;

@@ -11,9 +11,10 @@ use glam::{DMat3, DMat4};
 
 use crate::error::{Error, Result};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Readback, Recorder};
-use crate::model::mpiformer::MpiFormer;
-use crate::model::weights::MpiFormerWeights;
+use crate::model::any::NetWeights;
+use crate::model::net::PolicyNet;
 use crate::robot::kinematics::{pose_rows, FkStep, GpuPointSet, GpuRobot, POSE_FLOATS};
+use crate::robot::JointLimits;
 use crate::robot::Robot;
 
 /// What the policy sees for one problem.
@@ -38,8 +39,10 @@ pub struct JointDelta {
 }
 
 pub struct Policy {
-    pub model: MpiFormer,
-    robot: Robot,
+    /// The network (MπFormer or MπNets).
+    pub net: Box<dyn PolicyNet>,
+    /// The network's normalisation limits.
+    limits: JointLimits,
     gpu_robot: GpuRobot,
     arm: FkStep,
     /// [B, 12]: the target poses the gripper points are placed on.
@@ -77,19 +80,21 @@ pub fn check_rigid(m: DMat4, what: &str) -> Result<()> {
 }
 
 impl Policy {
-    pub fn new(gpu: &Gpu, weights: &MpiFormerWeights, robot: &Robot, batch: usize) -> Result<Self> {
-        let c = &weights.config;
+    /// A policy of either model (`MpiFormerWeights`, `MpiNetsWeights` or `ModelWeights`).
+    pub fn new(gpu: &Gpu, weights: &dyn NetWeights, robot: &Robot, batch: usize) -> Result<Self> {
         let (rp, gp) = (robot.points.robot.len(), robot.points.gripper.len());
-        if rp != c.robot_points || gp != c.target_points {
+        if rp != weights.robot_points() || gp != weights.target_points() {
             return Err(Error::invalid(
                 "policy",
                 format!(
                     "the model expects {} robot and {} target points; the robot has {rp} and {gp}",
-                    c.robot_points, c.target_points
+                    weights.robot_points(),
+                    weights.target_points()
                 ),
             ));
         }
-        let model = MpiFormer::new(gpu, weights, batch)?;
+        let model = weights.build(gpu, batch)?;
+        let layout = model.layout();
         let gpu_robot = GpuRobot::new(gpu, robot)?;
         let arm = gpu_robot.arm_fk(gpu, batch)?;
         // The gripper at the target is rigid (its finger opening is fixed):
@@ -97,19 +102,19 @@ impl Policy {
         let targets = gpu.zeros::<f32>("target poses", &[batch, POSE_FLOATS]);
         let robot_pts = gpu_robot.upload_points(gpu, &robot.points.robot, 0.0)?;
         let gripper_pts = gpu_robot.upload_points_at_target(gpu, &robot.points.gripper, 2.0)?;
-        let n = c.points();
-        let place_robot = gpu_robot.place(gpu, &arm, &robot_pts, &model.cloud, 0, n)?;
+        let n = layout.points();
+        let place_robot = gpu_robot.place(gpu, &arm, &robot_pts, model.cloud(), 0, n)?;
         let place_gripper = gpu_robot.place_on_poses(
             gpu,
             &targets,
             &gripper_pts,
-            &model.cloud,
-            c.robot_points + c.obstacle_points,
+            model.cloud(),
+            layout.target_offset(),
             n,
         )?;
         Ok(Policy {
-            model,
-            robot: robot.clone(),
+            limits: model.limits(robot),
+            net: model,
             gpu_robot,
             arm,
             targets,
@@ -120,7 +125,7 @@ impl Policy {
     }
 
     pub fn batch(&self) -> usize {
-        self.model.batch
+        self.net.batch()
     }
 
     pub fn gpu_robot(&self) -> &GpuRobot {
@@ -129,12 +134,12 @@ impl Policy {
 
     /// One policy step for `batch` observations: one submit, one readback.
     pub fn step(&mut self, gpu: &Gpu, obs: &[Observation]) -> Result<Vec<JointDelta>> {
-        let c = self.model.config.clone();
-        let b = self.model.batch;
+        let layout = self.net.layout();
+        let b = self.net.batch();
         if obs.len() != b {
             return Err(Error::shape("observations", b, obs.len()));
         }
-        let limits = &self.robot.real_limits;
+        let limits = &self.limits;
         let mut q32 = Vec::with_capacity(b * 7);
         let mut qn = Vec::with_capacity(b * 7);
         let mut targets = Vec::with_capacity(b);
@@ -147,10 +152,10 @@ impl Policy {
                 ));
             }
             check_rigid(o.target, &format!("observation {i} target pose"))?;
-            if o.obstacle_points.len() != c.obstacle_points {
+            if o.obstacle_points.len() != layout.obstacles {
                 return Err(Error::shape(
                     format!("observation {i} obstacle points"),
-                    c.obstacle_points,
+                    layout.obstacles,
                     o.obstacle_points.len(),
                 ));
             }
@@ -174,23 +179,27 @@ impl Policy {
             .flat_map(|p| pose_rows(*p).concat())
             .collect();
         gpu.write(&self.targets, &poses)?;
-        gpu.write(&self.model.q, &qn)?;
-        let n = c.points();
+        gpu.write(self.net.joints(), &qn)?;
+        let n = layout.points();
         for (i, o) in obs.iter().enumerate() {
             let pts: Vec<f32> = o
                 .obstacle_points
                 .iter()
                 .flat_map(|p| [p[0], p[1], p[2], 1.0])
                 .collect();
-            gpu.write_at(&self.model.cloud, (i * n + c.robot_points) * 4, &pts)?;
+            gpu.write_at(
+                self.net.cloud(),
+                (i * n + layout.obstacle_offset()) * 4,
+                &pts,
+            )?;
         }
 
         let mut rec = Recorder::new(gpu, "policy step");
         self.arm.record(&mut rec);
         rec.dispatch(&self.place.0);
         rec.dispatch(&self.place.1);
-        self.model.record(&mut rec)?;
-        let ticket = rec.read(&self.model.delta);
+        self.net.record(&mut rec)?;
+        let ticket = rec.read(self.net.delta());
         let delta = rec.run_and_read(&mut self.readback)?.get(&ticket);
 
         (0..b)

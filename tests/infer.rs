@@ -2,6 +2,7 @@
 //! fixture's inputs through weights saved as an official state dict (no
 //! config: it is inferred from the shapes) reproduce the reference's Δq̃.
 
+use avoid_everything::model::any::ModelWeights;
 use avoid_everything::model::fps::FpsStart;
 use std::collections::BTreeMap;
 use std::process::Command;
@@ -58,7 +59,7 @@ fn infer_reproduces_the_reference_from_an_official_state_dict() {
         (64, 2, 256, 256)
     );
     let delta_of = |start| {
-        let out = infer(gpu, &w, &fixture, start).unwrap();
+        let out = infer(gpu, &ModelWeights::MpiFormer(w.clone()), &fixture, start).unwrap();
         let got = SafeTensors::deserialize(&out).unwrap();
         bytemuck::pod_collect_to_vec::<u8, f32>(got.tensor("delta_q").unwrap().data())
     };

@@ -3,6 +3,7 @@
 
 use avoid_everything::gpu::counters;
 use avoid_everything::model::config::MpiFormerConfig;
+use avoid_everything::model::net::PolicyNet;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::policy::{Observation, Policy};
 use avoid_everything::robot::Robot;
@@ -50,7 +51,7 @@ fn a_step_builds_the_cloud_on_the_gpu_and_returns_radians() {
     assert_eq!((used.submits, used.readbacks), (1, 1), "{used}");
 
     // The cloud: robot points at q, obstacles as given, gripper points at the target.
-    let cloud = gpu.read(&policy.model.cloud).unwrap();
+    let cloud = gpu.read(policy.net.cloud()).unwrap();
     let n = 2048 + 512 + 128;
     for (b, q) in [&q0, &q1].iter().enumerate() {
         let poses = robot.fk(q).unwrap();
@@ -112,7 +113,7 @@ fn a_step_builds_the_cloud_on_the_gpu_and_returns_radians() {
     }
 
     // Radians out: next q = unnormalise(clamp(q̃ + Δq̃)), delta = next − q.
-    let delta = gpu.read(&policy.model.delta).unwrap();
+    let delta = gpu.read(policy.net.delta()).unwrap();
     for (b, q) in [&q0, &q1].iter().enumerate() {
         let r = &out[b];
         assert_eq!(

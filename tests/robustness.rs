@@ -2,6 +2,7 @@
 //! flips and splices of valid weights, observations, point sets and problem
 //! files. Every outcome must be a value (Ok or a typed Err) — never a panic.
 
+use avoid_everything::model::any::ModelWeights;
 use avoid_everything::model::fps::FpsStart;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
@@ -99,7 +100,13 @@ fn corrupted_observations_never_panic() {
     let obs = safetensors::serialize(obs, None).unwrap();
     // Each accepted observation runs a whole forward; keep the rounds modest.
     fuzz("observation", &obs, 40, 112, |b| {
-        avoid_everything::model::infer::infer(gpu, &w, b, FpsStart::First).is_ok()
+        avoid_everything::model::infer::infer(
+            gpu,
+            &ModelWeights::MpiFormer(w.clone()),
+            b,
+            FpsStart::First,
+        )
+        .is_ok()
     });
 }
 

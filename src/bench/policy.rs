@@ -89,7 +89,7 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<
             if batch == 1 && gpu.has_timestamps() {
                 let mut profiler = Profiler::new(gpu, 512)?;
                 let mut rec = Recorder::profiled(gpu, "profiled step", &mut profiler);
-                policy.model.record(&mut rec)?;
+                policy.net.record(&mut rec)?;
                 rec.run()?;
                 breakdown = Some(profiler.report(gpu)?);
             }

@@ -1,15 +1,19 @@
-//! `avoid infer`: one MπFormer step on a saved observation holding the
-//! official `forward` arguments — `point_cloud` [B, N, 3], `point_cloud_labels`
-//! [B, N, 1] (0 robot, 1 obstacle, 2 target, as float), `q` [B, 7] normalised,
-//! `bounds` [2, 3] — writing `delta_q` [B, 7] (normalised), so any official
-//! batch can be checked against us directly.
+//! `avoid infer`: one step of either model on a saved observation holding the
+//! official `forward` arguments, writing `delta_q` [B, 7] (normalised), so any
+//! official batch can be checked against us directly. MπFormer:
+//! `point_cloud` [B, N, 3], `point_cloud_labels` [B, N, 1] (0 robot, 1
+//! obstacle, 2 target, as float), `q` [B, 7] normalised, `bounds` [2, 3].
+//! MπNets: `xyz` [B, N, 4] (x, y, z, label) and `q` [B, 7] normalised with its
+//! own limits. The weights file says which model it is.
 
 use std::collections::HashMap;
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Readback, Recorder};
+use crate::model::any::ModelWeights;
 use crate::model::fps::FpsStart;
 use crate::model::mpiformer::MpiFormer;
+use crate::model::mpinets::{MpiNets, MpiNetsWeights};
 use crate::model::weights::MpiFormerWeights;
 
 fn fail(m: String) -> Error {
@@ -45,9 +49,73 @@ fn input(
     Ok((t.shape().to_vec(), data))
 }
 
-/// Runs one step with FPS starting at `start` on every level; returns the
-/// output file's bytes.
+/// Runs one step of either model; returns the output file's bytes. MπFormer's
+/// FPS starts at `start` on every level (MπNets' always at index 0, as
+/// pointnet2_ops).
 pub fn infer(
+    gpu: &Gpu,
+    weights: &ModelWeights,
+    observation: &[u8],
+    start: FpsStart,
+) -> Result<Vec<u8>> {
+    match weights {
+        ModelWeights::MpiFormer(w) => infer_mpiformer(gpu, w, observation, start),
+        ModelWeights::MpiNets(w) => infer_mpinets(gpu, w, observation),
+    }
+}
+
+/// MπNets' `forward(xyz [B, N, 4], q [B, 7])`.
+fn infer_mpinets(gpu: &Gpu, weights: &MpiNetsWeights, observation: &[u8]) -> Result<Vec<u8>> {
+    let st = safetensors::SafeTensors::deserialize(observation).map_err(|e| fail(e.to_string()))?;
+    let (shape, xyz) = input(
+        &st,
+        "xyz",
+        |s| s.len() == 3 && s[2] == 4 && s[0] > 0,
+        "[B, N, 4] (x, y, z, label)",
+    )?;
+    let (b, n) = (shape[0], shape[1]);
+    let (_, q) = input(&st, "q", |s| s == [b, 7], &format!("[{b}, 7]"))?;
+    let mut config = weights.config.clone();
+    let fixed = config.robot_points + config.target_points;
+    if n < fixed.max(config.sa_centres[0]) {
+        return Err(fail(format!(
+            "{n} points cannot hold the model's {} robot and {} target points and {} centres",
+            config.robot_points, config.target_points, config.sa_centres[0]
+        )));
+    }
+    config.obstacle_points = n - fixed;
+    let w = MpiNetsWeights {
+        config,
+        tensors: weights.tensors.clone(),
+    };
+    let model = MpiNets::new(gpu, &w, b)?;
+    gpu.write(&model.cloud, &xyz)?;
+    gpu.write(&model.q, &q)?;
+    run_and_write(gpu, &|rec| model.record(rec), &model.delta, b)
+}
+
+/// Records a forward, reads Δq̃ [B, 7] back and serialises it as `delta_q`.
+fn run_and_write(
+    gpu: &Gpu,
+    record: &dyn Fn(&mut Recorder) -> Result<()>,
+    delta: &crate::gpu::GpuTensor<f32>,
+    b: usize,
+) -> Result<Vec<u8>> {
+    let mut rec = Recorder::new(gpu, "infer");
+    record(&mut rec)?;
+    let ticket = rec.read(delta);
+    let delta = rec.run_and_read(&mut Readback::new())?.get(&ticket);
+    let view = safetensors::tensor::TensorView::new(
+        safetensors::Dtype::F32,
+        vec![b, 7],
+        bytemuck::cast_slice(&delta),
+    )
+    .map_err(|e| fail(e.to_string()))?;
+    let meta = HashMap::from([("source".to_string(), "avoid infer".to_string())]);
+    safetensors::serialize([("delta_q", view)], Some(meta)).map_err(|e| fail(e.to_string()))
+}
+
+fn infer_mpiformer(
     gpu: &Gpu,
     weights: &MpiFormerWeights,
     observation: &[u8],
@@ -99,16 +167,5 @@ pub fn infer(
     gpu.write(&model.cloud, &cloud4)?;
     gpu.write(&model.q, &q)?;
     gpu.write(&model.bounds, &bounds)?;
-    let mut rec = Recorder::new(gpu, "infer");
-    model.record(&mut rec)?;
-    let ticket = rec.read(&model.delta);
-    let delta = rec.run_and_read(&mut Readback::new())?.get(&ticket);
-    let view = safetensors::tensor::TensorView::new(
-        safetensors::Dtype::F32,
-        vec![b, 7],
-        bytemuck::cast_slice(&delta),
-    )
-    .map_err(|e| fail(e.to_string()))?;
-    let meta = HashMap::from([("source".to_string(), "avoid infer".to_string())]);
-    safetensors::serialize([("delta_q", view)], Some(meta)).map_err(|e| fail(e.to_string()))
+    run_and_write(gpu, &|rec| model.record(rec), &model.delta, b)
 }

@@ -2,6 +2,7 @@
 //! embeddings and tokens, LayerNorm and attention — the forward, weights and
 //! configs) and the `PolicyNet` seam the rollouts drive.
 
+pub mod any;
 pub mod ball_query;
 pub mod config;
 pub mod fps;

@@ -428,4 +428,13 @@ impl crate::model::net::PolicyNet for MpiFormer {
     fn record(&self, rec: &mut Recorder) -> Result<()> {
         MpiFormer::record(self, rec)
     }
+    fn describe(&self) -> String {
+        let c = &self.config;
+        format!(
+            "MπFormer (d {}, {} layers, {} points)",
+            c.d_model,
+            c.n_layers,
+            c.points()
+        )
+    }
 }

@@ -4,6 +4,7 @@
 
 use crate::error::Result;
 use crate::gpu::{GpuTensor, Recorder};
+use crate::robot::{JointLimits, Robot};
 
 /// Where each kind of point sits in a network's input cloud (per example:
 /// robot points, then obstacle points, then target points).
@@ -39,4 +40,11 @@ pub trait PolicyNet {
     fn delta(&self) -> &GpuTensor<f32>;
     /// Records one forward reading `cloud` and `joints`, writing `delta`.
     fn record(&self, rec: &mut Recorder) -> Result<()>;
+    /// The limits its joints are normalised with (MπFormer: the robot's Real
+    /// limits; MπNets: robofin v0.0.1's, joint 6 from 0.05).
+    fn limits(&self, robot: &Robot) -> JointLimits {
+        robot.real_limits.clone()
+    }
+    /// What it is, for reports.
+    fn describe(&self) -> String;
 }

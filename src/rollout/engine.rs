@@ -120,7 +120,8 @@ pub struct RolloutRun {
 /// A rollout engine for `batch` problems at a time, allocated once.
 pub struct Rollout<N: PolicyNet> {
     pub net: N,
-    robot: Robot,
+    /// The network's normalisation limits.
+    limits: crate::robot::JointLimits,
     mode: RolloutMode,
     check: CollisionCheck,
     targets: GpuTensor<f32>,
@@ -209,7 +210,7 @@ impl<N: PolicyNet> Rollout<N> {
             n_frames: robot.chain.frames.len(),
             target_frame: robot.target_frame,
             traj_len,
-            limits: robot.real_limits.clone(),
+            limits: net.limits(robot),
         };
         let buffers = StepBuffers {
             delta: net.delta(),
@@ -226,8 +227,8 @@ impl<N: PolicyNet> Rollout<N> {
         let status_start = kernels::status(gpu, &shape, &buffers, true)?;
         let status_step = kernels::status(gpu, &shape, &buffers, false)?;
         Ok(Rollout {
+            limits: net.limits(robot),
             net,
-            robot: robot.clone(),
             mode,
             check,
             targets,
@@ -258,7 +259,7 @@ impl<N: PolicyNet> Rollout<N> {
         let b = self.batch();
         let layout = self.net.layout();
         let n = layout.points();
-        let limits = &self.robot.real_limits;
+        let limits = &self.limits;
         let pick = |i: usize| &problems[i.min(problems.len() - 1)];
         let mut q32 = Vec::with_capacity(b * 7);
         let mut qn = Vec::with_capacity(b * 7);
@@ -404,7 +405,7 @@ impl<N: PolicyNet> Rollout<N> {
             out.get(&t_qn),
             out.get(&t_cand),
         );
-        let limits = &self.robot.real_limits;
+        let limits = &self.limits;
         let unnorm = |v: &[f32]| -> Result<Vec<f64>> {
             limits.unnormalize(
                 &v.iter()

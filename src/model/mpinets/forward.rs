@@ -16,6 +16,7 @@ use crate::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
 use crate::model::net::{CloudLayout, PolicyNet};
 use crate::model::sa::{Linear, SaGeometry, SaLayer, SaSpec};
 use crate::model::sampling::{Sampling, SamplingShape};
+use crate::robot::{JointLimits, Robot};
 
 enum Step {
     Dispatch(Dispatch),
@@ -195,13 +196,13 @@ impl MpiNets {
         keep.push(input);
         // The joint encoder into the fusion buffer's last columns, then the decoder.
         let chain = |key: &str,
-                         widths: &[usize],
-                         from: &GpuTensor<f32>,
-                         from_view: Operand,
-                         to: &GpuTensor<f32>,
-                         to_view: Operand,
-                         keep: &mut Vec<GpuTensor<f32>>,
-                         steps: &mut Vec<Step>|
+                     widths: &[usize],
+                     from: &GpuTensor<f32>,
+                     from_view: Operand,
+                     to: &GpuTensor<f32>,
+                     to_view: Operand,
+                     keep: &mut Vec<GpuTensor<f32>>,
+                     steps: &mut Vec<Step>|
          -> Result<()> {
             let layers = widths.len() - 1;
             let mut src = from.clone_handle();
@@ -299,4 +300,19 @@ impl PolicyNet for MpiNets {
     fn record(&self, rec: &mut Recorder) -> Result<()> {
         MpiNets::record(self, rec)
     }
+    fn limits(&self, robot: &Robot) -> JointLimits {
+        mpinets_limits(robot)
+    }
+    fn describe(&self) -> String {
+        let c = &self.config;
+        format!("MπNets ({} points, fc {:?})", c.points(), c.fc)
+    }
+}
+
+/// MπNets' normalisation limits: robofin v0.0.1's Real limits, whose joint 6
+/// lower limit is 0.05 (robofin 0.0.4.4, and our Real limits, have 0.5).
+pub fn mpinets_limits(robot: &Robot) -> JointLimits {
+    let mut l = robot.real_limits.clone();
+    l.lower[5] = 0.05;
+    l
 }
