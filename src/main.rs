@@ -205,6 +205,18 @@ enum BenchCommand {
         #[arg(long, default_value = "bench-out/policy.json")]
         json: PathBuf,
     },
+    /// MπFormer and MπNets side by side: Hz at batch 1, throughput, memory, per-op times.
+    Hz {
+        #[arg(long, default_value_t = 20)]
+        reps: usize,
+        #[arg(long, value_delimiter = ',', default_value = "1,16,64,256")]
+        batches: Vec<usize>,
+        /// Small models instead of the paper's.
+        #[arg(long)]
+        small: bool,
+        #[arg(long, default_value = "bench-out/hz.json")]
+        json: PathBuf,
+    },
     /// Policy steps per second in batched rollouts, and ROPE corrections per second.
     Rollout {
         #[arg(long, value_delimiter = ',', default_value = "1,16,64,256")]
@@ -407,6 +419,29 @@ fn main() -> Result<()> {
                     bar.inc(1);
                 },
             )?;
+            bar.finish_and_clear();
+            print_and_save(&report, &json, cli.quiet)
+        }
+        Command::Bench {
+            which:
+                BenchCommand::Hz {
+                    reps,
+                    batches,
+                    small,
+                    json,
+                },
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let bar = progress_bar(cli.quiet, 2 * batches.len());
+            let opts = if small {
+                bench::hz::Options::small(reps, batches)
+            } else {
+                bench::hz::Options::paper(reps, batches)
+            };
+            let report = bench::hz::run(&gpu, &opts, |m| {
+                bar.set_message(m.to_string());
+                bar.inc(1);
+            })?;
             bar.finish_and_clear();
             print_and_save(&report, &json, cli.quiet)
         }

@@ -2,6 +2,7 @@
 //! `avoid bench` command and `cargo bench`. A benchmark never fails a build.
 
 pub mod gemm;
+pub mod hz;
 pub mod kinematics;
 pub mod policy;
 pub mod rollout;

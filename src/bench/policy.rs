@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use crate::error::Result;
 use crate::gpu::{counters, Gpu, GpuInfo, ProfileReport, Profiler, Recorder};
+use crate::model::any::NetWeights;
 use crate::model::config::MpiFormerConfig;
 use crate::model::weights::MpiFormerWeights;
 use crate::policy::{Observation, Policy};
@@ -22,6 +23,8 @@ pub struct Row {
     pub steps_per_s: Option<f64>,
     pub dispatches: u64,
     pub submits: u64,
+    /// GPU memory of the policy's workspace (weights, activations, staging).
+    pub workspace_bytes: u64,
     /// Why the batch could not run here (a binding limit on this adapter, say).
     pub error: Option<String>,
 }
@@ -57,62 +60,102 @@ fn percentile(sorted: &[Duration], p: f64) -> f64 {
     sorted[i].as_secs_f64() * 1e3
 }
 
+/// The same observation for every example: a cubby's points, the neutral
+/// configuration, its own target.
+pub struct BenchScene {
+    pub robot: Robot,
+    pub obstacles: Vec<[f32; 3]>,
+    pub target: glam::DMat4,
+}
+
+impl BenchScene {
+    pub fn new(obstacle_points: usize) -> Result<Self> {
+        let robot = Robot::panda()?;
+        let mut rng = crate::testing::rng(5);
+        let scene = CubbyParams::sample(&mut rng).obstacles();
+        let obstacles = scene.surface_points(obstacle_points, &mut rng)?;
+        let target = robot.target_pose(&robot.neutral)?;
+        Ok(BenchScene {
+            robot,
+            obstacles,
+            target,
+        })
+    }
+}
+
+/// Times `reps` policy steps at `batch` (after a warm-up); with `profile`, also
+/// the GPU time per dispatch label of one forward. A failure becomes the row's error.
+pub fn measure(
+    gpu: &Gpu,
+    weights: &dyn NetWeights,
+    scene: &BenchScene,
+    batch: usize,
+    reps: usize,
+    profile: bool,
+) -> (Row, Option<ProfileReport>) {
+    let mut breakdown = None;
+    let attempt = (|| -> Result<Row> {
+        let (policy, built) = counters::count(|| Policy::new(gpu, weights, &scene.robot, batch));
+        let mut policy = policy?;
+        let obs: Vec<Observation> = (0..batch)
+            .map(|_| Observation {
+                q: &scene.robot.neutral,
+                target: scene.target,
+                obstacle_points: &scene.obstacles,
+            })
+            .collect();
+        policy.step(gpu, &obs)?; // warm-up: pipelines compile at first dispatch
+        let (_, used) = counters::count(|| policy.step(gpu, &obs));
+        let mut times = Vec::with_capacity(reps);
+        for _ in 0..reps.max(1) {
+            let t = Instant::now();
+            policy.step(gpu, &obs)?;
+            times.push(t.elapsed());
+        }
+        times.sort();
+        if profile && gpu.has_timestamps() {
+            let mut profiler = Profiler::new(gpu, 512)?;
+            let mut rec = Recorder::profiled(gpu, "profiled step", &mut profiler);
+            policy.net.record(&mut rec)?;
+            rec.run()?;
+            breakdown = Some(profiler.report(gpu)?);
+        }
+        let p50 = percentile(&times, 0.5);
+        Ok(Row {
+            batch,
+            p50_ms: Some(p50),
+            p99_ms: Some(percentile(&times, 0.99)),
+            steps_per_s: Some(batch as f64 * 1e3 / p50),
+            dispatches: used.dispatches,
+            submits: used.submits,
+            workspace_bytes: built.bytes_allocated,
+            error: None,
+        })
+    })();
+    let row = attempt.unwrap_or_else(|e| Row {
+        batch,
+        p50_ms: None,
+        p99_ms: None,
+        steps_per_s: None,
+        dispatches: 0,
+        submits: 0,
+        workspace_bytes: 0,
+        error: Some(e.to_string()),
+    });
+    (row, breakdown)
+}
+
 pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report> {
-    let robot = Robot::panda()?;
     let mut rng = crate::testing::rng(5);
     let weights = MpiFormerWeights::random(opts.config.clone(), &mut rng)?;
-    let scene = CubbyParams::sample(&mut rng).obstacles();
-    let obstacles = scene.surface_points(opts.config.obstacle_points, &mut rng)?;
-    let target = robot.target_pose(&robot.neutral)?;
+    let scene = BenchScene::new(opts.config.obstacle_points)?;
     let mut rows = Vec::new();
     let mut breakdown = None;
     for &batch in &opts.batches {
         progress(&format!("policy step, B = {batch}"));
-        let attempt = (|| -> Result<Row> {
-            let mut policy = Policy::new(gpu, &weights, &robot, batch)?;
-            let obs: Vec<Observation> = (0..batch)
-                .map(|_| Observation {
-                    q: &robot.neutral,
-                    target,
-                    obstacle_points: &obstacles,
-                })
-                .collect();
-            policy.step(gpu, &obs)?; // warm-up: pipelines compile at first dispatch
-            let (_, used) = counters::count(|| policy.step(gpu, &obs));
-            let mut times = Vec::with_capacity(opts.reps);
-            for _ in 0..opts.reps.max(1) {
-                let t = Instant::now();
-                policy.step(gpu, &obs)?;
-                times.push(t.elapsed());
-            }
-            times.sort();
-            if batch == 1 && gpu.has_timestamps() {
-                let mut profiler = Profiler::new(gpu, 512)?;
-                let mut rec = Recorder::profiled(gpu, "profiled step", &mut profiler);
-                policy.net.record(&mut rec)?;
-                rec.run()?;
-                breakdown = Some(profiler.report(gpu)?);
-            }
-            let p50 = percentile(&times, 0.5);
-            Ok(Row {
-                batch,
-                p50_ms: Some(p50),
-                p99_ms: Some(percentile(&times, 0.99)),
-                steps_per_s: Some(batch as f64 * 1e3 / p50),
-                dispatches: used.dispatches,
-                submits: used.submits,
-                error: None,
-            })
-        })();
-        rows.push(attempt.unwrap_or_else(|e| Row {
-            batch,
-            p50_ms: None,
-            p99_ms: None,
-            steps_per_s: None,
-            dispatches: 0,
-            submits: 0,
-            error: Some(e.to_string()),
-        }));
+        let (row, profile) = measure(gpu, &weights, &scene, batch, opts.reps, batch == 1);
+        rows.push(row);
+        breakdown = breakdown.or(profile);
     }
     Ok(Report {
         adapter: GpuInfo::of(gpu),

@@ -112,6 +112,7 @@ impl Gpu {
     }
 
     fn wrap<T: Pod>(&self, buffer: wgpu::Buffer, label: &str, shape: &[usize]) -> GpuTensor<T> {
+        counters::add_allocation(buffer.size());
         GpuTensor {
             buffer,
             shape: shape.to_vec(),

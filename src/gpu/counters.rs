@@ -21,6 +21,9 @@ pub struct Counts {
     pub uploads: u64,
     /// GPU → host readbacks (map + copy out).
     pub readbacks: u64,
+    /// Bytes of tensors created (a workspace's GPU memory when counted around
+    /// its construction; buffers freed meanwhile are not subtracted).
+    pub bytes_allocated: u64,
 }
 
 impl Sub for Counts {
@@ -32,6 +35,7 @@ impl Sub for Counts {
             submits: self.submits - o.submits,
             uploads: self.uploads - o.uploads,
             readbacks: self.readbacks - o.readbacks,
+            bytes_allocated: self.bytes_allocated - o.bytes_allocated,
         }
     }
 }
@@ -72,6 +76,9 @@ pub(crate) fn add_upload() {
 }
 pub(crate) fn add_readback() {
     bump(|c| c.readbacks += 1);
+}
+pub(crate) fn add_allocation(bytes: u64) {
+    bump(|c| c.bytes_allocated += bytes);
 }
 
 /// The totals so far on this thread.
