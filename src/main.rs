@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use avoid_everything::bench;
 use avoid_everything::fsutil::write_atomic;
 use avoid_everything::gpu::{list_adapters, AdapterChoice, Gpu, GpuInfo};
+use avoid_everything::model::any::{ModelWeights, NetWeights};
 use avoid_everything::model::fps::FpsStart;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::{Robot, RobotFiles};
@@ -295,7 +296,7 @@ fn main() -> Result<()> {
             observation_seed,
         } => {
             let gpu = Gpu::new(cli.adapter)?;
-            let w = MpiFormerWeights::from_safetensors(
+            let w = ModelWeights::from_safetensors(
                 &std::fs::read(&weights)
                     .with_context(|| format!("reading {}", weights.display()))?,
                 heads,
@@ -323,7 +324,7 @@ fn main() -> Result<()> {
             heads,
         } => {
             let gpu = Gpu::new(cli.adapter)?;
-            let w = MpiFormerWeights::from_safetensors(
+            let w = ModelWeights::from_safetensors(
                 &std::fs::read(&weights)
                     .with_context(|| format!("reading {}", weights.display()))?,
                 heads,
@@ -606,7 +607,7 @@ fn scene(
 #[allow(clippy::too_many_arguments)]
 fn eval(
     gpu: &Gpu,
-    w: &MpiFormerWeights,
+    w: &ModelWeights,
     weights: &std::path::Path,
     problems: &std::path::Path,
     batch: usize,
@@ -616,11 +617,11 @@ fn eval(
 ) -> Result<()> {
     use avoid_everything::eval::{self, report};
     let full = Robot::panda()?;
-    let robot = eval::robot_for(&full, &w.config)?;
+    let robot = eval::robot_for(&full, w.robot_points())?;
     let set = eval::load_problems(problems, &full)
         .with_context(|| format!("loading {}", problems.display()))?;
     let batch = batch.clamp(1, set.len().max(1));
-    let net = avoid_everything::model::mpiformer::MpiFormer::new(gpu, w, batch)?;
+    let net = w.build(gpu, batch)?;
     let mut rollout = avoid_everything::rollout::Rollout::new(
         gpu,
         net,
@@ -645,13 +646,7 @@ fn eval(
     bar.finish_and_clear();
     let info = report::RunInfo {
         adapter: avoid_everything::gpu::GpuInfo::of(gpu).summary(),
-        model: format!(
-            "{} (d {}, {} layers, {} points)",
-            weights.display(),
-            w.config.d_model,
-            w.config.n_layers,
-            w.config.points()
-        ),
+        model: format!("{}: {}", weights.display(), rollout.net.describe()),
         problems_source: problems.display().to_string(),
         steps: 70,
         batch,
@@ -676,7 +671,7 @@ fn eval(
 #[allow(clippy::too_many_arguments)]
 fn rope_collect(
     gpu: &Gpu,
-    w: &MpiFormerWeights,
+    w: &ModelWeights,
     data: &std::path::Path,
     out: &std::path::Path,
     batch: usize,
@@ -687,7 +682,7 @@ fn rope_collect(
 ) -> Result<()> {
     use avoid_everything::rollout::{collect, correct, Rollout, RolloutMode};
     let full = Robot::panda()?;
-    let robot = avoid_everything::eval::robot_for(&full, &w.config)?;
+    let robot = avoid_everything::eval::robot_for(&full, w.robot_points())?;
     let bytes = std::fs::read(data).with_context(|| format!("reading {}", data.display()))?;
     let file = avoid_everything::eval::official::read_file(&bytes, &full)
         .with_context(|| format!("loading {}", data.display()))?;
@@ -698,7 +693,7 @@ fn rope_collect(
         );
     }
     let max_prims = avoid_everything::eval::max_primitives(&file.problems);
-    let net = avoid_everything::model::mpiformer::MpiFormer::new(gpu, w, batch.max(1))?;
+    let net = w.build(gpu, batch.max(1))?;
     let mut rollout = Rollout::new(gpu, net, &robot, RolloutMode::ROPE, max_prims)?;
     let opts = collect::CollectOptions {
         max_states,

@@ -290,3 +290,44 @@ fn bench_rollout_prints_rollout_and_correction_tables() {
     assert_eq!(report["corrections"][0]["configs"].as_u64(), Some(1));
     std::fs::remove_file(&json).ok();
 }
+
+#[test]
+fn bench_hz_puts_both_models_and_the_paper_side_by_side() {
+    let json = std::env::temp_dir().join(format!("avoid-bench-hz-{}.json", std::process::id()));
+    let out = avoid()
+        .args([
+            "bench",
+            "hz",
+            "-q",
+            "--small",
+            "--batches",
+            "1",
+            "--reps",
+            "2",
+            "--json",
+        ])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("| MπFormer / MπNets time at B = 1 |"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("| paper, RTX 4090 (App. G) |"), "{stdout}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let models = report["models"].as_array().unwrap();
+    assert_eq!(models.len(), 2);
+    for m in models {
+        let row = &m["rows"][0];
+        assert!(row["p50_ms"].as_f64().unwrap() > 0.0, "{m}");
+        assert!(row["workspace_bytes"].as_u64().unwrap() > 1 << 20, "{m}");
+    }
+    std::fs::remove_file(&json).ok();
+}

@@ -1,8 +1,13 @@
 #!/usr/bin/env python3
-"""Convert an official Avoid Everything Lightning checkpoint (.ckpt) into
-avoid-everything's MπFormer safetensors.
+"""Convert an official Lightning checkpoint (.ckpt) into avoid-everything's
+safetensors: Avoid Everything's MπFormer or the MπNets baseline (told apart by
+the tensor names).
 
     python3 tools/convert_checkpoint.py model.ckpt --out weights.safetensors [--heads 8]
+
+MπNets (`point_cloud_encoder.SA_modules.*`, no prefix): every tensor as
+float32 under its own name and no config — the Rust loader reads every width
+from the shapes and takes the paper's point counts, centres and radii.
 
 Reads `state_dict` (the `mpiformer.` prefix is kept; the Rust loader accepts
 it), converts every tensor to float32 except BatchNorm `num_batches_tracked`
@@ -38,6 +43,11 @@ def main():
     state = ckpt.get("state_dict", ckpt) if isinstance(ckpt, dict) else None
     if not isinstance(state, dict):
         sys.exit(f"{args.checkpoint}: no state_dict found")
+    if any(n.startswith("point_cloud_encoder.SA_modules.") for n in state):
+        tensors = {n: v.detach().cpu().numpy().astype(np.float32) for n, v in state.items() if torch.is_tensor(v)}
+        write_safetensors(args.out, tensors, {"source": f"tools/convert_checkpoint.py {os.path.basename(args.checkpoint)} (MπNets)"})
+        print(f"wrote {args.out}: {len(tensors)} MπNets tensors")
+        return
     tensors = {}
     for name, value in state.items():
         if not torch.is_tensor(value):

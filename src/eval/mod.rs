@@ -54,9 +54,9 @@ pub fn load_problems(path: &std::path::Path, robot: &Robot) -> Result<Vec<Proble
 
 /// The robot a model sees: the robot's own 2048-point set, or every k-th of
 /// it for a model trained on fewer robot points (2048 = k · robot_points).
-pub fn robot_for(robot: &Robot, config: &crate::model::config::MpiFormerConfig) -> Result<Robot> {
+pub fn robot_for(robot: &Robot, robot_points: usize) -> Result<Robot> {
     let n = robot.points.robot.len();
-    let rp = config.robot_points;
+    let rp = robot_points;
     if rp == n {
         return Ok(robot.clone());
     }

@@ -52,7 +52,7 @@ impl ModelWeights {
     /// MπFormer state dicts without a config).
     pub fn from_safetensors(bytes: &[u8], heads: Option<usize>) -> Result<Self> {
         let is_mpinets = safetensors::SafeTensors::deserialize(bytes)
-            .map(|st| st.names().iter().any(|n| *n == MARKER))
+            .map(|st| st.names().contains(&MARKER))
             .unwrap_or(false);
         Ok(if is_mpinets {
             ModelWeights::MpiNets(MpiNetsWeights::from_safetensors(bytes)?)

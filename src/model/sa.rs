@@ -437,7 +437,7 @@ impl SaLayer {
         let x_fits = match x_view {
             None => x.len() == batch * n * c_in,
             Some(v) => {
-                x.len() >= v.offset + (batch * n - 1) * v.row_stride + (c_in - 1) * v.col_stride + 1
+                x.len() > v.offset + (batch * n - 1) * v.row_stride + (c_in - 1) * v.col_stride
             }
         };
         if !x_fits || pos.len() != batch * n * 4 || g.centres.len() < batch * k * 4 {
