@@ -1,6 +1,8 @@
 //! Models: MπFormer (its building blocks — sampling, set abstraction,
 //! embeddings and tokens, LayerNorm and attention — the forward, weights and
-//! configs) and the `PolicyNet` seam the rollouts drive.
+//! configs), MπNets (`mpinets`, on the same sampling and SA kernels), the
+//! `PolicyNet` seam the policy and the rollouts drive, and `any` for either
+//! model's weights.
 
 pub mod any;
 pub mod ball_query;
