@@ -8,6 +8,7 @@ pub mod eval;
 pub mod fsutil;
 pub mod gpu;
 pub mod model;
+pub mod perception;
 pub mod policy;
 pub mod render;
 pub mod robot;

@@ -1,0 +1,376 @@
+//! Synthetic depth frames on the GPU (`shaders/depth*.wgsl`): for B views at
+//! once, FK places the robot's spheres at each view's configuration, the
+//! renderer ray-casts the scene primitives and those spheres into depth and
+//! segmentation images, and back-projection turns the scene pixels into world
+//! points cropped to the workspace — the robot masked out but still occluding.
+//! One submit and one readback per batch of frames. With CPU twins.
+
+use bytemuck::{Pod, Zeroable};
+use glam::DMat4;
+use rand::seq::index::sample;
+use rand::Rng;
+
+use crate::error::{Error, Result};
+use crate::gpu::{
+    groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Readback, Recorder,
+};
+use crate::perception::camera::{Intrinsics, MAX_DEPTH_M};
+use crate::robot::kinematics::{FkStep, GpuPointSet, GpuRobot};
+use crate::robot::Robot;
+use crate::scene::collision::GpuScenes;
+use crate::scene::Obstacles;
+
+const SDF_COMMON: &str = include_str!("../../shaders/sdf_common.wgsl");
+const COMMON: &str = include_str!("../../shaders/depth.wgsl");
+const RENDER: &str = include_str!("../../shaders/depth_render.wgsl");
+const POINTS: &str = include_str!("../../shaders/depth_points.wgsl");
+
+/// Segmentation values.
+pub const SEG_NONE: u32 = 0;
+pub const SEG_SCENE: u32 = 1;
+pub const SEG_ROBOT: u32 = 2;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct GpuCam {
+    rows: [[f32; 4]; 3],
+    k: [f32; 4],
+    opts: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct DepthParams {
+    batch: u32,
+    width: u32,
+    height: u32,
+    max_prims: u32,
+    n_spheres: u32,
+    _pad0: [u32; 3],
+    max_depth: f32,
+    _pad1: [f32; 3],
+    lo: [f32; 4],
+    hi: [f32; 4],
+}
+
+/// One view to render: where the camera is, what it sees, where the robot is.
+#[derive(Clone, Copy, Debug)]
+pub struct View<'a> {
+    /// World ← camera (x right, y down, z forward).
+    pub camera: DMat4,
+    pub obstacles: &'a Obstacles,
+    /// The robot's configuration while the frame is taken (radians), or None
+    /// to leave the robot out of the picture.
+    pub q: Option<&'a [f64]>,
+}
+
+/// One rendered frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// Row-major [H, W] depth along the optical axis (m); 0 = no return.
+    pub depth: Vec<f32>,
+    /// Row-major [H, W]: SEG_NONE, SEG_SCENE or SEG_ROBOT.
+    pub seg: Vec<u32>,
+    /// The scene pixels back-projected into the world, inside the bounds, in pixel order.
+    pub points: Vec<[f32; 3]>,
+}
+
+fn cam(pose: DMat4, k: &Intrinsics, robot: bool) -> GpuCam {
+    GpuCam {
+        rows: crate::robot::kinematics::pose_rows(pose),
+        k: [k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32],
+        opts: [robot as u32, 0, 0, 0],
+    }
+}
+
+/// Renders batches of depth frames.
+pub struct DepthRig {
+    pub batch: usize,
+    /// FK input for views without the robot (not drawn).
+    neutral: Vec<f64>,
+    pub intrinsics: Intrinsics,
+    pub bounds: [[f32; 3]; 2],
+    cams: GpuTensor<GpuCam>,
+    scenes: GpuScenes,
+    fk: FkStep,
+    depth: GpuTensor<f32>,
+    seg: GpuTensor<u32>,
+    points: GpuTensor<f32>,
+    place: Dispatch,
+    render: Dispatch,
+    project: Dispatch,
+    readback: Readback,
+    _keep: (GpuPointSet, GpuTensor<f32>),
+}
+
+impl DepthRig {
+    /// `bounds`: [lo xyz, hi xyz] the points are cropped to.
+    pub fn new(
+        gpu: &Gpu,
+        robot: &Robot,
+        batch: usize,
+        max_prims: usize,
+        intrinsics: Intrinsics,
+        bounds: [[f32; 3]; 2],
+    ) -> Result<Self> {
+        if batch == 0 || intrinsics.width == 0 || intrinsics.height == 0 {
+            return Err(Error::invalid(
+                "depth rig",
+                "needs views and a non-empty image",
+            ));
+        }
+        let pixels = (intrinsics.width * intrinsics.height) as usize;
+        let gr = GpuRobot::new(gpu, robot)?;
+        let fk = gr.arm_fk(gpu, batch)?;
+        let scenes = GpuScenes::new(gpu, batch, max_prims.max(1))?;
+        let local = gr.upload_spheres(gpu, &robot.spheres.scene_all)?;
+        let ns = local.len();
+        let world = gpu.zeros::<f32>("depth robot spheres", &[batch, ns, 4]);
+        let place = gr.place(gpu, &fk, &local, &world, 0, ns)?;
+        let cams = gpu.zeros::<GpuCam>("depth cameras", &[batch]);
+        let depth = gpu.zeros::<f32>("depth", &[batch, pixels]);
+        let seg = gpu.zeros::<u32>("segmentation", &[batch, pixels]);
+        let points = gpu.zeros::<f32>("depth points", &[batch, pixels, 4]);
+        let [lo, hi] = bounds;
+        let params = uniform(
+            gpu,
+            "depth params",
+            &DepthParams {
+                batch: batch as u32,
+                width: intrinsics.width,
+                height: intrinsics.height,
+                max_prims: scenes.max_prims as u32,
+                n_spheres: ns as u32,
+                _pad0: [0; 3],
+                max_depth: MAX_DEPTH_M,
+                _pad1: [0.0; 3],
+                lo: [lo[0], lo[1], lo[2], 0.0],
+                hi: [hi[0], hi[1], hi[2], 0.0],
+            },
+        );
+        let grid = [groups_for(pixels, 64), batch as u32, 1];
+        let render_kernel = gpu.kernel(&KernelDesc::plain(
+            "depth_render",
+            &[SDF_COMMON, COMMON, RENDER],
+            &[
+                Access::Read,
+                Access::Read,
+                Access::Read,
+                Access::ReadWrite,
+                Access::ReadWrite,
+                Access::Uniform,
+            ],
+        ))?;
+        let render = render_kernel.dispatch(
+            gpu,
+            "depth_render",
+            &[
+                cams.buffer(),
+                scenes.prims.buffer(),
+                world.buffer(),
+                depth.buffer(),
+                seg.buffer(),
+                &params,
+            ],
+            grid,
+        )?;
+        let points_kernel = gpu.kernel(&KernelDesc::plain(
+            "depth_points",
+            &[SDF_COMMON, COMMON, POINTS],
+            &[
+                Access::Read,
+                Access::Read,
+                Access::Read,
+                Access::ReadWrite,
+                Access::Uniform,
+            ],
+        ))?;
+        let project = points_kernel.dispatch(
+            gpu,
+            "depth_points",
+            &[
+                cams.buffer(),
+                depth.buffer(),
+                seg.buffer(),
+                points.buffer(),
+                &params,
+            ],
+            grid,
+        )?;
+        Ok(DepthRig {
+            batch,
+            neutral: robot.neutral.clone(),
+            intrinsics,
+            bounds,
+            cams,
+            scenes,
+            fk,
+            depth,
+            seg,
+            points,
+            place,
+            render,
+            project,
+            readback: Readback::new(),
+            _keep: (local, world),
+        })
+    }
+
+    /// Renders up to `batch` views (one submit, one readback).
+    pub fn render(&mut self, gpu: &Gpu, views: &[View]) -> Result<Vec<Frame>> {
+        let b = self.batch;
+        if views.is_empty() || views.len() > b {
+            return Err(Error::shape(
+                "depth views",
+                format!("1 to {b}"),
+                views.len(),
+            ));
+        }
+        let pick = |i: usize| &views[i.min(views.len() - 1)];
+        let cams: Vec<GpuCam> = (0..b)
+            .map(|i| cam(pick(i).camera, &self.intrinsics, pick(i).q.is_some()))
+            .collect();
+        let scenes: Vec<&Obstacles> = (0..b).map(|i| pick(i).obstacles).collect();
+        let mut q = Vec::with_capacity(b * 7);
+        for i in 0..b {
+            crate::policy::check_rigid(pick(i).camera, &format!("view {i} camera pose"))?;
+            let at = pick(i).q.unwrap_or(&self.neutral);
+            q.extend(at.iter().map(|&v| v as f32));
+        }
+        gpu.write(&self.cams, &cams)?;
+        self.scenes.set(gpu, &scenes)?;
+        self.fk.set_configurations(gpu, &q)?;
+        let mut rec = Recorder::new(gpu, "depth frames");
+        self.fk.record(&mut rec);
+        rec.dispatch(&self.place);
+        rec.dispatch(&self.render);
+        rec.dispatch(&self.project);
+        let (td, ts, tp) = (
+            rec.read(&self.depth),
+            rec.read(&self.seg),
+            rec.read(&self.points),
+        );
+        let out = rec.run_and_read(&mut self.readback)?;
+        let (depth, seg, points) = (out.get(&td), out.get(&ts), out.get(&tp));
+        let n = (self.intrinsics.width * self.intrinsics.height) as usize;
+        Ok((0..views.len())
+            .map(|i| Frame {
+                depth: depth[i * n..(i + 1) * n].to_vec(),
+                seg: seg[i * n..(i + 1) * n].to_vec(),
+                points: points[i * n * 4..(i + 1) * n * 4]
+                    .chunks(4)
+                    .filter(|p| p[3] != 0.0)
+                    .map(|p| [p[0], p[1], p[2]])
+                    .collect(),
+            })
+            .collect())
+    }
+}
+
+/// `n` of `points` uniformly at random without replacement (MπNets' rule);
+/// when fewer are visible, all of them and the rest drawn again at random.
+pub fn downsample(points: &[[f32; 3]], n: usize, rng: &mut impl Rng) -> Result<Vec<[f32; 3]>> {
+    if points.is_empty() {
+        return Err(Error::invalid(
+            "depth cloud",
+            "no scene point is visible inside the workspace bounds",
+        ));
+    }
+    if points.len() >= n {
+        return Ok(sample(rng, points.len(), n)
+            .into_iter()
+            .map(|i| points[i])
+            .collect());
+    }
+    let mut out = points.to_vec();
+    out.extend((points.len()..n).map(|_| points[rng.random_range(0..points.len())]));
+    Ok(out)
+}
+
+pub mod cpu {
+    use glam::{DMat4, DVec3};
+
+    use super::{SEG_NONE, SEG_ROBOT, SEG_SCENE};
+    use crate::perception::camera::{Intrinsics, MAX_DEPTH_M};
+    use crate::render::raycast::{cuboid, cylinder, sphere, Ray};
+    use crate::scene::{Obstacles, Primitive};
+
+    /// The twin of depth_render, in f64: (depth, seg) for one view with the
+    /// robot's spheres given in the world (centre, radius).
+    pub fn render(
+        k: &Intrinsics,
+        pose: DMat4,
+        scene: &Obstacles,
+        spheres: &[(DVec3, f64)],
+    ) -> (Vec<f32>, Vec<u32>) {
+        let origin = pose.w_axis.truncate();
+        let n = (k.width * k.height) as usize;
+        let (mut depth, mut seg) = (vec![0.0f32; n], vec![SEG_NONE; n]);
+        let prims = scene.primitives();
+        for v in 0..k.height {
+            for u in 0..k.width {
+                let d_cam = k.ray(u as f64, v as f64);
+                let d = pose.transform_vector3(d_cam);
+                let len = d.length();
+                let ray = Ray {
+                    origin,
+                    dir: d / len,
+                };
+                let mut best = (f64::INFINITY, SEG_NONE);
+                for p in &prims {
+                    let hit = match p {
+                        Primitive::Cuboid(c) => cuboid(&ray, c),
+                        Primitive::Cylinder(c) => cylinder(&ray, c),
+                    };
+                    if let Some(h) = hit {
+                        if h.t < best.0 {
+                            best = (h.t, SEG_SCENE);
+                        }
+                    }
+                }
+                for &(c, r) in spheres {
+                    if let Some(h) = sphere(&ray, c, r) {
+                        if h.t < best.0 {
+                            best = (h.t, SEG_ROBOT);
+                        }
+                    }
+                }
+                // Unit-ray distance → depth along the optical axis (d_cam.z = 1).
+                let z = best.0 / len;
+                let i = (v * k.width + u) as usize;
+                if z.is_finite() && z <= MAX_DEPTH_M as f64 {
+                    depth[i] = z as f32;
+                    seg[i] = best.1;
+                }
+            }
+        }
+        (depth, seg)
+    }
+
+    /// The twin of depth_points: world points of the scene pixels inside `bounds`, in pixel order.
+    pub fn points(
+        k: &Intrinsics,
+        pose: DMat4,
+        depth: &[f32],
+        seg: &[u32],
+        bounds: [[f32; 3]; 2],
+    ) -> Vec<[f32; 3]> {
+        let mut out = Vec::new();
+        for v in 0..k.height {
+            for u in 0..k.width {
+                let i = (v * k.width + u) as usize;
+                let z = depth[i] as f64;
+                if seg[i] != SEG_SCENE || z <= 0.0 || z > MAX_DEPTH_M as f64 {
+                    continue;
+                }
+                let w = pose.transform_point3(k.ray(u as f64, v as f64) * z);
+                let inside =
+                    (0..3).all(|c| w[c] >= bounds[0][c] as f64 && w[c] <= bounds[1][c] as f64);
+                if inside {
+                    out.push([w.x as f32, w.y as f32, w.z as f32]);
+                }
+            }
+        }
+        out
+    }
+}

@@ -1,0 +1,245 @@
+//! The depth camera: analytic depths, the GPU renderer and back-projection
+//! against their f64 CPU twins, robot masking, the randomised poses, and the
+//! downsampling rule.
+
+use avoid_everything::perception::camera::{
+    jitter, predefined, CameraJitter, DepthCamera, Intrinsics,
+};
+use avoid_everything::perception::depth::{cpu, downsample, DepthRig, View, SEG_ROBOT, SEG_SCENE};
+use avoid_everything::robot::Robot;
+use avoid_everything::scene::env::cubby::CubbyParams;
+use avoid_everything::scene::env::EnvKind;
+use avoid_everything::scene::{Cuboid, Obstacles};
+use avoid_everything::testing;
+use glam::{DMat3, DMat4, DVec3};
+
+const BOUNDS: [[f32; 3]; 2] = [[-1.5, -1.5, -0.1], [1.5, 1.5, 1.5]];
+
+/// A quarter of the default camera's resolution (the CPU twin is slow).
+fn small_intrinsics() -> Intrinsics {
+    let k = Intrinsics::default();
+    Intrinsics {
+        width: 160,
+        height: 120,
+        fx: k.fx / 4.0,
+        fy: k.fy / 4.0,
+        cx: 80.0,
+        cy: 60.0,
+    }
+}
+
+/// At (0, 0, 1) looking along +x: camera x = −y, y = −z, z = +x in the world.
+fn looking_along_x() -> DMat4 {
+    let r = DMat3::from_cols(
+        DVec3::new(0.0, -1.0, 0.0),
+        DVec3::new(0.0, 0.0, -1.0),
+        DVec3::X,
+    );
+    DMat4::from_mat3_translation(r, DVec3::new(0.0, 0.0, 1.0))
+}
+
+fn block(centre: [f64; 3], dims: [f64; 3]) -> Cuboid {
+    Cuboid {
+        centre,
+        dims,
+        quaternion: [1.0, 0.0, 0.0, 0.0],
+    }
+}
+
+#[test]
+fn depth_is_the_distance_along_the_optical_axis() {
+    // A wall whose near face is at x = 2, and a box in front of its middle
+    // with its near face at x = 1.2: depth 2 and 1.2 exactly (f32: 1e-5).
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let k = small_intrinsics();
+    let scene = Obstacles {
+        cuboids: vec![
+            block([2.05, 0.0, 1.0], [0.1, 20.0, 20.0]),
+            block([1.3, 0.0, 1.0], [0.2, 0.2, 0.2]),
+        ],
+        cylinders: vec![],
+    };
+    // The robot far behind the camera, out of view.
+    let mut rig =
+        DepthRig::new(gpu, &robot, 1, 2, k, [[-9.0, -9.0, -9.0], [9.0, 9.0, 9.0]]).unwrap();
+    let mut away = robot.neutral.clone();
+    away[0] = 3.0;
+    let pose = DMat4::from_translation(DVec3::new(0.0, 0.0, 0.0)) * looking_along_x();
+    let frame = rig
+        .render(
+            gpu,
+            &[View {
+                camera: pose,
+                obstacles: &scene,
+                q: Some(&away),
+            }],
+        )
+        .unwrap()
+        .remove(0);
+    let centre = (60 * 160 + 80) as usize;
+    assert!(
+        (frame.depth[centre] - 1.2).abs() < 1e-5,
+        "{}",
+        frame.depth[centre]
+    );
+    assert_eq!(frame.seg[centre], SEG_SCENE);
+    let corner = 0;
+    assert!(
+        (frame.depth[corner] - 2.0).abs() < 1e-5,
+        "{}",
+        frame.depth[corner]
+    );
+    // Back-projected points lie on those faces.
+    assert!(
+        frame.points.len() == 160 * 120,
+        "every pixel sees the wall: {}",
+        frame.points.len()
+    );
+    for p in &frame.points {
+        let on_wall = (p[0] - 2.0).abs() < 1e-4;
+        let on_box = (p[0] - 1.2).abs() < 1e-4
+            && p[1].abs() <= 0.1 + 1e-4
+            && (p[2] - 1.0).abs() <= 0.1 + 1e-4;
+        assert!(on_wall || on_box, "{p:?}");
+    }
+}
+
+#[test]
+fn frames_match_the_cpu_twin_and_mask_the_robot() {
+    // Silhouette pixels may differ (a ray grazing an edge in f32 vs f64): at
+    // most 0.5 % of the pixels differ in segment or by more than 1e-4 m in depth.
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let mut rng = testing::rng(201);
+    let k = small_intrinsics();
+    // A cubby, and a wall behind the robot as the camera sees it.
+    let mut scene = CubbyParams::sample(&mut rng).obstacles();
+    scene.cuboids.push(block([0.3, -1.2, 0.5], [3.0, 0.1, 2.0]));
+    let camera = DepthCamera::for_env(EnvKind::Cubby, CameraJitter::default(), &mut rng).pose;
+    let q = robot.neutral.clone();
+    let mut rig = DepthRig::new(gpu, &robot, 2, scene.primitives().len(), k, BOUNDS).unwrap();
+    // The same view with the robot, and without it.
+    let frames = rig
+        .render(
+            gpu,
+            &[
+                View {
+                    camera,
+                    obstacles: &scene,
+                    q: Some(&q),
+                },
+                View {
+                    camera,
+                    obstacles: &scene,
+                    q: None,
+                },
+            ],
+        )
+        .unwrap();
+    let poses = robot.fk(&q).unwrap();
+    let spheres: Vec<(DVec3, f64)> = robot
+        .spheres
+        .scene_all
+        .iter()
+        .map(|s| (poses[s.frame].transform_point3(s.centre), s.radius))
+        .collect();
+    let (depth, seg) = cpu::render(&k, camera, &scene, &spheres);
+    let f = &frames[0];
+    // A pixel differs if its segment does, or its depth by more than 1e-4 m
+    // (a ray grazing an edge hits the shelf in one and the wall in the other).
+    let differ = (0..seg.len())
+        .filter(|&i| f.seg[i] != seg[i] || (f.depth[i] - depth[i]).abs() > 1e-4)
+        .count();
+    assert!(
+        differ * 200 <= seg.len(),
+        "{differ} of {} pixels differ",
+        seg.len()
+    );
+    let robot_px = seg.iter().filter(|&&s| s == SEG_ROBOT).count();
+    let scene_px = seg.iter().filter(|&&s| s == SEG_SCENE).count();
+    assert!(
+        robot_px > 100 && scene_px > 1000,
+        "the view sees both: {robot_px} robot, {scene_px} scene pixels"
+    );
+    let want = cpu::points(&k, camera, &f.depth, &f.seg, BOUNDS);
+    assert_eq!(f.points.len(), want.len());
+    for (a, b) in f.points.iter().zip(&want) {
+        for c in 0..3 {
+            assert!((a[c] - b[c]).abs() < 1e-4, "{a:?} vs {b:?}");
+        }
+    }
+    // Masking: robot pixels give no points; every scene pixel of the robot's
+    // frame is the same scene pixel without the robot (it only occludes).
+    let without = &frames[1];
+    for i in 0..seg.len() {
+        if f.seg[i] == SEG_SCENE {
+            assert_eq!(without.seg[i], SEG_SCENE);
+            assert_eq!(without.depth[i], f.depth[i]);
+        }
+    }
+    assert!(
+        without.points.len() > f.points.len(),
+        "the robot hides part of the scene"
+    );
+}
+
+#[test]
+fn camera_poses_are_reproducible_and_within_the_ranges() {
+    for env in [EnvKind::Cubby, EnvKind::Tabletop] {
+        let mut a = testing::rng(202);
+        let mut b = testing::rng(202);
+        let (pose, pivot) = predefined(env);
+        assert_eq!(
+            jitter(pose, pivot, CameraJitter::default(), &mut a),
+            jitter(pose, pivot, CameraJitter::default(), &mut b)
+        );
+        let none = CameraJitter {
+            yaw_deg: 0.0,
+            tilt_deg: 0.0,
+            shift_m: 0.0,
+        };
+        assert!(jitter(pose, pivot, none, &mut a).abs_diff_eq(pose, 1e-12));
+        // The predefined camera looks at the robot: the base is in front of it and inside the image.
+        let base = pose.inverse().transform_point3(DVec3::ZERO);
+        let k = Intrinsics::default();
+        let (u, v) = (k.fx * base.x / base.z + k.cx, k.fy * base.y / base.z + k.cy);
+        assert!(
+            base.z > 1.0 && (0.0..640.0).contains(&u) && (0.0..480.0).contains(&v),
+            "{env}: base at ({u}, {v}), z {}",
+            base.z
+        );
+        for _ in 0..50 {
+            let j = jitter(pose, pivot, CameraJitter::default(), &mut a);
+            // Yaw and tilt keep the pivot in place; the shift moves it by ≤ 0.25 m in y and z.
+            let p0 = pose.transform_point3(DVec3::new(0.0, 0.0, pivot));
+            let p1 = j.transform_point3(DVec3::new(0.0, 0.0, pivot));
+            let d = p1 - p0;
+            assert!(
+                d.x.abs() < 1e-9 && d.y.abs() <= 0.25 + 1e-9 && d.z.abs() <= 0.25 + 1e-9,
+                "{d:?}"
+            );
+            let angle = pose
+                .z_axis
+                .truncate()
+                .angle_between(j.z_axis.truncate())
+                .to_degrees();
+            assert!(angle <= 30.0 + 10.0 + 1e-6, "{angle}");
+        }
+    }
+}
+
+#[test]
+fn downsampling_draws_without_replacement() {
+    let mut rng = testing::rng(203);
+    let pts: Vec<[f32; 3]> = (0..1000).map(|i| [i as f32, 0.0, 0.0]).collect();
+    let mut got = downsample(&pts, 300, &mut rng).unwrap();
+    got.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    got.dedup();
+    assert_eq!(got.len(), 300, "no point twice");
+    // Fewer visible than wanted: every one of them, the rest repeats.
+    let few = downsample(&pts[..10], 25, &mut rng).unwrap();
+    assert_eq!(few.len(), 25);
+    assert!(pts[..10].iter().all(|p| few.contains(p)));
+    assert!(downsample(&[], 5, &mut rng).is_err());
+}
