@@ -102,9 +102,13 @@ enum Command {
         /// Attention heads, for official state dicts (which carry no config).
         #[arg(long)]
         heads: Option<usize>,
-        /// Seed of the obstacle points sampled on the primitives.
+        /// Seed of the obstacle points (and of the depth cameras).
         #[arg(long, default_value_t = 0)]
         observation_seed: u64,
+        /// full: points on the primitives; depth: also one randomised depth
+        /// camera per problem, reported beside the fully observed numbers.
+        #[arg(long, default_value = "full")]
+        observation: Observation,
     },
     /// ROPE's batched half: roll the policy out from expert states, correct the
     /// colliding states on the GPU, write the corrected examples.
@@ -163,6 +167,12 @@ enum Command {
         #[command(subcommand)]
         which: BenchCommand,
     },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Observation {
+    Full,
+    Depth,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -294,6 +304,7 @@ fn main() -> Result<()> {
             out,
             heads,
             observation_seed,
+            observation,
         } => {
             let gpu = Gpu::new(cli.adapter)?;
             let w = ModelWeights::from_safetensors(
@@ -307,9 +318,9 @@ fn main() -> Result<()> {
                 &w,
                 &weights,
                 &problems,
-                batch,
-                &out,
+                (batch, &out),
                 observation_seed,
+                observation,
                 cli.quiet,
             )
         }
@@ -610,9 +621,9 @@ fn eval(
     w: &ModelWeights,
     weights: &std::path::Path,
     problems: &std::path::Path,
-    batch: usize,
-    out: &std::path::Path,
+    (batch, out): (usize, &std::path::Path),
     observation_seed: u64,
+    observation: Observation,
     quiet: bool,
 ) -> Result<()> {
     use avoid_everything::eval::{self, report};
@@ -629,21 +640,6 @@ fn eval(
         avoid_everything::rollout::RolloutMode::EVALUATION,
         eval::max_primitives(&set),
     )?;
-    let bar = progress_bar(quiet, 1);
-    let evaluation = eval::evaluate(
-        gpu,
-        &mut rollout,
-        &robot,
-        &set,
-        eval::Observe::FullyObserved {
-            seed: observation_seed,
-        },
-        &mut |done, total| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        },
-    )?;
-    bar.finish_and_clear();
     let info = report::RunInfo {
         adapter: avoid_everything::gpu::GpuInfo::of(gpu).summary(),
         model: format!("{}: {}", weights.display(), rollout.net.describe()),
@@ -651,19 +647,50 @@ fn eval(
         steps: 70,
         batch,
     };
-    let md = report::markdown(&info, &evaluation);
-    print!("{md}");
+    // Fully observed always; with --observation depth also one camera view
+    // per problem, on the same problems, as the paper's Tables 1 and 2.
+    let mut runs = vec![(
+        "fully observed (points on the primitives)",
+        "",
+        eval::Observe::FullyObserved {
+            seed: observation_seed,
+        },
+    )];
+    if observation == Observation::Depth {
+        runs.push((
+            "partially observed (one randomised depth camera per problem, robot masked)",
+            "-depth",
+            eval::Observe::Depth {
+                seed: observation_seed,
+                jitter: avoid_everything::perception::camera::CameraJitter::default(),
+            },
+        ));
+    }
+    let mut md = String::new();
+    for (what, suffix, how) in runs {
+        let bar = progress_bar(quiet, 1);
+        bar.set_message(what);
+        let evaluation =
+            eval::evaluate(gpu, &mut rollout, &robot, &set, how, &mut |done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })?;
+        bar.finish_and_clear();
+        let table = format!("### {what}\n\n{}\n", report::markdown(&info, &evaluation));
+        print!("{table}");
+        md.push_str(&table);
+        write_atomic(
+            &out.join(format!("eval{suffix}.json")),
+            report::json(&info, &evaluation).as_bytes(),
+        )?;
+        write_atomic(
+            &out.join(format!("problems{suffix}.csv")),
+            report::csv(&evaluation).as_bytes(),
+        )?;
+    }
     write_atomic(&out.join("eval.md"), md.as_bytes())?;
-    write_atomic(
-        &out.join("eval.json"),
-        report::json(&info, &evaluation).as_bytes(),
-    )?;
-    write_atomic(
-        &out.join("problems.csv"),
-        report::csv(&evaluation).as_bytes(),
-    )?;
     if !quiet {
-        eprintln!("wrote {}/eval.md, eval.json, problems.csv", out.display());
+        eprintln!("wrote {}/eval.md, eval*.json, problems*.csv", out.display());
     }
     Ok(())
 }

@@ -199,7 +199,15 @@ fn avoid_eval_writes_the_table_json_and_csv() {
     )
     .unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_avoid"))
-        .args(["eval", "-q", "--batch", "2", "--weights"])
+        .args([
+            "eval",
+            "-q",
+            "--batch",
+            "2",
+            "--observation",
+            "depth",
+            "--weights",
+        ])
         .arg(&weights)
         .arg("--problems")
         .arg(format!("{FIXTURES}/official_inference.hdf5"))

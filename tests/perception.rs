@@ -243,3 +243,44 @@ fn downsampling_draws_without_replacement() {
     assert!(pts[..10].iter().all(|p| few.contains(p)));
     assert!(downsample(&[], 5, &mut rng).is_err());
 }
+
+#[test]
+fn depth_observations_lie_on_the_obstacles_and_follow_the_seed() {
+    use avoid_everything::eval::{load_problems, max_primitives, Observe, Observer, DEPTH_BOUNDS};
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let problems = load_problems(
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/assets/fixtures/official_train.hdf5"
+        )
+        .as_ref(),
+        &robot,
+    )
+    .unwrap();
+    let how = |seed| Observe::Depth {
+        seed,
+        jitter: CameraJitter::default(),
+    };
+    let mut observer = Observer::new(gpu, how(4), &robot, 2, max_primitives(&problems)).unwrap();
+    let a = observer.points(gpu, &problems, 0, 1024).unwrap();
+    assert_eq!(a.len(), problems.len());
+    for (p, pts) in problems.iter().zip(&a) {
+        assert_eq!(pts.len(), 1024);
+        for q in pts {
+            let d = p
+                .obstacles
+                .sdf(DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64));
+            // A back-projected f32 depth: on the surface within 1 mm.
+            assert!(d.abs() < 1e-3, "{q:?} is {d} m from the scene");
+            assert!((0..3).all(|c| q[c] >= DEPTH_BOUNDS[0][c] && q[c] <= DEPTH_BOUNDS[1][c]));
+        }
+    }
+    assert_eq!(
+        observer.points(gpu, &problems, 0, 1024).unwrap(),
+        a,
+        "the same seed, the same clouds"
+    );
+    let mut other = Observer::new(gpu, how(5), &robot, 2, max_primitives(&problems)).unwrap();
+    assert_ne!(other.points(gpu, &problems, 0, 1024).unwrap(), a);
+}

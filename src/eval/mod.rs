@@ -9,20 +9,110 @@ pub mod report;
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
 use crate::model::net::PolicyNet;
+use crate::perception::camera::{CameraJitter, DepthCamera, Intrinsics};
+use crate::perception::depth::{downsample, DepthRig, View};
 use crate::robot::Robot;
 use crate::rollout::{Outcome, Rollout, RolloutMode, RolloutProblem};
-use crate::scene::env::problem_rng;
+use crate::scene::env::{problem_rng, EnvKind};
 use crate::scene::Problem;
 
 pub use metrics::{ProblemResult, Summary};
 
 /// How the policy sees each scene.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Observe {
     /// Obstacle points sampled uniformly on the primitives' surfaces (the
     /// paper's Tables 1 and 3), reproducibly from `seed` and the problem index.
-    /// (Partial observation from depth cameras plugs in here, issue 9.)
     FullyObserved { seed: u64 },
+    /// What one depth camera sees (the paper's Table 2): the environment's
+    /// camera (cubby's when the problem does not say) randomised with
+    /// `jitter`, the robot at the start configuration masked out of the image,
+    /// the scene points cropped to the workspace and downsampled uniformly
+    /// without replacement; reproducible from `seed` and the problem index.
+    Depth { seed: u64, jitter: CameraJitter },
+}
+
+/// The workspace the depth points are cropped to (MπFormer's pc_bounds).
+pub const DEPTH_BOUNDS: [[f32; 3]; 2] = [[-1.5, -1.5, -0.1], [1.5, 1.5, 1.5]];
+
+/// Makes the obstacle points of batches of problems (a depth rig for `Depth`).
+pub struct Observer {
+    pub how: Observe,
+    rig: Option<DepthRig>,
+}
+
+impl Observer {
+    pub fn new(
+        gpu: &Gpu,
+        how: Observe,
+        robot: &Robot,
+        batch: usize,
+        max_prims: usize,
+    ) -> Result<Self> {
+        let rig = match how {
+            Observe::FullyObserved { .. } => None,
+            Observe::Depth { .. } => Some(DepthRig::new(
+                gpu,
+                robot,
+                batch,
+                max_prims,
+                Intrinsics::default(),
+                DEPTH_BOUNDS,
+            )?),
+        };
+        Ok(Observer { how, rig })
+    }
+
+    /// `n` obstacle points for each of `problems`, problem i having index `first + i`.
+    pub fn points(
+        &mut self,
+        gpu: &Gpu,
+        problems: &[Problem],
+        first: usize,
+        n: usize,
+    ) -> Result<Vec<Vec<[f32; 3]>>> {
+        match (self.how, self.rig.as_mut()) {
+            (Observe::Depth { seed, jitter }, Some(rig)) => {
+                let mut rngs: Vec<_> = (0..problems.len())
+                    .map(|i| problem_rng(seed, (first + i) as u64))
+                    .collect();
+                let cameras: Vec<DepthCamera> = problems
+                    .iter()
+                    .zip(&mut rngs)
+                    .map(|(p, rng)| {
+                        DepthCamera::for_env(p.env.unwrap_or(EnvKind::Cubby), jitter, rng)
+                    })
+                    .collect();
+                let mut out = Vec::with_capacity(problems.len());
+                for (c, chunk) in problems.chunks(rig.batch).enumerate() {
+                    let views: Vec<View> = chunk
+                        .iter()
+                        .enumerate()
+                        .map(|(i, p)| View {
+                            camera: cameras[c * rig.batch + i].pose,
+                            obstacles: &p.obstacles,
+                            q: Some(&p.start),
+                        })
+                        .collect();
+                    for (i, frame) in rig.render(gpu, &views)?.into_iter().enumerate() {
+                        let k = c * rig.batch + i;
+                        out.push(downsample(&frame.points, n, &mut rngs[k]).map_err(|e| {
+                            Error::invalid(
+                                format!("problem {} depth view", first + k),
+                                e.to_string(),
+                            )
+                        })?);
+                    }
+                }
+                Ok(out)
+            }
+            (how, _) => problems
+                .iter()
+                .enumerate()
+                .map(|(i, p)| observe(how, p, first + i, n))
+                .collect(),
+        }
+    }
 }
 
 /// The obstacle points of problem `index` as the policy sees them.
@@ -37,6 +127,10 @@ pub fn observe(
             let mut rng = problem_rng(seed, index as u64);
             problem.obstacles.surface_points(n, &mut rng)
         }
+        Observe::Depth { .. } => Err(Error::invalid(
+            "observation",
+            "depth views are rendered in batches: use eval::Observer",
+        )),
     }
 }
 
@@ -133,13 +227,10 @@ pub fn evaluate<N: PolicyNet>(
         RolloutMode::Rope { max_steps, .. } => max_steps,
     };
     let total = problems.len().div_ceil(batch) * steps;
+    let mut observer = Observer::new(gpu, how, robot, batch, max_primitives(problems))?;
     for (c, chunk) in problems.chunks(batch).enumerate() {
         let first = c * batch;
-        let points = chunk
-            .iter()
-            .enumerate()
-            .map(|(i, p)| observe(how, p, first + i, n_obstacles))
-            .collect::<Result<Vec<_>>>()?;
+        let points = observer.points(gpu, chunk, first, n_obstacles)?;
         let targets: Vec<_> = chunk.iter().map(|p| p.target.matrix()).collect();
         let batch_problems: Vec<RolloutProblem> = chunk
             .iter()
