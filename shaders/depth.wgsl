@@ -21,6 +21,11 @@
 //   the world point T · z·((u − cx)/fx, (v − cy)/fy, 1), kept if inside the
 //   bounds; points[b, pixel] = (x, y, z, 1), else (0, 0, 0, 0).
 //   Bindings: 0 cams · 1 depth · 2 seg · 3 points vec4 [B, H·W] · 4 p DepthParams
+//
+// depth_mask: for a real camera, which has no segmentation: a point within
+//   robot_margin of any robot sphere (at the view's configuration) is the
+//   robot and is dropped (w = 0). One invocation per (pixel, camera).
+//   Bindings: 0 spheres vec4 [B, S] · 1 points vec4 [B, H·W] · 2 p DepthParams
 
 struct Cam {
     r0: vec4<f32>,
@@ -40,7 +45,7 @@ struct DepthParams {
     _pad1: u32,
     _pad2: u32,
     max_depth: f32,
-    _pad3: f32,
+    robot_margin: f32,   // depth_mask: points this close to a robot sphere are the robot
     _pad4: f32,
     _pad5: f32,
     lo: vec4<f32>,       // crop bounds (xyz)

@@ -284,3 +284,101 @@ fn depth_observations_lie_on_the_obstacles_and_follow_the_seed() {
     let mut other = Observer::new(gpu, how(5), &robot, 2, max_primitives(&problems)).unwrap();
     assert_ne!(other.points(gpu, &problems, 0, 1024).unwrap(), a);
 }
+
+#[test]
+fn a_real_frame_loses_the_robot_by_its_geometry() {
+    // A rendered frame stands in for a real camera: its depth image, saved as
+    // a 16-bit PNG in millimetres and read back, goes through back-projection
+    // and geometric robot masking, against the twins.
+    use avoid_everything::perception::depth::{CameraFrame, ROBOT_MARGIN_M};
+    use avoid_everything::perception::image::{load_depth, save_depth_png};
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let mut rng = testing::rng(204);
+    let k = small_intrinsics();
+    let mut scene = CubbyParams::sample(&mut rng).obstacles();
+    scene.cuboids.push(block([0.3, -1.2, 0.5], [3.0, 0.1, 2.0]));
+    let camera = DepthCamera::for_env(EnvKind::Cubby, CameraJitter::default(), &mut rng).pose;
+    let q = robot.neutral.clone();
+    let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
+    let rendered = rig
+        .render(
+            gpu,
+            &[View {
+                camera,
+                obstacles: &scene,
+                q: Some(&q),
+            }],
+        )
+        .unwrap()
+        .remove(0);
+    let path = std::env::temp_dir().join(format!("avoid-depth-{}.png", std::process::id()));
+    save_depth_png(&rendered.depth, k.width, k.height, &path).unwrap();
+    let depth = load_depth(&path, &k).unwrap();
+    std::fs::remove_file(&path).ok();
+    for (a, b) in depth.iter().zip(&rendered.depth) {
+        assert!(
+            (a - b).abs() <= 0.0005 + 1e-6,
+            "millimetre rounding: {a} vs {b}"
+        );
+    }
+    let got = rig
+        .observe(
+            gpu,
+            &[CameraFrame {
+                camera,
+                depth: &depth,
+                q: &q,
+            }],
+        )
+        .unwrap()
+        .remove(0);
+    // The twins: every pixel back-projected, then the robot's spheres cut out.
+    let poses = robot.fk(&q).unwrap();
+    let spheres: Vec<(DVec3, f64)> = robot
+        .spheres
+        .scene_all
+        .iter()
+        .map(|s| (poses[s.frame].transform_point3(s.centre), s.radius))
+        .collect();
+    let all_scene = vec![SEG_SCENE; depth.len()];
+    let want = cpu::mask(
+        &cpu::points(&k, camera, &depth, &all_scene, BOUNDS),
+        &spheres,
+        ROBOT_MARGIN_M as f64,
+    );
+    // f32 against f64 at the margin's edge: a handful of points may fall either side.
+    assert!(
+        got.len().abs_diff(want.len()) * 500 <= want.len(),
+        "{} vs {}",
+        got.len(),
+        want.len()
+    );
+    for p in &got {
+        let p = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        let clear = spheres
+            .iter()
+            .all(|&(c, r)| p.distance(c) >= r + ROBOT_MARGIN_M as f64 - 1e-4);
+        assert!(clear, "{p} is on the robot");
+    }
+    // Everything the segmentation called the robot is gone; the scene stays
+    // (but for points within the margin of the robot).
+    assert!(got.len() < rendered.points.len() + 1);
+    assert!(
+        got.len() * 100 >= rendered.points.len() * 95,
+        "{} of {}",
+        got.len(),
+        rendered.points.len()
+    );
+    // A depth image of the wrong size is refused.
+    assert!(rig
+        .observe(
+            gpu,
+            &[CameraFrame {
+                camera,
+                depth: &depth[1..],
+                q: &q
+            }]
+        )
+        .is_err());
+}

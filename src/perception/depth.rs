@@ -24,6 +24,10 @@ const SDF_COMMON: &str = include_str!("../../shaders/sdf_common.wgsl");
 const COMMON: &str = include_str!("../../shaders/depth.wgsl");
 const RENDER: &str = include_str!("../../shaders/depth_render.wgsl");
 const POINTS: &str = include_str!("../../shaders/depth_points.wgsl");
+const MASK: &str = include_str!("../../shaders/depth_mask.wgsl");
+
+/// Points of a real camera this close to a robot sphere are taken for the robot.
+pub const ROBOT_MARGIN_M: f32 = 0.02;
 
 /// Segmentation values.
 pub const SEG_NONE: u32 = 0;
@@ -48,7 +52,8 @@ struct DepthParams {
     n_spheres: u32,
     _pad0: [u32; 3],
     max_depth: f32,
-    _pad1: [f32; 3],
+    robot_margin: f32,
+    _pad1: [f32; 2],
     lo: [f32; 4],
     hi: [f32; 4],
 }
@@ -62,6 +67,16 @@ pub struct View<'a> {
     /// The robot's configuration while the frame is taken (radians), or None
     /// to leave the robot out of the picture.
     pub q: Option<&'a [f64]>,
+}
+
+/// One frame of a real depth camera: its pose, its depth image (row-major
+/// [H, W], metres along the optical axis, 0 = no return) and the robot's
+/// configuration when it was taken (to cut the robot out).
+#[derive(Clone, Copy, Debug)]
+pub struct CameraFrame<'a> {
+    pub camera: DMat4,
+    pub depth: &'a [f32],
+    pub q: &'a [f64],
 }
 
 /// One rendered frame.
@@ -99,6 +114,7 @@ pub struct DepthRig {
     place: Dispatch,
     render: Dispatch,
     project: Dispatch,
+    mask: Dispatch,
     readback: Readback,
     _keep: (GpuPointSet, GpuTensor<f32>),
 }
@@ -143,7 +159,8 @@ impl DepthRig {
                 n_spheres: ns as u32,
                 _pad0: [0; 3],
                 max_depth: MAX_DEPTH_M,
-                _pad1: [0.0; 3],
+                robot_margin: ROBOT_MARGIN_M,
+                _pad1: [0.0; 2],
                 lo: [lo[0], lo[1], lo[2], 0.0],
                 hi: [hi[0], hi[1], hi[2], 0.0],
             },
@@ -197,6 +214,17 @@ impl DepthRig {
             ],
             grid,
         )?;
+        let mask_kernel = gpu.kernel(&KernelDesc::plain(
+            "depth_mask",
+            &[SDF_COMMON, COMMON, MASK],
+            &[Access::Read, Access::ReadWrite, Access::Uniform],
+        ))?;
+        let mask = mask_kernel.dispatch(
+            gpu,
+            "depth_mask",
+            &[world.buffer(), points.buffer(), &params],
+            grid,
+        )?;
         Ok(DepthRig {
             batch,
             neutral: robot.neutral.clone(),
@@ -211,6 +239,7 @@ impl DepthRig {
             place,
             render,
             project,
+            mask,
             readback: Readback::new(),
             _keep: (local, world),
         })
@@ -262,6 +291,72 @@ impl DepthRig {
                     .filter(|p| p[3] != 0.0)
                     .map(|p| [p[0], p[1], p[2]])
                     .collect(),
+            })
+            .collect())
+    }
+}
+
+impl DepthRig {
+    /// The scene points of real depth frames: back-projected, cropped, and
+    /// with every point within `ROBOT_MARGIN_M` of the robot's spheres (at
+    /// each frame's configuration) removed. One submit, one readback.
+    pub fn observe(&mut self, gpu: &Gpu, frames: &[CameraFrame]) -> Result<Vec<Vec<[f32; 3]>>> {
+        let b = self.batch;
+        let n = (self.intrinsics.width * self.intrinsics.height) as usize;
+        if frames.is_empty() || frames.len() > b {
+            return Err(Error::shape(
+                "depth frames",
+                format!("1 to {b}"),
+                frames.len(),
+            ));
+        }
+        let pick = |i: usize| &frames[i.min(frames.len() - 1)];
+        let mut depth = Vec::with_capacity(b * n);
+        let mut q = Vec::with_capacity(b * 7);
+        for (i, f) in frames.iter().enumerate() {
+            if f.depth.len() != n {
+                return Err(Error::shape(
+                    format!("frame {i} depth image"),
+                    format!(
+                        "{} × {} pixels (the intrinsics)",
+                        self.intrinsics.width, self.intrinsics.height
+                    ),
+                    f.depth.len(),
+                ));
+            }
+            if let Some(k) = f.depth.iter().position(|v| !v.is_finite() || *v < 0.0) {
+                return Err(Error::invalid(
+                    format!("frame {i} depth image"),
+                    format!("pixel {k} is {}", f.depth[k]),
+                ));
+            }
+            crate::policy::check_rigid(f.camera, &format!("frame {i} camera pose"))?;
+        }
+        for i in 0..b {
+            depth.extend_from_slice(pick(i).depth);
+            q.extend(pick(i).q.iter().map(|&v| v as f32));
+        }
+        let cams: Vec<GpuCam> = (0..b)
+            .map(|i| cam(pick(i).camera, &self.intrinsics, true))
+            .collect();
+        gpu.write(&self.cams, &cams)?;
+        gpu.write(&self.depth, &depth)?;
+        gpu.write(&self.seg, &vec![SEG_SCENE; b * n])?;
+        self.fk.set_configurations(gpu, &q)?;
+        let mut rec = Recorder::new(gpu, "depth observation");
+        self.fk.record(&mut rec);
+        rec.dispatch(&self.place);
+        rec.dispatch(&self.project);
+        rec.dispatch(&self.mask);
+        let tp = rec.read(&self.points);
+        let points = rec.run_and_read(&mut self.readback)?.get(&tp);
+        Ok((0..frames.len())
+            .map(|i| {
+                points[i * n * 4..(i + 1) * n * 4]
+                    .chunks(4)
+                    .filter(|p| p[3] != 0.0)
+                    .map(|p| [p[0], p[1], p[2]])
+                    .collect()
             })
             .collect())
     }
@@ -345,6 +440,18 @@ pub mod cpu {
             }
         }
         (depth, seg)
+    }
+
+    /// The twin of depth_mask: `points` without those within `margin` of a sphere.
+    pub fn mask(points: &[[f32; 3]], spheres: &[(DVec3, f64)], margin: f64) -> Vec<[f32; 3]> {
+        points
+            .iter()
+            .filter(|p| {
+                let p = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                spheres.iter().all(|&(c, r)| p.distance(c) >= r + margin)
+            })
+            .copied()
+            .collect()
     }
 
     /// The twin of depth_points: world points of the scene pixels inside `bounds`, in pixel order.
