@@ -65,6 +65,10 @@ enum Command {
         /// Skip the pictures.
         #[arg(long)]
         no_pictures: bool,
+        /// Also what a randomised depth camera sees of each problem: the
+        /// depth image, the segmentation, the cloud beside the true scene.
+        #[arg(long)]
+        depth: bool,
     },
     /// One MπFormer or MπNets step on a saved observation (the official forward
     /// arguments) → delta_q; the weights say which model.
@@ -226,6 +230,15 @@ enum BenchCommand {
         #[arg(long)]
         small: bool,
         #[arg(long, default_value = "bench-out/hz.json")]
+        json: PathBuf,
+    },
+    /// Depth pipeline time per frame: render, back-projection, masking, downsampling.
+    Perception {
+        #[arg(long, default_value_t = 10)]
+        reps: usize,
+        #[arg(long, value_delimiter = ',', default_value = "1,8")]
+        batches: Vec<usize>,
+        #[arg(long, default_value = "bench-out/perception.json")]
         json: PathBuf,
     },
     /// Policy steps per second in batched rollouts, and ROPE corrections per second.
@@ -396,7 +409,25 @@ fn main() -> Result<()> {
             out,
             ik_retries,
             no_pictures,
-        } => scene(env, seed, count, &out, ik_retries, !no_pictures, cli.quiet),
+            depth,
+        } => {
+            scene(env, seed, count, &out, ik_retries, !no_pictures, cli.quiet)?;
+            if depth {
+                let gpu = Gpu::new(cli.adapter)?;
+                let robot = Robot::panda()?;
+                let set = ProblemSet::load(&out.join("problems.json"), robot.dof())?;
+                for p in avoid_everything::perception::pictures::depth_pictures(
+                    &gpu,
+                    &robot,
+                    &set.problems,
+                    seed,
+                    &out,
+                )? {
+                    println!("wrote {}", p.display());
+                }
+            }
+            Ok(())
+        }
         Command::Bench {
             which:
                 BenchCommand::Policy {
@@ -451,6 +482,23 @@ fn main() -> Result<()> {
                 bench::hz::Options::paper(reps, batches)
             };
             let report = bench::hz::run(&gpu, &opts, |m| {
+                bar.set_message(m.to_string());
+                bar.inc(1);
+            })?;
+            bar.finish_and_clear();
+            print_and_save(&report, &json, cli.quiet)
+        }
+        Command::Bench {
+            which:
+                BenchCommand::Perception {
+                    reps,
+                    batches,
+                    json,
+                },
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let bar = progress_bar(cli.quiet, batches.len());
+            let report = bench::perception::run(&gpu, reps, &batches, |m| {
                 bar.set_message(m.to_string());
                 bar.inc(1);
             })?;

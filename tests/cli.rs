@@ -331,3 +331,86 @@ fn bench_hz_puts_both_models_and_the_paper_side_by_side() {
     }
     std::fs::remove_file(&json).ok();
 }
+
+#[test]
+fn scene_depth_writes_what_the_camera_saw() {
+    let dir = std::env::temp_dir().join(format!("avoid-scene-depth-{}", std::process::id()));
+    let out = avoid()
+        .args([
+            "scene",
+            "-q",
+            "--env",
+            "cubby",
+            "--seed",
+            "2",
+            "--count",
+            "1",
+            "--no-pictures",
+            "--depth",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let depth = image::open(dir.join("problem_0000_depth.png")).unwrap();
+    assert!(
+        matches!(depth, image::DynamicImage::ImageLuma16(_)),
+        "16-bit millimetres"
+    );
+    assert_eq!((depth.width(), depth.height()), (640, 480));
+    let mm = depth.into_luma16();
+    assert!(
+        mm.pixels().any(|p| p.0[0] > 500),
+        "the camera sees something beyond 0.5 m"
+    );
+    let seg = image::open(dir.join("problem_0000_seg.png")).unwrap();
+    assert_eq!((seg.width(), seg.height()), (640, 480));
+    let cloud = image::open(dir.join("problem_0000_cloud.png")).unwrap();
+    assert_eq!((cloud.width(), cloud.height()), (960, 360));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bench_perception_prints_the_pipeline_table() {
+    let json = std::env::temp_dir().join(format!(
+        "avoid-bench-perception-{}.json",
+        std::process::id()
+    ));
+    let out = avoid()
+        .args([
+            "bench",
+            "perception",
+            "-q",
+            "--reps",
+            "1",
+            "--batches",
+            "1",
+            "--json",
+        ])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("| stage | frames per batch | ms per frame | points |"),
+        "{stdout}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = report["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 3);
+    assert!(rows
+        .iter()
+        .all(|r| r["ms_per_frame"].as_f64().unwrap() > 0.0));
+    std::fs::remove_file(&json).ok();
+}

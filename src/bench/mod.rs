@@ -4,6 +4,7 @@
 pub mod gemm;
 pub mod hz;
 pub mod kinematics;
+pub mod perception;
 pub mod policy;
 pub mod rollout;
 

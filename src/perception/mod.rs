@@ -5,3 +5,4 @@
 pub mod camera;
 pub mod depth;
 pub mod image;
+pub mod pictures;

@@ -25,12 +25,40 @@ pub struct Camera {
 }
 
 impl Camera {
-    fn ray(&self, px: f64, py: f64) -> Ray {
+    /// (forward, right, up, half height, half width) of the view.
+    fn basis(&self) -> (DVec3, DVec3, DVec3, f64, f64) {
         let forward = (self.target - self.eye).normalize();
         let right = forward.cross(DVec3::Z).normalize_or(DVec3::Y);
         let up = right.cross(forward);
         let half_h = (self.vertical_fov_deg.to_radians() / 2.0).tan();
-        let half_w = half_h * self.width as f64 / self.height as f64;
+        (
+            forward,
+            right,
+            up,
+            half_h,
+            half_h * self.width as f64 / self.height as f64,
+        )
+    }
+
+    /// The pixel (x, y) and distance along the view axis of world point `p`,
+    /// if it is in front of the camera and inside the image.
+    pub fn project(&self, p: DVec3) -> Option<(u32, u32, f64)> {
+        let (forward, right, up, half_h, half_w) = self.basis();
+        let d = p - self.eye;
+        let z = d.dot(forward);
+        if z <= 1e-6 {
+            return None;
+        }
+        let u = d.dot(right) / z / half_w;
+        let v = d.dot(up) / z / half_h;
+        let x = ((u + 1.0) / 2.0 * self.width as f64).floor();
+        let y = ((1.0 - v) / 2.0 * self.height as f64).floor();
+        let inside = x >= 0.0 && y >= 0.0 && x < self.width as f64 && y < self.height as f64;
+        inside.then_some((x as u32, y as u32, z))
+    }
+
+    fn ray(&self, px: f64, py: f64) -> Ray {
+        let (forward, right, up, half_h, half_w) = self.basis();
         let u = (2.0 * (px + 0.5) / self.width as f64 - 1.0) * half_w;
         let v = (1.0 - 2.0 * (py + 0.5) / self.height as f64) * half_h;
         Ray {
@@ -202,6 +230,42 @@ fn background(ray: &Ray) -> [f64; 3] {
     }
     let s = 0.5 + 0.5 * ray.dir.z;
     [0.80 + 0.1 * s, 0.86 + 0.08 * s, 0.95]
+}
+
+/// Points drawn as `size`-pixel squares, nearest in front, over the sky and
+/// floor background; colour by height (blue low, yellow high) so the shape reads.
+pub fn splat_points(camera: &Camera, points: &[[f32; 3]], size: u32) -> image::RgbImage {
+    let (w, h) = (camera.width, camera.height);
+    let mut img = image::RgbImage::from_fn(w, h, |x, y| {
+        let c = background(&camera.ray(x as f64, y as f64));
+        image::Rgb(c.map(|v| (v.clamp(0.0, 1.0) * 255.0) as u8))
+    });
+    let mut zbuf = vec![f64::INFINITY; (w * h) as usize];
+    for p in points {
+        let world = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        let Some((x, y, z)) = camera.project(world) else {
+            continue;
+        };
+        let t = (world.z / 1.2).clamp(0.0, 1.0);
+        let colour = image::Rgb([
+            (40.0 + 200.0 * t) as u8,
+            (90.0 + 120.0 * t) as u8,
+            (220.0 - 180.0 * t) as u8,
+        ]);
+        for dy in 0..size {
+            for dx in 0..size {
+                let (px, py) = (x + dx, y + dy);
+                if px < w && py < h {
+                    let i = (py * w + px) as usize;
+                    if z < zbuf[i] {
+                        zbuf[i] = z;
+                        img.put_pixel(px, py, colour);
+                    }
+                }
+            }
+        }
+    }
+    img
 }
 
 /// Views side by side in one image.
