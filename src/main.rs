@@ -142,6 +142,27 @@ enum Command {
         #[arg(long)]
         heads: Option<usize>,
     },
+    /// A real depth frame → the obstacle points a policy takes: back-project,
+    /// crop to the workspace, cut the robot out (at --q), downsample.
+    DepthCloud {
+        /// 16-bit PNG in millimetres, or safetensors with `depth` [H, W] float32 metres.
+        #[arg(long)]
+        depth: PathBuf,
+        /// JSON: {"intrinsics": {width, height, fx, fy, cx, cy}, "pose": {position, quaternion}}
+        /// with the camera pose in the robot's base frame (x right, y down, z forward).
+        #[arg(long)]
+        camera: PathBuf,
+        /// The robot's configuration when the frame was taken (radians, comma-separated).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        q: Vec<f64>,
+        #[arg(long, default_value_t = 4096)]
+        points: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// safetensors with `points` [N, 3].
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Write seeded random (untrained) MπFormer weights with their config.
     InitWeights {
         #[arg(long)]
@@ -366,6 +387,61 @@ fn main() -> Result<()> {
             rope_collect(
                 &gpu, &w, &data, &out, batch, max_states, seed, optimizer, cli.quiet,
             )
+        }
+        Command::DepthCloud {
+            depth,
+            camera,
+            q,
+            points,
+            seed,
+            out,
+        } => {
+            use avoid_everything::perception::{camera::Calibration, depth, image::load_depth};
+            use rand::SeedableRng;
+            let gpu = Gpu::new(cli.adapter)?;
+            let robot = Robot::panda()?;
+            robot.real_limits.check(&q).context("--q")?;
+            let calib = Calibration::load(&camera)?;
+            let image = load_depth(&depth, &calib.intrinsics)?;
+            let mut rig = depth::DepthRig::new(
+                &gpu,
+                &robot,
+                1,
+                1,
+                calib.intrinsics,
+                avoid_everything::eval::DEPTH_BOUNDS,
+            )?;
+            let frame = depth::CameraFrame {
+                camera: calib.camera().pose,
+                depth: &image,
+                q: &q,
+            };
+            let seen = rig.observe(&gpu, &[frame])?.remove(0);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let cloud = depth::downsample(&seen, points, &mut rng).with_context(|| {
+                format!("{} after cropping and removing the robot", depth.display())
+            })?;
+            let flat: Vec<f32> = cloud.iter().flatten().copied().collect();
+            let view = safetensors::tensor::TensorView::new(
+                safetensors::Dtype::F32,
+                vec![cloud.len(), 3],
+                bytemuck::cast_slice(&flat),
+            )?;
+            let meta = std::collections::HashMap::from([
+                ("visible_points".to_string(), seen.len().to_string()),
+                ("source".to_string(), depth.display().to_string()),
+            ]);
+            write_atomic(
+                &out,
+                &safetensors::serialize([("points", view)], Some(meta))?,
+            )?;
+            println!(
+                "wrote {} ({} of {} scene points)",
+                out.display(),
+                cloud.len(),
+                seen.len()
+            );
+            Ok(())
         }
         Command::InitWeights { out, small, seed } => {
             use rand::SeedableRng;

@@ -382,3 +382,102 @@ fn a_real_frame_loses_the_robot_by_its_geometry() {
         )
         .is_err());
 }
+
+#[test]
+fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
+    use avoid_everything::perception::camera::Calibration;
+    use avoid_everything::perception::image::save_depth_png;
+    use avoid_everything::scene::problem::Pose;
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let mut rng = testing::rng(205);
+    let k = Intrinsics::default();
+    let scene = CubbyParams::sample(&mut rng).obstacles();
+    let camera = DepthCamera::for_env(EnvKind::Cubby, CameraJitter::default(), &mut rng).pose;
+    let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
+    let q = robot.neutral.clone();
+    let frame = rig
+        .render(
+            gpu,
+            &[View {
+                camera,
+                obstacles: &scene,
+                q: Some(&q),
+            }],
+        )
+        .unwrap()
+        .remove(0);
+    let dir = std::env::temp_dir().join(format!("avoid-depth-cloud-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    save_depth_png(&frame.depth, k.width, k.height, &dir.join("depth.png")).unwrap();
+    let calib = Calibration {
+        intrinsics: k,
+        pose: Pose::of(camera),
+    };
+    std::fs::write(
+        dir.join("camera.json"),
+        serde_json::to_string(&calib).unwrap(),
+    )
+    .unwrap();
+    let q_arg = q
+        .iter()
+        .map(|v| v.to_string())
+        .collect::<Vec<_>>()
+        .join(",");
+    let run = |camera_file: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_avoid"))
+            .args([
+                "depth-cloud",
+                "-q",
+                "--points",
+                "2048",
+                "--q",
+                &q_arg,
+                "--depth",
+            ])
+            .arg(dir.join("depth.png"))
+            .arg("--camera")
+            .arg(dir.join(camera_file))
+            .arg("--out")
+            .arg(dir.join("cloud.safetensors"))
+            .output()
+            .unwrap()
+    };
+    let out = run("camera.json");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(dir.join("cloud.safetensors")).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let t = st.tensor("points").unwrap();
+    assert_eq!(t.shape(), [2048, 3]);
+    let pts: Vec<f32> = bytemuck::pod_collect_to_vec(t.data());
+    for p in pts.chunks(3) {
+        // Millimetre depths and a pose through JSON: on the scene within 2 mm.
+        let d = scene.sdf(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+        assert!(d.abs() < 2e-3, "{p:?} is {d} m from the scene");
+    }
+    // Calibration that does not match the image, and none at all.
+    let small = Calibration {
+        intrinsics: small_intrinsics(),
+        pose: Pose::of(camera),
+    };
+    std::fs::write(
+        dir.join("small.json"),
+        serde_json::to_string(&small).unwrap(),
+    )
+    .unwrap();
+    let out = run("small.json");
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("640 × 480"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = run("missing.json");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.json"));
+    std::fs::remove_dir_all(&dir).ok();
+}

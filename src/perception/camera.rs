@@ -132,3 +132,37 @@ impl DepthCamera {
         }
     }
 }
+
+/// A calibration file: intrinsics and the camera pose in the robot's base
+/// frame (eye-on-base), x right, y down, z forward.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Calibration {
+    pub intrinsics: Intrinsics,
+    /// Base ← camera.
+    pub pose: crate::scene::problem::Pose,
+}
+
+impl Calibration {
+    pub fn load(path: &std::path::Path) -> crate::error::Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| crate::error::Error::io(path, e))?;
+        let c: Calibration = serde_json::from_str(&text).map_err(|e| crate::error::Error::Format {
+            what: format!("camera calibration {}", path.display()),
+            message: format!("{e} (expected {{\"intrinsics\": {{width, height, fx, fy, cx, cy}}, \"pose\": {{position, quaternion (w, x, y, z)}}}})"),
+        })?;
+        let k = c.intrinsics;
+        if k.width == 0 || k.height == 0 || !(k.fx > 0.0 && k.fy > 0.0) {
+            return Err(crate::error::Error::invalid(
+                format!("camera calibration {}", path.display()),
+                format!("intrinsics {k:?} are not a camera"),
+            ));
+        }
+        Ok(c)
+    }
+
+    pub fn camera(&self) -> DepthCamera {
+        DepthCamera {
+            intrinsics: self.intrinsics,
+            pose: self.pose.matrix(),
+        }
+    }
+}
