@@ -159,6 +159,9 @@ enum Command {
         points: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Voxel-filter first (edge in metres), then downsample uniformly.
+        #[arg(long)]
+        voxel: Option<f32>,
         /// safetensors with `points` [N, 3].
         #[arg(long)]
         out: PathBuf,
@@ -394,31 +397,27 @@ fn main() -> Result<()> {
             q,
             points,
             seed,
+            voxel,
             out,
         } => {
             use avoid_everything::perception::{camera::Calibration, depth, image::load_depth};
-            use rand::SeedableRng;
             let gpu = Gpu::new(cli.adapter)?;
             let robot = Robot::panda()?;
             robot.real_limits.check(&q).context("--q")?;
             let calib = Calibration::load(&camera)?;
             let image = load_depth(&depth, &calib.intrinsics)?;
-            let mut rig = depth::DepthRig::new(
-                &gpu,
-                &robot,
-                1,
-                1,
-                calib.intrinsics,
-                avoid_everything::eval::DEPTH_BOUNDS,
-            )?;
+            let how = match voxel {
+                Some(v) => depth::Downsample::Voxel(v),
+                None => depth::Downsample::Uniform,
+            };
+            let mut observer =
+                depth::DepthObserver::new(&gpu, &robot, calib.intrinsics, points, how, seed)?;
             let frame = depth::CameraFrame {
                 camera: calib.camera().pose,
                 depth: &image,
                 q: &q,
             };
-            let seen = rig.observe(&gpu, &[frame])?.remove(0);
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-            let cloud = depth::downsample(&seen, points, &mut rng).with_context(|| {
+            let cloud = observer.observe(&gpu, frame).with_context(|| {
                 format!("{} after cropping and removing the robot", depth.display())
             })?;
             let flat: Vec<f32> = cloud.iter().flatten().copied().collect();
@@ -427,20 +426,15 @@ fn main() -> Result<()> {
                 vec![cloud.len(), 3],
                 bytemuck::cast_slice(&flat),
             )?;
-            let meta = std::collections::HashMap::from([
-                ("visible_points".to_string(), seen.len().to_string()),
-                ("source".to_string(), depth.display().to_string()),
-            ]);
+            let meta = std::collections::HashMap::from([(
+                "source".to_string(),
+                depth.display().to_string(),
+            )]);
             write_atomic(
                 &out,
                 &safetensors::serialize([("points", view)], Some(meta))?,
             )?;
-            println!(
-                "wrote {} ({} of {} scene points)",
-                out.display(),
-                cloud.len(),
-                seen.len()
-            );
+            println!("wrote {} ({} points)", out.display(), cloud.len());
             Ok(())
         }
         Command::InitWeights { out, small, seed } => {

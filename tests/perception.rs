@@ -424,17 +424,11 @@ fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
         .map(|v| v.to_string())
         .collect::<Vec<_>>()
         .join(",");
-    let run = |camera_file: &str| {
+    let run = |camera_file: &str, extra: &[&str]| {
         std::process::Command::new(env!("CARGO_BIN_EXE_avoid"))
-            .args([
-                "depth-cloud",
-                "-q",
-                "--points",
-                "2048",
-                "--q",
-                &q_arg,
-                "--depth",
-            ])
+            .args(["depth-cloud", "-q", "--points", "2048", "--q", &q_arg])
+            .args(extra)
+            .arg("--depth")
             .arg(dir.join("depth.png"))
             .arg("--camera")
             .arg(dir.join(camera_file))
@@ -443,21 +437,23 @@ fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
             .output()
             .unwrap()
     };
-    let out = run("camera.json");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let bytes = std::fs::read(dir.join("cloud.safetensors")).unwrap();
-    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    let t = st.tensor("points").unwrap();
-    assert_eq!(t.shape(), [2048, 3]);
-    let pts: Vec<f32> = bytemuck::pod_collect_to_vec(t.data());
-    for p in pts.chunks(3) {
-        // Millimetre depths and a pose through JSON: on the scene within 2 mm.
-        let d = scene.sdf(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
-        assert!(d.abs() < 2e-3, "{p:?} is {d} m from the scene");
+    for extra in [&[][..], &["--voxel", "0.01"][..]] {
+        let out = run("camera.json", extra);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let bytes = std::fs::read(dir.join("cloud.safetensors")).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let t = st.tensor("points").unwrap();
+        assert_eq!(t.shape(), [2048, 3]);
+        let pts: Vec<f32> = bytemuck::pod_collect_to_vec(t.data());
+        for p in pts.chunks(3) {
+            // Millimetre depths and a pose through JSON: on the scene within 2 mm.
+            let d = scene.sdf(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+            assert!(d.abs() < 2e-3, "{p:?} is {d} m from the scene");
+        }
     }
     // Calibration that does not match the image, and none at all.
     let small = Calibration {
@@ -469,15 +465,33 @@ fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
         serde_json::to_string(&small).unwrap(),
     )
     .unwrap();
-    let out = run("small.json");
+    let out = run("small.json", &[]);
     assert!(!out.status.success());
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("640 × 480"),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let out = run("missing.json");
+    let out = run("missing.json", &[]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing.json"));
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_voxel_filter_keeps_one_point_per_voxel_nearest_its_centroid() {
+    use avoid_everything::perception::depth::voxel_filter;
+    // Three points in voxel (0, 0, 0) of edge 0.1, one in (1, 0, 0), one in (0, 0, −1).
+    let pts = [
+        [0.01, 0.01, 0.01],
+        [0.05, 0.05, 0.05],
+        [0.09, 0.09, 0.09],
+        [0.15, 0.02, 0.02],
+        [0.02, 0.02, -0.05],
+    ];
+    let mut got = voxel_filter(&pts, 0.1);
+    got.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let mut want = vec![[0.05, 0.05, 0.05], [0.15, 0.02, 0.02], [0.02, 0.02, -0.05]];
+    want.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    assert_eq!(got, want);
 }

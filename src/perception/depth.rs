@@ -481,3 +481,79 @@ pub mod cpu {
         out
     }
 }
+
+/// How a visible cloud becomes the policy's n points.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Downsample {
+    /// Uniformly at random without replacement (MπNets' rule).
+    Uniform,
+    /// One point per cubic voxel of this edge (m) first — the point nearest the
+    /// voxel's centroid — then uniformly to n: even density near and far.
+    Voxel(f32),
+}
+
+/// One point per occupied voxel of edge `size`: the member nearest the voxel's centroid.
+pub fn voxel_filter(points: &[[f32; 3]], size: f32) -> Vec<[f32; 3]> {
+    use std::collections::BTreeMap;
+    let key = |p: &[f32; 3]| p.map(|v| (v / size).floor() as i64);
+    let mut cells: BTreeMap<[i64; 3], Vec<[f32; 3]>> = BTreeMap::new();
+    for p in points {
+        cells.entry(key(p)).or_default().push(*p);
+    }
+    cells
+        .into_values()
+        .map(|members| {
+            let n = members.len() as f32;
+            let c = [0, 1, 2].map(|i| members.iter().map(|p| p[i]).sum::<f32>() / n);
+            let d2 = |p: &[f32; 3]| (0..3).map(|i| (p[i] - c[i]).powi(2)).sum::<f32>();
+            *members
+                .iter()
+                .min_by(|a, b| d2(a).total_cmp(&d2(b)))
+                .expect("a cell has a member")
+        })
+        .collect()
+}
+
+/// A depth camera feeding a policy: each real frame becomes exactly `n`
+/// obstacle points (back-projected, cropped, robot cut out, downsampled).
+pub struct DepthObserver {
+    pub rig: DepthRig,
+    pub n: usize,
+    pub downsample: Downsample,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl DepthObserver {
+    pub fn new(
+        gpu: &Gpu,
+        robot: &Robot,
+        intrinsics: Intrinsics,
+        n: usize,
+        downsample: Downsample,
+        seed: u64,
+    ) -> Result<Self> {
+        use rand::SeedableRng;
+        Ok(DepthObserver {
+            rig: DepthRig::new(gpu, robot, 1, 1, intrinsics, crate::eval::DEPTH_BOUNDS)?,
+            n,
+            downsample,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+        })
+    }
+
+    /// The obstacle points of one frame (`Observation::obstacle_points`).
+    pub fn observe(&mut self, gpu: &Gpu, frame: CameraFrame) -> Result<Vec<[f32; 3]>> {
+        let seen = self.rig.observe(gpu, &[frame])?.remove(0);
+        let seen = match self.downsample {
+            Downsample::Uniform => seen,
+            Downsample::Voxel(size) if size > 0.0 => voxel_filter(&seen, size),
+            Downsample::Voxel(size) => {
+                return Err(Error::invalid(
+                    "voxel size",
+                    format!("{size} m is not positive"),
+                ))
+            }
+        };
+        downsample(&seen, self.n, &mut self.rng)
+    }
+}
