@@ -132,6 +132,32 @@ impl Policy {
         &self.gpu_robot
     }
 
+    /// One step of a batch-1 policy from a real depth frame: `observer` turns
+    /// the frame (taken at `q`) into the obstacle points, robot cut out.
+    pub fn step_depth(
+        &mut self,
+        gpu: &Gpu,
+        observer: &mut crate::perception::depth::DepthObserver,
+        q: &[f64],
+        target: DMat4,
+        frame: (DMat4, &[f32]),
+    ) -> Result<JointDelta> {
+        if self.batch() != 1 {
+            return Err(Error::invalid("step_depth", "needs a batch-1 policy"));
+        }
+        let (camera, depth) = frame;
+        let points = observer.observe(
+            gpu,
+            crate::perception::depth::CameraFrame { camera, depth, q },
+        )?;
+        let obs = [Observation {
+            q,
+            target,
+            obstacle_points: &points,
+        }];
+        Ok(self.step(gpu, &obs)?.remove(0))
+    }
+
     /// One policy step for `batch` observations: one submit, one readback.
     pub fn step(&mut self, gpu: &Gpu, obs: &[Observation]) -> Result<Vec<JointDelta>> {
         let layout = self.net.layout();

@@ -495,3 +495,69 @@ fn the_voxel_filter_keeps_one_point_per_voxel_nearest_its_centroid() {
     want.sort_by(|a, b| a.partial_cmp(b).unwrap());
     assert_eq!(got, want);
 }
+
+#[test]
+fn a_policy_steps_from_a_depth_frame() {
+    use avoid_everything::model::config::MpiFormerConfig;
+    use avoid_everything::model::weights::MpiFormerWeights;
+    use avoid_everything::perception::depth::{DepthObserver, Downsample};
+    use avoid_everything::policy::{Observation, Policy};
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let mut rng = testing::rng(206);
+    let k = small_intrinsics();
+    let scene = CubbyParams::sample(&mut rng).obstacles();
+    let camera = DepthCamera::for_env(EnvKind::Cubby, CameraJitter::default(), &mut rng).pose;
+    let q = robot.neutral.clone();
+    let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
+    let depth = rig
+        .render(
+            gpu,
+            &[View {
+                camera,
+                obstacles: &scene,
+                q: Some(&q),
+            }],
+        )
+        .unwrap()
+        .remove(0)
+        .depth;
+    let config = MpiFormerConfig {
+        d_model: 32,
+        n_layers: 1,
+        ff_width: 64,
+        obstacle_points: 256,
+        ..MpiFormerConfig::default()
+    };
+    let w = MpiFormerWeights::random(config, &mut rng).unwrap();
+    let mut policy = Policy::new(gpu, &w, &robot, 1).unwrap();
+    let target = robot.target_pose(&robot.neutral).unwrap();
+    let mut observer = DepthObserver::new(gpu, &robot, k, 256, Downsample::Uniform, 3).unwrap();
+    let got = policy
+        .step_depth(gpu, &mut observer, &q, target, (camera, &depth))
+        .unwrap();
+    // The same as stepping on the points a same-seeded observer makes.
+    let mut twin = DepthObserver::new(gpu, &robot, k, 256, Downsample::Uniform, 3).unwrap();
+    let points = twin
+        .observe(
+            gpu,
+            avoid_everything::perception::depth::CameraFrame {
+                camera,
+                depth: &depth,
+                q: &q,
+            },
+        )
+        .unwrap();
+    let want = policy
+        .step(
+            gpu,
+            &[Observation {
+                q: &q,
+                target,
+                obstacle_points: &points,
+            }],
+        )
+        .unwrap()
+        .remove(0);
+    assert_eq!(got, want);
+}
