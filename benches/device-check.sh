@@ -30,6 +30,7 @@ cargo test --release --quiet 2>&1 | grep -E "test result|FAILED|panicked" | tee 
 ./target/release/avoid -q bench policy --reps 50 --json "$out/policy.json" | tee -a "$out/device-check.md"
 ./target/release/avoid -q bench rollout --steps 10 --json "$out/rollout.json" | tee -a "$out/device-check.md"
 ./target/release/avoid -q bench hz --reps 50 --json "$out/hz.json" | tee -a "$out/device-check.md"
+./target/release/avoid -q bench perception --reps 50 --json "$out/perception.json" | tee -a "$out/device-check.md"
 # The demo on the paper's model, timed (pictures skipped: they are CPU work).
 ( time ./target/release/avoid -q demo --model full --no-pictures ) 2>&1 | tee -a "$out/device-check.md"
 # The full-size parity fixture (needs torch + numpy on the machine; skipped when absent).
