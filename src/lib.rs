@@ -9,6 +9,7 @@ pub mod fsutil;
 pub mod gpu;
 pub mod model;
 pub mod perception;
+pub mod plan;
 pub mod policy;
 pub mod render;
 pub mod robot;
