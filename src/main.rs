@@ -256,6 +256,14 @@ enum BenchCommand {
         #[arg(long, default_value = "bench-out/hz.json")]
         json: PathBuf,
     },
+    /// RRT-Connect + shortcuts on fixed cubby and tabletop problems: success, time, checks/s.
+    Plan {
+        /// Problems per environment.
+        #[arg(long, default_value_t = 20)]
+        problems: usize,
+        #[arg(long, default_value = "bench-out/plan.json")]
+        json: PathBuf,
+    },
     /// Depth pipeline time per frame: render, back-projection, masking, downsampling.
     Perception {
         #[arg(long, default_value_t = 10)]
@@ -555,6 +563,14 @@ fn main() -> Result<()> {
                 bar.set_message(m.to_string());
                 bar.inc(1);
             })?;
+            bar.finish_and_clear();
+            print_and_save(&report, &json, cli.quiet)
+        }
+        Command::Bench {
+            which: BenchCommand::Plan { problems, json },
+        } => {
+            let bar = spinner(cli.quiet);
+            let report = bench::plan::run(problems, |m| bar.set_message(m.to_string()))?;
             bar.finish_and_clear();
             print_and_save(&report, &json, cli.quiet)
         }

@@ -414,3 +414,31 @@ fn bench_perception_prints_the_pipeline_table() {
         .all(|r| r["ms_per_frame"].as_f64().unwrap() > 0.0));
     std::fs::remove_file(&json).ok();
 }
+
+#[test]
+fn bench_plan_reports_success_and_times_per_environment() {
+    let json = std::env::temp_dir().join(format!("avoid-bench-plan-{}.json", std::process::id()));
+    let out = avoid()
+        .args(["bench", "plan", "-q", "--problems", "2", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("| env | problems | success | median ms | p95 ms | validity checks/s |"),
+        "{stdout}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = report["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    assert!(rows
+        .iter()
+        .all(|r| r["checks_per_s"].as_f64().unwrap() > 0.0));
+    std::fs::remove_file(&json).ok();
+}

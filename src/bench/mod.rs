@@ -5,6 +5,7 @@ pub mod gemm;
 pub mod hz;
 pub mod kinematics;
 pub mod perception;
+pub mod plan;
 pub mod policy;
 pub mod rollout;
 
