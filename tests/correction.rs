@@ -165,3 +165,75 @@ fn a_deep_collision_gives_up_at_once() {
     // Bad input is refused.
     assert!(c.correct(gpu, &[], &[]).is_err());
 }
+
+#[test]
+fn the_update_kernel_matches_its_twin_for_both_optimisers() {
+    // f32 state against f64 over 4 steps of 1e-3: 2e-6 rad. Gradients of mixed
+    // sign and scale, some zero; configurations near the limits to exercise
+    // the clamp.
+    use avoid_everything::rollout::correct::cpu::{update, AdamState};
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let mut rng = testing::rng(163);
+    let l = &robot.real_limits;
+    let batch = 5;
+    let configs: Vec<Vec<f64>> = (0..batch)
+        .map(|b| {
+            (0..7)
+                .map(|j| {
+                    if b == 0 {
+                        l.upper[j] - 1e-4
+                    } else {
+                        rng.random_range(l.lower[j]..l.upper[j])
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let steps: Vec<Vec<[f64; 7]>> = (0..4)
+        .map(|_| {
+            (0..batch)
+                .map(|_| {
+                    let mut g = [0.0; 7];
+                    for v in g.iter_mut() {
+                        *v = if rng.random_bool(0.15) {
+                            0.0
+                        } else {
+                            rng.random_range(-1.0..1.0) * 10f64.powi(rng.random_range(-3..2))
+                        };
+                    }
+                    g
+                })
+                .collect()
+        })
+        .collect();
+    for optimizer in [
+        Optimizer::FreshAdam { lr: 1e-3 },
+        Optimizer::Adam {
+            lr: 1e-3,
+            weight_decay: 0.01,
+        },
+    ] {
+        let opts = CorrectOptions {
+            optimizer,
+            ..CorrectOptions::default()
+        };
+        let mut c = Corrector::new(gpu, &robot, batch, 1, opts).unwrap();
+        let got = c.update_steps(gpu, &configs, &steps).unwrap();
+        for b in 0..batch {
+            let mut state = AdamState::default();
+            let mut s = configs[b].clone();
+            for (k, grads) in steps.iter().enumerate() {
+                s = update(&s, &grads[b], &mut state, optimizer, l);
+                for j in 0..7 {
+                    assert!(
+                        (got[k][b][j] - s[j]).abs() < 2e-6,
+                        "{optimizer:?}, config {b}, step {k}, joint {j}: {} vs {}",
+                        got[k][b][j],
+                        s[j]
+                    );
+                }
+            }
+        }
+    }
+}

@@ -358,6 +358,48 @@ impl Corrector {
         gpu.write(&self.state, &vec![0.0; b * 16])
     }
 
+    /// Runs the update kernel alone, `steps.len()` times, from `configs`
+    /// (radians) with the given gradient at each step (the optimiser state
+    /// starts at zero and persists across the steps); returns the states after
+    /// each step. For tests and tools: the correction loop computes the
+    /// gradients itself.
+    pub fn update_steps(
+        &mut self,
+        gpu: &Gpu,
+        configs: &[Vec<f64>],
+        steps: &[Vec<[f64; 7]>],
+    ) -> Result<Vec<Vec<Vec<f64>>>> {
+        let b = self.batch;
+        if configs.len() != b || steps.iter().any(|g| g.len() != b) {
+            return Err(Error::shape(
+                "update steps",
+                format!("{b} configurations and gradients"),
+                configs.len(),
+            ));
+        }
+        let s: Vec<f32> = configs.iter().flatten().map(|&v| v as f32).collect();
+        gpu.write(&self.s, &s)?;
+        gpu.write(&self.state, &vec![0.0; b * 16])?;
+        let mut out = Vec::with_capacity(steps.len());
+        for grads in steps {
+            let packed: Vec<f32> = grads
+                .iter()
+                .flat_map(|g| std::iter::once(0.0f32).chain(g.iter().map(|&v| v as f32)))
+                .collect();
+            gpu.write(&self.out, &packed)?;
+            let mut rec = Recorder::new(gpu, "hinge update");
+            rec.dispatch(&self.update);
+            let t = rec.read(&self.s);
+            let got = rec.run_and_read(&mut self.readback)?.get(&t);
+            out.push(
+                got.chunks(7)
+                    .map(|c| c.iter().map(|&v| v as f64).collect())
+                    .collect(),
+            );
+        }
+        Ok(out)
+    }
+
     /// Loss and gradient at `configs` (radians, clamped to the Real limits)
     /// against their scenes: per configuration (loss, ∂loss/∂q).
     pub fn loss_and_gradient(
@@ -424,9 +466,51 @@ impl Corrector {
 }
 
 pub mod cpu {
+    use super::Optimizer;
     use crate::error::Result;
-    use crate::robot::Robot;
+    use crate::robot::{JointLimits, Robot};
     use crate::scene::Obstacles;
+
+    /// Adam's moments and step count for one configuration (the twin of the
+    /// kernel's state row).
+    #[derive(Clone, Debug, Default)]
+    pub struct AdamState {
+        pub m: [f64; 7],
+        pub v: [f64; 7],
+        pub t: f64,
+    }
+
+    /// The twin of hinge_update for one configuration, in f64.
+    pub fn update(
+        s: &[f64],
+        g: &[f64; 7],
+        state: &mut AdamState,
+        opt: Optimizer,
+        limits: &JointLimits,
+    ) -> Vec<f64> {
+        let (b1, b2, eps) = (0.9, 0.999, 1e-8);
+        let t = state.t + 1.0;
+        let out = (0..7)
+            .map(|j| {
+                let x = match opt {
+                    Optimizer::FreshAdam { lr } => s[j] - lr as f64 * g[j] / (g[j].abs() + eps),
+                    Optimizer::Adam { lr, weight_decay } => {
+                        state.m[j] = b1 * state.m[j] + (1.0 - b1) * g[j];
+                        state.v[j] = b2 * state.v[j] + (1.0 - b2) * g[j] * g[j];
+                        let m_hat = state.m[j] / (1.0 - b1.powf(t));
+                        let v_hat = state.v[j] / (1.0 - b2.powf(t));
+                        let (lr, wd) = (lr as f64, weight_decay as f64);
+                        s[j] * (1.0 - lr * wd) - lr * m_hat / (v_hat.sqrt() + eps)
+                    }
+                };
+                x.clamp(limits.lower[j], limits.upper[j])
+            })
+            .collect();
+        if matches!(opt, Optimizer::Adam { .. }) {
+            state.t = t;
+        }
+        out
+    }
 
     /// The hinge loss Σ max(0, margin − clearance) over the scene spheres, in f64.
     pub fn hinge_loss(robot: &Robot, scene: &Obstacles, q: &[f64], margin: f64) -> Result<f64> {
