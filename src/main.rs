@@ -326,15 +326,11 @@ fn main() -> Result<()> {
             fps_seed,
         } => {
             let gpu = Gpu::new(cli.adapter)?;
-            let read =
-                |p: &PathBuf| std::fs::read(p).with_context(|| format!("reading {}", p.display()));
-            let w = avoid_everything::model::any::ModelWeights::from_safetensors(
-                &read(&weights)?,
-                heads,
-            )
-            .with_context(|| format!("loading {}", weights.display()))?;
+            let w = load_weights(&weights, heads)?;
+            let observation =
+                std::fs::read(&input).with_context(|| format!("reading {}", input.display()))?;
             let start = fps_seed.map_or(FpsStart::First, FpsStart::Seeded);
-            let bytes = avoid_everything::model::infer::infer(&gpu, &w, &read(&input)?, start)
+            let bytes = avoid_everything::model::infer::infer(&gpu, &w, &observation, start)
                 .with_context(|| format!("running {}", input.display()))?;
             write_atomic(&out, &bytes)?;
             if !cli.quiet {
@@ -352,12 +348,7 @@ fn main() -> Result<()> {
             observation,
         } => {
             let gpu = Gpu::new(cli.adapter)?;
-            let w = ModelWeights::from_safetensors(
-                &std::fs::read(&weights)
-                    .with_context(|| format!("reading {}", weights.display()))?,
-                heads,
-            )
-            .with_context(|| format!("loading {}", weights.display()))?;
+            let w = load_weights(&weights, heads)?;
             eval(
                 &gpu,
                 &w,
@@ -380,12 +371,7 @@ fn main() -> Result<()> {
             heads,
         } => {
             let gpu = Gpu::new(cli.adapter)?;
-            let w = ModelWeights::from_safetensors(
-                &std::fs::read(&weights)
-                    .with_context(|| format!("reading {}", weights.display()))?,
-                heads,
-            )
-            .with_context(|| format!("loading {}", weights.display()))?;
+            let w = load_weights(&weights, heads)?;
             let optimizer = match optimizer {
                 CorrectionOptimizer::Released => {
                     avoid_everything::rollout::correct::Optimizer::FreshAdam { lr: 1e-3 }
@@ -899,6 +885,13 @@ fn rope_collect(
         examples.len()
     );
     Ok(())
+}
+
+/// Either model's weights from a file, with the path in any error.
+fn load_weights(path: &std::path::Path, heads: Option<usize>) -> Result<ModelWeights> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    ModelWeights::from_safetensors(&bytes, heads)
+        .with_context(|| format!("loading {}", path.display()))
 }
 
 fn spinner(quiet: bool) -> indicatif::ProgressBar {

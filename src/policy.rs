@@ -52,6 +52,44 @@ pub struct Policy {
     readback: Readback,
 }
 
+/// Checks one input of a policy step or rollout (`what` names it): a
+/// configuration inside `limits`, a rigid target pose, exactly `obstacles`
+/// finite obstacle points.
+pub fn check_input(
+    what: &str,
+    q: &[f64],
+    target: DMat4,
+    obstacle_points: &[[f32; 3]],
+    obstacles: usize,
+    limits: &JointLimits,
+) -> Result<()> {
+    limits.check(q)?;
+    if !limits.contains(q) {
+        return Err(Error::invalid(
+            format!("{what} configuration"),
+            format!("{q:?} is outside the joint limits"),
+        ));
+    }
+    check_rigid(target, &format!("{what} target pose"))?;
+    if obstacle_points.len() != obstacles {
+        return Err(Error::shape(
+            format!("{what} obstacle points"),
+            obstacles,
+            obstacle_points.len(),
+        ));
+    }
+    if let Some(p) = obstacle_points
+        .iter()
+        .position(|p| p.iter().any(|v| !v.is_finite()))
+    {
+        return Err(Error::invalid(
+            format!("{what} obstacle points"),
+            format!("point {p} is not finite"),
+        ));
+    }
+    Ok(())
+}
+
 /// Errors unless `m` is a rigid transform (orthonormal rotation, det 1, last row 0 0 0 1).
 pub fn check_rigid(m: DMat4, what: &str) -> Result<()> {
     let r = DMat3::from_mat4(m);
@@ -170,31 +208,14 @@ impl Policy {
         let mut qn = Vec::with_capacity(b * 7);
         let mut targets = Vec::with_capacity(b);
         for (i, o) in obs.iter().enumerate() {
-            limits.check(o.q)?;
-            if !limits.contains(o.q) {
-                return Err(Error::invalid(
-                    format!("observation {i} configuration"),
-                    format!("{:?} is outside the joint limits", o.q),
-                ));
-            }
-            check_rigid(o.target, &format!("observation {i} target pose"))?;
-            if o.obstacle_points.len() != layout.obstacles {
-                return Err(Error::shape(
-                    format!("observation {i} obstacle points"),
-                    layout.obstacles,
-                    o.obstacle_points.len(),
-                ));
-            }
-            if let Some(p) = o
-                .obstacle_points
-                .iter()
-                .position(|p| p.iter().any(|v| !v.is_finite()))
-            {
-                return Err(Error::invalid(
-                    format!("observation {i} obstacle points"),
-                    format!("point {p} is not finite"),
-                ));
-            }
+            check_input(
+                &format!("observation {i}"),
+                o.q,
+                o.target,
+                o.obstacle_points,
+                layout.obstacles,
+                limits,
+            )?;
             q32.extend(o.q.iter().map(|&v| v as f32));
             qn.extend(limits.clamp_and_normalize(o.q)?.iter().map(|&v| v as f32));
             targets.push(o.target);

@@ -269,31 +269,14 @@ impl<N: PolicyNet> Rollout<N> {
         let mut scenes = Vec::with_capacity(b);
         for i in 0..b {
             let p = pick(i);
-            limits.check(p.start)?;
-            if !limits.contains(p.start) {
-                return Err(Error::invalid(
-                    format!("problem {i} start"),
-                    format!("{:?} is outside the joint limits", p.start),
-                ));
-            }
-            crate::policy::check_rigid(p.target, &format!("problem {i} target pose"))?;
-            if p.obstacle_points.len() != layout.obstacles {
-                return Err(Error::shape(
-                    format!("problem {i} obstacle points"),
-                    layout.obstacles,
-                    p.obstacle_points.len(),
-                ));
-            }
-            if let Some(k) = p
-                .obstacle_points
-                .iter()
-                .position(|v| v.iter().any(|c| !c.is_finite()))
-            {
-                return Err(Error::invalid(
-                    format!("problem {i} obstacle points"),
-                    format!("point {k} is not finite"),
-                ));
-            }
+            crate::policy::check_input(
+                &format!("problem {i}"),
+                p.start,
+                p.target,
+                p.obstacle_points,
+                layout.obstacles,
+                limits,
+            )?;
             q32.extend(p.start.iter().map(|&v| v as f32));
             qn.extend(
                 limits
