@@ -162,3 +162,23 @@ mod tests {
         );
     }
 }
+
+/// Writes seeded weights of a tiny untrained MπFormer (d 32, 1 layer, 512
+/// robot points — every 4th of the robot's — and 256 obstacle points) to
+/// `dir/w.safetensors`, for end-to-end tests of the commands.
+pub fn tiny_weights_file(dir: &std::path::Path, seed: u64) -> std::path::PathBuf {
+    let config = crate::model::config::MpiFormerConfig {
+        d_model: 32,
+        n_layers: 1,
+        ff_width: 64,
+        robot_points: 512,
+        obstacle_points: 256,
+        ..Default::default()
+    };
+    let w = crate::model::weights::MpiFormerWeights::random(config, &mut rng(seed))
+        .expect("a valid config");
+    let path = dir.join("w.safetensors");
+    std::fs::write(&path, w.to_safetensors().expect("serialisable"))
+        .expect("a writable test folder");
+    path
+}

@@ -6,8 +6,6 @@ use std::process::Command;
 
 use avoid_everything::eval::metrics::{pose_errors, ProblemResult, Summary};
 use avoid_everything::eval::{load_problems, official};
-use avoid_everything::model::config::MpiFormerConfig;
-use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::Robot;
 use avoid_everything::scene::env::EnvKind;
 use avoid_everything::scene::ProblemSet;
@@ -179,25 +177,8 @@ fn pose_errors_measure_distance_and_rotation_angle() {
 fn avoid_eval_writes_the_table_json_and_csv() {
     let dir = std::env::temp_dir().join(format!("avoid-eval-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let mut rng = testing::rng(151);
-    // A small untrained model on every 4th robot point (512), as the demo's.
-    let config = MpiFormerConfig {
-        d_model: 32,
-        n_layers: 1,
-        ff_width: 64,
-        robot_points: 512,
-        obstacle_points: 256,
-        ..MpiFormerConfig::default()
-    };
-    let weights = dir.join("w.safetensors");
-    std::fs::write(
-        &weights,
-        MpiFormerWeights::random(config, &mut rng)
-            .unwrap()
-            .to_safetensors()
-            .unwrap(),
-    )
-    .unwrap();
+    // A tiny untrained model on every 4th robot point (512), as the demo's.
+    let weights = testing::tiny_weights_file(&dir, 151);
     let out = Command::new(env!("CARGO_BIN_EXE_avoid"))
         .args([
             "eval",

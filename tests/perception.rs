@@ -38,6 +38,18 @@ fn looking_along_x() -> DMat4 {
     DMat4::from_mat3_translation(r, DVec3::new(0.0, 0.0, 1.0))
 }
 
+/// A cubby (with a wall behind the robot, as the camera sees it, when `wall`)
+/// and a randomised cubby camera, from `seed`.
+fn cubby_view(seed: u64, wall: bool) -> (Obstacles, DMat4, testing::TestRng) {
+    let mut rng = testing::rng(seed);
+    let mut scene = CubbyParams::sample(&mut rng).obstacles();
+    if wall {
+        scene.cuboids.push(block([0.3, -1.2, 0.5], [3.0, 0.1, 2.0]));
+    }
+    let camera = DepthCamera::for_env(EnvKind::Cubby, CameraJitter::default(), &mut rng).pose;
+    (scene, camera, rng)
+}
+
 fn block(centre: [f64; 3], dims: [f64; 3]) -> Cuboid {
     Cuboid {
         centre,
@@ -111,12 +123,8 @@ fn frames_match_the_cpu_twin_and_mask_the_robot() {
     // most 0.5 % of the pixels differ in segment or by more than 1e-4 m in depth.
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
-    let mut rng = testing::rng(201);
     let k = small_intrinsics();
-    // A cubby, and a wall behind the robot as the camera sees it.
-    let mut scene = CubbyParams::sample(&mut rng).obstacles();
-    scene.cuboids.push(block([0.3, -1.2, 0.5], [3.0, 0.1, 2.0]));
-    let camera = DepthCamera::for_env(EnvKind::Cubby, CameraJitter::default(), &mut rng).pose;
+    let (scene, camera, _) = cubby_view(201, true);
     let q = robot.neutral.clone();
     let mut rig = DepthRig::new(gpu, &robot, 2, scene.primitives().len(), k, BOUNDS).unwrap();
     // The same view with the robot, and without it.
@@ -294,11 +302,8 @@ fn a_real_frame_loses_the_robot_by_its_geometry() {
     use avoid_everything::perception::image::{load_depth, save_depth_png};
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
-    let mut rng = testing::rng(204);
     let k = small_intrinsics();
-    let mut scene = CubbyParams::sample(&mut rng).obstacles();
-    scene.cuboids.push(block([0.3, -1.2, 0.5], [3.0, 0.1, 2.0]));
-    let camera = DepthCamera::for_env(EnvKind::Cubby, CameraJitter::default(), &mut rng).pose;
+    let (scene, camera, _) = cubby_view(204, true);
     let q = robot.neutral.clone();
     let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
     let rendered = rig
@@ -390,10 +395,8 @@ fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
     use avoid_everything::scene::problem::Pose;
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
-    let mut rng = testing::rng(205);
     let k = Intrinsics::default();
-    let scene = CubbyParams::sample(&mut rng).obstacles();
-    let camera = DepthCamera::for_env(EnvKind::Cubby, CameraJitter::default(), &mut rng).pose;
+    let (scene, camera, _) = cubby_view(205, false);
     let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
     let q = robot.neutral.clone();
     let frame = rig
@@ -504,10 +507,8 @@ fn a_policy_steps_from_a_depth_frame() {
     use avoid_everything::policy::{Observation, Policy};
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
-    let mut rng = testing::rng(206);
     let k = small_intrinsics();
-    let scene = CubbyParams::sample(&mut rng).obstacles();
-    let camera = DepthCamera::for_env(EnvKind::Cubby, CameraJitter::default(), &mut rng).pose;
+    let (scene, camera, mut rng) = cubby_view(206, false);
     let q = robot.neutral.clone();
     let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
     let depth = rig

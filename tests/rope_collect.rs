@@ -5,8 +5,6 @@
 use std::process::Command;
 
 use avoid_everything::eval::official;
-use avoid_everything::model::config::MpiFormerConfig;
-use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::Robot;
 use avoid_everything::rollout::collect::expert_states;
 use avoid_everything::scene::collision::{self, CollisionRule};
@@ -34,24 +32,8 @@ fn expert_states_cover_rows_with_a_next_row_once() {
 fn rope_collect_writes_corrected_examples_clear_of_their_scenes() {
     let dir = std::env::temp_dir().join(format!("avoid-rope-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let mut rng = testing::rng(171);
-    let config = MpiFormerConfig {
-        d_model: 32,
-        n_layers: 1,
-        ff_width: 64,
-        robot_points: 512,
-        obstacle_points: 256,
-        ..MpiFormerConfig::default()
-    };
-    let weights = dir.join("w.safetensors");
-    std::fs::write(
-        &weights,
-        MpiFormerWeights::random(config, &mut rng)
-            .unwrap()
-            .to_safetensors()
-            .unwrap(),
-    )
-    .unwrap();
+    // A tiny untrained model on every 4th robot point (512), as the demo's.
+    let weights = testing::tiny_weights_file(&dir, 171);
     let out_file = dir.join("corrections.safetensors");
     let out = Command::new(env!("CARGO_BIN_EXE_avoid"))
         .args([
