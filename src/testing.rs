@@ -127,6 +127,26 @@ pub fn assert_close(what: &str, got: &[f32], want: &[f32], tol: Tolerance) {
     assert_comparison(what, &compare(got, want, tol));
 }
 
+/// Writes seeded weights of a tiny untrained MπFormer (d 32, 1 layer, 512
+/// robot points — every 4th of the robot's — and 256 obstacle points) to
+/// `dir/w.safetensors`, for end-to-end tests of the commands.
+pub fn tiny_weights_file(dir: &std::path::Path, seed: u64) -> std::path::PathBuf {
+    let config = crate::model::config::MpiFormerConfig {
+        d_model: 32,
+        n_layers: 1,
+        ff_width: 64,
+        robot_points: 512,
+        obstacle_points: 256,
+        ..Default::default()
+    };
+    let w = crate::model::weights::MpiFormerWeights::random(config, &mut rng(seed))
+        .expect("a valid config");
+    let path = dir.join("w.safetensors");
+    std::fs::write(&path, w.to_safetensors().expect("serialisable"))
+        .expect("a writable test folder");
+    path
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -161,24 +181,4 @@ mod tests {
             uniform(&mut rng(4), 5, -1.0, 1.0)
         );
     }
-}
-
-/// Writes seeded weights of a tiny untrained MπFormer (d 32, 1 layer, 512
-/// robot points — every 4th of the robot's — and 256 obstacle points) to
-/// `dir/w.safetensors`, for end-to-end tests of the commands.
-pub fn tiny_weights_file(dir: &std::path::Path, seed: u64) -> std::path::PathBuf {
-    let config = crate::model::config::MpiFormerConfig {
-        d_model: 32,
-        n_layers: 1,
-        ff_width: 64,
-        robot_points: 512,
-        obstacle_points: 256,
-        ..Default::default()
-    };
-    let w = crate::model::weights::MpiFormerWeights::random(config, &mut rng(seed))
-        .expect("a valid config");
-    let path = dir.join("w.safetensors");
-    std::fs::write(&path, w.to_safetensors().expect("serialisable"))
-        .expect("a writable test folder");
-    path
 }
