@@ -504,13 +504,7 @@ fn main() -> Result<()> {
             let gpu = Gpu::new(cli.adapter)?;
             let bar = progress_bar(cli.quiet, batches.len());
             let config = if small {
-                avoid_everything::model::config::MpiFormerConfig {
-                    d_model: 64,
-                    n_layers: 2,
-                    ff_width: 256,
-                    obstacle_points: 512,
-                    ..Default::default()
-                }
+                avoid_everything::model::config::MpiFormerConfig::small_on_robot()
             } else {
                 Default::default()
             };

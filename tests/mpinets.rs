@@ -20,18 +20,6 @@ const FIXTURE: &str = concat!(
     "/assets/fixtures/mpinets_small.safetensors"
 );
 
-/// A small MπNets on the robot's own 2048 / 128 point sets.
-fn small_on_the_robot() -> MpiNetsConfig {
-    MpiNetsConfig {
-        obstacle_points: 512,
-        sa_centres: [256, 64],
-        sa_channels: [[4, 16, 16, 16], [19, 32, 32, 64], [67, 64, 64, 128]],
-        fc: [128, 256, 128, 128],
-        decoder: vec![192, 64, 32, 16, 7],
-        ..MpiNetsConfig::default()
-    }
-}
-
 fn fixture_weights(bytes: &[u8]) -> Vec<u8> {
     let st = SafeTensors::deserialize(bytes).unwrap();
     let (_, header) = SafeTensors::read_metadata(bytes).unwrap();
@@ -114,7 +102,7 @@ fn avoid_infer_runs_mpinets_from_its_weights_file() {
 #[test]
 fn strict_loading_names_the_tensor_and_official_shapes_give_the_config() {
     let mut rng = testing::rng(191);
-    let w = MpiNetsWeights::random(small_on_the_robot(), &mut rng).unwrap();
+    let w = MpiNetsWeights::random(MpiNetsConfig::small_on_robot(), &mut rng).unwrap();
     // Without metadata (an official state dict), every width from the shapes.
     let views: Vec<(String, safetensors::tensor::TensorView)> = w
         .tensors
@@ -157,7 +145,7 @@ fn the_policy_and_the_rollouts_drive_mpinets_with_its_own_limits() {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let mut rng = testing::rng(192);
-    let w = MpiNetsWeights::random(small_on_the_robot(), &mut rng).unwrap();
+    let w = MpiNetsWeights::random(MpiNetsConfig::small_on_robot(), &mut rng).unwrap();
     let scene = CubbyParams::sample(&mut rng).obstacles();
     let points = scene.surface_points(512, &mut rng).unwrap();
     // Joint 6 at 0.3 rad: inside MπNets' limits, outside MπFormer's Real ones.

@@ -11,23 +11,12 @@ use avoid_everything::scene::env::cubby::CubbyParams;
 use avoid_everything::testing::{self, Tolerance};
 use glam::{DMat4, DVec3};
 
-fn small_config() -> MpiFormerConfig {
-    // The robot's real point counts (2048 / 128) with a small encoder.
-    MpiFormerConfig {
-        d_model: 64,
-        n_layers: 2,
-        ff_width: 256,
-        obstacle_points: 512,
-        ..MpiFormerConfig::default()
-    }
-}
-
 #[test]
 fn a_step_builds_the_cloud_on_the_gpu_and_returns_radians() {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let mut rng = testing::rng(101);
-    let w = MpiFormerWeights::random(small_config(), &mut rng).unwrap();
+    let w = MpiFormerWeights::random(MpiFormerConfig::small_on_robot(), &mut rng).unwrap();
     let mut policy = Policy::new(gpu, &w, &robot, 2).unwrap();
     let scene = CubbyParams::sample(&mut rng).obstacles();
     let obstacles = scene.surface_points(512, &mut rng).unwrap();
@@ -147,7 +136,7 @@ fn bad_observations_are_typed_errors() {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let mut rng = testing::rng(102);
-    let w = MpiFormerWeights::random(small_config(), &mut rng).unwrap();
+    let w = MpiFormerWeights::random(MpiFormerConfig::small_on_robot(), &mut rng).unwrap();
     let mut policy = Policy::new(gpu, &w, &robot, 1).unwrap();
     let pts = vec![[0.5f32, 0.0, 0.3]; 512];
     let target = robot.target_pose(&robot.neutral).unwrap();
@@ -224,7 +213,7 @@ fn a_step_at_the_papers_depth_stays_within_64_dispatches() {
     let mut rng = testing::rng(103);
     let config = MpiFormerConfig {
         n_layers: 8,
-        ..small_config()
+        ..MpiFormerConfig::small_on_robot()
     };
     let w = MpiFormerWeights::random(config, &mut rng).unwrap();
     let mut policy = Policy::new(gpu, &w, &robot, 1).unwrap();

@@ -20,16 +20,6 @@ use avoid_everything::testing::{self, Tolerance};
 use glam::{DMat4, DVec3};
 use rand::Rng;
 
-fn small_config() -> MpiFormerConfig {
-    MpiFormerConfig {
-        d_model: 64,
-        n_layers: 2,
-        ff_width: 256,
-        obstacle_points: 512,
-        ..MpiFormerConfig::default()
-    }
-}
-
 #[test]
 fn step_kernels_match_their_cpu_twins() {
     // advance: one f32 add, clamp and affine map per joint (same order as the
@@ -222,7 +212,7 @@ fn an_evaluation_rollout_matches_the_control_loop_and_the_cpu_checks() {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let mut rng = testing::rng(142);
-    let w = MpiFormerWeights::random(small_config(), &mut rng).unwrap();
+    let w = MpiFormerWeights::random(MpiFormerConfig::small_on_robot(), &mut rng).unwrap();
     let (scene, starts, targets, points) = problems(&robot, &mut rng);
     let steps = 6;
     let net = MpiFormer::new(gpu, &w, 2).unwrap();
@@ -308,7 +298,7 @@ fn a_rope_rollout_stops_at_the_first_collision_and_keeps_the_preceding_state() {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let mut rng = testing::rng(143);
-    let w = MpiFormerWeights::random(small_config(), &mut rng).unwrap();
+    let w = MpiFormerWeights::random(MpiFormerConfig::small_on_robot(), &mut rng).unwrap();
     // A block the arm stands inside: every state collides.
     let slab = Obstacles {
         cuboids: vec![Cuboid {

@@ -56,21 +56,8 @@ impl Options {
         Options {
             reps,
             batches,
-            former: MpiFormerConfig {
-                d_model: 64,
-                n_layers: 2,
-                ff_width: 256,
-                obstacle_points: 512,
-                ..MpiFormerConfig::default()
-            },
-            nets: MpiNetsConfig {
-                obstacle_points: 512,
-                sa_centres: [256, 64],
-                sa_channels: [[4, 16, 16, 16], [19, 32, 32, 64], [67, 64, 64, 128]],
-                fc: [128, 256, 128, 128],
-                decoder: vec![192, 64, 32, 16, 7],
-                ..MpiNetsConfig::default()
-            },
+            former: MpiFormerConfig::small_on_robot(),
+            nets: MpiNetsConfig::small_on_robot(),
         }
     }
 }

@@ -56,6 +56,18 @@ impl MpiFormerConfig {
         }
     }
 
+    /// A small model on the robot's own point sets (2048 robot, 128 target)
+    /// with 512 obstacle points: d 64, 2 layers, FF 256. Tests and `--small` benchmarks.
+    pub fn small_on_robot() -> Self {
+        MpiFormerConfig {
+            d_model: 64,
+            n_layers: 2,
+            ff_width: 256,
+            obstacle_points: 512,
+            ..Self::default()
+        }
+    }
+
     pub fn points(&self) -> usize {
         self.robot_points + self.obstacle_points + self.target_points
     }

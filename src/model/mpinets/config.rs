@@ -45,6 +45,19 @@ impl Default for MpiNetsConfig {
 }
 
 impl MpiNetsConfig {
+    /// A small model on the robot's own point sets (2048 robot, 128 target)
+    /// with 512 obstacle points, narrow widths. Tests and `--small` benchmarks.
+    pub fn small_on_robot() -> Self {
+        MpiNetsConfig {
+            obstacle_points: 512,
+            sa_centres: [256, 64],
+            sa_channels: [[4, 16, 16, 16], [19, 32, 32, 64], [67, 64, 64, 128]],
+            fc: [128, 256, 128, 128],
+            decoder: vec![192, 64, 32, 16, 7],
+            ..Self::default()
+        }
+    }
+
     pub fn points(&self) -> usize {
         self.robot_points + self.obstacle_points + self.target_points
     }
