@@ -1,4 +1,4 @@
-//! The `avoid` binary end to end: `info`, `bench gemm`, and bad arguments.
+//! The `avoid` binary end to end: info, robot, scene, demo, the benchmarks, and bad arguments.
 
 use std::process::Command;
 
@@ -249,90 +249,6 @@ fn the_demo_runs_says_it_is_untrained_and_draws_each_problem() {
 }
 
 #[test]
-fn bench_rollout_prints_rollout_and_correction_tables() {
-    let json =
-        std::env::temp_dir().join(format!("avoid-bench-rollout-{}.json", std::process::id()));
-    let out = avoid()
-        .args([
-            "bench",
-            "rollout",
-            "-q",
-            "--small",
-            "--batches",
-            "1",
-            "--steps",
-            "2",
-            "--corrections",
-            "1",
-            "--json",
-        ])
-        .arg(&json)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        stdout.contains("| batch | steps | ms per step | problem-steps/s |"),
-        "{stdout}"
-    );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    let row = &report["rollouts"][0];
-    assert_eq!(
-        (row["batch"].as_u64(), row["steps"].as_u64()),
-        (Some(1), Some(2))
-    );
-    assert!(row["ms_per_step"].as_f64().unwrap() > 0.0);
-    assert_eq!(report["corrections"][0]["configs"].as_u64(), Some(1));
-    std::fs::remove_file(&json).ok();
-}
-
-#[test]
-fn bench_hz_puts_both_models_and_the_paper_side_by_side() {
-    let json = std::env::temp_dir().join(format!("avoid-bench-hz-{}.json", std::process::id()));
-    let out = avoid()
-        .args([
-            "bench",
-            "hz",
-            "-q",
-            "--small",
-            "--batches",
-            "1",
-            "--reps",
-            "2",
-            "--json",
-        ])
-        .arg(&json)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        stdout.contains("| MπFormer / MπNets time at B = 1 |"),
-        "{stdout}"
-    );
-    assert!(stdout.contains("| paper, RTX 4090 (App. G) |"), "{stdout}");
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    let models = report["models"].as_array().unwrap();
-    assert_eq!(models.len(), 2);
-    for m in models {
-        let row = &m["rows"][0];
-        assert!(row["p50_ms"].as_f64().unwrap() > 0.0, "{m}");
-        assert!(row["workspace_bytes"].as_u64().unwrap() > 1 << 20, "{m}");
-    }
-    std::fs::remove_file(&json).ok();
-}
-
-#[test]
 fn scene_depth_writes_what_the_camera_saw() {
     let dir = std::env::temp_dir().join(format!("avoid-scene-depth-{}", std::process::id()));
     let out = avoid()
@@ -375,70 +291,97 @@ fn scene_depth_writes_what_the_camera_saw() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-#[test]
-fn bench_perception_prints_the_pipeline_table() {
-    let json = std::env::temp_dir().join(format!(
-        "avoid-bench-perception-{}.json",
-        std::process::id()
-    ));
+/// Runs `avoid bench <which> -q <args> --json <tmp>`, asserts it succeeded, and
+/// returns its stdout and the JSON it wrote.
+fn bench(which: &str, args: &[&str]) -> (String, serde_json::Value) {
+    let json =
+        std::env::temp_dir().join(format!("avoid-bench-{which}-{}.json", std::process::id()));
     let out = avoid()
-        .args([
-            "bench",
-            "perception",
-            "-q",
-            "--reps",
-            "1",
-            "--batches",
-            "1",
-            "--json",
-        ])
+        .args(["bench", which, "-q"])
+        .args(args)
+        .arg("--json")
         .arg(&json)
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
     assert!(
         out.status.success(),
         "{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let report = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    std::fs::remove_file(&json).ok();
+    (stdout, report)
+}
+
+#[test]
+fn bench_rollout_prints_rollout_and_correction_tables() {
+    let (stdout, report) = bench(
+        "rollout",
+        &[
+            "--small",
+            "--batches",
+            "1",
+            "--steps",
+            "2",
+            "--corrections",
+            "1",
+        ],
+    );
+    assert!(
+        stdout.contains("| batch | steps | ms per step | problem-steps/s |"),
+        "{stdout}"
+    );
+    let row = &report["rollouts"][0];
+    assert_eq!(
+        (row["batch"].as_u64(), row["steps"].as_u64()),
+        (Some(1), Some(2))
+    );
+    assert!(row["ms_per_step"].as_f64().unwrap() > 0.0);
+    assert_eq!(report["corrections"][0]["configs"].as_u64(), Some(1));
+}
+
+#[test]
+fn bench_hz_puts_both_models_and_the_paper_side_by_side() {
+    let (stdout, report) = bench("hz", &["--small", "--batches", "1", "--reps", "2"]);
+    assert!(
+        stdout.contains("| MπFormer / MπNets time at B = 1 |"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("| paper, RTX 4090 (App. G) |"), "{stdout}");
+    let models = report["models"].as_array().unwrap();
+    assert_eq!(models.len(), 2);
+    for m in models {
+        let row = &m["rows"][0];
+        assert!(row["p50_ms"].as_f64().unwrap() > 0.0, "{m}");
+        assert!(row["workspace_bytes"].as_u64().unwrap() > 1 << 20, "{m}");
+    }
+}
+
+#[test]
+fn bench_perception_prints_the_pipeline_table() {
+    let (stdout, report) = bench("perception", &["--reps", "1", "--batches", "1"]);
     assert!(
         stdout.contains("| stage | frames per batch | ms per frame | points |"),
         "{stdout}"
     );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = report["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 3);
     assert!(rows
         .iter()
         .all(|r| r["ms_per_frame"].as_f64().unwrap() > 0.0));
-    std::fs::remove_file(&json).ok();
 }
 
 #[test]
 fn bench_plan_reports_success_and_times_per_environment() {
-    let json = std::env::temp_dir().join(format!("avoid-bench-plan-{}.json", std::process::id()));
-    let out = avoid()
-        .args(["bench", "plan", "-q", "--problems", "2", "--json"])
-        .arg(&json)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (stdout, report) = bench("plan", &["--problems", "2"]);
     assert!(
         stdout.contains("| env | problems | success | median ms | p95 ms | validity checks/s |"),
         "{stdout}"
     );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = report["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
     assert!(rows
         .iter()
         .all(|r| r["checks_per_s"].as_f64().unwrap() > 0.0));
-    std::fs::remove_file(&json).ok();
 }
