@@ -5,10 +5,9 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::Result;
-use crate::eval::{Observe, Observer};
 use crate::gpu::Gpu;
 use crate::perception::camera::{CameraJitter, DepthCamera};
-use crate::perception::depth::{DepthRig, View, SEG_ROBOT, SEG_SCENE};
+use crate::perception::depth::{downsample, DepthRig, View, SEG_ROBOT, SEG_SCENE};
 use crate::perception::image::save_depth_png;
 use crate::render::{save_png, scene_picture, side_by_side, splat_points, Camera, ROBOT, TARGET};
 use crate::robot::Robot;
@@ -25,11 +24,6 @@ pub fn depth_pictures(
     out: &Path,
 ) -> Result<Vec<PathBuf>> {
     let max_prims = crate::eval::max_primitives(problems);
-    let how = Observe::Depth {
-        seed,
-        jitter: CameraJitter::default(),
-    };
-    let mut observer = Observer::new(gpu, how, robot, 1, max_prims)?;
     let mut rig = DepthRig::new(
         gpu,
         robot,
@@ -40,7 +34,8 @@ pub fn depth_pictures(
     )?;
     let mut written = Vec::new();
     for (i, p) in problems.iter().enumerate() {
-        // The same camera the observer draws for problem i.
+        // The camera and points `eval::Observer` draws for problem i: its rng
+        // gives the camera, then the downsampling.
         let mut rng = problem_rng(seed, i as u64);
         let camera = DepthCamera::for_env(
             p.env.unwrap_or(EnvKind::Cubby),
@@ -70,9 +65,7 @@ pub fn depth_pictures(
         });
         let seg_path = out.join(format!("problem_{i:04}_seg.png"));
         save_png(&seg, &seg_path)?;
-        let cloud = observer
-            .points(gpu, std::slice::from_ref(p), i, 4096)?
-            .remove(0);
+        let cloud = downsample(&frame.points, 4096, &mut rng)?;
         let view = Camera::overview(480, 360);
         let truth = scene_picture(p)
             .robot(robot, &p.start, ROBOT)?
