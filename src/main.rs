@@ -190,10 +190,80 @@ enum Command {
         #[arg(long)]
         no_pictures: bool,
     },
+    /// Expert data: generated scenes, planned and smoothed problems, in the official HDF5 layout.
+    Gen(GenArgs),
     /// Run a benchmark and print its table.
     Bench {
         #[command(subcommand)]
         which: BenchCommand,
+    },
+}
+
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+struct GenArgs {
+    #[command(subcommand)]
+    action: Option<GenAction>,
+    #[arg(long, default_value = "tabletop")]
+    env: EnvKind,
+    /// Neutral-start problems: 7 neutral configurations × 6 candidates per scene.
+    #[arg(long)]
+    neutral: bool,
+    /// Scenes of the whole run (all shards together).
+    #[arg(long, default_value_t = 4)]
+    scenes: u64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// This process's part, i/n: scenes s with s mod n = i (for job arrays).
+    #[arg(long, default_value = "0/1")]
+    shard: avoid_everything::plan::gen::Shard,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Run directory (resumed if it holds a run with the same options).
+    #[arg(long, default_value = "gen-out")]
+    out: PathBuf,
+    /// Candidates per set (official 7: 49 cubby pairs, 64 tabletop pairs).
+    #[arg(long, default_value_t = 7)]
+    set_size: usize,
+    #[arg(long, default_value = "rrt-star")]
+    planner: avoid_everything::plan::expert::Planner,
+    /// RRT* iteration budget per pair.
+    #[arg(long, default_value_t = 6000)]
+    plan_iterations: usize,
+    /// strict: cubics keep the velocity/acceleration limits; released: the released timing.
+    #[arg(long, default_value = "strict")]
+    timing: avoid_everything::plan::smooth::Timing,
+    /// Scene buffer of planning and of every stored sample (m).
+    #[arg(long, default_value_t = 0.005)]
+    buffer: f64,
+    /// Collision-free IK retries per candidate pose (official 1000).
+    #[arg(long, default_value_t = 1000)]
+    ik_retries: usize,
+}
+
+#[derive(Subcommand)]
+enum GenAction {
+    /// Join files of the official layout (shards, runs) into one.
+    Merge {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+    },
+    /// Scene-disjoint train/val/test files in the official loader's layout.
+    Split {
+        input: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Share of problems for validation.
+        #[arg(long, default_value_t = 0.05)]
+        val: f64,
+        /// Share of problems for testing.
+        #[arg(long, default_value_t = 0.05)]
+        test: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
 }
 
@@ -256,11 +326,13 @@ enum BenchCommand {
         #[arg(long, default_value = "bench-out/hz.json")]
         json: PathBuf,
     },
-    /// RRT-Connect + shortcuts on fixed cubby and tabletop problems: success, time, checks/s.
+    /// Each planner + the full post-processing on fixed cubby and tabletop problems: success, time, checks/s.
     Plan {
         /// Problems per environment.
         #[arg(long, default_value_t = 20)]
         problems: usize,
+        #[arg(long, value_delimiter = ',', default_value = "rrt-connect,rrt-star")]
+        planners: Vec<avoid_everything::plan::expert::Planner>,
         #[arg(long, default_value = "bench-out/plan.json")]
         json: PathBuf,
     },
@@ -492,6 +564,7 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
+        Command::Gen(args) => gen(args, cli.quiet),
         Command::Bench {
             which:
                 BenchCommand::Policy {
@@ -547,10 +620,15 @@ fn main() -> Result<()> {
             print_and_save(&report, &json, cli.quiet)
         }
         Command::Bench {
-            which: BenchCommand::Plan { problems, json },
+            which:
+                BenchCommand::Plan {
+                    problems,
+                    planners,
+                    json,
+                },
         } => {
             let bar = spinner(cli.quiet);
-            let report = bench::plan::run(problems, |m| bar.set_message(m.to_string()))?;
+            let report = bench::plan::run(problems, &planners, |m| bar.set_message(m.to_string()))?;
             bar.finish_and_clear();
             print_and_save(&report, &json, cli.quiet)
         }
@@ -886,6 +964,67 @@ fn load_weights(path: &std::path::Path, heads: Option<usize>) -> Result<ModelWei
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     ModelWeights::from_safetensors(&bytes, heads)
         .with_context(|| format!("loading {}", path.display()))
+}
+
+fn gen(args: GenArgs, quiet: bool) -> Result<()> {
+    use avoid_everything::plan::gen;
+    let robot = Robot::panda()?;
+    match args.action {
+        Some(GenAction::Merge { out, inputs }) => {
+            let n = gen::split::merge(&robot, &inputs, &out)?;
+            println!(
+                "{n} problems from {} files → {}",
+                inputs.len(),
+                out.display()
+            );
+            return Ok(());
+        }
+        Some(GenAction::Split {
+            input,
+            out,
+            val,
+            test,
+            seed,
+        }) => {
+            let s = gen::split::split(&robot, &input, &out, val, test, seed)?;
+            println!(
+                "{} scenes: train {} / val {} / test {} problems (mini_train {}), in {}",
+                s.scenes,
+                s.train,
+                s.val,
+                s.test,
+                s.mini_train,
+                out.display()
+            );
+            return Ok(());
+        }
+        None => {}
+    }
+    let mut opts = gen::GenOptions::new(args.env, args.scenes, args.seed);
+    opts.neutral = args.neutral;
+    opts.shard = args.shard;
+    opts.set_size = args.set_size;
+    opts.buffer = args.buffer;
+    opts.env_options.ik_retries = args.ik_retries;
+    opts.expert.planner = args.planner;
+    opts.expert.rrt_star.max_iterations = args.plan_iterations;
+    opts.expert.smooth.timing = args.timing;
+    let mut pool = rayon::ThreadPoolBuilder::new();
+    if let Some(j) = args.jobs {
+        pool = pool.num_threads(j.max(1));
+    }
+    let pool = pool.build().context("starting the worker threads")?;
+    let bar = progress_bar(quiet, 0);
+    bar.set_message("scenes");
+    let summary = pool.install(|| {
+        gen::run(&robot, &opts, &args.out, &|done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        })
+    })?;
+    bar.finish_and_clear();
+    println!("{summary}");
+    Ok(())
 }
 
 fn spinner(quiet: bool) -> indicatif::ProgressBar {

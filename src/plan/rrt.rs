@@ -44,7 +44,7 @@ struct Tree {
     parent: Vec<usize>,
 }
 
-fn distance(a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn distance(a: &[f64], b: &[f64]) -> f64 {
     a.iter()
         .zip(b)
         .map(|(x, y)| (x - y) * (x - y))
@@ -87,22 +87,25 @@ enum Step {
     Trapped,
 }
 
+/// The state at most `range` from `from` toward `q` (q itself if closer).
+pub(crate) fn steer(from: &[f64], q: &[f64], range: f64) -> Vec<f64> {
+    let d = distance(from, q);
+    if d <= range {
+        q.to_vec()
+    } else {
+        from.iter()
+            .zip(q)
+            .map(|(a, b)| a + (b - a) * range / d)
+            .collect()
+    }
+}
+
 /// One extension of `tree` toward `q` by at most `range`.
 fn extend(tree: &mut Tree, q: &[f64], range: f64, v: &Validity) -> Step {
     let near = tree.nearest(q);
     let from = tree.nodes[near].clone();
-    let d = distance(&from, q);
-    let (to, reached) = if d <= range {
-        (q.to_vec(), true)
-    } else {
-        (
-            from.iter()
-                .zip(q)
-                .map(|(a, b)| a + (b - a) * range / d)
-                .collect(),
-            false,
-        )
-    };
+    let reached = distance(&from, q) <= range;
+    let to = steer(&from, q, range);
     if !v.motion_valid(&from, &to) {
         return Step::Trapped;
     }

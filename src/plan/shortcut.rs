@@ -1,14 +1,16 @@
 //! The released pipeline's "python" shortcut pass (spec-world §5.2): for as
 //! many iterations as the path has states, pick two random distinct indices
-//! i < j (each pair tried once); if the straight segment between them,
-//! interpolated with ceil(max joint delta / 0.1 rad) steps, is valid
-//! throughout, delete the states strictly between them.
+//! i < j (each pair tried once); if the straight segment between them is
+//! valid throughout, delete the states strictly between them. The released
+//! pass interpolates at 0.1 rad (`SHORTCUT_RESOLUTION_RAD`); we check at the
+//! checker's motion resolution, because states between 0.1 rad checks were
+//! the main source of stored samples in collision (and so of rejected pairs).
 
 use rand::{Rng, SeedableRng};
 
 use crate::plan::validity::Validity;
 
-/// The pass's interpolation step (rad, max over joints).
+/// The released pass's interpolation step (rad, max over joints).
 pub const SHORTCUT_RESOLUTION_RAD: f64 = 0.1;
 
 pub fn shortcut(v: &Validity, path: &[Vec<f64>], seed: u64) -> Vec<Vec<f64>> {
@@ -28,8 +30,7 @@ pub fn shortcut(v: &Validity, path: &[Vec<f64>], seed: u64) -> Vec<Vec<f64>> {
         if j <= i + 1 || !tried.insert((i, j)) {
             continue;
         }
-        let states = Validity::interpolate(&path[i], &path[j], SHORTCUT_RESOLUTION_RAD);
-        if states.iter().all(|q| v.is_valid(q)) {
+        if v.motion_valid(&path[i], &path[j]) {
             path.drain(i + 1..j);
             tried.clear();
         }

@@ -134,26 +134,38 @@ pub fn pocket_candidate(
     Ok(None)
 }
 
-/// One cubby problem, or `None` if this cubby yields no valid pair.
-pub fn generate(robot: &Robot, rng: &mut impl Rng, opts: &EnvOptions) -> Result<Option<Problem>> {
-    let params = CubbyParams::sample(rng);
-    let scene = params.obstacles();
+/// The demo pair of a cubby: a start in one pocket and a goal in a different
+/// one (pockets shuffled), or `None` if this cubby yields none.
+pub fn demo_pair(
+    robot: &Robot,
+    params: &CubbyParams,
+    scene: &Obstacles,
+    rng: &mut impl Rng,
+    opts: &EnvOptions,
+) -> Result<Option<(Candidate, Candidate)>> {
     let pockets = params.pockets();
     let mut order = [0usize, 1, 2, 3];
     for i in (1..4).rev() {
         order.swap(i, rng.random_range(0..=i));
     }
     for (k, &start_pocket) in order.iter().enumerate() {
-        let Some(start) = pocket_candidate(robot, &scene, &pockets[start_pocket], rng, opts)?
-        else {
+        let Some(start) = pocket_candidate(robot, scene, &pockets[start_pocket], rng, opts)? else {
             continue;
         };
         for &goal_pocket in order.iter().skip(k + 1).chain(order.iter().take(k)) {
-            if let Some(goal) = pocket_candidate(robot, &scene, &pockets[goal_pocket], rng, opts)? {
-                return Ok(Some(Problem::new(scene, start.q, goal.pose, Some(goal.q))));
+            if let Some(goal) = pocket_candidate(robot, scene, &pockets[goal_pocket], rng, opts)? {
+                return Ok(Some((start, goal)));
             }
         }
         return Ok(None);
     }
     Ok(None)
+}
+
+/// One cubby problem, or `None` if this cubby yields no valid pair.
+pub fn generate(robot: &Robot, rng: &mut impl Rng, opts: &EnvOptions) -> Result<Option<Problem>> {
+    let params = CubbyParams::sample(rng);
+    let scene = params.obstacles();
+    Ok(demo_pair(robot, &params, &scene, rng, opts)?
+        .map(|(start, goal)| Problem::new(scene, start.q, goal.pose, Some(goal.q))))
 }

@@ -165,16 +165,28 @@ pub fn table_candidate(
     Ok(None)
 }
 
+/// The demo pair of a table: two candidates, or `None`.
+pub fn demo_pair(
+    robot: &Robot,
+    scene: &Obstacles,
+    top: &TableTop,
+    rng: &mut impl Rng,
+    opts: &EnvOptions,
+) -> Result<Option<(Candidate, Candidate)>> {
+    let Some(start) = table_candidate(robot, scene, top, rng, opts)? else {
+        return Ok(None);
+    };
+    let Some(goal) = table_candidate(robot, scene, top, rng, opts)? else {
+        return Ok(None);
+    };
+    Ok(Some((start, goal)))
+}
+
 /// One tabletop problem, or `None` if this table yields no valid pair.
 pub fn generate(robot: &Robot, rng: &mut impl Rng, opts: &EnvOptions) -> Result<Option<Problem>> {
     let Some((scene, top)) = sample_scene(rng) else {
         return Ok(None);
     };
-    let Some(start) = table_candidate(robot, &scene, &top, rng, opts)? else {
-        return Ok(None);
-    };
-    let Some(goal) = table_candidate(robot, &scene, &top, rng, opts)? else {
-        return Ok(None);
-    };
-    Ok(Some(Problem::new(scene, start.q, goal.pose, Some(goal.q))))
+    Ok(demo_pair(robot, &scene, &top, rng, opts)?
+        .map(|(start, goal)| Problem::new(scene, start.q, goal.pose, Some(goal.q))))
 }
