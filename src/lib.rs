@@ -2,7 +2,6 @@
 //! ROPE) on wgpu. See DESIGN.md in the shared folder and the README.
 
 pub mod bench;
-pub mod dataset;
 pub mod demo;
 pub mod error;
 pub mod eval;

@@ -234,6 +234,9 @@ struct GenArgs {
     /// strict: cubics keep the velocity/acceleration limits; released: the released timing.
     #[arg(long, default_value = "strict")]
     timing: avoid_everything::plan::smooth::Timing,
+    /// Smoothings tried per direction before a pair is rejected (released: 1).
+    #[arg(long, default_value_t = 3)]
+    smooth_attempts: usize,
     /// Scene buffer of planning and of every stored sample (m).
     #[arg(long, default_value_t = 0.005)]
     buffer: f64,
@@ -333,6 +336,9 @@ enum BenchCommand {
         problems: usize,
         #[arg(long, value_delimiter = ',', default_value = "rrt-connect,rrt-star")]
         planners: Vec<avoid_everything::plan::expert::Planner>,
+        /// Scenes per environment run through `avoid gen` (0: skip).
+        #[arg(long, default_value_t = 2)]
+        gen_scenes: u64,
         #[arg(long, default_value = "bench-out/plan.json")]
         json: PathBuf,
     },
@@ -624,11 +630,14 @@ fn main() -> Result<()> {
                 BenchCommand::Plan {
                     problems,
                     planners,
+                    gen_scenes,
                     json,
                 },
         } => {
             let bar = spinner(cli.quiet);
-            let report = bench::plan::run(problems, &planners, |m| bar.set_message(m.to_string()))?;
+            let report = bench::plan::run(problems, &planners, gen_scenes, |m| {
+                bar.set_message(m.to_string())
+            })?;
             bar.finish_and_clear();
             print_and_save(&report, &json, cli.quiet)
         }
@@ -1009,6 +1018,7 @@ fn gen(args: GenArgs, quiet: bool) -> Result<()> {
     opts.expert.planner = args.planner;
     opts.expert.rrt_star.max_iterations = args.plan_iterations;
     opts.expert.smooth.timing = args.timing;
+    opts.expert.smooth_attempts = args.smooth_attempts;
     let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(j) = args.jobs {
         pool = pool.num_threads(j.max(1));

@@ -374,14 +374,97 @@ fn bench_perception_prints_the_pipeline_table() {
 
 #[test]
 fn bench_plan_reports_success_and_times_per_environment() {
-    let (stdout, report) = bench("plan", &["--problems", "2"]);
+    let (stdout, report) = bench("plan", &["--problems", "2", "--gen-scenes", "0"]);
     assert!(
-        stdout.contains("| env | problems | success | median ms | p95 ms | validity checks/s |"),
+        stdout.contains("| env | planner | problems | planned | accepted | median ms |"),
         "{stdout}"
     );
     let rows = report["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 2);
+    // Two environments × two planners.
+    assert_eq!(rows.len(), 4);
     assert!(rows
         .iter()
         .all(|r| r["checks_per_s"].as_f64().unwrap() > 0.0));
+    assert!(report["gen"].as_array().unwrap().is_empty());
+}
+
+#[test]
+fn gen_writes_merges_and_splits_official_files() {
+    let dir = std::env::temp_dir().join(format!("avoid-gen-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = |args: &[&str]| {
+        let out = avoid().arg("gen").args(args).arg("-q").output().unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        (out.status.success(), text)
+    };
+    let d = dir.join("run");
+    let d = d.to_str().unwrap();
+    let (ok, text) = run(&[
+        "--env",
+        "tabletop",
+        "--scenes",
+        "1",
+        "--set-size",
+        "2",
+        "--plan-iterations",
+        "500",
+        "--jobs",
+        "2",
+        "--out",
+        d,
+    ]);
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("1 scenes (0 resumed") && text.contains("all_data.hdf5"),
+        "{text}"
+    );
+    let all = dir.join("run/all_data.hdf5");
+    let merged = dir.join("merged.hdf5");
+    let (ok, text) = run(&[
+        "merge",
+        "--out",
+        merged.to_str().unwrap(),
+        all.to_str().unwrap(),
+    ]);
+    assert!(ok && text.contains("from 1 files"), "{text}");
+    assert_eq!(
+        std::fs::read(&merged).unwrap(),
+        std::fs::read(&all).unwrap()
+    );
+    let data = dir.join("data");
+    let (ok, text) = run(&[
+        "split",
+        all.to_str().unwrap(),
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(ok && text.contains("1 scenes"), "{text}");
+    for f in [
+        "train/train.hdf5",
+        "val/val.hdf5",
+        "val/mini_train.hdf5",
+        "val/val_pretrain.hdf5",
+        "test/test.hdf5",
+    ] {
+        assert!(data.join(f).exists(), "{f}");
+    }
+    // Bad arguments: named, typed, nothing written.
+    let (ok, text) = run(&["--shard", "3/2", "--out", dir.join("bad").to_str().unwrap()]);
+    assert!(
+        !ok && text.contains("--shard") && text.contains("3/2"),
+        "{text}"
+    );
+    assert!(!dir.join("bad").exists());
+    let (ok, text) = run(&[
+        "merge",
+        "--out",
+        merged.to_str().unwrap(),
+        dir.join("nope.hdf5").to_str().unwrap(),
+    ]);
+    assert!(!ok && text.contains("nope.hdf5"), "{text}");
+    std::fs::remove_dir_all(&dir).ok();
 }

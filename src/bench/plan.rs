@@ -2,13 +2,15 @@
 //! cubby and tabletop problem sets, one core: planning success, median and
 //! p95 time per problem (plan + corner cutting + shortcut pass + both
 //! smoothings), the share of problems whose two trajectories are accepted,
-//! their mean length, and validity checks per second.
+//! their mean length, and validity checks per second; then `avoid gen` end
+//! to end on all cores: problems per hour.
 
 use std::fmt;
 use std::time::Instant;
 
 use crate::error::Result;
 use crate::plan::expert::{plan_path, trajectory, ExpertOptions, Planner};
+use crate::plan::gen::{self, GenOptions};
 use crate::plan::validity::{Validity, PLANNING_BUFFER_M};
 use crate::robot::Robot;
 use crate::scene::env::{generate_set, EnvKind, EnvOptions};
@@ -30,9 +32,22 @@ pub struct Row {
     pub checks_per_s: f64,
 }
 
+/// `avoid gen` end to end on this machine (all cores, official set size).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct GenRow {
+    pub env: String,
+    pub scenes: usize,
+    pub pairs: usize,
+    pub problems: usize,
+    pub seconds: f64,
+    pub problems_per_hour: f64,
+    pub threads: usize,
+}
+
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
     pub rows: Vec<Row>,
+    pub gen: Vec<GenRow>,
 }
 
 fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
@@ -92,13 +107,32 @@ fn bench_one(
     }
 }
 
+fn bench_gen(robot: &Robot, env: EnvKind, scenes: u64) -> Result<GenRow> {
+    let dir = std::env::temp_dir().join(format!("avoid-bench-gen-{env}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let s = gen::run(robot, &GenOptions::new(env, scenes, 103), &dir, &|_, _| {})?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(GenRow {
+        env: env.to_string(),
+        scenes: s.scenes,
+        pairs: s.counts.pairs,
+        problems: s.counts.problems,
+        seconds: s.seconds,
+        problems_per_hour: s.problems_per_hour,
+        threads: rayon::current_num_threads(),
+    })
+}
+
+/// `problems` per environment for each planner, then `gen_scenes` scenes
+/// per environment through `avoid gen`.
 pub fn run(
     problems: usize,
     planners: &[Planner],
+    gen_scenes: u64,
     mut progress: impl FnMut(&str),
 ) -> Result<Report> {
     let robot = Robot::panda()?;
-    let mut rows = Vec::new();
+    let (mut rows, mut gens) = (Vec::new(), Vec::new());
     for (env, seed) in [(EnvKind::Cubby, 101), (EnvKind::Tabletop, 102)] {
         progress(&format!("{env} problems"));
         let set = generate_set(&robot, env, seed, problems, &EnvOptions::default(), &|| {})?;
@@ -106,7 +140,13 @@ pub fn run(
             rows.push(bench_one(&robot, env, &set, planner, &mut progress));
         }
     }
-    Ok(Report { rows })
+    if gen_scenes > 0 {
+        for env in [EnvKind::Cubby, EnvKind::Tabletop] {
+            progress(&format!("avoid gen: {gen_scenes} {env} scenes"));
+            gens.push(bench_gen(&robot, env, gen_scenes)?);
+        }
+    }
+    Ok(Report { rows, gen: gens })
 }
 
 impl fmt::Display for Report {
@@ -137,6 +177,24 @@ impl fmt::Display for Report {
                 ms(r.mean_samples),
                 r.checks_per_s
             )?;
+        }
+        if !self.gen.is_empty() {
+            writeln!(
+                f,
+                "\n`avoid gen` end to end (RRT* + post-processing, 7 candidates per set):\n"
+            )?;
+            writeln!(
+                f,
+                "| env | scenes | pairs | problems | s | problems/hour | threads |"
+            )?;
+            writeln!(f, "|---|---:|---:|---:|---:|---:|---:|")?;
+            for g in &self.gen {
+                writeln!(
+                    f,
+                    "| {} | {} | {} | {} | {:.1} | {:.0} | {} |",
+                    g.env, g.scenes, g.pairs, g.problems, g.seconds, g.problems_per_hour, g.threads
+                )?;
+            }
         }
         Ok(())
     }

@@ -55,6 +55,10 @@ pub struct ExpertOptions {
     pub rrt_star: RrtStarOptions,
     pub smooth: SmoothOptions,
     pub max_samples: usize,
+    /// Smoothings tried per direction before the pair is rejected (the
+    /// released pipeline: 1). Each draws fresh shortcuts, so a retry can
+    /// avoid the graze that made a sample invalid.
+    pub smooth_attempts: usize,
 }
 
 impl Default for ExpertOptions {
@@ -65,6 +69,7 @@ impl Default for ExpertOptions {
             rrt_star: RrtStarOptions::default(),
             smooth: SmoothOptions::default(),
             max_samples: SEQUENCE_LENGTH,
+            smooth_attempts: 3,
         }
     }
 }
@@ -109,8 +114,8 @@ pub fn plan_path(
     Some(shortcut(v, &cut, seed ^ 0x5eed))
 }
 
-/// The sampled trajectory along `path`, or why it is rejected.
-pub fn trajectory(
+/// One smoothing's samples, or why they cannot be stored.
+fn smoothed(
     v: &Validity,
     path: &[Vec<f64>],
     opts: &ExpertOptions,
@@ -124,6 +129,24 @@ pub fn trajectory(
         return Err(Rejection::InvalidSample);
     }
     Ok(samples)
+}
+
+/// The sampled trajectory along `path` (up to `smooth_attempts` smoothings),
+/// or why the last attempt was rejected.
+pub fn trajectory(
+    v: &Validity,
+    path: &[Vec<f64>],
+    opts: &ExpertOptions,
+    rng: &mut impl Rng,
+) -> Result<Vec<Vec<f64>>, Rejection> {
+    let mut last = Err(Rejection::NoPlan);
+    for _ in 0..opts.smooth_attempts.max(1) {
+        last = smoothed(v, path, opts, rng);
+        if last.is_ok() {
+            break;
+        }
+    }
+    last
 }
 
 /// Both stored trajectories of a pair: start → goal, then goal → start.

@@ -16,8 +16,8 @@ pub mod split;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::dataset::ExpertSet;
 use crate::error::{Error, Result};
+use crate::plan::dataset::ExpertSet;
 use crate::plan::expert::ExpertOptions;
 use crate::robot::Robot;
 use crate::scene::env::{EnvKind, EnvOptions};
@@ -105,6 +105,7 @@ impl GenOptions {
             "smoothing_iterations": e.smooth.iterations,
             "timing": e.smooth.timing,
             "max_samples": e.max_samples,
+            "smooth_attempts": e.smooth_attempts,
         })
     }
 
