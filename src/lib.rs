@@ -16,5 +16,6 @@ pub mod robot;
 pub mod rollout;
 pub mod scene;
 pub mod testing;
+pub mod train;
 
 pub use error::{Error, Result};

@@ -139,22 +139,26 @@ pub fn jacobian_tables(robot: &Robot) -> Result<JacobianTables> {
         .spheres
         .scene
         .iter()
-        .map(|s| {
-            let mut mask = 0u32;
-            let mut f = s.frame;
-            while let Some(k) = joint_of_child[f] {
-                let j = &chain.joints[k];
-                if let (Some(d), JointKind::Revolute) = (j.drive, j.kind) {
-                    if d.variable < 7 {
-                        mask |= 1 << d.variable;
-                    }
-                }
-                f = j.parent;
-            }
-            [s.frame as u32, mask, 0, 0]
-        })
+        .map(|s| [s.frame as u32, joints_above(robot, s.frame), 0, 0])
         .collect();
     Ok((info, axes, children))
+}
+
+/// Bit j set when arm joint j (a revolute drive of variable j < 7) lies on
+/// the chain from the base to `frame`: the joints that move a point on it.
+pub fn joints_above(robot: &Robot, frame: usize) -> u32 {
+    let chain = &robot.chain;
+    let mut mask = 0u32;
+    let mut f = frame;
+    while let Some(j) = chain.joints.iter().find(|j| j.child == f) {
+        if let (Some(d), JointKind::Revolute) = (j.drive, j.kind) {
+            if d.variable < 7 {
+                mask |= 1 << d.variable;
+            }
+        }
+        f = j.parent;
+    }
+    mask
 }
 
 #[allow(clippy::too_many_arguments)]

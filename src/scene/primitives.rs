@@ -167,12 +167,73 @@ impl Cylinder {
     }
 }
 
+fn sign_of(v: f64) -> f64 {
+    if v >= 0.0 {
+        1.0
+    } else {
+        -1.0
+    }
+}
+
 impl Primitive {
     pub fn sdf(&self, p: DVec3) -> f64 {
         match self {
             Primitive::Cuboid(c) => c.sdf(p),
             Primitive::Cylinder(c) => c.sdf(p),
         }
+    }
+
+    /// (sdf, ∇sdf in world axes), the twin of `primitive_sdf_grad` in
+    /// `shaders/sdf_common.wgsl`: outside, the direction from the nearest
+    /// surface point; inside, the normal of the nearest face (cuboid) or of
+    /// the side or cap (cylinder).
+    pub fn sdf_grad(&self, p: DVec3) -> (f64, DVec3) {
+        let (r, centre) = match self {
+            Primitive::Cuboid(c) => (c.rotation(), DVec3::from(c.centre)),
+            Primitive::Cylinder(c) => (c.rotation(), DVec3::from(c.centre)),
+        };
+        let u = r.transpose() * (p - centre);
+        let (d, g) = match self {
+            Primitive::Cuboid(c) => {
+                let e = u.abs() - DVec3::from(c.dims) / 2.0;
+                let s = DVec3::new(sign_of(u.x), sign_of(u.y), sign_of(u.z));
+                let outside = e.max(DVec3::ZERO);
+                let len = outside.length();
+                if len > 0.0 {
+                    (len, s * outside / len)
+                } else {
+                    // Inside: the nearest face (largest e), x before y before z.
+                    let (mut g, mut m) = (DVec3::new(s.x, 0.0, 0.0), e.x);
+                    if e.y > m {
+                        (g, m) = (DVec3::new(0.0, s.y, 0.0), e.y);
+                    }
+                    if e.z > m {
+                        (g, m) = (DVec3::new(0.0, 0.0, s.z), e.z);
+                    }
+                    (m, g)
+                }
+            }
+            Primitive::Cylinder(c) => {
+                let rho = (u.x * u.x + u.y * u.y).sqrt();
+                let radial = if rho > 0.0 {
+                    DVec3::new(u.x / rho, u.y / rho, 0.0)
+                } else {
+                    DVec3::X
+                };
+                let axial = DVec3::new(0.0, 0.0, sign_of(u.z));
+                let (ex, ez) = (rho - c.radius, u.z.abs() - c.height / 2.0);
+                let (ox, oz) = (ex.max(0.0), ez.max(0.0));
+                let len = (ox * ox + oz * oz).sqrt();
+                if len > 0.0 {
+                    (len, (ox * radial + oz * axial) / len)
+                } else if ex > ez {
+                    (ex, radial)
+                } else {
+                    (ez, axial)
+                }
+            }
+        };
+        (d, r * g)
     }
     pub fn surface_area(&self) -> f64 {
         match self {

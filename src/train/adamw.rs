@@ -1,0 +1,237 @@
+//! AdamW with global-norm gradient clipping and the linear warm-up, over one
+//! flat parameter arena on the GPU (spec-models §5.1): betas (0.9, 0.95),
+//! weight decay 1e-4 on every parameter (one group), eps 1e-8, clipping at
+//! 1.0, lr 1e-5 → 5e-5 over 5000 steps then constant. Two dispatches per
+//! step (`shaders/adamw*.wgsl`): partial sums of g², then the step, which
+//! finishes the norm itself, so nothing is read back. `cpu::step` is the f64
+//! twin (torch's `clip_grad_norm_` + `AdamW.step`).
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::{Error, Result};
+use crate::gpu::{uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+
+const COMMON: &str = include_str!("../../shaders/adamw.wgsl");
+const SUMSQ: &str = include_str!("../../shaders/adamw_sumsq.wgsl");
+const STEP: &str = include_str!("../../shaders/adamw_step.wgsl");
+
+/// Workgroups of the g² pass (each strides over the gradient).
+const PARTIALS: usize = 64;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamWOptions {
+    pub min_lr: f64,
+    pub max_lr: f64,
+    /// Steps of the linear warm-up from min_lr to max_lr.
+    pub warmup_steps: u64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    pub weight_decay: f64,
+    /// Global L2 norm the gradient is clipped to (≤ 0: no clipping).
+    pub max_grad_norm: f64,
+}
+
+impl Default for AdamWOptions {
+    /// Pretraining (pretraining.yaml).
+    fn default() -> Self {
+        AdamWOptions {
+            min_lr: 1e-5,
+            max_lr: 5e-5,
+            warmup_steps: 5000,
+            beta1: 0.9,
+            beta2: 0.95,
+            eps: 1e-8,
+            weight_decay: 1e-4,
+            max_grad_norm: 1.0,
+        }
+    }
+}
+
+impl AdamWOptions {
+    /// The LambdaLR schedule: the rate of the step taken after `done` steps.
+    pub fn learning_rate(&self, done: u64) -> f64 {
+        let ramp = if self.warmup_steps == 0 {
+            1.0
+        } else {
+            (done as f64 / self.warmup_steps as f64).min(1.0)
+        };
+        self.min_lr + (self.max_lr - self.min_lr) * ramp
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct AdamWParams {
+    n: u32,
+    n_partials: u32,
+    _pad: [u32; 2],
+    lr: f32,
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
+    weight_decay: f32,
+    max_norm: f32,
+    correction1: f32,
+    correction2: f32,
+}
+
+/// The optimiser's state for one parameter arena and its gradient arena.
+pub struct AdamW {
+    pub opts: AdamWOptions,
+    /// Steps taken.
+    pub steps: u64,
+    pub m: GpuTensor<f32>,
+    pub v: GpuTensor<f32>,
+    n: usize,
+    params: wgpu::Buffer,
+    sumsq: Dispatch,
+    step: Dispatch,
+    _partial: GpuTensor<f32>,
+}
+
+impl AdamW {
+    pub fn new(
+        gpu: &Gpu,
+        weights: &GpuTensor<f32>,
+        grads: &GpuTensor<f32>,
+        opts: AdamWOptions,
+    ) -> Result<Self> {
+        let n = weights.len();
+        if n == 0 || grads.len() != n {
+            return Err(Error::shape(
+                "AdamW gradient arena",
+                format!("{n} values (as the weights, at least 1)"),
+                grads.len(),
+            ));
+        }
+        let m = gpu.zeros::<f32>("adamw m", &[n]);
+        let v = gpu.zeros::<f32>("adamw v", &[n]);
+        let partial = gpu.zeros::<f32>("adamw partial sums", &[PARTIALS]);
+        let params = uniform(gpu, "adamw params", &AdamWParams::zeroed());
+        let k_sumsq = gpu.kernel(&KernelDesc::plain(
+            "grad_sumsq",
+            &[COMMON, SUMSQ],
+            &[Access::Read, Access::ReadWrite, Access::Uniform],
+        ))?;
+        let sumsq = k_sumsq.dispatch(
+            gpu,
+            "grad_sumsq",
+            &[grads.buffer(), partial.buffer(), &params],
+            [PARTIALS as u32, 1, 1],
+        )?;
+        let k_step = gpu.kernel(&KernelDesc::plain(
+            "adamw_step",
+            &[COMMON, STEP],
+            &[
+                Access::Read,
+                Access::Read,
+                Access::ReadWrite,
+                Access::ReadWrite,
+                Access::ReadWrite,
+                Access::Uniform,
+            ],
+        ))?;
+        let groups = n.div_ceil(256);
+        let x = groups.min(65_535);
+        let step = k_step.dispatch(
+            gpu,
+            "adamw_step",
+            &[
+                partial.buffer(),
+                grads.buffer(),
+                weights.buffer(),
+                m.buffer(),
+                v.buffer(),
+                &params,
+            ],
+            [x as u32, groups.div_ceil(x) as u32, 1],
+        )?;
+        Ok(AdamW {
+            opts,
+            steps: 0,
+            m,
+            v,
+            n,
+            params,
+            sumsq,
+            step,
+            _partial: partial,
+        })
+    }
+
+    /// The next step's rate.
+    pub fn learning_rate(&self) -> f64 {
+        self.opts.learning_rate(self.steps)
+    }
+
+    /// Sets this step's uniform and records both dispatches. The uniform is
+    /// written at once, so record at most one step per submit.
+    pub fn record_step(&mut self, gpu: &Gpu, rec: &mut Recorder) {
+        let o = &self.opts;
+        let t = (self.steps + 1) as i32;
+        let p = AdamWParams {
+            n: self.n as u32,
+            n_partials: PARTIALS as u32,
+            _pad: [0; 2],
+            lr: self.learning_rate() as f32,
+            beta1: o.beta1 as f32,
+            beta2: o.beta2 as f32,
+            eps: o.eps as f32,
+            weight_decay: o.weight_decay as f32,
+            max_norm: o.max_grad_norm as f32,
+            correction1: (1.0 - o.beta1.powi(t)) as f32,
+            correction2: (1.0 - o.beta2.powi(t)) as f32,
+        };
+        gpu.queue()
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+        rec.dispatch(&self.sumsq);
+        rec.dispatch(&self.step);
+        self.steps += 1;
+    }
+}
+
+pub mod cpu {
+    use super::AdamWOptions;
+
+    /// Moments and steps taken.
+    #[derive(Clone, Debug, PartialEq)]
+    pub struct AdamWState {
+        pub m: Vec<f64>,
+        pub v: Vec<f64>,
+        pub steps: u64,
+    }
+
+    impl AdamWState {
+        pub fn new(n: usize) -> Self {
+            AdamWState {
+                m: vec![0.0; n],
+                v: vec![0.0; n],
+                steps: 0,
+            }
+        }
+    }
+
+    /// torch: `clip_grad_norm_(max_norm)` then `AdamW.step()` at the
+    /// scheduled rate; returns the gradient's norm before clipping.
+    pub fn step(w: &mut [f64], g: &[f64], s: &mut AdamWState, o: &AdamWOptions) -> f64 {
+        let norm = g.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let scale = if o.max_grad_norm > 0.0 {
+            (o.max_grad_norm / (norm + 1e-6)).min(1.0)
+        } else {
+            1.0
+        };
+        let lr = o.learning_rate(s.steps);
+        s.steps += 1;
+        let t = s.steps as i32;
+        let (c1, c2) = (1.0 - o.beta1.powi(t), 1.0 - o.beta2.powi(t));
+        for i in 0..w.len() {
+            let gi = g[i] * scale;
+            s.m[i] = o.beta1 * s.m[i] + (1.0 - o.beta1) * gi;
+            s.v[i] = o.beta2 * s.v[i] + (1.0 - o.beta2) * gi * gi;
+            w[i] *= 1.0 - lr * o.weight_decay;
+            w[i] -= lr * (s.m[i] / c1) / ((s.v[i] / c2).sqrt() + o.eps);
+        }
+        norm
+    }
+}

@@ -1,0 +1,6 @@
+//! Training (issue 7, in progress): the losses with their gradients and the
+//! optimiser, on the GPU, each with an f64 CPU twin. The model's backward
+//! pass and the training loop are still to come.
+
+pub mod adamw;
+pub mod loss;
