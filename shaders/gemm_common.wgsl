@@ -43,15 +43,7 @@ override WG_Y: u32 = 8u;
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<uniform> p: GemmParams;
 
-// erf by Abramowitz & Stegun 7.1.26 (|error| ≤ 1.5e-7): WGSL has no erf, and
-// PyTorch's nn.GELU() is the exact erf form, not the tanh approximation.
-fn erf_approx(x: f32) -> f32 {
-    let z = abs(x);
-    let t = 1.0 / (1.0 + 0.3275911 * z);
-    let poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
-    return sign(x) * (1.0 - poly * exp(-z * z));
-}
-
+// erf_approx comes from erf.wgsl (prepended by the host).
 fn gelu(x: f32) -> f32 {
     return 0.5 * x * (1.0 + erf_approx(x * 0.70710678118654752));
 }

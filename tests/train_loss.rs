@@ -2,6 +2,8 @@
 //! differences, the GPU kernels against the twins on random batches, AdamW
 //! against its closed-form first step and the schedule's anchor points.
 
+#![allow(clippy::needless_range_loop)] // (example, joint) indices read clearer here
+
 use avoid_everything::robot::Robot;
 use avoid_everything::scene::{Cuboid, Cylinder, Obstacles};
 use avoid_everything::testing;

@@ -3,4 +3,5 @@
 //! pass and the training loop are still to come.
 
 pub mod adamw;
+pub mod backward;
 pub mod loss;

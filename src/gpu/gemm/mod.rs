@@ -17,6 +17,8 @@ use bytemuck::{Pod, Zeroable};
 use crate::error::{Error, Result};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
 
+/// erf for the GELU epilogue (shared with the activation backward).
+pub const ERF: &str = include_str!("../../../shaders/erf.wgsl");
 const COMMON: &str = include_str!("../../../shaders/gemm_common.wgsl");
 const STRIDED: &str = include_str!("../../../shaders/gemm_strided.wgsl");
 const VEC4: &str = include_str!("../../../shaders/gemm_vec4.wgsl");
@@ -384,8 +386,8 @@ impl Gemm {
         }
         let (wx, wy) = tuning.workgroup;
         let (entry, sources): (_, &'static [&'static str]) = match variant {
-            GemmVariant::Strided => ("gemm_strided", &[COMMON, STRIDED]),
-            GemmVariant::Vec4 => ("gemm_vec4", &[COMMON, VEC4]),
+            GemmVariant::Strided => ("gemm_strided", &[ERF, COMMON, STRIDED]),
+            GemmVariant::Vec4 => ("gemm_vec4", &[ERF, COMMON, VEC4]),
         };
         let kernel = gpu.kernel(&KernelDesc {
             label: entry,

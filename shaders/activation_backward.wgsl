@@ -1,0 +1,45 @@
+// activation_backward.wgsl — dX = dY ⊙ act′(X) elementwise, X the pre-activation.
+//
+// act: 1 ReLU (1 where x > 0), 2 GELU, exact erf form: Φ(x) + x·φ(x),
+//   3 LeakyReLU(0.01). With accumulate = 1 the result is added to dX.
+// Bindings: 0 x f32 [N] · 1 dy f32 [N] · 2 dx f32 [N] · 3 p ActParams
+
+struct ActParams {
+    n: u32,
+    act: u32,
+    accumulate: u32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> dy: array<f32>;
+@group(0) @binding(2) var<storage, read_write> dx: array<f32>;
+@group(0) @binding(3) var<uniform> p: ActParams;
+
+// erf_approx comes from erf.wgsl (prepended by the host).
+
+fn derivative(v: f32) -> f32 {
+    if (p.act == 1u) {
+        return select(0.0, 1.0, v > 0.0);
+    }
+    if (p.act == 2u) {
+        let cdf = 0.5 * (1.0 + erf_approx(v * 0.70710678118654752));
+        let pdf = 0.39894228040143268 * exp(-0.5 * v * v);
+        return cdf + v * pdf;
+    }
+    return select(0.01, 1.0, v > 0.0);
+}
+
+@compute @workgroup_size(256)
+fn activation_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i >= p.n) {
+        return;
+    }
+    let g = dy[i] * derivative(x[i]);
+    if (p.accumulate == 1u) {
+        dx[i] = dx[i] + g;
+    } else {
+        dx[i] = g;
+    }
+}

@@ -1,0 +1,208 @@
+//! Backward kernels: each GPU pass against its f64 twin on random inputs,
+//! and each twin against central differences of an independent f64 forward
+//! of L = Σ C ⊙ layer(x) (so dL/dy = C).
+
+use avoid_everything::gpu::gemm::{cpu::activate, Activation};
+use avoid_everything::gpu::{Gpu, GpuTensor, Recorder};
+use avoid_everything::testing;
+use avoid_everything::train::backward::activation::{derivative, ActivationBackward};
+use avoid_everything::train::backward::layernorm::{
+    cpu as ln_cpu, LayerNormBackward, LayerNormGrads,
+};
+use avoid_everything::train::backward::linear::{cpu as lin_cpu, LinearBackward, LinearGrads};
+use rand::Rng;
+
+fn random(n: usize, lo: f64, hi: f64, seed: u64) -> Vec<f64> {
+    let mut rng = testing::rng(seed);
+    (0..n).map(|_| rng.random_range(lo..hi)).collect()
+}
+
+fn upload(gpu: &Gpu, label: &str, v: &[f64]) -> GpuTensor<f32> {
+    let f: Vec<f32> = v.iter().map(|&x| x as f32).collect();
+    gpu.tensor(label, &[v.len()], &f).unwrap()
+}
+
+fn read(gpu: &Gpu, t: &GpuTensor<f32>) -> Vec<f64> {
+    gpu.read(t).unwrap().into_iter().map(|v| v as f64).collect()
+}
+
+fn assert_near(what: &str, got: &[f64], want: &[f64], rel: f64) {
+    let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-12);
+    for (i, (a, b)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (a - b).abs() <= rel * scale,
+            "{what}[{i}]: {a} vs {b} (scale {scale})"
+        );
+    }
+}
+
+/// Central differences of `f` at `x` for a few coordinates.
+fn fd_check(what: &str, x: &[f64], grad: &[f64], f: impl Fn(&[f64]) -> f64) {
+    let h = 1e-6;
+    let mut x = x.to_vec();
+    for i in (0..x.len()).step_by((x.len() / 11).max(1)) {
+        let x0 = x[i];
+        x[i] = x0 + h;
+        let up = f(&x);
+        x[i] = x0 - h;
+        let down = f(&x);
+        x[i] = x0;
+        let fd = (up - down) / (2.0 * h);
+        assert!(
+            (fd - grad[i]).abs() <= 1e-6 * fd.abs().max(1.0),
+            "{what}[{i}]: analytic {}, central differences {fd}",
+            grad[i]
+        );
+    }
+}
+
+#[test]
+fn linear_backward_matches_its_twin_and_differences() {
+    let gpu = testing::gpu();
+    let (m, k, n) = (13, 20, 9);
+    let (x, w, b, c) = (
+        random(m * k, -1.0, 1.0, 1),
+        random(k * n, -1.0, 1.0, 2),
+        random(n, -1.0, 1.0, 3),
+        random(m * n, -1.0, 1.0, 4),
+    );
+    let loss = |x: &[f64], w: &[f64], b: &[f64]| -> f64 {
+        let mut l = 0.0;
+        for i in 0..m {
+            for j in 0..n {
+                let y: f64 = (0..k).map(|t| x[i * k + t] * w[t * n + j]).sum::<f64>() + b[j];
+                l += c[i * n + j] * y;
+            }
+        }
+        l
+    };
+    let (dx, dw, db) = lin_cpu::linear_backward(&x, &w, &c, m, k, n);
+    fd_check("dX", &x, &dx, |x| loss(x, &w, &b));
+    fd_check("dW", &w, &dw, |w| loss(&x, w, &b));
+    fd_check("db", &b, &db, |b| loss(&x, &w, b));
+
+    let (gx, gw, gdy) = (
+        upload(gpu, "x", &x),
+        upload(gpu, "w", &w),
+        upload(gpu, "dy", &c),
+    );
+    let (gdx, gdw, gdb) = (
+        gpu.zeros::<f32>("dx", &[m * k]),
+        gpu.zeros::<f32>("dw", &[k * n]),
+        gpu.zeros::<f32>("db", &[n]),
+    );
+    let t = LinearGrads {
+        x: &gx,
+        w: &gw,
+        dy: &gdy,
+        dx: Some(&gdx),
+        dw: &gdw,
+        db: Some(&gdb),
+    };
+    let back = LinearBackward::new(gpu, m, k, n, t, false, true).unwrap();
+    for pass in 1..=2 {
+        let mut rec = Recorder::new(gpu, "linear backward");
+        back.record(&mut rec);
+        rec.run().unwrap();
+        // dX is overwritten each pass; dW and db accumulate.
+        let p = pass as f64;
+        assert_near("dX", &read(gpu, &gdx), &dx, 1e-5);
+        let scaled = |v: &[f64]| v.iter().map(|x| x * p).collect::<Vec<_>>();
+        assert_near("dW", &read(gpu, &gdw), &scaled(&dw), 1e-5);
+        assert_near("db", &read(gpu, &gdb), &scaled(&db), 1e-5);
+    }
+}
+
+#[test]
+fn activation_backward_matches_its_twin_and_differences() {
+    let gpu = testing::gpu();
+    let n = 1000;
+    let x = random(n, -3.0, 3.0, 5);
+    let dy = random(n, -1.0, 1.0, 6);
+    for act in [Activation::Relu, Activation::Gelu, Activation::LeakyRelu] {
+        // The twin's derivative against differences of the GEMM twin's activation.
+        for &v in x.iter().step_by(50) {
+            let h = 1e-6;
+            let fd = (activate(v + h, act) - activate(v - h, act)) / (2.0 * h);
+            assert!(
+                (fd - derivative(act, v)).abs() < 1e-6,
+                "{act:?} at {v}: {fd}"
+            );
+        }
+        let want: Vec<f64> = x
+            .iter()
+            .zip(&dy)
+            .map(|(&v, &g)| g * derivative(act, v))
+            .collect();
+        let (gx, gdy) = (upload(gpu, "x", &x), upload(gpu, "dy", &dy));
+        let gdx = upload(gpu, "dx", &vec![0.5; n]);
+        let back = ActivationBackward::new(gpu, act, &gx, &gdy, &gdx, true).unwrap();
+        let mut rec = Recorder::new(gpu, "activation backward");
+        back.record(&mut rec);
+        rec.run().unwrap();
+        let plus_half: Vec<f64> = want.iter().map(|v| v + 0.5).collect();
+        assert_near(&format!("{act:?}"), &read(gpu, &gdx), &plus_half, 1e-6);
+    }
+    let t = gpu.zeros::<f32>("t", &[4]);
+    assert!(ActivationBackward::new(
+        gpu,
+        Activation::Gelu,
+        &t,
+        &t,
+        &gpu.zeros::<f32>("s", &[3]),
+        false
+    )
+    .is_err());
+}
+
+#[test]
+fn layernorm_backward_matches_its_twin_and_differences() {
+    let gpu = testing::gpu();
+    let (rows, width, eps) = (7, 33, 1e-5);
+    let x = random(rows * width, -2.0, 2.0, 7);
+    let gamma = random(width, 0.5, 1.5, 8);
+    let beta = random(width, -0.5, 0.5, 9);
+    let c = random(rows * width, -1.0, 1.0, 10);
+    let loss = |x: &[f64], gamma: &[f64], beta: &[f64]| -> f64 {
+        let mut l = 0.0;
+        for (r, row) in x.chunks(width).enumerate() {
+            let mean = row.iter().sum::<f64>() / width as f64;
+            let var = row.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / width as f64;
+            for (j, v) in row.iter().enumerate() {
+                let y = (v - mean) / (var + eps).sqrt() * gamma[j] + beta[j];
+                l += c[r * width + j] * y;
+            }
+        }
+        l
+    };
+    let (dx, dg, db) = ln_cpu::layernorm_backward(&x, &gamma, &c, width, eps);
+    fd_check("dx", &x, &dx, |x| loss(x, &gamma, &beta));
+    fd_check("dγ", &gamma, &dg, |g| loss(&x, g, &beta));
+    fd_check("dβ", &beta, &db, |b| loss(&x, &gamma, b));
+
+    let (gx, gg, gdy) = (
+        upload(gpu, "x", &x),
+        upload(gpu, "gamma", &gamma),
+        upload(gpu, "dy", &c),
+    );
+    let (gdx, gdg, gdb) = (
+        gpu.zeros::<f32>("dx", &[rows * width]),
+        gpu.zeros::<f32>("dgamma", &[width]),
+        gpu.zeros::<f32>("dbeta", &[width]),
+    );
+    let t = LayerNormGrads {
+        x: &gx,
+        gamma: &gg,
+        dy: &gdy,
+        dx: &gdx,
+        dgamma: &gdg,
+        dbeta: &gdb,
+    };
+    let back = LayerNormBackward::new(gpu, rows, width, eps as f32, t, false).unwrap();
+    let mut rec = Recorder::new(gpu, "layernorm backward");
+    back.record(&mut rec);
+    rec.run().unwrap();
+    assert_near("dx", &read(gpu, &gdx), &dx, 1e-4);
+    assert_near("dγ", &read(gpu, &gdg), &dg, 1e-5);
+    assert_near("dβ", &read(gpu, &gdb), &db, 1e-5);
+}
