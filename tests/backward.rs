@@ -4,8 +4,10 @@
 
 use avoid_everything::gpu::gemm::{cpu::activate, Activation};
 use avoid_everything::gpu::{Gpu, GpuTensor, Recorder};
+use avoid_everything::model::transformer::{cpu as tf_cpu, AttnShape};
 use avoid_everything::testing;
 use avoid_everything::train::backward::activation::{derivative, ActivationBackward};
+use avoid_everything::train::backward::attention::{cpu as attn_cpu, AttentionBackward};
 use avoid_everything::train::backward::layernorm::{
     cpu as ln_cpu, LayerNormBackward, LayerNormGrads,
 };
@@ -205,4 +207,49 @@ fn layernorm_backward_matches_its_twin_and_differences() {
     assert_near("dx", &read(gpu, &gdx), &dx, 1e-4);
     assert_near("dγ", &read(gpu, &gdg), &dg, 1e-5);
     assert_near("dβ", &read(gpu, &gdb), &db, 1e-5);
+}
+
+#[test]
+fn attention_backward_matches_its_twin_and_differences() {
+    let gpu = testing::gpu();
+    for q_begin in [0, 5] {
+        let s = AttnShape {
+            batch: 2,
+            tokens: 6,
+            heads: 2,
+            head_dim: 4,
+            q_begin,
+        };
+        let d = s.heads * s.head_dim;
+        let qkv = random(s.batch * s.tokens * 3 * d, -1.0, 1.0, 11);
+        let c = random(s.batch * s.tokens * d, -1.0, 1.0, 12);
+        // The f64 forward agrees with the model's forward twin.
+        let f32_qkv: Vec<f32> = qkv.iter().map(|&v| v as f32).collect();
+        let model: Vec<f64> = tf_cpu::attention(&f32_qkv, s)
+            .iter()
+            .map(|&v| v as f64)
+            .collect();
+        assert_near("forward", &attn_cpu::attention(&qkv, &s), &model, 1e-5);
+        let loss = |x: &[f64]| -> f64 {
+            attn_cpu::attention(x, &s)
+                .iter()
+                .zip(&c)
+                .map(|(a, b)| a * b)
+                .sum()
+        };
+        let want = attn_cpu::attention_backward(&qkv, &c, &s);
+        fd_check("dqkv", &qkv, &want, loss);
+        let (gq, gdo) = (upload(gpu, "qkv", &qkv), upload(gpu, "dout", &c));
+        let gdq = upload(gpu, "dqkv", &vec![7.0; qkv.len()]);
+        let back = AttentionBackward::new(gpu, &gq, &gdo, &gdq, s).unwrap();
+        let mut rec = Recorder::new(gpu, "attention backward");
+        back.record(&mut rec);
+        rec.run().unwrap();
+        assert_near(
+            &format!("dqkv (q_begin {q_begin})"),
+            &read(gpu, &gdq),
+            &want,
+            1e-5,
+        );
+    }
 }

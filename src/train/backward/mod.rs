@@ -3,5 +3,6 @@
 //! writes the gradients of its inputs and parameters, with a CPU twin.
 
 pub mod activation;
+pub mod attention;
 pub mod layernorm;
 pub mod linear;
