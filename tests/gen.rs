@@ -265,6 +265,12 @@ fn datasets_round_trip_and_reject_what_does_not_fit() {
     assert_eq!(ExpertSet::read(&path, &robot).unwrap(), rounded(&set));
     h5py_check(&path, set.len());
 
+    // An empty file (a shard with no scenes) is valid and reads back empty.
+    let empty = d.join("empty.hdf5");
+    ExpertSet::default().write(&empty).unwrap();
+    assert!(ExpertSet::read(&empty, &robot).unwrap().is_empty());
+    h5py_check(&empty, 0);
+
     let mut long = set.clone();
     long.trajectories[2] = vec![vec![0.0; 7]; 61];
     let err = long.write(&d.join("long.hdf5")).unwrap_err().to_string();

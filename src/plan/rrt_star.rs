@@ -225,19 +225,22 @@ pub fn rrt_star(v: &Validity, start: &[f64], goal: &[f64], opts: &RrtStarOptions
                 let steps = (distance(&w[0], &w[1]) / opts.range).ceil().max(1.0) as usize;
                 for k in 1..=steps {
                     let t = k as f64 / steps as f64;
-                    let q: Vec<f64> = w[0]
-                        .iter()
-                        .zip(&w[1])
-                        .map(|(a, b)| a + t * (b - a))
-                        .collect();
+                    // The segment's end exactly (a + 1·(b − a) can miss b by an ulp).
+                    let q: Vec<f64> = if k == steps {
+                        w[1].clone()
+                    } else {
+                        w[0].iter()
+                            .zip(&w[1])
+                            .map(|(a, b)| a + t * (b - a))
+                            .collect()
+                    };
                     let cost = tree.cost[last] + distance(&tree.nodes[last], &q);
                     last = tree.add(q, last, cost);
                 }
             }
-            // The last node is the goal itself: connect its parent instead.
-            let at_goal = last;
-            let parent = tree.parent[at_goal];
-            to_goal.push((parent, distance(&tree.nodes[parent], goal)));
+            // The chain ends on the goal itself: a zero-length connection, so
+            // rewiring that shortens the chain also shortens the solution.
+            to_goal.push((last, 0.0));
         }
     }
     let (mut reference, mut improved_at) = (f64::INFINITY, 0usize);
@@ -308,6 +311,8 @@ pub fn rrt_star(v: &Validity, start: &[f64], goal: &[f64], opts: &RrtStarOptions
     }
     let (last, _) = best_goal(&tree, &to_goal)?;
     let mut path = tree.branch(last);
-    path.push(goal.to_vec());
+    if path.last().map(Vec::as_slice) != Some(goal) {
+        path.push(goal.to_vec());
+    }
     Some(finish(path, iterations))
 }
