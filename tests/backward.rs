@@ -12,6 +12,8 @@ use avoid_everything::train::backward::layernorm::{
     cpu as ln_cpu, LayerNormBackward, LayerNormGrads,
 };
 use avoid_everything::train::backward::linear::{cpu as lin_cpu, LinearBackward, LinearGrads};
+use avoid_everything::train::backward::pool::{cpu as pool_cpu, MaxPoolTrain, PoolTensors};
+use avoid_everything::train::batchnorm::{cpu as bn_cpu, BatchNormTensors, BatchNormTrain};
 use rand::Rng;
 
 fn random(n: usize, lo: f64, hi: f64, seed: u64) -> Vec<f64> {
@@ -252,4 +254,155 @@ fn attention_backward_matches_its_twin_and_differences() {
             1e-5,
         );
     }
+}
+
+/// Edges of `rows` centres × `slots` with random real counts; empty slots
+/// repeat slot 0, as the ball query leaves them.
+fn edges(rows: usize, slots: usize, width: usize, seed: u64) -> (Vec<f64>, Vec<u32>, Vec<bool>) {
+    let mut rng = testing::rng(seed);
+    let counts: Vec<u32> = (0..rows)
+        .map(|_| rng.random_range(1..=slots as u32))
+        .collect();
+    let mut x = random(rows * slots * width, -2.0, 2.0, seed + 1);
+    let mut real = vec![false; rows * slots];
+    for r in 0..rows {
+        for s in 0..slots {
+            real[r * slots + s] = (s as u32) < counts[r];
+            if !real[r * slots + s] {
+                for c in 0..width {
+                    x[(r * slots + s) * width + c] = x[r * slots * width + c];
+                }
+            }
+        }
+    }
+    (x, counts, real)
+}
+
+#[test]
+fn training_batchnorm_matches_its_twin_and_differences() {
+    let gpu = testing::gpu();
+    let (rows, slots, width, eps) = (10, 4, 6, 1e-5);
+    let (x, counts, real) = edges(rows, slots, width, 20);
+    let gamma = random(width, 0.5, 1.5, 22);
+    let beta = random(width, -0.5, 0.5, 23);
+    let c = random(x.len(), -1.0, 1.0, 24);
+    // Only real rows reach the loss (the repeated slots never win a max).
+    let dy: Vec<f64> = (0..x.len())
+        .map(|i| if real[i / width] { c[i] } else { 0.0 })
+        .collect();
+    let loss = |x: &[f64], g: &[f64], b: &[f64]| -> f64 {
+        let (y, ..) = bn_cpu::batchnorm_train(x, &real, g, b, &dy, eps);
+        y.iter().zip(&dy).map(|(a, b)| a * b).sum()
+    };
+    let (y, dx, dg, db, mean, var) = bn_cpu::batchnorm_train(&x, &real, &gamma, &beta, &dy, eps);
+    fd_check("dγ", &gamma, &dg, |g| loss(&x, g, &beta));
+    fd_check("dβ", &beta, &db, |b| loss(&x, &gamma, b));
+    // x: perturb real rows only (a repeated slot is a copy, not an input).
+    let real_x: Vec<usize> = (0..x.len()).filter(|&i| real[i / width]).collect();
+    let sub: Vec<f64> = real_x.iter().map(|&i| x[i]).collect();
+    let sub_dx: Vec<f64> = real_x.iter().map(|&i| dx[i]).collect();
+    fd_check("dx", &sub, &sub_dx, |v| {
+        let mut full = x.clone();
+        for (k, &i) in real_x.iter().enumerate() {
+            full[i] = v[k];
+        }
+        loss(&full, &gamma, &beta)
+    });
+
+    let g = |l: &str, v: &[f64]| upload(gpu, l, v);
+    let (gx, gg, gb, gdy) = (
+        g("x", &x),
+        g("gamma", &gamma),
+        g("beta", &beta),
+        g("dy", &dy),
+    );
+    let gc = gpu.tensor("counts", &[rows], &counts).unwrap();
+    let running0: Vec<f64> = [vec![0.0; width], vec![1.0; width]].concat();
+    let grun = g("running", &running0);
+    let (gy, gdx) = (
+        gpu.zeros::<f32>("y", &[x.len()]),
+        gpu.zeros::<f32>("dx", &[x.len()]),
+    );
+    let (gdg, gdb) = (
+        gpu.zeros::<f32>("dg", &[width]),
+        gpu.zeros::<f32>("db", &[width]),
+    );
+    let t = BatchNormTensors {
+        x: &gx,
+        count: &gc,
+        gamma: &gg,
+        beta: &gb,
+        y: &gy,
+        running: &grun,
+        dy: &gdy,
+        dx: &gdx,
+        dgamma: &gdg,
+        dbeta: &gdb,
+    };
+    let bn = BatchNormTrain::new(gpu, rows, slots, width, eps as f32, t).unwrap();
+    let mut rec = Recorder::new(gpu, "bn");
+    bn.record_forward(&mut rec);
+    bn.record_backward(&mut rec);
+    rec.run().unwrap();
+    assert_near("y", &read(gpu, &gy), &y, 1e-5);
+    assert_near("dx", &read(gpu, &gdx), &dx, 1e-4);
+    assert_near("dγ", &read(gpu, &gdg), &dg, 1e-5);
+    assert_near("dβ", &read(gpu, &gdb), &db, 1e-5);
+    let n = real.iter().filter(|&&r| r).count() as f64;
+    let want_running: Vec<f64> = mean
+        .iter()
+        .map(|m| 0.1 * m)
+        .chain(var.iter().map(|v| 0.9 + 0.1 * v * n / (n - 1.0)))
+        .collect();
+    assert_near("running", &read(gpu, &grun), &want_running, 1e-5);
+}
+
+#[test]
+fn training_max_pool_routes_the_gradient_to_the_first_maximum() {
+    let gpu = testing::gpu();
+    let (rows, slots, width) = (9, 5, 7);
+    let (h, _, real) = edges(rows, slots, width, 30);
+    // Empty slots are copies of slot 0: perturbing slot 0 moves its copies too.
+    let tie = |h: &[f64]| -> Vec<f64> {
+        let mut t = h.to_vec();
+        for e in (0..rows * slots).filter(|&e| !real[e]) {
+            let first = (e / slots) * slots;
+            for c in 0..width {
+                t[e * width + c] = t[first * width + c];
+            }
+        }
+        t
+    };
+    let dout = random(rows * width, -1.0, 1.0, 31);
+    let (out, arg) = pool_cpu::max_pool_argmax(&h, slots, width);
+    let mut want_dh = vec![0.0; h.len()];
+    for r in 0..rows {
+        for c in 0..width {
+            want_dh[(r * slots + arg[r * width + c] as usize) * width + c] = dout[r * width + c];
+        }
+    }
+    // Slot 0's copies never win: the gradient reaches real edges only.
+    fd_check("dh", &h, &want_dh, |h| {
+        let (o, _) = pool_cpu::max_pool_argmax(&tie(h), slots, width);
+        o.iter().zip(&dout).map(|(a, b)| a * b).sum()
+    });
+    let (gh, gdo) = (upload(gpu, "h", &h), upload(gpu, "dout", &dout));
+    let gout = gpu.zeros::<f32>("out", &[rows * width]);
+    let garg = gpu.zeros::<u32>("arg", &[rows * width]);
+    let gdh = upload(gpu, "dh", &vec![9.0; h.len()]);
+    let t = PoolTensors {
+        h: &gh,
+        out: &gout,
+        arg: &garg,
+        dout: &gdo,
+        dh: &gdh,
+    };
+    let pool = MaxPoolTrain::new(gpu, rows, slots, width, t).unwrap();
+    let mut rec = Recorder::new(gpu, "pool");
+    pool.record_forward(&mut rec);
+    pool.record_backward(&mut rec);
+    rec.run().unwrap();
+    assert_eq!(gpu.read(&garg).unwrap(), arg);
+    assert_near("out", &read(gpu, &gout), &out, 1e-7);
+    assert_near("dh", &read(gpu, &gdh), &want_dh, 1e-7);
 }

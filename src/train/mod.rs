@@ -4,4 +4,5 @@
 
 pub mod adamw;
 pub mod backward;
+pub mod batchnorm;
 pub mod loss;

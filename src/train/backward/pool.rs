@@ -1,0 +1,128 @@
+//! The set-abstraction max-pool for training, which keeps each maximum's
+//! edge, and its backward, which routes the gradient to that edge alone
+//! (`shaders/sa_pool_train.wgsl`).
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::{Error, Result};
+use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+
+const SRC: &str = include_str!("../../../shaders/sa_pool_train.wgsl");
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct PoolParams {
+    rows: u32,
+    slots: u32,
+    width: u32,
+    _pad: u32,
+}
+
+/// The tensors of one pool: h [R·S, C] → out [R, C], arg [R, C]; dout → dh.
+pub struct PoolTensors<'a> {
+    pub h: &'a GpuTensor<f32>,
+    pub out: &'a GpuTensor<f32>,
+    pub arg: &'a GpuTensor<u32>,
+    pub dout: &'a GpuTensor<f32>,
+    pub dh: &'a GpuTensor<f32>,
+}
+
+pub struct MaxPoolTrain {
+    forward: Dispatch,
+    backward: Dispatch,
+    _params: wgpu::Buffer,
+}
+
+fn grid(width: usize, rows: usize) -> [u32; 3] {
+    [
+        groups_for(width, 64),
+        rows.min(65_535) as u32,
+        rows.div_ceil(65_535) as u32,
+    ]
+}
+
+impl MaxPoolTrain {
+    pub fn new(gpu: &Gpu, rows: usize, slots: usize, width: usize, t: PoolTensors) -> Result<Self> {
+        let (e, r) = (rows * slots * width, rows * width);
+        if [t.h.len(), t.dh.len()] != [e; 2]
+            || [t.out.len(), t.arg.len(), t.dout.len()] != [r; 3]
+            || e == 0
+        {
+            return Err(Error::shape(
+                "training max-pool",
+                format!("h, dh of {rows}·{slots} × {width}; out, arg, dout of {rows} × {width}"),
+                format!(
+                    "h {}, dh {}, out {}, arg {}, dout {}",
+                    t.h.len(),
+                    t.dh.len(),
+                    t.out.len(),
+                    t.arg.len(),
+                    t.dout.len()
+                ),
+            ));
+        }
+        let params = uniform(
+            gpu,
+            "pool params",
+            &PoolParams {
+                rows: rows as u32,
+                slots: slots as u32,
+                width: width as u32,
+                _pad: 0,
+            },
+        );
+        const ACCESS: [Access; 6] = [
+            Access::Read,
+            Access::ReadWrite,
+            Access::ReadWrite,
+            Access::Read,
+            Access::ReadWrite,
+            Access::Uniform,
+        ];
+        let buffers = [
+            t.h.buffer(),
+            t.out.buffer(),
+            t.arg.buffer(),
+            t.dout.buffer(),
+            t.dh.buffer(),
+            &params,
+        ];
+        let bind = |entry: &'static str, g: [u32; 3]| -> Result<Dispatch> {
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS))?;
+            k.dispatch(gpu, entry, &buffers, g)
+        };
+        Ok(MaxPoolTrain {
+            forward: bind("max_pool_argmax", grid(width, rows))?,
+            backward: bind("max_pool_backward", grid(width, rows * slots))?,
+            _params: params,
+        })
+    }
+
+    pub fn record_forward(&self, rec: &mut Recorder) {
+        rec.dispatch(&self.forward);
+    }
+    pub fn record_backward(&self, rec: &mut Recorder) {
+        rec.dispatch(&self.backward);
+    }
+}
+
+pub mod cpu {
+    /// (out, arg) of the max over S slots per row, the first maximum winning.
+    pub fn max_pool_argmax(h: &[f64], slots: usize, width: usize) -> (Vec<f64>, Vec<u32>) {
+        let rows = h.len() / (slots * width);
+        let (mut out, mut arg) = (vec![0.0; rows * width], vec![0u32; rows * width]);
+        for r in 0..rows {
+            for c in 0..width {
+                let mut best = (h[r * slots * width + c], 0u32);
+                for s in 1..slots {
+                    let v = h[(r * slots + s) * width + c];
+                    if v > best.0 {
+                        best = (v, s as u32);
+                    }
+                }
+                (out[r * width + c], arg[r * width + c]) = best;
+            }
+        }
+        (out, arg)
+    }
+}
