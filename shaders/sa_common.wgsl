@@ -5,7 +5,8 @@
 //   j = nbr[(b·k + i)·S + s] (an empty slot reuses slot 0, which always holds a
 //   neighbour, so the max over slots equals the max over real edges):
 //   h[(b·k + i)·S + s, c] = act(src_part[b·n + j, c] + ((pos_j − pos_i) · W_pos)[c]),
-//   act ReLU or LeakyReLU(0.01) (W_pos may carry a scale: MπNets' 1/r)
+//   act ReLU, LeakyReLU(0.01) or none (training, before an unfolded BatchNorm;
+//   W_pos may carry a scale: MπNets' 1/r)
 //   This is the first Linear (BatchNorm folded) applied to [x_j, pos_j − pos_i],
 //   split into a per-source product over x_j (a GEMM) and the position part, done here.
 //   The layer's lists start at nbr_offset in the shared neighbour tensor.
@@ -29,7 +30,7 @@ struct Params {
     slots: u32,
     first: u32,      // the chunk's first example (b below counts from it)
     nbr_offset: u32, // edge_hidden: the layer's block in the neighbour tensor
-    act: u32,        // edge_hidden: 0 ReLU, 1 LeakyReLU(0.01)
+    act: u32,        // edge_hidden: 0 ReLU, 1 LeakyReLU(0.01), 2 none
 }
 
 // One uniform block for both kernels (mirrors SaParams in src/model/sa.rs).

@@ -32,6 +32,8 @@ fn edge_hidden(@builtin(global_invocation_id) gid: vec3<u32>) {
     var out = max(v, vec4<f32>(0.0));
     if (p.act == 1u) {
         out = select(v * 0.01, v, v > vec4<f32>(0.0));
+    } else if (p.act == 2u) {
+        out = v;
     }
     h[(local * p.k * p.slots + slot) * w4 + c4] = out;
 }

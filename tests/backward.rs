@@ -8,6 +8,9 @@ use avoid_everything::model::transformer::{cpu as tf_cpu, AttnShape};
 use avoid_everything::testing;
 use avoid_everything::train::backward::activation::{derivative, ActivationBackward};
 use avoid_everything::train::backward::attention::{cpu as attn_cpu, AttentionBackward};
+use avoid_everything::train::backward::edges::{
+    cpu as edge_cpu, EdgeBackward, EdgeShape, EdgeTensors, EMPTY,
+};
 use avoid_everything::train::backward::layernorm::{
     cpu as ln_cpu, LayerNormBackward, LayerNormGrads,
 };
@@ -405,4 +408,88 @@ fn training_max_pool_routes_the_gradient_to_the_first_maximum() {
     assert_eq!(gpu.read(&garg).unwrap(), arg);
     assert_near("out", &read(gpu, &gout), &out, 1e-7);
     assert_near("dh", &read(gpu, &gdh), &want_dh, 1e-7);
+}
+
+#[test]
+fn edge_backward_scatters_to_shared_sources_and_w_pos() {
+    let gpu = testing::gpu();
+    // A chunk of two examples (1 and 2) of three; the lists start at offset 7.
+    let s = EdgeShape {
+        n: 20,
+        k: 5,
+        batch: 2,
+        first: 1,
+        slots: 6,
+        width: 8,
+        nbr_offset: 7,
+    };
+    let total = s.first + s.batch;
+    let mut rng = testing::rng(40);
+    let mut nbr = vec![EMPTY; s.nbr_offset + total * s.k * s.slots];
+    for r in 0..total * s.k {
+        let count = rng.random_range(1..=s.slots);
+        for slot in 0..count {
+            // Shared sources: few of them, so many edges add into each.
+            nbr[s.nbr_offset + r * s.slots + slot] = rng.random_range(0..6);
+        }
+    }
+    let pos = random(total * s.n * 4, -1.0, 1.0, 41);
+    let centres = random(total * s.k * 4, -1.0, 1.0, 42);
+    let edges = s.batch * s.k * s.slots;
+    let dpre = random(edges * s.width, -1.0, 1.0, 43);
+    let src_part = random(total * s.n * s.width, -1.0, 1.0, 44);
+    let w_pos = random(3 * s.width, -1.0, 1.0, 45);
+    // L = Σ over real edges of dpre · (src_part[j] + (pos_j − pos_i)·W_pos).
+    let loss = |sp: &[f64], w: &[f64]| -> f64 {
+        let mut l = 0.0;
+        for local in 0..s.batch {
+            let b = s.first + local;
+            for slot in 0..s.k * s.slots {
+                let j = nbr[s.nbr_offset + b * s.k * s.slots + slot];
+                if j == EMPTY {
+                    continue;
+                }
+                let (src, centre) = (b * s.n + j as usize, b * s.k + slot / s.slots);
+                let e = local * s.k * s.slots + slot;
+                for c in 0..s.width {
+                    let rel: f64 = (0..3)
+                        .map(|a| (pos[src * 4 + a] - centres[centre * 4 + a]) * w[a * s.width + c])
+                        .sum();
+                    l += dpre[e * s.width + c] * (sp[src * s.width + c] + rel);
+                }
+            }
+        }
+        l
+    };
+    let (dsrc, dwpos) = edge_cpu::edge_backward(&s, &pos, &centres, &nbr, &dpre);
+    fd_check("dsrc", &src_part, &dsrc, |sp| loss(sp, &w_pos));
+    fd_check("dW_pos", &w_pos, &dwpos, |w| loss(&src_part, w));
+
+    let (gpos, gcen, gdpre) = (
+        upload(gpu, "pos", &pos),
+        upload(gpu, "centres", &centres),
+        upload(gpu, "dpre", &dpre),
+    );
+    let gnbr = gpu.tensor("nbr", &[nbr.len()], &nbr).unwrap();
+    let gdsrc = upload(gpu, "dsrc", &vec![0.25; dsrc.len()]);
+    let gdw = upload(gpu, "dwpos", &vec![0.25; dwpos.len()]);
+    let t = EdgeTensors {
+        pos: &gpos,
+        centres: &gcen,
+        nbr: &gnbr,
+        dpre: &gdpre,
+        dsrc: &gdsrc,
+        dwpos: &gdw,
+    };
+    let back = EdgeBackward::new(gpu, s, t).unwrap();
+    let mut rec = Recorder::new(gpu, "edge backward");
+    back.record(&mut rec);
+    rec.run().unwrap();
+    let plus = |v: &[f64]| v.iter().map(|x| x + 0.25).collect::<Vec<_>>();
+    assert_near("dsrc", &read(gpu, &gdsrc), &plus(&dsrc), 1e-5);
+    assert_near("dW_pos", &read(gpu, &gdw), &plus(&dwpos), 1e-5);
+    // Example 0 is outside the chunk: its sources received nothing.
+    assert!(read(gpu, &gdsrc)[..s.n * s.width]
+        .iter()
+        .all(|&v| v == 0.25));
 }

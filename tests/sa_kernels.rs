@@ -51,7 +51,7 @@ fn edge_hidden_and_max_pool_match_on_an_offset_chunk() {
     );
     let gnbr = gpu.tensor("nbr", &[nbr.len()], &nbr).unwrap();
     let h = testing::poisoned(gpu, "h", &[chunk.examples * k * slots * width]);
-    for act in [Activation::LeakyRelu, Activation::Relu] {
+    for act in [Activation::LeakyRelu, Activation::Relu, Activation::None] {
         run(&sa::edge_hidden(gpu, &gsrc, &gpos, &gcen, &gw, &gnbr, chunk, act, &h).unwrap());
         let want_h = cpu::edge_hidden(&src_part, &pos, &centres, &w_pos, &nbr, chunk, act);
         let got_h = gpu.read(&h).unwrap();

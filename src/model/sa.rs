@@ -136,7 +136,7 @@ struct SaParams {
     first: u32,
     /// Where the layer's block starts in the shared neighbour tensor.
     nbr_offset: u32,
-    /// edge_hidden's activation: 0 ReLU, 1 LeakyReLU(0.01).
+    /// edge_hidden's activation: 0 ReLU, 1 LeakyReLU(0.01), 2 none.
     act: u32,
 }
 
@@ -209,10 +209,12 @@ pub fn edge_hidden(
     let act = match act {
         Activation::Relu => 0,
         Activation::LeakyRelu => 1,
+        // Training: the BatchNorm between the Linear and its activation cannot be folded.
+        Activation::None => 2,
         other => {
             return Err(Error::invalid(
                 "edge_hidden activation",
-                format!("{other:?} is not supported (ReLU or LeakyReLU)"),
+                format!("{other:?} is not supported (ReLU, LeakyReLU or none)"),
             ))
         }
     };

@@ -1,0 +1,176 @@
+//! The backward of a set-abstraction layer's edge stage (the first Linear
+//! split into a per-source GEMM and the position part, `model::sa`):
+//! gradients to the per-source product (scattered over the edges that share
+//! a source) and to W_pos (`shaders/sa_edges_backward.wgsl`). The source
+//! GEMM's own backward is a `LinearBackward`.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::{Error, Result};
+use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+
+const SRC: &str = include_str!("../../../shaders/sa_edges_backward.wgsl");
+
+/// The empty-slot marker of the neighbour lists.
+pub const EMPTY: u32 = u32::MAX;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct EdgeBackParams {
+    n: u32,
+    k: u32,
+    batch: u32,
+    width: u32,
+    slots: u32,
+    first: u32,
+    nbr_offset: u32,
+    _pad: u32,
+}
+
+/// Geometry of the edges: `batch` examples from `first`, n sources and k
+/// centres each, S slots per centre, the layer's lists at `nbr_offset`.
+#[derive(Clone, Copy, Debug)]
+pub struct EdgeShape {
+    pub n: usize,
+    pub k: usize,
+    pub batch: usize,
+    pub first: usize,
+    pub slots: usize,
+    pub width: usize,
+    pub nbr_offset: usize,
+}
+
+pub struct EdgeTensors<'a> {
+    /// [B·n, 4] source positions.
+    pub pos: &'a GpuTensor<f32>,
+    /// [B·k, 4] centres.
+    pub centres: &'a GpuTensor<f32>,
+    pub nbr: &'a GpuTensor<u32>,
+    /// [chunk edges, C] gradient of the first Linear's output.
+    pub dpre: &'a GpuTensor<f32>,
+    /// [B·n, C] accumulated gradient of the per-source product.
+    pub dsrc: &'a GpuTensor<f32>,
+    /// [3, C] accumulated gradient of W_pos.
+    pub dwpos: &'a GpuTensor<f32>,
+}
+
+pub struct EdgeBackward {
+    scatter: Dispatch,
+    pos_grad: Dispatch,
+    _params: wgpu::Buffer,
+}
+
+impl EdgeBackward {
+    pub fn new(gpu: &Gpu, s: EdgeShape, t: EdgeTensors) -> Result<Self> {
+        let edges = s.batch * s.k * s.slots;
+        let total = s.first + s.batch;
+        let ok = t.pos.len() >= total * s.n * 4
+            && t.centres.len() >= total * s.k * 4
+            && t.nbr.len() >= s.nbr_offset + total * s.k * s.slots
+            && t.dpre.len() == edges * s.width
+            && t.dsrc.len() >= total * s.n * s.width
+            && t.dwpos.len() == 3 * s.width
+            && edges > 0;
+        if !ok {
+            return Err(Error::shape(
+                "edge backward",
+                format!("{s:?}"),
+                format!(
+                    "pos {}, centres {}, nbr {}, dpre {}, dsrc {}, dwpos {}",
+                    t.pos.len(),
+                    t.centres.len(),
+                    t.nbr.len(),
+                    t.dpre.len(),
+                    t.dsrc.len(),
+                    t.dwpos.len()
+                ),
+            ));
+        }
+        let params = uniform(
+            gpu,
+            "edge backward params",
+            &EdgeBackParams {
+                n: s.n as u32,
+                k: s.k as u32,
+                batch: s.batch as u32,
+                width: s.width as u32,
+                slots: s.slots as u32,
+                first: s.first as u32,
+                nbr_offset: s.nbr_offset as u32,
+                _pad: 0,
+            },
+        );
+        const ACCESS: [Access; 7] = [
+            Access::Read,
+            Access::Read,
+            Access::Read,
+            Access::Read,
+            Access::ReadWrite,
+            Access::ReadWrite,
+            Access::Uniform,
+        ];
+        let buffers = [
+            t.pos.buffer(),
+            t.centres.buffer(),
+            t.nbr.buffer(),
+            t.dpre.buffer(),
+            t.dsrc.buffer(),
+            t.dwpos.buffer(),
+            &params,
+        ];
+        let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS))?;
+            k.dispatch(gpu, entry, &buffers, grid)
+        };
+        let per_element = [
+            groups_for(s.width, 64),
+            edges.min(65_535) as u32,
+            edges.div_ceil(65_535) as u32,
+        ];
+        Ok(EdgeBackward {
+            scatter: bind("edge_scatter", per_element)?,
+            pos_grad: bind("edge_pos_grad", [s.width as u32, 3, 1])?,
+            _params: params,
+        })
+    }
+
+    pub fn record(&self, rec: &mut Recorder) {
+        rec.dispatch(&self.scatter);
+        rec.dispatch(&self.pos_grad);
+    }
+}
+
+pub mod cpu {
+    use super::{EdgeShape, EMPTY};
+
+    /// (dsrc [total·n, C], dwpos [3, C]) in f64; `pos`, `centres` as [·, 4].
+    pub fn edge_backward(
+        s: &EdgeShape,
+        pos: &[f64],
+        centres: &[f64],
+        nbr: &[u32],
+        dpre: &[f64],
+    ) -> (Vec<f64>, Vec<f64>) {
+        let total = s.first + s.batch;
+        let (mut dsrc, mut dwpos) = (vec![0.0; total * s.n * s.width], vec![0.0; 3 * s.width]);
+        for local in 0..s.batch {
+            let b = s.first + local;
+            for slot in 0..s.k * s.slots {
+                let j = nbr[s.nbr_offset + b * s.k * s.slots + slot];
+                if j == EMPTY {
+                    continue;
+                }
+                let (src, centre) = (b * s.n + j as usize, b * s.k + slot / s.slots);
+                let e = local * s.k * s.slots + slot;
+                for c in 0..s.width {
+                    let g = dpre[e * s.width + c];
+                    dsrc[src * s.width + c] += g;
+                    for a in 0..3 {
+                        dwpos[a * s.width + c] += (pos[src * 4 + a] - centres[centre * 4 + a]) * g;
+                    }
+                }
+            }
+        }
+        (dsrc, dwpos)
+    }
+}
