@@ -4,6 +4,7 @@
 
 use avoid_everything::gpu::gemm::{cpu::activate, Activation};
 use avoid_everything::gpu::{Gpu, GpuTensor, Recorder};
+use avoid_everything::model::tokens::cpu as tok_cpu;
 use avoid_everything::model::transformer::{cpu as tf_cpu, AttnShape};
 use avoid_everything::testing;
 use avoid_everything::train::backward::activation::{derivative, ActivationBackward};
@@ -16,7 +17,9 @@ use avoid_everything::train::backward::layernorm::{
 };
 use avoid_everything::train::backward::linear::{cpu as lin_cpu, LinearBackward, LinearGrads};
 use avoid_everything::train::backward::pool::{cpu as pool_cpu, MaxPoolTrain, PoolTensors};
+use avoid_everything::train::backward::tokens::{EmbeddingBackward, FeatureGrads, TokenGrads};
 use avoid_everything::train::batchnorm::{cpu as bn_cpu, BatchNormTensors, BatchNormTrain};
+use avoid_everything::train::dropout::{cpu as drop_cpu, Dropout};
 use rand::Rng;
 
 fn random(n: usize, lo: f64, hi: f64, seed: u64) -> Vec<f64> {
@@ -492,4 +495,150 @@ fn edge_backward_scatters_to_shared_sources_and_w_pos() {
     assert!(read(gpu, &gdsrc)[..s.n * s.width]
         .iter()
         .all(|&v| v == 0.25));
+}
+
+/// The slope of a function that is linear in x[i], by a unit central step
+/// (exact for linear maps up to the f32 forward's rounding).
+fn slope(x: &[f32], i: usize, f: &impl Fn(&[f32]) -> f64) -> f64 {
+    let mut v = x.to_vec();
+    v[i] = x[i] + 1.0;
+    let up = f(&v);
+    v[i] = x[i] - 1.0;
+    (up - f(&v)) / 2.0
+}
+
+#[test]
+fn embedding_backward_matches_the_forward_twins_slopes() {
+    let gpu = testing::gpu();
+    let (b, n, f, r, t, d) = (2, 12, 8, 5, 4, 8);
+    let mut rng = testing::rng(50);
+    let labels: Vec<f32> = (0..b * n)
+        .map(|k| {
+            if k % n < r {
+                0.0
+            } else {
+                rng.random_range(0..3) as f32
+            }
+        })
+        .collect();
+    let to32 = |v: Vec<f64>| v.into_iter().map(|x| x as f32).collect::<Vec<f32>>();
+    let label_emb = to32(random(3 * f, -1.0, 1.0, 51));
+    let point_id = to32(random(r * f, -1.0, 1.0, 52));
+    let c = to32(random(b * n * f, -1.0, 1.0, 53));
+    let feat_loss = |le: &[f32], pid: &[f32]| -> f64 {
+        (0..b)
+            .map(|e| {
+                let x = tok_cpu::point_features(&labels[e * n..(e + 1) * n], le, pid, r);
+                x.iter()
+                    .zip(&c[e * n * f..])
+                    .map(|(a, w)| *a as f64 * *w as f64)
+                    .sum::<f64>()
+            })
+            .sum()
+    };
+    let q = to32(random(b * 7, -1.0, 1.0, 54));
+    let consts = to32(random(10 * d, -1.0, 1.0, 55));
+    let feat = to32(random(b * t * d, -1.0, 1.0, 56));
+    let pos: Vec<[f32; 3]> = (0..b * t)
+        .map(|_| [rng.random(), rng.random(), rng.random()])
+        .collect();
+    let c2 = to32(random(b * (t + 2) * d, -1.0, 1.0, 57));
+    let tok_loss = |k: &[f32]| -> f64 {
+        (0..b)
+            .map(|e| {
+                let tok = tok_cpu::point_tokens(
+                    &feat[e * t * d..(e + 1) * t * d],
+                    &pos[e * t..(e + 1) * t],
+                    &q[e * 7..(e + 1) * 7],
+                    k,
+                    [0.0; 3],
+                    [1.0; 3],
+                    d,
+                );
+                tok.iter()
+                    .zip(&c2[e * (t + 2) * d..])
+                    .map(|(a, w)| *a as f64 * *w as f64)
+                    .sum::<f64>()
+            })
+            .sum()
+    };
+    let cloud: Vec<f32> = labels.iter().flat_map(|&l| [0.0, 0.0, 0.0, l]).collect();
+    let up = |l: &str, v: &[f32]| gpu.tensor(l, &[v.len()], v).unwrap();
+    let (gcloud, gdx, gdtok, gq) = (
+        up("cloud", &cloud),
+        up("dx", &c),
+        up("dtok", &c2),
+        up("q", &q),
+    );
+    let (gdl, gdp, gdc) = (
+        gpu.zeros::<f32>("dlabel", &[3 * f]),
+        gpu.zeros::<f32>("dpoint_id", &[r * f]),
+        gpu.zeros::<f32>("dconsts", &[10 * d]),
+    );
+    let fg = FeatureGrads {
+        cloud: &gcloud,
+        dx: &gdx,
+        dlabel: &gdl,
+        dpoint_id: &gdp,
+    };
+    let tg = TokenGrads {
+        dtok: &gdtok,
+        q: &gq,
+        dconsts: &gdc,
+    };
+    let back = EmbeddingBackward::new(gpu, b, n, f, r, t, d, fg, tg).unwrap();
+    let mut rec = Recorder::new(gpu, "embedding backward");
+    back.record(&mut rec);
+    rec.run().unwrap();
+    let want_l: Vec<f64> = (0..3 * f)
+        .map(|i| slope(&label_emb, i, &|v| feat_loss(v, &point_id)))
+        .collect();
+    let want_p: Vec<f64> = (0..r * f)
+        .map(|i| slope(&point_id, i, &|v| feat_loss(&label_emb, v)))
+        .collect();
+    let want_c: Vec<f64> = (0..10 * d).map(|i| slope(&consts, i, &tok_loss)).collect();
+    assert_near("d label embedding", &read(gpu, &gdl), &want_l, 1e-5);
+    assert_near("d point ids", &read(gpu, &gdp), &want_p, 1e-5);
+    assert_near("d token constants", &read(gpu, &gdc), &want_c, 1e-5);
+}
+
+#[test]
+fn dropout_masks_are_seeded_reproducible_and_scaled() {
+    let gpu = testing::gpu();
+    let n = 100_000;
+    let x = random(n, -1.0, 1.0, 60);
+    let gx = upload(gpu, "x", &x);
+    let out = gpu.zeros::<f32>("out", &[n]);
+    let drop = Dropout::new(gpu, 0.1, &gx, &out).unwrap();
+    let mut masks = Vec::new();
+    for seed in [7u32, 8] {
+        let mut rec = Recorder::new(gpu, "dropout");
+        drop.record(gpu, &mut rec, seed);
+        rec.run().unwrap();
+        let got = read(gpu, &out);
+        let keep: Vec<bool> = (0..n)
+            .map(|i| drop_cpu::keep(seed, i as u32, 0.1))
+            .collect();
+        for i in 0..n {
+            let want = if keep[i] { x[i] / 0.9 } else { 0.0 };
+            assert!(
+                (got[i] - want).abs() < 1e-6,
+                "seed {seed} element {i}: {} vs {want}",
+                got[i]
+            );
+        }
+        let kept = keep.iter().filter(|&&k| k).count() as f64 / n as f64;
+        assert!((kept - 0.9).abs() < 0.005, "seed {seed}: kept {kept}");
+        masks.push(keep);
+    }
+    let differ = masks[0]
+        .iter()
+        .zip(&masks[1])
+        .filter(|(a, b)| a != b)
+        .count();
+    assert!(
+        differ > n / 10,
+        "two seeds share their mask ({differ} differences)"
+    );
+    assert!(Dropout::new(gpu, 1.0, &gx, &out).is_err());
 }

@@ -5,4 +5,5 @@
 pub mod adamw;
 pub mod backward;
 pub mod batchnorm;
+pub mod dropout;
 pub mod loss;

@@ -8,3 +8,4 @@ pub mod edges;
 pub mod layernorm;
 pub mod linear;
 pub mod pool;
+pub mod tokens;

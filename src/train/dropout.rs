@@ -1,0 +1,105 @@
+//! Inverted dropout for training (`shaders/dropout.wgsl`): the mask is a
+//! pure function of (seed, element), so the backward pass recomputes it, a
+//! new seed per step and site gives a new mask, and `cpu::keep` reproduces
+//! it bit for bit. Inference never calls it.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::{Error, Result};
+use crate::gpu::{uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+
+const SRC: &str = include_str!("../../shaders/dropout.wgsl");
+
+/// The transformer's rate (spec-models §1.2.4).
+pub const DROPOUT: f64 = 0.1;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct DropParams {
+    n: u32,
+    seed: u32,
+    threshold: u32,
+    _pad: u32,
+    scale: f32,
+    _pad1: [u32; 3],
+}
+
+fn params(n: usize, seed: u32, rate: f64) -> DropParams {
+    DropParams {
+        n: n as u32,
+        seed,
+        threshold: (rate * 4_294_967_296.0).round().min(u32::MAX as f64) as u32,
+        _pad: 0,
+        scale: (1.0 / (1.0 - rate)) as f32,
+        _pad1: [0; 3],
+    }
+}
+
+/// out = mask ⊙ x / (1 − rate): the forward on an activation, the backward
+/// on its gradient (with the same seed).
+pub struct Dropout {
+    pub rate: f64,
+    n: usize,
+    params: wgpu::Buffer,
+    dispatch: Dispatch,
+}
+
+impl Dropout {
+    pub fn new(gpu: &Gpu, rate: f64, x: &GpuTensor<f32>, out: &GpuTensor<f32>) -> Result<Self> {
+        if !(0.0..1.0).contains(&rate) || x.len() != out.len() || x.is_empty() {
+            return Err(Error::invalid(
+                "dropout",
+                format!(
+                    "rate {rate} (in [0, 1)) over {} → {} values",
+                    x.len(),
+                    out.len()
+                ),
+            ));
+        }
+        let n = x.len();
+        let buffer = uniform(gpu, "dropout params", &params(n, 0, rate));
+        let k = gpu.kernel(&KernelDesc::plain(
+            "dropout_apply",
+            &[SRC],
+            &[Access::Read, Access::ReadWrite, Access::Uniform],
+        ))?;
+        let groups = n.div_ceil(256);
+        let gx = groups.min(65_535);
+        let dispatch = k.dispatch(
+            gpu,
+            "dropout_apply",
+            &[x.buffer(), out.buffer(), &buffer],
+            [gx as u32, groups.div_ceil(gx) as u32, 1],
+        )?;
+        Ok(Dropout {
+            rate,
+            n,
+            params: buffer,
+            dispatch,
+        })
+    }
+
+    /// Records with this step's seed (written at once: one seed per submit).
+    pub fn record(&self, gpu: &Gpu, rec: &mut Recorder, seed: u32) {
+        let p = params(self.n, seed, self.rate);
+        gpu.queue()
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+        rec.dispatch(&self.dispatch);
+    }
+}
+
+pub mod cpu {
+    /// The kernel's hash.
+    pub fn hash(seed: u32, i: u32) -> u32 {
+        let state = (i ^ seed.wrapping_mul(0x9e37_79b9))
+            .wrapping_mul(747_796_405)
+            .wrapping_add(2_891_336_453);
+        let word = ((state >> ((state >> 28) + 4)) ^ state).wrapping_mul(277_803_737);
+        (word >> 22) ^ word
+    }
+
+    /// Whether element i survives at `rate` with `seed`.
+    pub fn keep(seed: u32, i: u32, rate: f64) -> bool {
+        hash(seed, i) >= super::params(1, seed, rate).threshold
+    }
+}
