@@ -6,4 +6,5 @@ pub mod adamw;
 pub mod backward;
 pub mod batchnorm;
 pub mod dropout;
+pub mod encoder;
 pub mod loss;

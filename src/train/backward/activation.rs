@@ -1,5 +1,6 @@
-//! dX = dY ⊙ act′(X) for the forward's activations (`shaders/activation_backward.wgsl`):
-//! ReLU, GELU (exact erf form, as PyTorch's nn.GELU), LeakyReLU(0.01).
+//! dX = dY ⊙ act′(X) for the forward's activations, and the standalone
+//! forward training needs to keep X (`shaders/activation_train.wgsl`): ReLU,
+//! GELU (exact erf form, as PyTorch's nn.GELU), LeakyReLU(0.01).
 
 use bytemuck::{Pod, Zeroable};
 
@@ -7,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, ERF, LEAKY_SLOPE};
 use crate::gpu::{uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
 
-const SRC: &str = include_str!("../../../shaders/activation_backward.wgsl");
+const SRC: &str = include_str!("../../../shaders/activation_train.wgsl");
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -23,10 +24,35 @@ pub struct ActivationBackward {
     _params: wgpu::Buffer,
 }
 
+/// y = act(x), as its own pass (training keeps x for the backward).
+pub struct ActivationForward(ActivationBackward);
+
+impl ActivationForward {
+    pub fn new(gpu: &Gpu, act: Activation, x: &GpuTensor<f32>, y: &GpuTensor<f32>) -> Result<Self> {
+        ActivationBackward::bind(gpu, "activation_forward", act, x, x, y, false)
+            .map(ActivationForward)
+    }
+    pub fn record(&self, rec: &mut Recorder) {
+        self.0.record(rec);
+    }
+}
+
 impl ActivationBackward {
     /// `x` the pre-activation, `dy` the gradient of the activation's output.
     pub fn new(
         gpu: &Gpu,
+        act: Activation,
+        x: &GpuTensor<f32>,
+        dy: &GpuTensor<f32>,
+        dx: &GpuTensor<f32>,
+        accumulate: bool,
+    ) -> Result<Self> {
+        Self::bind(gpu, "activation_backward", act, x, dy, dx, accumulate)
+    }
+
+    fn bind(
+        gpu: &Gpu,
+        entry: &'static str,
         act: Activation,
         x: &GpuTensor<f32>,
         dy: &GpuTensor<f32>,
@@ -53,7 +79,7 @@ impl ActivationBackward {
             }
         };
         let kernel = gpu.kernel(&KernelDesc::plain(
-            "activation_backward",
+            entry,
             &[ERF, SRC],
             &[
                 Access::Read,
@@ -76,7 +102,7 @@ impl ActivationBackward {
         let gx = groups.min(65_535);
         let dispatch = kernel.dispatch(
             gpu,
-            "activation_backward",
+            entry,
             &[x.buffer(), dy.buffer(), dx.buffer(), &params],
             [gx as u32, groups.div_ceil(gx) as u32, 1],
         )?;

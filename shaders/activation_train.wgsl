@@ -1,8 +1,12 @@
-// activation_backward.wgsl — dX = dY ⊙ act′(X) elementwise, X the pre-activation.
+// activation_train.wgsl — standalone activations for training, where the
+// pre-activation must be kept for the backward (inference fuses them into
+// the GEMM epilogue).
 //
+// activation_forward: y = act(x), binding 1 unused (bind x again), y in binding 2.
+// activation_backward: dX = dY ⊙ act′(X) elementwise, X the pre-activation.
 // act: 1 ReLU (1 where x > 0), 2 GELU, exact erf form: Φ(x) + x·φ(x),
 //   3 LeakyReLU(0.01). With accumulate = 1 the result is added to dX.
-// Bindings: 0 x f32 [N] · 1 dy f32 [N] · 2 dx f32 [N] · 3 p ActParams
+// Bindings: 0 x f32 [N] · 1 dy f32 [N] · 2 dx (or y) f32 [N] · 3 p ActParams
 
 struct ActParams {
     n: u32,
@@ -28,6 +32,25 @@ fn derivative(v: f32) -> f32 {
         return cdf + v * pdf;
     }
     return select(0.01, 1.0, v > 0.0);
+}
+
+fn activate(v: f32) -> f32 {
+    if (p.act == 1u) {
+        return max(v, 0.0);
+    }
+    if (p.act == 2u) {
+        return 0.5 * v * (1.0 + erf_approx(v * 0.70710678118654752));
+    }
+    return select(0.01 * v, v, v > 0.0);
+}
+
+@compute @workgroup_size(256)
+fn activation_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i >= p.n) {
+        return;
+    }
+    dx[i] = activate(x[i]);
 }
 
 @compute @workgroup_size(256)
