@@ -8,3 +8,4 @@ pub mod batchnorm;
 pub mod dropout;
 pub mod encoder;
 pub mod loss;
+pub mod sa;

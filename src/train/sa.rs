@@ -1,0 +1,419 @@
+//! One MπFormer set-abstraction layer for training (spec-models §1.2.2),
+//! forward with its activations kept and backward, from the training
+//! kernels: per edge j → i, Lin₁([x_j, pos_j − pos_i]) → BN → ReLU → Lin₂ →
+//! BN → ReLU → Lin₃, then the max over the edges. BatchNorms use the
+//! mini-batch's real edges (and update their running statistics); Lin₁ is
+//! split into a per-source GEMM over x_j and the position part (edge_hidden
+//! without activation), as the inference layer does.
+//!
+//! Inputs: source features `x` [B·n, c_in], positions `pos` [B·n, 4],
+//! `centres` [B·k, 4], the layer's neighbour lists and counts (from the
+//! sampling pass). Output [B·k, c₃]. The backward takes `dout` and writes
+//! `dx` (the previous layer's output gradient) and accumulates the
+//! parameter gradients (`zero_grads` first).
+
+use crate::error::{Error, Result};
+use crate::gpu::gemm::{Activation, Gemm, GemmSpec};
+use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
+use crate::model::sa::{edge_hidden, EdgeChunk, BN_EPS};
+use crate::train::backward::activation::{ActivationBackward, ActivationForward};
+use crate::train::backward::edges::{EdgeBackward, EdgeShape, EdgeTensors};
+use crate::train::backward::linear::{LinearBackward, LinearGrads};
+use crate::train::backward::pool::{MaxPoolTrain, PoolTensors};
+use crate::train::batchnorm::{BatchNormTensors, BatchNormTrain};
+
+/// Sizes: `batch` examples of n sources and k centres, S slots, widths
+/// c_in → c1 → c2 → c3 (c1 and c2 multiples of 4).
+#[derive(Clone, Copy, Debug)]
+pub struct SaShape {
+    pub batch: usize,
+    pub n: usize,
+    pub k: usize,
+    pub slots: usize,
+    pub widths: [usize; 4],
+    pub nbr_offset: usize,
+}
+
+/// Parameters in our layout: W₁ₓ [c_in, c1], W_pos [3, c1] (the rows of the
+/// first Linear after x), b₁, then BN₁ (γ, β), W₂ [c1, c2], b₂, BN₂, W₃ [c2, c3], b₃.
+pub const SA_PARAMS: [&str; 11] = [
+    "w1x",
+    "w1pos",
+    "b1",
+    "bn1.gamma",
+    "bn1.beta",
+    "w2",
+    "b2",
+    "bn2.gamma",
+    "bn2.beta",
+    "w3",
+    "b3",
+];
+
+impl SaShape {
+    /// Element counts of the parameters, in `SA_PARAMS` order.
+    pub fn param_sizes(&self) -> [usize; 11] {
+        let [ci, c1, c2, c3] = self.widths;
+        [
+            ci * c1,
+            3 * c1,
+            c1,
+            c1,
+            c1,
+            c1 * c2,
+            c2,
+            c2,
+            c2,
+            c2 * c3,
+            c3,
+        ]
+    }
+    fn edges(&self) -> usize {
+        self.batch * self.k * self.slots
+    }
+}
+
+/// The geometry a layer reads (shared with the sampling pass).
+pub struct SaInputs<'a> {
+    pub pos: &'a GpuTensor<f32>,
+    pub centres: &'a GpuTensor<f32>,
+    pub nbr: &'a GpuTensor<u32>,
+    /// [B·k] real neighbours per centre.
+    pub counts: &'a GpuTensor<u32>,
+}
+
+enum Op {
+    Dispatch(Dispatch),
+    Gemm(Gemm),
+    Act(ActivationForward),
+    Bn(usize),
+    Pool,
+}
+
+pub struct SaLayerTrain {
+    pub shape: SaShape,
+    /// [B·n, c_in] source features (an input; bind the previous layer's output here).
+    pub x: GpuTensor<f32>,
+    pub out: GpuTensor<f32>,
+    pub dout: GpuTensor<f32>,
+    pub dx: GpuTensor<f32>,
+    pub params: Vec<GpuTensor<f32>>,
+    pub grads: Vec<GpuTensor<f32>>,
+    /// BN₁, BN₂ running statistics [2, c] (mean, var).
+    pub running: [GpuTensor<f32>; 2],
+    bns: [BatchNormTrain; 2],
+    pool: MaxPoolTrain,
+    forward: Vec<Op>,
+    backward: Vec<Backward>,
+}
+
+enum Backward {
+    Linear(LinearBackward),
+    Act(ActivationBackward),
+    Bn(usize),
+    Pool,
+    Edges(EdgeBackward),
+}
+
+impl SaLayerTrain {
+    pub fn new(gpu: &Gpu, s: SaShape, values: &[Vec<f32>], g: SaInputs) -> Result<Self> {
+        let sizes = s.param_sizes();
+        let [ci, c1, c2, c3] = s.widths;
+        if values.len() != sizes.len()
+            || values.iter().zip(&sizes).any(|(v, &n)| v.len() != n)
+            || c1 % 4 != 0
+            || g.counts.len() != s.batch * s.k
+        {
+            return Err(Error::shape(
+                "training SA layer",
+                format!(
+                    "{sizes:?} parameter values, c1 % 4 = 0, {} counts",
+                    s.batch * s.k
+                ),
+                format!(
+                    "{:?}, c1 {c1}, {} counts",
+                    values.iter().map(Vec::len).collect::<Vec<_>>(),
+                    g.counts.len()
+                ),
+            ));
+        }
+        let t = |label: &str, n: usize| gpu.zeros::<f32>(label, &[n]);
+        let params: Vec<GpuTensor<f32>> = SA_PARAMS
+            .iter()
+            .zip(values)
+            .map(|(name, v)| gpu.tensor(name, &[v.len()], v))
+            .collect::<Result<_>>()?;
+        let grads: Vec<GpuTensor<f32>> = SA_PARAMS
+            .iter()
+            .zip(&sizes)
+            .map(|(name, &n)| t(&format!("d {name}"), n))
+            .collect();
+        let (bn_n, e, rows_src) = (s.batch * s.k, s.edges(), s.batch * s.n);
+        let x = t("sa x", rows_src * ci);
+        let src = t("src part", rows_src * c1);
+        let pre1 = t("pre1", e * c1);
+        let y1 = t("y1", e * c1);
+        let r1 = t("r1", e * c1);
+        let pre2 = t("pre2", e * c2);
+        let y2 = t("y2", e * c2);
+        let r2 = t("r2", e * c2);
+        let pre3 = t("pre3", e * c3);
+        let out = t("sa out", bn_n * c3);
+        let arg = gpu.zeros::<u32>("sa arg", &[bn_n * c3]);
+        let (dout, dpre3, dr2, dy2, dpre2) = (
+            t("dout", bn_n * c3),
+            t("dpre3", e * c3),
+            t("dr2", e * c2),
+            t("dy2", e * c2),
+            t("dpre2", e * c2),
+        );
+        let (dr1, dy1, dpre1, dsrc, dx) = (
+            t("dr1", e * c1),
+            t("dy1", e * c1),
+            t("dpre1", e * c1),
+            t("dsrc", rows_src * c1),
+            t("dx", rows_src * ci),
+        );
+        let running = [
+            gpu.tensor(
+                "bn1 running",
+                &[2 * c1],
+                &[vec![0.0; c1], vec![1.0; c1]].concat(),
+            )?,
+            gpu.tensor(
+                "bn2 running",
+                &[2 * c2],
+                &[vec![0.0; c2], vec![1.0; c2]].concat(),
+            )?,
+        ];
+        let p = &params;
+        let gr = &grads;
+        let chunk = EdgeChunk {
+            n: s.n,
+            k: s.k,
+            slots: s.slots,
+            first: 0,
+            examples: s.batch,
+            nbr_offset: s.nbr_offset,
+        };
+        let bn = |i: usize,
+                  x: &GpuTensor<f32>,
+                  y: &GpuTensor<f32>,
+                  dy: &GpuTensor<f32>,
+                  dxs: &GpuTensor<f32>,
+                  w: usize| {
+            let (gi, bi) = (3 + 4 * i, 4 + 4 * i);
+            BatchNormTrain::new(
+                gpu,
+                bn_n,
+                s.slots,
+                w,
+                BN_EPS as f32,
+                BatchNormTensors {
+                    x,
+                    count: g.counts,
+                    gamma: &p[gi],
+                    beta: &p[bi],
+                    y,
+                    running: &running[i],
+                    dy,
+                    dx: dxs,
+                    dgamma: &gr[gi],
+                    dbeta: &gr[bi],
+                },
+            )
+        };
+        let bns = [
+            bn(0, &pre1, &y1, &dy1, &dpre1, c1)?,
+            bn(1, &pre2, &y2, &dy2, &dpre2, c2)?,
+        ];
+        let pool = MaxPoolTrain::new(
+            gpu,
+            bn_n,
+            s.slots,
+            c3,
+            PoolTensors {
+                h: &pre3,
+                out: &out,
+                arg: &arg,
+                dout: &dout,
+                dh: &dpre3,
+            },
+        )?;
+        let bias = |m, k, n| GemmSpec::new(m, k, n).with_bias();
+        let forward = vec![
+            Op::Gemm(Gemm::new(
+                gpu,
+                bias(rows_src, ci, c1),
+                &x,
+                &p[0],
+                Some(&p[2]),
+                &src,
+            )?),
+            Op::Dispatch(edge_hidden(
+                gpu,
+                &src,
+                g.pos,
+                g.centres,
+                &p[1],
+                g.nbr,
+                chunk,
+                Activation::None,
+                &pre1,
+            )?),
+            Op::Bn(0),
+            Op::Act(ActivationForward::new(gpu, Activation::Relu, &y1, &r1)?),
+            Op::Gemm(Gemm::new(
+                gpu,
+                bias(e, c1, c2),
+                &r1,
+                &p[5],
+                Some(&p[6]),
+                &pre2,
+            )?),
+            Op::Bn(1),
+            Op::Act(ActivationForward::new(gpu, Activation::Relu, &y2, &r2)?),
+            Op::Gemm(Gemm::new(
+                gpu,
+                bias(e, c2, c3),
+                &r2,
+                &p[9],
+                Some(&p[10]),
+                &pre3,
+            )?),
+            Op::Pool,
+        ];
+        let lin =
+            |x: &GpuTensor<f32>, w: usize, dy: &GpuTensor<f32>, dxs: &GpuTensor<f32>, m, k, n| {
+                LinearBackward::new(
+                    gpu,
+                    m,
+                    k,
+                    n,
+                    LinearGrads {
+                        x,
+                        w: &p[w],
+                        dy,
+                        dx: Some(dxs),
+                        dw: &gr[w],
+                        db: Some(&gr[w + 1]),
+                    },
+                    false,
+                    true,
+                )
+            };
+        // The first Linear's bias is b₁ (index 2), after W_pos (index 1).
+        let first = LinearBackward::new(
+            gpu,
+            rows_src,
+            ci,
+            c1,
+            LinearGrads {
+                x: &x,
+                w: &p[0],
+                dy: &dsrc,
+                dx: Some(&dx),
+                dw: &gr[0],
+                db: Some(&gr[2]),
+            },
+            false,
+            true,
+        )?;
+        let edges = EdgeBackward::new(
+            gpu,
+            EdgeShape {
+                n: s.n,
+                k: s.k,
+                batch: s.batch,
+                first: 0,
+                slots: s.slots,
+                width: c1,
+                nbr_offset: s.nbr_offset,
+            },
+            EdgeTensors {
+                pos: g.pos,
+                centres: g.centres,
+                nbr: g.nbr,
+                dpre: &dpre1,
+                dsrc: &dsrc,
+                dwpos: &gr[1],
+            },
+        )?;
+        let backward = vec![
+            Backward::Pool,
+            Backward::Linear(lin(&r2, 9, &dpre3, &dr2, e, c2, c3)?),
+            Backward::Act(ActivationBackward::new(
+                gpu,
+                Activation::Relu,
+                &y2,
+                &dr2,
+                &dy2,
+                false,
+            )?),
+            Backward::Bn(1),
+            Backward::Linear(lin(&r1, 5, &dpre2, &dr1, e, c1, c2)?),
+            Backward::Act(ActivationBackward::new(
+                gpu,
+                Activation::Relu,
+                &y1,
+                &dr1,
+                &dy1,
+                false,
+            )?),
+            Backward::Bn(0),
+            Backward::Edges(edges),
+            Backward::Linear(first),
+        ];
+        // dsrc is a scatter target: zeroed by zero_grads with the parameters.
+        let mut grads_and_scratch = grads;
+        grads_and_scratch.push(dsrc);
+        Ok(SaLayerTrain {
+            shape: s,
+            x,
+            out,
+            dout,
+            dx,
+            params,
+            grads: grads_and_scratch,
+            running,
+            bns,
+            pool,
+            forward,
+            backward,
+        })
+    }
+
+    pub fn record_forward(&self, rec: &mut Recorder) {
+        for op in &self.forward {
+            match op {
+                Op::Dispatch(d) => rec.dispatch(d),
+                Op::Gemm(g) => g.record(rec),
+                Op::Act(a) => a.record(rec),
+                Op::Bn(i) => self.bns[*i].record_forward(rec),
+                Op::Pool => self.pool.record_forward(rec),
+            }
+        }
+    }
+
+    /// After `record_forward` of the same batch.
+    pub fn record_backward(&self, rec: &mut Recorder) {
+        for step in &self.backward {
+            match step {
+                Backward::Linear(l) => l.record(rec),
+                Backward::Act(a) => a.record(rec),
+                Backward::Bn(i) => self.bns[*i].record_backward(rec),
+                Backward::Pool => self.pool.record_backward(rec),
+                Backward::Edges(e) => e.record(rec),
+            }
+        }
+    }
+
+    /// Zeroes the parameter gradients (the first `SA_PARAMS.len()` of
+    /// `grads`) and the scatter target behind them.
+    pub fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
+        for g in &self.grads {
+            gpu.write(g, &vec![0.0f32; g.len()])?;
+        }
+        Ok(())
+    }
+}
