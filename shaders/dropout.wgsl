@@ -1,8 +1,7 @@
 // dropout.wgsl — inverted dropout for training (the transformer's p = 0.1),
 // with a mask that is a pure function of (seed, element), so the backward
 // recomputes it instead of storing it, and the CPU twin reproduces it bit
-// for bit. keep(i) = hash(seed, i) ≥ p·2³² (the hash: PCG's output
-// permutation of a seeded LCG step, in u32 arithmetic).
+// for bit. keep(i) = hash(seed, i) ≥ p·2³² (hash.wgsl).
 // dropout_apply: out[i] = keep(i) ? x[i] / (1 − p) : 0 — forward (x the
 //   activation) and backward (x the output's gradient) alike.
 // Bindings: 0 x f32 [N] · 1 out f32 [N] · 2 p DropParams
@@ -22,11 +21,7 @@ struct DropParams {
 @group(0) @binding(1) var<storage, read_write> out: array<f32>;
 @group(0) @binding(2) var<uniform> p: DropParams;
 
-fn hash(seed: u32, i: u32) -> u32 {
-    let state = (i ^ (seed * 0x9e3779b9u)) * 747796405u + 2891336453u;
-    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
-    return (word >> 22u) ^ word;
-}
+// hash(seed, i) comes from hash.wgsl (prepended by the host).
 
 @compute @workgroup_size(256)
 fn dropout_apply(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {

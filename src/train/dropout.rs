@@ -9,6 +9,8 @@ use crate::error::{Error, Result};
 use crate::gpu::{uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
 
 const SRC: &str = include_str!("../../shaders/dropout.wgsl");
+/// The counter-based hash (shared with the surface sampler).
+pub const HASH: &str = include_str!("../../shaders/hash.wgsl");
 
 /// The transformer's rate (spec-models §1.2.4).
 pub const DROPOUT: f64 = 0.1;
@@ -60,7 +62,7 @@ impl Dropout {
         let buffer = uniform(gpu, "dropout params", &params(n, 0, rate));
         let k = gpu.kernel(&KernelDesc::plain(
             "dropout_apply",
-            &[SRC],
+            &[HASH, SRC],
             &[Access::Read, Access::ReadWrite, Access::Uniform],
         ))?;
         let groups = n.div_ceil(256);
@@ -96,6 +98,11 @@ pub mod cpu {
             .wrapping_add(2_891_336_453);
         let word = ((state >> ((state >> 28) + 4)) ^ state).wrapping_mul(277_803_737);
         (word >> 22) ^ word
+    }
+
+    /// The kernels' `uniform01`: [0, 1) from the hash's top 24 bits.
+    pub fn uniform01(seed: u32, i: u32) -> f64 {
+        (hash(seed, i) >> 8) as f64 / 16_777_216.0
     }
 
     /// Whether element i survives at `rate` with `seed`.

@@ -9,3 +9,4 @@ pub mod dropout;
 pub mod encoder;
 pub mod loss;
 pub mod sa;
+pub mod surface;

@@ -1,0 +1,205 @@
+//! Fresh obstacle surface points for every training sample on the GPU
+//! (`shaders/surface_points.wgsl`), written into the samples' clouds: the
+//! released allocation by surface area (`scene::obstacles::allocate`), then
+//! each primitive's surface sampler, with a counter-based RNG so
+//! `cpu::surface_points` reproduces the kernel. (The CPU `Obstacles::
+//! surface_points` draws the same distribution from a sequential RNG.)
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::{Error, Result};
+use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+use crate::scene::collision::GpuScenes;
+use crate::scene::obstacles::allocate;
+use crate::scene::Obstacles;
+use crate::train::dropout::HASH;
+
+const SDF_COMMON: &str = include_str!("../../shaders/sdf_common.wgsl");
+const SRC: &str = include_str!("../../shaders/surface_points.wgsl");
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct SurfaceParams {
+    batch: u32,
+    max_prims: u32,
+    n_points: u32,
+    offset: u32,
+    stride: u32,
+    seed: u32,
+    label: f32,
+    _pad: u32,
+}
+
+/// Per scene, the first point of each primitive and one past the last
+/// (M + 1 entries, padded with the total).
+pub fn offsets(scenes: &[&Obstacles], max_prims: usize, n: usize) -> Result<Vec<u32>> {
+    let mut out = Vec::with_capacity(scenes.len() * (max_prims + 1));
+    for (s, scene) in scenes.iter().enumerate() {
+        let prims = scene.primitives();
+        if prims.is_empty() || prims.len() > max_prims {
+            return Err(Error::invalid(
+                "scene",
+                format!(
+                    "scene {s} has {} primitives (1 to {max_prims} expected)",
+                    prims.len()
+                ),
+            ));
+        }
+        let areas: Vec<f64> = prims.iter().map(|p| p.surface_area()).collect();
+        let mut at = 0u32;
+        out.push(0);
+        for c in allocate(&areas, n) {
+            at += c as u32;
+            out.push(at);
+        }
+        out.extend(std::iter::repeat_n(at, max_prims - prims.len()));
+    }
+    Ok(out)
+}
+
+/// Samples `n` points per scene of `scenes` into `cloud` (vec4 elements
+/// `offset + b·stride + i`, w = `label`).
+pub struct SurfacePoints {
+    pub n: usize,
+    offsets: GpuTensor<u32>,
+    params: wgpu::Buffer,
+    template: SurfaceParams,
+    dispatch: Dispatch,
+}
+
+impl SurfacePoints {
+    pub fn new(
+        gpu: &Gpu,
+        scenes: &GpuScenes,
+        n: usize,
+        cloud: &GpuTensor<f32>,
+        offset: usize,
+        stride: usize,
+        label: f32,
+    ) -> Result<Self> {
+        let b = scenes.n_scenes;
+        if cloud.len() < (offset + (b - 1) * stride + n) * 4 || (b > 1 && stride < n) {
+            return Err(Error::shape(
+                "surface points output",
+                format!("{b} × {n} vec4 at offset {offset}, stride {stride}"),
+                cloud.len() / 4,
+            ));
+        }
+        let offsets = gpu.zeros::<u32>("surface offsets", &[b * (scenes.max_prims + 1)]);
+        let template = SurfaceParams {
+            batch: b as u32,
+            max_prims: scenes.max_prims as u32,
+            n_points: n as u32,
+            offset: offset as u32,
+            stride: stride as u32,
+            seed: 0,
+            label,
+            _pad: 0,
+        };
+        let params = uniform(gpu, "surface params", &template);
+        let k = gpu.kernel(&KernelDesc::plain(
+            "surface_points",
+            &[HASH, SDF_COMMON, SRC],
+            &[
+                Access::Read,
+                Access::Read,
+                Access::ReadWrite,
+                Access::Uniform,
+            ],
+        ))?;
+        let dispatch = k.dispatch(
+            gpu,
+            "surface_points",
+            &[
+                scenes.prims.buffer(),
+                offsets.buffer(),
+                cloud.buffer(),
+                &params,
+            ],
+            [groups_for(n, 64), b as u32, 1],
+        )?;
+        Ok(SurfacePoints {
+            n,
+            offsets,
+            params,
+            template,
+            dispatch,
+        })
+    }
+
+    /// The allocation for the scenes now in the `GpuScenes` (same order).
+    pub fn set_scenes(&self, gpu: &Gpu, scenes: &[&Obstacles]) -> Result<()> {
+        let m = self.template.max_prims as usize;
+        gpu.write(&self.offsets, &offsets(scenes, m, self.n)?)
+    }
+
+    /// Records a draw with `seed` (written at once: one draw per submit).
+    pub fn record(&self, gpu: &Gpu, rec: &mut Recorder, seed: u32) {
+        let p = SurfaceParams {
+            seed,
+            ..self.template
+        };
+        gpu.queue()
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+        rec.dispatch(&self.dispatch);
+    }
+}
+
+pub mod cpu {
+    use glam::DVec3;
+
+    use crate::error::Result;
+    use crate::scene::{Obstacles, Primitive};
+    use crate::train::dropout::cpu::uniform01;
+
+    /// The kernel's points for scene `b` of a batch (n per scene), in f64.
+    pub fn surface_points(scene: &Obstacles, b: usize, n: usize, seed: u32) -> Result<Vec<DVec3>> {
+        let prims = scene.primitives();
+        let off = super::offsets(&[scene], prims.len(), n)?;
+        let mut out = Vec::with_capacity(n);
+        for i in 0..n {
+            let m = (0..prims.len())
+                .take_while(|&m| off[m + 1] as usize <= i)
+                .count()
+                .min(prims.len() - 1);
+            let base = ((b * n + i) * 8) as u32;
+            let u: Vec<f64> = (0..5).map(|k| uniform01(seed, base + k)).collect();
+            let p = match &prims[m] {
+                Primitive::Cuboid(c) => {
+                    let h = DVec3::from(c.dims) / 2.0;
+                    let mut v =
+                        DVec3::new(2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0, 2.0 * u[2] - 1.0) * h;
+                    let w = [h.y * h.z, h.x * h.z, h.x * h.y];
+                    let pick = u[3] * (w[0] + w[1] + w[2]);
+                    let sign = if u[4] < 0.5 { 1.0 } else { -1.0 };
+                    if pick < w[0] {
+                        v.x = sign * h.x;
+                    } else if pick < w[0] + w[1] {
+                        v.y = sign * h.y;
+                    } else {
+                        v.z = sign * h.z;
+                    }
+                    c.rotation() * v + DVec3::from(c.centre)
+                }
+                Primitive::Cylinder(c) => {
+                    use std::f64::consts::PI;
+                    let (r, a) = (c.radius, c.height / 2.0);
+                    let cap = PI * r * r;
+                    let total = 2.0 * PI * r * c.height + 2.0 * cap;
+                    let pick = u[3] * total;
+                    let angle = (2.0 * u[0] - 1.0) * PI;
+                    let v = if pick < cap || pick >= total - cap {
+                        let z = if pick < cap { -a } else { a };
+                        let rho = u[1] * r;
+                        DVec3::new(rho * angle.cos(), rho * angle.sin(), z)
+                    } else {
+                        DVec3::new(r * angle.cos(), r * angle.sin(), (2.0 * u[2] - 1.0) * a)
+                    };
+                    c.rotation() * v + DVec3::from(c.centre)
+                }
+            };
+            out.push(p);
+        }
+        Ok(out)
+    }
+}
