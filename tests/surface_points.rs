@@ -46,14 +46,10 @@ fn surface_points_match_the_twin_and_lie_on_their_primitives() {
         let want = cpu::surface_points(scene, b, N, 5).unwrap();
         let prims = scene.primitives();
         let off = offsets(&[scene], prims.len(), N).unwrap();
-        for i in 0..N {
+        for (i, w) in want.iter().enumerate() {
             let e = (b * STRIDE + OFFSET + i) * 4;
             let p = glam::DVec3::new(got[e] as f64, got[e + 1] as f64, got[e + 2] as f64);
-            assert!(
-                p.distance(want[i]) < 1e-4,
-                "scene {b} point {i}: {p} vs {}",
-                want[i]
-            );
+            assert!(p.distance(*w) < 1e-4, "scene {b} point {i}: {p} vs {}", *w);
             assert_eq!(got[e + 3], 1.0, "label");
             let m = (0..prims.len())
                 .find(|&m| (off[m + 1] as usize) > i)
