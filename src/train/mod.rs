@@ -4,6 +4,7 @@
 
 pub mod adamw;
 pub mod backward;
+pub mod batch;
 pub mod batchnorm;
 pub mod dropout;
 pub mod encoder;

@@ -1,0 +1,197 @@
+//! Training batches built on the GPU (spec-models §5.2–5.4): state samples
+//! (problem, t) drawn uniformly over all valid states of an expert set in
+//! shuffled epochs; per sample the input q_t + N(0, 0.015²) per joint
+//! (clamped to the Real limits, normalised), the supervision q_{t+1}
+//! (edge-padded, normalised), the target from the trajectory's last state,
+//! and the 6272-point cloud: 2048 robot points at the noisy q (FK on the
+//! GPU), 4096 fresh obstacle surface points, 128 gripper points at the
+//! target — the clouds never leave the GPU.
+
+use glam::DMat4;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+
+use crate::error::{Error, Result};
+use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
+use crate::plan::dataset::ExpertSet;
+use crate::robot::kinematics::{pose_rows, FkStep, GpuPointSet, GpuRobot};
+use crate::robot::Robot;
+use crate::scene::collision::GpuScenes;
+use crate::scene::Obstacles;
+use crate::train::surface::SurfacePoints;
+
+/// The released input noise (rad).
+pub const INPUT_NOISE_RAD: f64 = 0.015;
+
+/// Every valid state (problem, t) of a set, visited in shuffled epochs.
+pub struct StateSampler {
+    states: Vec<(usize, usize)>,
+    order: Vec<usize>,
+    at: usize,
+    pub epoch: u64,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl StateSampler {
+    pub fn new(set: &ExpertSet, seed: u64) -> Result<Self> {
+        let states: Vec<(usize, usize)> = set
+            .trajectories
+            .iter()
+            .enumerate()
+            .flat_map(|(p, t)| (0..t.len()).map(move |k| (p, k)))
+            .collect();
+        if states.is_empty() {
+            return Err(Error::invalid(
+                "training data",
+                "the expert set holds no states",
+            ));
+        }
+        let mut s = StateSampler {
+            order: (0..states.len()).collect(),
+            states,
+            at: 0,
+            epoch: 0,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+        };
+        s.order.shuffle(&mut s.rng);
+        Ok(s)
+    }
+
+    pub fn len(&self) -> usize {
+        self.states.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.states.is_empty()
+    }
+
+    /// The next `n` states, reshuffling at each epoch's end.
+    pub fn next(&mut self, n: usize) -> Vec<(usize, usize)> {
+        (0..n)
+            .map(|_| {
+                if self.at == self.order.len() {
+                    self.order.shuffle(&mut self.rng);
+                    self.at = 0;
+                    self.epoch += 1;
+                }
+                self.at += 1;
+                self.states[self.order[self.at - 1]]
+            })
+            .collect()
+    }
+}
+
+/// One sample's joint inputs: (noisy q_t normalised, q_{t+1} normalised,
+/// target pose, the noisy q in radians).
+pub fn sample_inputs(
+    robot: &Robot,
+    trajectory: &[Vec<f64>],
+    t: usize,
+    noise: f64,
+    rng: &mut impl rand::Rng,
+) -> Result<(Vec<f64>, Vec<f64>, DMat4, Vec<f64>)> {
+    let limits = &robot.real_limits;
+    let last = trajectory.len() - 1;
+    let noisy: Vec<f64> = trajectory[t]
+        .iter()
+        .map(|&v| v + noise * crate::plan::rrt_star::normal(rng))
+        .collect();
+    let noisy = limits.clamp(&noisy)?;
+    let next = limits.clamp(&trajectory[(t + 1).min(last)])?;
+    Ok((
+        limits.normalize(&noisy)?,
+        limits.normalize(&next)?,
+        robot.target_pose(&trajectory[last])?,
+        noisy,
+    ))
+}
+
+/// The GPU side of a batch of B samples.
+pub struct TrainingBatch {
+    pub batch: usize,
+    /// [B, 6272, 4]: robot | obstacles | target, w = label 0 / 1 / 2.
+    pub cloud: GpuTensor<f32>,
+    /// [B, 7] noisy normalised inputs.
+    pub q: GpuTensor<f32>,
+    /// [B, 7] normalised supervision.
+    pub target: GpuTensor<f32>,
+    /// The samples' scenes (for the surface points and the collision loss).
+    pub scenes: GpuScenes,
+    fk: FkStep,
+    poses: GpuTensor<f32>,
+    place_robot: Dispatch,
+    place_target: Dispatch,
+    surface: SurfacePoints,
+    _points: (GpuPointSet, GpuPointSet),
+}
+
+impl TrainingBatch {
+    pub fn new(gpu: &Gpu, robot: &Robot, batch: usize, max_prims: usize) -> Result<Self> {
+        let gr = GpuRobot::new(gpu, robot)?;
+        let (nr, ng, no) = (robot.points.robot.len(), robot.points.gripper.len(), 4096);
+        let stride = nr + no + ng;
+        let cloud = gpu.zeros::<f32>("training cloud", &[batch, stride, 4]);
+        let fk = gr.arm_fk(gpu, batch)?;
+        let robot_pts = gr.upload_points(gpu, &robot.points.robot, 0.0)?;
+        let gripper_pts = gr.upload_points_at_target(gpu, &robot.points.gripper, 2.0)?;
+        let poses = gpu.zeros::<f32>("training target poses", &[batch, 12]);
+        let place_robot = gr.place(gpu, &fk, &robot_pts, &cloud, 0, stride)?;
+        let place_target = gr.place_on_poses(gpu, &poses, &gripper_pts, &cloud, nr + no, stride)?;
+        let scenes = GpuScenes::new(gpu, batch, max_prims.max(1))?;
+        let surface = SurfacePoints::new(gpu, &scenes, no, &cloud, nr, stride, 1.0)?;
+        Ok(TrainingBatch {
+            batch,
+            cloud,
+            q: gpu.zeros::<f32>("training q", &[batch, 7]),
+            target: gpu.zeros::<f32>("training supervision", &[batch, 7]),
+            scenes,
+            fk,
+            poses,
+            place_robot,
+            place_target,
+            surface,
+            _points: (robot_pts, gripper_pts),
+        })
+    }
+
+    /// Uploads the joint inputs, poses and scenes of `states` of `set`.
+    pub fn load(
+        &self,
+        gpu: &Gpu,
+        robot: &Robot,
+        set: &ExpertSet,
+        states: &[(usize, usize)],
+        noise: f64,
+        rng: &mut impl rand::Rng,
+    ) -> Result<()> {
+        if states.len() != self.batch {
+            return Err(Error::shape(
+                "training batch states",
+                self.batch,
+                states.len(),
+            ));
+        }
+        let (mut q, mut sup, mut poses, mut rad) = (vec![], vec![], vec![], vec![]);
+        for &(p, t) in states {
+            let (qn, sn, pose, noisy) = sample_inputs(robot, &set.trajectories[p], t, noise, rng)?;
+            q.extend(qn.iter().map(|&v| v as f32));
+            sup.extend(sn.iter().map(|&v| v as f32));
+            poses.extend(pose_rows(pose).iter().flatten());
+            rad.extend(noisy.iter().map(|&v| v as f32));
+        }
+        let scenes: Vec<&Obstacles> = states.iter().map(|&(p, _)| &set.obstacles[p]).collect();
+        gpu.write(&self.q, &q)?;
+        gpu.write(&self.target, &sup)?;
+        gpu.write(&self.poses, &poses)?;
+        self.fk.set_configurations(gpu, &rad)?;
+        self.scenes.set(gpu, &scenes)?;
+        self.surface.set_scenes(gpu, &scenes)
+    }
+
+    /// Records the clouds: FK and robot points, target points, fresh obstacle points.
+    pub fn record(&self, gpu: &Gpu, rec: &mut Recorder, seed: u32) {
+        self.fk.record(rec);
+        rec.dispatch(&self.place_robot);
+        rec.dispatch(&self.place_target);
+        self.surface.record(gpu, rec, seed);
+    }
+}
