@@ -64,8 +64,8 @@ fn joint_inputs_carry_the_released_noise_and_edge_padding() {
     let n = 4000;
     let (mut sum, mut sq) = (0.0, 0.0);
     for _ in 0..n {
-        let (_, _, _, noisy) = sample_inputs(&robot, t, 2, INPUT_NOISE_RAD, &mut rng).unwrap();
-        let d = noisy[0] - t[2][0];
+        let x = sample_inputs(&robot, t, 2, INPUT_NOISE_RAD, &mut rng).unwrap();
+        let d = x.noisy[0] - t[2][0];
         sum += d;
         sq += d * d;
     }
@@ -78,11 +78,11 @@ fn joint_inputs_carry_the_released_noise_and_edge_padding() {
         "mean {mean}, std {std}"
     );
     // The last state supervises itself; supervision is never noised.
-    let (_, sup, pose, _) = sample_inputs(&robot, t, 4, INPUT_NOISE_RAD, &mut rng).unwrap();
-    assert_eq!(sup, limits.normalize(&t[4]).unwrap());
-    assert_eq!(pose, robot.target_pose(&t[4]).unwrap());
-    let (qn, _, _, _) = sample_inputs(&robot, t, 1, 0.0, &mut rng).unwrap();
-    assert_eq!(qn, limits.normalize(&t[1]).unwrap());
+    let x = sample_inputs(&robot, t, 4, INPUT_NOISE_RAD, &mut rng).unwrap();
+    assert_eq!(x.supervision, limits.normalize(&t[4]).unwrap());
+    assert_eq!(x.target, robot.target_pose(&t[4]).unwrap());
+    let x = sample_inputs(&robot, t, 1, 0.0, &mut rng).unwrap();
+    assert_eq!(x.q, limits.normalize(&t[1]).unwrap());
 }
 
 #[test]
@@ -130,8 +130,8 @@ fn gpu_batches_hold_the_right_clouds_and_joints() {
         )
     };
     for (b, &(p, t)) in states.iter().enumerate() {
-        let (qn, sn, pose, noisy) =
-            sample_inputs(&robot, &set.trajectories[p], t, INPUT_NOISE_RAD, &mut rng).unwrap();
+        let x = sample_inputs(&robot, &set.trajectories[p], t, INPUT_NOISE_RAD, &mut rng).unwrap();
+        let (qn, sn, pose, noisy) = (x.q, x.supervision, x.target, x.noisy);
         for j in 0..7 {
             assert!((q[b * 7 + j] as f64 - qn[j]).abs() < 1e-6, "q[{b}, {j}]");
             assert!(

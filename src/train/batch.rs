@@ -80,15 +80,26 @@ impl StateSampler {
     }
 }
 
-/// One sample's joint inputs: (noisy q_t normalised, q_{t+1} normalised,
-/// target pose, the noisy q in radians).
+/// One sample's joint inputs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SampleInputs {
+    /// q_t + noise, clamped, normalised.
+    pub q: Vec<f64>,
+    /// q_{t+1} (the last state at the end), normalised.
+    pub supervision: Vec<f64>,
+    /// `right_gripper` at the trajectory's last state.
+    pub target: DMat4,
+    /// The noisy q in radians (where the robot points go).
+    pub noisy: Vec<f64>,
+}
+
 pub fn sample_inputs(
     robot: &Robot,
     trajectory: &[Vec<f64>],
     t: usize,
     noise: f64,
     rng: &mut impl rand::Rng,
-) -> Result<(Vec<f64>, Vec<f64>, DMat4, Vec<f64>)> {
+) -> Result<SampleInputs> {
     let limits = &robot.real_limits;
     let last = trajectory.len() - 1;
     let noisy: Vec<f64> = trajectory[t]
@@ -97,12 +108,12 @@ pub fn sample_inputs(
         .collect();
     let noisy = limits.clamp(&noisy)?;
     let next = limits.clamp(&trajectory[(t + 1).min(last)])?;
-    Ok((
-        limits.normalize(&noisy)?,
-        limits.normalize(&next)?,
-        robot.target_pose(&trajectory[last])?,
+    Ok(SampleInputs {
+        q: limits.normalize(&noisy)?,
+        supervision: limits.normalize(&next)?,
+        target: robot.target_pose(&trajectory[last])?,
         noisy,
-    ))
+    })
 }
 
 /// The GPU side of a batch of B samples.
@@ -172,11 +183,11 @@ impl TrainingBatch {
         }
         let (mut q, mut sup, mut poses, mut rad) = (vec![], vec![], vec![], vec![]);
         for &(p, t) in states {
-            let (qn, sn, pose, noisy) = sample_inputs(robot, &set.trajectories[p], t, noise, rng)?;
-            q.extend(qn.iter().map(|&v| v as f32));
-            sup.extend(sn.iter().map(|&v| v as f32));
-            poses.extend(pose_rows(pose).iter().flatten());
-            rad.extend(noisy.iter().map(|&v| v as f32));
+            let x = sample_inputs(robot, &set.trajectories[p], t, noise, rng)?;
+            q.extend(x.q.iter().map(|&v| v as f32));
+            sup.extend(x.supervision.iter().map(|&v| v as f32));
+            poses.extend(pose_rows(x.target).iter().flatten());
+            rad.extend(x.noisy.iter().map(|&v| v as f32));
         }
         let scenes: Vec<&Obstacles> = states.iter().map(|&(p, _)| &set.obstacles[p]).collect();
         gpu.write(&self.q, &q)?;
