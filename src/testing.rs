@@ -182,3 +182,62 @@ mod tests {
         );
     }
 }
+
+/// A safetensors fixture written by the PyTorch references in `tools/reference/`.
+pub struct Fixture {
+    pub bytes: Vec<u8>,
+}
+
+impl Fixture {
+    pub fn read(path: &std::path::Path) -> Self {
+        Fixture {
+            bytes: std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+        }
+    }
+
+    pub fn st(&self) -> safetensors::SafeTensors<'_> {
+        safetensors::SafeTensors::deserialize(&self.bytes).unwrap()
+    }
+    pub fn f32(&self, name: &str) -> (Vec<usize>, Vec<f32>) {
+        let st = self.st();
+        let t = st.tensor(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        (t.shape().to_vec(), bytemuck::pod_collect_to_vec(t.data()))
+    }
+    pub fn i64(&self, name: &str) -> Vec<i64> {
+        bytemuck::pod_collect_to_vec(self.st().tensor(name).unwrap().data())
+    }
+    /// The weights, re-serialised under their official names and loaded strictly.
+    pub fn weights(&self) -> crate::model::weights::MpiFormerWeights {
+        let (_, header) = safetensors::SafeTensors::read_metadata(&self.bytes).unwrap();
+        let config = header.metadata().as_ref().unwrap()["config"].clone();
+        let st = self.st();
+        let mut tensors = std::collections::BTreeMap::new();
+        for name in st.names() {
+            if let Some(short) = name.strip_prefix("w.") {
+                let (shape, data) = self.f32(name);
+                tensors.insert(
+                    format!("mpiformer.{short}"),
+                    crate::model::weights::Tensor { shape, data },
+                );
+            }
+        }
+        let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
+            .iter()
+            .map(|(n, t)| {
+                (
+                    n.clone(),
+                    safetensors::tensor::TensorView::new(
+                        safetensors::Dtype::F32,
+                        t.shape.clone(),
+                        bytemuck::cast_slice(&t.data),
+                    )
+                    .unwrap(),
+                )
+            })
+            .collect();
+        let meta = std::collections::HashMap::from([("config".to_string(), config)]);
+        let bytes = safetensors::serialize(views, Some(meta)).unwrap();
+        crate::model::weights::MpiFormerWeights::from_safetensors(&bytes, None)
+            .expect("the reference's weights load strictly")
+    }
+}

@@ -11,68 +11,15 @@
 //! index, column order or fold errs by far more.
 //! Point features and centre positions must be bit-exact.
 
-use std::collections::BTreeMap;
-
 use avoid_everything::gpu::Recorder;
 use avoid_everything::model::ball_query::EMPTY;
 use avoid_everything::model::mpiformer::MpiFormer;
-use avoid_everything::model::weights::{MpiFormerWeights, Tensor};
-use avoid_everything::testing::{self, Tolerance};
-use safetensors::SafeTensors;
+use avoid_everything::testing::{self, Fixture, Tolerance};
 
 const TOL: Tolerance = Tolerance {
     abs: 1e-5,
     rel: 1e-5,
 };
-
-struct Fixture {
-    bytes: Vec<u8>,
-}
-
-impl Fixture {
-    fn st(&self) -> SafeTensors<'_> {
-        SafeTensors::deserialize(&self.bytes).unwrap()
-    }
-    fn f32(&self, name: &str) -> (Vec<usize>, Vec<f32>) {
-        let st = self.st();
-        let t = st.tensor(name).unwrap_or_else(|e| panic!("{name}: {e}"));
-        (t.shape().to_vec(), bytemuck::pod_collect_to_vec(t.data()))
-    }
-    fn i64(&self, name: &str) -> Vec<i64> {
-        bytemuck::pod_collect_to_vec(self.st().tensor(name).unwrap().data())
-    }
-    /// The weights, re-serialised under their official names and loaded strictly.
-    fn weights(&self) -> MpiFormerWeights {
-        let (_, header) = SafeTensors::read_metadata(&self.bytes).unwrap();
-        let config = header.metadata().as_ref().unwrap()["config"].clone();
-        let st = self.st();
-        let mut tensors = BTreeMap::new();
-        for name in st.names() {
-            if let Some(short) = name.strip_prefix("w.") {
-                let (shape, data) = self.f32(name);
-                tensors.insert(format!("mpiformer.{short}"), Tensor { shape, data });
-            }
-        }
-        let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
-            .iter()
-            .map(|(n, t)| {
-                (
-                    n.clone(),
-                    safetensors::tensor::TensorView::new(
-                        safetensors::Dtype::F32,
-                        t.shape.clone(),
-                        bytemuck::cast_slice(&t.data),
-                    )
-                    .unwrap(),
-                )
-            })
-            .collect();
-        let meta = std::collections::HashMap::from([("config".to_string(), config)]);
-        let bytes = safetensors::serialize(views, Some(meta)).unwrap();
-        MpiFormerWeights::from_safetensors(&bytes, None)
-            .expect("the reference's weights load strictly")
-    }
-}
 
 fn check(fixture: &Fixture) {
     let gpu = testing::gpu();

@@ -9,5 +9,6 @@ pub mod batchnorm;
 pub mod dropout;
 pub mod encoder;
 pub mod loss;
+pub mod mpiformer;
 pub mod sa;
 pub mod surface;

@@ -4,6 +4,7 @@ and the golden-fixture exporter for the Rust parity tests.
 
     python3 tools/reference/mpiformer_reference.py --config small --out assets/fixtures/mpiformer_small.safetensors
     python3 tools/reference/mpiformer_reference.py --config full  --out /tmp/mpiformer_full.safetensors
+    python3 tools/reference/mpiformer_reference.py --config tiny --train --out assets/fixtures/mpiformer_train_tiny.safetensors
 
 Needs torch and numpy only. torch_geometric's fps/radius need compiled
 extensions, so FPS and ball query are written out here exactly as the spec
@@ -29,6 +30,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from st_io import write_safetensors  # noqa: E402
 
 CONFIGS = {
+    "tiny": dict(d_model=32, n_layers=2, n_heads=4, ff_width=64, robot_points=64, obstacle_points=128, target_points=16),
     "small": dict(d_model=64, n_layers=2, n_heads=8, ff_width=256, robot_points=256, obstacle_points=512, target_points=32),
     "full": dict(d_model=512, n_layers=8, n_heads=8, ff_width=2048, robot_points=2048, obstacle_points=4096, target_points=128),
 }
@@ -125,6 +127,60 @@ def set_abstraction(w, i, c, pos, x):
     return idx, nbr, count, out, pos[idx]
 
 
+def mlp_train(w, p, h):
+    """The MLP in training mode: BatchNorm with the batch's statistics (biased variance)."""
+    for l in range(3):
+        h = h @ w[f"{p}.lins.{l}.weight"].T + w[f"{p}.lins.{l}.bias"]
+        if l < 2:
+            m = f"{p}.norms.{l}.module"
+            mean, var = h.mean(0), h.var(0, unbiased=False)
+            h = torch.relu((h - mean) / torch.sqrt(var + 1e-5) * w[m + ".weight"] + w[m + ".bias"])
+    return h
+
+
+def set_abstraction_train(w, i, c, pos, x):
+    """A batch ([B, n, 3], [B, n, F]): every edge of every example through one
+    training-mode MLP (BatchNorm over all of them, as PyG), max per centre."""
+    k = math.ceil(c["sa_ratio"] * pos.shape[1])
+    p = f"point_cloud_embedder.sa{i + 1}_module.conv.local_nn"
+    msgs, owners, centres = [], [], []
+    for b in range(pos.shape[0]):
+        idx = fps(pos[b], k)
+        nbr, count = ball_query(pos[b], idx, c["sa_radii"][i], c["max_neighbours"])
+        centres.append(pos[b][idx])
+        for ci in range(k):
+            j = nbr[ci, : count[ci]]
+            msgs.append(torch.cat([x[b][j], pos[b][j] - pos[b][idx[ci]]], dim=1))
+            owners += [b * k + ci] * len(j)
+    h = mlp_train(w, p, torch.cat(msgs))
+    owners = torch.tensor(owners)
+    out = torch.stack([h[owners == r].max(dim=0).values for r in range(pos.shape[0] * k)])
+    return out.reshape(pos.shape[0], k, -1), torch.stack(centres)
+
+
+def forward_train(w, c, cloud, labels, q, bounds):
+    """The batch through MπFormer in training mode (dropout off): Δq̃ [B, 7]."""
+    d, B = c["d_model"], cloud.shape[0]
+    x = w["point_cloud_embedder.feature_encoder.weight"][labels.long()[..., 0]]
+    x = x + torch.cat([w["point_cloud_embedder.point_id_embedding"].expand(B, -1, -1),
+                       torch.zeros(B, x.shape[1] - c["robot_points"], x.shape[2])], dim=1)
+    pos = cloud
+    for i in range(3):
+        x, pos = set_abstraction_train(w, i, c, pos, x)
+    types = w["token_type_embedding.weight"]
+    out = []
+    for b in range(B):
+        points = x[b] + (positional_encoding(pos[b], bounds, d) + types[0])
+        joint = q[b] @ w["feature_embedder.weight"].T + w["feature_embedder.bias"] + types[1]
+        action = w["action_tokens"][0, 0] + types[2]
+        tok = torch.cat([points, joint[None], action[None]], dim=0)
+        for l in range(c["n_layers"]):
+            tok = encoder_layer(w, l, c, tok)
+        enc = torch.nn.functional.layer_norm(tok[-1], (d,), w["encoder.norm.weight"], w["encoder.norm.bias"], 1e-5)
+        out.append(enc @ w["action_decoder.weight"].T + w["action_decoder.bias"])
+    return torch.stack(out)
+
+
 def positional_encoding(pos, bounds, d):
     f = math.ceil(d / 6)
     u = 2 * math.pi * ((pos - bounds[0]) / (bounds[1] - bounds[0]) - 0.5)  # [T, 3]
@@ -196,6 +252,7 @@ def main():
     ap.add_argument("--batch", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", required=True)
+    ap.add_argument("--train", action="store_true", help="also export one training-mode backward: grad.<name> of L = Σ C ⊙ Δq̃")
     args = ap.parse_args()
     torch.set_num_threads(max(1, os.cpu_count() or 1))
     c = dict(CONFIGS[args.config], **COMMON)
@@ -210,6 +267,18 @@ def main():
     for name in stages[0]:
         stacked = torch.stack([s[name] for s in stages])
         t[f"stage.{name}"] = stacked.numpy().astype(np.int64 if stacked.dtype == torch.int64 else np.float32)
+    if args.train:
+        # BatchNorm in training mode (batch statistics), dropout off, no
+        # running-statistic tensors in the graph; C is the upstream gradient.
+        params = {k: v.clone().requires_grad_(not (k.endswith("running_mean") or k.endswith("running_var"))) for k, v in w.items()}
+        delta = forward_train(params, c, cloud, labels, q, bounds)
+        C = torch.rand(args.batch, 7, generator=g) * 2 - 1
+        (delta * C).sum().backward()
+        t["train.C"] = C.numpy()
+        t["train.delta_q"] = delta.detach().numpy()
+        for k, v in params.items():
+            if v.grad is not None:
+                t[f"grad.{k}"] = v.grad.numpy()
     config = dict(c)
     meta = {"config": json.dumps(config), "source": f"tools/reference/mpiformer_reference.py --config {args.config} --seed {args.seed}, torch {torch.__version__}"}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)

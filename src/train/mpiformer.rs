@@ -1,0 +1,610 @@
+//! MπFormer for training: the whole forward with its activations kept and
+//! the whole backward, from the training pieces (`train::sa`,
+//! `train::encoder`, the embedding and LayerNorm backwards), dropout off.
+//! BatchNorms use batch statistics, every encoder layer runs on all tokens,
+//! and nothing is folded. `gradients` reads every parameter's gradient back
+//! under its official name and layout, for the PyTorch parity check and the
+//! optimiser.
+//!
+//! Between the stages the activations and gradients are moved with buffer
+//! copies (the pieces own their buffers): the point features into SA1, each
+//! SA output into the next, SA3 into the tokens, the tokens through the
+//! layers, the action token's row out for the final LayerNorm.
+
+use std::collections::BTreeMap;
+
+use crate::error::{Error, Result};
+use crate::gpu::gemm::{Gemm, GemmSpec};
+use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
+use crate::model::config::MpiFormerConfig;
+use crate::model::fps::FpsRule;
+use crate::model::sampling::{Sampling, SamplingShape};
+use crate::model::tokens::{point_features, point_tokens, token_constants, TOKEN_CONSTANT_ROWS};
+use crate::model::transformer::{layernorm, Rows, LN_EPS};
+use crate::model::weights::MpiFormerWeights;
+use crate::train::backward::layernorm::{LayerNormBackward, LayerNormGrads};
+use crate::train::backward::linear::{LinearBackward, LinearGrads};
+use crate::train::backward::tokens::{EmbeddingBackward, FeatureGrads, TokenGrads};
+use crate::train::encoder::{EncoderLayerTrain, LayerParams, LayerShape};
+use crate::train::sa::{SaInputs, SaLayerTrain, SaShape};
+
+/// Wᵀ of a row-major [rows, cols] matrix.
+fn transpose(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0.0; w.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            t[c * rows + r] = w[r * cols + c];
+        }
+    }
+    t
+}
+
+/// Copies `len` floats from `src[from..]` to `dst[to..]`.
+fn copy_span(
+    rec: &mut Recorder,
+    src: &GpuTensor<f32>,
+    from: usize,
+    dst: &GpuTensor<f32>,
+    to: usize,
+    len: usize,
+) {
+    rec.encoder().copy_buffer_to_buffer(
+        src.buffer(),
+        (from * 4) as u64,
+        dst.buffer(),
+        (to * 4) as u64,
+        (len * 4) as u64,
+    );
+}
+
+/// A batch of `blocks` blocks of `len` floats, from stride `s_stride` at
+/// `s_off` to stride `d_stride` at `d_off`.
+#[allow(clippy::too_many_arguments)]
+fn copy_blocks(
+    rec: &mut Recorder,
+    src: &GpuTensor<f32>,
+    s_off: usize,
+    s_stride: usize,
+    dst: &GpuTensor<f32>,
+    d_off: usize,
+    d_stride: usize,
+    blocks: usize,
+    len: usize,
+) {
+    for b in 0..blocks {
+        copy_span(
+            rec,
+            src,
+            s_off + b * s_stride,
+            dst,
+            d_off + b * d_stride,
+            len,
+        );
+    }
+}
+
+pub struct MpiFormerTrain {
+    pub config: MpiFormerConfig,
+    pub batch: usize,
+    /// Inputs: [B, N, 4] (w = label) and [B, 7] normalised joints.
+    pub cloud: GpuTensor<f32>,
+    pub q: GpuTensor<f32>,
+    /// Output Δq̃ [B, 7] and, for the backward, its gradient.
+    pub delta: GpuTensor<f32>,
+    pub ddelta: GpuTensor<f32>,
+    feats: GpuTensor<f32>,
+    features: Dispatch,
+    sampling: Sampling,
+    counts: Vec<GpuTensor<u32>>,
+    sa: Vec<SaLayerTrain>,
+    tokens: GpuTensor<f32>,
+    make_tokens: Dispatch,
+    layers: Vec<EncoderLayerTrain>,
+    /// The action token's rows (the final LayerNorm's input), the final
+    /// LayerNorm and decoder, and their gradients.
+    action_x: GpuTensor<f32>,
+    final_grads: [GpuTensor<f32>; 2],
+    norm: Dispatch,
+    decoder: Gemm,
+    decoder_grads: [GpuTensor<f32>; 2],
+    decoder_back: LinearBackward,
+    norm_back: LayerNormBackward,
+    daction: GpuTensor<f32>,
+    embed_back: EmbeddingBackward,
+    dembed: [GpuTensor<f32>; 3],
+    _keep: Vec<GpuTensor<f32>>,
+}
+
+impl MpiFormerTrain {
+    pub fn new(gpu: &Gpu, w: &MpiFormerWeights, batch: usize) -> Result<Self> {
+        w.validate()?;
+        let c = w.config.clone();
+        if batch == 0 {
+            return Err(Error::invalid("training batch", "must be at least 1"));
+        }
+        let (d, n, l, f) = (c.d_model, c.points(), c.tokens(), c.feature_dim);
+        let t = l - 2;
+        let up = |name: &str, data: &[f32]| gpu.tensor(name, &[data.len()], data);
+        let cloud = gpu.zeros::<f32>("train cloud", &[batch, n, 4]);
+        let q = gpu.zeros::<f32>("train q", &[batch, 7]);
+        let feats = gpu.zeros::<f32>("train point features", &[batch, n, f]);
+        let label = up(
+            "label embedding",
+            w.get("point_cloud_embedder.feature_encoder.weight"),
+        )?;
+        let point_id = up(
+            "point ids",
+            w.get("point_cloud_embedder.point_id_embedding"),
+        )?;
+        let features = point_features(
+            gpu,
+            &cloud,
+            batch,
+            n,
+            &label,
+            &point_id,
+            c.robot_points,
+            &feats,
+        )?;
+        let sampling = Sampling::new(
+            gpu,
+            &cloud,
+            &SamplingShape {
+                batch,
+                n,
+                ratio: c.sa_ratio,
+                counts: None,
+                rule: FpsRule::TorchCluster,
+                radii: c.sa_radii.to_vec(),
+                max_neighbours: c.max_neighbours,
+            },
+        )?;
+        let mut counts = Vec::new();
+        let mut sa: Vec<SaLayerTrain> = Vec::new();
+        for i in 0..3 {
+            let lv = &sampling.levels[i];
+            let sw = w.sa(i);
+            let cin = sw.lins[0].inputs - 3;
+            let widths = [
+                cin,
+                sw.lins[0].outputs,
+                sw.lins[1].outputs,
+                sw.lins[2].outputs,
+            ];
+            let first = &sw.lins[0];
+            // Official [out, in] with in = [x (cin), pos (3)] → W₁ₓ [cin, c1], W_pos [3, c1].
+            let wt = transpose(&first.weight, first.outputs, first.inputs);
+            let (w1x, w1pos) = wt.split_at(cin * first.outputs);
+            let values = vec![
+                w1x.to_vec(),
+                w1pos.to_vec(),
+                first.bias.clone(),
+                sw.norms[0].weight.clone(),
+                sw.norms[0].bias.clone(),
+                transpose(&sw.lins[1].weight, sw.lins[1].outputs, sw.lins[1].inputs),
+                sw.lins[1].bias.clone(),
+                sw.norms[1].weight.clone(),
+                sw.norms[1].bias.clone(),
+                transpose(&sw.lins[2].weight, sw.lins[2].outputs, sw.lins[2].inputs),
+                sw.lins[2].bias.clone(),
+            ];
+            let count = gpu.zeros::<u32>("level counts", &[batch * lv.k]);
+            let shape = SaShape {
+                batch,
+                n: lv.n,
+                k: lv.k,
+                slots: sampling.max_neighbours,
+                widths,
+                nbr_offset: lv.nbr_offset,
+            };
+            let pos = if i == 0 {
+                &cloud
+            } else {
+                &sampling.centres[i - 1]
+            };
+            let inputs = SaInputs {
+                pos,
+                centres: &sampling.centres[i],
+                nbr: &sampling.nbr,
+                counts: &count,
+            };
+            sa.push(SaLayerTrain::new(gpu, shape, &values, inputs)?);
+            counts.push(count);
+        }
+
+        let types = w.get("token_type_embedding.weight");
+        let add = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x + y).collect::<Vec<f32>>();
+        let consts = up(
+            "token constants",
+            &token_constants(
+                &types[..d],
+                &add(w.get("action_tokens"), &types[2 * d..3 * d]),
+                &add(w.get("feature_embedder.bias"), &types[d..2 * d]),
+                &transpose(w.get("feature_embedder.weight"), d, 7),
+            ),
+        )?;
+        let b = c.pc_bounds;
+        let bounds = up(
+            "pc bounds",
+            &[b[0][0], b[0][1], b[0][2], b[1][0], b[1][1], b[1][2]],
+        )?;
+        let tokens = gpu.zeros::<f32>("train tokens", &[batch, l, d]);
+        let make_tokens = point_tokens(
+            gpu,
+            &sa[2].out,
+            &sampling.centres[2],
+            &q,
+            batch,
+            t,
+            d,
+            &consts,
+            &bounds,
+            &tokens,
+        )?;
+
+        let ls = LayerShape {
+            batch,
+            tokens: l,
+            d,
+            heads: c.n_heads,
+            ff: c.ff_width,
+        };
+        let mut layers = Vec::new();
+        for layer in 0..c.n_layers {
+            let p = format!("encoder.layers.{layer}");
+            let g = |name: &str| w.get(&format!("{p}.{name}")).to_vec();
+            let lin_t = |name: &str, out: usize, inp: usize| {
+                transpose(w.get(&format!("{p}.{name}.weight")), out, inp)
+            };
+            let mut wqkv = vec![0.0f32; d * 3 * d];
+            let mut bqkv = Vec::with_capacity(3 * d);
+            for (part, name) in ["query", "key", "value"].iter().enumerate() {
+                let wt = lin_t(&format!("self_attn.{name}.linear"), d, d);
+                for r in 0..d {
+                    wqkv[r * 3 * d + part * d..r * 3 * d + (part + 1) * d]
+                        .copy_from_slice(&wt[r * d..(r + 1) * d]);
+                }
+                bqkv.extend(g(&format!("self_attn.{name}.linear.bias")));
+            }
+            let params = LayerParams {
+                ln1: (g("norm_self_attn.weight"), g("norm_self_attn.bias")),
+                wqkv,
+                bqkv,
+                wo: lin_t("self_attn.output", d, d),
+                bo: g("self_attn.output.bias"),
+                ln2: (g("norm_ff.weight"), g("norm_ff.bias")),
+                w1: lin_t("feed_forward.layer1", c.ff_width, d),
+                b1: g("feed_forward.layer1.bias"),
+                w2: lin_t("feed_forward.layer2", d, c.ff_width),
+                b2: g("feed_forward.layer2.bias"),
+            };
+            layers.push(EncoderLayerTrain::new(gpu, ls, &params)?);
+        }
+
+        let final_norm = [
+            up("final γ", w.get("encoder.norm.weight"))?,
+            up("final β", w.get("encoder.norm.bias"))?,
+        ];
+        let final_grads = [
+            gpu.zeros::<f32>("d final γ", &[d]),
+            gpu.zeros::<f32>("d final β", &[d]),
+        ];
+        let action_x = gpu.zeros::<f32>("action rows", &[batch, d]);
+        let encoded = gpu.zeros::<f32>("encoded", &[batch, d]);
+        let norm = layernorm(
+            gpu,
+            &action_x,
+            Rows::contiguous(batch, d),
+            &final_norm[0],
+            &final_norm[1],
+            &encoded,
+        )?;
+        let decoder_w = up(
+            "decoder Wᵀ",
+            &transpose(w.get("action_decoder.weight"), 7, d),
+        )?;
+        let decoder_b = up("decoder b", w.get("action_decoder.bias"))?;
+        let delta = gpu.zeros::<f32>("train Δq̃", &[batch, 7]);
+        let decoder = Gemm::new(
+            gpu,
+            GemmSpec::new(batch, d, 7).with_bias(),
+            &encoded,
+            &decoder_w,
+            Some(&decoder_b),
+            &delta,
+        )?;
+        let ddelta = gpu.zeros::<f32>("d Δq̃", &[batch, 7]);
+        let decoder_grads = [
+            gpu.zeros::<f32>("d decoder Wᵀ", &[d * 7]),
+            gpu.zeros::<f32>("d decoder b", &[7]),
+        ];
+        let dencoded = gpu.zeros::<f32>("d encoded", &[batch, d]);
+        let decoder_back = LinearBackward::new(
+            gpu,
+            batch,
+            d,
+            7,
+            LinearGrads {
+                x: &encoded,
+                w: &decoder_w,
+                dy: &ddelta,
+                dx: Some(&dencoded),
+                dw: &decoder_grads[0],
+                db: Some(&decoder_grads[1]),
+            },
+            false,
+            true,
+        )?;
+        let daction = gpu.zeros::<f32>("d action rows", &[batch, d]);
+        let norm_back = LayerNormBackward::new(
+            gpu,
+            batch,
+            d,
+            LN_EPS,
+            LayerNormGrads {
+                x: &action_x,
+                gamma: &final_norm[0],
+                dy: &dencoded,
+                dx: &daction,
+                dgamma: &final_grads[0],
+                dbeta: &final_grads[1],
+            },
+            false,
+        )?;
+        let dembed = [
+            gpu.zeros::<f32>("d label embedding", &[3 * f]),
+            gpu.zeros::<f32>("d point ids", &[c.robot_points * f]),
+            gpu.zeros::<f32>("d token constants", &[TOKEN_CONSTANT_ROWS * d]),
+        ];
+        let embed_back = EmbeddingBackward::new(
+            gpu,
+            batch,
+            n,
+            f,
+            c.robot_points,
+            t,
+            d,
+            FeatureGrads {
+                cloud: &cloud,
+                dx: &sa[0].dx,
+                dlabel: &dembed[0],
+                dpoint_id: &dembed[1],
+            },
+            TokenGrads {
+                dtok: &layers[0].dx,
+                q: &q,
+                dconsts: &dembed[2],
+            },
+        )?;
+        Ok(MpiFormerTrain {
+            config: c,
+            batch,
+            cloud,
+            q,
+            delta,
+            ddelta,
+            feats,
+            features,
+            sampling,
+            counts,
+            sa,
+            tokens,
+            make_tokens,
+            layers,
+            action_x,
+            final_grads,
+            norm,
+            decoder,
+            decoder_grads,
+            decoder_back,
+            norm_back,
+            daction,
+            embed_back,
+            dembed,
+            _keep: vec![
+                label,
+                point_id,
+                consts,
+                bounds,
+                decoder_w,
+                decoder_b,
+                encoded,
+                dencoded,
+                final_norm[0].clone_handle(),
+                final_norm[1].clone_handle(),
+            ],
+        })
+    }
+
+    pub fn record_forward(&self, rec: &mut Recorder) {
+        rec.dispatch(&self.features);
+        self.sampling.record(rec);
+        let b = self.batch;
+        for (i, layer) in self.sa.iter().enumerate() {
+            let lv = &self.sampling.levels[i];
+            rec.encoder().copy_buffer_to_buffer(
+                self.sampling.count.buffer(),
+                (lv.count_offset * 4) as u64,
+                self.counts[i].buffer(),
+                0,
+                (b * lv.k * 4) as u64,
+            );
+            let src = if i == 0 {
+                &self.feats
+            } else {
+                &self.sa[i - 1].out
+            };
+            copy_span(rec, src, 0, &layer.x, 0, layer.x.len());
+            layer.record_forward(rec);
+        }
+        rec.dispatch(&self.make_tokens);
+        let mut prev = &self.tokens;
+        for layer in &self.layers {
+            copy_span(rec, prev, 0, &layer.x, 0, layer.x.len());
+            layer.record_forward(rec);
+            prev = &layer.out;
+        }
+        let (l, d) = (self.config.tokens(), self.config.d_model);
+        copy_blocks(rec, prev, (l - 1) * d, l * d, &self.action_x, 0, d, b, d);
+        rec.dispatch(&self.norm);
+        self.decoder.record(rec);
+    }
+
+    /// After `record_forward`: every parameter gradient from `ddelta`
+    /// (accumulated: `zero_grads` first).
+    pub fn record_backward(&self, rec: &mut Recorder) {
+        let (b, l, d) = (self.batch, self.config.tokens(), self.config.d_model);
+        self.decoder_back.record(rec);
+        self.norm_back.record(rec);
+        // Only the action token's rows of the last layer's output carry gradient.
+        let last = self.layers.last().expect("at least one layer");
+        rec.encoder().clear_buffer(last.dout.buffer(), 0, None);
+        copy_blocks(
+            rec,
+            &self.daction,
+            0,
+            d,
+            &last.dout,
+            (l - 1) * d,
+            l * d,
+            b,
+            d,
+        );
+        for (i, layer) in self.layers.iter().enumerate().rev() {
+            layer.record_backward(rec);
+            if i > 0 {
+                let prev = &self.layers[i - 1];
+                copy_span(rec, &layer.dx, 0, &prev.dout, 0, layer.dx.len());
+            }
+        }
+        // The point tokens' gradient is SA3's output gradient.
+        let t = l - 2;
+        copy_blocks(
+            rec,
+            &self.layers[0].dx,
+            0,
+            l * d,
+            &self.sa[2].dout,
+            0,
+            t * d,
+            b,
+            t * d,
+        );
+        for i in (0..3).rev() {
+            self.sa[i].record_backward(rec);
+            if i > 0 {
+                let (src, dst) = (&self.sa[i].dx, &self.sa[i - 1].dout);
+                copy_span(rec, src, 0, dst, 0, src.len());
+            }
+        }
+        self.embed_back.record(rec);
+    }
+
+    /// Zeroes every parameter gradient.
+    pub fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
+        let zero = |t: &GpuTensor<f32>| gpu.write(t, &vec![0.0f32; t.len()]);
+        for s in &self.sa {
+            s.zero_grads(gpu)?;
+        }
+        for layer in &self.layers {
+            layer.zero_grads(gpu)?;
+        }
+        for t in self
+            .final_grads
+            .iter()
+            .chain(&self.decoder_grads)
+            .chain(&self.dembed)
+        {
+            zero(t)?;
+        }
+        Ok(())
+    }
+
+    /// Every parameter's gradient under its official name and layout.
+    pub fn gradients(&self, gpu: &Gpu) -> Result<BTreeMap<String, Vec<f32>>> {
+        let c = &self.config;
+        let d = c.d_model;
+        let read = |t: &GpuTensor<f32>| gpu.read(t);
+        let mut out = BTreeMap::new();
+        let e = read(&self.dembed[0])?;
+        out.insert("point_cloud_embedder.feature_encoder.weight".into(), e);
+        out.insert(
+            "point_cloud_embedder.point_id_embedding".into(),
+            read(&self.dembed[1])?,
+        );
+        for (i, s) in self.sa.iter().enumerate() {
+            let p = format!("point_cloud_embedder.sa{}_module.conv.local_nn", i + 1);
+            let g: Vec<Vec<f32>> = s.grads.iter().take(11).map(read).collect::<Result<_>>()?;
+            let [ci, c1, c2, c3] = s.shape.widths;
+            let w1: Vec<f32> = [g[0].clone(), g[1].clone()].concat(); // [cin + 3, c1]
+            out.insert(format!("{p}.lins.0.weight"), transpose(&w1, ci + 3, c1));
+            out.insert(format!("{p}.lins.0.bias"), g[2].clone());
+            out.insert(format!("{p}.norms.0.module.weight"), g[3].clone());
+            out.insert(format!("{p}.norms.0.module.bias"), g[4].clone());
+            out.insert(format!("{p}.lins.1.weight"), transpose(&g[5], c1, c2));
+            out.insert(format!("{p}.lins.1.bias"), g[6].clone());
+            out.insert(format!("{p}.norms.1.module.weight"), g[7].clone());
+            out.insert(format!("{p}.norms.1.module.bias"), g[8].clone());
+            out.insert(format!("{p}.lins.2.weight"), transpose(&g[9], c2, c3));
+            out.insert(format!("{p}.lins.2.bias"), g[10].clone());
+        }
+        let k = read(&self.dembed[2])?;
+        let row = |r: usize| k[r * d..(r + 1) * d].to_vec();
+        out.insert(
+            "token_type_embedding.weight".into(),
+            [row(0), row(2), row(1)].concat(),
+        );
+        out.insert("action_tokens".into(), row(1));
+        out.insert("feature_embedder.bias".into(), row(2));
+        out.insert(
+            "feature_embedder.weight".into(),
+            transpose(&k[3 * d..10 * d], 7, d),
+        );
+        for (li, layer) in self.layers.iter().enumerate() {
+            let p = format!("encoder.layers.{li}");
+            let g: Vec<Vec<f32>> = layer.grads.iter().map(read).collect::<Result<_>>()?;
+            out.insert(format!("{p}.norm_self_attn.weight"), g[0].clone());
+            out.insert(format!("{p}.norm_self_attn.bias"), g[1].clone());
+            for (part, name) in ["query", "key", "value"].iter().enumerate() {
+                let mut wt = vec![0.0f32; d * d];
+                for r in 0..d {
+                    wt[r * d..(r + 1) * d]
+                        .copy_from_slice(&g[2][r * 3 * d + part * d..r * 3 * d + (part + 1) * d]);
+                }
+                out.insert(
+                    format!("{p}.self_attn.{name}.linear.weight"),
+                    transpose(&wt, d, d),
+                );
+                out.insert(
+                    format!("{p}.self_attn.{name}.linear.bias"),
+                    g[3][part * d..(part + 1) * d].to_vec(),
+                );
+            }
+            out.insert(
+                format!("{p}.self_attn.output.weight"),
+                transpose(&g[4], d, d),
+            );
+            out.insert(format!("{p}.self_attn.output.bias"), g[5].clone());
+            out.insert(format!("{p}.norm_ff.weight"), g[6].clone());
+            out.insert(format!("{p}.norm_ff.bias"), g[7].clone());
+            out.insert(
+                format!("{p}.feed_forward.layer1.weight"),
+                transpose(&g[8], d, c.ff_width),
+            );
+            out.insert(format!("{p}.feed_forward.layer1.bias"), g[9].clone());
+            out.insert(
+                format!("{p}.feed_forward.layer2.weight"),
+                transpose(&g[10], c.ff_width, d),
+            );
+            out.insert(format!("{p}.feed_forward.layer2.bias"), g[11].clone());
+        }
+        out.insert("encoder.norm.weight".into(), read(&self.final_grads[0])?);
+        out.insert("encoder.norm.bias".into(), read(&self.final_grads[1])?);
+        out.insert(
+            "action_decoder.weight".into(),
+            transpose(&read(&self.decoder_grads[0])?, d, 7),
+        );
+        out.insert("action_decoder.bias".into(), read(&self.decoder_grads[1])?);
+        Ok(out)
+    }
+}
