@@ -147,42 +147,6 @@ pub fn tiny_weights_file(dir: &std::path::Path, seed: u64) -> std::path::PathBuf
     path
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn comparison_catches_poison_and_excess_error() {
-        let want = [1.0, 2.0, 3.0];
-        assert_eq!(
-            compare(&[1.0, 2.0, 3.0], &want, Tolerance::EXACT).failures,
-            0
-        );
-        assert_eq!(
-            compare(&[1.0, POISON, 3.0], &want, Tolerance::rel(1.0)).failures,
-            1
-        );
-        let c = compare(&[1.0, 2.1, 3.0], &want, Tolerance::rel(1e-3));
-        assert_eq!((c.failures, c.first[0].0), (1, 1));
-        assert_eq!(
-            compare(&[1.0, 2.1, 3.0], &want, Tolerance::abs(0.2)).failures,
-            0
-        );
-    }
-
-    #[test]
-    fn seeded_inputs_repeat() {
-        assert_eq!(
-            uniform(&mut rng(3), 5, -1.0, 1.0),
-            uniform(&mut rng(3), 5, -1.0, 1.0)
-        );
-        assert_ne!(
-            uniform(&mut rng(3), 5, -1.0, 1.0),
-            uniform(&mut rng(4), 5, -1.0, 1.0)
-        );
-    }
-}
-
 /// A safetensors fixture written by the PyTorch references in `tools/reference/`.
 pub struct Fixture {
     pub bytes: Vec<u8>,
@@ -239,5 +203,41 @@ impl Fixture {
         let bytes = safetensors::serialize(views, Some(meta)).unwrap();
         crate::model::weights::MpiFormerWeights::from_safetensors(&bytes, None)
             .expect("the reference's weights load strictly")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn comparison_catches_poison_and_excess_error() {
+        let want = [1.0, 2.0, 3.0];
+        assert_eq!(
+            compare(&[1.0, 2.0, 3.0], &want, Tolerance::EXACT).failures,
+            0
+        );
+        assert_eq!(
+            compare(&[1.0, POISON, 3.0], &want, Tolerance::rel(1.0)).failures,
+            1
+        );
+        let c = compare(&[1.0, 2.1, 3.0], &want, Tolerance::rel(1e-3));
+        assert_eq!((c.failures, c.first[0].0), (1, 1));
+        assert_eq!(
+            compare(&[1.0, 2.1, 3.0], &want, Tolerance::abs(0.2)).failures,
+            0
+        );
+    }
+
+    #[test]
+    fn seeded_inputs_repeat() {
+        assert_eq!(
+            uniform(&mut rng(3), 5, -1.0, 1.0),
+            uniform(&mut rng(3), 5, -1.0, 1.0)
+        );
+        assert_ne!(
+            uniform(&mut rng(3), 5, -1.0, 1.0),
+            uniform(&mut rng(4), 5, -1.0, 1.0)
+        );
     }
 }
