@@ -13,15 +13,7 @@ fn adamw_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     if (i >= p.n) {
         return;
     }
-    var scale = 1.0;
-    if (p.max_norm > 0.0) {
-        var sumsq = 0.0;
-        for (var k = 0u; k < p.n_partials; k = k + 1u) {
-            sumsq = sumsq + partial[k];
-        }
-        scale = min(1.0, p.max_norm / (sqrt(sumsq) + 1e-6));
-    }
-    let g = grad[i] * scale;
+    let g = grad[i] * partial[p.n_partials];
     let mi = p.beta1 * m[i] + (1.0 - p.beta1) * g;
     let vi = p.beta2 * v[i] + (1.0 - p.beta2) * g * g;
     m[i] = mi;

@@ -23,6 +23,6 @@ fn grad_sumsq(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
         workgroupBarrier();
     }
     if (lid.x == 0u) {
-        partial[wid.x] = red[0];
+        partial[p.partial_offset + wid.x] = red[0];
     }
 }

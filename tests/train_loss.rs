@@ -227,10 +227,66 @@ fn adamw_on_the_gpu_matches_the_twin_and_its_first_step() {
         }
     }
     assert_eq!(opt.steps, 5);
-    let m = gpu.read(&opt.m).unwrap();
+    let m = gpu.read(&opt.m[0]).unwrap();
     let m_scale = state.m.iter().fold(0.0f64, |a, v| a.max(v.abs()));
     for i in 0..n {
         let (a, b) = (m[i] as f64, state.m[i]);
         assert!((a - b).abs() <= 1e-5 * m_scale, "m[{i}]: GPU {a}, CPU {b}");
     }
+}
+
+#[test]
+fn a_group_of_tensors_steps_as_one_arena_with_a_global_norm() {
+    let gpu = testing::gpu();
+    let sizes = [300, 7, 2000];
+    let mut rng = testing::rng(22);
+    let o = AdamWOptions::default();
+    let total: usize = sizes.iter().sum();
+    let mut w: Vec<f64> = (0..total).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let ws: Vec<_> = sizes
+        .iter()
+        .scan(0, |at, &n| {
+            let t = gpu
+                .tensor(
+                    "w",
+                    &[n],
+                    &w[*at..*at + n]
+                        .iter()
+                        .map(|&v| v as f32)
+                        .collect::<Vec<_>>(),
+                )
+                .unwrap();
+            *at += n;
+            Some(t)
+        })
+        .collect();
+    let gs: Vec<_> = sizes.iter().map(|&n| gpu.zeros::<f32>("g", &[n])).collect();
+    let pairs: Vec<_> = ws.iter().zip(&gs).collect();
+    let mut opt = AdamW::group(gpu, &pairs, o).unwrap();
+    let mut state = adam_cpu::AdamWState::new(total);
+    for _ in 0..3 {
+        // Norm ≈ 14: clipped, and only the global norm gives the right factor.
+        let g: Vec<f64> = (0..total).map(|_| rng.random_range(-0.5..0.5)).collect();
+        let mut at = 0;
+        for (t, &n) in gs.iter().zip(&sizes) {
+            gpu.write(
+                t,
+                &g[at..at + n].iter().map(|&v| v as f32).collect::<Vec<_>>(),
+            )
+            .unwrap();
+            at += n;
+        }
+        let mut rec = avoid_everything::gpu::Recorder::new(gpu, "adamw group");
+        opt.record_step(gpu, &mut rec);
+        rec.run().unwrap();
+        assert!(adam_cpu::step(&mut w, &g, &mut state, &o) > 1.0);
+    }
+    let got: Vec<f32> = ws.iter().flat_map(|t| gpu.read(t).unwrap()).collect();
+    for (i, (a, b)) in got.iter().zip(&w).enumerate() {
+        assert!(
+            (*a as f64 - b).abs() <= 2e-7 * b.abs().max(1.0),
+            "weight {i}: GPU {a}, CPU {b}"
+        );
+    }
+    assert!(AdamW::group(gpu, &[], o).is_err());
 }

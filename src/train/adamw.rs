@@ -1,9 +1,10 @@
-//! AdamW with global-norm gradient clipping and the linear warm-up, over one
-//! flat parameter arena on the GPU (spec-models §5.1): betas (0.9, 0.95),
-//! weight decay 1e-4 on every parameter (one group), eps 1e-8, clipping at
-//! 1.0, lr 1e-5 → 5e-5 over 5000 steps then constant. Two dispatches per
-//! step (`shaders/adamw*.wgsl`): partial sums of g², then the step, which
-//! finishes the norm itself, so nothing is read back. `cpu::step` is the f64
+//! AdamW with global-norm gradient clipping and the linear warm-up, over a
+//! group of parameter tensors on the GPU (spec-models §5.1): betas (0.9,
+//! 0.95), weight decay 1e-4 on every parameter (one group), eps 1e-8,
+//! clipping at 1.0, lr 1e-5 → 5e-5 over 5000 steps then constant. Per step
+//! (`shaders/adamw*.wgsl`): partial sums of g² per tensor, one pass for the
+//! global norm and clipping factor, then each tensor's step; nothing is
+//! read back. `cpu::step` is the f64
 //! twin (torch's `clip_grad_norm_` + `AdamW.step`).
 
 use bytemuck::{Pod, Zeroable};
@@ -14,6 +15,7 @@ use crate::gpu::{uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder
 const COMMON: &str = include_str!("../../shaders/adamw.wgsl");
 const SUMSQ: &str = include_str!("../../shaders/adamw_sumsq.wgsl");
 const STEP: &str = include_str!("../../shaders/adamw_step.wgsl");
+const FINISH: &str = include_str!("../../shaders/adamw_finish.wgsl");
 
 /// Workgroups of the g² pass (each strides over the gradient).
 const PARTIALS: usize = 64;
@@ -65,7 +67,8 @@ impl AdamWOptions {
 struct AdamWParams {
     n: u32,
     n_partials: u32,
-    _pad: [u32; 2],
+    partial_offset: u32,
+    _pad: u32,
     lr: f32,
     beta1: f32,
     beta2: f32,
@@ -76,50 +79,66 @@ struct AdamWParams {
     correction2: f32,
 }
 
-/// The optimiser's state for one parameter arena and its gradient arena.
+/// One tensor of the group: its sizes, uniform and two dispatches.
+struct Member {
+    n: usize,
+    offset: usize,
+    params: wgpu::Buffer,
+    sumsq: Dispatch,
+    step: Dispatch,
+}
+
+/// The optimiser's state for a group of parameter tensors and their
+/// gradients (one group: every tensor decays, the norm is global).
 pub struct AdamW {
     pub opts: AdamWOptions,
     /// Steps taken.
     pub steps: u64,
-    pub m: GpuTensor<f32>,
-    pub v: GpuTensor<f32>,
-    n: usize,
-    params: wgpu::Buffer,
-    sumsq: Dispatch,
-    step: Dispatch,
+    /// Moments, one per tensor of the group.
+    pub m: Vec<GpuTensor<f32>>,
+    pub v: Vec<GpuTensor<f32>>,
+    members: Vec<Member>,
+    finish_params: wgpu::Buffer,
+    finish: Dispatch,
     _partial: GpuTensor<f32>,
 }
 
 impl AdamW {
+    /// One flat arena.
     pub fn new(
         gpu: &Gpu,
         weights: &GpuTensor<f32>,
         grads: &GpuTensor<f32>,
         opts: AdamWOptions,
     ) -> Result<Self> {
-        let n = weights.len();
-        if n == 0 || grads.len() != n {
-            return Err(Error::shape(
-                "AdamW gradient arena",
-                format!("{n} values (as the weights, at least 1)"),
-                grads.len(),
-            ));
+        Self::group(gpu, &[(weights, grads)], opts)
+    }
+
+    /// Every (weights, gradient) pair of a model.
+    pub fn group(
+        gpu: &Gpu,
+        pairs: &[(&GpuTensor<f32>, &GpuTensor<f32>)],
+        opts: AdamWOptions,
+    ) -> Result<Self> {
+        if pairs.is_empty() {
+            return Err(Error::invalid("AdamW", "no parameters"));
         }
-        let m = gpu.zeros::<f32>("adamw m", &[n]);
-        let v = gpu.zeros::<f32>("adamw v", &[n]);
-        let partial = gpu.zeros::<f32>("adamw partial sums", &[PARTIALS]);
-        let params = uniform(gpu, "adamw params", &AdamWParams::zeroed());
+        for (k, (w, g)) in pairs.iter().enumerate() {
+            if w.is_empty() || g.len() != w.len() {
+                return Err(Error::shape(
+                    format!("AdamW gradient {k} ({})", g.label()),
+                    format!("{} values (as {}, at least 1)", w.len(), w.label()),
+                    g.len(),
+                ));
+            }
+        }
+        let total = pairs.len() * PARTIALS;
+        let partial = gpu.zeros::<f32>("adamw partial sums", &[total + 1]);
         let k_sumsq = gpu.kernel(&KernelDesc::plain(
             "grad_sumsq",
             &[COMMON, SUMSQ],
             &[Access::Read, Access::ReadWrite, Access::Uniform],
         ))?;
-        let sumsq = k_sumsq.dispatch(
-            gpu,
-            "grad_sumsq",
-            &[grads.buffer(), partial.buffer(), &params],
-            [PARTIALS as u32, 1, 1],
-        )?;
         let k_step = gpu.kernel(&KernelDesc::plain(
             "adamw_step",
             &[COMMON, STEP],
@@ -132,30 +151,66 @@ impl AdamW {
                 Access::Uniform,
             ],
         ))?;
-        let groups = n.div_ceil(256);
-        let x = groups.min(65_535);
-        let step = k_step.dispatch(
-            gpu,
-            "adamw_step",
-            &[
-                partial.buffer(),
-                grads.buffer(),
-                weights.buffer(),
-                m.buffer(),
-                v.buffer(),
-                &params,
-            ],
-            [x as u32, groups.div_ceil(x) as u32, 1],
-        )?;
+        let (mut m, mut v, mut members) = (Vec::new(), Vec::new(), Vec::new());
+        for (k, (w, g)) in pairs.iter().enumerate() {
+            let n = w.len();
+            let (mk, vk) = (
+                gpu.zeros::<f32>("adamw m", &[n]),
+                gpu.zeros::<f32>("adamw v", &[n]),
+            );
+            let params = uniform(gpu, "adamw params", &AdamWParams::zeroed());
+            let sumsq = k_sumsq.dispatch(
+                gpu,
+                "grad_sumsq",
+                &[g.buffer(), partial.buffer(), &params],
+                [PARTIALS as u32, 1, 1],
+            )?;
+            let groups = n.div_ceil(256);
+            let x = groups.min(65_535);
+            let step = k_step.dispatch(
+                gpu,
+                "adamw_step",
+                &[
+                    partial.buffer(),
+                    g.buffer(),
+                    w.buffer(),
+                    mk.buffer(),
+                    vk.buffer(),
+                    &params,
+                ],
+                [x as u32, groups.div_ceil(x) as u32, 1],
+            )?;
+            members.push(Member {
+                n,
+                offset: k * PARTIALS,
+                params,
+                sumsq,
+                step,
+            });
+            m.push(mk);
+            v.push(vk);
+        }
+        let finish_params = uniform(gpu, "adamw finish params", &AdamWParams::zeroed());
+        let finish = gpu
+            .kernel(&KernelDesc::plain(
+                "grad_norm_finish",
+                &[COMMON, FINISH],
+                &[Access::ReadWrite, Access::Uniform],
+            ))?
+            .dispatch(
+                gpu,
+                "grad_norm_finish",
+                &[partial.buffer(), &finish_params],
+                [1, 1, 1],
+            )?;
         Ok(AdamW {
             opts,
             steps: 0,
             m,
             v,
-            n,
-            params,
-            sumsq,
-            step,
+            members,
+            finish_params,
+            finish,
             _partial: partial,
         })
     }
@@ -165,15 +220,17 @@ impl AdamW {
         self.opts.learning_rate(self.steps)
     }
 
-    /// Sets this step's uniform and records both dispatches. The uniform is
-    /// written at once, so record at most one step per submit.
+    /// Sets this step's uniforms and records the norm and every tensor's
+    /// step. The uniforms are written at once, so record at most one step
+    /// per submit.
     pub fn record_step(&mut self, gpu: &Gpu, rec: &mut Recorder) {
         let o = &self.opts;
         let t = (self.steps + 1) as i32;
-        let p = AdamWParams {
-            n: self.n as u32,
-            n_partials: PARTIALS as u32,
-            _pad: [0; 2],
+        let base = AdamWParams {
+            n: 0,
+            n_partials: (self.members.len() * PARTIALS) as u32,
+            partial_offset: 0,
+            _pad: 0,
             lr: self.learning_rate() as f32,
             beta1: o.beta1 as f32,
             beta2: o.beta2 as f32,
@@ -183,10 +240,22 @@ impl AdamW {
             correction1: (1.0 - o.beta1.powi(t)) as f32,
             correction2: (1.0 - o.beta2.powi(t)) as f32,
         };
+        for m in &self.members {
+            let p = AdamWParams {
+                n: m.n as u32,
+                partial_offset: m.offset as u32,
+                ..base
+            };
+            gpu.queue()
+                .write_buffer(&m.params, 0, bytemuck::bytes_of(&p));
+            rec.dispatch(&m.sumsq);
+        }
         gpu.queue()
-            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
-        rec.dispatch(&self.sumsq);
-        rec.dispatch(&self.step);
+            .write_buffer(&self.finish_params, 0, bytemuck::bytes_of(&base));
+        rec.dispatch(&self.finish);
+        for m in &self.members {
+            rec.dispatch(&m.step);
+        }
         self.steps += 1;
     }
 }
