@@ -19,7 +19,7 @@ use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::config::MpiFormerConfig;
 use crate::model::fps::FpsRule;
 use crate::model::sampling::{Sampling, SamplingShape};
-use crate::model::tokens::{point_features, point_tokens, token_constants, TOKEN_CONSTANT_ROWS};
+use crate::model::tokens::{point_features, point_tokens, TOKEN_CONSTANT_ROWS};
 use crate::model::transformer::{layernorm, Rows, LN_EPS};
 use crate::model::weights::MpiFormerWeights;
 use crate::train::backward::layernorm::{LayerNormBackward, LayerNormGrads};
@@ -27,6 +27,13 @@ use crate::train::backward::linear::{LinearBackward, LinearGrads};
 use crate::train::backward::tokens::{EmbeddingBackward, FeatureGrads, TokenGrads};
 use crate::train::encoder::{EncoderLayerTrain, LayerParams, LayerShape};
 use crate::train::sa::{SaInputs, SaLayerTrain, SaShape};
+
+const TOKEN_PARAMS: &str = include_str!("../../shaders/token_params.wgsl");
+const TOKEN_PARAMS_ACCESS: [crate::gpu::Access; 11] = {
+    let mut a = [crate::gpu::Access::ReadWrite; 11];
+    a[10] = crate::gpu::Access::Uniform;
+    a
+};
 
 /// Wᵀ of a row-major [rows, cols] matrix.
 fn transpose(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
@@ -111,8 +118,27 @@ pub struct MpiFormerTrain {
     norm_back: LayerNormBackward,
     daction: GpuTensor<f32>,
     embed_back: EmbeddingBackward,
+    /// d label embedding, d point ids, d token constants (scratch for unpack).
     dembed: [GpuTensor<f32>; 3],
+    /// Label embedding, point ids, token types [3, d], action token,
+    /// joint bias, joint Wᵀ [7, d]; and their gradients (the last four from
+    /// the constants' by `unpack`).
+    embed_params: [GpuTensor<f32>; 6],
+    embed_grads: [GpuTensor<f32>; 4],
+    pack: Dispatch,
+    unpack: Dispatch,
+    /// Final LayerNorm (γ, β) and decoder (Wᵀ [d, 7], b).
+    final_norm: [GpuTensor<f32>; 2],
+    decoder_params: [GpuTensor<f32>; 2],
     _keep: Vec<GpuTensor<f32>>,
+    _pack_params: wgpu::Buffer,
+}
+
+/// Which tensors `export` reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Which {
+    Params,
+    Grads,
 }
 
 impl MpiFormerTrain {
@@ -212,17 +238,14 @@ impl MpiFormerTrain {
             counts.push(count);
         }
 
-        let types = w.get("token_type_embedding.weight");
-        let add = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x + y).collect::<Vec<f32>>();
-        let consts = up(
-            "token constants",
-            &token_constants(
-                &types[..d],
-                &add(w.get("action_tokens"), &types[2 * d..3 * d]),
-                &add(w.get("feature_embedder.bias"), &types[d..2 * d]),
-                &transpose(w.get("feature_embedder.weight"), d, 7),
-            ),
+        let types = up("token types", w.get("token_type_embedding.weight"))?;
+        let action = up("action token", w.get("action_tokens"))?;
+        let joint_b = up("joint bias", w.get("feature_embedder.bias"))?;
+        let joint_wt = up(
+            "joint Wᵀ",
+            &transpose(w.get("feature_embedder.weight"), d, 7),
         )?;
+        let consts = gpu.zeros::<f32>("token constants", &[TOKEN_CONSTANT_ROWS * d]);
         let b = c.pc_bounds;
         let bounds = up(
             "pc bounds",
@@ -356,6 +379,38 @@ impl MpiFormerTrain {
             gpu.zeros::<f32>("d point ids", &[c.robot_points * f]),
             gpu.zeros::<f32>("d token constants", &[TOKEN_CONSTANT_ROWS * d]),
         ];
+        let embed_grads = [
+            gpu.zeros::<f32>("d token types", &[3 * d]),
+            gpu.zeros::<f32>("d action token", &[d]),
+            gpu.zeros::<f32>("d joint bias", &[d]),
+            gpu.zeros::<f32>("d joint Wᵀ", &[7 * d]),
+        ];
+        let pack_params = crate::gpu::uniform(gpu, "token params", &[d as u32, 0, 0, 0]);
+        let k = |entry: &'static str| {
+            gpu.kernel(&crate::gpu::KernelDesc::plain(
+                entry,
+                &[TOKEN_PARAMS],
+                &TOKEN_PARAMS_ACCESS,
+            ))
+        };
+        let buffers = [
+            types.buffer(),
+            action.buffer(),
+            joint_b.buffer(),
+            joint_wt.buffer(),
+            consts.buffer(),
+            dembed[2].buffer(),
+            embed_grads[0].buffer(),
+            embed_grads[1].buffer(),
+            embed_grads[2].buffer(),
+            embed_grads[3].buffer(),
+            &pack_params,
+        ];
+        let grid = [crate::gpu::groups_for(d, 64), TOKEN_CONSTANT_ROWS as u32, 1];
+        let pack =
+            k("pack_token_constants")?.dispatch(gpu, "pack_token_constants", &buffers, grid)?;
+        let unpack =
+            k("unpack_token_grads")?.dispatch(gpu, "unpack_token_grads", &buffers, grid)?;
         let embed_back = EmbeddingBackward::new(
             gpu,
             batch,
@@ -401,22 +456,19 @@ impl MpiFormerTrain {
             daction,
             embed_back,
             dembed,
-            _keep: vec![
-                label,
-                point_id,
-                consts,
-                bounds,
-                decoder_w,
-                decoder_b,
-                encoded,
-                dencoded,
-                final_norm[0].clone_handle(),
-                final_norm[1].clone_handle(),
-            ],
+            embed_params: [label, point_id, types, action, joint_b, joint_wt],
+            embed_grads,
+            pack,
+            unpack,
+            final_norm,
+            decoder_params: [decoder_w, decoder_b],
+            _keep: vec![consts, bounds, encoded, dencoded],
+            _pack_params: pack_params,
         })
     }
 
     pub fn record_forward(&self, rec: &mut Recorder) {
+        rec.dispatch(&self.pack);
         rec.dispatch(&self.features);
         self.sampling.record(rec);
         let b = self.batch;
@@ -498,6 +550,7 @@ impl MpiFormerTrain {
             }
         }
         self.embed_back.record(rec);
+        rec.dispatch(&self.unpack);
     }
 
     /// Zeroes every parameter gradient.
@@ -520,21 +573,61 @@ impl MpiFormerTrain {
         Ok(())
     }
 
-    /// Every parameter's gradient under its official name and layout.
-    pub fn gradients(&self, gpu: &Gpu) -> Result<BTreeMap<String, Vec<f32>>> {
+    /// Every (parameter, gradient) pair, for the optimiser.
+    pub fn parameters(&self) -> Vec<(&GpuTensor<f32>, &GpuTensor<f32>)> {
+        let e = &self.embed_params;
+        let mut out: Vec<(&GpuTensor<f32>, &GpuTensor<f32>)> =
+            vec![(&e[0], &self.dembed[0]), (&e[1], &self.dembed[1])];
+        out.extend(e[2..].iter().zip(&self.embed_grads));
+        for s in &self.sa {
+            out.extend(s.params.iter().zip(&s.grads));
+        }
+        for l in &self.layers {
+            out.extend(l.params.iter().zip(&l.grads));
+        }
+        out.extend(self.final_norm.iter().zip(&self.final_grads));
+        out.extend(self.decoder_params.iter().zip(&self.decoder_grads));
+        out
+    }
+
+    /// Every parameter (or its gradient) under its official name and layout.
+    pub fn export(&self, gpu: &Gpu, which: Which) -> Result<BTreeMap<String, Vec<f32>>> {
+        let pick = |p: &GpuTensor<f32>, g: &GpuTensor<f32>| -> Result<Vec<f32>> {
+            gpu.read(if which == Which::Params { p } else { g })
+        };
         let c = &self.config;
         let d = c.d_model;
-        let read = |t: &GpuTensor<f32>| gpu.read(t);
         let mut out = BTreeMap::new();
-        let e = read(&self.dembed[0])?;
-        out.insert("point_cloud_embedder.feature_encoder.weight".into(), e);
+        let e = &self.embed_params;
+        out.insert(
+            "point_cloud_embedder.feature_encoder.weight".into(),
+            pick(&e[0], &self.dembed[0])?,
+        );
         out.insert(
             "point_cloud_embedder.point_id_embedding".into(),
-            read(&self.dembed[1])?,
+            pick(&e[1], &self.dembed[1])?,
+        );
+        out.insert(
+            "token_type_embedding.weight".into(),
+            pick(&e[2], &self.embed_grads[0])?,
+        );
+        out.insert("action_tokens".into(), pick(&e[3], &self.embed_grads[1])?);
+        out.insert(
+            "feature_embedder.bias".into(),
+            pick(&e[4], &self.embed_grads[2])?,
+        );
+        out.insert(
+            "feature_embedder.weight".into(),
+            transpose(&pick(&e[5], &self.embed_grads[3])?, 7, d),
         );
         for (i, s) in self.sa.iter().enumerate() {
             let p = format!("point_cloud_embedder.sa{}_module.conv.local_nn", i + 1);
-            let g: Vec<Vec<f32>> = s.grads.iter().take(11).map(read).collect::<Result<_>>()?;
+            let g: Vec<Vec<f32>> = s
+                .params
+                .iter()
+                .zip(&s.grads)
+                .map(|(a, b)| pick(a, b))
+                .collect::<Result<_>>()?;
             let [ci, c1, c2, c3] = s.shape.widths;
             let w1: Vec<f32> = [g[0].clone(), g[1].clone()].concat(); // [cin + 3, c1]
             out.insert(format!("{p}.lins.0.weight"), transpose(&w1, ci + 3, c1));
@@ -548,21 +641,14 @@ impl MpiFormerTrain {
             out.insert(format!("{p}.lins.2.weight"), transpose(&g[9], c2, c3));
             out.insert(format!("{p}.lins.2.bias"), g[10].clone());
         }
-        let k = read(&self.dembed[2])?;
-        let row = |r: usize| k[r * d..(r + 1) * d].to_vec();
-        out.insert(
-            "token_type_embedding.weight".into(),
-            [row(0), row(2), row(1)].concat(),
-        );
-        out.insert("action_tokens".into(), row(1));
-        out.insert("feature_embedder.bias".into(), row(2));
-        out.insert(
-            "feature_embedder.weight".into(),
-            transpose(&k[3 * d..10 * d], 7, d),
-        );
         for (li, layer) in self.layers.iter().enumerate() {
             let p = format!("encoder.layers.{li}");
-            let g: Vec<Vec<f32>> = layer.grads.iter().map(read).collect::<Result<_>>()?;
+            let g: Vec<Vec<f32>> = layer
+                .params
+                .iter()
+                .zip(&layer.grads)
+                .map(|(a, b)| pick(a, b))
+                .collect::<Result<_>>()?;
             out.insert(format!("{p}.norm_self_attn.weight"), g[0].clone());
             out.insert(format!("{p}.norm_self_attn.bias"), g[1].clone());
             for (part, name) in ["query", "key", "value"].iter().enumerate() {
@@ -598,13 +684,25 @@ impl MpiFormerTrain {
             );
             out.insert(format!("{p}.feed_forward.layer2.bias"), g[11].clone());
         }
-        out.insert("encoder.norm.weight".into(), read(&self.final_grads[0])?);
-        out.insert("encoder.norm.bias".into(), read(&self.final_grads[1])?);
         out.insert(
-            "action_decoder.weight".into(),
-            transpose(&read(&self.decoder_grads[0])?, d, 7),
+            "encoder.norm.weight".into(),
+            pick(&self.final_norm[0], &self.final_grads[0])?,
         );
-        out.insert("action_decoder.bias".into(), read(&self.decoder_grads[1])?);
+        out.insert(
+            "encoder.norm.bias".into(),
+            pick(&self.final_norm[1], &self.final_grads[1])?,
+        );
+        let dw = pick(&self.decoder_params[0], &self.decoder_grads[0])?;
+        out.insert("action_decoder.weight".into(), transpose(&dw, d, 7));
+        out.insert(
+            "action_decoder.bias".into(),
+            pick(&self.decoder_params[1], &self.decoder_grads[1])?,
+        );
         Ok(out)
+    }
+
+    /// Every parameter's gradient under its official name and layout.
+    pub fn gradients(&self, gpu: &Gpu) -> Result<BTreeMap<String, Vec<f32>>> {
+        self.export(gpu, Which::Grads)
     }
 }

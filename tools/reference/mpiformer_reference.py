@@ -41,6 +41,9 @@ def sa_channels(c):
     return [[c["feature_dim"] + 3, 64, 64, 64], [67, 128, 128, 256], [259, 256, 512, c["d_model"]]]
 
 
+TRAIN_LR = 1e-2
+
+
 def random_weights(c, g):
     """Official names (spec-models §1.4); Linear U(±1/√in), embeddings N(0,1), norms near identity."""
     d, w = c["d_model"], {}
@@ -278,7 +281,26 @@ def main():
         t["train.delta_q"] = delta.detach().numpy()
         for k, v in params.items():
             if v.grad is not None:
-                t[f"grad.{k}"] = v.grad.numpy()
+                t[f"grad.{k}"] = v.grad.numpy().copy()
+        # Two optimiser steps on the same batch, as the released training step:
+        # clip_grad_norm_(1.0), then AdamW (betas 0.9/0.95, weight decay 1e-4,
+        # eps 1e-8) at a constant lr large enough for the updates to show.
+        trainable = [v for v in params.values() if v.requires_grad]
+        opt = torch.optim.AdamW(trainable, lr=TRAIN_LR, betas=(0.9, 0.95), weight_decay=1e-4, eps=1e-8)
+        for step in range(2):
+            if step > 0:
+                opt.zero_grad()
+                (forward_train(params, c, cloud, labels, q, bounds) * C).sum().backward()
+            torch.nn.utils.clip_grad_norm_(trainable, 1.0)
+            opt.step()
+            if step == 0:
+                for k, v in params.items():
+                    if v.requires_grad:
+                        t[f"step1.{k}"] = v.detach().numpy().copy()
+        t["train.lr"] = np.array([TRAIN_LR], dtype=np.float32)
+        for k, v in params.items():
+            if v.requires_grad:
+                t[f"step2.{k}"] = v.detach().numpy().copy()
     config = dict(c)
     meta = {"config": json.dumps(config), "source": f"tools/reference/mpiformer_reference.py --config {args.config} --seed {args.seed}, torch {torch.__version__}"}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
