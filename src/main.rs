@@ -342,6 +342,19 @@ enum BenchCommand {
         #[arg(long, default_value = "bench-out/plan.json")]
         json: PathBuf,
     },
+    /// Training samples per second (clouds, forward, loss, backward, AdamW) and GPU memory.
+    Train {
+        #[arg(long, value_delimiter = ',', default_value = "2,10")]
+        batches: Vec<usize>,
+        /// Timed steps per row (after one warm-up step).
+        #[arg(long, default_value_t = 2)]
+        steps: usize,
+        /// Also the paper's model (slow on a software adapter).
+        #[arg(long)]
+        full: bool,
+        #[arg(long, default_value = "bench-out/train.json")]
+        json: PathBuf,
+    },
     /// Depth pipeline time per frame: render, back-projection, masking, downsampling.
     Perception {
         #[arg(long, default_value_t = 10)]
@@ -636,6 +649,31 @@ fn main() -> Result<()> {
         } => {
             let bar = spinner(cli.quiet);
             let report = bench::plan::run(problems, &planners, gen_scenes, |m| {
+                bar.set_message(m.to_string())
+            })?;
+            bar.finish_and_clear();
+            print_and_save(&report, &json, cli.quiet)
+        }
+        Command::Bench {
+            which:
+                BenchCommand::Train {
+                    batches,
+                    steps,
+                    full,
+                    json,
+                },
+        } => {
+            use avoid_everything::model::config::MpiFormerConfig;
+            let gpu = Gpu::new(cli.adapter)?;
+            let mut models = vec![(
+                "small (d 64, 2 layers, 512 obstacle points)",
+                MpiFormerConfig::small_on_robot(),
+            )];
+            if full {
+                models.push(("paper (d 512, 8 layers)", MpiFormerConfig::default()));
+            }
+            let bar = spinner(cli.quiet);
+            let report = bench::train::run(&gpu, &models, &batches, steps, |m| {
                 bar.set_message(m.to_string())
             })?;
             bar.finish_and_clear();

@@ -97,7 +97,7 @@ fn gpu_batches_hold_the_right_clouds_and_joints() {
         .map(|o| o.primitives().len())
         .max()
         .unwrap();
-    let batch = TrainingBatch::new(gpu, &robot, 3, max_prims).unwrap();
+    let batch = TrainingBatch::new(gpu, &robot, 3, max_prims, 4096).unwrap();
     batch
         .load(
             gpu,

@@ -119,7 +119,7 @@ pub fn sample_inputs(
 /// The GPU side of a batch of B samples.
 pub struct TrainingBatch {
     pub batch: usize,
-    /// [B, 6272, 4]: robot | obstacles | target, w = label 0 / 1 / 2.
+    /// [B, N, 4]: robot | obstacles | target, w = label 0 / 1 / 2 (N = 6272 at the paper's sizes).
     pub cloud: GpuTensor<f32>,
     /// [B, 7] noisy normalised inputs.
     pub q: GpuTensor<f32>,
@@ -136,9 +136,20 @@ pub struct TrainingBatch {
 }
 
 impl TrainingBatch {
-    pub fn new(gpu: &Gpu, robot: &Robot, batch: usize, max_prims: usize) -> Result<Self> {
+    /// `obstacle_points` per cloud (the paper's 4096; the small models' 512).
+    pub fn new(
+        gpu: &Gpu,
+        robot: &Robot,
+        batch: usize,
+        max_prims: usize,
+        obstacle_points: usize,
+    ) -> Result<Self> {
         let gr = GpuRobot::new(gpu, robot)?;
-        let (nr, ng, no) = (robot.points.robot.len(), robot.points.gripper.len(), 4096);
+        let (nr, ng, no) = (
+            robot.points.robot.len(),
+            robot.points.gripper.len(),
+            obstacle_points,
+        );
         let stride = nr + no + ng;
         let cloud = gpu.zeros::<f32>("training cloud", &[batch, stride, 4]);
         let fk = gr.arm_fk(gpu, batch)?;

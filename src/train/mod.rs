@@ -11,4 +11,5 @@ pub mod encoder;
 pub mod loss;
 pub mod mpiformer;
 pub mod sa;
+pub mod step;
 pub mod surface;

@@ -1,0 +1,136 @@
+//! `avoid bench train`: training samples per second — the whole step on the
+//! GPU (clouds, forward, loss, backward, AdamW) — per model size and batch,
+//! with the GPU memory the step allocates, beside the paper's RTX 4090 rate.
+//! The data are a few generated problems with straight-line trajectories:
+//! the rate does not depend on what the trajectories are.
+
+use std::fmt;
+use std::time::Instant;
+
+use rand::SeedableRng;
+
+use crate::error::Result;
+use crate::gpu::{counters, Gpu, GpuInfo};
+use crate::model::config::MpiFormerConfig;
+use crate::model::weights::MpiFormerWeights;
+use crate::plan::dataset::ExpertSet;
+use crate::robot::Robot;
+use crate::scene::env::{generate_set, EnvKind, EnvOptions};
+use crate::train::adamw::AdamWOptions;
+use crate::train::step::Trainer;
+
+/// The paper's pretraining rate: 1.2 M steps of 50 in ~4 days on an RTX 4090.
+pub const PAPER_SAMPLES_PER_S: f64 = 174.0;
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Row {
+    pub model: String,
+    pub batch: usize,
+    pub steps: usize,
+    pub ms_per_step: f64,
+    pub samples_per_s: f64,
+    pub gpu_mib: f64,
+    pub last_loss: f64,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Report {
+    pub adapter: GpuInfo,
+    pub rows: Vec<Row>,
+}
+
+/// Two cubby and two tabletop problems, ten states each.
+pub fn synthetic_data(robot: &Robot) -> Result<ExpertSet> {
+    let mut set = ExpertSet::default();
+    for (env, seed) in [(EnvKind::Cubby, 201), (EnvKind::Tabletop, 202)] {
+        for p in generate_set(robot, env, seed, 2, &EnvOptions::default(), &|| {})? {
+            let goal = p.goal.clone().expect("generated problems carry their goal");
+            set.trajectories.push(
+                (0..10)
+                    .map(|k| {
+                        let a = k as f64 / 9.0;
+                        p.start
+                            .iter()
+                            .zip(&goal)
+                            .map(|(s, g)| s + a * (g - s))
+                            .collect()
+                    })
+                    .collect(),
+            );
+            set.obstacles.push(p.obstacles);
+            set.env.push(Some(env));
+        }
+    }
+    Ok(set)
+}
+
+/// `steps` timed steps (after one warm-up) per (model, batch).
+pub fn run(
+    gpu: &Gpu,
+    models: &[(&str, MpiFormerConfig)],
+    batches: &[usize],
+    steps: usize,
+    mut progress: impl FnMut(&str),
+) -> Result<Report> {
+    let robot = Robot::panda()?;
+    let data = synthetic_data(&robot)?;
+    let mut rows = Vec::new();
+    for (name, config) in models {
+        let w = MpiFormerWeights::random(
+            config.clone(),
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(5),
+        )?;
+        for &b in batches {
+            progress(&format!("{name} model, batch {b}"));
+            let before = counters::snapshot();
+            let mut t = Trainer::new(gpu, &robot, &w, data.clone(), b, AdamWOptions::default(), 1)?;
+            t.step(gpu)?;
+            let mib = (counters::snapshot() - before).bytes_allocated as f64 / (1 << 20) as f64;
+            let began = Instant::now();
+            let mut last = 0.0;
+            for _ in 0..steps.max(1) {
+                last = t.step(gpu)?.total;
+            }
+            let s = began.elapsed().as_secs_f64() / steps.max(1) as f64;
+            rows.push(Row {
+                model: name.to_string(),
+                batch: b,
+                steps: steps.max(1),
+                ms_per_step: s * 1e3,
+                samples_per_s: b as f64 / s,
+                gpu_mib: mib,
+                last_loss: last,
+            });
+        }
+    }
+    Ok(Report {
+        adapter: GpuInfo::of(gpu),
+        rows,
+    })
+}
+
+impl fmt::Display for Report {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "{} ({}): one training step = clouds + forward + loss + backward + AdamW, one submit.\n",
+            self.adapter.name, self.adapter.device_type
+        )?;
+        writeln!(
+            f,
+            "| model | batch | ms per step | samples/s | GPU MiB allocated |"
+        )?;
+        writeln!(f, "|---|---:|---:|---:|---:|")?;
+        for r in &self.rows {
+            writeln!(
+                f,
+                "| {} | {} | {:.0} | {:.2} | {:.0} |",
+                r.model, r.batch, r.ms_per_step, r.samples_per_s, r.gpu_mib
+            )?;
+        }
+        writeln!(
+            f,
+            "| paper, RTX 4090 (1.2 M steps of 50 in ~4 days) | 50 | – | {PAPER_SAMPLES_PER_S:.0} | – |"
+        )
+    }
+}

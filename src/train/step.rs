@@ -1,0 +1,148 @@
+//! One pretraining step on the GPU, end to end, in one submit: the batch's
+//! clouds (robot points at the noisy q, fresh obstacle points, gripper points
+//! at the target) → the MπFormer training forward → the loss (point match +
+//! 5 · collision) and its gradient → the whole backward → AdamW with global
+//! clipping. One small readback: the batch's loss terms.
+
+use rand::SeedableRng;
+
+use crate::error::{Error, Result};
+use crate::gpu::{Gpu, Readback, Recorder};
+use crate::model::weights::MpiFormerWeights;
+use crate::plan::dataset::ExpertSet;
+use crate::robot::Robot;
+use crate::scene::Obstacles;
+use crate::train::adamw::{AdamW, AdamWOptions};
+use crate::train::batch::{StateSampler, TrainingBatch, INPUT_NOISE_RAD};
+use crate::train::loss::{LossOptions, LossTerms, TrainLoss};
+use crate::train::mpiformer::MpiFormerTrain;
+
+pub struct Trainer {
+    pub robot: Robot,
+    pub model: MpiFormerTrain,
+    pub batch: TrainingBatch,
+    pub loss: TrainLoss,
+    pub optimizer: AdamW,
+    pub sampler: StateSampler,
+    pub data: ExpertSet,
+    rng: rand_chacha::ChaCha8Rng,
+    readback: Readback,
+}
+
+impl Trainer {
+    pub fn new(
+        gpu: &Gpu,
+        robot: &Robot,
+        weights: &MpiFormerWeights,
+        data: ExpertSet,
+        batch: usize,
+        opts: AdamWOptions,
+        seed: u64,
+    ) -> Result<Self> {
+        let c = &weights.config;
+        if c.robot_points != robot.points.robot.len()
+            || c.target_points != robot.points.gripper.len()
+        {
+            return Err(Error::invalid(
+                "training config",
+                format!(
+                    "the model takes {} robot and {} target points; the robot's point sets hold {} and {}",
+                    c.robot_points,
+                    c.target_points,
+                    robot.points.robot.len(),
+                    robot.points.gripper.len()
+                ),
+            ));
+        }
+        let max_prims = data
+            .obstacles
+            .iter()
+            .map(|o| o.primitives().len())
+            .max()
+            .unwrap_or(1);
+        let model = MpiFormerTrain::new(gpu, weights, batch)?;
+        let tb = TrainingBatch::new(gpu, robot, batch, max_prims, c.obstacle_points)?;
+        let loss = TrainLoss::new(
+            gpu,
+            robot,
+            batch,
+            max_prims,
+            LossOptions::default(),
+            &model.delta,
+        )?;
+        let optimizer = AdamW::group(gpu, &model.parameters(), opts)?;
+        Ok(Trainer {
+            robot: robot.clone(),
+            sampler: StateSampler::new(&data, seed)?,
+            model,
+            batch: tb,
+            loss,
+            optimizer,
+            data,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x7a11),
+            readback: Readback::new(),
+        })
+    }
+
+    /// One optimiser step on the next batch of states; returns its loss terms
+    /// (before the update).
+    pub fn step(&mut self, gpu: &Gpu) -> Result<LossTerms> {
+        let states = self.sampler.next(self.batch.batch);
+        self.run(gpu, &states, INPUT_NOISE_RAD, true)
+    }
+
+    /// One optimiser step on the given states without input noise (a fixed
+    /// batch: the overfitting check).
+    pub fn step_on(&mut self, gpu: &Gpu, states: &[(usize, usize)]) -> Result<LossTerms> {
+        self.run(gpu, states, 0.0, true)
+    }
+
+    /// The loss on `states` without noise or an update (for validation).
+    pub fn loss_on(&mut self, gpu: &Gpu, states: &[(usize, usize)]) -> Result<LossTerms> {
+        self.run(gpu, states, 0.0, false)
+    }
+
+    fn run(
+        &mut self,
+        gpu: &Gpu,
+        states: &[(usize, usize)],
+        noise: f64,
+        update: bool,
+    ) -> Result<LossTerms> {
+        let b = self.batch.batch;
+        self.batch
+            .load(gpu, &self.robot, &self.data, states, noise, &mut self.rng)?;
+        let scenes: Vec<&Obstacles> = states
+            .iter()
+            .map(|&(p, _)| &self.data.obstacles[p])
+            .collect();
+        self.loss.scenes.set(gpu, &scenes)?;
+        self.model.zero_grads(gpu)?;
+        let seed = (self.optimizer.steps as u32).wrapping_mul(0x9e37_79b9) ^ 0x5eed;
+        let mut rec = Recorder::new(gpu, "training step");
+        self.batch.record(gpu, &mut rec, seed);
+        rec.copy(&self.batch.cloud, &self.model.cloud)?;
+        rec.copy(&self.batch.q, &self.model.q)?;
+        rec.copy(&self.batch.q, &self.loss.q)?;
+        rec.copy(&self.batch.target, &self.loss.target)?;
+        self.model.record_forward(&mut rec);
+        self.loss.record(&mut rec);
+        if update {
+            rec.copy(&self.loss.grad, &self.model.ddelta)?;
+            self.model.record_backward(&mut rec);
+            self.optimizer.record_step(gpu, &mut rec);
+        }
+        let t = rec.read(&self.loss.terms);
+        let out = rec.run_and_read(&mut self.readback)?;
+        let terms = out.get(&t);
+        let pm: f64 = terms.chunks(2).map(|c| c[0] as f64).sum();
+        let col: f64 = terms.chunks(2).map(|c| c[1] as f64).sum();
+        Ok(LossTerms::from_sums(
+            pm,
+            col,
+            b,
+            self.loss.n_points,
+            &self.loss.opts,
+        ))
+    }
+}

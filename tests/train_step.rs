@@ -1,0 +1,71 @@
+//! The whole training step on the GPU learns: steps on one fixed batch cut
+//! its loss (the overfitting check: every part of the step — clouds,
+//! forward, loss, backward, optimiser — must be right for it to fall), and a
+//! model that does not fit the robot's point sets is refused.
+
+use avoid_everything::bench::train::synthetic_data;
+use avoid_everything::model::config::MpiFormerConfig;
+use avoid_everything::model::weights::MpiFormerWeights;
+use avoid_everything::robot::Robot;
+use avoid_everything::testing;
+use avoid_everything::train::adamw::AdamWOptions;
+use avoid_everything::train::step::Trainer;
+use rand::SeedableRng;
+
+#[test]
+fn steps_on_a_fixed_batch_cut_its_loss() {
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let mut data = synthetic_data(&robot).unwrap();
+    data = data.select(&[0]);
+    let w = MpiFormerWeights::random(
+        MpiFormerConfig::small_on_robot(),
+        &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
+    )
+    .unwrap();
+    let opts = AdamWOptions {
+        min_lr: 3e-4,
+        max_lr: 3e-4,
+        warmup_steps: 0,
+        ..AdamWOptions::default()
+    };
+    let mut t = Trainer::new(gpu, &robot, &w, data, 2, opts, 7).unwrap();
+    let probe = [(0, 3), (0, 6)];
+    let before = t.loss_on(gpu, &probe).unwrap();
+    assert!(
+        before.point_match > 0.0 && before.total.is_finite(),
+        "{before:?}"
+    );
+    let mut losses = Vec::new();
+    for _ in 0..8 {
+        losses.push(t.step_on(gpu, &probe).unwrap().total);
+    }
+    let after = t.loss_on(gpu, &probe).unwrap();
+    eprintln!(
+        "fixed batch: {} → {} ({losses:?})",
+        before.total, after.total
+    );
+    assert!(
+        after.total < 0.7 * before.total,
+        "loss on fixed states {} → {} (training losses {losses:?})",
+        before.total,
+        after.total
+    );
+    assert_eq!(t.optimizer.steps, 8);
+}
+
+#[test]
+fn a_model_that_does_not_fit_the_robot_is_refused() {
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let data = synthetic_data(&robot).unwrap();
+    let w = MpiFormerWeights::random(
+        MpiFormerConfig::small(),
+        &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
+    )
+    .unwrap();
+    let err = Trainer::new(gpu, &robot, &w, data, 2, AdamWOptions::default(), 1)
+        .err()
+        .expect("refused");
+    assert!(err.to_string().contains("point sets"), "{err}");
+}
