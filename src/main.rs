@@ -192,6 +192,41 @@ enum Command {
     },
     /// Expert data: generated scenes, planned and smoothed problems, in the official HDF5 layout.
     Gen(GenArgs),
+    /// Pretrain MπFormer on an expert file (official layout) on the GPU, with checkpoints.
+    Train {
+        /// Expert trajectories (`avoid gen` output or the released data).
+        #[arg(long)]
+        data: PathBuf,
+        /// Run directory: weights.safetensors, optimizer.safetensors, log.csv, train.json.
+        #[arg(long, default_value = "train-out")]
+        out: PathBuf,
+        /// Total optimiser steps (a resumed run continues up to it).
+        #[arg(long, default_value_t = 1000)]
+        steps: u64,
+        /// Samples per step (the paper: 50).
+        #[arg(long, default_value_t = 50)]
+        batch: usize,
+        /// The small model (d 64, 2 layers, 512 obstacle points) instead of the paper's.
+        #[arg(long)]
+        small: bool,
+        /// Start from these weights instead of a random initialisation.
+        #[arg(long)]
+        init: Option<PathBuf>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Warm-up from --lr-min to --lr-max over --warmup steps (pretraining.yaml: 1e-5, 5e-5, 5000).
+        #[arg(long, default_value_t = 1e-5)]
+        lr_min: f64,
+        #[arg(long, default_value_t = 5e-5)]
+        lr_max: f64,
+        #[arg(long, default_value_t = 5000)]
+        warmup: u64,
+        #[arg(long, default_value_t = 100)]
+        checkpoint_every: u64,
+        /// Continue the run in --out.
+        #[arg(long)]
+        resume: bool,
+    },
     /// Run a benchmark and print its table.
     Bench {
         #[command(subcommand)]
@@ -584,6 +619,63 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Gen(args) => gen(args, cli.quiet),
+        Command::Train {
+            data,
+            out,
+            steps,
+            batch,
+            small,
+            init,
+            seed,
+            lr_min,
+            lr_max,
+            warmup,
+            checkpoint_every,
+            resume,
+        } => {
+            use avoid_everything::model::config::MpiFormerConfig;
+            use avoid_everything::train::{adamw::AdamWOptions, run};
+            let gpu = Gpu::new(cli.adapter)?;
+            let robot = Robot::panda()?;
+            let opts = run::TrainOptions {
+                data,
+                out,
+                steps,
+                batch,
+                config: if small {
+                    MpiFormerConfig::small_on_robot()
+                } else {
+                    MpiFormerConfig::default()
+                },
+                init,
+                seed,
+                adamw: AdamWOptions {
+                    min_lr: lr_min,
+                    max_lr: lr_max,
+                    warmup_steps: warmup,
+                    ..AdamWOptions::default()
+                },
+                checkpoint_every,
+                resume,
+            };
+            let bar = progress_bar(cli.quiet, steps as usize);
+            let summary = run::train(&gpu, &robot, &opts, |step, terms| {
+                bar.set_position(step);
+                bar.set_message(format!("loss {:.4}", terms.total));
+            })?;
+            bar.finish_and_clear();
+            println!(
+                "{} steps{}: last loss {:.5} (point match {:.5}, collision {:.5}); {:.2} samples/s; weights in {}",
+                summary.steps,
+                summary.resumed_at.map_or(String::new(), |s| format!(" (resumed at {s})")),
+                summary.last.total,
+                summary.last.point_match,
+                summary.last.collision,
+                summary.samples_per_s,
+                summary.weights.display()
+            );
+            Ok(())
+        }
         Command::Bench {
             which:
                 BenchCommand::Policy {

@@ -468,3 +468,52 @@ fn gen_writes_merges_and_splits_official_files() {
     assert!(!ok && text.contains("nope.hdf5"), "{text}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn train_logs_checkpoints_and_resumes() {
+    let dir = std::env::temp_dir().join(format!("avoid-train-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let robot = avoid_everything::robot::Robot::panda().unwrap();
+    let data = dir.join("data.hdf5");
+    avoid_everything::bench::train::synthetic_data(&robot)
+        .unwrap()
+        .write(&data)
+        .unwrap();
+    let run = dir.join("run");
+    let train = |steps: &str, extra: &[&str]| {
+        let out = avoid()
+            .args([
+                "train", "--small", "--batch", "2", "--steps", steps, "-q", "--data",
+            ])
+            .arg(&data)
+            .arg("--out")
+            .arg(&run)
+            .args(extra)
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            format!(
+                "{}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            ),
+        )
+    };
+    let (ok, text) = train("2", &[]);
+    assert!(ok && text.contains("2 steps"), "{text}");
+    let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 3, "{log}");
+    assert!(log.starts_with("step,lr,point_match,collision,total,seconds"));
+    // The checkpoint is a model file the rest of the tools load.
+    let bytes = std::fs::read(run.join("weights.safetensors")).unwrap();
+    avoid_everything::model::weights::MpiFormerWeights::from_safetensors(&bytes, None).unwrap();
+    // An existing run is not overwritten; --resume continues it.
+    let (ok, text) = train("3", &[]);
+    assert!(!ok && text.contains("--resume"), "{text}");
+    let (ok, text) = train("3", &["--resume"]);
+    assert!(ok && text.contains("resumed at 2"), "{text}");
+    let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    assert!(log.lines().last().unwrap().starts_with("3,"), "{log}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -91,6 +91,8 @@ fn two_optimiser_steps_update_the_weights_as_pytorch() {
     gpu.write(&model.cloud, &cloud4).unwrap();
     gpu.write(&model.q, &q).unwrap();
     gpu.write(&model.ddelta, &f.f32("train.C").1).unwrap();
+    // Loading and exporting is the identity (transposes, splits and packing undone).
+    assert_eq!(model.weights(gpu).unwrap(), w);
     let before = model.export(gpu, Which::Params).unwrap();
     let lr = f.f32("train.lr").1[0] as f64;
     let opts = AdamWOptions {

@@ -10,6 +10,7 @@ pub mod dropout;
 pub mod encoder;
 pub mod loss;
 pub mod mpiformer;
+pub mod run;
 pub mod sa;
 pub mod step;
 pub mod surface;

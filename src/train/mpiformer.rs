@@ -234,7 +234,15 @@ impl MpiFormerTrain {
                 nbr: &sampling.nbr,
                 counts: &count,
             };
-            sa.push(SaLayerTrain::new(gpu, shape, &values, inputs)?);
+            let layer = SaLayerTrain::new(gpu, shape, &values, inputs)?;
+            // Training continues the checkpoint's running statistics.
+            for (k, norm) in sw.norms.iter().enumerate() {
+                gpu.write(
+                    &layer.running[k],
+                    &[norm.running_mean.clone(), norm.running_var.clone()].concat(),
+                )?;
+            }
+            sa.push(layer);
             counts.push(count);
         }
 
@@ -699,6 +707,35 @@ impl MpiFormerTrain {
             pick(&self.decoder_params[1], &self.decoder_grads[1])?,
         );
         Ok(out)
+    }
+
+    /// The current weights as a model file: the parameters and the
+    /// BatchNorms' running statistics under their official names.
+    pub fn weights(&self, gpu: &Gpu) -> Result<crate::model::weights::MpiFormerWeights> {
+        use crate::model::weights::{expected, MpiFormerWeights, Tensor};
+        let mut values = self.export(gpu, Which::Params)?;
+        for (i, s) in self.sa.iter().enumerate() {
+            let p = format!("point_cloud_embedder.sa{}_module.conv.local_nn", i + 1);
+            for (k, running) in s.running.iter().enumerate() {
+                let r = gpu.read(running)?;
+                let (mean, var) = r.split_at(r.len() / 2);
+                values.insert(format!("{p}.norms.{k}.module.running_mean"), mean.to_vec());
+                values.insert(format!("{p}.norms.{k}.module.running_var"), var.to_vec());
+            }
+        }
+        let mut tensors = std::collections::BTreeMap::new();
+        for (name, shape) in expected(&self.config) {
+            let data = values.remove(&name).ok_or_else(|| {
+                Error::invalid("training model export", format!("{name} is missing"))
+            })?;
+            tensors.insert(name, Tensor { shape, data });
+        }
+        let w = MpiFormerWeights {
+            config: self.config.clone(),
+            tensors,
+        };
+        w.validate()?;
+        Ok(w)
     }
 
     /// Every parameter's gradient under its official name and layout.

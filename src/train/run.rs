@@ -1,0 +1,258 @@
+//! `avoid train`: pretraining on an expert file (official layout, ours or
+//! the released data) with the GPU step of `train::step`, a CSV log, and
+//! checkpoints a run resumes from.
+//!
+//! The run directory holds `weights.safetensors` (the model, loadable by
+//! `avoid eval` / `avoid infer`), `optimizer.safetensors` (AdamW's moments
+//! and step count), `train.json` (what the run is) and `log.csv` (one row
+//! per step). Checkpoints are written whole or not at all. A resumed run
+//! continues the weights, the moments, the schedule and the step count; the
+//! state sampler restarts from a seed derived from the step, so the batches
+//! after a resume differ from an uninterrupted run's.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use rand::SeedableRng;
+
+use crate::error::{Error, Result};
+use crate::fsutil::write_atomic;
+use crate::gpu::Gpu;
+use crate::model::config::MpiFormerConfig;
+use crate::model::weights::MpiFormerWeights;
+use crate::plan::dataset::ExpertSet;
+use crate::robot::Robot;
+use crate::train::adamw::AdamWOptions;
+use crate::train::loss::LossTerms;
+use crate::train::step::Trainer;
+
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    pub data: PathBuf,
+    pub out: PathBuf,
+    /// Total optimiser steps of the run (a resume continues up to it).
+    pub steps: u64,
+    pub batch: usize,
+    /// The model for a fresh run without `init`.
+    pub config: MpiFormerConfig,
+    /// Weights to start from (a fresh run only).
+    pub init: Option<PathBuf>,
+    pub seed: u64,
+    pub adamw: AdamWOptions,
+    pub checkpoint_every: u64,
+    pub resume: bool,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TrainSummary {
+    pub steps: u64,
+    pub resumed_at: Option<u64>,
+    pub last: LossTerms,
+    pub seconds: f64,
+    pub samples_per_s: f64,
+    pub weights: PathBuf,
+}
+
+const WEIGHTS: &str = "weights.safetensors";
+const OPTIMIZER: &str = "optimizer.safetensors";
+const LOG: &str = "log.csv";
+
+fn format_err(path: &Path, message: String) -> Error {
+    Error::Format {
+        what: path.display().to_string(),
+        message,
+    }
+}
+
+/// Writes the weights and the optimiser state.
+fn checkpoint(gpu: &Gpu, t: &Trainer, dir: &Path) -> Result<()> {
+    let w = t.model.weights(gpu)?;
+    write_atomic(&dir.join(WEIGHTS), &w.to_safetensors()?)?;
+    let mut data = Vec::new();
+    for (m, v) in t.optimizer.m.iter().zip(&t.optimizer.v) {
+        data.push(gpu.read(m)?);
+        data.push(gpu.read(v)?);
+    }
+    let names: Vec<String> = (0..data.len())
+        .map(|i| format!("{}.{:04}", if i % 2 == 0 { "m" } else { "v" }, i / 2))
+        .collect();
+    let views: Vec<(String, safetensors::tensor::TensorView)> = names
+        .iter()
+        .zip(&data)
+        .map(|(n, d)| {
+            let view = safetensors::tensor::TensorView::new(
+                safetensors::Dtype::F32,
+                vec![d.len()],
+                bytemuck::cast_slice(d),
+            )
+            .expect("consistent view");
+            (n.clone(), view)
+        })
+        .collect();
+    let meta =
+        std::collections::HashMap::from([("steps".to_string(), t.optimizer.steps.to_string())]);
+    let bytes = safetensors::serialize(views, Some(meta))
+        .map_err(|e| format_err(&dir.join(OPTIMIZER), e.to_string()))?;
+    write_atomic(&dir.join(OPTIMIZER), &bytes)
+}
+
+/// Restores the optimiser state of a checkpoint into `t`.
+fn restore_optimizer(gpu: &Gpu, t: &mut Trainer, path: &Path) -> Result<()> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let st = safetensors::SafeTensors::deserialize(&bytes)
+        .map_err(|e| format_err(path, e.to_string()))?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| format_err(path, e.to_string()))?;
+    let steps: u64 = header
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("steps"))
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| format_err(path, "no step count in the metadata".into()))?;
+    let pairs = t.optimizer.m.len();
+    if st.len() != 2 * pairs {
+        return Err(format_err(
+            path,
+            format!("{} moment tensors; this model has {}", st.len(), 2 * pairs),
+        ));
+    }
+    for k in 0..pairs {
+        for (kind, target) in [("m", &t.optimizer.m[k]), ("v", &t.optimizer.v[k])] {
+            let name = format!("{kind}.{k:04}");
+            let view = st
+                .tensor(&name)
+                .map_err(|e| format_err(path, format!("{name}: {e}")))?;
+            let values: Vec<f32> = bytemuck::pod_collect_to_vec(view.data());
+            if values.len() != target.len() {
+                return Err(format_err(
+                    path,
+                    format!(
+                        "{name} holds {} values, expected {}",
+                        values.len(),
+                        target.len()
+                    ),
+                ));
+            }
+            gpu.write(target, &values)?;
+        }
+    }
+    t.optimizer.steps = steps;
+    Ok(())
+}
+
+fn load_weights(path: &Path) -> Result<MpiFormerWeights> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    MpiFormerWeights::from_safetensors(&bytes, None)
+}
+
+/// Runs (or resumes) the training in `opts.out`; `progress` sees each step.
+pub fn train(
+    gpu: &Gpu,
+    robot: &Robot,
+    opts: &TrainOptions,
+    mut progress: impl FnMut(u64, &LossTerms),
+) -> Result<TrainSummary> {
+    let dir = &opts.out;
+    let existing = dir.join(WEIGHTS).exists();
+    if existing && !opts.resume {
+        return Err(Error::invalid(
+            "--out",
+            format!(
+                "{} already holds a run: pass --resume to continue it, or use another directory",
+                dir.display()
+            ),
+        ));
+    }
+    if opts.batch == 0 || opts.checkpoint_every == 0 {
+        return Err(Error::invalid(
+            "--batch / --checkpoint-every",
+            "must be at least 1",
+        ));
+    }
+    let data = ExpertSet::read(&opts.data, robot)?;
+    let weights = if existing {
+        load_weights(&dir.join(WEIGHTS))?
+    } else if let Some(init) = &opts.init {
+        load_weights(init)?
+    } else {
+        MpiFormerWeights::random(
+            opts.config.clone(),
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(opts.seed),
+        )?
+    };
+    let resumed_at = existing.then_some(());
+    let mut t = Trainer::new(
+        gpu, robot, &weights, data, opts.batch, opts.adamw, opts.seed,
+    )?;
+    let resumed_at = match resumed_at {
+        Some(()) => {
+            restore_optimizer(gpu, &mut t, &dir.join(OPTIMIZER))?;
+            let at = t.optimizer.steps;
+            // A fresh sampler order for the rest of the run.
+            t.sampler = crate::train::batch::StateSampler::new(
+                &t.data,
+                opts.seed ^ at.wrapping_mul(0x9e37_79b9),
+            )?;
+            Some(at)
+        }
+        None => None,
+    };
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let info = serde_json::json!({
+        "data": opts.data,
+        "batch": opts.batch,
+        "steps": opts.steps,
+        "seed": opts.seed,
+        "config": weights.config,
+        "adamw": format!("{:?}", opts.adamw),
+    });
+    write_atomic(
+        &dir.join("train.json"),
+        serde_json::to_string_pretty(&info)
+            .expect("json")
+            .as_bytes(),
+    )?;
+    let log_path = dir.join(LOG);
+    let new_log = !log_path.exists();
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(|e| Error::io(&log_path, e))?;
+    if new_log {
+        writeln!(log, "step,lr,point_match,collision,total,seconds")
+            .map_err(|e| Error::io(&log_path, e))?;
+    }
+    let began = Instant::now();
+    let (mut last, mut done) = (LossTerms::default(), 0u64);
+    while t.optimizer.steps < opts.steps {
+        let lr = t.optimizer.learning_rate();
+        last = t.step(gpu)?;
+        done += 1;
+        let step = t.optimizer.steps;
+        writeln!(
+            log,
+            "{step},{lr:e},{:e},{:e},{:e},{:.3}",
+            last.point_match,
+            last.collision,
+            last.total,
+            began.elapsed().as_secs_f64()
+        )
+        .map_err(|e| Error::io(&log_path, e))?;
+        progress(step, &last);
+        if step % opts.checkpoint_every == 0 || step == opts.steps {
+            log.flush().map_err(|e| Error::io(&log_path, e))?;
+            checkpoint(gpu, &t, dir)?;
+        }
+    }
+    let seconds = began.elapsed().as_secs_f64();
+    Ok(TrainSummary {
+        steps: t.optimizer.steps,
+        resumed_at,
+        last,
+        seconds,
+        samples_per_s: (done as usize * opts.batch) as f64 / seconds.max(1e-9),
+        weights: dir.join(WEIGHTS),
+    })
+}
