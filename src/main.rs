@@ -658,16 +658,22 @@ fn main() -> Result<()> {
                 checkpoint_every,
                 resume,
             };
+            // Ctrl-C: finish the step, write a checkpoint, stop.
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
+                .context("installing the Ctrl-C handler")?;
             let bar = progress_bar(cli.quiet, steps as usize);
-            let summary = run::train(&gpu, &robot, &opts, |step, terms| {
+            let summary = run::train(&gpu, &robot, &opts, &stop, |step, terms| {
                 bar.set_position(step);
                 bar.set_message(format!("loss {:.4}", terms.total));
             })?;
             bar.finish_and_clear();
             println!(
-                "{} steps{}: last loss {:.5} (point match {:.5}, collision {:.5}); {:.2} samples/s; weights in {}",
+                "{} steps{}{}: last loss {:.5} (point match {:.5}, collision {:.5}); {:.2} samples/s; weights in {}",
                 summary.steps,
                 summary.resumed_at.map_or(String::new(), |s| format!(" (resumed at {s})")),
+                if summary.interrupted { " (interrupted; checkpoint written)" } else { "" },
                 summary.last.total,
                 summary.last.point_match,
                 summary.last.collision,

@@ -515,5 +515,93 @@ fn train_logs_checkpoints_and_resumes() {
     assert!(ok && text.contains("resumed at 2"), "{text}");
     let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
     assert!(log.lines().last().unwrap().starts_with("3,"), "{log}");
+
+    // The resume is exact: an uninterrupted 3-step run logs the same losses
+    // (up to the last bits of the GPU's scatter adds).
+    let straight = dir.join("straight");
+    let out = avoid()
+        .args([
+            "train", "--small", "--batch", "2", "--steps", "3", "-q", "--data",
+        ])
+        .arg(&data)
+        .arg("--out")
+        .arg(&straight)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let losses = |p: &std::path::Path| -> Vec<f64> {
+        std::fs::read_to_string(p.join("log.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(4).unwrap().parse().unwrap())
+            .collect()
+    };
+    let (a, b) = (losses(&run), losses(&straight));
+    assert_eq!(a.len(), 3);
+    for (x, y) in a.iter().zip(&b) {
+        assert!(
+            (x - y).abs() <= 1e-4 * y.abs(),
+            "resumed {a:?} vs straight {b:?}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn an_interrupted_training_writes_a_checkpoint() {
+    let dir = std::env::temp_dir().join(format!("avoid-train-int-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let robot = avoid_everything::robot::Robot::panda().unwrap();
+    let data = dir.join("data.hdf5");
+    avoid_everything::bench::train::synthetic_data(&robot)
+        .unwrap()
+        .write(&data)
+        .unwrap();
+    let run = dir.join("run");
+    let child = avoid()
+        .args([
+            "train",
+            "--small",
+            "--batch",
+            "2",
+            "--steps",
+            "1000",
+            "--checkpoint-every",
+            "1000",
+            "-q",
+            "--data",
+        ])
+        .arg(&data)
+        .arg("--out")
+        .arg(&run)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for the first logged step, then ask it to stop as Ctrl-C does.
+    let log = run.join("log.csv");
+    let began = std::time::Instant::now();
+    while std::fs::read_to_string(&log).map_or(0, |l| l.lines().count()) < 2 {
+        assert!(began.elapsed().as_secs() < 300, "no step logged");
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains("interrupted"),
+        "{stdout}"
+    );
+    assert!(run.join("weights.safetensors").exists() && run.join("optimizer.safetensors").exists());
+    let steps = std::fs::read_to_string(&log).unwrap().lines().count() - 1;
+    assert!((1..1000).contains(&steps), "{steps} steps");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -52,6 +52,16 @@ fn the_sampler_visits_every_state_once_per_epoch() {
     second.sort_unstable();
     assert_eq!(second, all);
     assert!(StateSampler::new(&ExpertSet::default(), 1).is_err());
+    // A restored state continues exactly, across the epoch boundary too.
+    s.next(7);
+    let saved = s.state();
+    let mut t = StateSampler::new(&set, 99).unwrap();
+    t.restore(&saved).unwrap();
+    assert_eq!(t.next(15), s.next(15));
+    assert_eq!(t.epoch, s.epoch);
+    let mut bad = saved.clone();
+    bad.order[0] = bad.order[1];
+    assert!(t.restore(&bad).is_err(), "a repeated index is not an order");
 }
 
 #[test]

@@ -25,6 +25,7 @@ pub const INPUT_NOISE_RAD: f64 = 0.015;
 
 /// Every valid state (problem, t) of a set, visited in shuffled epochs.
 pub struct StateSampler {
+    seed: u64,
     states: Vec<(usize, usize)>,
     order: Vec<usize>,
     at: usize,
@@ -47,6 +48,7 @@ impl StateSampler {
             ));
         }
         let mut s = StateSampler {
+            seed,
             order: (0..states.len()).collect(),
             states,
             at: 0,
@@ -64,6 +66,47 @@ impl StateSampler {
         self.states.is_empty()
     }
 
+    /// Where the sampler is: its epoch order, position, epoch count and RNG
+    /// position, so a resumed run draws the same batches.
+    pub fn state(&self) -> SamplerState {
+        SamplerState {
+            seed: self.seed,
+            order: self.order.iter().map(|&i| i as u32).collect(),
+            at: self.at as u64,
+            epoch: self.epoch,
+            word_pos: self.rng.get_word_pos(),
+        }
+    }
+
+    /// Continues from `state` (of a sampler over the same set).
+    pub fn restore(&mut self, state: &SamplerState) -> Result<()> {
+        let n = self.states.len();
+        let mut seen = vec![false; n];
+        let valid = state.order.len() == n
+            && state.at as usize <= n
+            && state
+                .order
+                .iter()
+                .all(|&i| (i as usize) < n && !std::mem::replace(&mut seen[i as usize], true));
+        if !valid {
+            return Err(Error::invalid(
+                "sampler state",
+                format!(
+                    "not an order of this set's {n} states (holds {}, at {})",
+                    state.order.len(),
+                    state.at
+                ),
+            ));
+        }
+        self.order = state.order.iter().map(|&i| i as usize).collect();
+        self.at = state.at as usize;
+        self.epoch = state.epoch;
+        self.seed = state.seed;
+        self.rng = rand_chacha::ChaCha8Rng::seed_from_u64(state.seed);
+        self.rng.set_word_pos(state.word_pos);
+        Ok(())
+    }
+
     /// The next `n` states, reshuffling at each epoch's end.
     pub fn next(&mut self, n: usize) -> Vec<(usize, usize)> {
         (0..n)
@@ -78,6 +121,16 @@ impl StateSampler {
             })
             .collect()
     }
+}
+
+/// A sampler's position (see `StateSampler::state`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SamplerState {
+    pub seed: u64,
+    pub order: Vec<u32>,
+    pub at: u64,
+    pub epoch: u64,
+    pub word_pos: u128,
 }
 
 /// One sample's joint inputs.

@@ -6,9 +6,11 @@
 //! `avoid eval` / `avoid infer`), `optimizer.safetensors` (AdamW's moments
 //! and step count), `train.json` (what the run is) and `log.csv` (one row
 //! per step). Checkpoints are written whole or not at all. A resumed run
-//! continues the weights, the moments, the schedule and the step count; the
-//! state sampler restarts from a seed derived from the step, so the batches
-//! after a resume differ from an uninterrupted run's.
+//! continues the weights, the moments, the schedule, the step count, the
+//! state sampler and the noise RNG, so it draws the batches an
+//! uninterrupted run would (the GPU's scatter adds may still differ in
+//! their last bits). A stop request (Ctrl-C in `avoid train`) finishes the
+//! current step and writes a checkpoint.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -52,6 +54,8 @@ pub struct TrainSummary {
     pub seconds: f64,
     pub samples_per_s: f64,
     pub weights: PathBuf,
+    /// Stopped on request before `steps` (a checkpoint was written).
+    pub interrupted: bool,
 }
 
 const WEIGHTS: &str = "weights.safetensors";
@@ -77,7 +81,7 @@ fn checkpoint(gpu: &Gpu, t: &Trainer, dir: &Path) -> Result<()> {
     let names: Vec<String> = (0..data.len())
         .map(|i| format!("{}.{:04}", if i % 2 == 0 { "m" } else { "v" }, i / 2))
         .collect();
-    let views: Vec<(String, safetensors::tensor::TensorView)> = names
+    let mut views: Vec<(String, safetensors::tensor::TensorView)> = names
         .iter()
         .zip(&data)
         .map(|(n, d)| {
@@ -90,8 +94,28 @@ fn checkpoint(gpu: &Gpu, t: &Trainer, dir: &Path) -> Result<()> {
             (n.clone(), view)
         })
         .collect();
-    let meta =
-        std::collections::HashMap::from([("steps".to_string(), t.optimizer.steps.to_string())]);
+    let sampler = t.sampler.state();
+    let order = bytemuck::cast_slice::<u32, u8>(&sampler.order).to_vec();
+    views.push((
+        "sampler.order".to_string(),
+        safetensors::tensor::TensorView::new(
+            safetensors::Dtype::U32,
+            vec![sampler.order.len()],
+            &order,
+        )
+        .expect("consistent view"),
+    ));
+    let meta = std::collections::HashMap::from([
+        ("steps".to_string(), t.optimizer.steps.to_string()),
+        ("sampler_seed".to_string(), sampler.seed.to_string()),
+        ("sampler_at".to_string(), sampler.at.to_string()),
+        ("sampler_epoch".to_string(), sampler.epoch.to_string()),
+        ("sampler_word_pos".to_string(), sampler.word_pos.to_string()),
+        (
+            "noise_word_pos".to_string(),
+            t.rng.get_word_pos().to_string(),
+        ),
+    ]);
     let bytes = safetensors::serialize(views, Some(meta))
         .map_err(|e| format_err(&dir.join(OPTIMIZER), e.to_string()))?;
     write_atomic(&dir.join(OPTIMIZER), &bytes)
@@ -104,19 +128,40 @@ fn restore_optimizer(gpu: &Gpu, t: &mut Trainer, path: &Path) -> Result<()> {
         .map_err(|e| format_err(path, e.to_string()))?;
     let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
         .map_err(|e| format_err(path, e.to_string()))?;
-    let steps: u64 = header
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("steps"))
-        .and_then(|s| s.parse().ok())
-        .ok_or_else(|| format_err(path, "no step count in the metadata".into()))?;
+    let meta = |key: &str| -> Result<u128> {
+        header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get(key))
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| format_err(path, format!("no {key} in the metadata")))
+    };
+    let steps = meta("steps")? as u64;
     let pairs = t.optimizer.m.len();
-    if st.len() != 2 * pairs {
+    if st.len() != 2 * pairs + 1 {
         return Err(format_err(
             path,
-            format!("{} moment tensors; this model has {}", st.len(), 2 * pairs),
+            format!(
+                "{} tensors; this model's optimiser state has {}",
+                st.len(),
+                2 * pairs + 1
+            ),
         ));
     }
+    let order = st
+        .tensor("sampler.order")
+        .map_err(|e| format_err(path, format!("sampler.order: {e}")))?;
+    let state = crate::train::batch::SamplerState {
+        seed: meta("sampler_seed")? as u64,
+        order: bytemuck::pod_collect_to_vec(order.data()),
+        at: meta("sampler_at")? as u64,
+        epoch: meta("sampler_epoch")? as u64,
+        word_pos: meta("sampler_word_pos")?,
+    };
+    t.sampler
+        .restore(&state)
+        .map_err(|e| format_err(path, e.to_string()))?;
+    t.rng.set_word_pos(meta("noise_word_pos")?);
     for k in 0..pairs {
         for (kind, target) in [("m", &t.optimizer.m[k]), ("v", &t.optimizer.v[k])] {
             let name = format!("{kind}.{k:04}");
@@ -151,6 +196,7 @@ pub fn train(
     gpu: &Gpu,
     robot: &Robot,
     opts: &TrainOptions,
+    stop: &std::sync::atomic::AtomicBool,
     mut progress: impl FnMut(u64, &LossTerms),
 ) -> Result<TrainSummary> {
     let dir = &opts.out;
@@ -188,13 +234,17 @@ pub fn train(
     let resumed_at = match resumed_at {
         Some(()) => {
             restore_optimizer(gpu, &mut t, &dir.join(OPTIMIZER))?;
-            let at = t.optimizer.steps;
-            // A fresh sampler order for the rest of the run.
-            t.sampler = crate::train::batch::StateSampler::new(
-                &t.data,
-                opts.seed ^ at.wrapping_mul(0x9e37_79b9),
-            )?;
-            Some(at)
+            if t.sampler.state().seed != opts.seed {
+                return Err(Error::invalid(
+                    "--seed",
+                    format!(
+                        "{} was made with --seed {}; resume with it",
+                        dir.display(),
+                        t.sampler.state().seed
+                    ),
+                ));
+            }
+            Some(t.optimizer.steps)
         }
         None => None,
     };
@@ -226,6 +276,7 @@ pub fn train(
     }
     let began = Instant::now();
     let (mut last, mut done) = (LossTerms::default(), 0u64);
+    let mut interrupted = false;
     while t.optimizer.steps < opts.steps {
         let lr = t.optimizer.learning_rate();
         last = t.step(gpu)?;
@@ -241,9 +292,13 @@ pub fn train(
         )
         .map_err(|e| Error::io(&log_path, e))?;
         progress(step, &last);
-        if step % opts.checkpoint_every == 0 || step == opts.steps {
+        interrupted = stop.load(std::sync::atomic::Ordering::Relaxed);
+        if step % opts.checkpoint_every == 0 || step == opts.steps || interrupted {
             log.flush().map_err(|e| Error::io(&log_path, e))?;
             checkpoint(gpu, &t, dir)?;
+        }
+        if interrupted {
+            break;
         }
     }
     let seconds = began.elapsed().as_secs_f64();
@@ -254,5 +309,6 @@ pub fn train(
         seconds,
         samples_per_s: (done as usize * opts.batch) as f64 / seconds.max(1e-9),
         weights: dir.join(WEIGHTS),
+        interrupted,
     })
 }

@@ -25,7 +25,8 @@ pub struct Trainer {
     pub optimizer: AdamW,
     pub sampler: StateSampler,
     pub data: ExpertSet,
-    rng: rand_chacha::ChaCha8Rng,
+    /// The input noise's RNG (its position is checkpointed).
+    pub rng: rand_chacha::ChaCha8Rng,
     readback: Readback,
 }
 
