@@ -1,6 +1,9 @@
-//! Training (issue 7, in progress): the losses with their gradients and the
-//! optimiser, on the GPU, each with an f64 CPU twin. The model's backward
-//! pass and the training loop are still to come.
+//! Training on the GPU, written out by hand: per-layer backward kernels
+//! (`backward/`, each with an f64 twin), the loss and its gradient, training
+//! BatchNorm and dropout, AdamW, GPU batches with fresh obstacle points, the
+//! assembled training model (`encoder`, `sa`, `mpiformer`: gradients checked
+//! against PyTorch autograd), one step (`step`) and `avoid train` (`run`).
+//! Not yet: dropout wired into the encoder, validation rollouts, MπNets.
 
 pub mod adamw;
 pub mod backward;
