@@ -469,16 +469,22 @@ fn gen_writes_merges_and_splits_official_files() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-#[test]
-fn train_logs_checkpoints_and_resumes() {
-    let dir = std::env::temp_dir().join(format!("avoid-train-cli-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+/// A small expert file for the training commands, in `dir`.
+fn training_data(dir: &std::path::Path) -> std::path::PathBuf {
     let robot = avoid_everything::robot::Robot::panda().unwrap();
     let data = dir.join("data.hdf5");
     avoid_everything::bench::train::synthetic_data(&robot)
         .unwrap()
         .write(&data)
         .unwrap();
+    data
+}
+
+#[test]
+fn train_logs_checkpoints_and_resumes() {
+    let dir = std::env::temp_dir().join(format!("avoid-train-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let data = training_data(&dir);
     let run = dir.join("run");
     let train = |steps: &str, extra: &[&str]| {
         let out = avoid()
@@ -556,12 +562,7 @@ fn train_logs_checkpoints_and_resumes() {
 fn an_interrupted_training_writes_a_checkpoint() {
     let dir = std::env::temp_dir().join(format!("avoid-train-int-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let robot = avoid_everything::robot::Robot::panda().unwrap();
-    let data = dir.join("data.hdf5");
-    avoid_everything::bench::train::synthetic_data(&robot)
-        .unwrap()
-        .write(&data)
-        .unwrap();
+    let data = training_data(&dir);
     let run = dir.join("run");
     let child = avoid()
         .args([

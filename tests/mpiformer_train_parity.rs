@@ -16,10 +16,14 @@ fn fixture() -> Fixture {
     )
 }
 
-#[test]
-fn every_parameter_gradient_matches_pytorch() {
-    let gpu = testing::gpu();
-    let f = fixture();
+/// The fixture's weights, and the training model holding its batch and upstream gradient C.
+fn loaded(
+    gpu: &avoid_everything::gpu::Gpu,
+    f: &Fixture,
+) -> (
+    avoid_everything::model::weights::MpiFormerWeights,
+    MpiFormerTrain,
+) {
     let w = f.weights();
     let (shape, cloud) = f.f32("point_cloud");
     let (_, labels) = f.f32("point_cloud_labels");
@@ -32,6 +36,14 @@ fn every_parameter_gradient_matches_pytorch() {
     gpu.write(&model.cloud, &cloud4).unwrap();
     gpu.write(&model.q, &q).unwrap();
     gpu.write(&model.ddelta, &f.f32("train.C").1).unwrap();
+    (w, model)
+}
+
+#[test]
+fn every_parameter_gradient_matches_pytorch() {
+    let gpu = testing::gpu();
+    let f = fixture();
+    let (_, model) = loaded(gpu, &f);
     model.zero_grads(gpu).unwrap();
     let mut rec = Recorder::new(gpu, "train step");
     model.record_forward(&mut rec);
@@ -79,18 +91,7 @@ fn two_optimiser_steps_update_the_weights_as_pytorch() {
     use avoid_everything::train::mpiformer::Which;
     let gpu = testing::gpu();
     let f = fixture();
-    let w = f.weights();
-    let (shape, cloud) = f.f32("point_cloud");
-    let (_, labels) = f.f32("point_cloud_labels");
-    let (_, q) = f.f32("q");
-    let (batch, n) = (shape[0], shape[1]);
-    let model = MpiFormerTrain::new(gpu, &w, batch).unwrap();
-    let cloud4: Vec<f32> = (0..batch * n)
-        .flat_map(|i| [cloud[3 * i], cloud[3 * i + 1], cloud[3 * i + 2], labels[i]])
-        .collect();
-    gpu.write(&model.cloud, &cloud4).unwrap();
-    gpu.write(&model.q, &q).unwrap();
-    gpu.write(&model.ddelta, &f.f32("train.C").1).unwrap();
+    let (w, model) = loaded(gpu, &f);
     // Loading and exporting is the identity (transposes, splits and packing undone).
     assert_eq!(model.weights(gpu).unwrap(), w);
     let before = model.export(gpu, Which::Params).unwrap();
