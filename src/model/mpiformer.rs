@@ -78,7 +78,7 @@ fn fold_layernorm(
 }
 
 /// Wᵀ of a [out, in] matrix, row-major [in, out].
-fn transpose(w: &[f32], outputs: usize, inputs: usize) -> Vec<f32> {
+pub(crate) fn transpose(w: &[f32], outputs: usize, inputs: usize) -> Vec<f32> {
     let mut t = vec![0.0; w.len()];
     for o in 0..outputs {
         for i in 0..inputs {

@@ -18,6 +18,8 @@ use crate::gpu::gemm::{Gemm, GemmSpec};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::config::MpiFormerConfig;
 use crate::model::fps::FpsRule;
+// Wᵀ of a row-major [rows, cols] matrix (the inference model's loader).
+use crate::model::mpiformer::transpose;
 use crate::model::sampling::{Sampling, SamplingShape};
 use crate::model::tokens::{point_features, point_tokens, TOKEN_CONSTANT_ROWS};
 use crate::model::transformer::{layernorm, Rows, LN_EPS};
@@ -34,17 +36,6 @@ const TOKEN_PARAMS_ACCESS: [crate::gpu::Access; 11] = {
     a[10] = crate::gpu::Access::Uniform;
     a
 };
-
-/// Wᵀ of a row-major [rows, cols] matrix.
-fn transpose(w: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    let mut t = vec![0.0; w.len()];
-    for r in 0..rows {
-        for c in 0..cols {
-            t[c * rows + r] = w[r * cols + c];
-        }
-    }
-    t
-}
 
 /// Copies `len` floats from `src[from..]` to `dst[to..]`.
 fn copy_span(
