@@ -5,7 +5,9 @@
 // b) for queries i in [q_begin, L): gid.x = i − q_begin, gid.y = h, gid.z = b.
 //   a_j = softmax_j( Σ_c Q[i, c]·K[j, c] · scale ),  out[b, i, h·dk + c] = Σ_j a_j V[j, c]
 // Softmax subtracts the row maximum first. Scores are recomputed rather than
-// stored (L is small: 100 tokens).
+// stored (L is small: 100 tokens). Training drops probabilities: a_j becomes
+// a_j·keep_j/(1 − p) with keep_j = hash(seed, ((b·H + h)·L + i)·L + j) ≥
+// threshold (hash.wgsl, prepended); threshold 0 is inference (no dropout).
 //
 // Bindings: 0 qkv storage read       f32 [B, L, 3d]
 //           1 out storage read_write f32 [B, L, d] (rows < q_begin untouched)
@@ -18,8 +20,18 @@ struct AttnParams {
     head_dim: u32,
     q_begin: u32,
     scale: f32,
-    _pad0: u32,
-    _pad1: u32,
+    dropout_seed: u32,
+    dropout_threshold: u32, // p · 2³²; 0 = off
+}
+
+// The kept probability's factor for score (i, j) of head h of example b.
+fn dropout_factor(b: u32, h: u32, i: u32, j: u32) -> f32 {
+    if (p.dropout_threshold == 0u) {
+        return 1.0;
+    }
+    let e = ((b * p.heads + h) * p.tokens + i) * p.tokens + j;
+    let rate = f32(p.dropout_threshold) * 2.3283064e-10;
+    return select(0.0, 1.0 / (1.0 - rate), hash(p.dropout_seed, e) >= p.dropout_threshold);
 }
 
 @group(0) @binding(0) var<storage, read> qkv: array<f32>;
@@ -59,9 +71,10 @@ fn attention(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         let w = exp(s * p.scale - m);
         total = total + w;
+        let wk = w * dropout_factor(b, h, i, j);
         let v0 = k0 + d;
         for (var c = 0u; c < p.head_dim; c = c + 1u) {
-            out[o0 + c] = out[o0 + c] + w * qkv[v0 + c];
+            out[o0 + c] = out[o0 + c] + wk * qkv[v0 + c];
         }
     }
     for (var c = 0u; c < p.head_dim; c = c + 1u) {

@@ -1,10 +1,12 @@
 // attention_backward.wgsl — the backward of attention.wgsl (same layouts).
 //
-// With a_ij = softmax_j(s_ij), s_ij = scale·Q_i·K_j, O_i = Σ_j a_ij V_j, and
-// dO the gradient of the output (rows i < q_begin carry none):
-//   D_i = dO_i·O_i,  ds_ij = a_ij (dO_i·V_j − D_i),
+// With a_ij = softmax_j(s_ij), s_ij = scale·Q_i·K_j, the dropout factors
+// m_ij (keep/(1 − p), or 1 without dropout; the forward's mask, recomputed),
+// O_i = Σ_j a_ij m_ij V_j, and dO the output's gradient (rows i < q_begin
+// carry none):
+//   D_i = dO_i·O_i,  ds_ij = a_ij (m_ij dO_i·V_j − D_i),
 //   dQ_i = scale Σ_j ds_ij K_j,  dK_j = scale Σ_{i ≥ q_begin} ds_ij Q_i,
-//   dV_j = Σ_{i ≥ q_begin} a_ij dO_i.
+//   dV_j = Σ_{i ≥ q_begin} a_ij m_ij dO_i.
 // attention_backward_queries: one invocation per (query i ≥ q_begin, head h,
 //   example b): writes dQ_i (dQ of rows < q_begin is 0) and leaves the row's
 //   maximum, softmax normaliser and D_i in stats [B, H, L, 3].
@@ -20,8 +22,18 @@ struct AttnParams {
     head_dim: u32,
     q_begin: u32,
     scale: f32,
-    _pad0: u32,
-    _pad1: u32,
+    dropout_seed: u32,
+    dropout_threshold: u32, // p · 2³²; 0 = off
+}
+
+// As attention.wgsl's (hash.wgsl prepended).
+fn dropout_factor(b: u32, h: u32, i: u32, j: u32) -> f32 {
+    if (p.dropout_threshold == 0u) {
+        return 1.0;
+    }
+    let e = ((b * p.heads + h) * p.tokens + i) * p.tokens + j;
+    let rate = f32(p.dropout_threshold) * 2.3283064e-10;
+    return select(0.0, 1.0 / (1.0 - rate), hash(p.dropout_seed, e) >= p.dropout_threshold);
 }
 
 @group(0) @binding(0) var<storage, read> qkv: array<f32>;
@@ -80,11 +92,11 @@ fn attention_backward_queries(@builtin(global_invocation_id) gid: vec3<u32>) {
         m = max(m, score(b, h, i, j));
     }
     var z = 0.0;
-    var dsum = 0.0; // Σ_j e_ij (dO_i·V_j), so D_i = dsum / z
+    var dsum = 0.0; // Σ_j e_ij m_ij (dO_i·V_j), so D_i = dsum / z
     for (var j = 0u; j < p.tokens; j = j + 1u) {
         let e = exp(score(b, h, i, j) - m);
         z = z + e;
-        dsum = dsum + e * dov(b, h, i, j);
+        dsum = dsum + e * dropout_factor(b, h, i, j) * dov(b, h, i, j);
     }
     let big_d = dsum / z;
     stats[stat(b, h, i, 0u)] = m;
@@ -95,7 +107,7 @@ fn attention_backward_queries(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     for (var j = 0u; j < p.tokens; j = j + 1u) {
         let a = exp(score(b, h, i, j) - m) / z;
-        let ds = a * (dov(b, h, i, j) - big_d) * p.scale;
+        let ds = a * (dropout_factor(b, h, i, j) * dov(b, h, i, j) - big_d) * p.scale;
         for (var c = 0u; c < p.head_dim; c = c + 1u) {
             dqkv[at(b, i, 0u, h, c)] = dqkv[at(b, i, 0u, h, c)] + ds * qkv[at(b, j, 1u, h, c)];
         }
@@ -116,10 +128,11 @@ fn attention_backward_keys(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     for (var i = p.q_begin; i < p.tokens; i = i + 1u) {
         let a = exp(score(b, h, i, j) - stats[stat(b, h, i, 0u)]) / stats[stat(b, h, i, 1u)];
-        let ds = a * (dov(b, h, i, j) - stats[stat(b, h, i, 2u)]) * p.scale;
+        let am = a * dropout_factor(b, h, i, j);
+        let ds = (am * dov(b, h, i, j) - a * stats[stat(b, h, i, 2u)]) * p.scale;
         for (var c = 0u; c < p.head_dim; c = c + 1u) {
             dqkv[at(b, j, 1u, h, c)] = dqkv[at(b, j, 1u, h, c)] + ds * qkv[at(b, i, 0u, h, c)];
-            dqkv[at(b, j, 2u, h, c)] = dqkv[at(b, j, 2u, h, c)] + a * dout[grad_at(b, i, h, c)];
+            dqkv[at(b, j, 2u, h, c)] = dqkv[at(b, j, 2u, h, c)] + am * dout[grad_at(b, i, h, c)];
         }
     }
 }

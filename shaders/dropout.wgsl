@@ -3,14 +3,15 @@
 // recomputes it instead of storing it, and the CPU twin reproduces it bit
 // for bit. keep(i) = hash(seed, i) ≥ p·2³² (hash.wgsl).
 // dropout_apply: out[i] = keep(i) ? x[i] / (1 − p) : 0 — forward (x the
-//   activation) and backward (x the output's gradient) alike.
+//   activation) and backward (x the output's gradient) alike; with
+//   `accumulate`, out[i] += that (a dropped residual branch).
 // Bindings: 0 x f32 [N] · 1 out f32 [N] · 2 p DropParams
 
 struct DropParams {
     n: u32,
     seed: u32,
     threshold: u32, // p · 2³², rounded
-    _pad: u32,
+    accumulate: u32,
     scale: f32,     // 1 / (1 − p)
     _pad1: u32,
     _pad2: u32,
@@ -29,5 +30,10 @@ fn dropout_apply(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     if (i >= p.n) {
         return;
     }
-    out[i] = select(0.0, x[i] * p.scale, hash(p.seed, i) >= p.threshold);
+    let v = select(0.0, x[i] * p.scale, hash(p.seed, i) >= p.threshold);
+    if (p.accumulate != 0u) {
+        out[i] = out[i] + v;
+    } else {
+        out[i] = v;
+    }
 }

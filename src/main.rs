@@ -194,35 +194,12 @@ enum Command {
     Gen(GenArgs),
     /// Pretrain MπFormer on an expert file (official layout) on the GPU, with checkpoints.
     Train {
-        /// Expert trajectories (`avoid gen` output or the released data).
+        /// Settings from a TOML file (keys as the flags, with underscores);
+        /// flags given here override it.
         #[arg(long)]
-        data: PathBuf,
-        /// Run directory: weights.safetensors, optimizer.safetensors, log.csv, train.json.
-        #[arg(long, default_value = "train-out")]
-        out: PathBuf,
-        /// Total optimiser steps (a resumed run continues up to it).
-        #[arg(long, default_value_t = 1000)]
-        steps: u64,
-        /// Samples per step (the paper: 50).
-        #[arg(long, default_value_t = 50)]
-        batch: usize,
-        /// The small model (d 64, 2 layers, 512 obstacle points) instead of the paper's.
-        #[arg(long)]
-        small: bool,
-        /// Start from these weights instead of a random initialisation.
-        #[arg(long)]
-        init: Option<PathBuf>,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Warm-up from --lr-min to --lr-max over --warmup steps (pretraining.yaml: 1e-5, 5e-5, 5000).
-        #[arg(long, default_value_t = 1e-5)]
-        lr_min: f64,
-        #[arg(long, default_value_t = 5e-5)]
-        lr_max: f64,
-        #[arg(long, default_value_t = 5000)]
-        warmup: u64,
-        #[arg(long, default_value_t = 100)]
-        checkpoint_every: u64,
+        config: Option<PathBuf>,
+        #[command(flatten)]
+        settings: avoid_everything::train::config::TrainSettings,
         /// Continue the run in --out.
         #[arg(long)]
         resume: bool,
@@ -620,44 +597,19 @@ fn main() -> Result<()> {
         }
         Command::Gen(args) => gen(args, cli.quiet),
         Command::Train {
-            data,
-            out,
-            steps,
-            batch,
-            small,
-            init,
-            seed,
-            lr_min,
-            lr_max,
-            warmup,
-            checkpoint_every,
+            config,
+            settings,
             resume,
         } => {
-            use avoid_everything::model::config::MpiFormerConfig;
-            use avoid_everything::train::{adamw::AdamWOptions, run};
+            use avoid_everything::train::{config::TrainSettings, run};
             let gpu = Gpu::new(cli.adapter)?;
             let robot = Robot::panda()?;
-            let opts = run::TrainOptions {
-                data,
-                out,
-                steps,
-                batch,
-                config: if small {
-                    MpiFormerConfig::small_on_robot()
-                } else {
-                    MpiFormerConfig::default()
-                },
-                init,
-                seed,
-                adamw: AdamWOptions {
-                    min_lr: lr_min,
-                    max_lr: lr_max,
-                    warmup_steps: warmup,
-                    ..AdamWOptions::default()
-                },
-                checkpoint_every,
-                resume,
+            let file = match &config {
+                Some(path) => TrainSettings::load(path)?,
+                None => TrainSettings::default(),
             };
+            let opts = settings.or(file).resolve(resume)?;
+            let steps = opts.steps;
             // Ctrl-C: finish the step, write a checkpoint, stop.
             let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
             let flag = stop.clone();
@@ -680,6 +632,14 @@ fn main() -> Result<()> {
                 summary.samples_per_s,
                 summary.weights.display()
             );
+            for v in &summary.validations {
+                let s = &v.summary;
+                println!(
+                    "validation at step {}: {} problems, SR {:.1} %, RSR {:.1} %, collision rate {:.1} %, position error {:.2} cm",
+                    v.step, s.problems, s.success_rate, s.reaching_success_rate, s.collision_rate,
+                    s.mean_position_error_cm
+                );
+            }
             Ok(())
         }
         Command::Bench {

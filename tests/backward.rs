@@ -5,7 +5,7 @@
 use avoid_everything::gpu::gemm::{cpu::activate, Activation};
 use avoid_everything::gpu::{Gpu, GpuTensor, Recorder};
 use avoid_everything::model::tokens::cpu as tok_cpu;
-use avoid_everything::model::transformer::{cpu as tf_cpu, AttnShape};
+use avoid_everything::model::transformer::{attention_with, cpu as tf_cpu, AttnParams, AttnShape};
 use avoid_everything::testing;
 use avoid_everything::train::backward::activation::{derivative, ActivationBackward};
 use avoid_everything::train::backward::attention::{cpu as attn_cpu, AttentionBackward};
@@ -255,6 +255,72 @@ fn attention_backward_matches_its_twin_and_differences() {
         rec.run().unwrap();
         assert_near(
             &format!("dqkv (q_begin {q_begin})"),
+            &read(gpu, &gdq),
+            &want,
+            1e-5,
+        );
+    }
+}
+
+#[test]
+fn attention_with_probability_dropout_matches_its_twin_and_differences() {
+    let gpu = testing::gpu();
+    let (seed, rate) = (91u32, 0.3);
+    for q_begin in [0, 5] {
+        let s = AttnShape {
+            batch: 2,
+            tokens: 6,
+            heads: 2,
+            head_dim: 4,
+            q_begin,
+        };
+        let d = s.heads * s.head_dim;
+        let qkv = random(s.batch * s.tokens * 3 * d, -1.0, 1.0, 13);
+        let c = random(s.batch * s.tokens * d, -1.0, 1.0, 14);
+        let drop = Some((seed, rate));
+        let dropped: usize = (0..s.batch)
+            .flat_map(|b| (0..s.heads).map(move |h| (b, h)))
+            .map(|(b, h)| {
+                attn_cpu::factors(&s, b, h, drop)
+                    .iter()
+                    .flatten()
+                    .filter(|&&m| m == 0.0)
+                    .count()
+            })
+            .sum();
+        assert!(
+            dropped > 0,
+            "the mask drops nothing: the test tests nothing"
+        );
+        let gq = upload(gpu, "qkv", &qkv);
+        let out = gpu.zeros::<f32>("out", &[s.batch * s.tokens * d]);
+        let params = avoid_everything::gpu::uniform(
+            gpu,
+            "attention params",
+            &AttnParams::new(s).with_dropout(seed, rate),
+        );
+        let fwd = attention_with(gpu, &gq, s, &out, params).unwrap();
+        let gdo = upload(gpu, "dout", &c);
+        let gdq = upload(gpu, "dqkv", &vec![7.0; qkv.len()]);
+        let back = AttentionBackward::new(gpu, &gq, &gdo, &gdq, s).unwrap();
+        back.set_dropout(gpu, seed, rate);
+        let mut rec = Recorder::new(gpu, "attention with dropout");
+        rec.dispatch(&fwd);
+        back.record(&mut rec);
+        rec.run().unwrap();
+        let want_out = attn_cpu::attention_dropped(&qkv, &s, drop);
+        assert_near("forward", &read(gpu, &out), &want_out, 1e-5);
+        let loss = |x: &[f64]| -> f64 {
+            attn_cpu::attention_dropped(x, &s, drop)
+                .iter()
+                .zip(&c)
+                .map(|(a, b)| a * b)
+                .sum()
+        };
+        let want = attn_cpu::attention_backward_dropped(&qkv, &c, &s, drop);
+        fd_check("dqkv with dropout", &qkv, &want, loss);
+        assert_near(
+            &format!("dqkv with dropout (q_begin {q_begin})"),
             &read(gpu, &gdq),
             &want,
             1e-5,
@@ -613,7 +679,8 @@ fn dropout_masks_are_seeded_reproducible_and_scaled() {
     let mut masks = Vec::new();
     for seed in [7u32, 8] {
         let mut rec = Recorder::new(gpu, "dropout");
-        drop.record(gpu, &mut rec, seed);
+        drop.set_seed(gpu, seed);
+        drop.record(&mut rec);
         rec.run().unwrap();
         let got = read(gpu, &out);
         let keep: Vec<bool> = (0..n)
@@ -641,4 +708,17 @@ fn dropout_masks_are_seeded_reproducible_and_scaled() {
         "two seeds share their mask ({differ} differences)"
     );
     assert!(Dropout::new(gpu, 1.0, &gx, &out).is_err());
+
+    // The accumulating form adds the dropped values to what `out` holds.
+    let base = random(n, -1.0, 1.0, 61);
+    let acc = upload(gpu, "acc", &base);
+    let add = Dropout::accumulating(gpu, 0.1, &gx, &acc).unwrap();
+    add.set_seed(gpu, 7);
+    let mut rec = Recorder::new(gpu, "dropout add");
+    add.record(&mut rec);
+    rec.run().unwrap();
+    let want: Vec<f64> = (0..n)
+        .map(|i| base[i] + if masks[0][i] { x[i] / 0.9 } else { 0.0 })
+        .collect();
+    assert_near("accumulated dropout", &read(gpu, &acc), &want, 1e-6);
 }

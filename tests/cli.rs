@@ -606,3 +606,88 @@ fn an_interrupted_training_writes_a_checkpoint() {
     assert!((1..1000).contains(&steps), "{steps} steps");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn train_reads_a_toml_config_logs_json_and_validates() {
+    use avoid_everything::scene::env::{generate_set, EnvKind, EnvOptions};
+    let dir = std::env::temp_dir().join(format!("avoid-train-cfg-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let data = training_data(&dir);
+    assert_eq!(data, dir.join("data.hdf5"));
+    let robot = avoid_everything::robot::Robot::panda().unwrap();
+    let problems = generate_set(
+        &robot,
+        EnvKind::Tabletop,
+        31,
+        1,
+        &EnvOptions::default(),
+        &|| {},
+    )
+    .unwrap();
+    avoid_everything::scene::ProblemSet::new(problems)
+        .save(&dir.join("val.json"))
+        .unwrap();
+    // Paths relative to the file; steps from the file are overridden by the flag.
+    let config = dir.join("train.toml");
+    std::fs::write(
+        &config,
+        "data = \"data.hdf5\"\nout = \"run\"\nsmall = true\nbatch = 2\nsteps = 5\n\
+         dropout = 0.1\nval_problems = \"val.json\"\nval_every = 0\nval_count = 1\n",
+    )
+    .unwrap();
+    let out = avoid()
+        .args(["train", "-q", "--steps", "2", "--config"])
+        .arg(&config)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success() && text.contains("2 steps"), "{text}");
+    assert!(
+        text.contains("validation at step 0") && text.contains("validation at step 2"),
+        "{text}"
+    );
+    let run = dir.join("run");
+    // Validation before the first step and at the end (val_every 0).
+    let val = std::fs::read_to_string(run.join("val.csv")).unwrap();
+    let rows: Vec<&str> = val.lines().skip(1).collect();
+    assert_eq!(rows.len(), 2, "{val}");
+    assert!(
+        rows[0].starts_with("0,1,") && rows[1].starts_with("2,1,"),
+        "{val}"
+    );
+    // One JSON line per step and per validation.
+    let jsonl = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    let kinds: Vec<String> = jsonl
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["kind"].as_str().unwrap().to_string()
+        })
+        .collect();
+    assert_eq!(
+        kinds,
+        ["validation", "step", "step", "validation"],
+        "{jsonl}"
+    );
+    // The resolved settings are written back and read again.
+    let resolved =
+        avoid_everything::train::config::TrainSettings::load(&run.join("train.toml")).unwrap();
+    assert_eq!(resolved.steps, Some(2));
+    assert_eq!(resolved.batch, Some(2));
+    assert!(resolved.small);
+
+    // A misspelt key is named.
+    std::fs::write(&config, "bach = 2\n").unwrap();
+    let out = avoid()
+        .args(["train", "-q", "--config"])
+        .arg(&config)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("bach"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -6,8 +6,12 @@
 use avoid_everything::gpu::Recorder;
 use avoid_everything::model::transformer::AttnShape;
 use avoid_everything::testing;
-use avoid_everything::train::backward::attention::cpu::attention;
-use avoid_everything::train::encoder::{EncoderLayerTrain, LayerParams, LayerShape};
+use avoid_everything::train::backward::attention::cpu::attention_dropped;
+use avoid_everything::train::dropout::{cpu::keep, site_seed};
+use avoid_everything::train::encoder::{
+    EncoderLayerTrain, LayerParams, LayerShape, SITE_ATTN_BRANCH, SITE_FF_BRANCH, SITE_FF_HIDDEN,
+    SITE_PROBS,
+};
 use rand::Rng;
 
 fn layernorm(x: &[f64], g: &[f64], b: &[f64]) -> Vec<f64> {
@@ -32,8 +36,27 @@ fn linear(x: &[f64], w: &[f64], b: &[f64], k: usize, n: usize) -> Vec<f64> {
         .collect()
 }
 
-/// The layer in f64 from the twelve parameters in `LayerParams::named` order.
-fn reference(s: &LayerShape, p: &[Vec<f64>], x: &[f64]) -> Vec<f64> {
+/// Inverted dropout of site `site` as the layer draws it under `drop`.
+fn dropped(v: &[f64], drop: Option<(u32, f64)>, site: u32) -> Vec<f64> {
+    let Some((seed, rate)) = drop else {
+        return v.to_vec();
+    };
+    let s = site_seed(seed, site);
+    v.iter()
+        .enumerate()
+        .map(|(i, &a)| {
+            if keep(s, i as u32, rate) {
+                a / (1.0 - rate)
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+/// The layer in f64 from the twelve parameters in `LayerParams::named`
+/// order, with the layer's dropout masks under `drop` = (seed, rate).
+fn reference(s: &LayerShape, p: &[Vec<f64>], x: &[f64], drop: Option<(u32, f64)>) -> Vec<f64> {
     let (d, ff) = (s.d, s.ff);
     let z1 = layernorm(x, &p[0], &p[1]);
     let qkv = linear(&z1, &p[2], &p[3], d, 3 * d);
@@ -44,8 +67,9 @@ fn reference(s: &LayerShape, p: &[Vec<f64>], x: &[f64]) -> Vec<f64> {
         head_dim: d / s.heads,
         q_begin: 0,
     };
-    let att = attention(&qkv, &shape);
-    let o = linear(&att, &p[4], &p[5], d, d);
+    let probs = drop.map(|(seed, rate)| (site_seed(seed, SITE_PROBS), rate));
+    let att = attention_dropped(&qkv, &shape, probs);
+    let o = dropped(&linear(&att, &p[4], &p[5], d, d), drop, SITE_ATTN_BRANCH);
     let x1: Vec<f64> = x.iter().zip(&o).map(|(a, b)| a + b).collect();
     let z2 = layernorm(&x1, &p[6], &p[7]);
     let h = linear(&z2, &p[8], &p[9], d, ff);
@@ -53,12 +77,22 @@ fn reference(s: &LayerShape, p: &[Vec<f64>], x: &[f64]) -> Vec<f64> {
         .iter()
         .map(|&v| 0.5 * v * (1.0 + libm::erf(v / std::f64::consts::SQRT_2)))
         .collect();
-    let f = linear(&g, &p[10], &p[11], ff, d);
+    let g = dropped(&g, drop, SITE_FF_HIDDEN);
+    let f = dropped(&linear(&g, &p[10], &p[11], ff, d), drop, SITE_FF_BRANCH);
     x1.iter().zip(&f).map(|(a, b)| a + b).collect()
 }
 
 #[test]
 fn the_training_layer_matches_the_reference_and_its_differences() {
+    check_layer(None);
+}
+
+#[test]
+fn the_layer_with_dropout_matches_the_reference_with_its_masks() {
+    check_layer(Some((2024, 0.1)));
+}
+
+fn check_layer(drop: Option<(u32, f64)>) {
     let gpu = testing::gpu();
     let s = LayerShape {
         batch: 2,
@@ -78,7 +112,11 @@ fn the_training_layer_matches_the_reference_and_its_differences() {
         .map(|(_, v)| v.iter().map(|&a| a as f64).collect())
         .collect();
 
-    let layer = EncoderLayerTrain::new(gpu, s, &params).unwrap();
+    let rate = drop.map_or(0.0, |(_, r)| r);
+    let layer = EncoderLayerTrain::with_dropout(gpu, s, &params, rate).unwrap();
+    if let Some((seed, _)) = drop {
+        layer.set_dropout_seed(gpu, seed);
+    }
     let f32s = |v: &[f64]| v.iter().map(|&a| a as f32).collect::<Vec<f32>>();
     gpu.write(&layer.x, &f32s(&x)).unwrap();
     gpu.write(&layer.dout, &f32s(&c)).unwrap();
@@ -88,7 +126,14 @@ fn the_training_layer_matches_the_reference_and_its_differences() {
     layer.record_backward(&mut rec);
     rec.run().unwrap();
 
-    let want = reference(&s, &p64, &x);
+    let want = reference(&s, &p64, &x, drop);
+    if drop.is_some() {
+        let plain = reference(&s, &p64, &x, None);
+        assert!(
+            plain.iter().zip(&want).any(|(a, b)| (a - b).abs() > 1e-3),
+            "the masks change nothing: the test tests nothing"
+        );
+    }
     let got = gpu.read(&layer.out).unwrap();
     let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     for (i, (a, b)) in got.iter().zip(&want).enumerate() {
@@ -99,7 +144,11 @@ fn the_training_layer_matches_the_reference_and_its_differences() {
     }
 
     let loss = |p: &[Vec<f64>], x: &[f64]| -> f64 {
-        reference(&s, p, x).iter().zip(&c).map(|(a, b)| a * b).sum()
+        reference(&s, p, x, drop)
+            .iter()
+            .zip(&c)
+            .map(|(a, b)| a * b)
+            .sum()
     };
     let h = 1e-5;
     let check = |name: &str, got: &[f32], fd: &dyn Fn(usize) -> f64, len: usize| {

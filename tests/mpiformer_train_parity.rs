@@ -29,7 +29,7 @@ fn loaded(
     let (_, labels) = f.f32("point_cloud_labels");
     let (_, q) = f.f32("q");
     let (batch, n) = (shape[0], shape[1]);
-    let model = MpiFormerTrain::new(gpu, &w, batch).unwrap();
+    let model = MpiFormerTrain::new(gpu, &w, batch, 0.0).unwrap();
     let cloud4: Vec<f32> = (0..batch * n)
         .flat_map(|i| [cloud[3 * i], cloud[3 * i + 1], cloud[3 * i + 2], labels[i]])
         .collect();

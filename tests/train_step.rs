@@ -9,7 +9,7 @@ use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::Robot;
 use avoid_everything::testing;
 use avoid_everything::train::adamw::AdamWOptions;
-use avoid_everything::train::step::Trainer;
+use avoid_everything::train::step::{Trainer, TrainerOptions};
 use rand::SeedableRng;
 
 #[test]
@@ -29,7 +29,13 @@ fn steps_on_a_fixed_batch_cut_its_loss() {
         warmup_steps: 0,
         ..AdamWOptions::default()
     };
-    let mut t = Trainer::new(gpu, &robot, &w, data, 2, opts, 7).unwrap();
+    let opts = TrainerOptions {
+        batch: 2,
+        adamw: opts,
+        seed: 7,
+        dropout: 0.0,
+    };
+    let mut t = Trainer::new(gpu, &robot, &w, data, opts).unwrap();
     let probe = [(0, 3), (0, 6)];
     let before = t.loss_on(gpu, &probe).unwrap();
     assert!(
@@ -64,7 +70,7 @@ fn a_model_that_does_not_fit_the_robot_is_refused() {
         &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
     )
     .unwrap();
-    let err = Trainer::new(gpu, &robot, &w, data, 2, AdamWOptions::default(), 1)
+    let err = Trainer::new(gpu, &robot, &w, data, TrainerOptions::default())
         .err()
         .expect("refused");
     assert!(err.to_string().contains("point sets"), "{err}");

@@ -16,8 +16,7 @@ use crate::model::weights::MpiFormerWeights;
 use crate::plan::dataset::ExpertSet;
 use crate::robot::Robot;
 use crate::scene::env::{generate_set, EnvKind, EnvOptions};
-use crate::train::adamw::AdamWOptions;
-use crate::train::step::Trainer;
+use crate::train::step::{Trainer, TrainerOptions};
 
 /// The paper's pretraining rate: 1.2 M steps of 50 in ~4 days on an RTX 4090.
 pub const PAPER_SAMPLES_PER_S: f64 = 174.0;
@@ -83,7 +82,12 @@ pub fn run(
         for &b in batches {
             progress(&format!("{name} model, batch {b}"));
             let before = counters::snapshot();
-            let mut t = Trainer::new(gpu, &robot, &w, data.clone(), b, AdamWOptions::default(), 1)?;
+            let opts = TrainerOptions {
+                batch: b,
+                seed: 1,
+                ..TrainerOptions::default()
+            };
+            let mut t = Trainer::new(gpu, &robot, &w, data.clone(), opts)?;
             t.step(gpu)?;
             let mib = (counters::snapshot() - before).bytes_allocated as f64 / (1 << 20) as f64;
             let began = Instant::now();

@@ -9,6 +9,7 @@ use crate::gpu::{groups_for, strided_span, uniform, Access, Dispatch, Gpu, GpuTe
 
 const LN: &str = include_str!("../../shaders/layernorm.wgsl");
 const ATTN: &str = include_str!("../../shaders/attention.wgsl");
+const HASH: &str = crate::train::dropout::HASH;
 
 /// torch.nn.LayerNorm's default.
 pub const LN_EPS: f32 = 1e-5;
@@ -24,16 +25,43 @@ struct LnParams {
     _pad: [u32; 3],
 }
 
+/// The attention kernels' parameters (forward and backward share them):
+/// shape, 1/√d_k, and dropout on the attention probabilities (training
+/// only; threshold 0 = off, the inference case).
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
-struct AttnParams {
+pub struct AttnParams {
     batch: u32,
     tokens: u32,
     heads: u32,
     head_dim: u32,
     q_begin: u32,
     scale: f32,
-    _pad: [u32; 2],
+    dropout_seed: u32,
+    dropout_threshold: u32,
+}
+
+impl AttnParams {
+    pub fn new(shape: AttnShape) -> Self {
+        AttnParams {
+            batch: shape.batch as u32,
+            tokens: shape.tokens as u32,
+            heads: shape.heads as u32,
+            head_dim: shape.head_dim as u32,
+            q_begin: shape.q_begin as u32,
+            scale: 1.0 / (shape.head_dim as f32).sqrt(),
+            dropout_seed: 0,
+            dropout_threshold: 0,
+        }
+    }
+
+    /// With probability dropout at `rate` under `seed` (the mask of element
+    /// ((b·H + h)·L + i)·L + j is `train::dropout::cpu::keep(seed, ·, rate)`).
+    pub fn with_dropout(mut self, seed: u32, rate: f64) -> Self {
+        self.dropout_seed = seed;
+        self.dropout_threshold = crate::train::dropout::threshold(rate);
+        self
+    }
 }
 
 /// Rows of x: row r is `x[offset + r·row_stride ..][..width]`.
@@ -138,6 +166,19 @@ pub fn attention(
     shape: AttnShape,
     out: &GpuTensor<f32>,
 ) -> Result<Dispatch> {
+    let params = uniform(gpu, "attention params", &AttnParams::new(shape));
+    attention_with(gpu, qkv, shape, out, params)
+}
+
+/// `attention` reading its parameters from `params` (an `AttnParams`
+/// uniform the caller rewrites: training sets a dropout seed per step).
+pub fn attention_with(
+    gpu: &Gpu,
+    qkv: &GpuTensor<f32>,
+    shape: AttnShape,
+    out: &GpuTensor<f32>,
+    params: wgpu::Buffer,
+) -> Result<Dispatch> {
     let d = shape.heads * shape.head_dim;
     let rows = shape.batch * shape.tokens;
     if qkv.len() < rows * 3 * d || out.len() < rows * d || shape.q_begin >= shape.tokens {
@@ -149,22 +190,9 @@ pub fn attention(
     }
     let kernel = gpu.kernel(&KernelDesc::plain(
         "attention",
-        &[ATTN],
+        &[HASH, ATTN],
         &[Access::Read, Access::ReadWrite, Access::Uniform],
     ))?;
-    let params = uniform(
-        gpu,
-        "attention params",
-        &AttnParams {
-            batch: shape.batch as u32,
-            tokens: shape.tokens as u32,
-            heads: shape.heads as u32,
-            head_dim: shape.head_dim as u32,
-            q_begin: shape.q_begin as u32,
-            scale: 1.0 / (shape.head_dim as f32).sqrt(),
-            _pad: [0; 2],
-        },
-    );
     kernel.dispatch(
         gpu,
         "attention",

@@ -21,33 +21,67 @@ struct DropParams {
     n: u32,
     seed: u32,
     threshold: u32,
-    _pad: u32,
+    accumulate: u32,
     scale: f32,
     _pad1: [u32; 3],
 }
 
-fn params(n: usize, seed: u32, rate: f64) -> DropParams {
+/// The kernels' keep threshold for `rate`: element i survives when
+/// hash(seed, i) ≥ it (0 keeps everything).
+pub fn threshold(rate: f64) -> u32 {
+    (rate * 4_294_967_296.0).round().min(u32::MAX as f64) as u32
+}
+
+fn params(n: usize, seed: u32, rate: f64, accumulate: bool) -> DropParams {
     DropParams {
         n: n as u32,
         seed,
-        threshold: (rate * 4_294_967_296.0).round().min(u32::MAX as f64) as u32,
-        _pad: 0,
+        threshold: threshold(rate),
+        accumulate: accumulate as u32,
         scale: (1.0 / (1.0 - rate)) as f32,
         _pad1: [0; 3],
     }
 }
 
-/// out = mask ⊙ x / (1 − rate): the forward on an activation, the backward
-/// on its gradient (with the same seed).
+/// A site's seed for one step: the step's seed mixed with the site's number,
+/// so every dropout in a step draws its own mask.
+pub fn site_seed(step_seed: u32, site: u32) -> u32 {
+    cpu::hash(step_seed, site)
+}
+
+/// out = mask ⊙ x / (1 − rate) (or out += that, for a dropped residual
+/// branch): the forward on an activation, the backward on its gradient
+/// (with the same seed).
 pub struct Dropout {
     pub rate: f64,
     n: usize,
+    accumulate: bool,
     params: wgpu::Buffer,
     dispatch: Dispatch,
 }
 
 impl Dropout {
     pub fn new(gpu: &Gpu, rate: f64, x: &GpuTensor<f32>, out: &GpuTensor<f32>) -> Result<Self> {
+        Self::build(gpu, rate, x, out, false)
+    }
+
+    /// out += mask ⊙ x / (1 − rate).
+    pub fn accumulating(
+        gpu: &Gpu,
+        rate: f64,
+        x: &GpuTensor<f32>,
+        out: &GpuTensor<f32>,
+    ) -> Result<Self> {
+        Self::build(gpu, rate, x, out, true)
+    }
+
+    fn build(
+        gpu: &Gpu,
+        rate: f64,
+        x: &GpuTensor<f32>,
+        out: &GpuTensor<f32>,
+        accumulate: bool,
+    ) -> Result<Self> {
         if !(0.0..1.0).contains(&rate) || x.len() != out.len() || x.is_empty() {
             return Err(Error::invalid(
                 "dropout",
@@ -59,7 +93,7 @@ impl Dropout {
             ));
         }
         let n = x.len();
-        let buffer = uniform(gpu, "dropout params", &params(n, 0, rate));
+        let buffer = uniform(gpu, "dropout params", &params(n, 0, rate, accumulate));
         let k = gpu.kernel(&KernelDesc::plain(
             "dropout_apply",
             &[HASH, SRC],
@@ -76,16 +110,20 @@ impl Dropout {
         Ok(Dropout {
             rate,
             n,
+            accumulate,
             params: buffer,
             dispatch,
         })
     }
 
-    /// Records with this step's seed (written at once: one seed per submit).
-    pub fn record(&self, gpu: &Gpu, rec: &mut Recorder, seed: u32) {
-        let p = params(self.n, seed, self.rate);
+    /// This step's seed (written at once: one seed per submit).
+    pub fn set_seed(&self, gpu: &Gpu, seed: u32) {
+        let p = params(self.n, seed, self.rate, self.accumulate);
         gpu.queue()
             .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+    }
+
+    pub fn record(&self, rec: &mut Recorder) {
         rec.dispatch(&self.dispatch);
     }
 }
@@ -107,6 +145,6 @@ pub mod cpu {
 
     /// Whether element i survives at `rate` with `seed`.
     pub fn keep(seed: u32, i: u32, rate: f64) -> bool {
-        hash(seed, i) >= super::params(1, seed, rate).threshold
+        hash(seed, i) >= super::threshold(rate)
     }
 }

@@ -3,19 +3,27 @@
 //! kernels: x1 = x + Wo·MHA(LN1(x)) + bo, out = x1 + W2·GELU(W1·LN2(x1) + b1) + b2.
 //! Weights are unfolded and stored [in, out]; every parameter has a
 //! gradient tensor that the backward accumulates into (`zero_grads` first).
-//! Dropout is not wired in yet: this is the layer with dropout off, as the
-//! gradient-parity check runs it.
+//! With a dropout rate (training: 0.1), dropout acts where the released
+//! layer has it (spec-models §1.2.7): on the attention probabilities, the
+//! attention branch, the FF hidden after GELU and the FF branch, each site
+//! with its own seeded mask per step (`set_dropout_seed`), recomputed by the
+//! backward. Rate 0 builds the layer without those dispatches (the
+//! gradient-parity check's layer).
+
+use std::sync::Arc;
 
 use rand::Rng;
 
 use crate::error::Result;
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec};
+use crate::gpu::uniform;
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
-use crate::model::transformer::{attention, layernorm, AttnShape, Rows, LN_EPS};
+use crate::model::transformer::{attention_with, layernorm, AttnParams, AttnShape, Rows, LN_EPS};
 use crate::train::backward::activation::{ActivationBackward, ActivationForward};
 use crate::train::backward::attention::AttentionBackward;
 use crate::train::backward::layernorm::{LayerNormBackward, LayerNormGrads};
 use crate::train::backward::linear::{LinearBackward, LinearGrads};
+use crate::train::dropout::{site_seed, Dropout};
 
 /// Shape of one layer's batch: `batch` sequences of `tokens`, width d, heads, FF width.
 #[derive(Clone, Copy, Debug)]
@@ -96,7 +104,24 @@ enum Op {
     Dispatch(Dispatch),
     Gemm(Gemm),
     Act(ActivationForward),
+    Shared(Arc<Dropout>),
     Copy(usize, usize),
+}
+
+/// Dropout site numbers within a layer (each site's seed mixes one in).
+pub const SITE_PROBS: u32 = 0;
+pub const SITE_ATTN_BRANCH: u32 = 1;
+pub const SITE_FF_HIDDEN: u32 = 2;
+pub const SITE_FF_BRANCH: u32 = 3;
+
+/// What `set_dropout_seed` rewrites: the attention kernels' parameters and
+/// each (site, dropout) pair, forward and backward alike.
+struct DropoutSites {
+    rate: f64,
+    shape: AttnShape,
+    attention: wgpu::Buffer,
+    sites: Vec<(u32, std::sync::Arc<Dropout>)>,
+    attention_backward: std::sync::Arc<AttentionBackward>,
 }
 
 /// The layer on the GPU: input `x`, output `out`, and for the backward the
@@ -114,11 +139,18 @@ pub struct EncoderLayerTrain {
     copies: Vec<GpuTensor<f32>>,
     forward: Vec<Op>,
     backward: Vec<BackStep>,
+    dropout: Option<DropoutSites>,
 }
 
 impl EncoderLayerTrain {
+    /// The layer without dropout.
     pub fn new(gpu: &Gpu, s: LayerShape, p: &LayerParams) -> Result<Self> {
+        Self::with_dropout(gpu, s, p, 0.0)
+    }
+
+    pub fn with_dropout(gpu: &Gpu, s: LayerShape, p: &LayerParams, rate: f64) -> Result<Self> {
         let (r, d, ff) = (s.rows(), s.d, s.ff);
+        let dropping = rate > 0.0;
         let t = |label: &str, n: usize| gpu.zeros::<f32>(label, &[n]);
         let params: Vec<GpuTensor<f32>> = p
             .named()
@@ -158,7 +190,8 @@ impl EncoderLayerTrain {
             q_begin: 0,
         };
         let bias = |m, k, n| GemmSpec::new(m, k, n).with_bias();
-        let forward = vec![
+        let attn_params = uniform(gpu, "attention params", &AttnParams::new(shape));
+        let mut forward = vec![
             Op::Dispatch(layernorm(gpu, &x, rows, g1, b1n, &z1)?),
             Op::Gemm(Gemm::new(
                 gpu,
@@ -168,29 +201,96 @@ impl EncoderLayerTrain {
                 Some(bqkv),
                 &qkv,
             )?),
-            Op::Dispatch(attention(gpu, &qkv, shape, &att)?),
+            Op::Dispatch(attention_with(gpu, &qkv, shape, &att, attn_params.clone())?),
             Op::Copy(0, 1),
-            Op::Gemm(Gemm::new(
+        ];
+        // With dropout a residual branch is computed into `branch`, then
+        // dropped onto the stream; without, the GEMM accumulates into it.
+        let branch = t("branch", if dropping { r * d } else { 1 });
+        let gd = if dropping {
+            t("g dropped", r * ff)
+        } else {
+            g.clone_handle()
+        };
+        let drop_fwd =
+            |x: &GpuTensor<f32>, out: &GpuTensor<f32>, acc: bool| -> Result<Arc<Dropout>> {
+                Ok(Arc::new(if acc {
+                    Dropout::accumulating(gpu, rate, x, out)?
+                } else {
+                    Dropout::new(gpu, rate, x, out)?
+                }))
+            };
+        let mut sites: Vec<(u32, Arc<Dropout>)> = Vec::new();
+        let mut push_drop = |forward: &mut Vec<Op>,
+                             site,
+                             x: &GpuTensor<f32>,
+                             out: &GpuTensor<f32>,
+                             acc|
+         -> Result<()> {
+            let dr = drop_fwd(x, out, acc)?;
+            sites.push((site, dr.clone()));
+            forward.push(Op::Shared(dr));
+            Ok(())
+        };
+        if dropping {
+            forward.push(Op::Gemm(Gemm::new(
+                gpu,
+                bias(r, d, d),
+                &att,
+                wo,
+                Some(bo),
+                &branch,
+            )?));
+            push_drop(&mut forward, SITE_ATTN_BRANCH, &branch, &x1, true)?;
+        } else {
+            forward.push(Op::Gemm(Gemm::new(
                 gpu,
                 bias(r, d, d).accumulate(),
                 &att,
                 wo,
                 Some(bo),
                 &x1,
-            )?),
-            Op::Dispatch(layernorm(gpu, &x1, rows, g2, b2n, &z2)?),
-            Op::Gemm(Gemm::new(gpu, bias(r, d, ff), &z2, w1, Some(b1), &h)?),
-            Op::Act(ActivationForward::new(gpu, Activation::Gelu, &h, &g)?),
-            Op::Copy(1, 2),
-            Op::Gemm(Gemm::new(
+            )?));
+        }
+        forward.push(Op::Dispatch(layernorm(gpu, &x1, rows, g2, b2n, &z2)?));
+        forward.push(Op::Gemm(Gemm::new(
+            gpu,
+            bias(r, d, ff),
+            &z2,
+            w1,
+            Some(b1),
+            &h,
+        )?));
+        forward.push(Op::Act(ActivationForward::new(
+            gpu,
+            Activation::Gelu,
+            &h,
+            &g,
+        )?));
+        if dropping {
+            push_drop(&mut forward, SITE_FF_HIDDEN, &g, &gd, false)?;
+        }
+        forward.push(Op::Copy(1, 2));
+        if dropping {
+            forward.push(Op::Gemm(Gemm::new(
+                gpu,
+                bias(r, ff, d),
+                &gd,
+                w2,
+                Some(b2),
+                &branch,
+            )?));
+            push_drop(&mut forward, SITE_FF_BRANCH, &branch, &out, true)?;
+        } else {
+            forward.push(Op::Gemm(Gemm::new(
                 gpu,
                 bias(r, ff, d).accumulate(),
                 &g,
                 w2,
                 Some(b2),
                 &out,
-            )?),
-        ];
+            )?));
+        }
 
         let (dout, dg, dh, dz2, dx1) = (
             t("dout", r * d),
@@ -235,29 +335,74 @@ impl EncoderLayerTrain {
             };
             LayerNormBackward::new(gpu, r, d, LN_EPS, grads, true)
         };
-        let ff2 = lin(&g, w2, &dout, &dg, dw2, db2, r, ff, d)?;
+        // With dropout: dbranch = the dropped stream gradient (same masks),
+        // dgd the gradient of the dropped FF hidden.
+        let dbranch = if dropping {
+            t("d branch", r * d)
+        } else {
+            dout.clone_handle()
+        };
+        let dgd = if dropping {
+            t("d g dropped", r * ff)
+        } else {
+            dg.clone_handle()
+        };
+        let mut backward: Vec<BackStep> = Vec::new();
+        let mut drop_back = |backward: &mut Vec<BackStep>,
+                             site,
+                             x: &GpuTensor<f32>,
+                             out: &GpuTensor<f32>|
+         -> Result<()> {
+            let dr = Arc::new(Dropout::new(gpu, rate, x, out)?);
+            sites.push((site, dr.clone()));
+            backward.push(Box::new(move |rec| dr.record(rec)));
+            Ok(())
+        };
+        if dropping {
+            drop_back(&mut backward, SITE_FF_BRANCH, &dout, &dbranch)?;
+        }
+        let ff2 = lin(&gd, w2, &dbranch, &dgd, dw2, db2, r, ff, d)?;
+        backward.push(Box::new(move |rec| ff2.record(rec)));
+        if dropping {
+            drop_back(&mut backward, SITE_FF_HIDDEN, &dgd, &dg)?;
+        }
         let gelu = ActivationBackward::new(gpu, Activation::Gelu, &h, &dg, &dh, false)?;
         let ff1 = lin(&z2, w1, &dh, &dz2, dw1, db1, r, d, ff)?;
         let ln2 = ln_back(&x1, g2, &dz2, &dx1, dg2, db2n)?;
-        let o = lin(&att, wo, &dx1, &datt, dwo, dbo, r, d, d)?;
-        let attn = AttentionBackward::new(gpu, &qkv, &datt, &dqkv, shape)?;
+        let (c_dout, c_dx1) = (dout.clone_handle(), dx1.clone_handle());
+        backward.push(Box::new(move |rec| gelu.record(rec)));
+        backward.push(Box::new(move |rec| ff1.record(rec)));
+        // dx1 = dout + LN2's input gradient.
+        backward.push(Box::new(move |rec| {
+            rec.copy(&c_dout, &c_dx1).expect("same size")
+        }));
+        backward.push(Box::new(move |rec| ln2.record(rec)));
+        let d_attn_branch = if dropping {
+            drop_back(&mut backward, SITE_ATTN_BRANCH, &dx1, &dbranch)?;
+            dbranch.clone_handle()
+        } else {
+            dx1.clone_handle()
+        };
+        let o = lin(&att, wo, &d_attn_branch, &datt, dwo, dbo, r, d, d)?;
+        let attn = Arc::new(AttentionBackward::new(gpu, &qkv, &datt, &dqkv, shape)?);
         let proj = lin(&z1, wqkv, &dqkv, &dz1, dwqkv, dbqkv, r, d, 3 * d)?;
         let ln1 = ln_back(&x, g1, &dz1, &dx, dg1, db1n)?;
-        let (c_dout, c_dx1, c_dx) = (dout.clone_handle(), dx1.clone_handle(), dx.clone_handle());
-        let backward: Vec<BackStep> = vec![
-            Box::new(move |rec| ff2.record(rec)),
-            Box::new(move |rec| gelu.record(rec)),
-            Box::new(move |rec| ff1.record(rec)),
-            // dx1 = dout + LN2's input gradient.
-            Box::new(move |rec| rec.copy(&c_dout, &c_dx1).expect("same size")),
-            Box::new(move |rec| ln2.record(rec)),
-            Box::new(move |rec| o.record(rec)),
-            Box::new(move |rec| attn.record(rec)),
-            Box::new(move |rec| proj.record(rec)),
-            // dx = dx1 + LN1's input gradient.
-            Box::new(move |rec| rec.copy(&dx1, &c_dx).expect("same size")),
-            Box::new(move |rec| ln1.record(rec)),
-        ];
+        let (c_dx1, c_dx, c_attn) = (dx1.clone_handle(), dx.clone_handle(), attn.clone());
+        backward.push(Box::new(move |rec| o.record(rec)));
+        backward.push(Box::new(move |rec| c_attn.record(rec)));
+        backward.push(Box::new(move |rec| proj.record(rec)));
+        // dx = dx1 + LN1's input gradient.
+        backward.push(Box::new(move |rec| {
+            rec.copy(&c_dx1, &c_dx).expect("same size")
+        }));
+        backward.push(Box::new(move |rec| ln1.record(rec)));
+        let dropout = dropping.then(|| DropoutSites {
+            rate,
+            shape,
+            attention: attn_params,
+            sites,
+            attention_backward: attn,
+        });
         let copies = vec![x.clone_handle(), x1.clone_handle(), out.clone_handle()];
         Ok(EncoderLayerTrain {
             shape: s,
@@ -270,7 +415,22 @@ impl EncoderLayerTrain {
             copies,
             forward,
             backward,
+            dropout,
         })
+    }
+
+    /// This step's dropout masks: every site draws from `seed` mixed with its
+    /// number (a no-op without dropout).
+    pub fn set_dropout_seed(&self, gpu: &Gpu, seed: u32) {
+        let Some(sites) = &self.dropout else { return };
+        let probs = site_seed(seed, SITE_PROBS);
+        let p = AttnParams::new(sites.shape).with_dropout(probs, sites.rate);
+        gpu.queue()
+            .write_buffer(&sites.attention, 0, bytemuck::bytes_of(&p));
+        sites.attention_backward.set_dropout(gpu, probs, sites.rate);
+        for (site, d) in &sites.sites {
+            d.set_seed(gpu, site_seed(seed, *site));
+        }
     }
 
     pub fn record_forward(&self, rec: &mut Recorder) {
@@ -279,6 +439,7 @@ impl EncoderLayerTrain {
                 Op::Dispatch(d) => rec.dispatch(d),
                 Op::Gemm(g) => g.record(rec),
                 Op::Act(a) => a.record(rec),
+                Op::Shared(d) => d.record(rec),
                 Op::Copy(from, to) => rec
                     .copy(&self.copies[*from], &self.copies[*to])
                     .expect("same size"),

@@ -2,13 +2,15 @@
 //! (`backward/`, each with an f64 twin), the loss and its gradient, training
 //! BatchNorm and dropout, AdamW, GPU batches with fresh obstacle points, the
 //! assembled training model (`encoder`, `sa`, `mpiformer`: gradients checked
-//! against PyTorch autograd), one step (`step`) and `avoid train` (`run`).
-//! Not yet: dropout wired into the encoder, validation rollouts, MπNets.
+//! against PyTorch autograd), one step (`step`), validation rollouts
+//! (`validate`) and `avoid train` (`run`; its settings from flags and TOML
+//! in `config`). Not yet: MπNets training.
 
 pub mod adamw;
 pub mod backward;
 pub mod batch;
 pub mod batchnorm;
+pub mod config;
 pub mod dropout;
 pub mod encoder;
 pub mod loss;
@@ -17,3 +19,4 @@ pub mod run;
 pub mod sa;
 pub mod step;
 pub mod surface;
+pub mod validate;

@@ -27,6 +27,7 @@ use crate::model::weights::MpiFormerWeights;
 use crate::train::backward::layernorm::{LayerNormBackward, LayerNormGrads};
 use crate::train::backward::linear::{LinearBackward, LinearGrads};
 use crate::train::backward::tokens::{EmbeddingBackward, FeatureGrads, TokenGrads};
+use crate::train::dropout::site_seed;
 use crate::train::encoder::{EncoderLayerTrain, LayerParams, LayerShape};
 use crate::train::sa::{SaInputs, SaLayerTrain, SaShape};
 
@@ -133,7 +134,9 @@ pub enum Which {
 }
 
 impl MpiFormerTrain {
-    pub fn new(gpu: &Gpu, w: &MpiFormerWeights, batch: usize) -> Result<Self> {
+    /// `dropout`: the transformer's rate (0.1 in training, 0 for the
+    /// gradient-parity check); set each step's masks with `set_dropout_seed`.
+    pub fn new(gpu: &Gpu, w: &MpiFormerWeights, batch: usize, dropout: f64) -> Result<Self> {
         w.validate()?;
         let c = w.config.clone();
         if batch == 0 {
@@ -300,7 +303,7 @@ impl MpiFormerTrain {
                 w2: lin_t("feed_forward.layer2", d, c.ff_width),
                 b2: g("feed_forward.layer2.bias"),
             };
-            layers.push(EncoderLayerTrain::new(gpu, ls, &params)?);
+            layers.push(EncoderLayerTrain::with_dropout(gpu, ls, &params, dropout)?);
         }
 
         let final_norm = [
@@ -464,6 +467,14 @@ impl MpiFormerTrain {
             _keep: vec![consts, bounds, encoded, dencoded],
             _pack_params: pack_params,
         })
+    }
+
+    /// This step's dropout masks (each layer's sites from `seed` mixed with
+    /// the layer's number).
+    pub fn set_dropout_seed(&self, gpu: &Gpu, seed: u32) {
+        for (l, layer) in self.layers.iter().enumerate() {
+            layer.set_dropout_seed(gpu, site_seed(seed, 0x100 + l as u32));
+        }
     }
 
     pub fn record_forward(&self, rec: &mut Recorder) {

@@ -4,8 +4,10 @@
 //!
 //! The run directory holds `weights.safetensors` (the model, loadable by
 //! `avoid eval` / `avoid infer`), `optimizer.safetensors` (AdamW's moments
-//! and step count), `train.json` (what the run is) and `log.csv` (one row
-//! per step). Checkpoints are written whole or not at all. A resumed run
+//! and step count), `train.toml` (the resolved settings), `train.json`
+//! (what the run is), `log.csv` and `log.jsonl` (one row per step) and, with
+//! validation problems, `val.csv` (one row per validation rollout; its JSON
+//! lines go to `log.jsonl` too). Checkpoints are written whole or not at all. A resumed run
 //! continues the weights, the moments, the schedule, the step count, the
 //! state sampler and the noise RNG, so it draws the batches an
 //! uninterrupted run would (the GPU's scatter adds may still differ in
@@ -19,6 +21,7 @@ use std::time::Instant;
 use rand::SeedableRng;
 
 use crate::error::{Error, Result};
+use crate::eval::Summary;
 use crate::fsutil::write_atomic;
 use crate::gpu::Gpu;
 use crate::model::config::MpiFormerConfig;
@@ -26,8 +29,10 @@ use crate::model::weights::MpiFormerWeights;
 use crate::plan::dataset::ExpertSet;
 use crate::robot::Robot;
 use crate::train::adamw::AdamWOptions;
+use crate::train::config::TrainSettings;
 use crate::train::loss::LossTerms;
-use crate::train::step::Trainer;
+use crate::train::step::{Trainer, TrainerOptions};
+use crate::train::validate::Validation;
 
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
@@ -42,8 +47,30 @@ pub struct TrainOptions {
     pub init: Option<PathBuf>,
     pub seed: u64,
     pub adamw: AdamWOptions,
+    /// The transformer's dropout rate.
+    pub dropout: f64,
     pub checkpoint_every: u64,
+    pub validation: Option<ValidationOptions>,
     pub resume: bool,
+    /// What the options were resolved from (written as `train.toml`).
+    pub settings: TrainSettings,
+}
+
+/// Validation rollouts: before the first step of a fresh run, every `every`
+/// steps, and at the end.
+#[derive(Clone, Debug)]
+pub struct ValidationOptions {
+    pub problems: PathBuf,
+    pub every: u64,
+    pub count: usize,
+    pub batch: usize,
+}
+
+/// One validation's place in the run and its metrics.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ValidationRow {
+    pub step: u64,
+    pub summary: Summary,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -56,11 +83,101 @@ pub struct TrainSummary {
     pub weights: PathBuf,
     /// Stopped on request before `steps` (a checkpoint was written).
     pub interrupted: bool,
+    /// The validations this invocation ran, in order.
+    pub validations: Vec<ValidationRow>,
 }
 
 const WEIGHTS: &str = "weights.safetensors";
 const OPTIMIZER: &str = "optimizer.safetensors";
 const LOG: &str = "log.csv";
+const JSON_LOG: &str = "log.jsonl";
+const VAL_LOG: &str = "val.csv";
+
+/// Opens `path` for appending, writing `header` first if it is new.
+fn append_log(path: &Path, header: Option<&str>) -> Result<std::fs::File> {
+    let new = !path.exists();
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(|e| Error::io(path, e))?;
+    if let (true, Some(h)) = (new, header) {
+        writeln!(f, "{h}").map_err(|e| Error::io(path, e))?;
+    }
+    Ok(f)
+}
+
+/// The run's logs: a CSV row and a JSON line per step, a CSV row per
+/// validation (and its JSON line).
+struct Logs {
+    dir: PathBuf,
+    csv: std::fs::File,
+    json: std::fs::File,
+    val: std::fs::File,
+}
+
+impl Logs {
+    fn open(dir: &Path) -> Result<Self> {
+        Ok(Logs {
+            dir: dir.to_path_buf(),
+            csv: append_log(
+                &dir.join(LOG),
+                Some("step,lr,point_match,collision,total,seconds"),
+            )?,
+            json: append_log(&dir.join(JSON_LOG), None)?,
+            val: append_log(
+                &dir.join(VAL_LOG),
+                Some("step,problems,success_rate,reaching_success_rate,scene_collision_rate_of_reached,collision_rate,self_collision_rate,mean_position_error_cm,mean_orientation_error_deg"),
+            )?,
+        })
+    }
+
+    fn step(&mut self, step: u64, lr: f64, t: &LossTerms, seconds: f64) -> Result<()> {
+        writeln!(
+            self.csv,
+            "{step},{lr:e},{:e},{:e},{:e},{seconds:.3}",
+            t.point_match, t.collision, t.total
+        )
+        .map_err(|e| Error::io(self.dir.join(LOG), e))?;
+        let line = serde_json::json!({
+            "kind": "step", "step": step, "lr": lr, "point_match": t.point_match,
+            "collision": t.collision, "total": t.total, "seconds": seconds,
+        });
+        writeln!(self.json, "{line}").map_err(|e| Error::io(self.dir.join(JSON_LOG), e))
+    }
+
+    fn validation(&mut self, row: &ValidationRow) -> Result<()> {
+        let s = &row.summary;
+        let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.3}"));
+        writeln!(
+            self.val,
+            "{},{},{:.3},{:.3},{},{:.3},{:.3},{:.4},{:.4}",
+            row.step,
+            s.problems,
+            s.success_rate,
+            s.reaching_success_rate,
+            opt(s.scene_collision_rate_of_reached),
+            s.collision_rate,
+            s.self_collision_rate,
+            s.mean_position_error_cm,
+            s.mean_orientation_error_deg
+        )
+        .map_err(|e| Error::io(self.dir.join(VAL_LOG), e))?;
+        let line = serde_json::json!({"kind": "validation", "step": row.step, "summary": s});
+        writeln!(self.json, "{line}").map_err(|e| Error::io(self.dir.join(JSON_LOG), e))
+    }
+
+    fn flush(&mut self) -> Result<()> {
+        for (f, name) in [
+            (&mut self.csv, LOG),
+            (&mut self.json, JSON_LOG),
+            (&mut self.val, VAL_LOG),
+        ] {
+            f.flush().map_err(|e| Error::io(self.dir.join(name), e))?;
+        }
+        Ok(())
+    }
+}
 
 fn format_err(path: &Path, message: String) -> Error {
     Error::Format {
@@ -228,9 +345,13 @@ pub fn train(
         )?
     };
     let resumed_at = existing.then_some(());
-    let mut t = Trainer::new(
-        gpu, robot, &weights, data, opts.batch, opts.adamw, opts.seed,
-    )?;
+    let trainer_opts = TrainerOptions {
+        batch: opts.batch,
+        adamw: opts.adamw,
+        seed: opts.seed,
+        dropout: opts.dropout,
+    };
+    let mut t = Trainer::new(gpu, robot, &weights, data, trainer_opts)?;
     let resumed_at = match resumed_at {
         Some(()) => {
             restore_optimizer(gpu, &mut t, &dir.join(OPTIMIZER))?;
@@ -248,12 +369,20 @@ pub fn train(
         }
         None => None,
     };
+    let validation = match &opts.validation {
+        Some(v) => Some((
+            v,
+            Validation::load(&v.problems, robot, v.count, v.batch, opts.seed)?,
+        )),
+        None => None,
+    };
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let info = serde_json::json!({
         "data": opts.data,
         "batch": opts.batch,
         "steps": opts.steps,
         "seed": opts.seed,
+        "dropout": opts.dropout,
         "config": weights.config,
         "adamw": format!("{:?}", opts.adamw),
     });
@@ -263,17 +392,25 @@ pub fn train(
             .expect("json")
             .as_bytes(),
     )?;
-    let log_path = dir.join(LOG);
-    let new_log = !log_path.exists();
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&log_path)
-        .map_err(|e| Error::io(&log_path, e))?;
-    if new_log {
-        writeln!(log, "step,lr,point_match,collision,total,seconds")
-            .map_err(|e| Error::io(&log_path, e))?;
+    write_atomic(&dir.join("train.toml"), opts.settings.to_toml().as_bytes())?;
+    let mut logs = Logs::open(dir)?;
+    let mut validations = Vec::new();
+    let mut validate = |t: &Trainer, logs: &mut Logs| -> Result<()> {
+        if let Some((_, v)) = &validation {
+            let w = t.model.weights(gpu)?;
+            let row = ValidationRow {
+                step: t.optimizer.steps,
+                summary: v.run(gpu, &w, robot)?,
+            };
+            logs.validation(&row)?;
+            validations.push(row);
+        }
+        Ok(())
+    };
+    if resumed_at.is_none() {
+        validate(&t, &mut logs)?;
     }
+    let val_every = validation.as_ref().map_or(0, |(o, _)| o.every);
     let began = Instant::now();
     let (mut last, mut done) = (LossTerms::default(), 0u64);
     let mut interrupted = false;
@@ -282,25 +419,22 @@ pub fn train(
         last = t.step(gpu)?;
         done += 1;
         let step = t.optimizer.steps;
-        writeln!(
-            log,
-            "{step},{lr:e},{:e},{:e},{:e},{:.3}",
-            last.point_match,
-            last.collision,
-            last.total,
-            began.elapsed().as_secs_f64()
-        )
-        .map_err(|e| Error::io(&log_path, e))?;
+        logs.step(step, lr, &last, began.elapsed().as_secs_f64())?;
         progress(step, &last);
         interrupted = stop.load(std::sync::atomic::Ordering::Relaxed);
-        if step % opts.checkpoint_every == 0 || step == opts.steps || interrupted {
-            log.flush().map_err(|e| Error::io(&log_path, e))?;
+        let end = step == opts.steps;
+        if (val_every > 0 && step % val_every == 0) || end {
+            validate(&t, &mut logs)?;
+        }
+        if step % opts.checkpoint_every == 0 || end || interrupted {
+            logs.flush()?;
             checkpoint(gpu, &t, dir)?;
         }
         if interrupted {
             break;
         }
     }
+    logs.flush()?;
     let seconds = began.elapsed().as_secs_f64();
     Ok(TrainSummary {
         steps: t.optimizer.steps,
@@ -310,5 +444,6 @@ pub fn train(
         samples_per_s: (done as usize * opts.batch) as f64 / seconds.max(1e-9),
         weights: dir.join(WEIGHTS),
         interrupted,
+        validations,
     })
 }

@@ -14,8 +14,32 @@ use crate::robot::Robot;
 use crate::scene::Obstacles;
 use crate::train::adamw::{AdamW, AdamWOptions};
 use crate::train::batch::{StateSampler, TrainingBatch, INPUT_NOISE_RAD};
+use crate::train::dropout::{site_seed, DROPOUT};
 use crate::train::loss::{LossOptions, LossTerms, TrainLoss};
 use crate::train::mpiformer::MpiFormerTrain;
+
+/// What a trainer is built with besides the model and the data.
+#[derive(Clone, Copy, Debug)]
+pub struct TrainerOptions {
+    /// Samples per step (the paper: 50).
+    pub batch: usize,
+    pub adamw: AdamWOptions,
+    /// Seeds the state sampler, the input noise and the dropout masks.
+    pub seed: u64,
+    /// The transformer's dropout (spec-models §1.2.7: 0.1).
+    pub dropout: f64,
+}
+
+impl Default for TrainerOptions {
+    fn default() -> Self {
+        TrainerOptions {
+            batch: 50,
+            adamw: AdamWOptions::default(),
+            seed: 0,
+            dropout: DROPOUT,
+        }
+    }
+}
 
 pub struct Trainer {
     pub robot: Robot,
@@ -28,6 +52,8 @@ pub struct Trainer {
     /// The input noise's RNG (its position is checkpointed).
     pub rng: rand_chacha::ChaCha8Rng,
     readback: Readback,
+    /// Mixed into each step's dropout seed (from the run's seed).
+    dropout_seed: u32,
 }
 
 impl Trainer {
@@ -36,10 +62,9 @@ impl Trainer {
         robot: &Robot,
         weights: &MpiFormerWeights,
         data: ExpertSet,
-        batch: usize,
-        opts: AdamWOptions,
-        seed: u64,
+        opts: TrainerOptions,
     ) -> Result<Self> {
+        let (batch, seed) = (opts.batch, opts.seed);
         let c = &weights.config;
         if c.robot_points != robot.points.robot.len()
             || c.target_points != robot.points.gripper.len()
@@ -61,7 +86,7 @@ impl Trainer {
             .map(|o| o.primitives().len())
             .max()
             .unwrap_or(1);
-        let model = MpiFormerTrain::new(gpu, weights, batch)?;
+        let model = MpiFormerTrain::new(gpu, weights, batch, opts.dropout)?;
         let tb = TrainingBatch::new(gpu, robot, batch, max_prims, c.obstacle_points)?;
         let loss = TrainLoss::new(
             gpu,
@@ -71,7 +96,7 @@ impl Trainer {
             LossOptions::default(),
             &model.delta,
         )?;
-        let optimizer = AdamW::group(gpu, &model.parameters(), opts)?;
+        let optimizer = AdamW::group(gpu, &model.parameters(), opts.adamw)?;
         Ok(Trainer {
             robot: robot.clone(),
             sampler: StateSampler::new(&data, seed)?,
@@ -82,6 +107,7 @@ impl Trainer {
             data,
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x7a11),
             readback: Readback::new(),
+            dropout_seed: (seed ^ (seed >> 32)) as u32,
         })
     }
 
@@ -120,6 +146,8 @@ impl Trainer {
         self.loss.scenes.set(gpu, &scenes)?;
         self.model.zero_grads(gpu)?;
         let seed = (self.optimizer.steps as u32).wrapping_mul(0x9e37_79b9) ^ 0x5eed;
+        self.model
+            .set_dropout_seed(gpu, site_seed(seed, self.dropout_seed));
         let mut rec = Recorder::new(gpu, "training step");
         self.batch.record(gpu, &mut rec, seed);
         rec.copy(&self.batch.cloud, &self.model.cloud)?;

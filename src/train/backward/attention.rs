@@ -3,30 +3,19 @@
 //! two passes (queries, then keys and values) that recompute the scores
 //! instead of storing the L × L attention (L is ~100 tokens).
 
-use bytemuck::{Pod, Zeroable};
-
 use crate::error::{Error, Result};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
-use crate::model::transformer::AttnShape;
+use crate::model::transformer::{AttnParams, AttnShape};
+use crate::train::dropout::HASH;
 
 const SRC: &str = include_str!("../../../shaders/attention_backward.wgsl");
-
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct AttnParams {
-    batch: u32,
-    tokens: u32,
-    heads: u32,
-    head_dim: u32,
-    q_begin: u32,
-    scale: f32,
-    _pad: [u32; 2],
-}
 
 pub struct AttentionBackward {
     queries: Dispatch,
     keys: Dispatch,
-    _keep: (wgpu::Buffer, GpuTensor<f32>),
+    shape: AttnShape,
+    params: wgpu::Buffer,
+    _stats: GpuTensor<f32>,
 }
 
 impl AttentionBackward {
@@ -56,19 +45,7 @@ impl AttentionBackward {
             ));
         }
         let stats = gpu.zeros::<f32>("attention stats", &[s.batch, s.heads, s.tokens, 3]);
-        let params = uniform(
-            gpu,
-            "attention backward params",
-            &AttnParams {
-                batch: s.batch as u32,
-                tokens: s.tokens as u32,
-                heads: s.heads as u32,
-                head_dim: s.head_dim as u32,
-                q_begin: s.q_begin as u32,
-                scale: 1.0 / (s.head_dim as f32).sqrt(),
-                _pad: [0; 2],
-            },
-        );
+        let params = uniform(gpu, "attention backward params", &AttnParams::new(s));
         const ACCESS: [Access; 5] = [
             Access::Read,
             Access::Read,
@@ -85,14 +62,23 @@ impl AttentionBackward {
             &params,
         ];
         let bind = |entry: &'static str| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS))?;
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[HASH, SRC], &ACCESS))?;
             k.dispatch(gpu, entry, &buffers, grid)
         };
         Ok(AttentionBackward {
             queries: bind("attention_backward_queries")?,
             keys: bind("attention_backward_keys")?,
-            _keep: (params, stats),
+            shape: s,
+            params,
+            _stats: stats,
         })
+    }
+
+    /// Probability dropout at `rate` with this step's `seed` (the forward's).
+    pub fn set_dropout(&self, gpu: &Gpu, seed: u32, rate: f64) {
+        let p = AttnParams::new(self.shape).with_dropout(seed, rate);
+        gpu.queue()
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
     }
 
     pub fn record(&self, rec: &mut Recorder) {
@@ -107,6 +93,28 @@ pub mod cpu {
     fn idx(s: &AttnShape, b: usize, t: usize, part: usize, h: usize, c: usize) -> usize {
         let d = s.heads * s.head_dim;
         (b * s.tokens + t) * 3 * d + part * d + h * s.head_dim + c
+    }
+
+    /// The probability dropout factors m[i][j] of head h of example b (1
+    /// everywhere without dropout), as the kernels draw them.
+    pub fn factors(s: &AttnShape, b: usize, h: usize, drop: Option<(u32, f64)>) -> Vec<Vec<f64>> {
+        (0..s.tokens)
+            .map(|i| {
+                (0..s.tokens)
+                    .map(|j| match drop {
+                        None => 1.0,
+                        Some((seed, rate)) => {
+                            let e = (((b * s.heads + h) * s.tokens + i) * s.tokens + j) as u32;
+                            if crate::train::dropout::cpu::keep(seed, e, rate) {
+                                1.0 / (1.0 - rate)
+                            } else {
+                                0.0
+                            }
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
     }
 
     /// The softmax weights a[i][j] of head h of example b.
@@ -132,15 +140,21 @@ pub mod cpu {
 
     /// The forward in f64 ([B, L, d]; rows < q_begin zero), for differences.
     pub fn attention(qkv: &[f64], s: &AttnShape) -> Vec<f64> {
+        attention_dropped(qkv, s, None)
+    }
+
+    /// With probability dropout (seed, rate), the mask held fixed.
+    pub fn attention_dropped(qkv: &[f64], s: &AttnShape, drop: Option<(u32, f64)>) -> Vec<f64> {
         let d = s.heads * s.head_dim;
         let mut out = vec![0.0; s.batch * s.tokens * d];
         for b in 0..s.batch {
             for h in 0..s.heads {
                 let a = weights(qkv, s, b, h);
+                let m = factors(s, b, h, drop);
                 for i in s.q_begin..s.tokens {
                     for c in 0..s.head_dim {
                         out[(b * s.tokens + i) * d + h * s.head_dim + c] = (0..s.tokens)
-                            .map(|j| a[i][j] * qkv[idx(s, b, j, 2, h, c)])
+                            .map(|j| a[i][j] * m[i][j] * qkv[idx(s, b, j, 2, h, c)])
                             .sum();
                     }
                 }
@@ -151,6 +165,16 @@ pub mod cpu {
 
     /// dqkv in f64.
     pub fn attention_backward(qkv: &[f64], dout: &[f64], s: &AttnShape) -> Vec<f64> {
+        attention_backward_dropped(qkv, dout, s, None)
+    }
+
+    /// dqkv in f64 with probability dropout (seed, rate).
+    pub fn attention_backward_dropped(
+        qkv: &[f64],
+        dout: &[f64],
+        s: &AttnShape,
+        drop: Option<(u32, f64)>,
+    ) -> Vec<f64> {
         let d = s.heads * s.head_dim;
         let scale = 1.0 / (s.head_dim as f64).sqrt();
         let mut g = vec![0.0; qkv.len()];
@@ -160,21 +184,24 @@ pub mod cpu {
         for b in 0..s.batch {
             for h in 0..s.heads {
                 let a = weights(qkv, s, b, h);
+                let m = factors(s, b, h, drop);
                 for i in s.q_begin..s.tokens {
-                    let dov: Vec<f64> = (0..s.tokens)
+                    // The gradient of the kept probabilities a_ij·m_ij.
+                    let da: Vec<f64> = (0..s.tokens)
                         .map(|j| {
-                            (0..s.head_dim)
-                                .map(|c| go(b, i, h, c) * qkv[idx(s, b, j, 2, h, c)])
-                                .sum()
+                            m[i][j]
+                                * (0..s.head_dim)
+                                    .map(|c| go(b, i, h, c) * qkv[idx(s, b, j, 2, h, c)])
+                                    .sum::<f64>()
                         })
                         .collect();
-                    let big_d: f64 = (0..s.tokens).map(|j| a[i][j] * dov[j]).sum();
+                    let big_d: f64 = (0..s.tokens).map(|j| a[i][j] * da[j]).sum();
                     for j in 0..s.tokens {
-                        let ds = a[i][j] * (dov[j] - big_d) * scale;
+                        let ds = a[i][j] * (da[j] - big_d) * scale;
                         for c in 0..s.head_dim {
                             g[idx(s, b, i, 0, h, c)] += ds * qkv[idx(s, b, j, 1, h, c)];
                             g[idx(s, b, j, 1, h, c)] += ds * qkv[idx(s, b, i, 0, h, c)];
-                            g[idx(s, b, j, 2, h, c)] += a[i][j] * go(b, i, h, c);
+                            g[idx(s, b, j, 2, h, c)] += a[i][j] * m[i][j] * go(b, i, h, c);
                         }
                     }
                 }

@@ -1,0 +1,187 @@
+//! `avoid train`'s settings: command-line flags, an optional TOML file
+//! (`--config train.toml`, the same keys with underscores), and the paper's
+//! defaults, in that order of precedence. The resolved settings are written
+//! to the run directory as `train.toml`, so `avoid train --config
+//! RUN/train.toml --resume` continues a run as it was started.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::model::config::MpiFormerConfig;
+use crate::train::adamw::AdamWOptions;
+use crate::train::dropout::DROPOUT;
+use crate::train::run::{TrainOptions, ValidationOptions};
+
+/// Every setting optional: what was not given falls back to the next source.
+#[derive(Clone, Debug, Default, PartialEq, clap::Args, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainSettings {
+    /// Expert trajectories (`avoid gen` output or the released data).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Run directory: weights.safetensors, optimizer.safetensors, log.csv,
+    /// log.jsonl, val.csv, train.toml [default: train-out].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Total optimiser steps; a resumed run continues up to it [default: 1000].
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Samples per step [default: 50, the paper's].
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// The small model (d 64, 2 layers, 512 obstacle points) instead of the paper's.
+    #[arg(long)]
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub small: bool,
+    /// Start from these weights instead of a random initialisation.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Seeds the initialisation, the sampler, the noise and the dropout [default: 0].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Warm-up from lr-min to lr-max over warmup steps [defaults: 1e-5, 5e-5, 5000, as pretraining.yaml].
+    #[arg(long)]
+    pub lr_min: Option<f64>,
+    #[arg(long)]
+    pub lr_max: Option<f64>,
+    #[arg(long)]
+    pub warmup: Option<u64>,
+    /// The transformer's dropout [default: 0.1].
+    #[arg(long)]
+    pub dropout: Option<f64>,
+    /// Steps between checkpoints [default: 100].
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Validation problems (problems.json or official HDF5): rolled out
+    /// before the first step, every val-every steps and at the end.
+    #[arg(long)]
+    pub val_problems: Option<PathBuf>,
+    /// Steps between validations [default: 1000].
+    #[arg(long)]
+    pub val_every: Option<u64>,
+    /// At most this many validation problems [default: 64].
+    #[arg(long)]
+    pub val_count: Option<usize>,
+    /// Validation rollout batch [default: 16].
+    #[arg(long)]
+    pub val_batch: Option<usize>,
+}
+
+macro_rules! or_fields {
+    ($a:expr, $b:expr; $($f:ident),*) => {
+        TrainSettings { $($f: $a.$f.or($b.$f),)* small: $a.small || $b.small }
+    };
+}
+
+impl TrainSettings {
+    /// A TOML file's settings; relative paths in it are taken from the
+    /// file's directory.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let mut s: TrainSettings = toml::from_str(&text).map_err(|e| Error::Format {
+            what: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let base = path.parent().unwrap_or(Path::new(""));
+        for p in [&mut s.data, &mut s.out, &mut s.init, &mut s.val_problems]
+            .into_iter()
+            .flatten()
+        {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        Ok(s)
+    }
+
+    /// These settings, falling back to `other`'s where not given.
+    pub fn or(self, other: TrainSettings) -> TrainSettings {
+        or_fields!(self, other; data, out, steps, batch, init, seed, lr_min, lr_max, warmup,
+            dropout, checkpoint_every, val_problems, val_every, val_count, val_batch)
+    }
+
+    /// Everything filled in with the paper's defaults.
+    pub fn with_defaults(self) -> TrainSettings {
+        let a = AdamWOptions::default();
+        self.or(TrainSettings {
+            out: Some("train-out".into()),
+            steps: Some(1000),
+            batch: Some(50),
+            seed: Some(0),
+            lr_min: Some(a.min_lr),
+            lr_max: Some(a.max_lr),
+            warmup: Some(a.warmup_steps),
+            dropout: Some(DROPOUT),
+            checkpoint_every: Some(100),
+            val_every: Some(1000),
+            val_count: Some(64),
+            val_batch: Some(16),
+            ..TrainSettings::default()
+        })
+    }
+
+    /// The run's options (`resume` from the command line).
+    pub fn resolve(self, resume: bool) -> Result<TrainOptions> {
+        let s = self.with_defaults();
+        let data = s.data.clone().ok_or_else(|| {
+            Error::invalid(
+                "--data",
+                "no expert data given (flag or `data` in --config)",
+            )
+        })?;
+        let dropout = s.dropout.expect("defaulted");
+        if !(0.0..1.0).contains(&dropout) {
+            return Err(Error::invalid(
+                "dropout",
+                format!("{dropout} is not in [0, 1)"),
+            ));
+        }
+        let validation = s.val_problems.clone().map(|problems| ValidationOptions {
+            problems,
+            every: s.val_every.expect("defaulted"),
+            count: s.val_count.expect("defaulted"),
+            batch: s.val_batch.expect("defaulted"),
+        });
+        Ok(TrainOptions {
+            data,
+            out: s.out.clone().expect("defaulted"),
+            steps: s.steps.expect("defaulted"),
+            batch: s.batch.expect("defaulted"),
+            config: if s.small {
+                MpiFormerConfig::small_on_robot()
+            } else {
+                MpiFormerConfig::default()
+            },
+            init: s.init.clone(),
+            seed: s.seed.expect("defaulted"),
+            adamw: AdamWOptions {
+                min_lr: s.lr_min.expect("defaulted"),
+                max_lr: s.lr_max.expect("defaulted"),
+                warmup_steps: s.warmup.expect("defaulted"),
+                ..AdamWOptions::default()
+            },
+            dropout,
+            checkpoint_every: s.checkpoint_every.expect("defaulted"),
+            validation,
+            resume,
+            settings: s,
+        })
+    }
+
+    /// The settings as TOML, paths made absolute (the file is read again
+    /// from the run directory, not from where the run was started).
+    pub fn to_toml(&self) -> String {
+        let mut s = self.clone();
+        for p in [&mut s.data, &mut s.out, &mut s.init, &mut s.val_problems]
+            .into_iter()
+            .flatten()
+        {
+            if let Ok(abs) = std::path::absolute(&*p) {
+                *p = abs;
+            }
+        }
+        toml::to_string_pretty(&s).expect("settings serialise")
+    }
+}
