@@ -722,3 +722,82 @@ fn dropout_masks_are_seeded_reproducible_and_scaled() {
         .collect();
     assert_near("accumulated dropout", &read(gpu, &acc), &want, 1e-6);
 }
+
+#[test]
+fn group_norm_backward_matches_its_twin_and_differences() {
+    use avoid_everything::gpu::groupnorm::{cpu as gn_fwd_cpu, group_norm, GroupNormShape};
+    use avoid_everything::train::backward::groupnorm::{
+        cpu as gn_cpu, GroupNormBackward, GroupNormGrads,
+    };
+    let gpu = testing::gpu();
+    for activation in [Activation::None, Activation::LeakyRelu] {
+        let s = GroupNormShape {
+            rows: 5,
+            channels: 24,
+            groups: 4,
+            activation,
+        };
+        let n = s.rows * s.channels;
+        let x = random(n, -2.0, 2.0, 80);
+        let gamma = random(s.channels, 0.5, 1.5, 81);
+        let beta = random(s.channels, -0.5, 0.5, 82);
+        let c = random(n, -1.0, 1.0, 83);
+        // The f64 forward is the GPU forward's twin.
+        let f32s = |v: &[f64]| v.iter().map(|&a| a as f32).collect::<Vec<f32>>();
+        let fwd: Vec<f64> = gn_fwd_cpu::group_norm(&f32s(&x), s, &f32s(&gamma), &f32s(&beta))
+            .iter()
+            .map(|&v| v as f64)
+            .collect();
+        assert_near(
+            "forward",
+            &gn_cpu::group_norm(&x, s, &gamma, &beta),
+            &fwd,
+            1e-5,
+        );
+        let (dx, dg, db) = gn_cpu::group_norm_backward(&x, s, &gamma, &beta, &c);
+        let loss = |x: &[f64], g: &[f64], b: &[f64]| -> f64 {
+            gn_cpu::group_norm(x, s, g, b)
+                .iter()
+                .zip(&c)
+                .map(|(a, b)| a * b)
+                .sum()
+        };
+        fd_check("dx", &x, &dx, |v| loss(v, &gamma, &beta));
+        fd_check("dγ", &gamma, &dg, |v| loss(&x, v, &beta));
+        fd_check("dβ", &beta, &db, |v| loss(&x, &gamma, v));
+        let (gx, gg, gb, gc) = (
+            upload(gpu, "x", &x),
+            upload(gpu, "γ", &gamma),
+            upload(gpu, "β", &beta),
+            upload(gpu, "dout", &c),
+        );
+        let out = gpu.zeros::<f32>("out", &[n]);
+        let gdx = upload(gpu, "dx", &vec![3.0; n]);
+        // dγ and dβ accumulate onto what they hold.
+        let gdg = upload(gpu, "dγ", &vec![1.0; s.channels]);
+        let gdb = upload(gpu, "dβ", &vec![1.0; s.channels]);
+        let fwd = group_norm(gpu, &gx, s, &gg, &gb, &out).unwrap();
+        let back = GroupNormBackward::new(
+            gpu,
+            s,
+            GroupNormGrads {
+                x: &gx,
+                gamma: &gg,
+                out: &out,
+                dout: &gc,
+                dx: &gdx,
+                dgamma: &gdg,
+                dbeta: &gdb,
+            },
+        )
+        .unwrap();
+        let mut rec = Recorder::new(gpu, "group norm backward");
+        rec.dispatch(&fwd);
+        back.record(&mut rec);
+        rec.run().unwrap();
+        let plus1 = |v: &[f64]| v.iter().map(|a| a + 1.0).collect::<Vec<_>>();
+        assert_near(&format!("dx ({activation:?})"), &read(gpu, &gdx), &dx, 1e-4);
+        assert_near("dγ", &read(gpu, &gdg), &plus1(&dg), 1e-5);
+        assert_near("dβ", &read(gpu, &gdb), &plus1(&db), 1e-5);
+    }
+}

@@ -5,7 +5,7 @@
 
 use avoid_everything::gpu::Recorder;
 use avoid_everything::testing;
-use avoid_everything::train::sa::{SaInputs, SaLayerTrain, SaShape, SA_PARAMS};
+use avoid_everything::train::sa::{SaInputs, SaKind, SaLayerTrain, SaShape};
 use rand::seq::SliceRandom;
 use rand::Rng;
 
@@ -45,7 +45,13 @@ fn bn_relu(x: &[f64], real: &[usize], g: &[f64], b: &[f64]) -> Vec<f64> {
     out
 }
 
-/// The layer over real edges only, in f64; `p` in `SA_PARAMS` order.
+fn leaky(x: Vec<f64>) -> Vec<f64> {
+    x.into_iter()
+        .map(|v| if v < 0.0 { 0.01 * v } else { v })
+        .collect()
+}
+
+/// The layer over real edges only, in f64; `p` in `kind.params()` order.
 fn reference(s: &SaShape, geo: &Geometry, p: &[Vec<f64>], x: &[f64]) -> Vec<f64> {
     let [ci, c1, c2, c3] = s.widths;
     // Real edges as (centre row, source row).
@@ -74,9 +80,18 @@ fn reference(s: &SaShape, geo: &Geometry, p: &[Vec<f64>], x: &[f64]) -> Vec<f64>
         }
     }
     let all: Vec<usize> = (0..edges.len()).collect();
-    let r1 = bn_relu(&pre1, &all, &p[3], &p[4]);
-    let r2 = bn_relu(&linear(&r1, &p[5], &p[6], c1, c2), &all, &p[7], &p[8]);
-    let pre3 = linear(&r2, &p[9], &p[10], c2, c3);
+    let pre3 = match s.kind {
+        SaKind::MpiFormer => {
+            let r1 = bn_relu(&pre1, &all, &p[3], &p[4]);
+            let r2 = bn_relu(&linear(&r1, &p[5], &p[6], c1, c2), &all, &p[7], &p[8]);
+            linear(&r2, &p[9], &p[10], c2, c3)
+        }
+        SaKind::MpiNets => {
+            let r1 = leaky(pre1);
+            let r2 = leaky(linear(&r1, &p[3], &p[4], c1, c2));
+            leaky(linear(&r2, &p[5], &p[6], c2, c3))
+        }
+    };
     let mut out = vec![f64::NEG_INFINITY; s.batch * s.k * c3];
     for (e, &(ctr, _)) in edges.iter().enumerate() {
         for o in 0..c3 {
@@ -88,6 +103,15 @@ fn reference(s: &SaShape, geo: &Geometry, p: &[Vec<f64>], x: &[f64]) -> Vec<f64>
 
 #[test]
 fn the_training_sa_layer_matches_the_reference_and_its_differences() {
+    check_layer(SaKind::MpiFormer);
+}
+
+#[test]
+fn the_mpinets_training_sa_layer_matches_the_reference_and_its_differences() {
+    check_layer(SaKind::MpiNets);
+}
+
+fn check_layer(kind: SaKind) {
     let gpu = testing::gpu();
     let s = SaShape {
         batch: 2,
@@ -96,7 +120,9 @@ fn the_training_sa_layer_matches_the_reference_and_its_differences() {
         slots: 5,
         widths: [3, 8, 8, 6],
         nbr_offset: 3,
+        kind,
     };
+    let names = kind.params();
     let mut rng = testing::rng(80);
     let mut r = |n: usize, lo: f64, hi: f64| -> Vec<f64> {
         (0..n).map(|_| rng.random_range(lo..hi)).collect()
@@ -123,7 +149,7 @@ fn the_training_sa_layer_matches_the_reference_and_its_differences() {
         .iter()
         .enumerate()
         .map(|(i, &n)| {
-            let gamma = SA_PARAMS[i].ends_with("gamma");
+            let gamma = names[i].ends_with("gamma");
             (0..n)
                 .map(|_| {
                     if gamma {
@@ -175,11 +201,13 @@ fn the_training_sa_layer_matches_the_reference_and_its_differences() {
         );
     }
     // Running statistics moved from (0, 1) by momentum 0.1.
-    let run1 = gpu.read(&layer.running[0]).unwrap();
-    assert!(
-        run1.iter().take(8).any(|&m| m.abs() > 1e-4),
-        "running mean unchanged"
-    );
+    if kind == SaKind::MpiFormer {
+        let run1 = gpu.read(&layer.running[0]).unwrap();
+        assert!(
+            run1.iter().take(8).any(|&m| m.abs() > 1e-4),
+            "running mean unchanged"
+        );
+    }
 
     let loss = |p: &[Vec<f64>], x: &[f64]| -> f64 {
         reference(&s, &geo, p, x)
@@ -192,7 +220,7 @@ fn the_training_sa_layer_matches_the_reference_and_its_differences() {
     let check = |name: &str, got: &[f32], fd: &[f64]| {
         let scale = fd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         // A bias straight before a BatchNorm has no effect, so no gradient.
-        if name == "b1" || name == "b2" {
+        if kind == SaKind::MpiFormer && (name == "b1" || name == "b2") {
             assert!(scale < 1e-6, "{name}: {scale}");
             assert!(got.iter().all(|g| g.abs() < 1e-4), "{name}: {got:?}");
             return;
@@ -208,7 +236,7 @@ fn the_training_sa_layer_matches_the_reference_and_its_differences() {
             );
         }
     };
-    for (k, name) in SA_PARAMS.iter().enumerate() {
+    for (k, name) in names.iter().enumerate() {
         let got = gpu.read(&layer.grads[k]).unwrap();
         let n = params[k].len();
         let idx: Vec<usize> = (0..n).step_by((n / 24).max(1)).collect();

@@ -29,7 +29,7 @@ use crate::train::backward::linear::{LinearBackward, LinearGrads};
 use crate::train::backward::tokens::{EmbeddingBackward, FeatureGrads, TokenGrads};
 use crate::train::dropout::site_seed;
 use crate::train::encoder::{EncoderLayerTrain, LayerParams, LayerShape};
-use crate::train::sa::{SaInputs, SaLayerTrain, SaShape};
+use crate::train::sa::{SaInputs, SaKind, SaLayerTrain, SaShape};
 
 const TOKEN_PARAMS: &str = include_str!("../../shaders/token_params.wgsl");
 const TOKEN_PARAMS_ACCESS: [crate::gpu::Access; 11] = {
@@ -216,6 +216,7 @@ impl MpiFormerTrain {
                 slots: sampling.max_neighbours,
                 widths,
                 nbr_offset: lv.nbr_offset,
+                kind: SaKind::MpiFormer,
             };
             let pos = if i == 0 {
                 &cloud

@@ -10,7 +10,8 @@
 //! `centres` [B·k, 4], the layer's neighbour lists and counts (from the
 //! sampling pass). Output [B·k, c₃]. The backward takes `dout` and writes
 //! `dx` (the previous layer's output gradient) and accumulates the
-//! parameter gradients (`zero_grads` first).
+//! parameter gradients (`zero_grads` first). `SaKind::MpiNets` is the same layer without the
+//! BatchNorms, with LeakyReLU after all three Linears (pointnet2_ops).
 
 use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec};
@@ -22,6 +23,34 @@ use crate::train::backward::linear::{LinearBackward, LinearGrads};
 use crate::train::backward::pool::{MaxPoolTrain, PoolTensors};
 use crate::train::batchnorm::{BatchNormTensors, BatchNormTrain};
 
+/// Which layer: MπFormer's (PyG PointNetConv: Lin → BN → ReLU twice, then
+/// a plain Lin) or MπNets' (pointnet2_ops: Lin → LeakyReLU three times, no
+/// normalisation; its 1/r position scale is the caller's, on the positions).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SaKind {
+    MpiFormer,
+    MpiNets,
+}
+
+impl SaKind {
+    /// The parameter names, in the order `new` takes their values.
+    pub fn params(self) -> &'static [&'static str] {
+        match self {
+            SaKind::MpiFormer => &SA_PARAMS,
+            SaKind::MpiNets => &SA_PARAMS_PLAIN,
+        }
+    }
+    fn batchnorm(self) -> bool {
+        self == SaKind::MpiFormer
+    }
+    fn hidden(self) -> Activation {
+        match self {
+            SaKind::MpiFormer => Activation::Relu,
+            SaKind::MpiNets => Activation::LeakyRelu,
+        }
+    }
+}
+
 /// Sizes: `batch` examples of n sources and k centres, S slots, widths
 /// c_in → c1 → c2 → c3 (c1 and c2 multiples of 4).
 #[derive(Clone, Copy, Debug)]
@@ -32,7 +61,11 @@ pub struct SaShape {
     pub slots: usize,
     pub widths: [usize; 4],
     pub nbr_offset: usize,
+    pub kind: SaKind,
 }
+
+/// MπNets' layer: the same without the BatchNorms.
+pub const SA_PARAMS_PLAIN: [&str; 7] = ["w1x", "w1pos", "b1", "w2", "b2", "w3", "b3"];
 
 /// Parameters in our layout: W₁ₓ [c_in, c1], W_pos [3, c1] (the rows of the
 /// first Linear after x), b₁, then BN₁ (γ, β), W₂ [c1, c2], b₂, BN₂, W₃ [c2, c3], b₃.
@@ -51,22 +84,32 @@ pub const SA_PARAMS: [&str; 11] = [
 ];
 
 impl SaShape {
-    /// Element counts of the parameters, in `SA_PARAMS` order.
-    pub fn param_sizes(&self) -> [usize; 11] {
+    /// Element counts of the parameters, in `kind.params()` order.
+    pub fn param_sizes(&self) -> Vec<usize> {
         let [ci, c1, c2, c3] = self.widths;
-        [
-            ci * c1,
-            3 * c1,
-            c1,
-            c1,
-            c1,
-            c1 * c2,
-            c2,
-            c2,
-            c2,
-            c2 * c3,
-            c3,
-        ]
+        self.kind
+            .params()
+            .iter()
+            .map(|name| match *name {
+                "w1x" => ci * c1,
+                "w1pos" => 3 * c1,
+                "b1" | "bn1.gamma" | "bn1.beta" => c1,
+                "w2" => c1 * c2,
+                "b2" | "bn2.gamma" | "bn2.beta" => c2,
+                "w3" => c2 * c3,
+                "b3" => c3,
+                other => unreachable!("parameter {other}"),
+            })
+            .collect()
+    }
+
+    /// Where parameter `name` is in `kind.params()`.
+    fn index(&self, name: &str) -> usize {
+        self.kind
+            .params()
+            .iter()
+            .position(|n| *n == name)
+            .expect("a parameter of this kind")
     }
     fn edges(&self) -> usize {
         self.batch * self.k * self.slots
@@ -101,7 +144,7 @@ pub struct SaLayerTrain {
     pub grads: Vec<GpuTensor<f32>>,
     /// BN₁, BN₂ running statistics [2, c] (mean, var).
     pub running: [GpuTensor<f32>; 2],
-    bns: [BatchNormTrain; 2],
+    bns: Vec<BatchNormTrain>,
     pool: MaxPoolTrain,
     forward: Vec<Op>,
     backward: Vec<Backward>,
@@ -138,12 +181,16 @@ impl SaLayerTrain {
             ));
         }
         let t = |label: &str, n: usize| gpu.zeros::<f32>(label, &[n]);
-        let params: Vec<GpuTensor<f32>> = SA_PARAMS
+        let params: Vec<GpuTensor<f32>> = s
+            .kind
+            .params()
             .iter()
             .zip(values)
             .map(|(name, v)| gpu.tensor(name, &[v.len()], v))
             .collect::<Result<_>>()?;
-        let grads: Vec<GpuTensor<f32>> = SA_PARAMS
+        let grads: Vec<GpuTensor<f32>> = s
+            .kind
+            .params()
             .iter()
             .zip(&sizes)
             .map(|(name, &n)| t(&format!("d {name}"), n))
@@ -158,22 +205,43 @@ impl SaLayerTrain {
         let y2 = t("y2", e * c2);
         let r2 = t("r2", e * c2);
         let pre3 = t("pre3", e * c3);
+        // Without BatchNorm the activations read the Linear outputs directly;
+        // MπNets' last LeakyReLU comes before the max.
+        let plain = !s.kind.batchnorm();
+        let (y1, y2) = if plain {
+            (pre1.clone_handle(), pre2.clone_handle())
+        } else {
+            (y1, y2)
+        };
+        let a3 = if plain {
+            t("a3", e * c3)
+        } else {
+            pre3.clone_handle()
+        };
         let out = t("sa out", bn_n * c3);
         let arg = gpu.zeros::<u32>("sa arg", &[bn_n * c3]);
-        let (dout, dpre3, dr2, dy2, dpre2) = (
+        let (dout, dpre3, dr2, dpre2) = (
             t("dout", bn_n * c3),
             t("dpre3", e * c3),
             t("dr2", e * c2),
-            t("dy2", e * c2),
             t("dpre2", e * c2),
         );
-        let (dr1, dy1, dpre1, dsrc, dx) = (
+        let (dr1, dpre1, dsrc, dx) = (
             t("dr1", e * c1),
-            t("dy1", e * c1),
             t("dpre1", e * c1),
             t("dsrc", rows_src * c1),
             t("dx", rows_src * ci),
         );
+        let (dy1, dy2) = if plain {
+            (dpre1.clone_handle(), dpre2.clone_handle())
+        } else {
+            (t("dy1", e * c1), t("dy2", e * c2))
+        };
+        let da3 = if plain {
+            t("da3", e * c3)
+        } else {
+            dpre3.clone_handle()
+        };
         let running = [
             gpu.tensor(
                 "bn1 running",
@@ -188,6 +256,7 @@ impl SaLayerTrain {
         ];
         let p = &params;
         let gr = &grads;
+        let at = |name: &str| s.index(name);
         let chunk = EdgeChunk {
             n: s.n,
             k: s.k,
@@ -202,7 +271,10 @@ impl SaLayerTrain {
                   dy: &GpuTensor<f32>,
                   dxs: &GpuTensor<f32>,
                   w: usize| {
-            let (gi, bi) = (3 + 4 * i, 4 + 4 * i);
+            let (gi, bi) = (
+                at(&format!("bn{}.gamma", i + 1)),
+                at(&format!("bn{}.beta", i + 1)),
+            );
             BatchNormTrain::new(
                 gpu,
                 bn_n,
@@ -223,31 +295,36 @@ impl SaLayerTrain {
                 },
             )
         };
-        let bns = [
-            bn(0, &pre1, &y1, &dy1, &dpre1, c1)?,
-            bn(1, &pre2, &y2, &dy2, &dpre2, c2)?,
-        ];
+        let bns = if plain {
+            Vec::new()
+        } else {
+            vec![
+                bn(0, &pre1, &y1, &dy1, &dpre1, c1)?,
+                bn(1, &pre2, &y2, &dy2, &dpre2, c2)?,
+            ]
+        };
         let pool = MaxPoolTrain::new(
             gpu,
             bn_n,
             s.slots,
             c3,
             PoolTensors {
-                h: &pre3,
+                h: &a3,
                 out: &out,
                 arg: &arg,
                 dout: &dout,
-                dh: &dpre3,
+                dh: &da3,
             },
         )?;
         let bias = |m, k, n| GemmSpec::new(m, k, n).with_bias();
-        let forward = vec![
+        let act = s.kind.hidden();
+        let mut forward = vec![
             Op::Gemm(Gemm::new(
                 gpu,
                 bias(rows_src, ci, c1),
                 &x,
-                &p[0],
-                Some(&p[2]),
+                &p[at("w1x")],
+                Some(&p[at("b1")]),
                 &src,
             )?),
             Op::Dispatch(edge_hidden(
@@ -255,34 +332,45 @@ impl SaLayerTrain {
                 &src,
                 g.pos,
                 g.centres,
-                &p[1],
+                &p[at("w1pos")],
                 g.nbr,
                 chunk,
                 Activation::None,
                 &pre1,
             )?),
-            Op::Bn(0),
-            Op::Act(ActivationForward::new(gpu, Activation::Relu, &y1, &r1)?),
+        ];
+        if !plain {
+            forward.push(Op::Bn(0));
+        }
+        forward.extend([
+            Op::Act(ActivationForward::new(gpu, act, &y1, &r1)?),
             Op::Gemm(Gemm::new(
                 gpu,
                 bias(e, c1, c2),
                 &r1,
-                &p[5],
-                Some(&p[6]),
+                &p[at("w2")],
+                Some(&p[at("b2")]),
                 &pre2,
             )?),
-            Op::Bn(1),
-            Op::Act(ActivationForward::new(gpu, Activation::Relu, &y2, &r2)?),
+        ]);
+        if !plain {
+            forward.push(Op::Bn(1));
+        }
+        forward.extend([
+            Op::Act(ActivationForward::new(gpu, act, &y2, &r2)?),
             Op::Gemm(Gemm::new(
                 gpu,
                 bias(e, c2, c3),
                 &r2,
-                &p[9],
-                Some(&p[10]),
+                &p[at("w3")],
+                Some(&p[at("b3")]),
                 &pre3,
             )?),
-            Op::Pool,
-        ];
+        ]);
+        if plain {
+            forward.push(Op::Act(ActivationForward::new(gpu, act, &pre3, &a3)?));
+        }
+        forward.push(Op::Pool);
         let lin =
             |x: &GpuTensor<f32>, w: usize, dy: &GpuTensor<f32>, dxs: &GpuTensor<f32>, m, k, n| {
                 LinearBackward::new(
@@ -302,7 +390,7 @@ impl SaLayerTrain {
                     true,
                 )
             };
-        // The first Linear's bias is b₁ (index 2), after W_pos (index 1).
+        // The first Linear's bias is b₁, after W_pos.
         let first = LinearBackward::new(
             gpu,
             rows_src,
@@ -310,11 +398,11 @@ impl SaLayerTrain {
             c1,
             LinearGrads {
                 x: &x,
-                w: &p[0],
+                w: &p[at("w1x")],
                 dy: &dsrc,
                 dx: Some(&dx),
-                dw: &gr[0],
-                db: Some(&gr[2]),
+                dw: &gr[at("w1x")],
+                db: Some(&gr[at("b1")]),
             },
             false,
             true,
@@ -336,34 +424,30 @@ impl SaLayerTrain {
                 nbr: g.nbr,
                 dpre: &dpre1,
                 dsrc: &dsrc,
-                dwpos: &gr[1],
+                dwpos: &gr[at("w1pos")],
             },
         )?;
-        let backward = vec![
-            Backward::Pool,
-            Backward::Linear(lin(&r2, 9, &dpre3, &dr2, e, c2, c3)?),
-            Backward::Act(ActivationBackward::new(
-                gpu,
-                Activation::Relu,
-                &y2,
-                &dr2,
-                &dy2,
-                false,
-            )?),
-            Backward::Bn(1),
-            Backward::Linear(lin(&r1, 5, &dpre2, &dr1, e, c1, c2)?),
-            Backward::Act(ActivationBackward::new(
-                gpu,
-                Activation::Relu,
-                &y1,
-                &dr1,
-                &dy1,
-                false,
-            )?),
-            Backward::Bn(0),
-            Backward::Edges(edges),
-            Backward::Linear(first),
-        ];
+        let mut backward = vec![Backward::Pool];
+        if plain {
+            backward.push(Backward::Act(ActivationBackward::new(
+                gpu, act, &pre3, &da3, &dpre3, false,
+            )?));
+        }
+        backward.extend([
+            Backward::Linear(lin(&r2, at("w3"), &dpre3, &dr2, e, c2, c3)?),
+            Backward::Act(ActivationBackward::new(gpu, act, &y2, &dr2, &dy2, false)?),
+        ]);
+        if !plain {
+            backward.push(Backward::Bn(1));
+        }
+        backward.extend([
+            Backward::Linear(lin(&r1, at("w2"), &dpre2, &dr1, e, c1, c2)?),
+            Backward::Act(ActivationBackward::new(gpu, act, &y1, &dr1, &dy1, false)?),
+        ]);
+        if !plain {
+            backward.push(Backward::Bn(0));
+        }
+        backward.extend([Backward::Edges(edges), Backward::Linear(first)]);
         // dsrc is a scatter target: zeroed by zero_grads with the parameters.
         let mut grads_and_scratch = grads;
         grads_and_scratch.push(dsrc);
@@ -408,7 +492,7 @@ impl SaLayerTrain {
         }
     }
 
-    /// Zeroes the parameter gradients (the first `SA_PARAMS.len()` of
+    /// Zeroes the parameter gradients (the first `kind.params().len()` of
     /// `grads`) and the scatter target behind them.
     pub fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
         for g in &self.grads {

@@ -5,6 +5,7 @@
 pub mod activation;
 pub mod attention;
 pub mod edges;
+pub mod groupnorm;
 pub mod layernorm;
 pub mod linear;
 pub mod pool;

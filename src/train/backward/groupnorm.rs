@@ -1,0 +1,200 @@
+//! GroupNorm (+ LeakyReLU) backward (`shaders/groupnorm_backward.wgsl`),
+//! the backward of `gpu::groupnorm::group_norm` (MπNets' fc layers): the
+//! input gradient per (row, group), then γ and β gradients per channel.
+
+use crate::error::{Error, Result};
+use crate::gpu::gemm::Activation;
+use crate::gpu::groupnorm::{GroupNormShape, GROUP_NORM_EPS};
+use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+
+const SRC: &str = include_str!("../../../shaders/groupnorm_backward.wgsl");
+
+const ACCESS: [Access; 9] = [
+    Access::Read,
+    Access::Read,
+    Access::Read,
+    Access::Read,
+    Access::ReadWrite,
+    Access::ReadWrite,
+    Access::ReadWrite,
+    Access::ReadWrite,
+    Access::Uniform,
+];
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    rows: u32,
+    channels: u32,
+    groups: u32,
+    act: u32,
+    eps: f32,
+    _pad: [u32; 3],
+}
+
+/// Where the backward reads ([rows, channels] x, the forward's output and
+/// its gradient) and writes (dx; dγ, dβ accumulate).
+pub struct GroupNormGrads<'a> {
+    pub x: &'a GpuTensor<f32>,
+    pub gamma: &'a GpuTensor<f32>,
+    pub out: &'a GpuTensor<f32>,
+    pub dout: &'a GpuTensor<f32>,
+    pub dx: &'a GpuTensor<f32>,
+    pub dgamma: &'a GpuTensor<f32>,
+    pub dbeta: &'a GpuTensor<f32>,
+}
+
+pub struct GroupNormBackward {
+    input: Dispatch,
+    params: Dispatch,
+    _keep: (wgpu::Buffer, GpuTensor<f32>),
+}
+
+impl GroupNormBackward {
+    pub fn new(gpu: &Gpu, s: GroupNormShape, t: GroupNormGrads) -> Result<Self> {
+        let n = s.rows * s.channels;
+        let act = match s.activation {
+            Activation::None => 0,
+            Activation::LeakyRelu => 1,
+            other => {
+                return Err(Error::invalid(
+                    "GroupNorm backward activation",
+                    format!("{other:?} is not supported"),
+                ))
+            }
+        };
+        if s.groups == 0
+            || !s.channels.is_multiple_of(s.groups)
+            || [t.x.len(), t.out.len(), t.dout.len(), t.dx.len()] != [n; 4]
+            || [t.gamma.len(), t.dgamma.len(), t.dbeta.len()] != [s.channels; 3]
+        {
+            return Err(Error::shape(
+                "GroupNorm backward",
+                format!(
+                    "x, out, dout, dx of {} × {} in {} groups; γ, dγ, dβ of {}",
+                    s.rows, s.channels, s.groups, s.channels
+                ),
+                format!(
+                    "{}, {}, {}, {}; {}, {}, {}",
+                    t.x.len(),
+                    t.out.len(),
+                    t.dout.len(),
+                    t.dx.len(),
+                    t.gamma.len(),
+                    t.dgamma.len(),
+                    t.dbeta.len()
+                ),
+            ));
+        }
+        let stats = gpu.zeros::<f32>("group norm stats", &[s.rows.max(1), s.groups, 2]);
+        let params = uniform(
+            gpu,
+            "group norm backward params",
+            &Params {
+                rows: s.rows as u32,
+                channels: s.channels as u32,
+                groups: s.groups as u32,
+                act,
+                eps: GROUP_NORM_EPS,
+                _pad: [0; 3],
+            },
+        );
+        let buffers = [
+            t.x.buffer(),
+            t.gamma.buffer(),
+            t.out.buffer(),
+            t.dout.buffer(),
+            t.dx.buffer(),
+            t.dgamma.buffer(),
+            t.dbeta.buffer(),
+            stats.buffer(),
+            &params,
+        ];
+        let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS))?;
+            k.dispatch(gpu, entry, &buffers, grid)
+        };
+        Ok(GroupNormBackward {
+            input: bind(
+                "group_norm_backward_input",
+                [groups_for(s.groups, 64), s.rows as u32, 1],
+            )?,
+            params: bind(
+                "group_norm_backward_params",
+                [groups_for(s.channels, 64), 1, 1],
+            )?,
+            _keep: (params, stats),
+        })
+    }
+
+    pub fn record(&self, rec: &mut Recorder) {
+        rec.dispatch(&self.input);
+        rec.dispatch(&self.params);
+    }
+}
+
+pub mod cpu {
+    use crate::gpu::gemm::Activation;
+    use crate::gpu::groupnorm::{GroupNormShape, GROUP_NORM_EPS};
+
+    /// act(GroupNorm(x)·γ + β) in f64 (for differences).
+    pub fn group_norm(x: &[f64], s: GroupNormShape, gamma: &[f64], beta: &[f64]) -> Vec<f64> {
+        let w = s.channels / s.groups;
+        let mut out = vec![0.0; x.len()];
+        for (r, row) in x.chunks(s.channels).enumerate() {
+            for (g, grp) in row.chunks(w).enumerate() {
+                let mean = grp.iter().sum::<f64>() / w as f64;
+                let var = grp.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / w as f64;
+                let inv = 1.0 / (var + GROUP_NORM_EPS as f64).sqrt();
+                for (i, v) in grp.iter().enumerate() {
+                    let c = g * w + i;
+                    let y = (v - mean) * inv * gamma[c] + beta[c];
+                    out[r * s.channels + c] = match s.activation {
+                        Activation::LeakyRelu if y < 0.0 => 0.01 * y,
+                        _ => y,
+                    };
+                }
+            }
+        }
+        out
+    }
+
+    /// (dx, dγ, dβ) in f64.
+    pub fn group_norm_backward(
+        x: &[f64],
+        s: GroupNormShape,
+        gamma: &[f64],
+        beta: &[f64],
+        dout: &[f64],
+    ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let w = s.channels / s.groups;
+        let out = group_norm(x, s, gamma, beta);
+        let mut dx = vec![0.0; x.len()];
+        let (mut dg, mut db) = (vec![0.0; s.channels], vec![0.0; s.channels]);
+        for r in 0..s.rows {
+            for g in 0..s.groups {
+                let at = |i: usize| r * s.channels + g * w + i;
+                let grp: Vec<f64> = (0..w).map(|i| x[at(i)]).collect();
+                let mean = grp.iter().sum::<f64>() / w as f64;
+                let var = grp.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / w as f64;
+                let inv = 1.0 / (var + GROUP_NORM_EPS as f64).sqrt();
+                let dy: Vec<f64> = (0..w)
+                    .map(|i| match s.activation {
+                        Activation::LeakyRelu if out[at(i)] < 0.0 => 0.01 * dout[at(i)],
+                        _ => dout[at(i)],
+                    })
+                    .collect();
+                let xh: Vec<f64> = grp.iter().map(|v| (v - mean) * inv).collect();
+                let gh: Vec<f64> = (0..w).map(|i| dy[i] * gamma[g * w + i]).collect();
+                let m1 = gh.iter().sum::<f64>() / w as f64;
+                let m2 = gh.iter().zip(&xh).map(|(a, b)| a * b).sum::<f64>() / w as f64;
+                for i in 0..w {
+                    dx[at(i)] = inv * (gh[i] - m1 - xh[i] * m2);
+                    dg[g * w + i] += dy[i] * xh[i];
+                    db[g * w + i] += dy[i];
+                }
+            }
+        }
+        (dx, dg, db)
+    }
+}
