@@ -170,38 +170,48 @@ impl Fixture {
     pub fn i64(&self, name: &str) -> Vec<i64> {
         bytemuck::pod_collect_to_vec(self.st().tensor(name).unwrap().data())
     }
-    /// The weights, re-serialised under their official names and loaded strictly.
-    pub fn weights(&self) -> crate::model::weights::MpiFormerWeights {
+    /// The fixture's `w.*` tensors under `prefix` + their names, re-serialised
+    /// with the fixture's config as a weights file.
+    fn weights_file(&self, prefix: &str) -> Vec<u8> {
         let (_, header) = safetensors::SafeTensors::read_metadata(&self.bytes).unwrap();
         let config = header.metadata().as_ref().unwrap()["config"].clone();
         let st = self.st();
         let mut tensors = std::collections::BTreeMap::new();
         for name in st.names() {
             if let Some(short) = name.strip_prefix("w.") {
-                let (shape, data) = self.f32(name);
-                tensors.insert(
-                    format!("mpiformer.{short}"),
-                    crate::model::weights::Tensor { shape, data },
-                );
+                tensors.insert(format!("{prefix}{short}"), self.f32(name));
             }
         }
         let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
             .iter()
-            .map(|(n, t)| {
+            .map(|(n, (shape, data))| {
                 (
                     n.clone(),
                     safetensors::tensor::TensorView::new(
                         safetensors::Dtype::F32,
-                        t.shape.clone(),
-                        bytemuck::cast_slice(&t.data),
+                        shape.clone(),
+                        bytemuck::cast_slice(data),
                     )
                     .unwrap(),
                 )
             })
             .collect();
         let meta = std::collections::HashMap::from([("config".to_string(), config)]);
-        let bytes = safetensors::serialize(views, Some(meta)).unwrap();
-        crate::model::weights::MpiFormerWeights::from_safetensors(&bytes, None)
+        safetensors::serialize(views, Some(meta)).unwrap()
+    }
+
+    /// MπFormer weights (a reference fixture's), loaded strictly.
+    pub fn weights(&self) -> crate::model::weights::MpiFormerWeights {
+        crate::model::weights::MpiFormerWeights::from_safetensors(
+            &self.weights_file("mpiformer."),
+            None,
+        )
+        .expect("the reference's weights load strictly")
+    }
+
+    /// MπNets weights (a reference fixture's), loaded strictly.
+    pub fn mpinets_weights(&self) -> crate::model::mpinets::MpiNetsWeights {
+        crate::model::mpinets::MpiNetsWeights::from_safetensors(&self.weights_file(""))
             .expect("the reference's weights load strictly")
     }
 }

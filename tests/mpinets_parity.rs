@@ -6,12 +6,9 @@
 //! reordered f32 computation (1/r folded into the weights, GroupNorm in f32);
 //! a wrong column order, slope or group split errs by far more.
 
-use std::collections::BTreeMap;
-
 use avoid_everything::gpu::Recorder;
 use avoid_everything::model::ball_query::EMPTY;
 use avoid_everything::model::mpinets::{MpiNets, MpiNetsWeights};
-use avoid_everything::model::weights::Tensor;
 use avoid_everything::testing::{self, Tolerance};
 use safetensors::SafeTensors;
 
@@ -35,41 +32,11 @@ impl Fixture {
         let v: Vec<i64> = bytemuck::pod_collect_to_vec(self.st().tensor(name).unwrap().data());
         v.into_iter().map(|x| x as u32).collect()
     }
-    /// The weights under their official names, with the config, loaded strictly.
     fn weights(&self) -> MpiNetsWeights {
-        let (_, header) = SafeTensors::read_metadata(&self.0).unwrap();
-        let config = header.metadata().as_ref().unwrap()["config"].clone();
-        let st = self.st();
-        let mut tensors = BTreeMap::new();
-        for name in st.names() {
-            if let Some(short) = name.strip_prefix("w.") {
-                let t = st.tensor(name).unwrap();
-                tensors.insert(
-                    short.to_string(),
-                    Tensor {
-                        shape: t.shape().to_vec(),
-                        data: bytemuck::pod_collect_to_vec(t.data()),
-                    },
-                );
-            }
+        testing::Fixture {
+            bytes: self.0.clone(),
         }
-        let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
-            .iter()
-            .map(|(n, t)| {
-                (
-                    n.clone(),
-                    safetensors::tensor::TensorView::new(
-                        safetensors::Dtype::F32,
-                        t.shape.clone(),
-                        bytemuck::cast_slice(&t.data),
-                    )
-                    .unwrap(),
-                )
-            })
-            .collect();
-        let meta = std::collections::HashMap::from([("config".to_string(), config)]);
-        let bytes = safetensors::serialize(views, Some(meta)).unwrap();
-        MpiNetsWeights::from_safetensors(&bytes).unwrap()
+        .mpinets_weights()
     }
 }
 

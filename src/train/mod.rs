@@ -15,6 +15,7 @@ pub mod dropout;
 pub mod encoder;
 pub mod loss;
 pub mod mpiformer;
+pub mod mpinets;
 pub mod run;
 pub mod sa;
 pub mod step;

@@ -5,6 +5,7 @@ the Rust parity tests.
 
     python3 tools/reference/mpinets_reference.py --config small --out assets/fixtures/mpinets_small.safetensors
     python3 tools/reference/mpinets_reference.py --config full  --out /tmp/mpinets_full.safetensors
+    python3 tools/reference/mpinets_reference.py --config small --train --out assets/fixtures/mpinets_train_small.safetensors
 
 Needs torch and numpy only. The official model needs the CUDA-only
 pointnet2_ops; its point operations are written out here as the spec states
@@ -16,7 +17,10 @@ after each, max over the samples; SA3 over all centres on absolute xyz; the
 fc layers with GroupNorm(16); the joint encoder; concatenation; the decoder.
 Weights are random with the official state-dict names. The file holds the
 weights (`w.<name>`), the inputs (`xyz` [B, N, 4], `q` [B, 7]) and every stage
-(`stage.*`), plus the config as JSON metadata.
+(`stage.*`), plus the config as JSON metadata. With --train also the
+gradients of L = sum(C * dq) (`grad.<name>`) and the weights after one and two
+steps of the released optimiser (clip_grad_norm_(1.0), then Adam, betas
+0.9/0.999, no weight decay) at lr `train.lr` (`step1.<name>`, `step2.<name>`).
 """
 
 import argparse
@@ -46,6 +50,8 @@ CONFIGS = {
 }
 COMMON = dict(sa_radii=[0.05, 0.3], max_neighbours=128, groups=16)
 SLOPE = 0.01
+# Large enough for the optimiser's updates to show in f32.
+TRAIN_LR = 1e-2
 
 
 def random_weights(c, g):
@@ -176,6 +182,7 @@ def main():
     ap.add_argument("--batch", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", required=True)
+    ap.add_argument("--train", action="store_true", help="also export gradients and two optimiser steps")
     args = ap.parse_args()
     torch.set_num_threads(max(1, os.cpu_count() or 1))
     c = dict(CONFIGS[args.config], **COMMON)
@@ -189,7 +196,29 @@ def main():
     for name in stages[0]:
         stacked = torch.stack([s[name] for s in stages])
         t[f"stage.{name}"] = stacked.numpy().astype(np.int64 if stacked.dtype == torch.int64 else np.float32)
-    meta = {"config": json.dumps(c), "source": f"tools/reference/mpinets_reference.py --config {args.config} --seed {args.seed}, torch {torch.__version__}"}
+    if args.train:
+        params = {k: v.clone().requires_grad_(True) for k, v in w.items()}
+
+        def batch_delta():
+            return torch.stack([forward(params, c, xyz[b], q[b])["delta_q"] for b in range(args.batch)])
+
+        C = torch.rand(args.batch, 7, generator=g) * 2 - 1
+        (batch_delta() * C).sum().backward()
+        t["train.C"] = C.numpy()
+        for k, v in params.items():
+            t[f"grad.{k}"] = v.grad.numpy().copy()
+        trainable = list(params.values())
+        opt = torch.optim.Adam(trainable, lr=TRAIN_LR, betas=(0.9, 0.999), eps=1e-8)
+        for step in range(2):
+            if step > 0:
+                opt.zero_grad()
+                (batch_delta() * C).sum().backward()
+            torch.nn.utils.clip_grad_norm_(trainable, 1.0)
+            opt.step()
+            for k, v in params.items():
+                t[f"step{step + 1}.{k}"] = v.detach().numpy().copy()
+        t["train.lr"] = np.array([TRAIN_LR], dtype=np.float32)
+    meta = {"config": json.dumps(c), "source": f"tools/reference/mpinets_reference.py --config {args.config} --seed {args.seed}{' --train' if args.train else ''}, torch {torch.__version__}"}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     write_safetensors(args.out, t, meta)
     print(f"wrote {args.out}: {len(t)} tensors; delta_q[0] = {stages[0]['delta_q'].tolist()}")
