@@ -364,6 +364,9 @@ enum BenchCommand {
         /// Also the paper's model (slow on a software adapter).
         #[arg(long)]
         full: bool,
+        /// Also MπNets (small; with --full also the paper's).
+        #[arg(long)]
+        mpinets: bool,
         #[arg(long, default_value = "bench-out/train.json")]
         json: PathBuf,
     },
@@ -718,18 +721,12 @@ fn main() -> Result<()> {
                     batches,
                     steps,
                     full,
+                    mpinets,
                     json,
                 },
         } => {
-            use avoid_everything::model::config::MpiFormerConfig;
             let gpu = Gpu::new(cli.adapter)?;
-            let mut models = vec![(
-                "small (d 64, 2 layers, 512 obstacle points)",
-                MpiFormerConfig::small_on_robot(),
-            )];
-            if full {
-                models.push(("paper (d 512, 8 layers)", MpiFormerConfig::default()));
-            }
+            let models = bench::train::models(full, mpinets)?;
             let bar = spinner(cli.quiet);
             let report = bench::train::run(&gpu, &models, &batches, steps, |m| {
                 bar.set_message(m.to_string())

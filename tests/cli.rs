@@ -691,3 +691,39 @@ fn train_reads_a_toml_config_logs_json_and_validates() {
     assert!(!out.status.success() && err.contains("bach"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn train_trains_mpinets_into_a_model_file_eval_loads() {
+    let dir = std::env::temp_dir().join(format!("avoid-train-mpinets-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let data = training_data(&dir);
+    let run = dir.join("run");
+    let out = avoid()
+        .args([
+            "train", "--model", "mpinets", "--small", "--batch", "2", "--steps", "2", "-q",
+            "--data",
+        ])
+        .arg(&data)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success() && text.contains("2 steps"), "{text}");
+    let bytes = std::fs::read(run.join("weights.safetensors")).unwrap();
+    let w = avoid_everything::model::any::ModelWeights::from_safetensors(&bytes, None).unwrap();
+    assert!(matches!(
+        w,
+        avoid_everything::model::any::ModelWeights::MpiNets(_)
+    ));
+    // The released MπNets optimiser: constant 1e-4.
+    let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    assert!(log.lines().nth(1).unwrap().starts_with("1,1e-4,"), "{log}");
+    let settings = std::fs::read_to_string(run.join("train.toml")).unwrap();
+    assert!(settings.contains("model = \"mpinets\""), "{settings}");
+    std::fs::remove_dir_all(&dir).ok();
+}

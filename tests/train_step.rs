@@ -4,7 +4,9 @@
 //! model that does not fit the robot's point sets is refused.
 
 use avoid_everything::bench::train::synthetic_data;
+use avoid_everything::model::any::ModelWeights;
 use avoid_everything::model::config::MpiFormerConfig;
+use avoid_everything::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::Robot;
 use avoid_everything::testing;
@@ -14,15 +16,29 @@ use rand::SeedableRng;
 
 #[test]
 fn steps_on_a_fixed_batch_cut_its_loss() {
-    let gpu = testing::gpu();
-    let robot = Robot::panda().unwrap();
-    let mut data = synthetic_data(&robot).unwrap();
-    data = data.select(&[0]);
     let w = MpiFormerWeights::random(
         MpiFormerConfig::small_on_robot(),
         &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
     )
     .unwrap();
+    fixed_batch_loss_falls(ModelWeights::MpiFormer(w));
+}
+
+#[test]
+fn mpinets_steps_on_a_fixed_batch_cut_its_loss() {
+    let w = MpiNetsWeights::random(
+        MpiNetsConfig::small_on_robot(),
+        &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
+    )
+    .unwrap();
+    fixed_batch_loss_falls(ModelWeights::MpiNets(w));
+}
+
+fn fixed_batch_loss_falls(w: ModelWeights) {
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let mut data = synthetic_data(&robot).unwrap();
+    data = data.select(&[0]);
     let opts = AdamWOptions {
         min_lr: 3e-4,
         max_lr: 3e-4,
@@ -70,8 +86,14 @@ fn a_model_that_does_not_fit_the_robot_is_refused() {
         &mut rand_chacha::ChaCha8Rng::seed_from_u64(3),
     )
     .unwrap();
-    let err = Trainer::new(gpu, &robot, &w, data, TrainerOptions::default())
-        .err()
-        .expect("refused");
+    let err = Trainer::new(
+        gpu,
+        &robot,
+        &ModelWeights::MpiFormer(w),
+        data,
+        TrainerOptions::default(),
+    )
+    .err()
+    .expect("refused");
     assert!(err.to_string().contains("point sets"), "{err}");
 }

@@ -11,6 +11,7 @@ use rand::SeedableRng;
 
 use crate::error::Result;
 use crate::gpu::{counters, Gpu, GpuInfo};
+use crate::model::any::ModelWeights;
 use crate::model::config::MpiFormerConfig;
 use crate::model::weights::MpiFormerWeights;
 use crate::plan::dataset::ExpertSet;
@@ -63,10 +64,52 @@ pub fn synthetic_data(robot: &Robot) -> Result<ExpertSet> {
     Ok(set)
 }
 
+/// Random weights of each benchmarked model: MπFormer small (and the
+/// paper's with `full`), and with `mpinets` MπNets at the same sizes.
+pub fn models(full: bool, mpinets: bool) -> Result<Vec<(&'static str, ModelWeights)>> {
+    use crate::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
+    let rng = || rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let former = |c: MpiFormerConfig| -> Result<ModelWeights> {
+        Ok(ModelWeights::MpiFormer(MpiFormerWeights::random(
+            c,
+            &mut rng(),
+        )?))
+    };
+    let nets = |c: MpiNetsConfig| -> Result<ModelWeights> {
+        Ok(ModelWeights::MpiNets(MpiNetsWeights::random(
+            c,
+            &mut rng(),
+        )?))
+    };
+    let mut out = vec![(
+        "MπFormer small (d 64, 2 layers, 512 obstacle points)",
+        former(MpiFormerConfig::small_on_robot())?,
+    )];
+    if full {
+        out.push((
+            "MπFormer paper (d 512, 8 layers)",
+            former(MpiFormerConfig::default())?,
+        ));
+    }
+    if mpinets {
+        out.push((
+            "MπNets small (512 obstacle points)",
+            nets(MpiNetsConfig::small_on_robot())?,
+        ));
+        if full {
+            out.push((
+                "MπNets paper (19.1 M parameters)",
+                nets(MpiNetsConfig::default())?,
+            ));
+        }
+    }
+    Ok(out)
+}
+
 /// `steps` timed steps (after one warm-up) per (model, batch).
 pub fn run(
     gpu: &Gpu,
-    models: &[(&str, MpiFormerConfig)],
+    models: &[(&str, ModelWeights)],
     batches: &[usize],
     steps: usize,
     mut progress: impl FnMut(&str),
@@ -74,11 +117,7 @@ pub fn run(
     let robot = Robot::panda()?;
     let data = synthetic_data(&robot)?;
     let mut rows = Vec::new();
-    for (name, config) in models {
-        let w = MpiFormerWeights::random(
-            config.clone(),
-            &mut rand_chacha::ChaCha8Rng::seed_from_u64(5),
-        )?;
+    for (name, w) in models {
         for &b in batches {
             progress(&format!("{name} model, batch {b}"));
             let before = counters::snapshot();
@@ -87,7 +126,7 @@ pub fn run(
                 seed: 1,
                 ..TrainerOptions::default()
             };
-            let mut t = Trainer::new(gpu, &robot, &w, data.clone(), opts)?;
+            let mut t = Trainer::new(gpu, &robot, w, data.clone(), opts)?;
             t.step(gpu)?;
             let mib = (counters::snapshot() - before).bytes_allocated as f64 / (1 << 20) as f64;
             let began = Instant::now();

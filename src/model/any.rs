@@ -61,6 +61,21 @@ impl ModelWeights {
         })
     }
 
+    /// Obstacle points per cloud.
+    pub fn obstacle_points(&self) -> usize {
+        match self {
+            ModelWeights::MpiFormer(w) => w.config.obstacle_points,
+            ModelWeights::MpiNets(w) => w.config.obstacle_points,
+        }
+    }
+
+    pub fn to_safetensors(&self) -> Result<Vec<u8>> {
+        match self {
+            ModelWeights::MpiFormer(w) => w.to_safetensors(),
+            ModelWeights::MpiNets(w) => w.to_safetensors(),
+        }
+    }
+
     fn inner(&self) -> &dyn NetWeights {
         match self {
             ModelWeights::MpiFormer(w) => w,

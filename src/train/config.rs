@@ -10,9 +10,20 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::model::config::MpiFormerConfig;
+use crate::model::mpinets::MpiNetsConfig;
 use crate::train::adamw::AdamWOptions;
 use crate::train::dropout::DROPOUT;
-use crate::train::run::{TrainOptions, ValidationOptions};
+use crate::train::run::{ModelChoice, TrainOptions, ValidationOptions};
+
+/// Which network `avoid train` trains.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// MπFormer (AdamW 0.9/0.95, decay 1e-4, warm-up 1e-5 → 5e-5, batch 50).
+    Mpiformer,
+    /// MπNets (Adam 0.9/0.999, no decay, constant 1e-4, batch 10: jobconfig.yaml).
+    Mpinets,
+}
 
 /// Every setting optional: what was not given falls back to the next source.
 #[derive(Clone, Debug, Default, PartialEq, clap::Args, Serialize, Deserialize)]
@@ -21,6 +32,9 @@ pub struct TrainSettings {
     /// Expert trajectories (`avoid gen` output or the released data).
     #[arg(long)]
     pub data: Option<PathBuf>,
+    /// The network of a fresh run [default: mpiformer].
+    #[arg(long, value_enum)]
+    pub model: Option<ModelKind>,
     /// Run directory: weights.safetensors, optimizer.safetensors, log.csv,
     /// log.jsonl, val.csv, train.toml [default: train-out].
     #[arg(long)]
@@ -28,10 +42,10 @@ pub struct TrainSettings {
     /// Total optimiser steps; a resumed run continues up to it [default: 1000].
     #[arg(long)]
     pub steps: Option<u64>,
-    /// Samples per step [default: 50, the paper's].
+    /// Samples per step [default: 50, the paper's; MπNets 10].
     #[arg(long)]
     pub batch: Option<usize>,
-    /// The small model (d 64, 2 layers, 512 obstacle points) instead of the paper's.
+    /// The small model (MπFormer d 64, 2 layers; 512 obstacle points) instead of the paper's.
     #[arg(long)]
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub small: bool,
@@ -41,7 +55,7 @@ pub struct TrainSettings {
     /// Seeds the initialisation, the sampler, the noise and the dropout [default: 0].
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Warm-up from lr-min to lr-max over warmup steps [defaults: 1e-5, 5e-5, 5000, as pretraining.yaml].
+    /// Warm-up from lr-min to lr-max over warmup steps [defaults: 1e-5, 5e-5, 5000, as pretraining.yaml; MπNets 1e-4 constant].
     #[arg(long)]
     pub lr_min: Option<f64>,
     #[arg(long)]
@@ -75,6 +89,21 @@ macro_rules! or_fields {
     };
 }
 
+/// The optimiser each model was trained with.
+fn optimiser(kind: ModelKind) -> AdamWOptions {
+    match kind {
+        ModelKind::Mpiformer => AdamWOptions::default(),
+        ModelKind::Mpinets => AdamWOptions {
+            min_lr: 1e-4,
+            max_lr: 1e-4,
+            warmup_steps: 0,
+            beta2: 0.999,
+            weight_decay: 0.0,
+            ..AdamWOptions::default()
+        },
+    }
+}
+
 impl TrainSettings {
     /// A TOML file's settings; relative paths in it are taken from the
     /// file's directory.
@@ -98,17 +127,20 @@ impl TrainSettings {
 
     /// These settings, falling back to `other`'s where not given.
     pub fn or(self, other: TrainSettings) -> TrainSettings {
-        or_fields!(self, other; data, out, steps, batch, init, seed, lr_min, lr_max, warmup,
+        or_fields!(self, other; model, data, out, steps, batch, init, seed, lr_min, lr_max, warmup,
             dropout, checkpoint_every, val_problems, val_every, val_count, val_batch)
     }
 
-    /// Everything filled in with the paper's defaults.
+    /// Everything filled in with the paper's defaults (the released
+    /// MπNets training's for MπNets).
     pub fn with_defaults(self) -> TrainSettings {
-        let a = AdamWOptions::default();
+        let kind = self.model.unwrap_or(ModelKind::Mpiformer);
+        let a = optimiser(kind);
         self.or(TrainSettings {
+            model: Some(kind),
             out: Some("train-out".into()),
             steps: Some(1000),
-            batch: Some(50),
+            batch: Some(if kind == ModelKind::Mpinets { 10 } else { 50 }),
             seed: Some(0),
             lr_min: Some(a.min_lr),
             lr_max: Some(a.max_lr),
@@ -149,10 +181,13 @@ impl TrainSettings {
             out: s.out.clone().expect("defaulted"),
             steps: s.steps.expect("defaulted"),
             batch: s.batch.expect("defaulted"),
-            config: if s.small {
-                MpiFormerConfig::small_on_robot()
-            } else {
-                MpiFormerConfig::default()
+            model: match (s.model.expect("defaulted"), s.small) {
+                (ModelKind::Mpiformer, true) => {
+                    ModelChoice::MpiFormer(MpiFormerConfig::small_on_robot())
+                }
+                (ModelKind::Mpiformer, false) => ModelChoice::MpiFormer(MpiFormerConfig::default()),
+                (ModelKind::Mpinets, true) => ModelChoice::MpiNets(MpiNetsConfig::small_on_robot()),
+                (ModelKind::Mpinets, false) => ModelChoice::MpiNets(MpiNetsConfig::default()),
             },
             init: s.init.clone(),
             seed: s.seed.expect("defaulted"),
@@ -160,7 +195,7 @@ impl TrainSettings {
                 min_lr: s.lr_min.expect("defaulted"),
                 max_lr: s.lr_max.expect("defaulted"),
                 warmup_steps: s.warmup.expect("defaulted"),
-                ..AdamWOptions::default()
+                ..optimiser(s.model.expect("defaulted"))
             },
             dropout,
             checkpoint_every: s.checkpoint_every.expect("defaulted"),

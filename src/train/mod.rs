@@ -14,6 +14,7 @@ pub mod config;
 pub mod dropout;
 pub mod encoder;
 pub mod loss;
+pub mod model;
 pub mod mpiformer;
 pub mod mpinets;
 pub mod run;

@@ -159,6 +159,8 @@ impl Registry<'_> {
 }
 
 impl MpiNetsTrain {
+    // The layers index several parallel width lists at once.
+    #[allow(clippy::needless_range_loop)]
     pub fn new(gpu: &Gpu, w: &MpiNetsWeights, batch: usize) -> Result<Self> {
         w.validate()?;
         let c = w.config.clone();

@@ -24,7 +24,9 @@ use crate::error::{Error, Result};
 use crate::eval::Summary;
 use crate::fsutil::write_atomic;
 use crate::gpu::Gpu;
+use crate::model::any::ModelWeights;
 use crate::model::config::MpiFormerConfig;
+use crate::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
 use crate::model::weights::MpiFormerWeights;
 use crate::plan::dataset::ExpertSet;
 use crate::robot::Robot;
@@ -42,7 +44,7 @@ pub struct TrainOptions {
     pub steps: u64,
     pub batch: usize,
     /// The model for a fresh run without `init`.
-    pub config: MpiFormerConfig,
+    pub model: ModelChoice,
     /// Weights to start from (a fresh run only).
     pub init: Option<PathBuf>,
     pub seed: u64,
@@ -303,9 +305,30 @@ fn restore_optimizer(gpu: &Gpu, t: &mut Trainer, path: &Path) -> Result<()> {
     Ok(())
 }
 
-fn load_weights(path: &Path) -> Result<MpiFormerWeights> {
+fn load_weights(path: &Path) -> Result<ModelWeights> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    MpiFormerWeights::from_safetensors(&bytes, None)
+    ModelWeights::from_safetensors(&bytes, None)
+}
+
+/// Which model a fresh run initialises.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ModelChoice {
+    MpiFormer(MpiFormerConfig),
+    MpiNets(MpiNetsConfig),
+}
+
+impl ModelChoice {
+    fn random(&self, seed: u64) -> Result<ModelWeights> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        Ok(match self {
+            ModelChoice::MpiFormer(c) => {
+                ModelWeights::MpiFormer(MpiFormerWeights::random(c.clone(), &mut rng)?)
+            }
+            ModelChoice::MpiNets(c) => {
+                ModelWeights::MpiNets(MpiNetsWeights::random(c.clone(), &mut rng)?)
+            }
+        })
+    }
 }
 
 /// Runs (or resumes) the training in `opts.out`; `progress` sees each step.
@@ -339,10 +362,7 @@ pub fn train(
     } else if let Some(init) = &opts.init {
         load_weights(init)?
     } else {
-        MpiFormerWeights::random(
-            opts.config.clone(),
-            &mut rand_chacha::ChaCha8Rng::seed_from_u64(opts.seed),
-        )?
+        opts.model.random(opts.seed)?
     };
     let resumed_at = existing.then_some(());
     let trainer_opts = TrainerOptions {
@@ -383,7 +403,10 @@ pub fn train(
         "steps": opts.steps,
         "seed": opts.seed,
         "dropout": opts.dropout,
-        "config": weights.config,
+        "model": match &weights {
+            ModelWeights::MpiFormer(w) => serde_json::json!({"mpiformer": w.config}),
+            ModelWeights::MpiNets(w) => serde_json::json!({"mpinets": w.config}),
+        },
         "adamw": format!("{:?}", opts.adamw),
     });
     write_atomic(

@@ -8,7 +8,7 @@ use rand::SeedableRng;
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Readback, Recorder};
-use crate::model::weights::MpiFormerWeights;
+use crate::model::any::{ModelWeights, NetWeights};
 use crate::plan::dataset::ExpertSet;
 use crate::robot::Robot;
 use crate::scene::Obstacles;
@@ -16,7 +16,7 @@ use crate::train::adamw::{AdamW, AdamWOptions};
 use crate::train::batch::{StateSampler, TrainingBatch, INPUT_NOISE_RAD};
 use crate::train::dropout::{site_seed, DROPOUT};
 use crate::train::loss::{LossOptions, LossTerms, TrainLoss};
-use crate::train::mpiformer::MpiFormerTrain;
+use crate::train::model::TrainModel;
 
 /// What a trainer is built with besides the model and the data.
 #[derive(Clone, Copy, Debug)]
@@ -42,8 +42,10 @@ impl Default for TrainerOptions {
 }
 
 pub struct Trainer {
+    /// The robot batches and the loss use (its Real limits normalise joints
+    /// as the model expects).
     pub robot: Robot,
-    pub model: MpiFormerTrain,
+    pub model: Box<dyn TrainModel>,
     pub batch: TrainingBatch,
     pub loss: TrainLoss,
     pub optimizer: AdamW,
@@ -60,21 +62,20 @@ impl Trainer {
     pub fn new(
         gpu: &Gpu,
         robot: &Robot,
-        weights: &MpiFormerWeights,
+        weights: &ModelWeights,
         data: ExpertSet,
         opts: TrainerOptions,
     ) -> Result<Self> {
         let (batch, seed) = (opts.batch, opts.seed);
-        let c = &weights.config;
-        if c.robot_points != robot.points.robot.len()
-            || c.target_points != robot.points.gripper.len()
+        if weights.robot_points() != robot.points.robot.len()
+            || weights.target_points() != robot.points.gripper.len()
         {
             return Err(Error::invalid(
                 "training config",
                 format!(
                     "the model takes {} robot and {} target points; the robot's point sets hold {} and {}",
-                    c.robot_points,
-                    c.target_points,
+                    weights.robot_points(),
+                    weights.target_points(),
                     robot.points.robot.len(),
                     robot.points.gripper.len()
                 ),
@@ -86,19 +87,19 @@ impl Trainer {
             .map(|o| o.primitives().len())
             .max()
             .unwrap_or(1);
-        let model = MpiFormerTrain::new(gpu, weights, batch, opts.dropout)?;
-        let tb = TrainingBatch::new(gpu, robot, batch, max_prims, c.obstacle_points)?;
+        let (model, robot) = crate::train::model::build(gpu, weights, robot, batch, opts.dropout)?;
+        let tb = TrainingBatch::new(gpu, &robot, batch, max_prims, weights.obstacle_points())?;
         let loss = TrainLoss::new(
             gpu,
-            robot,
+            &robot,
             batch,
             max_prims,
             LossOptions::default(),
-            &model.delta,
+            model.delta(),
         )?;
         let optimizer = AdamW::group(gpu, &model.parameters(), opts.adamw)?;
         Ok(Trainer {
-            robot: robot.clone(),
+            robot,
             sampler: StateSampler::new(&data, seed)?,
             model,
             batch: tb,
@@ -150,14 +151,14 @@ impl Trainer {
             .set_dropout_seed(gpu, site_seed(seed, self.dropout_seed));
         let mut rec = Recorder::new(gpu, "training step");
         self.batch.record(gpu, &mut rec, seed);
-        rec.copy(&self.batch.cloud, &self.model.cloud)?;
-        rec.copy(&self.batch.q, &self.model.q)?;
+        rec.copy(&self.batch.cloud, self.model.cloud())?;
+        rec.copy(&self.batch.q, self.model.q())?;
         rec.copy(&self.batch.q, &self.loss.q)?;
         rec.copy(&self.batch.target, &self.loss.target)?;
         self.model.record_forward(&mut rec);
         self.loss.record(&mut rec);
         if update {
-            rec.copy(&self.loss.grad, &self.model.ddelta)?;
+            rec.copy(&self.loss.grad, self.model.ddelta())?;
             self.model.record_backward(&mut rec);
             self.optimizer.record_step(gpu, &mut rec);
         }

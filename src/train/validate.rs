@@ -7,8 +7,7 @@ use std::path::Path;
 use crate::error::{Error, Result};
 use crate::eval::{self, metrics::Summary, Observe};
 use crate::gpu::Gpu;
-use crate::model::any::NetWeights;
-use crate::model::weights::MpiFormerWeights;
+use crate::model::any::{ModelWeights, NetWeights};
 use crate::robot::Robot;
 use crate::rollout::{Rollout, RolloutMode};
 use crate::scene::Problem;
@@ -42,7 +41,7 @@ impl Validation {
     }
 
     /// Rolls the weights out on every problem (70 steps) and summarises.
-    pub fn run(&self, gpu: &Gpu, weights: &MpiFormerWeights, robot: &Robot) -> Result<Summary> {
+    pub fn run(&self, gpu: &Gpu, weights: &ModelWeights, robot: &Robot) -> Result<Summary> {
         let model_robot = eval::robot_for(robot, weights.robot_points())?;
         let net = weights.build(gpu, self.batch)?;
         let mut rollout = Rollout::new(
