@@ -14,6 +14,7 @@ pub mod policy;
 pub mod render;
 pub mod robot;
 pub mod rollout;
+pub mod rope;
 pub mod scene;
 pub mod testing;
 pub mod train;

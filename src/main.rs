@@ -142,6 +142,9 @@ enum Command {
         #[arg(long)]
         heads: Option<usize>,
     },
+    /// ROPE fine-tuning: roll the latest policy out from expert states, correct
+    /// its collisions, train on K = r·b corrections + b − K expert examples per update.
+    Rope(RopeArgs),
     /// A real depth frame → the obstacle points a policy takes: back-project,
     /// crop to the workspace, cut the robot out (at --q), downsample.
     DepthCloud {
@@ -292,6 +295,151 @@ enum Observation {
 enum CorrectionOptimizer {
     Released,
     Adam,
+}
+
+#[derive(clap::Args)]
+struct RopeArgs {
+    /// The pretrained weights (either model; `avoid train` output or converted official ones).
+    #[arg(long)]
+    init: PathBuf,
+    /// Expert trajectories (the pretraining data, official layout).
+    #[arg(long)]
+    data: PathBuf,
+    /// Run directory: weights.safetensors, optimizer.safetensors, rope.csv, val.csv, rope.json.
+    #[arg(long, default_value = "rope-out")]
+    out: PathBuf,
+    /// Total updates (optimiser steps).
+    #[arg(long, default_value_t = 1000)]
+    updates: u64,
+    /// Stop after this many iterations even if fewer updates were possible.
+    #[arg(long, default_value_t = 100_000)]
+    max_iterations: u64,
+    /// b: states rolled out per iteration, examples per update (rope.yaml: 10; paper: 50).
+    #[arg(long, default_value_t = 10)]
+    batch: usize,
+    /// r: the share of corrected examples in each update (Appendix J).
+    #[arg(long, default_value_t = 0.2)]
+    ratio: f64,
+    /// Rollout length before a state counts as not colliding.
+    #[arg(long, default_value_t = 50)]
+    rollout_steps: usize,
+    /// The correction's clearance margin (m).
+    #[arg(long, default_value_t = 0.001)]
+    margin: f32,
+    /// released: a fresh Adam per correction iteration; adam: persistent Adam.
+    #[arg(long, default_value = "released")]
+    correction_optimizer: CorrectionOptimizer,
+    /// Warm-up over updates from --lr-min to --lr-max (rope.yaml: 1e-5, 7e-5, 5000).
+    #[arg(long, default_value_t = 1e-5)]
+    lr_min: f64,
+    #[arg(long, default_value_t = 7e-5)]
+    lr_max: f64,
+    #[arg(long, default_value_t = 5000)]
+    warmup: u64,
+    #[arg(long, default_value_t = 0.1)]
+    dropout: f64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value_t = 100)]
+    checkpoint_every: u64,
+    /// Validation problems: rolled out before, every --val-every updates and after.
+    #[arg(long)]
+    val_problems: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    val_every: u64,
+    #[arg(long, default_value_t = 64)]
+    val_count: usize,
+    #[arg(long, default_value_t = 16)]
+    val_batch: usize,
+    #[arg(long)]
+    resume: bool,
+}
+
+fn correction_optimizer(
+    kind: CorrectionOptimizer,
+) -> avoid_everything::rollout::correct::Optimizer {
+    use avoid_everything::rollout::correct::Optimizer;
+    match kind {
+        CorrectionOptimizer::Released => Optimizer::FreshAdam { lr: 1e-3 },
+        CorrectionOptimizer::Adam => Optimizer::Adam {
+            lr: 1e-3,
+            weight_decay: 0.0,
+        },
+    }
+}
+
+fn rope(args: RopeArgs, adapter: avoid_everything::gpu::AdapterChoice, quiet: bool) -> Result<()> {
+    use avoid_everything::rollout::correct::CorrectOptions;
+    use avoid_everything::rope::{self, RopeOptions};
+    use avoid_everything::train::run::ValidationOptions;
+    let gpu = Gpu::new(adapter)?;
+    let robot = Robot::panda()?;
+    let opts = RopeOptions {
+        data: args.data,
+        out: args.out,
+        init: args.init,
+        updates: args.updates,
+        max_iterations: args.max_iterations,
+        batch: args.batch,
+        ratio: args.ratio,
+        rollout_steps: args.rollout_steps,
+        correct: CorrectOptions {
+            margin: args.margin,
+            optimizer: correction_optimizer(args.correction_optimizer),
+            ..CorrectOptions::default()
+        },
+        adamw: avoid_everything::train::adamw::AdamWOptions {
+            min_lr: args.lr_min,
+            max_lr: args.lr_max,
+            warmup_steps: args.warmup,
+            ..RopeOptions::rope_adamw()
+        },
+        dropout: args.dropout,
+        seed: args.seed,
+        checkpoint_every: args.checkpoint_every,
+        validation: args.val_problems.map(|problems| ValidationOptions {
+            problems,
+            every: args.val_every,
+            count: args.val_count,
+            batch: args.val_batch,
+        }),
+        resume: args.resume,
+    };
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
+        .context("installing the Ctrl-C handler")?;
+    let bar = progress_bar(quiet, opts.updates as usize);
+    let summary = rope::rope(&gpu, &robot, &opts, &stop, |it| {
+        bar.set_position(it.step);
+        bar.set_message(format!(
+            "iteration {}: {} collided, {} corrected",
+            it.iteration, it.collided, it.corrected
+        ));
+    })?;
+    bar.finish_and_clear();
+    println!(
+        "{} iterations, {} updates{}{}: {} rollouts, {} collided, {} corrected, {} corrections failed; {:.1} s; weights in {}",
+        summary.iterations,
+        summary.updates,
+        summary.resumed_at.map_or(String::new(), |s| format!(" (resumed at {s})")),
+        if summary.interrupted { " (interrupted; checkpoint written)" } else { "" },
+        summary.rolled_out,
+        summary.collided,
+        summary.corrected,
+        summary.correction_failed,
+        summary.seconds,
+        summary.weights.display()
+    );
+    for v in &summary.validations {
+        let s = &v.summary;
+        println!(
+            "validation at update {}: {} problems, SR {:.1} %, RSR {:.1} %, collision rate {:.1} %, position error {:.2} cm",
+            v.step, s.problems, s.success_rate, s.reaching_success_rate, s.collision_rate,
+            s.mean_position_error_cm
+        );
+    }
+    Ok(())
 }
 
 #[derive(Subcommand)]
@@ -478,15 +626,7 @@ fn main() -> Result<()> {
         } => {
             let gpu = Gpu::new(cli.adapter)?;
             let w = load_weights(&weights, heads)?;
-            let optimizer = match optimizer {
-                CorrectionOptimizer::Released => {
-                    avoid_everything::rollout::correct::Optimizer::FreshAdam { lr: 1e-3 }
-                }
-                CorrectionOptimizer::Adam => avoid_everything::rollout::correct::Optimizer::Adam {
-                    lr: 1e-3,
-                    weight_decay: 0.0,
-                },
-            };
+            let optimizer = correction_optimizer(optimizer);
             rope_collect(
                 &gpu, &w, &data, &out, batch, max_states, seed, optimizer, cli.quiet,
             )
@@ -599,6 +739,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Gen(args) => gen(args, cli.quiet),
+        Command::Rope(args) => rope(args, cli.adapter, cli.quiet),
         Command::Train {
             config,
             settings,

@@ -169,6 +169,37 @@ pub fn sample_inputs(
     })
 }
 
+/// One training example in radians: the state the model sees (robot points
+/// there), its supervision, and the problem whose scene and target (the
+/// trajectory's last state) it belongs to. ROPE's corrected examples and
+/// DAgger's relabelled states are these too.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Example {
+    pub problem: usize,
+    pub state: Vec<f64>,
+    pub next: Vec<f64>,
+}
+
+impl Example {
+    /// Expert state t of `problem` with input noise (as `sample_inputs`).
+    pub fn expert(
+        robot: &Robot,
+        set: &ExpertSet,
+        problem: usize,
+        t: usize,
+        noise: f64,
+        rng: &mut impl rand::Rng,
+    ) -> Result<Example> {
+        let trajectory = &set.trajectories[problem];
+        let x = sample_inputs(robot, trajectory, t, noise, rng)?;
+        Ok(Example {
+            problem,
+            state: x.noisy,
+            next: trajectory[(t + 1).min(trajectory.len() - 1)].clone(),
+        })
+    }
+}
+
 /// The GPU side of a batch of B samples.
 pub struct TrainingBatch {
     pub batch: usize,
@@ -238,22 +269,46 @@ impl TrainingBatch {
         noise: f64,
         rng: &mut impl rand::Rng,
     ) -> Result<()> {
-        if states.len() != self.batch {
+        let examples: Vec<Example> = states
+            .iter()
+            .map(|&(p, t)| Example::expert(robot, set, p, t, noise, rng))
+            .collect::<Result<_>>()?;
+        self.load_examples(gpu, robot, set, &examples)
+    }
+
+    /// Uploads `examples` (states and supervision clamped to the robot's
+    /// Real limits and normalised; scenes and targets from `set`).
+    pub fn load_examples(
+        &self,
+        gpu: &Gpu,
+        robot: &Robot,
+        set: &ExpertSet,
+        examples: &[Example],
+    ) -> Result<()> {
+        if examples.len() != self.batch {
             return Err(Error::shape(
-                "training batch states",
+                "training batch examples",
                 self.batch,
-                states.len(),
+                examples.len(),
             ));
         }
+        let limits = &robot.real_limits;
         let (mut q, mut sup, mut poses, mut rad) = (vec![], vec![], vec![], vec![]);
-        for &(p, t) in states {
-            let x = sample_inputs(robot, &set.trajectories[p], t, noise, rng)?;
-            q.extend(x.q.iter().map(|&v| v as f32));
-            sup.extend(x.supervision.iter().map(|&v| v as f32));
-            poses.extend(pose_rows(x.target).iter().flatten());
-            rad.extend(x.noisy.iter().map(|&v| v as f32));
+        for e in examples {
+            let state = limits.clamp(&e.state)?;
+            let trajectory = &set.trajectories[e.problem];
+            let target = robot.target_pose(&trajectory[trajectory.len() - 1])?;
+            q.extend(limits.normalize(&state)?.iter().map(|&v| v as f32));
+            sup.extend(
+                limits
+                    .normalize(&limits.clamp(&e.next)?)?
+                    .iter()
+                    .map(|&v| v as f32),
+            );
+            poses.extend(pose_rows(target).iter().flatten());
+            rad.extend(state.iter().map(|&v| v as f32));
         }
-        let scenes: Vec<&Obstacles> = states.iter().map(|&(p, _)| &set.obstacles[p]).collect();
+        let scenes: Vec<&Obstacles> = examples.iter().map(|e| &set.obstacles[e.problem]).collect();
         gpu.write(&self.q, &q)?;
         gpu.write(&self.target, &sup)?;
         gpu.write(&self.poses, &poses)?;

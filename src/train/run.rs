@@ -89,14 +89,14 @@ pub struct TrainSummary {
     pub validations: Vec<ValidationRow>,
 }
 
-const WEIGHTS: &str = "weights.safetensors";
-const OPTIMIZER: &str = "optimizer.safetensors";
+pub(crate) const WEIGHTS: &str = "weights.safetensors";
+pub(crate) const OPTIMIZER: &str = "optimizer.safetensors";
 const LOG: &str = "log.csv";
 const JSON_LOG: &str = "log.jsonl";
 const VAL_LOG: &str = "val.csv";
 
 /// Opens `path` for appending, writing `header` first if it is new.
-fn append_log(path: &Path, header: Option<&str>) -> Result<std::fs::File> {
+pub(crate) fn append_log(path: &Path, header: Option<&str>) -> Result<std::fs::File> {
     let new = !path.exists();
     let mut f = std::fs::OpenOptions::new()
         .create(true)
@@ -189,7 +189,7 @@ fn format_err(path: &Path, message: String) -> Error {
 }
 
 /// Writes the weights and the optimiser state.
-fn checkpoint(gpu: &Gpu, t: &Trainer, dir: &Path) -> Result<()> {
+pub(crate) fn checkpoint(gpu: &Gpu, t: &Trainer, dir: &Path) -> Result<()> {
     let w = t.model.weights(gpu)?;
     write_atomic(&dir.join(WEIGHTS), &w.to_safetensors()?)?;
     let mut data = Vec::new();
@@ -241,7 +241,7 @@ fn checkpoint(gpu: &Gpu, t: &Trainer, dir: &Path) -> Result<()> {
 }
 
 /// Restores the optimiser state of a checkpoint into `t`.
-fn restore_optimizer(gpu: &Gpu, t: &mut Trainer, path: &Path) -> Result<()> {
+pub(crate) fn restore_optimizer(gpu: &Gpu, t: &mut Trainer, path: &Path) -> Result<()> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let st = safetensors::SafeTensors::deserialize(&bytes)
         .map_err(|e| format_err(path, e.to_string()))?;
@@ -305,7 +305,7 @@ fn restore_optimizer(gpu: &Gpu, t: &mut Trainer, path: &Path) -> Result<()> {
     Ok(())
 }
 
-fn load_weights(path: &Path) -> Result<ModelWeights> {
+pub(crate) fn load_weights(path: &Path) -> Result<ModelWeights> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     ModelWeights::from_safetensors(&bytes, None)
 }

@@ -13,7 +13,7 @@ use crate::plan::dataset::ExpertSet;
 use crate::robot::Robot;
 use crate::scene::Obstacles;
 use crate::train::adamw::{AdamW, AdamWOptions};
-use crate::train::batch::{StateSampler, TrainingBatch, INPUT_NOISE_RAD};
+use crate::train::batch::{Example, StateSampler, TrainingBatch, INPUT_NOISE_RAD};
 use crate::train::dropout::{site_seed, DROPOUT};
 use crate::train::loss::{LossOptions, LossTerms, TrainLoss};
 use crate::train::model::TrainModel;
@@ -125,6 +125,14 @@ impl Trainer {
         self.run(gpu, states, 0.0, true)
     }
 
+    /// One optimiser step on explicit examples (ROPE's and DAgger's mixed
+    /// batches); the states are used as given (no noise added).
+    pub fn step_on_examples(&mut self, gpu: &Gpu, examples: &[Example]) -> Result<LossTerms> {
+        self.batch
+            .load_examples(gpu, &self.robot, &self.data, examples)?;
+        self.run_loaded(gpu, examples.iter().map(|e| e.problem).collect(), true)
+    }
+
     /// The loss on `states` without noise or an update (for validation).
     pub fn loss_on(&mut self, gpu: &Gpu, states: &[(usize, usize)]) -> Result<LossTerms> {
         self.run(gpu, states, 0.0, false)
@@ -137,13 +145,15 @@ impl Trainer {
         noise: f64,
         update: bool,
     ) -> Result<LossTerms> {
-        let b = self.batch.batch;
         self.batch
             .load(gpu, &self.robot, &self.data, states, noise, &mut self.rng)?;
-        let scenes: Vec<&Obstacles> = states
-            .iter()
-            .map(|&(p, _)| &self.data.obstacles[p])
-            .collect();
+        self.run_loaded(gpu, states.iter().map(|&(p, _)| p).collect(), update)
+    }
+
+    /// The step on the loaded batch, whose examples belong to `problems`.
+    fn run_loaded(&mut self, gpu: &Gpu, problems: Vec<usize>, update: bool) -> Result<LossTerms> {
+        let b = self.batch.batch;
+        let scenes: Vec<&Obstacles> = problems.iter().map(|&p| &self.data.obstacles[p]).collect();
         self.loss.scenes.set(gpu, &scenes)?;
         self.model.zero_grads(gpu)?;
         let seed = (self.optimizer.steps as u32).wrapping_mul(0x9e37_79b9) ^ 0x5eed;
