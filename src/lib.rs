@@ -2,6 +2,7 @@
 //! ROPE) on wgpu. See DESIGN.md in the shared folder and the README.
 
 pub mod bench;
+pub mod dagger;
 pub mod demo;
 pub mod error;
 pub mod eval;

@@ -145,6 +145,9 @@ enum Command {
     /// ROPE fine-tuning: roll the latest policy out from expert states, correct
     /// its collisions, train on K = r·b corrections + b − K expert examples per update.
     Rope(RopeArgs),
+    /// DAgger: roll the policy out on training problems, ask the expert for
+    /// demonstrations from the states before each collision, fine-tune on the aggregate.
+    Dagger(DaggerArgs),
     /// A real depth frame → the obstacle points a policy takes: back-project,
     /// crop to the workspace, cut the robot out (at --q), downsample.
     DepthCloud {
@@ -353,6 +356,134 @@ struct RopeArgs {
     val_batch: usize,
     #[arg(long)]
     resume: bool,
+}
+
+#[derive(clap::Args)]
+struct DaggerArgs {
+    /// The pretrained weights.
+    #[arg(long)]
+    init: PathBuf,
+    /// Expert trajectories (the pretraining data, official layout).
+    #[arg(long)]
+    data: PathBuf,
+    /// Run directory: weights.safetensors, optimizer.safetensors, data.hdf5 (the aggregate), dagger.csv.
+    #[arg(long, default_value = "dagger-out")]
+    out: PathBuf,
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
+    /// Training problems rolled out per round.
+    #[arg(long, default_value_t = 64)]
+    problems_per_round: usize,
+    /// Expert queries per colliding rollout (states before the collision, evenly spaced).
+    #[arg(long, default_value_t = 5)]
+    states_per_trajectory: usize,
+    /// Fine-tuning steps on the aggregate per round.
+    #[arg(long, default_value_t = 100)]
+    steps_per_round: u64,
+    #[arg(long, default_value_t = 10)]
+    batch: usize,
+    #[arg(long, default_value_t = 16)]
+    rollout_batch: usize,
+    /// Plan with the 2 cm buffer; drop states invalid under it or unsolvable.
+    #[arg(long)]
+    conservative: bool,
+    #[arg(long, default_value = "rrt-connect")]
+    planner: avoid_everything::plan::expert::Planner,
+    #[arg(long, default_value_t = 1e-5)]
+    lr_min: f64,
+    #[arg(long, default_value_t = 7e-5)]
+    lr_max: f64,
+    #[arg(long, default_value_t = 5000)]
+    warmup: u64,
+    #[arg(long, default_value_t = 0.1)]
+    dropout: f64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Validation problems: rolled out before the first round and after the last.
+    #[arg(long)]
+    val_problems: Option<PathBuf>,
+    #[arg(long, default_value_t = 64)]
+    val_count: usize,
+    #[arg(long, default_value_t = 16)]
+    val_batch: usize,
+}
+
+fn dagger(
+    args: DaggerArgs,
+    adapter: avoid_everything::gpu::AdapterChoice,
+    quiet: bool,
+) -> Result<()> {
+    use avoid_everything::dagger::{self, DaggerOptions};
+    use avoid_everything::train::run::ValidationOptions;
+    let gpu = Gpu::new(adapter)?;
+    let robot = Robot::panda()?;
+    let opts = DaggerOptions {
+        data: args.data,
+        out: args.out,
+        init: args.init,
+        rounds: args.rounds,
+        problems_per_round: args.problems_per_round,
+        states_per_trajectory: args.states_per_trajectory,
+        steps_per_round: args.steps_per_round,
+        batch: args.batch,
+        rollout_batch: args.rollout_batch,
+        conservative: args.conservative,
+        expert: avoid_everything::plan::expert::ExpertOptions {
+            planner: args.planner,
+            ..Default::default()
+        },
+        adamw: avoid_everything::train::adamw::AdamWOptions {
+            min_lr: args.lr_min,
+            max_lr: args.lr_max,
+            warmup_steps: args.warmup,
+            ..avoid_everything::rope::RopeOptions::rope_adamw()
+        },
+        dropout: args.dropout,
+        seed: args.seed,
+        validation: args.val_problems.map(|problems| ValidationOptions {
+            problems,
+            every: 0,
+            count: args.val_count,
+            batch: args.val_batch,
+        }),
+    };
+    let bar = spinner(quiet);
+    let summary = dagger::dagger(&gpu, &robot, &opts, |m| bar.set_message(m.to_string()))?;
+    bar.finish_and_clear();
+    println!("| round | rollouts | collided | queries | demonstrations | invalid state | no plan | rejected | trajectories | mean loss |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for r in &summary.rounds {
+        let q = &r.relabel;
+        println!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.5} |",
+            r.round,
+            r.rollouts,
+            r.collided,
+            q.queries,
+            q.demonstrations,
+            q.invalid_state,
+            q.no_plan,
+            q.rejected_trajectory,
+            r.trajectories,
+            r.mean_loss
+        );
+    }
+    for v in &summary.validations {
+        let s = &v.summary;
+        println!(
+            "validation at step {}: {} problems, SR {:.1} %, RSR {:.1} %, collision rate {:.1} %, position error {:.2} cm",
+            v.step, s.problems, s.success_rate, s.reaching_success_rate, s.collision_rate,
+            s.mean_position_error_cm
+        );
+    }
+    println!(
+        "{} steps in {:.1} s; weights in {}, aggregated data in {}",
+        summary.steps,
+        summary.seconds,
+        summary.weights.display(),
+        summary.data.display()
+    );
+    Ok(())
 }
 
 fn correction_optimizer(
@@ -740,6 +871,7 @@ fn main() -> Result<()> {
         }
         Command::Gen(args) => gen(args, cli.quiet),
         Command::Rope(args) => rope(args, cli.adapter, cli.quiet),
+        Command::Dagger(args) => dagger(args, cli.adapter, cli.quiet),
         Command::Train {
             config,
             settings,

@@ -216,6 +216,25 @@ impl Fixture {
     }
 }
 
+/// Demo-sized random MπFormer weights whose steps are small (the decoder
+/// scaled by 0.05), written to `path`: its collisions are shallow enough to
+/// correct or to plan around, as a trained policy's are (ROPE and DAgger tests).
+pub fn slow_random_policy(path: &std::path::Path) -> crate::model::weights::MpiFormerWeights {
+    use rand::SeedableRng;
+    let robot = crate::robot::Robot::panda().unwrap();
+    let mut w = crate::model::weights::MpiFormerWeights::random(
+        crate::demo::small_model(&robot).0,
+        &mut rand_chacha::ChaCha8Rng::seed_from_u64(11),
+    )
+    .unwrap();
+    for name in ["action_decoder.weight", "action_decoder.bias"] {
+        let t = w.tensors.get_mut(name).expect("the decoder");
+        t.data.iter_mut().for_each(|v| *v *= 0.05);
+    }
+    std::fs::write(path, w.to_safetensors().unwrap()).unwrap();
+    w
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -8,24 +8,6 @@ use avoid_everything::robot::Robot;
 use avoid_everything::rollout::correct::CorrectOptions;
 use avoid_everything::rope::{rope, RopeOptions};
 use avoid_everything::testing;
-use rand::SeedableRng;
-
-/// Demo-sized random weights whose steps are small (the decoder scaled
-/// down), so that collisions are shallow enough to correct, as a trained
-/// policy's are.
-fn slow_policy(path: &std::path::Path) -> MpiFormerWeights {
-    let mut w = MpiFormerWeights::random(
-        avoid_everything::demo::small_model(&Robot::panda().unwrap()).0,
-        &mut rand_chacha::ChaCha8Rng::seed_from_u64(11),
-    )
-    .unwrap();
-    for name in ["action_decoder.weight", "action_decoder.bias"] {
-        let t = w.tensors.get_mut(name).unwrap_or_else(|| panic!("{name}"));
-        t.data.iter_mut().for_each(|v| *v *= 0.05);
-    }
-    std::fs::write(path, w.to_safetensors().unwrap()).unwrap();
-    w
-}
 
 #[test]
 fn rope_corrects_collisions_and_updates_on_mixed_batches() {
@@ -37,7 +19,7 @@ fn rope_corrects_collisions_and_updates_on_mixed_batches() {
     let data = dir.join("data.hdf5");
     synthetic_data(&robot).unwrap().write(&data).unwrap();
     let init = dir.join("init.safetensors");
-    let w0 = slow_policy(&init);
+    let w0 = testing::slow_random_policy(&init);
     let opts = RopeOptions {
         data,
         out: dir.join("run"),

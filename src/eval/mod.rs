@@ -175,6 +175,16 @@ pub fn max_primitives(problems: &[Problem]) -> usize {
         .max(1)
 }
 
+/// The same over scenes.
+pub fn max_primitives_of(scenes: &[crate::scene::Obstacles]) -> usize {
+    scenes
+        .iter()
+        .map(|o| o.primitives().len())
+        .max()
+        .unwrap_or(1)
+        .max(1)
+}
+
 /// Every problem rolled out and judged.
 pub struct Evaluation {
     pub results: Vec<ProblemResult>,

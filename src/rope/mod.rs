@@ -243,14 +243,7 @@ pub fn rope(
         hard_negative_ratio: opts.ratio,
     };
     let mut buffers = Buffers::new(b, opts.ratio, 100 * b);
-    let max_prims = t
-        .data
-        .obstacles
-        .iter()
-        .map(|o| o.primitives().len())
-        .max()
-        .unwrap_or(1)
-        .max(1);
+    let max_prims = eval::max_primitives_of(&t.data.obstacles);
     let mut corrector = Corrector::new(gpu, &model_robot, buffers.k, max_prims, opts.correct)?;
     let n_obstacles = weights.obstacle_points();
     let mut points: HashMap<usize, Vec<[f32; 3]>> = HashMap::new();
@@ -371,7 +364,7 @@ pub fn rope(
         summary.collided += it.collided;
         summary.corrected += it.corrected;
         summary.correction_failed += it.correction_failed;
-        let u = it.update.clone();
+        let u = it.update;
         let (pm, col, tot) = u.map_or((String::new(), String::new(), String::new()), |u| {
             (
                 format!("{:e}", u.point_match),
