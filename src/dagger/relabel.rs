@@ -19,6 +19,9 @@ pub struct Query {
     pub goal: Vec<f64>,
 }
 
+/// A demonstration: the problem it belongs to and its trajectory (radians).
+pub type Demonstration = (usize, Vec<Vec<f64>>);
+
 /// What happened to the queries.
 #[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RelabelStats {
@@ -50,8 +53,8 @@ pub fn relabel(
     buffer: f64,
     opts: &ExpertOptions,
     seed: u64,
-) -> (Vec<(usize, Vec<Vec<f64>>)>, RelabelStats) {
-    let results: Vec<Result<(usize, Vec<Vec<f64>>), Option<Rejection>>> = queries
+) -> (Vec<Demonstration>, RelabelStats) {
+    let results: Vec<Result<Demonstration, Option<Rejection>>> = queries
         .par_iter()
         .enumerate()
         .map(|(i, q)| {
