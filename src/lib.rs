@@ -2,7 +2,6 @@
 //! ROPE) on wgpu. See DESIGN.md in the shared folder and the README.
 
 pub mod bench;
-pub mod dagger;
 pub mod demo;
 pub mod error;
 pub mod eval;
@@ -15,7 +14,6 @@ pub mod policy;
 pub mod render;
 pub mod robot;
 pub mod rollout;
-pub mod rope;
 pub mod scene;
 pub mod testing;
 pub mod train;

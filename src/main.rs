@@ -413,7 +413,7 @@ fn dagger(
     adapter: avoid_everything::gpu::AdapterChoice,
     quiet: bool,
 ) -> Result<()> {
-    use avoid_everything::dagger::{self, DaggerOptions};
+    use avoid_everything::train::dagger::{self, DaggerOptions};
     use avoid_everything::train::run::ValidationOptions;
     let gpu = Gpu::new(adapter)?;
     let robot = Robot::panda()?;
@@ -436,7 +436,7 @@ fn dagger(
             min_lr: args.lr_min,
             max_lr: args.lr_max,
             warmup_steps: args.warmup,
-            ..avoid_everything::rope::RopeOptions::rope_adamw()
+            ..avoid_everything::train::rope::RopeOptions::rope_adamw()
         },
         dropout: args.dropout,
         seed: args.seed,
@@ -501,7 +501,7 @@ fn correction_optimizer(
 
 fn rope(args: RopeArgs, adapter: avoid_everything::gpu::AdapterChoice, quiet: bool) -> Result<()> {
     use avoid_everything::rollout::correct::CorrectOptions;
-    use avoid_everything::rope::{self, RopeOptions};
+    use avoid_everything::train::rope::{self, RopeOptions};
     use avoid_everything::train::run::ValidationOptions;
     let gpu = Gpu::new(adapter)?;
     let robot = Robot::panda()?;

@@ -6,7 +6,7 @@ use avoid_everything::bench::train::synthetic_data;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::Robot;
 use avoid_everything::rollout::correct::CorrectOptions;
-use avoid_everything::rope::{rope, RopeOptions};
+use avoid_everything::train::rope::{rope, RopeOptions};
 use avoid_everything::testing;
 
 #[test]
