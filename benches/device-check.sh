@@ -31,8 +31,8 @@ cargo test --release --quiet 2>&1 | grep -E "test result|FAILED|panicked" | tee 
 ./target/release/avoid -q bench rollout --steps 10 --json "$out/rollout.json" | tee -a "$out/device-check.md"
 ./target/release/avoid -q bench hz --reps 50 --json "$out/hz.json" | tee -a "$out/device-check.md"
 ./target/release/avoid -q bench perception --reps 50 --json "$out/perception.json" | tee -a "$out/device-check.md"
-# Training throughput: the small model and the paper's at batch 10 and 50 (goal ≥ 500 samples/s).
-./target/release/avoid -q bench train --full --batches 10,50 --steps 3 --json "$out/train.json" | tee -a "$out/device-check.md"
+# Training throughput: MπFormer and MπNets, small and the paper's, at batch 10 and 50 (goal ≥ 500 samples/s).
+./target/release/avoid -q bench train --full --mpinets --batches 10,50 --steps 3 --json "$out/train.json" | tee -a "$out/device-check.md"
 # The demo on the paper's model, timed (pictures skipped: they are CPU work).
 ( time ./target/release/avoid -q demo --model full --no-pictures ) 2>&1 | tee -a "$out/device-check.md"
 # The full-size parity fixture (needs torch + numpy on the machine; skipped when absent).
