@@ -101,6 +101,14 @@ impl<'a> Recorder<'a> {
         Ok(())
     }
 
+    /// Zeroes all of `t` on the GPU (no upload).
+    pub fn clear<T: bytemuck::Pod>(&mut self, t: &GpuTensor<T>) {
+        let bytes = t.bytes().div_ceil(4) * 4;
+        if bytes > 0 {
+            self.encoder().clear_buffer(t.buffer(), 0, Some(bytes));
+        }
+    }
+
     /// The underlying encoder, for commands this type does not wrap. Any open
     /// compute pass is ended first.
     pub fn encoder(&mut self) -> &mut wgpu::CommandEncoder {

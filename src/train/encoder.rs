@@ -455,11 +455,17 @@ impl EncoderLayerTrain {
         }
     }
 
-    /// Zeroes every parameter gradient.
-    pub fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
+    /// Zeroes every parameter gradient (on the GPU, in the step's recorder).
+    pub fn record_zero_grads(&self, rec: &mut Recorder) {
         for g in &self.grads {
-            gpu.write(g, &vec![0.0f32; g.len()])?;
+            rec.clear(g);
         }
-        Ok(())
+    }
+
+    /// `record_zero_grads` in a submit of its own (tests, one-off use).
+    pub fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
+        let mut rec = Recorder::new(gpu, "zero gradients");
+        self.record_zero_grads(&mut rec);
+        rec.run()
     }
 }

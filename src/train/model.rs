@@ -18,7 +18,8 @@ pub trait TrainModel {
     /// [B, 7] Δq̃ and its gradient (written by the loss).
     fn delta(&self) -> &GpuTensor<f32>;
     fn ddelta(&self) -> &GpuTensor<f32>;
-    fn zero_grads(&self, gpu: &Gpu) -> Result<()>;
+    /// Zeroes the gradients inside the step's recorder.
+    fn record_zero_grads(&self, rec: &mut Recorder);
     /// This step's dropout masks (models without dropout ignore it).
     fn set_dropout_seed(&self, _gpu: &Gpu, _seed: u32) {}
     fn record_forward(&self, rec: &mut Recorder);
@@ -41,8 +42,8 @@ impl TrainModel for MpiFormerTrain {
     fn ddelta(&self) -> &GpuTensor<f32> {
         &self.ddelta
     }
-    fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
-        MpiFormerTrain::zero_grads(self, gpu)
+    fn record_zero_grads(&self, rec: &mut Recorder) {
+        MpiFormerTrain::record_zero_grads(self, rec)
     }
     fn set_dropout_seed(&self, gpu: &Gpu, seed: u32) {
         MpiFormerTrain::set_dropout_seed(self, gpu, seed)
@@ -74,8 +75,8 @@ impl TrainModel for MpiNetsTrain {
     fn ddelta(&self) -> &GpuTensor<f32> {
         &self.ddelta
     }
-    fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
-        MpiNetsTrain::zero_grads(self, gpu)
+    fn record_zero_grads(&self, rec: &mut Recorder) {
+        MpiNetsTrain::record_zero_grads(self, rec)
     }
     fn record_forward(&self, rec: &mut Recorder) {
         MpiNetsTrain::record_forward(self, rec)

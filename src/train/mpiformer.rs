@@ -564,14 +564,13 @@ impl MpiFormerTrain {
         rec.dispatch(&self.unpack);
     }
 
-    /// Zeroes every parameter gradient.
-    pub fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
-        let zero = |t: &GpuTensor<f32>| gpu.write(t, &vec![0.0f32; t.len()]);
+    /// Zeroes every parameter gradient (on the GPU, in the step's recorder).
+    pub fn record_zero_grads(&self, rec: &mut Recorder) {
         for s in &self.sa {
-            s.zero_grads(gpu)?;
+            s.record_zero_grads(rec);
         }
         for layer in &self.layers {
-            layer.zero_grads(gpu)?;
+            layer.record_zero_grads(rec);
         }
         for t in self
             .final_grads
@@ -579,9 +578,15 @@ impl MpiFormerTrain {
             .chain(&self.decoder_grads)
             .chain(&self.dembed)
         {
-            zero(t)?;
+            rec.clear(t);
         }
-        Ok(())
+    }
+
+    /// `record_zero_grads` in a submit of its own (tests, one-off use).
+    pub fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
+        let mut rec = Recorder::new(gpu, "zero gradients");
+        self.record_zero_grads(&mut rec);
+        rec.run()
     }
 
     /// Every (parameter, gradient) pair, for the optimiser.

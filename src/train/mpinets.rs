@@ -654,12 +654,19 @@ impl MpiNetsTrain {
         }
     }
 
-    /// Zeroes every parameter gradient and the scatter targets.
-    pub fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
+    /// Zeroes every parameter gradient and the scatter targets (on the GPU,
+    /// in the step's recorder).
+    pub fn record_zero_grads(&self, rec: &mut Recorder) {
         for t in self.grads.iter().chain(&self.scratch) {
-            gpu.write(t, &vec![0.0f32; t.len()])?;
+            rec.clear(t);
         }
-        Ok(())
+    }
+
+    /// `record_zero_grads` in a submit of its own (tests, one-off use).
+    pub fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
+        let mut rec = Recorder::new(gpu, "zero gradients");
+        self.record_zero_grads(&mut rec);
+        rec.run()
     }
 
     /// Every (parameter, gradient) pair, for the optimiser.

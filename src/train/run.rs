@@ -24,7 +24,7 @@ use crate::error::{Error, Result};
 use crate::eval::Summary;
 use crate::fsutil::write_atomic;
 use crate::gpu::Gpu;
-use crate::model::any::ModelWeights;
+use crate::model::any::{ModelWeights, NetWeights};
 use crate::model::config::MpiFormerConfig;
 use crate::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
 use crate::model::weights::MpiFormerWeights;
@@ -371,7 +371,9 @@ pub fn train(
         seed: opts.seed,
         dropout: opts.dropout,
     };
-    let mut t = Trainer::new(gpu, robot, &weights, data, trainer_opts)?;
+    // A model on every k-th robot point (the demo's small model) trains on those.
+    let model_robot = crate::eval::robot_for(robot, weights.robot_points())?;
+    let mut t = Trainer::new(gpu, &model_robot, &weights, data, trainer_opts)?;
     let resumed_at = match resumed_at {
         Some(()) => {
             restore_optimizer(gpu, &mut t, &dir.join(OPTIMIZER))?;

@@ -494,10 +494,16 @@ impl SaLayerTrain {
 
     /// Zeroes the parameter gradients (the first `kind.params().len()` of
     /// `grads`) and the scatter target behind them.
-    pub fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
+    pub fn record_zero_grads(&self, rec: &mut Recorder) {
         for g in &self.grads {
-            gpu.write(g, &vec![0.0f32; g.len()])?;
+            rec.clear(g);
         }
-        Ok(())
+    }
+
+    /// `record_zero_grads` in a submit of its own (tests, one-off use).
+    pub fn zero_grads(&self, gpu: &Gpu) -> Result<()> {
+        let mut rec = Recorder::new(gpu, "zero gradients");
+        self.record_zero_grads(&mut rec);
+        rec.run()
     }
 }

@@ -155,11 +155,11 @@ impl Trainer {
         let b = self.batch.batch;
         let scenes: Vec<&Obstacles> = problems.iter().map(|&p| &self.data.obstacles[p]).collect();
         self.loss.scenes.set(gpu, &scenes)?;
-        self.model.zero_grads(gpu)?;
         let seed = (self.optimizer.steps as u32).wrapping_mul(0x9e37_79b9) ^ 0x5eed;
         self.model
             .set_dropout_seed(gpu, site_seed(seed, self.dropout_seed));
         let mut rec = Recorder::new(gpu, "training step");
+        self.model.record_zero_grads(&mut rec);
         self.batch.record(gpu, &mut rec, seed);
         rec.copy(&self.batch.cloud, self.model.cloud())?;
         rec.copy(&self.batch.q, self.model.q())?;
