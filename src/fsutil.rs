@@ -25,9 +25,66 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// A run directory held by one process: `DIR/.lock` (holding the pid) is
+/// created exclusively and removed when this is dropped, so a second run on
+/// the same directory is refused instead of interleaving its logs and
+/// checkpoints with the first's.
+pub struct RunLock {
+    path: std::path::PathBuf,
+}
+
+impl RunLock {
+    pub fn acquire(dir: &Path) -> Result<RunLock> {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let path = dir.join(".lock");
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)
+        {
+            Ok(mut f) => {
+                let _ = writeln!(f, "{}", std::process::id());
+                Ok(RunLock { path })
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                let holder = std::fs::read_to_string(&path).unwrap_or_default();
+                Err(Error::invalid(
+                    "run directory",
+                    format!(
+                        "{} is in use by process {} (its .lock exists); if no run is using it (one was killed), delete {}",
+                        dir.display(),
+                        holder.trim(),
+                        path.display()
+                    ),
+                ))
+            }
+            Err(e) => Err(Error::io(&path, e)),
+        }
+    }
+}
+
+impl Drop for RunLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_run_directory_is_held_by_one_run_at_a_time() {
+        let dir = std::env::temp_dir().join(format!("avoid-lock-{}", std::process::id()));
+        let first = RunLock::acquire(&dir).unwrap();
+        let err = RunLock::acquire(&dir).err().expect("refused while held");
+        assert!(err.to_string().contains(".lock"), "{err}");
+        drop(first);
+        let again = RunLock::acquire(&dir).unwrap();
+        drop(again);
+        assert!(!dir.join(".lock").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn writes_whole_files_and_reports_bad_paths() {

@@ -727,3 +727,30 @@ fn train_trains_mpinets_into_a_model_file_eval_loads() {
     assert!(settings.contains("model = \"mpinets\""), "{settings}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_run_directory_in_use_is_refused() {
+    let dir = std::env::temp_dir().join(format!("avoid-train-lock-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let data = training_data(&dir);
+    let run = dir.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join(".lock"), "12345\n").unwrap();
+    let out = avoid()
+        .args([
+            "train", "--small", "--batch", "2", "--steps", "1", "-q", "--data",
+        ])
+        .arg(&data)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("12345") && err.contains(".lock"),
+        "{err}"
+    );
+    // The other run's lock is left alone, and nothing was written.
+    assert!(run.join(".lock").exists() && !run.join("log.csv").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}

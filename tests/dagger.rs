@@ -6,15 +6,15 @@
 //! drops states the 5 mm expert plans from.
 
 use avoid_everything::bench::train::synthetic_data;
-use avoid_everything::train::dagger::relabel::choose_states;
-use avoid_everything::train::dagger::relabel::{relabel, Query};
-use avoid_everything::train::dagger::{dagger, DaggerOptions};
 use avoid_everything::plan::dataset::ExpertSet;
 use avoid_everything::plan::expert::{ExpertOptions, Planner};
 use avoid_everything::plan::validity::{Validity, CONSERVATIVE_BUFFER_M, PLANNING_BUFFER_M};
 use avoid_everything::robot::Robot;
-use avoid_everything::train::rope::RopeOptions;
 use avoid_everything::testing;
+use avoid_everything::train::dagger::relabel::choose_states;
+use avoid_everything::train::dagger::relabel::{relabel, Query};
+use avoid_everything::train::dagger::{dagger, DaggerOptions};
+use avoid_everything::train::rope::RopeOptions;
 
 #[test]
 fn states_are_chosen_evenly_before_the_collision() {

@@ -6,8 +6,8 @@ use avoid_everything::bench::train::synthetic_data;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::Robot;
 use avoid_everything::rollout::correct::CorrectOptions;
-use avoid_everything::train::rope::{rope, RopeOptions};
 use avoid_everything::testing;
+use avoid_everything::train::rope::{rope, RopeOptions};
 
 #[test]
 fn rope_corrects_collisions_and_updates_on_mixed_batches() {

@@ -120,8 +120,8 @@ struct DropoutSites {
     rate: f64,
     shape: AttnShape,
     attention: wgpu::Buffer,
-    sites: Vec<(u32, std::sync::Arc<Dropout>)>,
-    attention_backward: std::sync::Arc<AttentionBackward>,
+    sites: Vec<(u32, Arc<Dropout>)>,
+    attention_backward: Arc<AttentionBackward>,
 }
 
 /// The layer on the GPU: input `x`, output `out`, and for the backward the

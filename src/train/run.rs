@@ -340,6 +340,7 @@ pub fn train(
     mut progress: impl FnMut(u64, &LossTerms),
 ) -> Result<TrainSummary> {
     let dir = &opts.out;
+    let _lock = crate::fsutil::RunLock::acquire(dir)?;
     let existing = dir.join(WEIGHTS).exists();
     if existing && !opts.resume {
         return Err(Error::invalid(

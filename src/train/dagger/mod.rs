@@ -89,6 +89,7 @@ pub fn dagger(
     mut progress: impl FnMut(&str),
 ) -> Result<DaggerSummary> {
     let dir = &opts.out;
+    let _lock = crate::fsutil::RunLock::acquire(dir)?;
     if dir.join(WEIGHTS).exists() {
         return Err(Error::invalid(
             "--out",

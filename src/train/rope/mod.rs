@@ -138,6 +138,7 @@ pub fn rope(
     mut progress: impl FnMut(&IterationStats),
 ) -> Result<RopeSummary> {
     let dir = &opts.out;
+    let _lock = crate::fsutil::RunLock::acquire(dir)?;
     let existing = dir.join(WEIGHTS).exists();
     if existing && !opts.resume {
         return Err(Error::invalid(
