@@ -8,16 +8,7 @@
 // Bindings: 0 x f32 [B, C] · 1 gamma f32 [C] · 2 beta f32 [C] · 3 out f32 [B, C]
 //           · 4 p GroupNormParams (mirrors src/gpu/groupnorm.rs)
 
-struct GroupNormParams {
-    rows: u32,
-    channels: u32,
-    groups: u32,
-    act: u32,
-    eps: f32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
-}
+// GroupNormParams and group_stats come from groupnorm_common.wgsl.
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> gamma: array<f32>;
@@ -34,17 +25,9 @@ fn group_norm(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let width = p.channels / p.groups;
     let first = b * p.channels + g * width;
-    var sum = 0.0;
-    for (var i = 0u; i < width; i = i + 1u) {
-        sum = sum + x[first + i];
-    }
-    let mean = sum / f32(width);
-    var sq = 0.0;
-    for (var i = 0u; i < width; i = i + 1u) {
-        let d = x[first + i] - mean;
-        sq = sq + d * d;
-    }
-    let inv = inverseSqrt(sq / f32(width) + p.eps);
+    let stats = group_stats(first, width);
+    let mean = stats.x;
+    let inv = stats.y;
     for (var i = 0u; i < width; i = i + 1u) {
         let c = g * width + i;
         var v = (x[first + i] - mean) * inv * gamma[c] + beta[c];

@@ -11,16 +11,7 @@
 // Bindings: 0 x · 1 gamma · 2 out · 3 dout · 4 dx · 5 dgamma · 6 dbeta
 //           · 7 stats · 8 p GroupNormParams (as groupnorm.wgsl)
 
-struct GroupNormParams {
-    rows: u32,
-    channels: u32,
-    groups: u32,
-    act: u32,
-    eps: f32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
-}
+// GroupNormParams and group_stats come from groupnorm_common.wgsl.
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
 @group(0) @binding(1) var<storage, read> gamma: array<f32>;
@@ -49,17 +40,9 @@ fn group_norm_backward_input(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let width = p.channels / p.groups;
     let first = b * p.channels + g * width;
-    var sum = 0.0;
-    for (var i = 0u; i < width; i = i + 1u) {
-        sum = sum + x[first + i];
-    }
-    let mean = sum / f32(width);
-    var sq = 0.0;
-    for (var i = 0u; i < width; i = i + 1u) {
-        let d = x[first + i] - mean;
-        sq = sq + d * d;
-    }
-    let inv = inverseSqrt(sq / f32(width) + p.eps);
+    let moments = group_stats(first, width);
+    let mean = moments.x;
+    let inv = moments.y;
     var m1 = 0.0;
     var m2 = 0.0;
     for (var i = 0u; i < width; i = i + 1u) {

@@ -468,14 +468,7 @@ fn dagger(
             r.mean_loss
         );
     }
-    for v in &summary.validations {
-        let s = &v.summary;
-        println!(
-            "validation at step {}: {} problems, SR {:.1} %, RSR {:.1} %, collision rate {:.1} %, position error {:.2} cm",
-            v.step, s.problems, s.success_rate, s.reaching_success_rate, s.collision_rate,
-            s.mean_position_error_cm
-        );
-    }
+    print_validations(&summary.validations, "step");
     println!(
         "{} steps in {:.1} s; weights in {}, aggregated data in {}",
         summary.steps,
@@ -484,6 +477,18 @@ fn dagger(
         summary.data.display()
     );
     Ok(())
+}
+
+/// One line per validation rollout of a training run (`unit`: step or update).
+fn print_validations(rows: &[avoid_everything::train::run::ValidationRow], unit: &str) {
+    for v in rows {
+        let s = &v.summary;
+        println!(
+            "validation at {unit} {}: {} problems, SR {:.1} %, RSR {:.1} %, collision rate {:.1} %, position error {:.2} cm",
+            v.step, s.problems, s.success_rate, s.reaching_success_rate, s.collision_rate,
+            s.mean_position_error_cm
+        );
+    }
 }
 
 fn correction_optimizer(
@@ -562,14 +567,7 @@ fn rope(args: RopeArgs, adapter: avoid_everything::gpu::AdapterChoice, quiet: bo
         summary.seconds,
         summary.weights.display()
     );
-    for v in &summary.validations {
-        let s = &v.summary;
-        println!(
-            "validation at update {}: {} problems, SR {:.1} %, RSR {:.1} %, collision rate {:.1} %, position error {:.2} cm",
-            v.step, s.problems, s.success_rate, s.reaching_success_rate, s.collision_rate,
-            s.mean_position_error_cm
-        );
-    }
+    print_validations(&summary.validations, "update");
     Ok(())
 }
 
@@ -908,14 +906,7 @@ fn main() -> Result<()> {
                 summary.samples_per_s,
                 summary.weights.display()
             );
-            for v in &summary.validations {
-                let s = &v.summary;
-                println!(
-                    "validation at step {}: {} problems, SR {:.1} %, RSR {:.1} %, collision rate {:.1} %, position error {:.2} cm",
-                    v.step, s.problems, s.success_rate, s.reaching_success_rate, s.collision_rate,
-                    s.mean_position_error_cm
-                );
-            }
+            print_validations(&summary.validations, "step");
             Ok(())
         }
         Command::Bench {

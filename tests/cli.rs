@@ -6,6 +6,15 @@ fn avoid() -> Command {
     Command::new(env!("CARGO_BIN_EXE_avoid"))
 }
 
+/// A finished command's stdout then stderr.
+fn text(out: &std::process::Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
 #[test]
 fn info_names_the_adapter_the_library_opens() {
     let expected = avoid_everything::testing::gpu().adapter_info().name;
@@ -394,11 +403,7 @@ fn gen_writes_merges_and_splits_official_files() {
     let _ = std::fs::remove_dir_all(&dir);
     let run = |args: &[&str]| {
         let out = avoid().arg("gen").args(args).arg("-q").output().unwrap();
-        let text = format!(
-            "{}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let text = text(&out);
         (out.status.success(), text)
     };
     let d = dir.join("run");
@@ -497,14 +502,7 @@ fn train_logs_checkpoints_and_resumes() {
             .args(extra)
             .output()
             .unwrap();
-        (
-            out.status.success(),
-            format!(
-                "{}{}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            ),
-        )
+        (out.status.success(), text(&out))
     };
     let (ok, text) = train("2", &[]);
     assert!(ok && text.contains("2 steps"), "{text}");
@@ -640,11 +638,7 @@ fn train_reads_a_toml_config_logs_json_and_validates() {
         .arg(&config)
         .output()
         .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = text(&out);
     assert!(out.status.success() && text.contains("2 steps"), "{text}");
     assert!(
         text.contains("validation at step 0") && text.contains("validation at step 2"),
@@ -708,11 +702,7 @@ fn train_trains_mpinets_into_a_model_file_eval_loads() {
         .arg(&run)
         .output()
         .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = text(&out);
     assert!(out.status.success() && text.contains("2 steps"), "{text}");
     let bytes = std::fs::read(run.join("weights.safetensors")).unwrap();
     let w = avoid_everything::model::any::ModelWeights::from_safetensors(&bytes, None).unwrap();

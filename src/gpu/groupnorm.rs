@@ -8,6 +8,8 @@ use crate::gpu::gemm::Activation;
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc};
 
 const SRC: &str = include_str!("../../shaders/groupnorm.wgsl");
+/// The parameters and group statistics both GroupNorm files use.
+pub const COMMON: &str = include_str!("../../shaders/groupnorm_common.wgsl");
 
 /// torch.nn.GroupNorm's default.
 pub const GROUP_NORM_EPS: f32 = 1e-5;
@@ -80,7 +82,7 @@ pub fn group_norm(
     }
     let kernel = gpu.kernel(&KernelDesc::plain(
         "group_norm",
-        &[SRC],
+        &[COMMON, SRC],
         &[
             Access::Read,
             Access::Read,

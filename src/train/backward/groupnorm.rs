@@ -4,7 +4,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::gemm::Activation;
-use crate::gpu::groupnorm::{GroupNormShape, GROUP_NORM_EPS};
+use crate::gpu::groupnorm::{GroupNormShape, COMMON, GROUP_NORM_EPS};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
 
 const SRC: &str = include_str!("../../../shaders/groupnorm_backward.wgsl");
@@ -111,7 +111,7 @@ impl GroupNormBackward {
             &params,
         ];
         let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS))?;
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[COMMON, SRC], &ACCESS))?;
             k.dispatch(gpu, entry, &buffers, grid)
         };
         Ok(GroupNormBackward {
