@@ -1,0 +1,302 @@
+//! How a trained policy imitates its expert data, and whether it looks at
+//! its point cloud at all. For the first P problems of an expert set:
+//!
+//! 1. open loop: every expert state in, the predicted next q against the
+//!    expert's (a model fitted to the set errs well below the expert's step);
+//! 2. the same states through the training forward (`Trainer::loss_on`): its
+//!    Δq̃ must equal the inference Δq̃ up to the obstacle-point draw (and, for
+//!    MπFormer, BatchNorm's batch vs running statistics);
+//! 3. sensitivity at the starts: how far Δq̃ moves when the target is another
+//!    problem's, the obstacle points are redrawn, or all sit at the origin.
+//!    The target reaches the network only through its gripper points: a
+//!    model that does not move here cannot reach targets;
+//! 4. closed loop from each start: distance to the target every 10 steps.
+//!
+//!     cargo run --release --example imitation -- WEIGHTS.safetensors DATA.hdf5 [--problems 6]
+
+use anyhow::{bail, Context};
+use glam::DMat4;
+
+use avoid_everything::eval::robot_for;
+use avoid_everything::gpu::Gpu;
+use avoid_everything::model::any::{ModelWeights, NetWeights};
+use avoid_everything::plan::dataset::ExpertSet;
+use avoid_everything::policy::{JointDelta, Observation, Policy};
+use avoid_everything::robot::Robot;
+use avoid_everything::train::step::{Trainer, TrainerOptions};
+
+type Points = Vec<Vec<[f32; 3]>>;
+
+fn distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// The problems under study and a policy over all of them at once.
+struct Probe {
+    gpu: Gpu,
+    robot: Robot,
+    weights: ModelWeights,
+    set: ExpertSet,
+    targets: Vec<DMat4>,
+    points: Points,
+    policy: Policy,
+}
+
+impl Probe {
+    fn problems(&self) -> usize {
+        self.set.len()
+    }
+
+    fn step(
+        &mut self,
+        q: &[&[f64]],
+        target: &dyn Fn(usize) -> usize,
+        points: &Points,
+    ) -> anyhow::Result<Vec<JointDelta>> {
+        let obs: Vec<Observation> = (0..self.problems())
+            .map(|i| Observation {
+                q: q[i],
+                target: self.targets[target(i)],
+                obstacle_points: &points[i],
+            })
+            .collect();
+        Ok(self.policy.step(&self.gpu, &obs)?)
+    }
+
+    /// The expert state t of every problem (its last once t runs past it).
+    fn states_at(&self, t: usize) -> Vec<&[f64]> {
+        self.set
+            .trajectories
+            .iter()
+            .map(|tr| tr[t.min(tr.len() - 1)].as_slice())
+            .collect()
+    }
+
+    fn open_loop(&mut self) -> anyhow::Result<()> {
+        let longest = self
+            .set
+            .trajectories
+            .iter()
+            .map(Vec::len)
+            .max()
+            .unwrap_or(1);
+        let points = self.points.clone();
+        let (mut q_err, mut step, mut pos_err, mut n) = (0.0, 0.0, 0.0, 0usize);
+        for t in 0..longest - 1 {
+            let states: Vec<Vec<f64>> = self.states_at(t).iter().map(|q| q.to_vec()).collect();
+            let refs: Vec<&[f64]> = states.iter().map(Vec::as_slice).collect();
+            let out = self.step(&refs, &|i| i, &points)?;
+            for (i, tr) in self.set.trajectories.iter().enumerate() {
+                if t + 1 < tr.len() {
+                    q_err += distance(&out[i].next_q, &tr[t + 1]);
+                    step += distance(&tr[t + 1], &tr[t]);
+                    let a = self.robot.target_pose(&out[i].next_q)?.w_axis;
+                    let b = self.robot.target_pose(&tr[t + 1])?.w_axis;
+                    pos_err += (a - b).truncate().length();
+                    n += 1;
+                }
+            }
+        }
+        let n = n.max(1) as f64;
+        println!(
+            "open loop, {n} states: |q_pred − q_expert(t+1)| {:.4} rad (expert step {:.4} rad); gripper position error {:.2} cm",
+            q_err / n,
+            step / n,
+            100.0 * pos_err / n
+        );
+        Ok(())
+    }
+
+    fn training_gap(&mut self) -> anyhow::Result<()> {
+        let p = self.problems();
+        let mut trainer = Trainer::new(
+            &self.gpu,
+            &self.robot,
+            &self.weights,
+            self.set.clone(),
+            TrainerOptions {
+                batch: p,
+                dropout: 0.0,
+                ..TrainerOptions::default()
+            },
+        )?;
+        let shortest = self
+            .set
+            .trajectories
+            .iter()
+            .map(Vec::len)
+            .min()
+            .unwrap_or(1);
+        let points = self.points.clone();
+        let (mut gap, mut size, mut loss) = (0.0, 0.0, 0.0);
+        for t in 0..shortest - 1 {
+            let states: Vec<(usize, usize)> = (0..p).map(|i| (i, t)).collect();
+            loss += trainer.loss_on(&self.gpu, &states)?.total;
+            let trained = self.gpu.read(trainer.model.delta())?;
+            let q: Vec<Vec<f64>> = self.states_at(t).iter().map(|q| q.to_vec()).collect();
+            let refs: Vec<&[f64]> = q.iter().map(Vec::as_slice).collect();
+            for (i, o) in self.step(&refs, &|i| i, &points)?.iter().enumerate() {
+                let tr: Vec<f64> = trained[i * 7..i * 7 + 7]
+                    .iter()
+                    .map(|&v| v as f64)
+                    .collect();
+                gap += distance(&tr, &o.delta_normalized);
+                size += distance(&o.delta_normalized, &[0.0; 7]);
+            }
+        }
+        let steps = (shortest - 1).max(1) as f64;
+        let m = steps * p as f64;
+        println!(
+            "training forward vs inference, {m} states: |Δq̃_train − Δq̃_infer| {:.4} (|Δq̃| {:.4}); training loss there {:.5}",
+            gap / m,
+            size / m,
+            loss / steps
+        );
+        Ok(())
+    }
+
+    fn sensitivity(&mut self, rng: &mut impl rand::Rng) -> anyhow::Result<()> {
+        let p = self.problems();
+        let n = self.weights.obstacle_points();
+        let redrawn: Points = self
+            .set
+            .obstacles
+            .iter()
+            .map(|o| o.surface_points(n, rng))
+            .collect::<Result<_, _>>()?;
+        let origin: Points = vec![vec![[0.0; 3]; n]; p];
+        let starts: Vec<Vec<f64>> = self.states_at(0).iter().map(|q| q.to_vec()).collect();
+        let q: Vec<&[f64]> = starts.iter().map(Vec::as_slice).collect();
+        let points = self.points.clone();
+        let base = self.step(&q, &|i| i, &points)?;
+        let moved = |out: Vec<JointDelta>| {
+            out.iter()
+                .zip(&base)
+                .map(|(a, b)| distance(&a.delta_normalized, &b.delta_normalized))
+                .sum::<f64>()
+                / p as f64
+        };
+        let target = moved(self.step(&q, &|i| (i + p / 2) % p, &points)?);
+        let draw = moved(self.step(&q, &|i| i, &redrawn)?);
+        let collapsed = moved(self.step(&q, &|i| i, &origin)?);
+        let size = base
+            .iter()
+            .map(|b| distance(&b.delta_normalized, &[0.0; 7]))
+            .sum::<f64>()
+            / p as f64;
+        println!(
+            "sensitivity at the starts (|Δq̃| {size:.4}): another problem's target moves Δq̃ by {target:.4}, \
+             another obstacle draw by {draw:.4}, all obstacle points at the origin by {collapsed:.4}"
+        );
+        Ok(())
+    }
+
+    fn closed_loop(&mut self) -> anyhow::Result<()> {
+        let longest = self
+            .set
+            .trajectories
+            .iter()
+            .map(Vec::len)
+            .max()
+            .unwrap_or(1);
+        let mut q: Vec<Vec<f64>> = self.states_at(0).iter().map(|q| q.to_vec()).collect();
+        let points = self.points.clone();
+        let steps = longest + 20;
+        for t in 1..=steps {
+            let refs: Vec<&[f64]> = q.iter().map(Vec::as_slice).collect();
+            let out = self.step(&refs, &|i| i, &points)?;
+            q = out.into_iter().map(|o| o.next_q).collect();
+            if t % 10 == 0 || t == steps {
+                let d: Vec<String> = q
+                    .iter()
+                    .zip(&self.targets)
+                    .map(|(q, target)| {
+                        let at = self.robot.target_pose(q)?.w_axis;
+                        Ok(format!(
+                            "{:.1}",
+                            100.0 * (at - target.w_axis).truncate().length()
+                        ))
+                    })
+                    .collect::<anyhow::Result<_>>()?;
+                println!(
+                    "closed loop step {t:3}: distance to target (cm) {}",
+                    d.join(" ")
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    if args.len() < 3 {
+        bail!("usage: imitation WEIGHTS.safetensors DATA.hdf5 [--problems 6]");
+    }
+    let problems: usize = match args.iter().position(|a| a == "--problems") {
+        Some(i) => args
+            .get(i + 1)
+            .context("--problems needs a count")?
+            .parse()?,
+        None => 6,
+    };
+    if problems < 2 {
+        bail!("--problems must be at least 2 (the target check swaps targets between problems)");
+    }
+    let gpu = Gpu::from_env()?;
+    let bytes = std::fs::read(&args[1]).with_context(|| format!("reading {}", args[1]))?;
+    let weights = ModelWeights::from_safetensors(&bytes, None)?;
+    let net: &dyn NetWeights = match &weights {
+        ModelWeights::MpiFormer(w) => w,
+        ModelWeights::MpiNets(w) => w,
+    };
+    let robot = robot_for(&Robot::panda()?, net.robot_points())?;
+    let all = ExpertSet::read(std::path::Path::new(&args[2]), &robot)?;
+    let set = all.select(&(0..problems.min(all.len())).collect::<Vec<_>>());
+    if set.len() < 2 {
+        bail!(
+            "{} holds {} problems; the checks need 2",
+            args[2],
+            set.len()
+        );
+    }
+    let mut rng = avoid_everything::testing::rng(7);
+    let points: Points = set
+        .obstacles
+        .iter()
+        .map(|o| o.surface_points(weights.obstacle_points(), &mut rng))
+        .collect::<Result<_, _>>()?;
+    let targets: Vec<DMat4> = set
+        .trajectories
+        .iter()
+        .map(|t| robot.target_pose(&t[t.len() - 1]))
+        .collect::<Result<_, _>>()?;
+    let policy = Policy::new(&gpu, net, &robot, set.len())?;
+    let lengths: Vec<String> = set
+        .trajectories
+        .iter()
+        .map(|t| t.len().to_string())
+        .collect();
+    println!(
+        "{} problems, trajectory lengths {}",
+        set.len(),
+        lengths.join(" ")
+    );
+    let mut probe = Probe {
+        gpu,
+        robot,
+        weights,
+        set,
+        targets,
+        points,
+        policy,
+    };
+    probe.open_loop()?;
+    probe.training_gap()?;
+    probe.sensitivity(&mut rng)?;
+    probe.closed_loop()
+}
