@@ -12,7 +12,9 @@
 //!    model that does not move here cannot reach targets;
 //! 4. closed loop from each start: distance to the target every 10 steps.
 //!
-//!     cargo run --release --example imitation -- WEIGHTS.safetensors DATA.hdf5 [--problems 6]
+//! The problems are P (`--problems`) from index `--first` of the set.
+//!
+//!     cargo run --release --example imitation -- WEIGHTS.safetensors DATA.hdf5 [--problems 6] [--first 0]
 
 use anyhow::{bail, Context};
 use glam::DMat4;
@@ -86,6 +88,7 @@ impl Probe {
             .unwrap_or(1);
         let points = self.points.clone();
         let (mut q_err, mut step, mut pos_err, mut n) = (0.0, 0.0, 0.0, 0usize);
+        let mut per_joint = [0.0f64; 7];
         for t in 0..longest - 1 {
             let states: Vec<Vec<f64>> = self.states_at(t).iter().map(|q| q.to_vec()).collect();
             let refs: Vec<&[f64]> = states.iter().map(Vec::as_slice).collect();
@@ -93,6 +96,9 @@ impl Probe {
             for (i, tr) in self.set.trajectories.iter().enumerate() {
                 if t + 1 < tr.len() {
                     q_err += distance(&out[i].next_q, &tr[t + 1]);
+                    for (j, e) in per_joint.iter_mut().enumerate() {
+                        *e += (out[i].next_q[j] - tr[t + 1][j]).abs();
+                    }
                     step += distance(&tr[t + 1], &tr[t]);
                     let a = self.robot.target_pose(&out[i].next_q)?.w_axis;
                     let b = self.robot.target_pose(&tr[t + 1])?.w_axis;
@@ -108,6 +114,8 @@ impl Probe {
             step / n,
             100.0 * pos_err / n
         );
+        let joints: Vec<String> = per_joint.iter().map(|e| format!("{:.3}", e / n)).collect();
+        println!("  mean |error| per joint (rad): {}", joints.join(" "));
         Ok(())
     }
 
@@ -180,7 +188,11 @@ impl Probe {
                 .sum::<f64>()
                 / p as f64
         };
-        let target = moved(self.step(&q, &|i| (i + p / 2) % p, &points)?);
+        // With one problem there is no other target to swap in.
+        let target = match p {
+            1 => f64::NAN,
+            _ => moved(self.step(&q, &|i| (i + p / 2) % p, &points)?),
+        };
         let draw = moved(self.step(&q, &|i| i, &redrawn)?);
         let collapsed = moved(self.step(&q, &|i| i, &origin)?);
         let size = base
@@ -235,18 +247,18 @@ impl Probe {
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     if args.len() < 3 {
-        bail!("usage: imitation WEIGHTS.safetensors DATA.hdf5 [--problems 6]");
+        bail!("usage: imitation WEIGHTS.safetensors DATA.hdf5 [--problems 6] [--first 0]");
     }
-    let problems: usize = match args.iter().position(|a| a == "--problems") {
-        Some(i) => args
-            .get(i + 1)
-            .context("--problems needs a count")?
-            .parse()?,
-        None => 6,
+    let flag = |name: &str, default: usize| -> anyhow::Result<usize> {
+        match args.iter().position(|a| a == name) {
+            Some(i) => Ok(args
+                .get(i + 1)
+                .with_context(|| format!("{name} needs a number"))?
+                .parse()?),
+            None => Ok(default),
+        }
     };
-    if problems < 2 {
-        bail!("--problems must be at least 2 (the target check swaps targets between problems)");
-    }
+    let (problems, first) = (flag("--problems", 6)?, flag("--first", 0)?);
     let gpu = Gpu::from_env()?;
     let bytes = std::fs::read(&args[1]).with_context(|| format!("reading {}", args[1]))?;
     let weights = ModelWeights::from_safetensors(&bytes, None)?;
@@ -256,13 +268,10 @@ fn main() -> anyhow::Result<()> {
     };
     let robot = robot_for(&Robot::panda()?, net.robot_points())?;
     let all = ExpertSet::read(std::path::Path::new(&args[2]), &robot)?;
-    let set = all.select(&(0..problems.min(all.len())).collect::<Vec<_>>());
-    if set.len() < 2 {
-        bail!(
-            "{} holds {} problems; the checks need 2",
-            args[2],
-            set.len()
-        );
+    let set =
+        all.select(&(first.min(all.len())..(first + problems).min(all.len())).collect::<Vec<_>>());
+    if set.is_empty() {
+        bail!("{} holds no problems from index {first}", args[2]);
     }
     let mut rng = avoid_everything::testing::rng(7);
     let points: Points = set
