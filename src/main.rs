@@ -300,6 +300,34 @@ enum CorrectionOptimizer {
     Adam,
 }
 
+/// The fine-tuning schedule `avoid rope` and `avoid dagger` share.
+#[derive(clap::Args)]
+struct FineTuneArgs {
+    /// Warm-up over updates from --lr-min to --lr-max (rope.yaml: 1e-5, 7e-5, 5000).
+    #[arg(long, default_value_t = 1e-5)]
+    lr_min: f64,
+    #[arg(long, default_value_t = 7e-5)]
+    lr_max: f64,
+    #[arg(long, default_value_t = 5000)]
+    warmup: u64,
+    #[arg(long, default_value_t = 0.1)]
+    dropout: f64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+impl FineTuneArgs {
+    /// rope.yaml's AdamW with this warm-up.
+    fn adamw(&self) -> avoid_everything::train::adamw::AdamWOptions {
+        avoid_everything::train::adamw::AdamWOptions {
+            min_lr: self.lr_min,
+            max_lr: self.lr_max,
+            warmup_steps: self.warmup,
+            ..avoid_everything::train::rope::RopeOptions::rope_adamw()
+        }
+    }
+}
+
 #[derive(clap::Args)]
 struct RopeArgs {
     /// The pretrained weights (either model; `avoid train` output or converted official ones).
@@ -332,17 +360,8 @@ struct RopeArgs {
     /// released: a fresh Adam per correction iteration; adam: persistent Adam.
     #[arg(long, default_value = "released")]
     correction_optimizer: CorrectionOptimizer,
-    /// Warm-up over updates from --lr-min to --lr-max (rope.yaml: 1e-5, 7e-5, 5000).
-    #[arg(long, default_value_t = 1e-5)]
-    lr_min: f64,
-    #[arg(long, default_value_t = 7e-5)]
-    lr_max: f64,
-    #[arg(long, default_value_t = 5000)]
-    warmup: u64,
-    #[arg(long, default_value_t = 0.1)]
-    dropout: f64,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    tune: FineTuneArgs,
     #[arg(long, default_value_t = 100)]
     checkpoint_every: u64,
     /// Validation problems: rolled out before, every --val-every updates and after.
@@ -389,16 +408,8 @@ struct DaggerArgs {
     conservative: bool,
     #[arg(long, default_value = "rrt-connect")]
     planner: avoid_everything::plan::expert::Planner,
-    #[arg(long, default_value_t = 1e-5)]
-    lr_min: f64,
-    #[arg(long, default_value_t = 7e-5)]
-    lr_max: f64,
-    #[arg(long, default_value_t = 5000)]
-    warmup: u64,
-    #[arg(long, default_value_t = 0.1)]
-    dropout: f64,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    tune: FineTuneArgs,
     /// Validation problems: rolled out before the first round and after the last.
     #[arg(long)]
     val_problems: Option<PathBuf>,
@@ -432,14 +443,9 @@ fn dagger(
             planner: args.planner,
             ..Default::default()
         },
-        adamw: avoid_everything::train::adamw::AdamWOptions {
-            min_lr: args.lr_min,
-            max_lr: args.lr_max,
-            warmup_steps: args.warmup,
-            ..avoid_everything::train::rope::RopeOptions::rope_adamw()
-        },
-        dropout: args.dropout,
-        seed: args.seed,
+        adamw: args.tune.adamw(),
+        dropout: args.tune.dropout,
+        seed: args.tune.seed,
         validation: args.val_problems.map(|problems| ValidationOptions {
             problems,
             every: 0,
@@ -524,14 +530,9 @@ fn rope(args: RopeArgs, adapter: avoid_everything::gpu::AdapterChoice, quiet: bo
             optimizer: correction_optimizer(args.correction_optimizer),
             ..CorrectOptions::default()
         },
-        adamw: avoid_everything::train::adamw::AdamWOptions {
-            min_lr: args.lr_min,
-            max_lr: args.lr_max,
-            warmup_steps: args.warmup,
-            ..RopeOptions::rope_adamw()
-        },
-        dropout: args.dropout,
-        seed: args.seed,
+        adamw: args.tune.adamw(),
+        dropout: args.tune.dropout,
+        seed: args.tune.seed,
         checkpoint_every: args.checkpoint_every,
         validation: args.val_problems.map(|problems| ValidationOptions {
             problems,
