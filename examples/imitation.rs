@@ -1,5 +1,5 @@
 //! How a trained policy imitates its expert data, and whether it looks at
-//! its point cloud at all. For the first P problems of an expert set:
+//! its point cloud at all. For P problems of an expert set:
 //!
 //! 1. open loop: every expert state in, the predicted next q against the
 //!    expert's (a model fitted to the set errs well below the expert's step);
