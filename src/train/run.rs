@@ -332,17 +332,12 @@ impl ModelChoice {
 }
 
 /// Runs (or resumes) the training in `opts.out`; `progress` sees each step.
-pub fn train(
-    gpu: &Gpu,
-    robot: &Robot,
-    opts: &TrainOptions,
-    stop: &std::sync::atomic::AtomicBool,
-    mut progress: impl FnMut(u64, &LossTerms),
-) -> Result<TrainSummary> {
-    let dir = &opts.out;
-    let _lock = crate::fsutil::RunLock::acquire(dir)?;
+/// Locks run directory `dir` and says whether it already holds a run
+/// (its weights); one that does is refused unless `resume`.
+pub(crate) fn open_run_dir(dir: &Path, resume: bool) -> Result<(crate::fsutil::RunLock, bool)> {
+    let lock = crate::fsutil::RunLock::acquire(dir)?;
     let existing = dir.join(WEIGHTS).exists();
-    if existing && !opts.resume {
+    if existing && !resume {
         return Err(Error::invalid(
             "--out",
             format!(
@@ -351,6 +346,18 @@ pub fn train(
             ),
         ));
     }
+    Ok((lock, existing))
+}
+
+pub fn train(
+    gpu: &Gpu,
+    robot: &Robot,
+    opts: &TrainOptions,
+    stop: &std::sync::atomic::AtomicBool,
+    mut progress: impl FnMut(u64, &LossTerms),
+) -> Result<TrainSummary> {
+    let dir = &opts.out;
+    let (_lock, existing) = open_run_dir(dir, opts.resume)?;
     if opts.batch == 0 || opts.checkpoint_every == 0 {
         return Err(Error::invalid(
             "--batch / --checkpoint-every",

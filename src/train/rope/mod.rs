@@ -45,8 +45,8 @@ use crate::train::adamw::AdamWOptions;
 use crate::train::batch::{Example, INPUT_NOISE_RAD};
 use crate::train::loss::LossTerms;
 use crate::train::run::{
-    append_log, checkpoint, load_weights, restore_optimizer, ValidationOptions, ValidationRow,
-    OPTIMIZER, WEIGHTS,
+    append_log, checkpoint, load_weights, open_run_dir, restore_optimizer, ValidationOptions,
+    ValidationRow, OPTIMIZER, WEIGHTS,
 };
 use crate::train::step::{Trainer, TrainerOptions};
 use crate::train::validate::Validation;
@@ -138,17 +138,7 @@ pub fn rope(
     mut progress: impl FnMut(&IterationStats),
 ) -> Result<RopeSummary> {
     let dir = &opts.out;
-    let _lock = crate::fsutil::RunLock::acquire(dir)?;
-    let existing = dir.join(WEIGHTS).exists();
-    if existing && !opts.resume {
-        return Err(Error::invalid(
-            "--out",
-            format!(
-                "{} already holds a run: pass --resume to continue it, or use another directory",
-                dir.display()
-            ),
-        ));
-    }
+    let (_lock, existing) = open_run_dir(dir, opts.resume)?;
     if opts.batch == 0 || opts.checkpoint_every == 0 || opts.rollout_steps == 0 {
         return Err(Error::invalid(
             "--batch / --checkpoint-every / --rollout-steps",
