@@ -78,14 +78,18 @@ impl Probe {
             .collect()
     }
 
-    fn open_loop(&mut self) -> anyhow::Result<()> {
-        let longest = self
-            .set
+    /// The longest trajectory's length.
+    fn longest(&self) -> usize {
+        self.set
             .trajectories
             .iter()
             .map(Vec::len)
             .max()
-            .unwrap_or(1);
+            .unwrap_or(1)
+    }
+
+    fn open_loop(&mut self) -> anyhow::Result<()> {
+        let longest = self.longest();
         let points = self.points.clone();
         let (mut q_err, mut step, mut pos_err, mut n) = (0.0, 0.0, 0.0, 0usize);
         let mut per_joint = [0.0f64; 7];
@@ -208,13 +212,7 @@ impl Probe {
     }
 
     fn closed_loop(&mut self) -> anyhow::Result<()> {
-        let longest = self
-            .set
-            .trajectories
-            .iter()
-            .map(Vec::len)
-            .max()
-            .unwrap_or(1);
+        let longest = self.longest();
         let mut q: Vec<Vec<f64>> = self.states_at(0).iter().map(|q| q.to_vec()).collect();
         let points = self.points.clone();
         let steps = longest + 20;
