@@ -19,7 +19,7 @@ pub enum Error {
     },
 
     /// `--adapter` / `AVOID_ADAPTER` held something we do not understand.
-    #[error("unknown adapter choice {0:?}: expected one of auto, gpu, software")]
+    #[error("unknown adapter choice {0:?}: expected one of auto, gpu, software, cpu")]
     BadAdapterChoice(String),
 
     #[error("could not open a device on adapter {adapter:?}: {message}")]

@@ -1,7 +1,8 @@
-//! Which adapter to run on: `auto | gpu | software`, and how we pick it.
+//! Which device to run on: `auto | gpu | software | cpu`, and how we pick it.
 //!
 //! `auto` takes the best hardware GPU (discrete, then integrated, then virtual)
-//! and falls back to a CPU adapter (Mesa lavapipe). `software` takes only a CPU
+//! and falls back to the host device (`cpu`: every kernel as native Rust, the
+//! fastest thing on a machine without a GPU). `software` takes only a CPU
 //! adapter on the Vulkan backend: wgpu's GL path compiles some compute shaders
 //! pathologically slowly (wgpu-notes §4), and a missing lavapipe must fail
 //! loudly rather than fall back to GL. `WGPU_BACKEND` still overrides the set
@@ -16,19 +17,22 @@ use crate::error::{Error, Result};
 pub const ADAPTER_ENV: &str = "AVOID_ADAPTER";
 
 /// What the install hint says when nothing usable is present.
-pub const INSTALL_HINT: &str = "To run on the CPU, install Mesa's software Vulkan driver \
+pub const INSTALL_HINT: &str = "To run on the CPU without a Vulkan driver, use --adapter cpu \
+(the host device). For the WGSL on the CPU, install Mesa's software Vulkan driver \
 (lavapipe): `bash .ci/install-vulkan.sh` in this repository, or \
 `apt-get install mesa-vulkan-drivers libvulkan1` on Debian/Ubuntu.";
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum AdapterChoice {
-    /// A hardware GPU if there is one, else the software adapter.
+    /// A hardware GPU if there is one, else the host device.
     #[default]
     Auto,
     /// A hardware GPU only (discrete, integrated or virtual).
     Gpu,
-    /// The CPU adapter only (Mesa lavapipe on Vulkan).
+    /// The CPU adapter only (Mesa lavapipe on Vulkan): the WGSL on the CPU.
     Software,
+    /// The host device: every kernel's native Rust implementation.
+    Cpu,
 }
 
 impl AdapterChoice {
@@ -45,6 +49,7 @@ impl AdapterChoice {
             AdapterChoice::Auto => "usable",
             AdapterChoice::Gpu => "hardware GPU",
             AdapterChoice::Software => "software (CPU)",
+            AdapterChoice::Cpu => "host",
         }
     }
 }
@@ -55,7 +60,8 @@ impl FromStr for AdapterChoice {
         match s.trim().to_ascii_lowercase().as_str() {
             "auto" => Ok(AdapterChoice::Auto),
             "gpu" => Ok(AdapterChoice::Gpu),
-            "software" | "cpu" => Ok(AdapterChoice::Software),
+            "software" | "lavapipe" => Ok(AdapterChoice::Software),
+            "cpu" | "host" => Ok(AdapterChoice::Cpu),
             _ => Err(Error::BadAdapterChoice(s.to_string())),
         }
     }
@@ -67,6 +73,7 @@ impl fmt::Display for AdapterChoice {
             AdapterChoice::Auto => "auto",
             AdapterChoice::Gpu => "gpu",
             AdapterChoice::Software => "software",
+            AdapterChoice::Cpu => "cpu",
         })
     }
 }
@@ -79,7 +86,7 @@ pub(crate) fn backends_for(choice: AdapterChoice) -> wgpu::Backends {
     }
     match choice {
         AdapterChoice::Software => wgpu::Backends::VULKAN,
-        AdapterChoice::Auto | AdapterChoice::Gpu => wgpu::Backends::PRIMARY,
+        AdapterChoice::Auto | AdapterChoice::Gpu | AdapterChoice::Cpu => wgpu::Backends::PRIMARY,
     }
 }
 
@@ -99,6 +106,7 @@ fn rank(choice: AdapterChoice, info: &wgpu::AdapterInfo) -> Option<u8> {
     match choice {
         AdapterChoice::Gpu => hardware,
         AdapterChoice::Software => software_ok.then_some(10),
+        AdapterChoice::Cpu => None,
         AdapterChoice::Auto => hardware.or(software_ok.then_some(10)),
     }
 }
@@ -123,7 +131,7 @@ pub(crate) fn select(instance: &wgpu::Instance, choice: AdapterChoice) -> Result
             },
             hint: match choice {
                 AdapterChoice::Gpu => {
-                    format!("Check the GPU driver, or run with --adapter software. {INSTALL_HINT}")
+                    format!("Check the GPU driver, or run with --adapter cpu. {INSTALL_HINT}")
                 }
                 _ => INSTALL_HINT.to_string(),
             },
@@ -135,6 +143,7 @@ fn looked_for(choice: AdapterChoice, backends: wgpu::Backends) -> String {
         AdapterChoice::Auto => "a discrete, integrated or virtual GPU, then a CPU adapter",
         AdapterChoice::Gpu => "a discrete, integrated or virtual GPU",
         AdapterChoice::Software => "a CPU adapter such as Mesa lavapipe",
+        AdapterChoice::Cpu => "nothing (the host needs no adapter)",
     };
     format!("{kinds} on backends {backends:?}")
 }
@@ -165,6 +174,8 @@ mod tests {
             "software".parse::<AdapterChoice>().unwrap(),
             AdapterChoice::Software
         );
+        assert_eq!("cpu".parse::<AdapterChoice>().unwrap(), AdapterChoice::Cpu);
+        assert_eq!("host".parse::<AdapterChoice>().unwrap(), AdapterChoice::Cpu);
         let err = "metal".parse::<AdapterChoice>().unwrap_err();
         assert!(err.to_string().contains("\"metal\""), "{err}");
     }

@@ -1,19 +1,63 @@
-//! Typed GPU tensors: a storage buffer with an element type and a shape.
+//! Typed GPU tensors: a storage buffer with an element type and a shape, on
+//! either device (a wgpu buffer, or host memory on the host device).
 
 use std::marker::PhantomData;
+use std::sync::Arc;
 
 use bytemuck::Pod;
 use wgpu::util::DeviceExt;
 
 use crate::error::{Error, Result};
+use crate::gpu::host::HostBuffer;
 use crate::gpu::{counters, Gpu};
+
+/// A device buffer: what kernels bind. Cloning makes a second handle to the
+/// same memory.
+#[derive(Clone)]
+pub enum Buffer {
+    Wgpu(wgpu::Buffer),
+    Host(Arc<HostBuffer>),
+}
+
+impl Buffer {
+    /// Size in bytes (padded).
+    pub fn size(&self) -> u64 {
+        match self {
+            Buffer::Wgpu(b) => b.size(),
+            Buffer::Host(h) => h.size(),
+        }
+    }
+
+    pub(crate) fn as_wgpu(&self) -> Option<&wgpu::Buffer> {
+        match self {
+            Buffer::Wgpu(b) => Some(b),
+            Buffer::Host(_) => None,
+        }
+    }
+
+    pub(crate) fn as_host(&self) -> Option<&Arc<HostBuffer>> {
+        match self {
+            Buffer::Host(h) => Some(h),
+            Buffer::Wgpu(_) => None,
+        }
+    }
+
+    /// Whether both handles name the same memory.
+    pub fn same(&self, other: &Buffer) -> bool {
+        match (self, other) {
+            (Buffer::Wgpu(a), Buffer::Wgpu(b)) => a == b,
+            (Buffer::Host(a), Buffer::Host(b)) => Arc::ptr_eq(a, b),
+            _ => false,
+        }
+    }
+}
 
 /// Buffers are padded to this many bytes so that kernels may read them as
 /// `array<vec4<..>>` and copies meet wgpu's 4-byte alignment.
 const PAD: u64 = 16;
 
 pub struct GpuTensor<T: Pod> {
-    buffer: wgpu::Buffer,
+    buffer: Buffer,
     shape: Vec<usize>,
     label: String,
     _element: PhantomData<T>,
@@ -23,12 +67,12 @@ fn element_count(shape: &[usize]) -> usize {
     shape.iter().product()
 }
 
-fn padded_bytes<T>(len: usize) -> u64 {
+pub(crate) fn padded_bytes<T>(len: usize) -> u64 {
     let bytes = (len * std::mem::size_of::<T>()) as u64;
     bytes.div_ceil(PAD).max(1) * PAD
 }
 
-const USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
+pub(crate) const USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
     .union(wgpu::BufferUsages::COPY_SRC)
     .union(wgpu::BufferUsages::COPY_DST);
 
@@ -60,7 +104,7 @@ impl<T: Pod> GpuTensor<T> {
     pub fn label(&self) -> &str {
         &self.label
     }
-    pub fn buffer(&self) -> &wgpu::Buffer {
+    pub fn buffer(&self) -> &Buffer {
         &self.buffer
     }
 
@@ -82,27 +126,38 @@ impl Gpu {
     /// A tensor holding `data`, which must have `shape`'s element count.
     pub fn tensor<T: Pod>(&self, label: &str, shape: &[usize], data: &[T]) -> Result<GpuTensor<T>> {
         check_len(label, shape, data.len())?;
-        let mut bytes = bytemuck::cast_slice::<T, u8>(data).to_vec();
-        bytes.resize(padded_bytes::<T>(data.len()) as usize, 0);
-        let buffer = self
-            .device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: &bytes,
-                usage: USAGE,
-            });
+        let bytes = bytemuck::cast_slice::<T, u8>(data);
+        let size = padded_bytes::<T>(data.len());
+        let buffer = match self.wgpu() {
+            Some(w) => {
+                let mut padded = bytes.to_vec();
+                padded.resize(size as usize, 0);
+                Buffer::Wgpu(w.device.create_buffer_init(
+                    &wgpu::util::BufferInitDescriptor {
+                        label: Some(label),
+                        contents: &padded,
+                        usage: USAGE,
+                    },
+                ))
+            }
+            None => Buffer::Host(Arc::new(HostBuffer::from_bytes(bytes, size))),
+        };
         counters::add_upload();
         Ok(self.wrap(buffer, label, shape))
     }
 
     /// A zero-filled tensor (wgpu zero-initialises new buffers).
     pub fn zeros<T: Pod>(&self, label: &str, shape: &[usize]) -> GpuTensor<T> {
-        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some(label),
-            size: padded_bytes::<T>(element_count(shape)),
-            usage: USAGE,
-            mapped_at_creation: false,
-        });
+        let size = padded_bytes::<T>(element_count(shape));
+        let buffer = match self.wgpu() {
+            Some(w) => Buffer::Wgpu(w.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage: USAGE,
+                mapped_at_creation: false,
+            })),
+            None => Buffer::Host(Arc::new(HostBuffer::zeroed(size))),
+        };
         self.wrap(buffer, label, shape)
     }
 
@@ -111,7 +166,7 @@ impl Gpu {
         self.tensor(label, shape, &vec![value; element_count(shape)])
     }
 
-    fn wrap<T: Pod>(&self, buffer: wgpu::Buffer, label: &str, shape: &[usize]) -> GpuTensor<T> {
+    fn wrap<T: Pod>(&self, buffer: Buffer, label: &str, shape: &[usize]) -> GpuTensor<T> {
         counters::add_allocation(buffer.size());
         GpuTensor {
             buffer,
@@ -151,11 +206,7 @@ impl Gpu {
         if bytes.is_empty() {
             return Ok(());
         }
-        self.scoped("write_buffer", || {
-            self.queue.write_buffer(&tensor.buffer, start, bytes);
-        })?;
-        counters::add_upload();
-        Ok(())
+        self.write_bytes(&tensor.buffer, start, bytes)
     }
 
     /// Reads a tensor back (through a staging buffer made for this one call;

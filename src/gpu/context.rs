@@ -1,4 +1,5 @@
-//! `Gpu`: one adapter, its device and queue, the pipeline cache, and the
+//! `Gpu`: the device everything runs on — a wgpu adapter with its device and
+//! queue, or the host (the CPU itself) — with the kernel cache, and the
 //! conversion of wgpu's error reporting into `Error` values.
 
 use std::collections::HashMap;
@@ -6,7 +7,9 @@ use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
 use crate::gpu::adapter::{self, AdapterChoice};
+use crate::gpu::buffer::Buffer;
 use crate::gpu::counters;
+use crate::gpu::host::{self, HostBuffer};
 use crate::gpu::kernel::{Kernel, KernelDesc, KernelKey};
 
 /// Features we use when the adapter offers them; none is required.
@@ -15,16 +18,29 @@ const WANTED_FEATURES: wgpu::Features = wgpu::Features::TIMESTAMP_QUERY
     .union(wgpu::Features::SUBGROUP);
 
 pub struct Gpu {
+    backend: Backend,
+    choice: AdapterChoice,
+    kernels: Mutex<HashMap<KernelKey, Arc<Kernel>>>,
+    /// A small zeroed buffer bound where a kernel's optional input is absent.
+    pub(crate) placeholder: Buffer,
+}
+
+enum Backend {
+    Wgpu(WgpuDevice),
+    Host,
+}
+
+/// The wgpu side of a device.
+pub(crate) struct WgpuDevice {
     pub(crate) device: wgpu::Device,
     pub(crate) queue: wgpu::Queue,
     adapter: wgpu::Adapter,
-    choice: AdapterChoice,
-    kernels: Mutex<HashMap<KernelKey, Arc<Kernel>>>,
     /// Errors raised outside any error scope; reported by the next `wait`.
     uncaptured: Arc<Mutex<Vec<String>>>,
-    /// A small zeroed buffer bound where a kernel's optional input is absent.
-    pub(crate) placeholder: wgpu::Buffer,
 }
+
+/// What a submit returns: the wgpu submission to wait on (the host runs at once).
+pub struct Submission(pub(crate) Option<wgpu::SubmissionIndex>);
 
 impl Gpu {
     /// Opens the adapter named by `AVOID_ADAPTER` (default `auto`).
@@ -32,7 +48,35 @@ impl Gpu {
         Self::new(AdapterChoice::from_env()?)
     }
 
+    /// Opens `choice`: `cpu` is the host device; `auto` a hardware GPU, else
+    /// the host; `gpu` and `software` a wgpu adapter of that kind.
     pub fn new(choice: AdapterChoice) -> Result<Self> {
+        match choice {
+            AdapterChoice::Cpu => Ok(Self::host()),
+            AdapterChoice::Auto => match Self::open_wgpu(AdapterChoice::Gpu) {
+                Ok(g) => Ok(Gpu { choice, ..g }),
+                Err(Error::NoAdapter { .. }) if wgpu::Backends::from_env().is_none() => {
+                    Ok(Gpu { choice, ..Self::host() })
+                }
+                // With WGPU_BACKEND set, auto keeps its old meaning (any adapter there).
+                Err(Error::NoAdapter { .. }) => Self::open_wgpu(AdapterChoice::Auto),
+                Err(e) => Err(e),
+            },
+            AdapterChoice::Gpu | AdapterChoice::Software => Self::open_wgpu(choice),
+        }
+    }
+
+    /// The host device: every kernel's host implementation, on this CPU.
+    pub fn host() -> Self {
+        Gpu {
+            backend: Backend::Host,
+            choice: AdapterChoice::Cpu,
+            kernels: Mutex::default(),
+            placeholder: Buffer::Host(Arc::new(HostBuffer::zeroed(16))),
+        }
+    }
+
+    fn open_wgpu(choice: AdapterChoice) -> Result<Self> {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
             backends: adapter::backends_for(choice),
             ..wgpu::InstanceDescriptor::new_without_display_handle()
@@ -68,30 +112,53 @@ impl Gpu {
         });
 
         Ok(Gpu {
-            device,
-            queue,
-            adapter,
+            backend: Backend::Wgpu(WgpuDevice {
+                device,
+                queue,
+                adapter,
+                uncaptured,
+            }),
             choice,
             kernels: Mutex::default(),
-            uncaptured,
-            placeholder,
+            placeholder: Buffer::Wgpu(placeholder),
         })
     }
 
-    pub fn device(&self) -> &wgpu::Device {
-        &self.device
+    /// The wgpu device, queue and adapter; `None` on the host.
+    pub(crate) fn wgpu(&self) -> Option<&WgpuDevice> {
+        match &self.backend {
+            Backend::Wgpu(w) => Some(w),
+            Backend::Host => None,
+        }
     }
 
-    pub fn queue(&self) -> &wgpu::Queue {
-        &self.queue
+    /// Whether this is the host device (kernels run as native Rust on the CPU).
+    pub fn is_host(&self) -> bool {
+        matches!(self.backend, Backend::Host)
     }
 
-    pub fn adapter(&self) -> &wgpu::Adapter {
-        &self.adapter
+    /// The wgpu device (`None` on the host).
+    pub fn device(&self) -> Option<&wgpu::Device> {
+        self.wgpu().map(|w| &w.device)
     }
 
+    /// The wgpu adapter (`None` on the host).
+    pub fn adapter(&self) -> Option<&wgpu::Adapter> {
+        self.wgpu().map(|w| &w.adapter)
+    }
+
+    /// The adapter's description; on the host, a CPU "adapter" naming the thread count.
     pub fn adapter_info(&self) -> wgpu::AdapterInfo {
-        self.adapter.get_info()
+        match self.wgpu() {
+            Some(w) => w.adapter.get_info(),
+            None => {
+                let mut info = wgpu::AdapterInfo::new(wgpu::DeviceType::Cpu, wgpu::Backend::Noop);
+                info.name = format!("host CPU ({} threads)", host::threads());
+                info.driver = "avoid-everything host kernels".into();
+                info.driver_info = format!("rayon, {} threads", host::threads());
+                info
+            }
+        }
     }
 
     /// The choice this device was opened with.
@@ -99,27 +166,74 @@ impl Gpu {
         self.choice
     }
 
+    /// True unless this is a hardware GPU (lavapipe and the host run on the CPU).
     pub fn is_software(&self) -> bool {
         self.adapter_info().device_type == wgpu::DeviceType::Cpu
     }
 
     pub fn features(&self) -> wgpu::Features {
-        self.device.features()
+        match self.wgpu() {
+            Some(w) => w.device.features(),
+            None => wgpu::Features::TIMESTAMP_QUERY,
+        }
     }
 
+    /// The device's limits; on the host, wgpu's defaults with buffers as large
+    /// as the kernels' u32 indexing allows (so code that splits work by the
+    /// limits splits nothing).
     pub fn limits(&self) -> wgpu::Limits {
-        self.device.limits()
+        match self.wgpu() {
+            Some(w) => w.device.limits(),
+            None => wgpu::Limits {
+                max_storage_buffer_binding_size: (1 << 31) - 16,
+                max_buffer_size: (1 << 31) - 16,
+                max_compute_workgroups_per_dimension: 65535,
+                ..wgpu::Limits::default()
+            },
+        }
     }
 
+    /// Whether dispatches can be timed (timestamp queries; wall clock on the host).
     pub fn has_timestamps(&self) -> bool {
         self.features().contains(wgpu::Features::TIMESTAMP_QUERY)
     }
 
+    /// Writes `bytes` into `buffer` at byte `offset`: queued before the next
+    /// submit on wgpu, at once on the host (nothing runs between submits there).
+    pub(crate) fn write_bytes(&self, buffer: &Buffer, offset: u64, bytes: &[u8]) -> Result<()> {
+        match (self.wgpu(), buffer) {
+            (Some(w), Buffer::Wgpu(b)) => {
+                self.scoped("write_buffer", || w.queue.write_buffer(b, offset, bytes))?
+            }
+            (None, Buffer::Host(h)) => h.write_bytes(offset, bytes),
+            _ => return Err(foreign_buffer("write_buffer")),
+        }
+        counters::add_upload();
+        Ok(())
+    }
+
+    /// Overwrites a uniform this device made (kernel parameters) with
+    /// `value`, as `queue.write_buffer` does: a wgpu error surfaces at the next
+    /// `wait`, like any error raised outside a scope.
+    pub fn write_uniform<T: bytemuck::Pod>(&self, buffer: &Buffer, value: &T) {
+        let bytes = bytemuck::bytes_of(value);
+        match (self.wgpu(), buffer) {
+            (Some(w), Buffer::Wgpu(b)) => w.queue.write_buffer(b, 0, bytes),
+            (None, Buffer::Host(h)) => h.write_bytes(0, bytes),
+            _ => debug_assert!(false, "write_uniform: a buffer of another device"),
+        }
+        counters::add_upload();
+    }
+
     /// Runs `f` inside validation and out-of-memory error scopes, so a wgpu
     /// error from anything `f` creates or records comes back as an `Error`.
+    /// On the host there is nothing to catch: `f` just runs.
     pub fn scoped<T>(&self, context: &str, f: impl FnOnce() -> T) -> Result<T> {
-        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let Some(w) = self.wgpu() else {
+            return Ok(f());
+        };
+        let oom = w.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = w.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let out = f();
         let validation = pollster::block_on(validation.pop());
         let oom = pollster::block_on(oom.pop());
@@ -167,16 +281,20 @@ impl Gpu {
         &self,
         context: &str,
         buffers: Vec<wgpu::CommandBuffer>,
-    ) -> Result<wgpu::SubmissionIndex> {
-        let index = self.scoped(context, || self.queue.submit(buffers))?;
+    ) -> Result<Submission> {
+        let w = self.wgpu().ok_or_else(|| foreign_buffer(context))?;
+        let index = self.scoped(context, || w.queue.submit(buffers))?;
         counters::add_submit();
-        Ok(index)
+        Ok(Submission(Some(index)))
     }
 
-    /// Blocks until `index` has finished, reporting any error the device raised
-    /// outside an error scope meanwhile.
-    pub fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
-        self.device
+    /// Blocks until `submission` has finished, reporting any error the device
+    /// raised outside an error scope meanwhile (the host has finished already).
+    pub fn wait(&self, submission: Submission) -> Result<()> {
+        let (Some(w), Some(index)) = (self.wgpu(), submission.0) else {
+            return Ok(());
+        };
+        w.device
             .poll(wgpu::PollType::Wait {
                 submission_index: Some(index),
                 timeout: None,
@@ -186,13 +304,24 @@ impl Gpu {
     }
 
     fn take_uncaptured(&self) -> Result<()> {
-        let mut errors = self.uncaptured.lock().expect("error sink poisoned");
+        let Some(w) = self.wgpu() else {
+            return Ok(());
+        };
+        let mut errors = w.uncaptured.lock().expect("error sink poisoned");
         if errors.is_empty() {
             Ok(())
         } else {
             Err(Error::Device(std::mem::take(&mut *errors).join("; ")))
         }
     }
+}
+
+/// A buffer of the other device kind was handed to this one.
+pub(crate) fn foreign_buffer(context: &str) -> Error {
+    Error::invalid(
+        context.to_string(),
+        "a buffer made on another device (host vs wgpu) was used on this one",
+    )
 }
 
 /// The full text of a wgpu error, with its source chain (where naga puts the

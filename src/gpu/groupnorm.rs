@@ -89,7 +89,7 @@ pub fn group_norm(
             Access::Read,
             Access::ReadWrite,
             Access::Uniform,
-        ],
+        ], crate::gpu::host::unported,
     ))?;
     let params = uniform(
         gpu,

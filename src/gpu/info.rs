@@ -43,7 +43,7 @@ impl GpuInfo {
 
     pub fn of(gpu: &Gpu) -> Self {
         let info = gpu.adapter_info();
-        let offered = gpu.adapter().features();
+        let offered = gpu.adapter().map_or(gpu.features(), |a| a.features());
         let enabled = gpu.features();
         let l = gpu.limits();
         let limits = vec![

@@ -1,6 +1,7 @@
 //! Compute kernels: WGSL compiled once per variant into a pipeline with an
-//! explicit bind-group layout, and `Dispatch`es that bind buffers to it once
-//! and are recorded as often as needed.
+//! explicit bind-group layout — or, on the host device, the kernel's host
+//! function — and `Dispatch`es that bind buffers to it once and are recorded
+//! as often as needed.
 //!
 //! Explicit layouts matter: wgpu's automatic layout drops bindings a shader
 //! never reads, and a bind group that supplies them then fails to validate.
@@ -9,6 +10,9 @@ use std::borrow::Cow;
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
+use crate::gpu::buffer::Buffer;
+use crate::gpu::context::foreign_buffer;
+use crate::gpu::host::{HostBuffer, HostFn};
 use crate::gpu::Gpu;
 
 /// How a kernel uses one binding (all in group 0, binding = position).
@@ -22,9 +26,11 @@ pub enum Access {
     Uniform,
 }
 
-/// Everything that defines one pipeline. The WGSL is the concatenation of
-/// `sources` (a shared prelude, then the variant), from `include_str!`.
-#[derive(Clone, Debug)]
+/// Everything that defines one kernel. The WGSL is the concatenation of
+/// `sources` (a shared prelude, then the variant), from `include_str!`;
+/// `host` computes the same dispatch on the host device, over the same
+/// bindings and parameter struct.
+#[derive(Clone)]
 pub struct KernelDesc {
     pub label: &'static str,
     pub sources: &'static [&'static str],
@@ -32,6 +38,7 @@ pub struct KernelDesc {
     pub bindings: &'static [Access],
     /// Values for the shader's `override` constants (a variant's tile shape, say).
     pub constants: Vec<(&'static str, f64)>,
+    pub host: HostFn,
 }
 
 /// Cache key: label, entry point and constant values identify a variant.
@@ -48,6 +55,7 @@ impl KernelDesc {
         entry: &'static str,
         sources: &'static [&'static str],
         bindings: &'static [Access],
+        host: HostFn,
     ) -> Self {
         KernelDesc {
             label: entry,
@@ -55,6 +63,7 @@ impl KernelDesc {
             entry,
             bindings,
             constants: vec![],
+            host,
         }
     }
 
@@ -73,14 +82,33 @@ impl KernelDesc {
 
 pub struct Kernel {
     label: &'static str,
-    pipeline: wgpu::ComputePipeline,
-    layout: wgpu::BindGroupLayout,
     bindings: &'static [Access],
+    constants: Vec<(&'static str, f64)>,
+    host: HostFn,
+    /// The compiled pipeline; `None` on the host device.
+    pipeline: Option<(wgpu::ComputePipeline, wgpu::BindGroupLayout)>,
 }
 
 impl Kernel {
     pub(crate) fn compile(gpu: &Gpu, desc: &KernelDesc) -> Result<Kernel> {
-        let device = &gpu.device;
+        let pipeline = match gpu.wgpu() {
+            Some(w) => Some(Self::compile_wgsl(gpu, &w.device, desc)?),
+            None => None,
+        };
+        Ok(Kernel {
+            label: desc.label,
+            bindings: desc.bindings,
+            constants: desc.constants.clone(),
+            host: desc.host,
+            pipeline,
+        })
+    }
+
+    fn compile_wgsl(
+        gpu: &Gpu,
+        device: &wgpu::Device,
+        desc: &KernelDesc,
+    ) -> Result<(wgpu::ComputePipeline, wgpu::BindGroupLayout)> {
         let source: String = desc.sources.concat();
         let context = format!("compiling kernel {} ({})", desc.label, desc.entry);
         gpu.scoped(&context, || {
@@ -129,12 +157,7 @@ impl Kernel {
                 },
                 cache: None,
             });
-            Kernel {
-                label: desc.label,
-                pipeline,
-                layout,
-                bindings: desc.bindings,
-            }
+            (pipeline, layout)
         })
     }
 
@@ -142,8 +165,20 @@ impl Kernel {
         self.label
     }
 
-    pub(crate) fn pipeline(&self) -> &wgpu::ComputePipeline {
-        &self.pipeline
+    pub(crate) fn bindings(&self) -> &'static [Access] {
+        self.bindings
+    }
+
+    pub(crate) fn constants(&self) -> &[(&'static str, f64)] {
+        &self.constants
+    }
+
+    pub(crate) fn host_fn(&self) -> HostFn {
+        self.host
+    }
+
+    pub(crate) fn pipeline(&self) -> Option<&wgpu::ComputePipeline> {
+        self.pipeline.as_ref().map(|(p, _)| p)
     }
 
     /// Binds `buffers` (one per binding, in order) and fixes the grid: the
@@ -152,7 +187,7 @@ impl Kernel {
         self: &Arc<Self>,
         gpu: &Gpu,
         label: impl Into<Cow<'static, str>>,
-        buffers: &[&wgpu::Buffer],
+        buffers: &[&Buffer],
         workgroups: [u32; 3],
     ) -> Result<Dispatch> {
         let label = label.into();
@@ -170,36 +205,77 @@ impl Kernel {
                 format!("{workgroups:?} workgroups exceeds the adapter's {max} per dimension"),
             ));
         }
-        let entries: Vec<wgpu::BindGroupEntry> = buffers
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
         let context = format!("binding kernel {} ({label})", self.label);
-        let bind_group = gpu.scoped(&context, || {
-            gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some(&label),
-                layout: &self.layout,
-                entries: &entries,
-            })
-        })?;
+        let bound = match (gpu.wgpu(), &self.pipeline) {
+            (Some(w), Some((_, layout))) => {
+                let mut entries = Vec::with_capacity(buffers.len());
+                for (i, b) in buffers.iter().enumerate() {
+                    let b = b.as_wgpu().ok_or_else(|| foreign_buffer(&context))?;
+                    entries.push(wgpu::BindGroupEntry {
+                        binding: i as u32,
+                        resource: b.as_entire_binding(),
+                    });
+                }
+                Bound::Wgpu(gpu.scoped(&context, || {
+                    w.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                        label: Some(&label),
+                        layout,
+                        entries: &entries,
+                    })
+                })?)
+            }
+            (None, None) => Bound::Host(Arc::new(self.bind_host(&context, &label, buffers)?)),
+            _ => return Err(foreign_buffer(&context)),
+        };
         Ok(Dispatch {
             kernel: self.clone(),
-            bind_group,
+            bound,
             workgroups,
             label,
         })
     }
+
+    /// The host side of binding: the buffers, with the rule a GPU enforces by
+    /// usage tracking checked here — a read-write buffer is bound once only.
+    fn bind_host(&self, context: &str, label: &str, buffers: &[&Buffer]) -> Result<HostBinding> {
+        let mut hosts = Vec::with_capacity(buffers.len());
+        for b in buffers {
+            hosts.push(b.as_host().ok_or_else(|| foreign_buffer(context))?.clone());
+        }
+        for (i, access) in self.bindings.iter().enumerate() {
+            if *access != Access::ReadWrite {
+                continue;
+            }
+            if let Some(j) = (0..hosts.len()).find(|&j| j != i && Arc::ptr_eq(&hosts[i], &hosts[j])) {
+                return Err(Error::invalid(
+                    context.to_string(),
+                    format!("read-write binding {i} is also bound at {j} (conflicting usages)"),
+                ));
+            }
+        }
+        Ok(HostBinding {
+            label: label.to_string(),
+            buffers: hosts,
+        })
+    }
+}
+
+/// The buffers of a host dispatch.
+pub(crate) struct HostBinding {
+    pub(crate) label: String,
+    pub(crate) buffers: Vec<Arc<HostBuffer>>,
+}
+
+pub(crate) enum Bound {
+    Wgpu(wgpu::BindGroup),
+    Host(Arc<HostBinding>),
 }
 
 /// A kernel with its buffers bound and its grid fixed, made once (outside the
 /// hot loop) and recorded into any number of steps.
 pub struct Dispatch {
     pub(crate) kernel: Arc<Kernel>,
-    pub(crate) bind_group: wgpu::BindGroup,
+    pub(crate) bound: Bound,
     pub(crate) workgroups: [u32; 3],
     pub(crate) label: Cow<'static, str>,
 }
@@ -233,16 +309,20 @@ pub fn groups_for(n: usize, per_group: usize) -> u32 {
     n.div_ceil(per_group.max(1)).max(1) as u32
 }
 
-/// A uniform buffer holding `value` (kernel parameters), written once.
-pub fn uniform<T: bytemuck::Pod>(gpu: &Gpu, label: &str, value: &T) -> wgpu::Buffer {
+/// A uniform buffer holding `value` (kernel parameters); rewrite it with
+/// [`Gpu::write_uniform`].
+pub fn uniform<T: bytemuck::Pod>(gpu: &Gpu, label: &str, value: &T) -> Buffer {
     use wgpu::util::DeviceExt;
     crate::gpu::counters::add_upload();
-    gpu.device
-        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+    let bytes = bytemuck::bytes_of(value);
+    match gpu.wgpu() {
+        Some(w) => Buffer::Wgpu(w.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(label),
-            contents: bytemuck::bytes_of(value),
+            contents: bytes,
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-        })
+        })),
+        None => Buffer::Host(Arc::new(HostBuffer::from_bytes(bytes, bytes.len() as u64))),
+    }
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
-//! The GPU runtime: adapter choice, device, typed buffers, kernels, recording,
-//! counters and the profiler. It knows nothing about robots or models; the
-//! model-agnostic kernel families (GEMM) live here too, under `gpu::gemm`.
+//! The GPU runtime: device choice (a wgpu adapter or the host), typed
+//! buffers, kernels, recording, counters and the profiler. It knows nothing
+//! about robots or models; the model-agnostic kernel families (GEMM) live here
+//! too, under `gpu::gemm`. `gpu::host` is the host device's side of the seam.
 
 mod adapter;
 mod buffer;
@@ -8,6 +9,7 @@ mod context;
 pub mod counters;
 pub mod gemm;
 pub mod groupnorm;
+pub mod host;
 mod info;
 mod kernel;
 mod profiler;
@@ -16,8 +18,9 @@ mod recorder;
 pub mod reduce;
 
 pub use adapter::{describe as describe_adapter, AdapterChoice, ADAPTER_ENV, INSTALL_HINT};
-pub use buffer::GpuTensor;
-pub use context::Gpu;
+pub use buffer::{Buffer, GpuTensor};
+pub use context::{Gpu, Submission};
+pub use host::{HostCall, HostFn};
 pub use info::{list_adapters, GpuInfo};
 pub use kernel::{groups_for, strided_span, uniform, Access, Dispatch, Kernel, KernelDesc};
 pub use profiler::{ProfileEntry, ProfileReport, Profiler};

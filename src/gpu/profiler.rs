@@ -1,5 +1,6 @@
 //! GPU time per labelled dispatch, from timestamp queries written at the start
-//! and end of each dispatch's pass (when the adapter has TIMESTAMP_QUERY).
+//! and end of each dispatch's pass (when the adapter has TIMESTAMP_QUERY); on
+//! the host device, the wall time of each dispatch's host function.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -8,11 +9,18 @@ use crate::error::{Error, Result};
 use crate::gpu::{counters, Gpu};
 
 pub struct Profiler {
+    /// The timestamp queries; `None` on the host.
+    timer: Option<Timestamps>,
+    capacity: u32,
+    labels: Vec<String>,
+    /// On the host: each labelled dispatch's time, filled at submit.
+    host_ns: Vec<f64>,
+}
+
+struct Timestamps {
     queries: wgpu::QuerySet,
     resolve: wgpu::Buffer,
     staging: wgpu::Buffer,
-    capacity: u32,
-    labels: Vec<String>,
     period_ns: f64,
 }
 
@@ -69,36 +77,68 @@ impl Profiler {
         }
         // wgpu caps a query set at 4096 queries, two per dispatch.
         let capacity = max_dispatches.clamp(1, 2048);
+        let Some(w) = gpu.wgpu() else {
+            return Ok(Profiler {
+                timer: None,
+                capacity,
+                labels: Vec::new(),
+                host_ns: Vec::new(),
+            });
+        };
         let bytes = capacity as u64 * 2 * 8;
-        let queries = gpu.device.create_query_set(&wgpu::QuerySetDescriptor {
+        let queries = w.device.create_query_set(&wgpu::QuerySetDescriptor {
             label: Some("profiler"),
             ty: wgpu::QueryType::Timestamp,
             count: capacity * 2,
         });
-        let resolve = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        let resolve = w.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("profiler resolve"),
             size: bytes,
             usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
         });
-        let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        let staging = w.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("profiler staging"),
             size: bytes,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
         Ok(Profiler {
-            queries,
-            resolve,
-            staging,
+            timer: Some(Timestamps {
+                queries,
+                resolve,
+                staging,
+                period_ns: w.queue.get_timestamp_period() as f64,
+            }),
             capacity,
             labels: Vec::new(),
-            period_ns: gpu.queue.get_timestamp_period() as f64,
+            host_ns: Vec::new(),
         })
     }
 
     pub(crate) fn begin_step(&mut self) {
         self.labels.clear();
+        self.host_ns.clear();
+    }
+
+    /// On the host: the slot the next dispatch's time goes to, or `None` once full.
+    pub(crate) fn next_host(&mut self, label: &str) -> Option<usize> {
+        let i = self.labels.len();
+        if i >= self.capacity as usize {
+            return None;
+        }
+        self.labels.push(label.to_string());
+        Some(i)
+    }
+
+    /// On the host, after the step ran: the measured times.
+    pub(crate) fn record_host(&mut self, times: &[(usize, f64)]) {
+        self.host_ns = vec![0.0; self.labels.len()];
+        for &(i, ns) in times {
+            if let Some(slot) = self.host_ns.get_mut(i) {
+                *slot = ns;
+            }
+        }
     }
 
     /// Timestamp writes for the next dispatch, or `None` once the set is full
@@ -108,12 +148,13 @@ impl Profiler {
         label: &str,
     ) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
         let i = self.labels.len() as u32;
+        let timer = self.timer.as_ref()?;
         if i >= self.capacity {
             return None;
         }
         self.labels.push(label.to_string());
         Some(wgpu::ComputePassTimestampWrites {
-            query_set: &self.queries,
+            query_set: &timer.queries,
             beginning_of_pass_write_index: Some(2 * i),
             end_of_pass_write_index: Some(2 * i + 1),
         })
@@ -121,11 +162,12 @@ impl Profiler {
 
     pub(crate) fn resolve(&self, encoder: &mut wgpu::CommandEncoder) {
         let n = self.labels.len() as u32 * 2;
+        let Some(t) = &self.timer else { return };
         if n == 0 {
             return;
         }
-        encoder.resolve_query_set(&self.queries, 0..n, &self.resolve, 0);
-        encoder.copy_buffer_to_buffer(&self.resolve, 0, &self.staging, 0, Some(n as u64 * 8));
+        encoder.resolve_query_set(&t.queries, 0..n, &t.resolve, 0);
+        encoder.copy_buffer_to_buffer(&t.resolve, 0, &t.staging, 0, Some(n as u64 * 8));
     }
 
     /// The times of the last profiled step; call after it has finished.
@@ -134,12 +176,17 @@ impl Profiler {
         if n == 0 {
             return Ok(ProfileReport::default());
         }
+        let (Some(t), Some(w)) = (&self.timer, gpu.wgpu()) else {
+            return Ok(summarise(&self.labels, |i| {
+                self.host_ns.get(i).copied().unwrap_or(0.0)
+            }));
+        };
         let (tx, rx) = std::sync::mpsc::channel();
-        self.staging
+        t.staging
             .map_async(wgpu::MapMode::Read, 0..n * 8, move |r| {
                 let _ = tx.send(r);
             });
-        gpu.device
+        w.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| Error::Device(e.to_string()))?;
         let fail = |m: String| Error::Readback {
@@ -150,19 +197,27 @@ impl Profiler {
             .map_err(|e| fail(e.to_string()))?
             .map_err(|e| fail(e.to_string()))?;
         let ticks: Vec<u64> = {
-            let view = self
+            let view = t
                 .staging
                 .get_mapped_range(0..n * 8)
                 .map_err(|e| fail(e.to_string()))?;
             bytemuck::pod_collect_to_vec(&view[..])
         };
-        self.staging.unmap();
+        t.staging.unmap();
         counters::add_readback();
+        Ok(summarise(&self.labels, |i| {
+            ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * t.period_ns
+        }))
+    }
+}
 
+/// Sums the times `ns(i)` of dispatch i per label, in order of first appearance.
+fn summarise(labels: &[String], ns: impl Fn(usize) -> f64) -> ProfileReport {
+    {
         let mut order: Vec<String> = Vec::new();
         let mut by_label: BTreeMap<String, ProfileEntry> = BTreeMap::new();
-        for (i, label) in self.labels.iter().enumerate() {
-            let ns = ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * self.period_ns;
+        for (i, label) in labels.iter().enumerate() {
+            let ns = ns(i);
             let e = by_label.entry(label.clone()).or_insert_with(|| {
                 order.push(label.clone());
                 ProfileEntry {
@@ -174,11 +229,11 @@ impl Profiler {
             e.calls += 1;
             e.total_ns += ns;
         }
-        Ok(ProfileReport {
+        ProfileReport {
             entries: order
                 .into_iter()
                 .map(|l| by_label.remove(&l).expect("label seen"))
                 .collect(),
-        })
+        }
     }
 }

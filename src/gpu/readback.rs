@@ -11,7 +11,8 @@ use std::marker::PhantomData;
 use bytemuck::Pod;
 
 use crate::error::{Error, Result};
-use crate::gpu::{counters, Gpu, GpuTensor};
+use crate::gpu::context::{foreign_buffer, Submission};
+use crate::gpu::{counters, Buffer, Gpu, GpuTensor};
 
 /// Copies are placed at this alignment inside the staging buffer.
 const SEGMENT_ALIGN: u64 = 256;
@@ -19,6 +20,8 @@ const SEGMENT_ALIGN: u64 = 256;
 #[derive(Default)]
 pub struct Readback {
     staging: Option<wgpu::Buffer>,
+    /// On the host: the bytes copied out at submit, handed to the `Readout`.
+    host: Vec<u8>,
 }
 
 /// A copy queued on a recorder: where its bytes will sit in the staging buffer.
@@ -30,7 +33,7 @@ pub struct ReadTicket<T> {
 
 /// A queued copy of a whole tensor (source, byte count).
 pub(crate) struct PendingRead {
-    pub(crate) source: wgpu::Buffer,
+    pub(crate) source: Buffer,
     pub(crate) label: String,
     pub(crate) offset: u64,
     pub(crate) bytes: u64,
@@ -86,6 +89,24 @@ impl Readback {
         self.staging.as_ref().map_or(0, |b| b.size())
     }
 
+    /// On the host, at submit (after the commands ran): copies the queued
+    /// reads out, laid out as in a staging buffer.
+    pub(crate) fn copy_host(&mut self, reads: &[PendingRead]) -> u64 {
+        let total = reads
+            .last()
+            .map_or(0, |p| p.offset + p.bytes.div_ceil(4) * 4);
+        self.host.clear();
+        self.host.resize(total as usize, 0);
+        for r in reads {
+            if let Buffer::Host(h) = &r.source {
+                let bytes = h.read_bytes(0, r.bytes);
+                let at = r.offset as usize;
+                self.host[at..at + bytes.len()].copy_from_slice(&bytes);
+            }
+        }
+        total
+    }
+
     /// Copies the whole tensor back to the host (one submit of its own).
     pub fn read<T: Pod>(&mut self, gpu: &Gpu, tensor: &GpuTensor<T>) -> Result<Vec<T>> {
         let mut rec = crate::gpu::Recorder::new(gpu, "readback");
@@ -100,21 +121,25 @@ impl Readback {
         gpu: &Gpu,
         encoder: &mut wgpu::CommandEncoder,
         reads: &[PendingRead],
-    ) -> u64 {
+    ) -> Result<u64> {
         let total = reads
             .last()
             .map_or(0, |p| p.offset + p.bytes.div_ceil(4) * 4);
         if total == 0 {
-            return 0;
+            return Ok(0);
         }
-        let staging = self.staging_for(gpu, total);
+        let staging = self.staging_for(gpu, total)?;
         for r in reads {
             let copy = r.bytes.div_ceil(4) * 4;
+            let source = r
+                .source
+                .as_wgpu()
+                .ok_or_else(|| foreign_buffer(&format!("reading {}", r.label)))?;
             if copy > 0 {
-                encoder.copy_buffer_to_buffer(&r.source, 0, staging, r.offset, Some(copy));
+                encoder.copy_buffer_to_buffer(source, 0, staging, r.offset, Some(copy));
             }
         }
-        total
+        Ok(total)
     }
 
     /// After the submit that carried the copies: maps the staging buffer once
@@ -122,10 +147,18 @@ impl Readback {
     pub(crate) fn collect(
         &mut self,
         gpu: &Gpu,
-        index: wgpu::SubmissionIndex,
+        index: Submission,
         total: u64,
         what: &str,
     ) -> Result<Readout> {
+        if gpu.is_host() {
+            if total > 0 {
+                counters::add_readback();
+            }
+            return Ok(Readout {
+                bytes: std::mem::take(&mut self.host),
+            });
+        }
         if total == 0 {
             gpu.wait(index)?;
             return Ok(Readout { bytes: Vec::new() });
@@ -157,16 +190,17 @@ impl Readback {
         Ok(Readout { bytes })
     }
 
-    fn staging_for(&mut self, gpu: &Gpu, bytes: u64) -> &wgpu::Buffer {
+    fn staging_for(&mut self, gpu: &Gpu, bytes: u64) -> Result<&wgpu::Buffer> {
+        let w = gpu.wgpu().ok_or_else(|| foreign_buffer("readback staging"))?;
         if self.capacity() < bytes {
             let size = bytes.next_power_of_two().max(256);
-            self.staging = Some(gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            self.staging = Some(w.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("readback staging"),
                 size,
                 usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             }));
         }
-        self.staging.as_ref().expect("staging buffer just made")
+        Ok(self.staging.as_ref().expect("staging buffer just made"))
     }
 }

@@ -1,34 +1,53 @@
-//! `Recorder`: records a whole step (many dispatches and copies) into one
-//! command encoder, to be submitted once. Consecutive dispatches share one
-//! compute pass (wgpu orders them and inserts the barriers between them);
-//! with a profiler attached each dispatch gets its own timed pass.
+//! `Recorder`: records a whole step (many dispatches and copies) to be
+//! submitted once. On wgpu it is one command encoder, consecutive dispatches
+//! sharing one compute pass (wgpu orders them and inserts the barriers); with
+//! a profiler attached each dispatch gets its own timed pass. On the host it
+//! keeps the commands and runs them in order at submit.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
+use crate::gpu::context::{foreign_buffer, Submission};
+use crate::gpu::host::{run_ops, HostOp};
+use crate::gpu::kernel::Bound;
 use crate::gpu::profiler::Profiler;
 use crate::gpu::readback::{self, PendingRead, ReadTicket, Readout};
-use crate::gpu::{counters, Dispatch, Gpu, GpuTensor, Readback};
+use crate::gpu::{counters, Buffer, Dispatch, Gpu, GpuTensor, Readback};
 
 pub struct Recorder<'a> {
     gpu: &'a Gpu,
     label: String,
-    encoder: wgpu::CommandEncoder,
-    pass: Option<wgpu::ComputePass<'static>>,
+    commands: Commands,
     profiler: Option<&'a mut Profiler>,
     reads: Vec<PendingRead>,
+    /// The first command that could not be recorded (reported at submit).
+    error: Option<Error>,
+}
+
+enum Commands {
+    Wgpu {
+        encoder: wgpu::CommandEncoder,
+        pass: Option<wgpu::ComputePass<'static>>,
+    },
+    Host(Vec<HostOp>),
 }
 
 impl<'a> Recorder<'a> {
     pub fn new(gpu: &'a Gpu, label: &str) -> Self {
-        let encoder = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
+        let commands = match gpu.wgpu() {
+            Some(w) => Commands::Wgpu {
+                encoder: w
+                    .device
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) }),
+                pass: None,
+            },
+            None => Commands::Host(Vec::new()),
+        };
         Recorder {
             gpu,
             label: label.to_string(),
-            encoder,
-            pass: None,
+            commands,
             profiler: None,
             reads: Vec::new(),
+            error: None,
         }
     }
 
@@ -44,76 +63,112 @@ impl<'a> Recorder<'a> {
         self.gpu
     }
 
-    /// Records one dispatch.
-    pub fn dispatch(&mut self, d: &Dispatch) {
-        let [x, y, z] = d.workgroups;
-        if let Some(profiler) = self.profiler.as_deref_mut() {
-            self.pass = None;
-            let writes = profiler.next_writes(&d.label);
-            let mut pass = self
-                .encoder
-                .begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some(&d.label),
-                    timestamp_writes: writes,
-                });
-            counters::add_pass();
-            pass.set_pipeline(d.kernel.pipeline());
-            pass.set_bind_group(0, &d.bind_group, &[]);
-            pass.dispatch_workgroups(x, y, z);
-        } else {
-            let pass = self.open_pass();
-            pass.set_pipeline(d.kernel.pipeline());
-            pass.set_bind_group(0, &d.bind_group, &[]);
-            pass.dispatch_workgroups(x, y, z);
-        }
-        counters::add_dispatch();
+    fn fail(&mut self, e: Error) {
+        self.error.get_or_insert(e);
     }
 
-    fn open_pass(&mut self) -> &mut wgpu::ComputePass<'static> {
-        if self.pass.is_none() {
-            let pass = self
-                .encoder
-                .begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some(&self.label),
-                    timestamp_writes: None,
-                })
-                .forget_lifetime();
-            counters::add_pass();
-            self.pass = Some(pass);
+    /// Records one dispatch.
+    pub fn dispatch(&mut self, d: &Dispatch) {
+        counters::add_dispatch();
+        match (&mut self.commands, &d.bound) {
+            (Commands::Host(ops), Bound::Host(bound)) => {
+                let timed = self.profiler.as_deref_mut().and_then(|p| p.next_host(&d.label));
+                ops.push(HostOp::Dispatch {
+                    kernel: d.kernel.clone(),
+                    bound: bound.clone(),
+                    workgroups: d.workgroups,
+                    timed,
+                });
+            }
+            (Commands::Wgpu { encoder, pass }, Bound::Wgpu(bind_group)) => {
+                let Some(pipeline) = d.kernel.pipeline() else {
+                    return self.fail(foreign_buffer(&d.label));
+                };
+                let [x, y, z] = d.workgroups;
+                if let Some(profiler) = self.profiler.as_deref_mut() {
+                    *pass = None;
+                    let writes = profiler.next_writes(&d.label);
+                    let mut timed = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some(&d.label),
+                        timestamp_writes: writes,
+                    });
+                    counters::add_pass();
+                    timed.set_pipeline(pipeline);
+                    timed.set_bind_group(0, bind_group, &[]);
+                    timed.dispatch_workgroups(x, y, z);
+                } else {
+                    let pass = pass.get_or_insert_with(|| {
+                        counters::add_pass();
+                        encoder
+                            .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                                label: Some(&self.label),
+                                timestamp_writes: None,
+                            })
+                            .forget_lifetime()
+                    });
+                    pass.set_pipeline(pipeline);
+                    pass.set_bind_group(0, bind_group, &[]);
+                    pass.dispatch_workgroups(x, y, z);
+                }
+            }
+            _ => self.fail(foreign_buffer(&d.label)),
         }
-        self.pass.as_mut().expect("pass just opened")
     }
 
     /// Copies all of `src` into `dst` (same element count).
     pub fn copy<T: bytemuck::Pod>(&mut self, src: &GpuTensor<T>, dst: &GpuTensor<T>) -> Result<()> {
         if src.len() != dst.len() {
-            return Err(crate::error::Error::shape(
+            return Err(Error::shape(
                 format!("copy {} → {}", src.label(), dst.label()),
                 format!("{} elements", dst.len()),
                 format!("{} elements", src.len()),
             ));
         }
-        let bytes = src.bytes().div_ceil(4) * 4;
-        if bytes > 0 {
-            self.encoder()
-                .copy_buffer_to_buffer(src.buffer(), 0, dst.buffer(), 0, Some(bytes));
-        }
+        self.copy_bytes(src.buffer(), 0, dst.buffer(), 0, src.bytes());
         Ok(())
     }
 
-    /// Zeroes all of `t` on the GPU (no upload).
-    pub fn clear<T: bytemuck::Pod>(&mut self, t: &GpuTensor<T>) {
-        let bytes = t.bytes().div_ceil(4) * 4;
-        if bytes > 0 {
-            self.encoder().clear_buffer(t.buffer(), 0, Some(bytes));
+    /// Copies `bytes` (rounded up to whole words) from `src` at byte
+    /// `src_offset` to `dst` at byte `dst_offset`; offsets must be multiples of 4.
+    pub fn copy_bytes(&mut self, src: &Buffer, src_offset: u64, dst: &Buffer, dst_offset: u64, bytes: u64) {
+        let bytes = bytes.div_ceil(4) * 4;
+        if bytes == 0 {
+            return;
+        }
+        match (&mut self.commands, src, dst) {
+            (Commands::Host(ops), Buffer::Host(s), Buffer::Host(d)) => ops.push(HostOp::Copy {
+                src: s.clone(),
+                src_offset,
+                dst: d.clone(),
+                dst_offset,
+                bytes,
+            }),
+            (Commands::Wgpu { encoder, pass }, Buffer::Wgpu(s), Buffer::Wgpu(d)) => {
+                *pass = None;
+                encoder.copy_buffer_to_buffer(s, src_offset, d, dst_offset, Some(bytes));
+            }
+            _ => self.fail(foreign_buffer("copy")),
         }
     }
 
-    /// The underlying encoder, for commands this type does not wrap. Any open
-    /// compute pass is ended first.
-    pub fn encoder(&mut self) -> &mut wgpu::CommandEncoder {
-        self.pass = None;
-        &mut self.encoder
+    /// Zeroes all of `t` on the device (no upload).
+    pub fn clear<T: bytemuck::Pod>(&mut self, t: &GpuTensor<T>) {
+        let bytes = t.bytes().div_ceil(4) * 4;
+        if bytes == 0 {
+            return;
+        }
+        match (&mut self.commands, t.buffer()) {
+            (Commands::Host(ops), Buffer::Host(b)) => ops.push(HostOp::Clear {
+                buffer: b.clone(),
+                offset: 0,
+                bytes,
+            }),
+            (Commands::Wgpu { encoder, pass }, Buffer::Wgpu(b)) => {
+                *pass = None;
+                encoder.clear_buffer(b, 0, Some(bytes));
+            }
+            _ => self.fail(foreign_buffer("clear")),
+        }
     }
 
     /// Queues a read of `tensor` at the end of the step (see `run_and_read`).
@@ -125,27 +180,43 @@ impl<'a> Recorder<'a> {
 
     /// Submits everything recorded, once; returns the submission to wait on.
     /// Reads queued with `read` need `run_and_read` instead.
-    pub fn submit(self) -> Result<wgpu::SubmissionIndex> {
+    pub fn submit(self) -> Result<Submission> {
         debug_assert!(self.reads.is_empty(), "queued reads need run_and_read");
-        self.finish_and_submit(None).map(|(index, _)| index)
+        self.finish_and_submit(None).map(|(s, _)| s)
     }
 
-    fn finish_and_submit(
-        mut self,
-        readback: Option<&mut Readback>,
-    ) -> Result<(wgpu::SubmissionIndex, u64)> {
-        self.pass = None;
-        if let Some(profiler) = self.profiler.take() {
-            profiler.resolve(&mut self.encoder);
+    fn finish_and_submit(mut self, readback: Option<&mut Readback>) -> Result<(Submission, u64)> {
+        if let Some(e) = self.error.take() {
+            return Err(e);
         }
         let gpu = self.gpu;
-        let total = match readback {
-            Some(rb) => rb.encode(gpu, &mut self.encoder, &self.reads),
-            None => 0,
-        };
         let context = format!("submitting {}", self.label);
-        let buffer = gpu.scoped(&context, || self.encoder.finish())?;
-        Ok((gpu.submit_buffers(&context, vec![buffer])?, total))
+        match self.commands {
+            Commands::Host(ops) => {
+                let times = run_ops(ops);
+                if let Some(profiler) = self.profiler.take() {
+                    profiler.record_host(&times);
+                }
+                counters::add_submit();
+                let total = match readback {
+                    Some(rb) => rb.copy_host(&self.reads),
+                    None => 0,
+                };
+                Ok((Submission(None), total))
+            }
+            Commands::Wgpu { mut encoder, pass } => {
+                drop(pass);
+                if let Some(profiler) = self.profiler.take() {
+                    profiler.resolve(&mut encoder);
+                }
+                let total = match readback {
+                    Some(rb) => rb.encode(gpu, &mut encoder, &self.reads)?,
+                    None => 0,
+                };
+                let buffer = gpu.scoped(&context, || encoder.finish())?;
+                Ok((gpu.submit_buffers(&context, vec![buffer])?, total))
+            }
+        }
     }
 
     /// Submits once with the queued reads appended, waits, and maps the results
@@ -158,14 +229,14 @@ impl<'a> Recorder<'a> {
             .map(|r| r.label.as_str())
             .collect::<Vec<_>>()
             .join(", ");
-        let (index, total) = self.finish_and_submit(Some(readback))?;
-        readback.collect(gpu, index, total, &what)
+        let (submission, total) = self.finish_and_submit(Some(readback))?;
+        readback.collect(gpu, submission, total, &what)
     }
 
     /// Submits and waits for completion.
     pub fn run(self) -> Result<()> {
         let gpu = self.gpu;
-        let index = self.submit()?;
-        gpu.wait(index)
+        let submission = self.submit()?;
+        gpu.wait(submission)
     }
 }

@@ -72,7 +72,7 @@ pub fn row_min(
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
-        ],
+        ], crate::gpu::host::unported,
     ))?;
     let params = uniform(
         gpu,

@@ -172,7 +172,7 @@ pub struct EdgeChunk {
     pub nbr_offset: usize,
 }
 
-fn sa_params(gpu: &Gpu, c: EdgeChunk, width: usize, act: u32) -> wgpu::Buffer {
+fn sa_params(gpu: &Gpu, c: EdgeChunk, width: usize, act: u32) -> crate::gpu::Buffer {
     let u = |v: usize| v as u32;
     uniform(
         gpu,
@@ -252,7 +252,7 @@ pub fn edge_hidden(
             Access::Read,
             Access::Read,
             Access::ReadWrite,
-        ],
+        ], crate::gpu::host::unported,
     ))?;
     let params = sa_params(gpu, c, width, act);
     kernel.dispatch(
@@ -297,7 +297,7 @@ pub fn max_pool(
     let kernel = gpu.kernel(&KernelDesc::plain(
         "max_pool",
         &[COMMON, POOL],
-        &[Access::Uniform, Access::Read, Access::ReadWrite],
+        &[Access::Uniform, Access::Read, Access::ReadWrite], crate::gpu::host::unported,
     ))?;
     let params = sa_params(gpu, c, width, 0);
     kernel.dispatch(

@@ -211,7 +211,7 @@ impl Sampling {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let u = |v: usize| v as u32;
         let fps_params = uniform(
@@ -257,7 +257,7 @@ impl Sampling {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let ball_params = uniform(
             gpu,

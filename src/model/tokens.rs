@@ -68,7 +68,7 @@ pub fn point_features(
             Access::Read,
             Access::Read,
             Access::ReadWrite,
-        ],
+        ], crate::gpu::host::unported,
     ))?;
     let params = uniform(
         gpu,
@@ -159,7 +159,7 @@ pub fn point_tokens(
             Access::Read,
             Access::Read,
             Access::ReadWrite,
-        ],
+        ], crate::gpu::host::unported,
     ))?;
     let params = uniform(
         gpu,

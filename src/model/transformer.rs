@@ -120,7 +120,7 @@ pub fn layernorm(
             Access::Read,
             Access::ReadWrite,
             Access::Uniform,
-        ],
+        ], crate::gpu::host::unported,
     ))?;
     let params = uniform(
         gpu,
@@ -177,7 +177,7 @@ pub fn attention_with(
     qkv: &GpuTensor<f32>,
     shape: AttnShape,
     out: &GpuTensor<f32>,
-    params: wgpu::Buffer,
+    params: crate::gpu::Buffer,
 ) -> Result<Dispatch> {
     let d = shape.heads * shape.head_dim;
     let rows = shape.batch * shape.tokens;
@@ -191,7 +191,7 @@ pub fn attention_with(
     let kernel = gpu.kernel(&KernelDesc::plain(
         "attention",
         &[HASH, ATTN],
-        &[Access::Read, Access::ReadWrite, Access::Uniform],
+        &[Access::Read, Access::ReadWrite, Access::Uniform], crate::gpu::host::unported,
     ))?;
     kernel.dispatch(
         gpu,

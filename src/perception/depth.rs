@@ -176,7 +176,7 @@ impl DepthRig {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let render = render_kernel.dispatch(
             gpu,
@@ -200,7 +200,7 @@ impl DepthRig {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let project = points_kernel.dispatch(
             gpu,
@@ -217,7 +217,7 @@ impl DepthRig {
         let mask_kernel = gpu.kernel(&KernelDesc::plain(
             "depth_mask",
             &[SDF_COMMON, COMMON, MASK],
-            &[Access::Read, Access::ReadWrite, Access::Uniform],
+            &[Access::Read, Access::ReadWrite, Access::Uniform], crate::gpu::host::unported,
         ))?;
         let mask = mask_kernel.dispatch(
             gpu,

@@ -76,7 +76,7 @@ impl SelfPairs {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let params = uniform(
             gpu,

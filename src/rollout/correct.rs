@@ -192,7 +192,7 @@ fn update_dispatch(
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
-        ],
+        ], crate::gpu::host::unported,
     ))?;
     let params = uniform(
         gpu,
@@ -287,7 +287,7 @@ impl Corrector {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let params = uniform(
             gpu,

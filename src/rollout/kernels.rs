@@ -91,7 +91,7 @@ pub struct StepShape {
     pub limits: JointLimits,
 }
 
-fn params(gpu: &Gpu, s: &StepShape, initial: bool) -> Result<wgpu::Buffer> {
+fn params(gpu: &Gpu, s: &StepShape, initial: bool) -> Result<crate::gpu::Buffer> {
     if s.limits.dof() != 7 || s.batch == 0 || s.traj_len < 2 || s.n_vars < 7 {
         return Err(Error::invalid(
             "rollout step",
@@ -192,7 +192,7 @@ pub fn advance(gpu: &Gpu, s: &StepShape, b: &StepBuffers) -> Result<Dispatch> {
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
-        ],
+        ], crate::gpu::host::unported,
     ))?;
     let p = params(gpu, s, false)?;
     kernel.dispatch(
@@ -225,7 +225,7 @@ pub fn status(gpu: &Gpu, s: &StepShape, b: &StepBuffers, initial: bool) -> Resul
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
-        ],
+        ], crate::gpu::host::unported,
     ))?;
     let p = params(gpu, s, initial)?;
     kernel.dispatch(

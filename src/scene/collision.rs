@@ -153,7 +153,7 @@ impl GpuScenes {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let params = uniform(
             gpu,

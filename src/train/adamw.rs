@@ -83,7 +83,7 @@ struct AdamWParams {
 struct Member {
     n: usize,
     offset: usize,
-    params: wgpu::Buffer,
+    params: crate::gpu::Buffer,
     sumsq: Dispatch,
     step: Dispatch,
 }
@@ -98,7 +98,7 @@ pub struct AdamW {
     pub m: Vec<GpuTensor<f32>>,
     pub v: Vec<GpuTensor<f32>>,
     members: Vec<Member>,
-    finish_params: wgpu::Buffer,
+    finish_params: crate::gpu::Buffer,
     finish: Dispatch,
     _partial: GpuTensor<f32>,
 }
@@ -137,7 +137,7 @@ impl AdamW {
         let k_sumsq = gpu.kernel(&KernelDesc::plain(
             "grad_sumsq",
             &[COMMON, SUMSQ],
-            &[Access::Read, Access::ReadWrite, Access::Uniform],
+            &[Access::Read, Access::ReadWrite, Access::Uniform], crate::gpu::host::unported,
         ))?;
         let k_step = gpu.kernel(&KernelDesc::plain(
             "adamw_step",
@@ -149,7 +149,7 @@ impl AdamW {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let (mut m, mut v, mut members) = (Vec::new(), Vec::new(), Vec::new());
         for (k, (w, g)) in pairs.iter().enumerate() {
@@ -195,7 +195,7 @@ impl AdamW {
             .kernel(&KernelDesc::plain(
                 "grad_norm_finish",
                 &[COMMON, FINISH],
-                &[Access::ReadWrite, Access::Uniform],
+                &[Access::ReadWrite, Access::Uniform], crate::gpu::host::unported,
             ))?
             .dispatch(
                 gpu,
@@ -246,12 +246,10 @@ impl AdamW {
                 partial_offset: m.offset as u32,
                 ..base
             };
-            gpu.queue()
-                .write_buffer(&m.params, 0, bytemuck::bytes_of(&p));
+            gpu.write_uniform(&m.params, &p);
             rec.dispatch(&m.sumsq);
         }
-        gpu.queue()
-            .write_buffer(&self.finish_params, 0, bytemuck::bytes_of(&base));
+        gpu.write_uniform(&self.finish_params, &base);
         rec.dispatch(&self.finish);
         for m in &self.members {
             rec.dispatch(&m.step);

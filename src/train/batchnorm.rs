@@ -48,7 +48,7 @@ pub struct BatchNormTrain {
     apply: Dispatch,
     grad_stats: Dispatch,
     grad_input: Dispatch,
-    _keep: (wgpu::Buffer, GpuTensor<f32>, GpuTensor<f32>),
+    _keep: (crate::gpu::Buffer, GpuTensor<f32>, GpuTensor<f32>),
 }
 
 impl BatchNormTrain {
@@ -134,7 +134,7 @@ impl BatchNormTrain {
         ];
         let per_channel = [width as u32, 1, 1];
         let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS))?;
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS, crate::gpu::host::unported))?;
             k.dispatch(gpu, entry, &buffers, grid)
         };
         Ok(BatchNormTrain {

@@ -56,7 +56,7 @@ pub struct Dropout {
     pub rate: f64,
     n: usize,
     accumulate: bool,
-    params: wgpu::Buffer,
+    params: crate::gpu::Buffer,
     dispatch: Dispatch,
 }
 
@@ -97,7 +97,7 @@ impl Dropout {
         let k = gpu.kernel(&KernelDesc::plain(
             "dropout_apply",
             &[HASH, SRC],
-            &[Access::Read, Access::ReadWrite, Access::Uniform],
+            &[Access::Read, Access::ReadWrite, Access::Uniform], crate::gpu::host::unported,
         ))?;
         let groups = n.div_ceil(256);
         let gx = groups.min(65_535);
@@ -119,8 +119,7 @@ impl Dropout {
     /// This step's seed (written at once: one seed per submit).
     pub fn set_seed(&self, gpu: &Gpu, seed: u32) {
         let p = params(self.n, seed, self.rate, self.accumulate);
-        gpu.queue()
-            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+        gpu.write_uniform(&self.params, &p);
     }
 
     pub fn record(&self, rec: &mut Recorder) {

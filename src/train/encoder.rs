@@ -119,7 +119,7 @@ pub const SITE_FF_BRANCH: u32 = 3;
 struct DropoutSites {
     rate: f64,
     shape: AttnShape,
-    attention: wgpu::Buffer,
+    attention: crate::gpu::Buffer,
     sites: Vec<(u32, Arc<Dropout>)>,
     attention_backward: Arc<AttentionBackward>,
 }
@@ -425,8 +425,7 @@ impl EncoderLayerTrain {
         let Some(sites) = &self.dropout else { return };
         let probs = site_seed(seed, SITE_PROBS);
         let p = AttnParams::new(sites.shape).with_dropout(probs, sites.rate);
-        gpu.queue()
-            .write_buffer(&sites.attention, 0, bytemuck::bytes_of(&p));
+        gpu.write_uniform(&sites.attention, &p);
         sites.attention_backward.set_dropout(gpu, probs, sites.rate);
         for (site, d) in &sites.sites {
             d.set_seed(gpu, site_seed(seed, *site));

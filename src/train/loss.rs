@@ -304,7 +304,7 @@ impl TrainLoss {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let prepare = k_prepare.dispatch(
             gpu,
@@ -334,7 +334,7 @@ impl TrainLoss {
         let k_grad = gpu.kernel(&KernelDesc::plain(
             "train_loss_grad",
             &[SDF_COMMON, COMMON, GRAD],
-            &ACCESS,
+            &ACCESS, crate::gpu::host::unported,
         ))?;
         let loss = k_grad.dispatch(
             gpu,

@@ -47,7 +47,7 @@ fn copy_span(
     to: usize,
     len: usize,
 ) {
-    rec.encoder().copy_buffer_to_buffer(
+    rec.copy_bytes(
         src.buffer(),
         (from * 4) as u64,
         dst.buffer(),
@@ -123,7 +123,7 @@ pub struct MpiFormerTrain {
     final_norm: [GpuTensor<f32>; 2],
     decoder_params: [GpuTensor<f32>; 2],
     _keep: Vec<GpuTensor<f32>>,
-    _pack_params: wgpu::Buffer,
+    _pack_params: crate::gpu::Buffer,
 }
 
 /// Which tensors `export` reads.
@@ -393,7 +393,7 @@ impl MpiFormerTrain {
             gpu.kernel(&crate::gpu::KernelDesc::plain(
                 entry,
                 &[TOKEN_PARAMS],
-                &TOKEN_PARAMS_ACCESS,
+                &TOKEN_PARAMS_ACCESS, crate::gpu::host::unported,
             ))
         };
         let buffers = [
@@ -485,7 +485,7 @@ impl MpiFormerTrain {
         let b = self.batch;
         for (i, layer) in self.sa.iter().enumerate() {
             let lv = &self.sampling.levels[i];
-            rec.encoder().copy_buffer_to_buffer(
+            rec.copy_bytes(
                 self.sampling.count.buffer(),
                 (lv.count_offset * 4) as u64,
                 self.counts[i].buffer(),
@@ -521,7 +521,7 @@ impl MpiFormerTrain {
         self.norm_back.record(rec);
         // Only the action token's rows of the last layer's output carry gradient.
         let last = self.layers.last().expect("at least one layer");
-        rec.encoder().clear_buffer(last.dout.buffer(), 0, None);
+        rec.clear(&last.dout);
         copy_blocks(
             rec,
             &self.daction,

@@ -619,7 +619,7 @@ impl MpiNetsTrain {
         for (i, layer) in self.sa.iter().enumerate() {
             if i < 2 {
                 let lv = &self.sampling.levels[i];
-                rec.encoder().copy_buffer_to_buffer(
+                rec.copy_bytes(
                     self.sampling.count.buffer(),
                     (lv.count_offset * 4) as u64,
                     self.counts[i].buffer(),

@@ -62,7 +62,7 @@ pub fn offsets(scenes: &[&Obstacles], max_prims: usize, n: usize) -> Result<Vec<
 pub struct SurfacePoints {
     pub n: usize,
     offsets: GpuTensor<u32>,
-    params: wgpu::Buffer,
+    params: crate::gpu::Buffer,
     template: SurfaceParams,
     dispatch: Dispatch,
 }
@@ -105,7 +105,7 @@ impl SurfacePoints {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let dispatch = k.dispatch(
             gpu,
@@ -139,8 +139,7 @@ impl SurfacePoints {
             seed,
             ..self.template
         };
-        gpu.queue()
-            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+        gpu.write_uniform(&self.params, &p);
         rec.dispatch(&self.dispatch);
     }
 }

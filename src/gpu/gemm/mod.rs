@@ -11,6 +11,7 @@
 //! `Gemm::new` picks `Vec4` whenever the layout allows it.
 
 pub mod cpu;
+mod host;
 
 use bytemuck::{Pod, Zeroable};
 
@@ -335,7 +336,7 @@ pub struct Gemm {
     spec: GemmSpec,
     variant: GemmVariant,
     dispatch: Dispatch,
-    _params: wgpu::Buffer,
+    _params: crate::gpu::Buffer,
 }
 
 impl Gemm {
@@ -395,6 +396,7 @@ impl Gemm {
             entry,
             bindings: BINDINGS,
             constants: vec![("WG_X", wx as f64), ("WG_Y", wy as f64)],
+            host: host::gemm,
         })?;
         let params = uniform(gpu, "gemm params", &GemmParams::of(&spec));
         let (block_rows, block_cols) = variant.block();

@@ -132,8 +132,8 @@ impl GpuRobot {
             })
             .collect();
         let joints = gpu.tensor("joint table", &[table.len()], &table)?;
-        let fk = gpu.kernel(&KernelDesc::plain("fk_frames", &[FK], RW5))?;
-        let place = gpu.kernel(&KernelDesc::plain("place_points", &[PLACE], RW5))?;
+        let fk = gpu.kernel(&KernelDesc::plain("fk_frames", &[FK], RW5, crate::gpu::host::unported))?;
+        let place = gpu.kernel(&KernelDesc::plain("place_points", &[PLACE], RW5, crate::gpu::host::unported))?;
         Ok(GpuRobot {
             robot: robot.clone(),
             joints,

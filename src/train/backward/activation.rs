@@ -21,7 +21,7 @@ struct ActParams {
 
 pub struct ActivationBackward {
     dispatch: Dispatch,
-    _params: wgpu::Buffer,
+    _params: crate::gpu::Buffer,
 }
 
 /// y = act(x), as its own pass (training keeps x for the backward).
@@ -86,7 +86,7 @@ impl ActivationBackward {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let params = uniform(
             gpu,

@@ -14,7 +14,7 @@ pub struct AttentionBackward {
     queries: Dispatch,
     keys: Dispatch,
     shape: AttnShape,
-    params: wgpu::Buffer,
+    params: crate::gpu::Buffer,
     _stats: GpuTensor<f32>,
 }
 
@@ -62,7 +62,7 @@ impl AttentionBackward {
             &params,
         ];
         let bind = |entry: &'static str| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[HASH, SRC], &ACCESS))?;
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[HASH, SRC], &ACCESS, crate::gpu::host::unported))?;
             k.dispatch(gpu, entry, &buffers, grid)
         };
         Ok(AttentionBackward {
@@ -77,8 +77,7 @@ impl AttentionBackward {
     /// Probability dropout at `rate` with this step's `seed` (the forward's).
     pub fn set_dropout(&self, gpu: &Gpu, seed: u32, rate: f64) {
         let p = AttnParams::new(self.shape).with_dropout(seed, rate);
-        gpu.queue()
-            .write_buffer(&self.params, 0, bytemuck::bytes_of(&p));
+        gpu.write_uniform(&self.params, &p);
     }
 
     pub fn record(&self, rec: &mut Recorder) {

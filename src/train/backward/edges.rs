@@ -57,7 +57,7 @@ pub struct EdgeTensors<'a> {
 pub struct EdgeBackward {
     scatter: Dispatch,
     pos_grad: Dispatch,
-    _params: wgpu::Buffer,
+    _params: crate::gpu::Buffer,
 }
 
 impl EdgeBackward {
@@ -119,7 +119,7 @@ impl EdgeBackward {
             &params,
         ];
         let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS))?;
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS, crate::gpu::host::unported))?;
             k.dispatch(gpu, entry, &buffers, grid)
         };
         let per_element = [

@@ -47,7 +47,7 @@ pub struct GroupNormGrads<'a> {
 pub struct GroupNormBackward {
     input: Dispatch,
     params: Dispatch,
-    _keep: (wgpu::Buffer, GpuTensor<f32>),
+    _keep: (crate::gpu::Buffer, GpuTensor<f32>),
 }
 
 impl GroupNormBackward {
@@ -111,7 +111,7 @@ impl GroupNormBackward {
             &params,
         ];
         let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[COMMON, SRC], &ACCESS))?;
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[COMMON, SRC], &ACCESS, crate::gpu::host::unported))?;
             k.dispatch(gpu, entry, &buffers, grid)
         };
         Ok(GroupNormBackward {

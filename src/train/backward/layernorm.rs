@@ -42,7 +42,7 @@ pub struct LayerNormGrads<'a> {
 pub struct LayerNormBackward {
     input: Dispatch,
     params: Dispatch,
-    _keep: (wgpu::Buffer, GpuTensor<f32>),
+    _keep: (crate::gpu::Buffer, GpuTensor<f32>),
 }
 
 impl LayerNormBackward {
@@ -98,7 +98,7 @@ impl LayerNormBackward {
             &params,
         ];
         let bind = |entry: &'static str, count: usize| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS))?;
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS, crate::gpu::host::unported))?;
             k.dispatch(gpu, entry, &buffers, [groups_for(count, 64), 1, 1])
         };
         let input = bind("layernorm_backward_input", rows)?;

@@ -30,7 +30,7 @@ pub struct PoolTensors<'a> {
 pub struct MaxPoolTrain {
     forward: Dispatch,
     backward: Dispatch,
-    _params: wgpu::Buffer,
+    _params: crate::gpu::Buffer,
 }
 
 fn grid(width: usize, rows: usize) -> [u32; 3] {
@@ -88,7 +88,7 @@ impl MaxPoolTrain {
             &params,
         ];
         let bind = |entry: &'static str, g: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS))?;
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS, crate::gpu::host::unported))?;
             k.dispatch(gpu, entry, &buffers, g)
         };
         Ok(MaxPoolTrain {

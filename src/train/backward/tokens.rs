@@ -48,7 +48,7 @@ pub struct TokenGrads<'a> {
 pub struct EmbeddingBackward {
     features: Dispatch,
     tokens: Dispatch,
-    _params: (wgpu::Buffer, wgpu::Buffer),
+    _params: (crate::gpu::Buffer, crate::gpu::Buffer),
 }
 
 impl EmbeddingBackward {
@@ -119,7 +119,7 @@ impl EmbeddingBackward {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let features = k.dispatch(
             gpu,
@@ -141,7 +141,7 @@ impl EmbeddingBackward {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ],
+            ], crate::gpu::host::unported,
         ))?;
         let tokens = k.dispatch(
             gpu,
