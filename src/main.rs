@@ -22,10 +22,16 @@ use avoid_everything::scene::ProblemSet;
     about = "Avoid Everything (MπFormer + ROPE) on wgpu"
 )]
 struct Cli {
-    /// Which adapter to run on: auto (a GPU if there is one, else the CPU
-    /// driver), gpu, or software (Mesa lavapipe on Vulkan).
+    /// Which device to run on: auto (a GPU if there is one, else the host),
+    /// gpu, software (the WGSL on Mesa lavapipe) or cpu (the host device:
+    /// every kernel as native Rust on this CPU, no Vulkan driver needed).
     #[arg(long, global = true, env = "AVOID_ADAPTER", default_value = "auto")]
     adapter: AdapterChoice,
+
+    /// Threads of the host device and of the CPU work (default: all cores;
+    /// RAYON_NUM_THREADS is honoured too).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
 
     /// Print only results (no progress).
     #[arg(short, long, global = true)]
@@ -616,6 +622,10 @@ enum BenchCommand {
         /// Small models instead of the paper's.
         #[arg(long)]
         small: bool,
+        /// Also time PyTorch on this CPU in the same run: the vectorised
+        /// forwards of this script (needs python3 with torch and numpy).
+        #[arg(long, num_args = 0..=1, default_missing_value = "tools/reference/bench_torch.py")]
+        torch: Option<PathBuf>,
         #[arg(long, default_value = "bench-out/hz.json")]
         json: PathBuf,
     },
@@ -699,6 +709,12 @@ enum BenchCommand {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build_global()
+            .context("starting the worker threads")?;
+    }
     match cli.command {
         Command::Info { json } => info(cli.adapter, json),
         Command::Robot { which } => robot(which),
@@ -947,16 +963,18 @@ fn main() -> Result<()> {
                     reps,
                     batches,
                     small,
+                    torch,
                     json,
                 },
         } => {
             let gpu = Gpu::new(cli.adapter)?;
-            let bar = progress_bar(cli.quiet, 2 * batches.len());
-            let opts = if small {
+            let bar = progress_bar(cli.quiet, 2 * batches.len() + 2);
+            let mut opts = if small {
                 bench::hz::Options::small(reps, batches)
             } else {
                 bench::hz::Options::paper(reps, batches)
             };
+            opts.torch_script = torch;
             let report = bench::hz::run(&gpu, &opts, |m| {
                 bar.set_message(m.to_string());
                 bar.inc(1);
@@ -1413,7 +1431,11 @@ fn info(choice: AdapterChoice, json: bool) -> Result<()> {
     }
     println!("Chosen with --adapter {choice}:\n");
     print!("{info}");
-    println!("\nAll adapters on this machine:");
+    println!("\nAll devices on this machine:");
+    println!(
+        "- {} (--adapter cpu)",
+        Gpu::host().adapter_info().name
+    );
     for line in list_adapters() {
         println!("- {line}");
     }

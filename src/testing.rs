@@ -1,15 +1,23 @@
-//! The kernel test harness: a shared device, seeded inputs, poisoned outputs
+//! The kernel test harness: shared devices, seeded inputs, poisoned outputs
 //! and tolerance checks, so a kernel-vs-CPU test is a few lines:
 //!
 //! ```text
+//! testing::each_device(|| {            // the WGSL (lavapipe or a GPU), then the host
 //! let gpu = testing::gpu();
 //! let mut rng = testing::rng(7);
 //! let x = testing::uniform(&mut rng, n, -1.0, 1.0);
 //! let out = testing::poisoned(gpu, "out", &[n]);
 //! /* record the kernel, run it */
 //! testing::assert_close("my kernel", &gpu.read(&out)?, &cpu_twin(&x), Tolerance::rel(1e-5));
+//! });
 //! ```
+//!
+//! Kernel tests run on both devices: the WGSL on the wgpu device and the host
+//! implementation on the host device, each against the same CPU twin. Tests of
+//! whole pipelines run once, on the device `AVOID_ADAPTER` names (default
+//! `auto`: a hardware GPU, else the host).
 
+use std::cell::Cell;
 use std::sync::OnceLock;
 
 use rand::{Rng, SeedableRng};
@@ -17,14 +25,58 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::gpu::{Gpu, GpuTensor};
 
-/// One device per test binary, opened from `AVOID_ADAPTER` (default `auto`).
-/// Panics with the adapter error if none can be opened: tests need one.
+thread_local! {
+    /// The device `each_device` is running its body on, on this thread.
+    static CURRENT: Cell<Option<&'static Gpu>> = const { Cell::new(None) };
+}
+
+/// The device of this test: inside [`each_device`] the one it is running on;
+/// otherwise one per test binary, opened from `AVOID_ADAPTER` (default
+/// `auto`). Panics with the adapter error if none can be opened.
 pub fn gpu() -> &'static Gpu {
+    if let Some(g) = CURRENT.with(|c| c.get()) {
+        return g;
+    }
     static GPU: OnceLock<Gpu> = OnceLock::new();
     GPU.get_or_init(|| match Gpu::from_env() {
         Ok(g) => g,
-        Err(e) => panic!("tests need a GPU adapter: {e}"),
+        Err(e) => panic!("tests need a device: {e}"),
     })
+}
+
+/// The host device (every kernel's native implementation), one per test binary.
+pub fn host() -> &'static Gpu {
+    static HOST: OnceLock<Gpu> = OnceLock::new();
+    HOST.get_or_init(Gpu::host)
+}
+
+/// The wgpu device the WGSL runs on: `AVOID_ADAPTER=gpu|software` when set,
+/// else a hardware GPU, else lavapipe. Panics (with the install hint) when
+/// there is none: the kernel tests need one (the test command installs it).
+pub fn wgsl() -> &'static Gpu {
+    use crate::gpu::AdapterChoice;
+    static WGSL: OnceLock<Gpu> = OnceLock::new();
+    WGSL.get_or_init(|| {
+        let opened = match AdapterChoice::from_env() {
+            Ok(c @ (AdapterChoice::Gpu | AdapterChoice::Software)) => Gpu::new(c),
+            _ => Gpu::new(AdapterChoice::Gpu).or_else(|_| Gpu::new(AdapterChoice::Software)),
+        };
+        opened.unwrap_or_else(|e| panic!("the WGSL kernel tests need a wgpu adapter: {e}"))
+    })
+}
+
+/// Runs `body` on the wgpu device, then on the host device: inside it
+/// [`gpu`] returns the device of the run. A failure names the device.
+pub fn each_device(body: impl Fn()) {
+    for device in [wgsl(), host()] {
+        CURRENT.with(|c| c.set(Some(device)));
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(&body));
+        CURRENT.with(|c| c.set(None));
+        if let Err(panic) = outcome {
+            eprintln!("failed on {}", device.adapter_info().name);
+            std::panic::resume_unwind(panic);
+        }
+    }
 }
 
 pub type TestRng = ChaCha8Rng;

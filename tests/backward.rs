@@ -68,6 +68,7 @@ fn fd_check(what: &str, x: &[f64], grad: &[f64], f: impl Fn(&[f64]) -> f64) {
 
 #[test]
 fn linear_backward_matches_its_twin_and_differences() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let (m, k, n) = (13, 20, 9);
     let (x, w, b, c) = (
@@ -121,10 +122,12 @@ fn linear_backward_matches_its_twin_and_differences() {
         assert_near("dW", &read(gpu, &gdw), &scaled(&dw), 1e-5);
         assert_near("db", &read(gpu, &gdb), &scaled(&db), 1e-5);
     }
+    });
 }
 
 #[test]
 fn activation_backward_matches_its_twin_and_differences() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let n = 1000;
     let x = random(n, -3.0, 3.0, 5);
@@ -163,10 +166,12 @@ fn activation_backward_matches_its_twin_and_differences() {
         false
     )
     .is_err());
+    });
 }
 
 #[test]
 fn layernorm_backward_matches_its_twin_and_differences() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let (rows, width, eps) = (7, 33, 1e-5);
     let x = random(rows * width, -2.0, 2.0, 7);
@@ -215,10 +220,12 @@ fn layernorm_backward_matches_its_twin_and_differences() {
     assert_near("dx", &read(gpu, &gdx), &dx, 1e-4);
     assert_near("dγ", &read(gpu, &gdg), &dg, 1e-5);
     assert_near("dβ", &read(gpu, &gdb), &db, 1e-5);
+    });
 }
 
 #[test]
 fn attention_backward_matches_its_twin_and_differences() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     for q_begin in [0, 5] {
         let s = AttnShape {
@@ -260,10 +267,12 @@ fn attention_backward_matches_its_twin_and_differences() {
             1e-5,
         );
     }
+    });
 }
 
 #[test]
 fn attention_with_probability_dropout_matches_its_twin_and_differences() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let (seed, rate) = (91u32, 0.3);
     for q_begin in [0, 5] {
@@ -326,6 +335,7 @@ fn attention_with_probability_dropout_matches_its_twin_and_differences() {
             1e-5,
         );
     }
+    });
 }
 
 /// Edges of `rows` centres × `slots` with random real counts; empty slots
@@ -352,6 +362,7 @@ fn edges(rows: usize, slots: usize, width: usize, seed: u64) -> (Vec<f64>, Vec<u
 
 #[test]
 fn training_batchnorm_matches_its_twin_and_differences() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let (rows, slots, width, eps) = (10, 4, 6, 1e-5);
     let (x, counts, real) = edges(rows, slots, width, 20);
@@ -427,10 +438,12 @@ fn training_batchnorm_matches_its_twin_and_differences() {
         .chain(var.iter().map(|v| 0.9 + 0.1 * v * n / (n - 1.0)))
         .collect();
     assert_near("running", &read(gpu, &grun), &want_running, 1e-5);
+    });
 }
 
 #[test]
 fn training_max_pool_routes_the_gradient_to_the_first_maximum() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let (rows, slots, width) = (9, 5, 7);
     let (h, _, real) = edges(rows, slots, width, 30);
@@ -477,10 +490,12 @@ fn training_max_pool_routes_the_gradient_to_the_first_maximum() {
     assert_eq!(gpu.read(&garg).unwrap(), arg);
     assert_near("out", &read(gpu, &gout), &out, 1e-7);
     assert_near("dh", &read(gpu, &gdh), &want_dh, 1e-7);
+    });
 }
 
 #[test]
 fn edge_backward_scatters_to_shared_sources_and_w_pos() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     // A chunk of two examples (1 and 2) of three; the lists start at offset 7.
     let s = EdgeShape {
@@ -561,6 +576,7 @@ fn edge_backward_scatters_to_shared_sources_and_w_pos() {
     assert!(read(gpu, &gdsrc)[..s.n * s.width]
         .iter()
         .all(|&v| v == 0.25));
+    });
 }
 
 /// The slope of a function that is linear in x[i], by a unit central step
@@ -575,6 +591,7 @@ fn slope(x: &[f32], i: usize, f: &impl Fn(&[f32]) -> f64) -> f64 {
 
 #[test]
 fn embedding_backward_matches_the_forward_twins_slopes() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let (b, n, f, r, t, d) = (2, 12, 8, 5, 4, 8);
     let mut rng = testing::rng(50);
@@ -666,10 +683,12 @@ fn embedding_backward_matches_the_forward_twins_slopes() {
     assert_near("d label embedding", &read(gpu, &gdl), &want_l, 1e-5);
     assert_near("d point ids", &read(gpu, &gdp), &want_p, 1e-5);
     assert_near("d token constants", &read(gpu, &gdc), &want_c, 1e-5);
+    });
 }
 
 #[test]
 fn dropout_masks_are_seeded_reproducible_and_scaled() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let n = 100_000;
     let x = random(n, -1.0, 1.0, 60);
@@ -721,10 +740,12 @@ fn dropout_masks_are_seeded_reproducible_and_scaled() {
         .map(|i| base[i] + if masks[0][i] { x[i] / 0.9 } else { 0.0 })
         .collect();
     assert_near("accumulated dropout", &read(gpu, &acc), &want, 1e-6);
+    });
 }
 
 #[test]
 fn group_norm_backward_matches_its_twin_and_differences() {
+    testing::each_device(|| {
     use avoid_everything::gpu::groupnorm::{cpu as gn_fwd_cpu, group_norm, GroupNormShape};
     use avoid_everything::train::backward::groupnorm::{
         cpu as gn_cpu, GroupNormBackward, GroupNormGrads,
@@ -800,4 +821,5 @@ fn group_norm_backward_matches_its_twin_and_differences() {
         assert_near("dγ", &read(gpu, &gdg), &plus1(&dg), 1e-5);
         assert_near("dβ", &read(gpu, &gdb), &plus1(&db), 1e-5);
     }
+    });
 }

@@ -21,6 +21,7 @@ fn configs(robot: &Robot, rng: &mut testing::TestRng, n: usize) -> Vec<f32> {
 
 #[test]
 fn row_min_matches_the_cpu_twin_for_both_comparisons() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let mut rng = testing::rng(41);
     let (rows, len) = (133, 57);
@@ -49,10 +50,12 @@ fn row_min_matches_the_cpu_twin_for_both_comparisons() {
         assert_eq!(&got_flags[..7], &[77; 7], "wrote before its offset");
         assert_eq!(want_flags[5], (cmp == Comparison::AtOrBelow) as u32);
     }
+    });
 }
 
 #[test]
 fn self_clearance_matches_the_cpu_twin() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let gr = GpuRobot::new(gpu, &robot).unwrap();
@@ -87,6 +90,7 @@ fn self_clearance_matches_the_cpu_twin() {
         &want,
         Tolerance::abs(1e-6),
     );
+    });
 }
 
 fn cubby_like(rng: &mut testing::TestRng) -> Obstacles {
@@ -117,6 +121,7 @@ fn cubby_like(rng: &mut testing::TestRng) -> Obstacles {
 
 #[test]
 fn the_batched_check_matches_the_f64_reference() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let gr = GpuRobot::new(gpu, &robot).unwrap();
@@ -166,10 +171,12 @@ fn the_batched_check_matches_the_f64_reference() {
             "self collisions {self_hits}/{batch}"
         );
     }
+    });
 }
 
 #[test]
 fn neutral_is_free_and_a_wall_through_the_arm_is_not() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let gr = GpuRobot::new(gpu, &robot).unwrap();
@@ -196,4 +203,5 @@ fn neutral_is_free_and_a_wall_through_the_arm_is_not() {
         "{:?}",
         r[1]
     );
+    });
 }

@@ -43,6 +43,7 @@ fn colliding(
 
 #[test]
 fn the_loss_and_its_gradient_match_the_cpu_and_finite_differences() {
+    testing::each_device(|| {
     // Loss: f32 FK and SDF against f64, 1e-4 abs per config of a few spheres.
     // Gradient: central differences of the f64 loss (h = 1e-6) against the
     // analytic f32 Jacobian: 2e-3 abs + 2 % — the hinge is piecewise linear, so
@@ -86,10 +87,12 @@ fn the_loss_and_its_gradient_match_the_cpu_and_finite_differences() {
         checked > 10,
         "the check must cover real gradients, not zeros"
     );
+    });
 }
 
 #[test]
 fn corrections_end_clear_of_the_scene_by_a_millimetre() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let mut rng = testing::rng(162);
@@ -137,10 +140,12 @@ fn corrections_end_clear_of_the_scene_by_a_millimetre() {
             other => panic!("{optimizer:?}: {other:?}"),
         }
     }
+    });
 }
 
 #[test]
 fn a_deep_collision_gives_up_at_once() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let block = Obstacles {
@@ -164,10 +169,12 @@ fn a_deep_collision_gives_up_at_once() {
     }
     // Bad input is refused.
     assert!(c.correct(gpu, &[], &[]).is_err());
+    });
 }
 
 #[test]
 fn the_update_kernel_matches_its_twin_for_both_optimisers() {
+    testing::each_device(|| {
     // f32 state against f64 over 4 steps of 1e-3: 2e-6 rad. Gradients of mixed
     // sign and scale, some zero; configurations near the limits to exercise
     // the clamp.
@@ -236,4 +243,5 @@ fn the_update_kernel_matches_its_twin_for_both_optimisers() {
             }
         }
     }
+    });
 }

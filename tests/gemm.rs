@@ -95,15 +95,18 @@ const SHAPES: &[(usize, usize, usize)] = &[
 
 #[test]
 fn strided_matches_cpu_at_odd_shapes() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let mut rng = testing::rng(11);
     for &(m, k, n) in SHAPES {
         run_case(gpu, &mut rng, GemmSpec::new(m, k, n), GemmVariant::Strided);
     }
+    });
 }
 
 #[test]
 fn vec4_matches_cpu_where_it_applies() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let mut rng = testing::rng(12);
     for &(m, k, n) in &[
@@ -116,10 +119,12 @@ fn vec4_matches_cpu_where_it_applies() {
     ] {
         run_case(gpu, &mut rng, GemmSpec::new(m, k, n), GemmVariant::Vec4);
     }
+    });
 }
 
 #[test]
 fn auto_variant_choice_follows_the_layout() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let a = gpu.zeros::<f32>("a", &[100 * 512]);
     let b = gpu.zeros::<f32>("b", &[512 * 12]);
@@ -128,10 +133,12 @@ fn auto_variant_choice_follows_the_layout() {
     assert_eq!(aligned.variant(), GemmVariant::Vec4);
     let odd = Gemm::new(gpu, GemmSpec::new(100, 512, 7), &a, &b, None, &c).unwrap();
     assert_eq!(odd.variant(), GemmVariant::Strided);
+    });
 }
 
 #[test]
 fn transposes_bias_activations_and_batches() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let mut rng = testing::rng(13);
     for act in [
@@ -163,10 +170,12 @@ fn transposes_bias_activations_and_batches() {
             }
         }
     }
+    });
 }
 
 #[test]
 fn gelu_is_the_exact_erf_form_over_a_wide_range() {
+    testing::each_device(|| {
     // GELU(x) on x in [-8, 8] through a 1×1×N product with A = 1.
     let gpu = testing::gpu();
     let n = 4001;
@@ -196,10 +205,12 @@ fn gelu_is_the_exact_erf_form_over_a_wide_range() {
             rel: 1e-6,
         },
     );
+    });
 }
 
 #[test]
 fn strided_views_write_only_their_slice() {
+    testing::each_device(|| {
     // C is a 6-column slice (columns 3..9) of a 10-column buffer; B is a slice too.
     let gpu = testing::gpu();
     let mut rng = testing::rng(14);
@@ -209,10 +220,12 @@ fn strided_views_write_only_their_slice() {
     spec.c.offset = 3;
     spec.c.row_stride = 10;
     run_case(gpu, &mut rng, spec, GemmVariant::Strided);
+    });
 }
 
 #[test]
 fn bad_shapes_are_typed_errors() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let a = gpu.zeros::<f32>("a", &[10 * 4]);
     let b = gpu.zeros::<f32>("b", &[4 * 3]);
@@ -247,10 +260,12 @@ fn bad_shapes_are_typed_errors() {
         .err()
         .unwrap();
     assert!(err.to_string().contains("positive"), "{err}");
+    });
 }
 
 #[test]
 fn a_chain_of_gemms_is_one_submit() {
+    testing::each_device(|| {
     // A two-layer MLP recorded into one encoder: one pass, one submit.
     let gpu = testing::gpu();
     let mut rng = testing::rng(15);
@@ -321,10 +336,12 @@ fn a_chain_of_gemms_is_one_submit() {
             rel: 1e-5,
         },
     );
+    });
 }
 
 #[test]
 fn row_norm_is_layernorm_before_the_product() {
+    testing::each_device(|| {
     // Rows with an offset and spread like a residual stream. Tolerance
     // 1e-4·(1 + |want|): the kernel forms (A·B)/σ − μ/σ·ΣB in f32, so
     // rounding scales with the un-normalised product (|μ|·√K·|B|), not with
@@ -384,4 +401,5 @@ fn row_norm_is_layernorm_before_the_product() {
             testing::assert_comparison(&format!("row_norm {variant:?} {m}x{k}x{n}"), &cmp);
         }
     }
+    });
 }

@@ -2,7 +2,7 @@
 //! readback, kernels and their cache, error scopes, counters, the profiler.
 
 use avoid_everything::gpu::{
-    counters, Access, AdapterChoice, Gpu, KernelDesc, Profiler, Readback, Recorder,
+    counters, Access, AdapterChoice, Gpu, HostCall, KernelDesc, Profiler, Readback, Recorder,
 };
 use avoid_everything::testing;
 use avoid_everything::Error;
@@ -26,6 +26,16 @@ const DOUBLE_BINDINGS: &[Access] = &[
     Access::Uniform,
 ];
 
+/// DOUBLE's host implementation (the same bindings).
+fn double_host(call: &HostCall) {
+    let n = call.params::<[u32; 4]>(3)[0] as usize;
+    let src = call.input::<f32>(0);
+    let dst = call.output::<f32>(1);
+    for i in 0..n {
+        dst[i] = src[i] * 2.0 + 1.0;
+    }
+}
+
 fn double_desc() -> KernelDesc {
     KernelDesc {
         label: "double",
@@ -33,11 +43,13 @@ fn double_desc() -> KernelDesc {
         entry: "double_plus_one",
         bindings: DOUBLE_BINDINGS,
         constants: vec![],
+        host: double_host,
     }
 }
 
 #[test]
 fn tensors_round_trip_at_odd_lengths() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let mut rng = testing::rng(1);
     for n in [1usize, 3, 4, 17, 1001] {
@@ -50,10 +62,12 @@ fn tensors_round_trip_at_odd_lengths() {
     }
     let empty = gpu.tensor::<f32>("empty", &[0, 3], &[]).unwrap();
     assert!(gpu.read(&empty).unwrap().is_empty());
+    });
 }
 
 #[test]
 fn writes_check_lengths_and_land() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let t = gpu.zeros::<f32>("t", &[2, 3]);
     assert_eq!(gpu.read(&t).unwrap(), vec![0.0; 6]);
@@ -74,18 +88,21 @@ fn writes_check_lengths_and_land() {
     );
     assert!(t.expect_shape("t", &[2, 3]).is_ok());
     assert!(t.expect_shape("t", &[3, 2]).is_err());
+    });
 }
 
 #[test]
 fn readback_reuses_its_staging_buffer() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let big = gpu.tensor("big", &[300], &vec![1.5f32; 300]).unwrap();
     let small = gpu.tensor("small", &[7], &[2.5f32; 7]).unwrap();
     let mut rb = Readback::new();
     assert_eq!(rb.capacity(), 0);
     assert_eq!(rb.read(gpu, &big).unwrap(), vec![1.5; 300]);
+    // The host has no staging buffer (its reads are copies): capacity stays 0.
     let cap = rb.capacity();
-    assert!(cap >= 1200);
+    assert!(cap >= 1200 || gpu.is_host());
     let (out, used) = counters::count(|| {
         for _ in 0..5 {
             assert_eq!(rb.read(gpu, &small).unwrap(), vec![2.5; 7]);
@@ -95,10 +112,12 @@ fn readback_reuses_its_staging_buffer() {
     assert_eq!(out, vec![1.5; 300]);
     assert_eq!(rb.capacity(), cap, "the staging buffer was replaced");
     assert_eq!((used.readbacks, used.submits), (6, 6));
+    });
 }
 
 #[test]
 fn kernels_are_cached_and_keep_unused_bindings() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let k1 = gpu.kernel(&double_desc()).unwrap();
     let k2 = gpu.kernel(&double_desc()).unwrap();
@@ -153,17 +172,20 @@ fn kernels_are_cached_and_keep_unused_bindings() {
         .err()
         .unwrap();
     assert!(err.to_string().contains("per dimension"), "{err}");
+    });
 }
 
 #[test]
 fn bad_wgsl_is_an_error_not_a_panic() {
-    let gpu = testing::gpu();
+    // WGSL is compiled on the wgpu device only (the host runs each kernel's host function).
+    let gpu = testing::wgsl();
     let desc = KernelDesc {
         label: "broken",
         sources: &["@compute @workgroup_size(1) fn main() { let x: f32 = undefined_thing; }"],
         entry: "main",
         bindings: &[],
         constants: vec![],
+        host: avoid_everything::gpu::host::unported,
     };
     let err = gpu.kernel(&desc).err().expect("bad WGSL must fail");
     assert!(matches!(err, Error::Validation { .. }), "{err}");
@@ -175,6 +197,7 @@ fn bad_wgsl_is_an_error_not_a_panic() {
 
 #[test]
 fn an_invalid_step_fails_at_submit_with_a_validation_error() {
+    testing::each_device(|| {
     // The same buffer bound read-only and read-write in one dispatch conflicts.
     let gpu = testing::gpu();
     let k = gpu.kernel(&double_desc()).unwrap();
@@ -193,10 +216,12 @@ fn an_invalid_step_fails_at_submit_with_a_validation_error() {
     });
     let err = result.expect_err("aliasing must be rejected");
     assert!(matches!(err, Error::Validation { .. }), "{err}");
+    });
 }
 
 #[test]
 fn profiler_times_each_labelled_dispatch() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     if !gpu.has_timestamps() {
         let err = Profiler::new(gpu, 4).err().unwrap();
@@ -240,6 +265,7 @@ fn profiler_times_each_labelled_dispatch() {
     assert_eq!(labels, vec![("first", 2), ("second", 1)]);
     assert!(report.entries.iter().all(|e| e.total_ns > 0.0), "{report}");
     assert!(report.to_string().contains("| first | 2 |"));
+    });
 }
 
 #[test]
@@ -273,6 +299,7 @@ fn the_software_choice_gives_a_cpu_adapter() {
 
 #[test]
 fn a_step_reads_several_tensors_with_one_submit_and_one_map() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let k = gpu.kernel(&double_desc()).unwrap();
     let n = 300usize;
@@ -304,4 +331,72 @@ fn a_step_reads_several_tensors_with_one_submit_and_one_map() {
     assert_eq!(readout.0, want);
     assert_eq!(readout.1, vec![7, 8, 9]);
     assert_eq!(readout.2, src);
+    });
+}
+
+#[test]
+fn the_cpu_choice_is_the_host_device_and_auto_never_takes_lavapipe() {
+    let host = Gpu::new(AdapterChoice::Cpu).unwrap();
+    assert!(host.is_host() && host.is_software());
+    assert!(host.adapter_info().name.contains("host CPU"), "{}", host.adapter_info().name);
+    assert!(host.has_timestamps(), "the host times dispatches by the wall clock");
+    let auto = Gpu::new(AdapterChoice::Auto).unwrap();
+    assert!(
+        auto.is_host() || !auto.is_software(),
+        "auto must take a hardware GPU or the host, got {}",
+        auto.adapter_info().name
+    );
+}
+
+#[test]
+fn a_buffer_of_the_other_device_is_a_typed_error() {
+    let (wgsl, host) = (testing::wgsl(), testing::host());
+    let k = wgsl.kernel(&double_desc()).unwrap();
+    let on_host = host.zeros::<f32>("host tensor", &[4]);
+    let on_wgsl = wgsl.zeros::<f32>("wgpu tensor", &[4]);
+    let params = avoid_everything::gpu::uniform(wgsl, "n", &[4u32, 0, 0, 0]);
+    let err = k
+        .dispatch(
+            wgsl,
+            "mixed",
+            &[on_host.buffer(), on_wgsl.buffer(), on_wgsl.buffer(), &params],
+            [1, 1, 1],
+        )
+        .err()
+        .expect("a host buffer cannot be bound on wgpu");
+    assert!(err.to_string().contains("another device"), "{err}");
+    let mut rec = Recorder::new(host, "mixed copy");
+    rec.copy(&on_wgsl, &on_host).unwrap();
+    let err = rec.run().expect_err("a copy across devices must fail at submit");
+    assert!(err.to_string().contains("another device"), "{err}");
+}
+
+#[test]
+fn writes_before_submit_are_seen_by_the_whole_step_on_both_devices() {
+    // wgpu orders queue writes before the next submit, whenever the step's
+    // dispatches were recorded; the host recorder keeps that order too.
+    testing::each_device(|| {
+        let gpu = testing::gpu();
+        let k = gpu.kernel(&double_desc()).unwrap();
+        let src = gpu.tensor("src", &[4], &[1.0f32; 4]).unwrap();
+        let mid = testing::poisoned(gpu, "mid", &[4]);
+        let out = testing::poisoned(gpu, "out", &[4]);
+        let params = avoid_everything::gpu::uniform(gpu, "n", &[4u32, 0, 0, 0]);
+        let first = k
+            .dispatch(gpu, "first", &[src.buffer(), mid.buffer(), src.buffer(), &params], [1, 1, 1])
+            .unwrap();
+        let second = k
+            .dispatch(gpu, "second", &[mid.buffer(), out.buffer(), mid.buffer(), &params], [1, 1, 1])
+            .unwrap();
+        let mut rec = Recorder::new(gpu, "ordered");
+        rec.dispatch(&first);
+        rec.clear(&src);
+        rec.dispatch(&first);
+        rec.dispatch(&second);
+        gpu.write(&src, &[3.0f32; 4]).unwrap();
+        rec.run().unwrap();
+        // The write lands before the step: first sees 3 → 7 … then the clear → 1, then 3.
+        assert_eq!(gpu.read(&mid).unwrap(), vec![1.0; 4]);
+        assert_eq!(gpu.read(&out).unwrap(), vec![3.0; 4]);
+    });
 }

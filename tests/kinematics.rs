@@ -41,6 +41,7 @@ fn vars_of(robot: &Robot, q: &[f32]) -> Vec<f32> {
 
 #[test]
 fn fk_frames_and_placed_points_match_the_cpu_twin() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let gr = GpuRobot::new(gpu, &robot).unwrap();
@@ -124,10 +125,12 @@ fn fk_frames_and_placed_points_match_the_cpu_twin() {
             TOL,
         );
     }
+    });
 }
 
 #[test]
 fn gripper_points_at_target_poses_match_the_arm_at_those_poses() {
+    testing::each_device(|| {
     // The gripper placed at FK(q)'s right_gripper pose must coincide with the
     // arm's own hand and fingers at q.
     let gpu = testing::gpu();
@@ -213,10 +216,12 @@ fn gripper_points_at_target_poses_match_the_arm_at_those_poses() {
     assert!(frames[link3 * POSE_FLOATS..(link3 + 1) * POSE_FLOATS]
         .iter()
         .all(|&v| v == 0.0));
+    });
 }
 
 #[test]
 fn bad_fk_inputs_are_refused() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let gr = GpuRobot::new(gpu, &robot).unwrap();
@@ -234,4 +239,5 @@ fn bad_fk_inputs_are_refused() {
     let small = gpu.zeros::<f32>("small", &[2, 100, 4]);
     let err = gr.place(gpu, &fk, &pts, &small, 0, 2048).err().unwrap();
     assert!(err.to_string().contains("small"), "{err}");
+    });
 }

@@ -112,16 +112,19 @@ fn check(fixture: &Fixture) {
 
 #[test]
 fn small_mpiformer_matches_the_pytorch_reference_stage_by_stage() {
+    testing::each_device(|| {
     let bytes = std::fs::read(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/assets/fixtures/mpiformer_small.safetensors"
     ))
     .unwrap();
     check(&Fixture { bytes });
+    });
 }
 
 #[test]
 fn full_size_fixture_when_present() {
+    testing::each_device(|| {
     // The full fixture is ~100 MB: made by `tools/reference/mpiformer_reference.py --config full`,
     // not committed. Without it this test checks the small fixture's config instead.
     match std::env::var_os("AVOID_FULL_FIXTURE") {
@@ -141,4 +144,5 @@ fn full_size_fixture_when_present() {
             );
         }
     }
+    });
 }

@@ -41,6 +41,7 @@ fn loaded(
 
 #[test]
 fn every_parameter_gradient_matches_pytorch() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let f = fixture();
     let (_, model) = loaded(gpu, &f);
@@ -83,10 +84,12 @@ fn every_parameter_gradient_matches_pytorch() {
     for name in grads.keys() {
         assert!(names.contains(name), "{name} has no reference gradient");
     }
+    });
 }
 
 #[test]
 fn two_optimiser_steps_update_the_weights_as_pytorch() {
+    testing::each_device(|| {
     use avoid_everything::train::adamw::{AdamW, AdamWOptions};
     use avoid_everything::train::mpiformer::Which;
     let gpu = testing::gpu();
@@ -163,4 +166,5 @@ fn two_optimiser_steps_update_the_weights_as_pytorch() {
         }
     }
     assert_eq!(opt.steps, 2);
+    });
 }

@@ -128,6 +128,7 @@ fn check(fixture: &Fixture) {
 
 #[test]
 fn mpinets_matches_the_pytorch_reference_stage_by_stage() {
+    testing::each_device(|| {
     let bytes = std::fs::read(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/assets/fixtures/mpinets_small.safetensors"
@@ -139,4 +140,5 @@ fn mpinets_matches_the_pytorch_reference_stage_by_stage() {
     if let Some(path) = std::env::var_os("AVOID_MPINETS_FULL_FIXTURE") {
         check(&Fixture(std::fs::read(path).unwrap()));
     }
+    });
 }

@@ -39,6 +39,7 @@ fn run_step(gpu: &Gpu, model: &MpiNetsTrain, opt: Option<&mut AdamW>) {
 
 #[test]
 fn every_mpinets_parameter_gradient_matches_pytorch() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let f = fixture();
     let (w, model) = loaded(gpu, &f);
@@ -65,10 +66,12 @@ fn every_mpinets_parameter_gradient_matches_pytorch() {
             );
         }
     }
+    });
 }
 
 #[test]
 fn two_mpinets_optimiser_steps_update_the_weights_as_pytorch() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let f = fixture();
     let (w, model) = loaded(gpu, &f);
@@ -130,4 +133,5 @@ fn two_mpinets_optimiser_steps_update_the_weights_as_pytorch() {
             &off[..off.len().min(5)]
         );
     }
+    });
 }

@@ -7,6 +7,7 @@ use avoid_everything::testing::{self, Tolerance};
 
 #[test]
 fn group_norm_matches_the_cpu_twin() {
+    testing::each_device(|| {
     // f32 sums over ≤ 256 channels then one affine map: 2e-5 abs + 1e-5 rel on
     // unit-scale outputs; a wrong group split or variance errs by ≥ 1e-1.
     let gpu = testing::gpu();
@@ -57,4 +58,5 @@ fn group_norm_matches_the_cpu_twin() {
         let bad = GroupNormShape { groups: 7, ..s };
         assert!(group_norm(gpu, &gx, bad, &gg, &gb, &out).is_err());
     }
+    });
 }

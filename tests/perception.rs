@@ -60,6 +60,7 @@ fn block(centre: [f64; 3], dims: [f64; 3]) -> Cuboid {
 
 #[test]
 fn depth_is_the_distance_along_the_optical_axis() {
+    testing::each_device(|| {
     // A wall whose near face is at x = 2, and a box in front of its middle
     // with its near face at x = 1.2: depth 2 and 1.2 exactly (f32: 1e-5).
     let gpu = testing::gpu();
@@ -115,10 +116,12 @@ fn depth_is_the_distance_along_the_optical_axis() {
             && (p[2] - 1.0).abs() <= 0.1 + 1e-4;
         assert!(on_wall || on_box, "{p:?}");
     }
+    });
 }
 
 #[test]
 fn frames_match_the_cpu_twin_and_mask_the_robot() {
+    testing::each_device(|| {
     // Silhouette pixels may differ (a ray grazing an edge in f32 vs f64): at
     // most 0.5 % of the pixels differ in segment or by more than 1e-4 m in depth.
     let gpu = testing::gpu();
@@ -190,6 +193,7 @@ fn frames_match_the_cpu_twin_and_mask_the_robot() {
         without.points.len() > f.points.len(),
         "the robot hides part of the scene"
     );
+    });
 }
 
 #[test]
@@ -254,6 +258,7 @@ fn downsampling_draws_without_replacement() {
 
 #[test]
 fn depth_observations_lie_on_the_obstacles_and_follow_the_seed() {
+    testing::each_device(|| {
     use avoid_everything::eval::{load_problems, max_primitives, Observe, Observer, DEPTH_BOUNDS};
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
@@ -291,10 +296,12 @@ fn depth_observations_lie_on_the_obstacles_and_follow_the_seed() {
     );
     let mut other = Observer::new(gpu, how(5), &robot, 2, max_primitives(&problems)).unwrap();
     assert_ne!(other.points(gpu, &problems, 0, 1024).unwrap(), a);
+    });
 }
 
 #[test]
 fn a_real_frame_loses_the_robot_by_its_geometry() {
+    testing::each_device(|| {
     // A rendered frame stands in for a real camera: its depth image, saved as
     // a 16-bit PNG in millimetres and read back, goes through back-projection
     // and geometric robot masking, against the twins.
@@ -386,10 +393,12 @@ fn a_real_frame_loses_the_robot_by_its_geometry() {
             }]
         )
         .is_err());
+    });
 }
 
 #[test]
 fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
+    testing::each_device(|| {
     use avoid_everything::perception::camera::Calibration;
     use avoid_everything::perception::image::save_depth_png;
     use avoid_everything::scene::problem::Pose;
@@ -479,6 +488,7 @@ fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing.json"));
     std::fs::remove_dir_all(&dir).ok();
+    });
 }
 
 #[test]
@@ -501,6 +511,7 @@ fn the_voxel_filter_keeps_one_point_per_voxel_nearest_its_centroid() {
 
 #[test]
 fn a_policy_steps_from_a_depth_frame() {
+    testing::each_device(|| {
     use avoid_everything::model::config::MpiFormerConfig;
     use avoid_everything::model::weights::MpiFormerWeights;
     use avoid_everything::perception::depth::{DepthObserver, Downsample};
@@ -561,4 +572,5 @@ fn a_policy_steps_from_a_depth_frame() {
         .unwrap()
         .remove(0);
     assert_eq!(got, want);
+    });
 }

@@ -22,6 +22,7 @@ use rand::Rng;
 
 #[test]
 fn step_kernels_match_their_cpu_twins() {
+    testing::each_device(|| {
     // advance: one f32 add, clamp and affine map per joint (same order as the
     // twin): exact. status: decisions, compared exactly; the reaching inputs
     // are kept well away from the 1 cm / 15° thresholds.
@@ -182,6 +183,7 @@ fn step_kernels_match_their_cpu_twins() {
             }
         }
     }
+    });
 }
 
 /// A scene, starts, targets and the obstacle points the policy sees.
@@ -207,6 +209,7 @@ fn problems(robot: &Robot, rng: &mut testing::TestRng) -> Problems {
 
 #[test]
 fn an_evaluation_rollout_matches_the_control_loop_and_the_cpu_checks() {
+    testing::each_device(|| {
     // Trajectories: the rollout keeps q̃ in f32 on the GPU, the control loop
     // re-normalises radians in f64 each step; over 6 steps they agree to 1e-4 rad.
     let gpu = testing::gpu();
@@ -291,10 +294,12 @@ fn an_evaluation_rollout_matches_the_control_loop_and_the_cpu_checks() {
     // Problem 0 starts at its target: reached at the start, its cut trajectory is one state.
     assert_eq!(run.outcomes[0].reached_at(), Some(0));
     assert_eq!(run.outcomes[0].cut().len(), 1);
+    });
 }
 
 #[test]
 fn a_rope_rollout_stops_at_the_first_collision_and_keeps_the_preceding_state() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let mut rng = testing::rng(143);
@@ -353,4 +358,5 @@ fn a_rope_rollout_stops_at_the_first_collision_and_keeps_the_preceding_state() {
         ),
         (0, NONE, true)
     );
+    });
 }

@@ -17,6 +17,7 @@ fn run(d: &Dispatch) {
 
 #[test]
 fn edge_hidden_and_max_pool_match_on_an_offset_chunk() {
+    testing::each_device(|| {
     // f32 products of three terms against f64: 1e-6 abs on unit-scale values.
     let gpu = testing::gpu();
     let mut rng = testing::rng(122);
@@ -90,4 +91,5 @@ fn edge_hidden_and_max_pool_match_on_an_offset_chunk() {
         &h
     )
     .is_err());
+    });
 }

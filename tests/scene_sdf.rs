@@ -173,6 +173,7 @@ fn surface_samples_lie_on_the_surface_and_allocation_sums() {
 
 #[test]
 fn gpu_points_sdf_matches_the_cpu_twin() {
+    testing::each_device(|| {
     // Tolerance 1e-5 m: the kernel works in f32 on a ~1 m scene.
     let gpu = testing::gpu();
     let mut rng = testing::rng(33);
@@ -247,4 +248,5 @@ fn gpu_points_sdf_matches_the_cpu_twin() {
         &want,
         Tolerance::abs(1e-5),
     );
+    });
 }

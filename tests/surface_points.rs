@@ -26,6 +26,7 @@ fn scenes() -> Vec<Obstacles> {
 
 #[test]
 fn surface_points_match_the_twin_and_lie_on_their_primitives() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let scenes = scenes();
     let refs: Vec<&Obstacles> = scenes.iter().collect();
@@ -87,10 +88,12 @@ fn surface_points_match_the_twin_and_lie_on_their_primitives() {
         moved > scenes.len() * N * 9 / 10,
         "only {moved} points moved"
     );
+    });
 }
 
 #[test]
 fn bad_scenes_and_outputs_are_refused() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let g = GpuScenes::new(gpu, 2, 4).unwrap();
     let small = gpu.zeros::<f32>("cloud", &[100]);
@@ -98,4 +101,5 @@ fn bad_scenes_and_outputs_are_refused() {
     let empty = Obstacles::default();
     let err = offsets(&[&empty], 4, N).unwrap_err();
     assert!(err.to_string().contains("0 primitives"), "{err}");
+    });
 }

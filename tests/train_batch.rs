@@ -97,6 +97,7 @@ fn joint_inputs_carry_the_released_noise_and_edge_padding() {
 
 #[test]
 fn gpu_batches_hold_the_right_clouds_and_joints() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let set = expert_set(&robot);
@@ -185,4 +186,5 @@ fn gpu_batches_hold_the_right_clouds_and_joints() {
             );
         }
     }
+    });
 }

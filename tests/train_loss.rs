@@ -122,6 +122,7 @@ fn the_twin_gradient_matches_central_differences() {
 
 #[test]
 fn the_gpu_loss_matches_the_twin() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let points = LossPoints::of(&robot).unwrap();
@@ -156,10 +157,12 @@ fn the_gpu_loss_matches_the_twin() {
             }
         }
     }
+    });
 }
 
 #[test]
 fn a_bad_batch_is_refused() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let delta = gpu.zeros::<f32>("delta", &[2, 7]);
@@ -168,6 +171,7 @@ fn a_bad_batch_is_refused() {
     let c = case(&robot, 1, 3);
     let err = loss.evaluate(gpu, &inputs(&c)).unwrap_err();
     assert!(err.to_string().contains("loss batch"), "{err}");
+    });
 }
 
 #[test]
@@ -180,6 +184,7 @@ fn the_schedule_ramps_then_holds() {
 
 #[test]
 fn adamw_on_the_gpu_matches_the_twin_and_its_first_step() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let n = 3000;
     let mut rng = testing::rng(21);
@@ -233,10 +238,12 @@ fn adamw_on_the_gpu_matches_the_twin_and_its_first_step() {
         let (a, b) = (m[i] as f64, state.m[i]);
         assert!((a - b).abs() <= 1e-5 * m_scale, "m[{i}]: GPU {a}, CPU {b}");
     }
+    });
 }
 
 #[test]
 fn a_group_of_tensors_steps_as_one_arena_with_a_global_norm() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let sizes = [300, 7, 2000];
     let mut rng = testing::rng(22);
@@ -289,4 +296,5 @@ fn a_group_of_tensors_steps_as_one_arena_with_a_global_norm() {
         );
     }
     assert!(AdamW::group(gpu, &[], o).is_err());
+    });
 }

@@ -16,6 +16,7 @@ fn run(d: &avoid_everything::gpu::Dispatch) {
 
 #[test]
 fn layernorm_matches_on_contiguous_and_strided_rows() {
+    testing::each_device(|| {
     // f32 sums over 512 values: 1e-5 abs on unit-scale outputs.
     let gpu = testing::gpu();
     let mut rng = testing::rng(91);
@@ -47,10 +48,12 @@ fn layernorm_matches_on_contiguous_and_strided_rows() {
             Tolerance::abs(1e-5),
         );
     }
+    });
 }
 
 #[test]
 fn attention_matches_for_all_and_last_queries() {
+    testing::each_device(|| {
     // Softmax-weighted sums in f32 over 100 tokens: 1e-5 abs.
     let gpu = testing::gpu();
     let mut rng = testing::rng(92);
@@ -82,10 +85,12 @@ fn attention_matches_for_all_and_last_queries() {
             Tolerance::abs(1e-5),
         );
     }
+    });
 }
 
 #[test]
 fn point_features_add_ids_to_robot_points_only() {
+    testing::each_device(|| {
     let gpu = testing::gpu();
     let mut rng = testing::rng(93);
     let (batch, n, robot, f) = (2, 301, 120, 4);
@@ -122,6 +127,7 @@ fn point_features_add_ids_to_robot_points_only() {
         &want,
         Tolerance::EXACT,
     );
+    });
 }
 
 #[test]
@@ -143,6 +149,7 @@ fn positional_encoding_follows_the_spec_layout() {
 
 #[test]
 fn point_tokens_match_the_cpu_twin() {
+    testing::each_device(|| {
     // sin/cos of angles up to π² in f32 (pow and trig): 2e-5 abs.
     let gpu = testing::gpu();
     let mut rng = testing::rng(94);
@@ -195,4 +202,5 @@ fn point_tokens_match_the_cpu_twin() {
             Tolerance::abs(2e-5),
         );
     }
+    });
 }

@@ -3,11 +3,14 @@
 //! step latency p50 / p99 at batch 1 (and Hz), throughput at larger batches,
 //! each workspace's GPU memory, a per-dispatch breakdown of one batch-1
 //! forward of each, the MπFormer/MπNets time ratio, and the paper's figures
-//! (33 Hz vs 150 Hz on an RTX 4090) as a reference row.
+//! (33 Hz vs 150 Hz on an RTX 4090) as a reference row. With `torch`, the
+//! PyTorch baseline of both models on the same CPU in the same run
+//! (`bench::torch`), and each of our rows' time against it.
 
 use std::fmt;
 
 use crate::bench::policy::{measure, BenchScene, Row};
+use crate::bench::torch::{self, TorchRequest, TorchRun};
 use crate::error::Result;
 use crate::gpu::{Gpu, GpuInfo, ProfileReport};
 use crate::model::any::NetWeights;
@@ -23,6 +26,8 @@ pub struct ModelRows {
     pub model: String,
     pub rows: Vec<Row>,
     pub breakdown: Option<ProfileReport>,
+    /// The PyTorch baseline of the same model, when asked for.
+    pub torch: Option<TorchRun>,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -38,6 +43,10 @@ pub struct Options {
     pub batches: Vec<usize>,
     pub former: MpiFormerConfig,
     pub nets: MpiNetsConfig,
+    /// `tools/reference/bench_torch.py`, to time PyTorch beside us.
+    pub torch_script: Option<std::path::PathBuf>,
+    /// The reference's name of the configs (`full` or `small`).
+    pub torch_config: &'static str,
 }
 
 impl Options {
@@ -48,6 +57,8 @@ impl Options {
             batches,
             former: MpiFormerConfig::default(),
             nets: MpiNetsConfig::default(),
+            torch_script: None,
+            torch_config: "full",
         }
     }
 
@@ -58,6 +69,8 @@ impl Options {
             batches,
             former: MpiFormerConfig::small_on_robot(),
             nets: MpiNetsConfig::small_on_robot(),
+            torch_script: None,
+            torch_config: "small",
         }
     }
 }
@@ -68,7 +81,7 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<
     let nets = MpiNetsWeights::random(opts.nets.clone(), &mut rng)?;
     // The same observation for both: MπNets' obstacle count is its own config's.
     let c = &opts.former;
-    let models: [(String, &dyn NetWeights, usize); 2] = [
+    let models: [(String, &dyn NetWeights, usize, &str); 2] = [
         (
             format!(
                 "MπFormer (d {}, {} layers, {} points)",
@@ -78,6 +91,7 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<
             ),
             &former,
             c.obstacle_points,
+            "mpiformer",
         ),
         (
             format!(
@@ -87,10 +101,11 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<
             ),
             &nets,
             opts.nets.obstacle_points,
+            "mpinets",
         ),
     ];
     let mut out = Vec::new();
-    for (name, weights, obstacle_points) in models {
+    for (name, weights, obstacle_points, torch_name) in models {
         let scene = BenchScene::new(obstacle_points)?;
         let mut rows = Vec::new();
         let mut breakdown = None;
@@ -100,10 +115,23 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<
             rows.push(row);
             breakdown = breakdown.or(profile);
         }
+        let torch = opts.torch_script.as_deref().map(|script| {
+            progress(&format!("PyTorch {torch_name}"));
+            torch::measure(&TorchRequest {
+                script,
+                model: torch_name,
+                config: opts.torch_config,
+                batches: &opts.batches,
+                reps: opts.reps,
+                threads: rayon::current_num_threads(),
+                train_batch: None,
+            })
+        });
         out.push(ModelRows {
             model: name,
             rows,
             breakdown,
+            torch,
         });
     }
     Ok(Report {
@@ -135,25 +163,32 @@ impl fmt::Display for Report {
             self.batches,
             self.reps
         )?;
-        writeln!(f, "| model | batch | p50 ms | p99 ms | Hz (B = 1) / steps/s | workspace MiB | dispatches |")?;
-        writeln!(f, "|---|---:|---:|---:|---:|---:|---:|")?;
+        writeln!(f, "| model | batch | p50 ms | p99 ms | Hz (B = 1) / steps/s | GEMM GFLOP/s | workspace MiB | dispatches | PyTorch p50 ms | PyTorch / ours |")?;
+        writeln!(f, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")?;
         for m in &self.models {
             for r in &m.rows {
+                let torch = m.torch.as_ref().and_then(|t| t.p50(r.batch));
+                let (torch_ms, ratio) = match (torch, r.p50_ms) {
+                    (Some(t), Some(ours)) => (format!("{t:.1}"), format!("{:.2}×", t / ours)),
+                    (Some(t), None) => (format!("{t:.1}"), "–".into()),
+                    _ => ("–".into(), "–".into()),
+                };
                 match (&r.error, r.p50_ms, r.p99_ms, r.steps_per_s) {
                     (None, Some(p50), Some(p99), Some(sps)) => writeln!(
                         f,
-                        "| {} | {} | {:.2} | {:.2} | {:.1} | {:.1} | {} |",
+                        "| {} | {} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {} | {torch_ms} | {ratio} |",
                         m.model,
                         r.batch,
                         p50,
                         p99,
                         sps,
+                        r.gemm_gflops_per_s.unwrap_or(0.0),
                         r.workspace_bytes as f64 / (1 << 20) as f64,
                         r.dispatches
                     )?,
                     (e, ..) => writeln!(
                         f,
-                        "| {} | {} | – | – | – | – | – |\n\n({}: {})\n",
+                        "| {} | {} | – | – | – | – | – | – | {torch_ms} | – |\n\n({}: {})\n",
                         m.model,
                         r.batch,
                         r.batch,
@@ -179,10 +214,25 @@ impl fmt::Display for Report {
             PAPER_HZ.1 / PAPER_HZ.0
         )?;
         for m in &self.models {
+            if let Some(t) = &m.torch {
+                match &t.error {
+                    None => writeln!(
+                        f,
+                        "\nPyTorch baseline of {}: {} (`tools/reference/bench_torch.py`, config {}, vectorised forward checked against the reference: max |Δq error| {:.1e}).",
+                        m.model,
+                        t.describe(),
+                        t.config,
+                        t.max_parity_error
+                    )?,
+                    Some(e) => writeln!(f, "\nPyTorch baseline of {}: not measured ({e}).", m.model)?,
+                }
+            }
+        }
+        for m in &self.models {
             if let Some(b) = &m.breakdown {
                 writeln!(
                     f,
-                    "\nGPU time per dispatch label, one batch-1 forward of {}:\n",
+                    "\nTime per dispatch label, one batch-1 forward of {} (GPU timestamps; wall clock on the host):\n",
                     m.model
                 )?;
                 write!(f, "{b}")?;

@@ -8,6 +8,7 @@ pub mod perception;
 pub mod plan;
 pub mod policy;
 pub mod rollout;
+pub mod torch;
 pub mod train;
 
 use std::time::{Duration, Instant};

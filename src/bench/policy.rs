@@ -25,6 +25,10 @@ pub struct Row {
     pub submits: u64,
     /// GPU memory of the policy's workspace (weights, activations, staging).
     pub workspace_bytes: u64,
+    /// The GEMMs' floating-point operations in one step, and the rate the
+    /// whole step achieves in those terms (GEMMs are most of the work).
+    pub gemm_gflop: f64,
+    pub gemm_gflops_per_s: Option<f64>,
     /// Why the batch could not run here (a binding limit on this adapter, say).
     pub error: Option<String>,
 }
@@ -129,6 +133,8 @@ pub fn measure(
             dispatches: used.dispatches,
             submits: used.submits,
             workspace_bytes: built.bytes_allocated,
+            gemm_gflop: used.gemm_flops as f64 / 1e9,
+            gemm_gflops_per_s: Some(used.gemm_flops as f64 / 1e6 / p50),
             error: None,
         })
     })();
@@ -140,6 +146,8 @@ pub fn measure(
         dispatches: 0,
         submits: 0,
         workspace_bytes: 0,
+        gemm_gflop: 0.0,
+        gemm_gflops_per_s: None,
         error: Some(e.to_string()),
     });
     (row, breakdown)
@@ -176,20 +184,22 @@ impl fmt::Display for Report {
         )?;
         writeln!(
             f,
-            "| batch | p50 ms | p99 ms | examples/s | dispatches | submits |"
+            "| batch | p50 ms | p99 ms | examples/s | GEMM GFLOP | GFLOP/s | dispatches | submits |"
         )?;
-        writeln!(f, "|---:|---:|---:|---:|---:|---:|")?;
+        writeln!(f, "|---:|---:|---:|---:|---:|---:|---:|---:|")?;
         for r in &self.rows {
             match &r.error {
-                Some(e) => writeln!(f, "| {} | – | – | – | – | – | ", r.batch)
+                Some(e) => writeln!(f, "| {} | – | – | – | – | – | – | – |", r.batch)
                     .and_then(|_| writeln!(f, "\n(B = {}: {e})\n", r.batch))?,
                 None => writeln!(
                     f,
-                    "| {} | {:.1} | {:.1} | {:.1} | {} | {} |",
+                    "| {} | {:.1} | {:.1} | {:.1} | {:.2} | {:.1} | {} | {} |",
                     r.batch,
                     r.p50_ms.unwrap_or(0.0),
                     r.p99_ms.unwrap_or(0.0),
                     r.steps_per_s.unwrap_or(0.0),
+                    r.gemm_gflop,
+                    r.gemm_gflops_per_s.unwrap_or(0.0),
                     r.dispatches,
                     r.submits
                 )?,

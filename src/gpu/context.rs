@@ -53,13 +53,14 @@ impl Gpu {
     pub fn new(choice: AdapterChoice) -> Result<Self> {
         match choice {
             AdapterChoice::Cpu => Ok(Self::host()),
+            // The fastest thing on the machine: a hardware GPU, else the host
+            // (lavapipe runs the same work 10–20× slower than the host kernels).
             AdapterChoice::Auto => match Self::open_wgpu(AdapterChoice::Gpu) {
                 Ok(g) => Ok(Gpu { choice, ..g }),
-                Err(Error::NoAdapter { .. }) if wgpu::Backends::from_env().is_none() => {
-                    Ok(Gpu { choice, ..Self::host() })
-                }
-                // With WGPU_BACKEND set, auto keeps its old meaning (any adapter there).
-                Err(Error::NoAdapter { .. }) => Self::open_wgpu(AdapterChoice::Auto),
+                Err(Error::NoAdapter { .. }) => Ok(Gpu {
+                    choice,
+                    ..Self::host()
+                }),
                 Err(e) => Err(e),
             },
             AdapterChoice::Gpu | AdapterChoice::Software => Self::open_wgpu(choice),

@@ -24,6 +24,9 @@ pub struct Counts {
     /// Bytes of tensors created (a workspace's GPU memory when counted around
     /// its construction; buffers freed meanwhile are not subtracted).
     pub bytes_allocated: u64,
+    /// Floating-point operations of the GEMMs recorded (2·M·N·K·batch each):
+    /// with a step's time, the GFLOP/s the step achieves in its GEMMs' terms.
+    pub gemm_flops: u64,
 }
 
 impl Sub for Counts {
@@ -36,6 +39,7 @@ impl Sub for Counts {
             uploads: self.uploads - o.uploads,
             readbacks: self.readbacks - o.readbacks,
             bytes_allocated: self.bytes_allocated - o.bytes_allocated,
+            gemm_flops: self.gemm_flops - o.gemm_flops,
         }
     }
 }
@@ -62,8 +66,11 @@ fn bump(f: impl FnOnce(&mut Counts)) {
     });
 }
 
-pub(crate) fn add_dispatch() {
-    bump(|c| c.dispatches += 1);
+pub(crate) fn add_dispatch(flops: u64) {
+    bump(|c| {
+        c.dispatches += 1;
+        c.gemm_flops += flops;
+    });
 }
 pub(crate) fn add_pass() {
     bump(|c| c.passes += 1);

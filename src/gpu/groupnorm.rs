@@ -89,7 +89,7 @@ pub fn group_norm(
             Access::Read,
             Access::ReadWrite,
             Access::Uniform,
-        ], crate::gpu::host::unported,
+        ], host::group_norm,
     ))?;
     let params = uniform(
         gpu,
@@ -115,6 +115,69 @@ pub fn group_norm(
         ],
         [groups_for(s.groups, 64), s.rows as u32, 1],
     )
+}
+
+mod host {
+    use rayon::prelude::*;
+
+    use super::Params;
+    use crate::gpu::HostCall;
+
+    /// Below this many floats a call runs on the calling thread.
+    const PARALLEL_FROM: usize = 1 << 15;
+    const LANES: usize = 8;
+
+    /// Σ v in f32, eight interleaved partial sums (vectorises; rounding as a tree, not a chain).
+    fn sum(v: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+        let mut lanes = [0.0f32; LANES];
+        let chunks = v.chunks_exact(LANES);
+        let tail = chunks.remainder();
+        for ch in chunks {
+            for l in 0..LANES {
+                lanes[l] += f(ch[l]);
+            }
+        }
+        lanes.iter().sum::<f32>() + tail.iter().map(|&x| f(x)).sum::<f32>()
+    }
+
+    /// `group_norm`: one row per task, each group's μ and 1/√(σ² + eps) in two passes.
+    pub(super) fn group_norm(call: &HostCall<'_>) {
+        let p: Params = call.params(4);
+        let x = call.input::<f32>(0);
+        let gamma = call.input::<f32>(1);
+        let beta = call.input::<f32>(2);
+        let out = call.output::<f32>(3);
+        let [gx, gy, _] = call.workgroups();
+        let (c, groups) = (p.channels as usize, p.groups as usize);
+        let rows = p.rows.min(gy) as usize;
+        if groups == 0 || c == 0 || rows == 0 {
+            return;
+        }
+        let width = c / groups;
+        // gid.x = g: the grid covers groups_for(groups, 64)·64 of them.
+        let live = groups.min(gx as usize * 64);
+        let (leaky, eps) = (p.act == 1, p.eps);
+        let row = |(b, o): (usize, &mut [f32])| {
+            for g in 0..live {
+                let first = g * width;
+                let v = &x[b * c + first..b * c + first + width];
+                let mean = sum(v, |a| a) / width as f32;
+                let inv = 1.0 / (sum(v, |a| (a - mean) * (a - mean)) / width as f32 + eps).sqrt();
+                let (ga, be) = (&gamma[first..first + width], &beta[first..first + width]);
+                let o = &mut o[first..first + width];
+                for i in 0..width {
+                    let y = (v[i] - mean) * inv * ga[i] + be[i];
+                    o[i] = if leaky && y < 0.0 { y * 0.01 } else { y };
+                }
+            }
+        };
+        let out = &mut out[..rows * c];
+        if out.len() >= PARALLEL_FROM && rows > 1 {
+            out.par_chunks_mut(c).enumerate().for_each(row);
+        } else {
+            out.chunks_mut(c).enumerate().for_each(row);
+        }
+    }
 }
 
 pub mod cpu {

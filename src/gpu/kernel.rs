@@ -232,6 +232,7 @@ impl Kernel {
             bound,
             workgroups,
             label,
+            flops: 0,
         })
     }
 
@@ -247,10 +248,12 @@ impl Kernel {
                 continue;
             }
             if let Some(j) = (0..hosts.len()).find(|&j| j != i && Arc::ptr_eq(&hosts[i], &hosts[j])) {
-                return Err(Error::invalid(
-                    context.to_string(),
-                    format!("read-write binding {i} is also bound at {j} (conflicting usages)"),
-                ));
+                return Err(Error::Validation {
+                    context: context.to_string(),
+                    message: format!(
+                        "read-write binding {i} is also bound at {j} (conflicting buffer usages)"
+                    ),
+                });
             }
         }
         Ok(HostBinding {
@@ -278,6 +281,8 @@ pub struct Dispatch {
     pub(crate) bound: Bound,
     pub(crate) workgroups: [u32; 3],
     pub(crate) label: Cow<'static, str>,
+    /// Floating-point operations per run, for `counters` (GEMMs set it).
+    pub(crate) flops: u64,
 }
 
 impl Dispatch {

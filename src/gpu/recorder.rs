@@ -69,10 +69,14 @@ impl<'a> Recorder<'a> {
 
     /// Records one dispatch.
     pub fn dispatch(&mut self, d: &Dispatch) {
-        counters::add_dispatch();
+        counters::add_dispatch(d.flops);
         match (&mut self.commands, &d.bound) {
             (Commands::Host(ops), Bound::Host(bound)) => {
                 let timed = self.profiler.as_deref_mut().and_then(|p| p.next_host(&d.label));
+                // Counted as wgpu would: consecutive dispatches share a pass, a timed one has its own.
+                if timed.is_some() || !matches!(ops.last(), Some(HostOp::Dispatch { .. })) {
+                    counters::add_pass();
+                }
                 ops.push(HostOp::Dispatch {
                     kernel: d.kernel.clone(),
                     bound: bound.clone(),

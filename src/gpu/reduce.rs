@@ -72,7 +72,7 @@ pub fn row_min(
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
-        ], crate::gpu::host::unported,
+        ], host::row_min,
     ))?;
     let params = uniform(
         gpu,
@@ -92,6 +92,58 @@ pub fn row_min(
         &[values.buffer(), mins.buffer(), flags.buffer(), &params],
         [groups_for(rows, 64), 1, 1],
     )
+}
+
+mod host {
+    use rayon::prelude::*;
+
+    use super::RowMinParams;
+    use crate::gpu::HostCall;
+
+    /// Below this many values a call runs on the calling thread.
+    const PARALLEL_FROM: usize = 1 << 16;
+    const LANES: usize = 8;
+
+    /// min(3.4e38, row…), NaNs ignored as the twin's f32::min does; in lanes
+    /// (min is exact, so the order does not matter).
+    fn min_of(row: &[f32]) -> f32 {
+        let pick = |m: f32, v: f32| if v < m { v } else { m };
+        let mut lanes = [3.4e38f32; LANES];
+        let chunks = row.chunks_exact(LANES);
+        let tail = chunks.remainder();
+        for ch in chunks {
+            for l in 0..LANES {
+                lanes[l] = pick(lanes[l], ch[l]);
+            }
+        }
+        tail.iter().chain(&lanes).fold(3.4e38f32, |m, &v| pick(m, v))
+    }
+
+    /// `row_min`: one row per invocation, 64 per workgroup.
+    pub(super) fn row_min(call: &HostCall<'_>) {
+        let p: RowMinParams = call.params(3);
+        let values = call.input::<f32>(0);
+        let mins = call.output::<f32>(1);
+        let flags = call.output::<u32>(2);
+        let rows = (p.rows as usize).min(call.workgroups()[0] as usize * 64);
+        let (len, at) = (p.row_len as usize, p.out_offset as usize);
+        let (strict, threshold) = (p.strict != 0, p.threshold);
+        let one = |(r, (m, f)): (usize, (&mut f32, &mut u32))| {
+            let best = min_of(&values[r * len..(r + 1) * len]);
+            *m = best;
+            *f = if strict { best < threshold } else { best <= threshold } as u32;
+        };
+        let (mins, flags) = (&mut mins[at..at + rows], &mut flags[at..at + rows]);
+        if rows * len >= PARALLEL_FROM && rows > 1 {
+            mins.par_iter_mut()
+                .zip(flags.par_iter_mut())
+                .enumerate()
+                .with_min_len(8)
+                .for_each(one);
+        } else {
+            mins.iter_mut().zip(flags.iter_mut()).enumerate().for_each(one);
+        }
+    }
 }
 
 pub mod cpu {

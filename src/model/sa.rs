@@ -18,6 +18,8 @@ use crate::gpu::gemm::{Activation, Gemm, GemmSpec, Operand};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
 use crate::model::sampling::{Level, Sampling};
 
+mod host;
+
 const COMMON: &str = include_str!("../../shaders/sa_common.wgsl");
 const EDGES: &str = include_str!("../../shaders/sa_edges.wgsl");
 const POOL: &str = include_str!("../../shaders/sa_pool.wgsl");
@@ -252,7 +254,7 @@ pub fn edge_hidden(
             Access::Read,
             Access::Read,
             Access::ReadWrite,
-        ], crate::gpu::host::unported,
+        ], host::edge_hidden,
     ))?;
     let params = sa_params(gpu, c, width, act);
     kernel.dispatch(
@@ -297,7 +299,7 @@ pub fn max_pool(
     let kernel = gpu.kernel(&KernelDesc::plain(
         "max_pool",
         &[COMMON, POOL],
-        &[Access::Uniform, Access::Read, Access::ReadWrite], crate::gpu::host::unported,
+        &[Access::Uniform, Access::Read, Access::ReadWrite], host::max_pool,
     ))?;
     let params = sa_params(gpu, c, width, 0);
     kernel.dispatch(

@@ -15,6 +15,9 @@ use crate::error::{Error, Result};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
 use crate::model::fps::{kept, FpsRule, FpsStart};
 
+mod host;
+mod kd;
+
 const FPS: &str = include_str!("../../shaders/fps.wgsl");
 const BALL: &str = include_str!("../../shaders/ball_query.wgsl");
 
@@ -194,10 +197,12 @@ impl Sampling {
         let count = gpu.zeros::<u32>("ball counts", &[idx_len]);
         let starts = gpu.zeros::<u32>("fps starts", &[levels.len(), batch]);
         let work = gpu.zeros::<f32>("fps sources and distances", &[batch, n, 4]);
-        let dummy = gpu.zeros::<f32>("unused level", &[4]);
-        let bound: Vec<&GpuTensor<f32>> = (0..MAX_LEVELS)
-            .map(|l| centres.get(l).unwrap_or(&dummy))
+        // One dummy per unused level: FPS binds them read-write, and a
+        // read-write buffer may not be bound twice.
+        let dummies: Vec<GpuTensor<f32>> = (levels.len()..MAX_LEVELS)
+            .map(|_| gpu.zeros::<f32>("unused level", &[4]))
             .collect();
+        let bound: Vec<&GpuTensor<f32>> = centres.iter().chain(&dummies).collect();
 
         let fps_kernel = gpu.kernel(&KernelDesc::plain(
             "fps",
@@ -211,7 +216,7 @@ impl Sampling {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ], host::fps,
         ))?;
         let u = |v: usize| v as u32;
         let fps_params = uniform(
@@ -257,7 +262,7 @@ impl Sampling {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ], host::ball_query,
         ))?;
         let ball_params = uniform(
             gpu,
@@ -299,7 +304,7 @@ impl Sampling {
             starts,
             fps,
             ball,
-            _keep: vec![work, dummy],
+            _keep: std::iter::once(work).chain(dummies).collect(),
         };
         sampling.set_start(gpu, FpsStart::First)?;
         Ok(sampling)

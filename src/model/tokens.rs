@@ -68,7 +68,8 @@ pub fn point_features(
             Access::Read,
             Access::Read,
             Access::ReadWrite,
-        ], crate::gpu::host::unported,
+        ],
+        host::point_features,
     ))?;
     let params = uniform(
         gpu,
@@ -159,7 +160,8 @@ pub fn point_tokens(
             Access::Read,
             Access::Read,
             Access::ReadWrite,
-        ], crate::gpu::host::unported,
+        ],
+        host::point_tokens,
     ))?;
     let params = uniform(
         gpu,
@@ -187,6 +189,159 @@ pub fn point_tokens(
         ],
         [groups_for((t + 2) * d, 64), batch as u32, 1],
     )
+}
+
+/// The host device's versions of the two kernels, element for element as
+/// the WGSL (f32, same formulas), rows split across rayon's threads.
+mod host {
+    use std::cell::RefCell;
+
+    use rayon::prelude::*;
+
+    use super::Params;
+    use crate::gpu::HostCall;
+
+    thread_local! {
+        /// The calling thread's 10000^(f/F) table (F values), reused across calls.
+        static DIVISORS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    }
+
+    /// Output elements below which a call stays on one thread.
+    const PARALLEL_MIN: usize = 1 << 15;
+
+    /// point_features: one row of F per (example, point) the grid covers.
+    pub(super) fn point_features(call: &HostCall<'_>) {
+        let p: Params = call.params(0);
+        let [gx, gy, _] = call.workgroups();
+        let n = p.points as usize;
+        let f = p.width as usize;
+        let r = p.robot_points as usize;
+        let nx = n.min(gx as usize * 64);
+        let nb = (p.batch as usize).min(gy as usize);
+        if nx == 0 || nb == 0 || f == 0 {
+            return;
+        }
+        let cloud = call.input::<[f32; 4]>(1);
+        let labels = call.input::<f32>(2);
+        let ids = call.input::<f32>(3);
+        let x = call.output::<f32>(4);
+        let row = |i_row: usize, out: &mut [f32]| {
+            let (b, i) = (i_row / nx, i_row % nx);
+            // WGSL round() ties to even.
+            let label = cloud[b * n + i][3].round_ties_even().clamp(0.0, 2.0) as usize;
+            let emb = &labels[label * f..(label + 1) * f];
+            if i < r {
+                let id = &ids[i * f..(i + 1) * f];
+                for ((o, e), d) in out.iter_mut().zip(emb).zip(id) {
+                    *o = e + d;
+                }
+            } else {
+                out.copy_from_slice(emb);
+            }
+        };
+        // Rows (b, i < nx) of x; when nx < n (never in practice) rows past nx stay untouched.
+        if nx == n {
+            let x = &mut x[..nb * n * f];
+            if nb * n * f < PARALLEL_MIN {
+                x.chunks_mut(f).enumerate().for_each(|(k, o)| row(k, o));
+            } else {
+                x.par_chunks_mut(f)
+                    .with_min_len(64)
+                    .enumerate()
+                    .for_each(|(k, o)| row(k, o));
+            }
+        } else {
+            for b in 0..nb {
+                let x = &mut x[b * n * f..(b * n + nx) * f];
+                x.chunks_mut(f)
+                    .enumerate()
+                    .for_each(|(i, o)| row(b * nx + i, o));
+            }
+        }
+    }
+
+    /// point_tokens: one row of d per (example, token); the grid's x always
+    /// covers the T + 2 tokens (groups_for((T+2)·d, 64)), y the examples.
+    pub(super) fn point_tokens(call: &HostCall<'_>) {
+        let p: Params = call.params(0);
+        let [gx, gy, _] = call.workgroups();
+        let (t_count, d) = (p.points as usize, p.width as usize);
+        let tokens = t_count + 2;
+        let nb = (p.batch as usize).min(gy as usize);
+        // Elements of each example the grid reaches (all of them when bound by point_tokens).
+        let elems = (tokens * d).min(gx as usize * 64);
+        if nb == 0 || d == 0 || elems == 0 {
+            return;
+        }
+        let feat = call.input::<f32>(1);
+        let pos = call.input::<[f32; 4]>(2);
+        let q = call.input::<f32>(3);
+        let consts = call.input::<f32>(4);
+        let bounds = call.input::<f32>(5);
+        let tok = call.output::<f32>(6);
+        let freqs = (p.frequencies as usize).max(1);
+        let two_f = 2 * freqs;
+        DIVISORS.with(|cell| {
+            let div = &mut *cell.borrow_mut();
+            // 10000^(f/F) once per frequency (the same f32 pow as each WGSL invocation).
+            div.clear();
+            div.extend((0..freqs).map(|f| 10000f32.powf(f as f32 / freqs as f32)));
+            let div = &div[..];
+            let lo = [bounds[0], bounds[1], bounds[2]];
+            let hi = [bounds[3], bounds[4], bounds[5]];
+            const PI: f32 = std::f32::consts::PI;
+            let row = |r: usize, out: &mut [f32]| {
+                let (b, t) = (r / tokens, r % tokens);
+                if t == t_count + 1 {
+                    out.copy_from_slice(&consts[d..d + out.len()]);
+                } else if t == t_count {
+                    out.copy_from_slice(&consts[2 * d..2 * d + out.len()]);
+                    for k in 0..7 {
+                        let qk = q[b * 7 + k];
+                        let w = &consts[(3 + k) * d..(3 + k) * d + out.len()];
+                        for (o, w) in out.iter_mut().zip(w) {
+                            *o += qk * w;
+                        }
+                    }
+                } else {
+                    let ft = &feat[(b * t_count + t) * d..][..out.len()];
+                    let xyz = pos[b * t_count + t];
+                    let u: [f32; 3] = std::array::from_fn(|k| {
+                        2.0 * PI * ((xyz[k] - lo[k]) / (hi[k] - lo[k]) - 0.5)
+                    });
+                    // Channel c = coord·2F + 2f (+1 for cos): sin and cos of one angle.
+                    for (c0, o2) in out.chunks_mut(2).enumerate() {
+                        let c = 2 * c0;
+                        let coord = c / two_f;
+                        let a = u[coord] * PI / div[(c % two_f) / 2];
+                        o2[0] = ft[c] + (a.sin() + consts[c]);
+                        if o2.len() == 2 {
+                            o2[1] = ft[c + 1] + (a.cos() + consts[c + 1]);
+                        }
+                    }
+                }
+            };
+            if elems == tokens * d {
+                let tok = &mut tok[..nb * tokens * d];
+                if nb * tokens * d < PARALLEL_MIN {
+                    tok.chunks_mut(d).enumerate().for_each(|(k, o)| row(k, o));
+                } else {
+                    tok.par_chunks_mut(d)
+                        .with_min_len(8)
+                        .enumerate()
+                        .for_each(|(k, o)| row(k, o));
+                }
+            } else {
+                // A grid short of the tokens (not bound so): whole rows, then the partial one.
+                for b in 0..nb {
+                    let ex = &mut tok[b * tokens * d..b * tokens * d + elems];
+                    ex.chunks_mut(d)
+                        .enumerate()
+                        .for_each(|(t, o)| row(b * tokens + t, o));
+                }
+            }
+        });
+    }
 }
 
 pub mod cpu {

@@ -120,7 +120,8 @@ pub fn layernorm(
             Access::Read,
             Access::ReadWrite,
             Access::Uniform,
-        ], crate::gpu::host::unported,
+        ],
+        host::layernorm,
     ))?;
     let params = uniform(
         gpu,
@@ -191,7 +192,8 @@ pub fn attention_with(
     let kernel = gpu.kernel(&KernelDesc::plain(
         "attention",
         &[HASH, ATTN],
-        &[Access::Read, Access::ReadWrite, Access::Uniform], crate::gpu::host::unported,
+        &[Access::Read, Access::ReadWrite, Access::Uniform],
+        host::attention,
     ))?;
     kernel.dispatch(
         gpu,
@@ -203,6 +205,186 @@ pub fn attention_with(
             shape.batch as u32,
         ],
     )
+}
+
+/// The host device's LayerNorm and attention: the WGSL's formulas in f32,
+/// rows (LayerNorm) or (example, head, query block) tasks across rayon's threads.
+mod host {
+    use std::cell::RefCell;
+
+    use rayon::prelude::*;
+
+    use super::{AttnParams, LnParams};
+    use crate::gpu::HostCall;
+    use crate::train::dropout::cpu::hash;
+
+    /// Lanes of the split sums (8 independent accumulators vectorise; a
+    /// single f32 chain does not).
+    const LANES: usize = 8;
+
+    thread_local! {
+        /// Per-thread score row of attention (L values), grown once, reused.
+        static SCORES: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    }
+
+    #[inline(always)]
+    fn sum(x: &[f32]) -> f32 {
+        let mut acc = [0.0f32; LANES];
+        let chunks = x.chunks_exact(LANES);
+        let tail = chunks.remainder();
+        for ch in chunks {
+            for (a, &v) in acc.iter_mut().zip(ch) {
+                *a += v;
+            }
+        }
+        acc.iter().sum::<f32>() + tail.iter().sum::<f32>()
+    }
+
+    #[inline(always)]
+    fn sum_sq_dev(x: &[f32], mean: f32) -> f32 {
+        let mut acc = [0.0f32; LANES];
+        let chunks = x.chunks_exact(LANES);
+        let tail = chunks.remainder();
+        for ch in chunks {
+            for (a, &v) in acc.iter_mut().zip(ch) {
+                *a += (v - mean) * (v - mean);
+            }
+        }
+        acc.iter().sum::<f32>() + tail.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>()
+    }
+
+    #[inline(always)]
+    fn dot(a: &[f32], b: &[f32]) -> f32 {
+        let mut acc = [0.0f32; LANES];
+        let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+        let tail: f32 = ca
+            .remainder()
+            .iter()
+            .zip(cb.remainder())
+            .map(|(x, y)| x * y)
+            .sum();
+        for (x, y) in ca.zip(cb) {
+            for (a, (&x, &y)) in acc.iter_mut().zip(x.iter().zip(y)) {
+                *a += x * y;
+            }
+        }
+        acc.iter().sum::<f32>() + tail
+    }
+
+    /// LayerNorm: one output row per input row the grid covers (r < rows).
+    pub(super) fn layernorm(call: &HostCall<'_>) {
+        let p: LnParams = call.params(4);
+        let rows = (p.rows as usize).min(call.workgroups()[0] as usize * 64);
+        let width = p.width as usize;
+        if rows == 0 || width == 0 {
+            return;
+        }
+        let x = call.input::<f32>(0);
+        let gamma = &call.input::<f32>(1)[..width];
+        let beta = &call.input::<f32>(2)[..width];
+        let out = &mut call.output::<f32>(3)[..rows * width];
+        let (offset, stride, eps) = (p.offset as usize, p.row_stride as usize, p.eps);
+        let row = |r: usize, o: &mut [f32]| {
+            let xr = &x[offset + r * stride..][..width];
+            let mean = sum(xr) / width as f32;
+            let inv = 1.0 / (sum_sq_dev(xr, mean) / width as f32 + eps).sqrt();
+            for (((o, &v), &g), &b) in o.iter_mut().zip(xr).zip(gamma).zip(beta) {
+                *o = (v - mean) * inv * g + b;
+            }
+        };
+        if rows * width < 1 << 15 {
+            out.chunks_mut(width)
+                .enumerate()
+                .for_each(|(r, o)| row(r, o));
+        } else {
+            out.par_chunks_mut(width)
+                .with_min_len((4096 / width).max(1))
+                .enumerate()
+                .for_each(|(r, o)| row(r, o));
+        }
+    }
+
+    /// Attention: queries i in q_begin.. (as far as the grid's x reaches),
+    /// heads and examples as far as y and z reach. A task is one (example,
+    /// head) and a block of its queries, so K and V of the head stay in cache.
+    pub(super) fn attention(call: &HostCall<'_>) {
+        let p: AttnParams = call.params(2);
+        let [gx, gy, gz] = call.workgroups();
+        let (l, heads, dk) = (p.tokens as usize, p.heads as usize, p.head_dim as usize);
+        let q_begin = p.q_begin as usize;
+        let nq = l.saturating_sub(q_begin).min(gx as usize * 32);
+        let nh = heads.min(gy as usize);
+        let nb = (p.batch as usize).min(gz as usize);
+        if nq == 0 || nh == 0 || nb == 0 || dk == 0 {
+            return;
+        }
+        let qkv = call.input::<f32>(0);
+        let out = call.shared::<f32>(1);
+        let d = heads * dk;
+
+        let pairs = nb * nh;
+        let flops = 4 * pairs * nq * l * dk;
+        let threads = rayon::current_num_threads().max(1);
+        let want = if flops < 1 << 18 { 1 } else { 4 * threads };
+        let qblock = nq.div_ceil(want.div_ceil(pairs)).max(1);
+        let per_pair = nq.div_ceil(qblock);
+        let tasks = pairs * per_pair;
+
+        // The WGSL's dropout factor: rate and 1/(1 − rate) in f32.
+        let threshold = p.dropout_threshold;
+        let kept = 1.0 / (1.0 - threshold as f32 * 2.3283064e-10);
+
+        let run = |task: usize| {
+            let (pair, blk) = (task / per_pair, task % per_pair);
+            let (b, h) = (pair / nh, pair % nh);
+            let i0 = q_begin + blk * qblock;
+            let i1 = (i0 + qblock).min(q_begin + nq);
+            let seq = b * l * 3 * d;
+            let key = |j: usize| &qkv[seq + j * 3 * d + d + h * dk..][..dk];
+            let value = |j: usize| &qkv[seq + j * 3 * d + 2 * d + h * dk..][..dk];
+            SCORES.with(|cell| {
+                let scores = &mut *cell.borrow_mut();
+                scores.resize(l, 0.0);
+                for i in i0..i1 {
+                    let q = &qkv[seq + i * 3 * d + h * dk..][..dk];
+                    let mut m = -3.4e38f32;
+                    for (j, s) in scores.iter_mut().enumerate() {
+                        *s = dot(q, key(j)) * p.scale;
+                        m = m.max(*s);
+                    }
+                    // SAFETY: the slice is head h of query i of example b,
+                    // which only this task writes.
+                    let o = unsafe { out.slice((b * l + i) * d + h * dk, dk) };
+                    o.fill(0.0);
+                    let mut total = 0.0f32;
+                    let e0 = (((b * heads + h) * l + i) * l) as u32;
+                    for (j, &s) in scores.iter().enumerate() {
+                        let w = (s - m).exp();
+                        total += w;
+                        // Dropped weights still add 0·V, as the WGSL does.
+                        let wk = if threshold == 0 {
+                            w
+                        } else if hash(p.dropout_seed, e0.wrapping_add(j as u32)) >= threshold {
+                            w * kept
+                        } else {
+                            w * 0.0
+                        };
+                        for (o, &v) in o.iter_mut().zip(value(j)) {
+                            *o += wk * v;
+                        }
+                    }
+                    for o in o.iter_mut() {
+                        *o /= total;
+                    }
+                }
+            });
+        };
+        if tasks == 1 {
+            run(0);
+        } else {
+            (0..tasks).into_par_iter().for_each(run);
+        }
+    }
 }
 
 pub mod cpu {

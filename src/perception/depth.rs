@@ -20,6 +20,8 @@ use crate::robot::Robot;
 use crate::scene::collision::GpuScenes;
 use crate::scene::Obstacles;
 
+mod host;
+
 const SDF_COMMON: &str = include_str!("../../shaders/sdf_common.wgsl");
 const COMMON: &str = include_str!("../../shaders/depth.wgsl");
 const RENDER: &str = include_str!("../../shaders/depth_render.wgsl");
@@ -176,7 +178,8 @@ impl DepthRig {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ],
+            host::depth_render,
         ))?;
         let render = render_kernel.dispatch(
             gpu,
@@ -200,7 +203,8 @@ impl DepthRig {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ],
+            host::depth_points,
         ))?;
         let project = points_kernel.dispatch(
             gpu,
@@ -217,7 +221,8 @@ impl DepthRig {
         let mask_kernel = gpu.kernel(&KernelDesc::plain(
             "depth_mask",
             &[SDF_COMMON, COMMON, MASK],
-            &[Access::Read, Access::ReadWrite, Access::Uniform], crate::gpu::host::unported,
+            &[Access::Read, Access::ReadWrite, Access::Uniform],
+            host::depth_mask,
         ))?;
         let mask = mask_kernel.dispatch(
             gpu,

@@ -76,7 +76,7 @@ impl SelfPairs {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ], host_self_clearance,
         ))?;
         let params = uniform(
             gpu,
@@ -95,6 +95,53 @@ impl SelfPairs {
             ],
             [groups_for(n, 64), batch as u32, 1],
         )
+    }
+}
+
+/// Configurations per rayon task at least.
+const SELF_CHUNK: usize = 8;
+
+/// self_clearance on the host: out[b·n + i] = min over partners j of
+/// ‖c_i − c_j‖ − r_i − r_j (3.4e38 without partners), for i < n, b < batch.
+fn host_self_clearance(call: &crate::gpu::HostCall<'_>) {
+    use rayon::prelude::*;
+    let [batch, n, offset, stride] = call.params::<[u32; 4]>(4).map(|v| v as usize);
+    let spheres = call.input::<[f32; 4]>(0);
+    let start = call.input::<u32>(1);
+    let partners = call.input::<u32>(2);
+    let out = call.output::<f32>(3);
+    let [gx, gy, _] = call.workgroups();
+    let batch = batch.min(gy as usize);
+    let n_run = n.min(gx as usize * 64);
+    if batch == 0 || n_run == 0 {
+        return;
+    }
+    let start = &start[..n_run + 1];
+    let row = |b: usize, o: &mut [f32]| {
+        let s = &spheres[offset + b * stride..];
+        for (i, o) in o[..n_run].iter_mut().enumerate() {
+            let c = s[i];
+            let mut best = 3.4e38f32;
+            for &k in &partners[start[i] as usize..start[i + 1] as usize] {
+                let t = s[k as usize];
+                let (dx, dy, dz) = (c[0] - t[0], c[1] - t[1], c[2] - t[2]);
+                best = best.min((dx * dx + dy * dy + dz * dz).sqrt() - c[3] - t[3]);
+            }
+            *o = best;
+        }
+    };
+    let out = &mut out[..batch * n];
+    // ~10 flops per partner pair.
+    let work = batch * start[n_run] as usize * 10;
+    if work < 50_000 || batch == 1 {
+        for (b, o) in out.chunks_mut(n).enumerate() {
+            row(b, o);
+        }
+    } else {
+        out.par_chunks_mut(n)
+            .with_min_len(SELF_CHUNK)
+            .enumerate()
+            .for_each(|(b, o)| row(b, o));
     }
 }
 

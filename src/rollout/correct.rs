@@ -23,6 +23,8 @@ use crate::robot::{JointKind, Robot};
 use crate::scene::collision::GpuScenes;
 use crate::scene::Obstacles;
 
+mod host;
+
 const SDF_COMMON: &str = include_str!("../../shaders/sdf_common.wgsl");
 const COMMON: &str = include_str!("../../shaders/hinge.wgsl");
 const GRAD: &str = include_str!("../../shaders/hinge_grad.wgsl");
@@ -192,7 +194,8 @@ fn update_dispatch(
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
-        ], crate::gpu::host::unported,
+        ],
+        host::hinge_update,
     ))?;
     let params = uniform(
         gpu,
@@ -287,7 +290,8 @@ impl Corrector {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ],
+            host::hinge_grad,
         ))?;
         let params = uniform(
             gpu,

@@ -192,7 +192,7 @@ pub fn advance(gpu: &Gpu, s: &StepShape, b: &StepBuffers) -> Result<Dispatch> {
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
-        ], crate::gpu::host::unported,
+        ], host_advance,
     ))?;
     let p = params(gpu, s, false)?;
     kernel.dispatch(
@@ -225,7 +225,7 @@ pub fn status(gpu: &Gpu, s: &StepShape, b: &StepBuffers, initial: bool) -> Resul
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
-        ], crate::gpu::host::unported,
+        ], host_status,
     ))?;
     let p = params(gpu, s, initial)?;
     kernel.dispatch(
@@ -246,6 +246,119 @@ pub fn status(gpu: &Gpu, s: &StepShape, b: &StepBuffers, initial: bool) -> Resul
         ],
         [groups_for(s.batch, 64), 1, 1],
     )
+}
+
+/// The problems a dispatch of `p.batch` over `call`'s grid covers (a few
+/// hundred, 7 joints each: too little work for threads).
+fn host_batch(call: &crate::gpu::HostCall<'_>, p: &Params) -> usize {
+    (p.batch as usize).min(call.workgroups()[0] as usize * 64)
+}
+
+/// rollout_advance on the host (see rollout.wgsl).
+fn host_advance(call: &crate::gpu::HostCall<'_>) {
+    let p: Params = call.params(6);
+    let delta = call.input::<f32>(0);
+    let qn = call.output::<f32>(1);
+    let cand = call.output::<f32>(2);
+    let vars = call.output::<f32>(3);
+    let traj = call.output::<f32>(4);
+    let status = call.output::<u32>(5);
+    let batch = host_batch(call, &p);
+    let status: &[Status] = bytemuck::cast_slice(&status[..batch * 8]);
+    let (n_vars, t_len) = (p.n_vars as usize, p.traj_len as usize);
+    for (b, st) in status.iter().enumerate() {
+        if p.mode == 1 && st.running == 0 {
+            continue;
+        }
+        let slot = (st.steps as usize + 1).min(t_len - 1);
+        let r = b * 7..b * 7 + 7;
+        let tr = &mut traj[(b * t_len + slot) * 7..][..7];
+        let vr = &mut vars[b * n_vars..][..7];
+        for (j, ((c, (&q, &d)), (v, t))) in cand[r.clone()]
+            .iter_mut()
+            .zip(qn[r.clone()].iter().zip(&delta[r]))
+            .zip(vr.iter_mut().zip(tr.iter_mut()))
+            .enumerate()
+        {
+            let s = (q + d).clamp(-1.0, 1.0);
+            *c = s;
+            let (lo, hi) = (p.lo[j], p.hi[j]);
+            let rad = (s + 1.0) / 2.0 * (hi - lo) + lo;
+            *v = rad;
+            *t = rad;
+        }
+    }
+}
+
+/// rollout_status on the host (see rollout.wgsl).
+fn host_status(call: &crate::gpu::HostCall<'_>) {
+    let p: Params = call.params(6);
+    let frames = call.input::<f32>(0);
+    let targets = call.input::<f32>(1);
+    let flags = call.input::<u32>(2);
+    let cand = call.input::<f32>(3);
+    let qn = call.output::<f32>(4);
+    let status = call.output::<u32>(5);
+    let batch = host_batch(call, &p);
+    let status: &mut [Status] = bytemuck::cast_slice_mut(&mut status[..batch * 8]);
+    let nb = p.batch as usize;
+    // The f32 reaching rule of rollout_status.wgsl's `reaches`.
+    let reaches = |b: usize| {
+        let f = &frames[(b * p.n_frames as usize + p.target_frame as usize) * 12..][..12];
+        let t = &targets[b * 12..][..12];
+        let e = [f[3] - t[3], f[7] - t[7], f[11] - t[11]];
+        let dot = |r: usize| f[r] * t[r] + f[r + 1] * t[r + 1] + f[r + 2] * t[r + 2];
+        let tr = dot(0) + dot(4) + dot(8);
+        let ang = ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+        (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt() < p.pos_tol && ang.abs() < p.ang_tol_deg
+    };
+    for (b, out) in status.iter_mut().enumerate() {
+        let mut st = *out;
+        if p.mode == 1 && st.running == 0 {
+            continue;
+        }
+        if p.initial == 0 {
+            st.steps = (st.steps + 1).min(p.traj_len - 1);
+        }
+        let t = st.steps;
+        let scene = flags[b] != 0;
+        let self_hit = flags[nb + b] != 0;
+        let reached = reaches(b);
+        let mut commit = p.initial == 0;
+        if p.mode == 0 {
+            if st.first_reach == NONE {
+                if scene {
+                    st.scene_hit = 1;
+                    if st.first_scene == NONE {
+                        st.first_scene = t;
+                    }
+                }
+                if self_hit {
+                    st.self_hit = 1;
+                }
+                if reached {
+                    st.first_reach = t;
+                }
+            }
+        } else {
+            if scene {
+                st.scene_hit = 1;
+                st.first_scene = t;
+                st.running = 0;
+                commit = false;
+            } else if reached {
+                st.first_reach = t;
+                st.running = 0;
+            }
+            if self_hit {
+                st.self_hit = 1;
+            }
+        }
+        if commit {
+            qn[b * 7..b * 7 + 7].copy_from_slice(&cand[b * 7..b * 7 + 7]);
+        }
+        *out = st;
+    }
 }
 
 pub mod cpu {

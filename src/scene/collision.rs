@@ -153,7 +153,7 @@ impl GpuScenes {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ], host_points_sdf,
         ))?;
         let params = uniform(
             gpu,
@@ -175,6 +175,96 @@ impl GpuScenes {
             [groups_for(n_points, 64), batch as u32, 1],
         )
     }
+}
+
+/// Far distance of sdf_common.wgsl (no primitive).
+const FAR: f32 = 3.4e38;
+
+/// points_sdf on the host: the same clearances as sdf.wgsl, a configuration's
+/// row at a time, primitives outer and points inner (one branch per primitive,
+/// not per point; the minimum does not depend on the order).
+fn host_points_sdf(call: &crate::gpu::HostCall<'_>) {
+    use rayon::prelude::*;
+    let p: SdfParams = call.params(3);
+    let words = call.input::<u32>(0);
+    let points = call.input::<[f32; 4]>(1);
+    let out = call.output::<f32>(2);
+    let [gx, gy, _] = call.workgroups();
+    let batch = (p.batch as usize).min(gy as usize);
+    let n = p.n_points as usize;
+    let n_run = n.min(gx as usize * 64);
+    let mp = p.max_prims as usize;
+    let cps = p.configs_per_scene.max(1) as usize;
+    if batch == 0 || n_run == 0 {
+        return;
+    }
+    let prim_words = std::mem::size_of::<GpuPrimitive>() / 4;
+    let n_prims = words.len() / prim_words;
+    let prims: &[GpuPrimitive] = bytemuck::cast_slice(&words[..n_prims * prim_words]);
+    let (off, stride) = (p.point_offset as usize, p.point_stride as usize);
+    let row = |b: usize, o: &mut [f32]| {
+        let o = &mut o[..n_run];
+        let pts = &points[off + b * stride..][..n_run];
+        o.fill(FAR);
+        let base = (b / cps) * mp;
+        for q in &prims[base..base + mp] {
+            match q.info[0] {
+                0 => {}
+                1 => sdf_row(o, pts, q, cuboid),
+                _ => sdf_row(o, pts, q, cylinder),
+            }
+        }
+        for (v, pt) in o.iter_mut().zip(pts) {
+            if *v < FAR {
+                *v -= pt[3];
+            }
+        }
+    };
+    let out = &mut out[..batch * n];
+    // ~40 flops per point and primitive.
+    if batch * n_run * mp * 40 < 50_000 || batch == 1 {
+        for (b, o) in out.chunks_mut(n).enumerate() {
+            row(b, o);
+        }
+    } else {
+        let min_len = (4096 / (n_run * mp).max(1)).max(1);
+        out.par_chunks_mut(n)
+            .with_min_len(min_len)
+            .enumerate()
+            .for_each(|(b, o)| row(b, o));
+    }
+}
+
+/// best[i] = min(best[i], sdf(q, pts[i])) with `local` the primitive's distance in its frame.
+#[inline(always)]
+fn sdf_row(best: &mut [f32], pts: &[[f32; 4]], q: &GpuPrimitive, local: impl Fn([f32; 3], &[f32; 4]) -> f32) {
+    let [cx, cy, cz, _] = q.centre;
+    let [a, b, c] = q.inv;
+    for (o, x) in best.iter_mut().zip(pts) {
+        let d = [x[0] - cx, x[1] - cy, x[2] - cz];
+        let u = [
+            a[0] * d[0] + a[1] * d[1] + a[2] * d[2],
+            b[0] * d[0] + b[1] * d[1] + b[2] * d[2],
+            c[0] * d[0] + c[1] * d[1] + c[2] * d[2],
+        ];
+        *o = o.min(local(u, &q.size));
+    }
+}
+
+/// Cuboid of half extents `h`: ‖max(e, 0)‖ + min(max(e), 0), e = |u| − h.
+#[inline(always)]
+fn cuboid(u: [f32; 3], h: &[f32; 4]) -> f32 {
+    let e = [u[0].abs() - h[0], u[1].abs() - h[1], u[2].abs() - h[2]];
+    let m = [e[0].max(0.0), e[1].max(0.0), e[2].max(0.0)];
+    (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt() + e[0].max(e[1].max(e[2])).min(0.0)
+}
+
+/// Cylinder along local z, (radius, half height) = h.xy.
+#[inline(always)]
+fn cylinder(u: [f32; 3], h: &[f32; 4]) -> f32 {
+    let e = [(u[0] * u[0] + u[1] * u[1]).sqrt() - h[0], u[2].abs() - h[1]];
+    let m = [e[0].max(0.0), e[1].max(0.0)];
+    (m[0] * m[0] + m[1] * m[1]).sqrt() + e[0].max(e[1]).min(0.0)
 }
 
 pub mod cpu {

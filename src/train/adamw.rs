@@ -137,7 +137,7 @@ impl AdamW {
         let k_sumsq = gpu.kernel(&KernelDesc::plain(
             "grad_sumsq",
             &[COMMON, SUMSQ],
-            &[Access::Read, Access::ReadWrite, Access::Uniform], crate::gpu::host::unported,
+            &[Access::Read, Access::ReadWrite, Access::Uniform], host::grad_sumsq,
         ))?;
         let k_step = gpu.kernel(&KernelDesc::plain(
             "adamw_step",
@@ -149,7 +149,7 @@ impl AdamW {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ], host::adamw_step,
         ))?;
         let (mut m, mut v, mut members) = (Vec::new(), Vec::new(), Vec::new());
         for (k, (w, g)) in pairs.iter().enumerate() {
@@ -195,7 +195,7 @@ impl AdamW {
             .kernel(&KernelDesc::plain(
                 "grad_norm_finish",
                 &[COMMON, FINISH],
-                &[Access::ReadWrite, Access::Uniform], crate::gpu::host::unported,
+                &[Access::ReadWrite, Access::Uniform], host::grad_norm_finish,
             ))?
             .dispatch(
                 gpu,
@@ -255,6 +255,113 @@ impl AdamW {
             rec.dispatch(&m.step);
         }
         self.steps += 1;
+    }
+}
+
+/// The kernels on the host device, summing in the WGSL's order (256 lanes,
+/// then the same tree), so the norm matches the GPU's to the bit barring FMA.
+mod host {
+    use rayon::prelude::*;
+
+    use super::AdamWParams;
+    use crate::gpu::HostCall;
+
+    /// Below this many values a kernel runs on the calling thread.
+    const PAR_MIN: usize = 1 << 15;
+    /// Parameters per rayon task of the step.
+    const STEP_CHUNK: usize = 1 << 14;
+
+    /// The workgroup's tree over 256 lanes (`red`), as the WGSL.
+    fn tree(lanes: &mut [f32; 256]) -> f32 {
+        let mut s = 128;
+        while s > 0 {
+            let (lo, hi) = lanes.split_at_mut(s);
+            for (a, &b) in lo.iter_mut().zip(&hi[..s]) {
+                *a += b;
+            }
+            s /= 2;
+        }
+        lanes[0]
+    }
+
+    /// Workgroup `wg` of `nwg`: Σ g² over the blocks of 256 it strides over.
+    fn sumsq_group(grad: &[f32], n: usize, wg: usize, nwg: usize) -> f32 {
+        let mut lanes = [0.0f32; 256];
+        let mut start = wg * 256;
+        while start < n {
+            let block = &grad[start..n.min(start + 256)];
+            for (a, &g) in lanes.iter_mut().zip(block) {
+                *a += g * g;
+            }
+            start += nwg * 256;
+        }
+        tree(&mut lanes)
+    }
+
+    pub(super) fn grad_sumsq(call: &HostCall<'_>) {
+        let p: AdamWParams = call.params(2);
+        let grad = call.input::<f32>(0);
+        let partial = call.output::<f32>(1);
+        let (n, nwg) = (p.n as usize, call.workgroups()[0] as usize);
+        let out = &mut partial[p.partial_offset as usize..p.partial_offset as usize + nwg];
+        if n >= PAR_MIN {
+            out.par_iter_mut()
+                .enumerate()
+                .for_each(|(wg, o)| *o = sumsq_group(grad, n, wg, nwg));
+        } else {
+            for (wg, o) in out.iter_mut().enumerate() {
+                *o = sumsq_group(grad, n, wg, nwg);
+            }
+        }
+    }
+
+    pub(super) fn grad_norm_finish(call: &HostCall<'_>) {
+        let p: AdamWParams = call.params(1);
+        let partial = call.output::<f32>(0);
+        let g = p.n_partials as usize;
+        let mut lanes = [0.0f32; 256];
+        for (k, &v) in partial[..g].iter().enumerate() {
+            lanes[k % 256] += v;
+        }
+        let total = tree(&mut lanes);
+        let mut scale = 1.0f32;
+        if p.max_norm > 0.0 {
+            scale = (p.max_norm / (total.sqrt() + 1e-6)).min(1.0);
+        }
+        partial[g] = scale;
+    }
+
+    pub(super) fn adamw_step(call: &HostCall<'_>) {
+        let p: AdamWParams = call.params(5);
+        let [gx, gy, _] = call.workgroups();
+        let n = (p.n as usize).min(gx as usize * gy as usize * 256);
+        let scale = call.input::<f32>(0)[p.n_partials as usize];
+        let grad = &call.input::<f32>(1)[..n];
+        let w = &mut call.output::<f32>(2)[..n];
+        let m = &mut call.output::<f32>(3)[..n];
+        let v = &mut call.output::<f32>(4)[..n];
+        let run = |w: &mut [f32], m: &mut [f32], v: &mut [f32], grad: &[f32]| {
+            let (b1, b2, c1, c2, lr, eps) =
+                (p.beta1, p.beta2, p.correction1, p.correction2, p.lr, p.eps);
+            let (nb1, nb2, decay) = (1.0 - b1, 1.0 - b2, 1.0 - lr * p.weight_decay);
+            for (((w, m), v), &g) in w.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(grad) {
+                let g = g * scale;
+                let mi = b1 * *m + nb1 * g;
+                let vi = b2 * *v + nb2 * g * g;
+                *m = mi;
+                *v = vi;
+                *w = *w * decay - lr * (mi / c1) / ((vi / c2).sqrt() + eps);
+            }
+        };
+        if n >= PAR_MIN {
+            w.par_chunks_mut(STEP_CHUNK)
+                .zip(m.par_chunks_mut(STEP_CHUNK))
+                .zip(v.par_chunks_mut(STEP_CHUNK))
+                .zip(grad.par_chunks(STEP_CHUNK))
+                .for_each(|(((w, m), v), g)| run(w, m, v, g));
+        } else {
+            run(w, m, v, grad);
+        }
     }
 }
 

@@ -134,7 +134,7 @@ impl BatchNormTrain {
         ];
         let per_channel = [width as u32, 1, 1];
         let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS, crate::gpu::host::unported))?;
+            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS, host::host_for(entry)))?;
             k.dispatch(gpu, entry, &buffers, grid)
         };
         Ok(BatchNormTrain {
@@ -156,6 +156,311 @@ impl BatchNormTrain {
     pub fn record_backward(&self, rec: &mut Recorder) {
         rec.dispatch(&self.grad_stats);
         rec.dispatch(&self.grad_input);
+    }
+}
+
+/// The four entries on the host device. The reductions run over blocks of
+/// centres (rows contiguous in the channels, so the inner loops vectorise),
+/// each block's per-channel sums in a scratch row, combined in block order.
+mod host {
+    use std::cell::RefCell;
+
+    use rayon::prelude::*;
+
+    use super::BnParams;
+    use crate::gpu::{HostCall, HostFn};
+
+    /// Below this many elements an entry runs on the calling thread.
+    const PAR_MIN: usize = 1 << 16;
+    /// Elements per rayon task of the element-wise entries (at least).
+    const TASK: usize = 1 << 15;
+
+    thread_local! {
+        /// Block partial sums and per-channel constants; grows, then stays.
+        static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    }
+
+    pub(super) fn host_for(entry: &str) -> HostFn {
+        match entry {
+            "bn_stats" => bn_stats,
+            "bn_apply" => bn_apply,
+            "bn_grad_stats" => bn_grad_stats,
+            "bn_grad_input" => bn_grad_input,
+            _ => crate::gpu::host::unported,
+        }
+    }
+
+    struct Shape {
+        rows: usize,
+        slots: usize,
+        width: usize,
+    }
+
+    impl Shape {
+        fn of(p: &BnParams) -> Self {
+            Shape {
+                rows: p.rows as usize,
+                slots: p.slots as usize,
+                width: p.width as usize,
+            }
+        }
+        /// (centres per block, blocks) for a reduction.
+        fn blocks(&self) -> (usize, usize) {
+            let want = if self.rows * self.slots * self.width >= PAR_MIN {
+                4 * rayon::current_num_threads()
+            } else {
+                1
+            };
+            let per = self.rows.div_ceil(want.min(self.rows).max(1)).max(1);
+            (per, self.rows.div_ceil(per))
+        }
+        /// Centres per task of an element-wise entry.
+        fn centres_per_task(&self) -> usize {
+            let per_centre = (self.slots * self.width).max(1);
+            if self.rows * per_centre < PAR_MIN {
+                self.rows.max(1)
+            } else {
+                TASK.div_ceil(per_centre).max(1)
+            }
+        }
+    }
+
+    /// Real rows of centre r: slots s < count[r].
+    fn real(count: &[u32], r: usize, slots: usize) -> usize {
+        (count[r] as usize).min(slots)
+    }
+
+    /// Σ over the real rows of each block of centres of `f(acc, e)` into the
+    /// block's `k·C` accumulators, then the blocks added into `total` (k·C).
+    fn reduce(
+        sh: &Shape,
+        count: &[u32],
+        partial: &mut [f32],
+        total: &mut [f32],
+        f: impl Fn(&mut [f32], usize) + Sync,
+    ) {
+        let (per, blocks) = sh.blocks();
+        let k = total.len();
+        let run = |blk: usize, acc: &mut [f32]| {
+            acc.fill(0.0);
+            for r in blk * per..((blk + 1) * per).min(sh.rows) {
+                for s in 0..real(count, r, sh.slots) {
+                    f(acc, r * sh.slots + s);
+                }
+            }
+        };
+        let partial = &mut partial[..blocks * k];
+        if blocks > 1 {
+            partial.par_chunks_mut(k).enumerate().for_each(|(b, acc)| run(b, acc));
+        } else {
+            run(0, partial);
+        }
+        total.copy_from_slice(&partial[..k]);
+        for acc in partial.chunks(k).skip(1) {
+            for (t, &a) in total.iter_mut().zip(acc) {
+                *t += a;
+            }
+        }
+    }
+
+    /// Runs `body` with scratch of `blocks·k·C` partials, then `extra` floats.
+    fn with_scratch<R>(len: usize, body: impl FnOnce(&mut [f32]) -> R) -> R {
+        SCRATCH.with(|s| {
+            let mut s = s.borrow_mut();
+            if s.len() < len {
+                s.resize(len, 0.0);
+            }
+            body(&mut s[..len])
+        })
+    }
+
+    /// Channels the per-channel grid covers.
+    fn channels(call: &HostCall<'_>, width: usize) -> usize {
+        width.min(call.workgroups()[0] as usize)
+    }
+
+    /// Rows the per-element grid covers (e = y + 65535·z) and its channels.
+    fn element_extent(call: &HostCall<'_>, sh: &Shape) -> (usize, usize) {
+        let [gx, gy, gz] = call.workgroups();
+        let covered = if gz <= 1 { gy as usize * gz as usize } else { (gz as usize - 1) * 65_535 + gy as usize };
+        (covered.min(sh.rows * sh.slots), sh.width.min(gx as usize * 64))
+    }
+
+    fn bn_stats(call: &HostCall<'_>) {
+        let p: BnParams = call.params(12);
+        let sh = Shape::of(&p);
+        let (x, count) = (call.input::<f32>(0), call.input::<u32>(1));
+        let stats = call.output::<f32>(5);
+        let running = call.output::<f32>(6);
+        let c_n = sh.width;
+        let wc = channels(call, c_n);
+        let n = (0..sh.rows).map(|r| real(count, r, sh.slots)).sum::<usize>() as f32;
+        let (_, blocks) = sh.blocks();
+        with_scratch((blocks + 2) * c_n, |s| {
+            let (partial, rest) = s.split_at_mut(blocks * c_n);
+            let (mean, sq) = rest.split_at_mut(c_n);
+            reduce(&sh, count, partial, mean, |acc, e| {
+                for (a, &v) in acc.iter_mut().zip(&x[e * c_n..(e + 1) * c_n]) {
+                    *a += v;
+                }
+            });
+            for m in mean.iter_mut() {
+                *m /= n;
+            }
+            let mean = &*mean;
+            reduce(&sh, count, partial, sq, |acc, e| {
+                for ((a, &v), &m) in acc.iter_mut().zip(&x[e * c_n..(e + 1) * c_n]).zip(mean) {
+                    let d = v - m;
+                    *a += d * d;
+                }
+            });
+            let mom = p.momentum;
+            for c in 0..wc {
+                let var = sq[c] / n;
+                stats[c * 3] = mean[c];
+                stats[c * 3 + 1] = 1.0 / (var + p.eps).sqrt();
+                stats[c * 3 + 2] = n;
+                let unbiased = var * n / (n - 1.0).max(1.0);
+                running[c] = (1.0 - mom) * running[c] + mom * mean[c];
+                running[c_n + c] = (1.0 - mom) * running[c_n + c] + mom * unbiased;
+            }
+        });
+    }
+
+    /// Per channel (mean, istd) out of stats [C, 3], into two contiguous rows.
+    fn unpack_stats(stats: &[f32], mean: &mut [f32], istd: &mut [f32]) {
+        for (c, (m, i)) in mean.iter_mut().zip(istd.iter_mut()).enumerate() {
+            *m = stats[c * 3];
+            *i = stats[c * 3 + 1];
+        }
+    }
+
+    fn bn_apply(call: &HostCall<'_>) {
+        let p: BnParams = call.params(12);
+        let sh = Shape::of(&p);
+        let (x, gamma, beta) = (call.input::<f32>(0), call.input::<f32>(2), call.input::<f32>(3));
+        let y = call.output::<f32>(4);
+        let stats = &*call.output::<f32>(5);
+        let c_n = sh.width;
+        let (lim, wc) = element_extent(call, &sh);
+        with_scratch(2 * c_n, |s| {
+            let (mean, istd) = s.split_at_mut(c_n);
+            unpack_stats(stats, mean, istd);
+            let (mean, istd) = (&mean[..wc], &istd[..wc]);
+            let (gamma, beta) = (&gamma[..wc], &beta[..wc]);
+            let rows_per_task = sh.centres_per_task() * sh.slots.max(1);
+            let run = |t: usize, y: &mut [f32]| {
+                let e0 = t * rows_per_task;
+                for (j, yr) in y.chunks_mut(c_n).enumerate() {
+                    let xr = &x[(e0 + j) * c_n..(e0 + j) * c_n + wc];
+                    for ((((o, &v), &m), &i), (&g, &b)) in
+                        yr[..wc].iter_mut().zip(xr).zip(mean).zip(istd).zip(gamma.iter().zip(beta))
+                    {
+                        *o = (v - m) * i * g + b;
+                    }
+                }
+            };
+            let y = &mut y[..lim * c_n];
+            if lim * c_n >= PAR_MIN {
+                y.par_chunks_mut(rows_per_task * c_n).enumerate().for_each(|(t, y)| run(t, y));
+            } else {
+                run(0, y);
+            }
+        });
+    }
+
+    fn bn_grad_stats(call: &HostCall<'_>) {
+        let p: BnParams = call.params(12);
+        let sh = Shape::of(&p);
+        let (x, count, dy) = (call.input::<f32>(0), call.input::<u32>(1), call.input::<f32>(7));
+        let stats = &*call.output::<f32>(5);
+        let dgamma = call.output::<f32>(9);
+        let dbeta = call.output::<f32>(10);
+        let gstats = call.output::<f32>(11);
+        let c_n = sh.width;
+        let wc = channels(call, c_n);
+        let (_, blocks) = sh.blocks();
+        with_scratch((2 * blocks + 4) * c_n, |s| {
+            let (partial, rest) = s.split_at_mut(2 * blocks * c_n);
+            let (consts, total) = rest.split_at_mut(2 * c_n);
+            let (mean, istd) = consts.split_at_mut(c_n);
+            unpack_stats(stats, mean, istd);
+            let (mean, istd) = (&*mean, &*istd);
+            // Accumulators [Σ dy (C), Σ dy·x̂ (C)] per block.
+            reduce(&sh, count, partial, total, |acc, e| {
+                let (a, b) = acc.split_at_mut(c_n);
+                let row = e * c_n..(e + 1) * c_n;
+                for ((((a, b), &g), &v), (&m, &i)) in a
+                    .iter_mut()
+                    .zip(b.iter_mut())
+                    .zip(&dy[row.clone()])
+                    .zip(&x[row])
+                    .zip(mean.iter().zip(istd))
+                {
+                    *a += g;
+                    *b += g * (v - m) * i;
+                }
+            });
+            for c in 0..wc {
+                let (a, b) = (total[c], total[c_n + c]);
+                gstats[c * 2] = a;
+                gstats[c * 2 + 1] = b;
+                dbeta[c] += a;
+                dgamma[c] += b;
+            }
+        });
+    }
+
+    fn bn_grad_input(call: &HostCall<'_>) {
+        let p: BnParams = call.params(12);
+        let sh = Shape::of(&p);
+        let (x, count, gamma, dy) =
+            (call.input::<f32>(0), call.input::<u32>(1), call.input::<f32>(2), call.input::<f32>(7));
+        let stats = &*call.output::<f32>(5);
+        let dx = call.output::<f32>(8);
+        let gstats = &*call.output::<f32>(11);
+        let c_n = sh.width;
+        let (lim, wc) = element_extent(call, &sh);
+        with_scratch(6 * c_n, |s| {
+            let (mean, rest) = s.split_at_mut(c_n);
+            let (istd, rest) = rest.split_at_mut(c_n);
+            let (coef, rest) = rest.split_at_mut(c_n);
+            let (nn, rest) = rest.split_at_mut(c_n);
+            let (sa, sb) = rest.split_at_mut(c_n);
+            unpack_stats(stats, mean, istd);
+            for c in 0..c_n {
+                // γ·istd/N, the WGSL's left-to-right product.
+                nn[c] = stats[c * 3 + 2];
+                coef[c] = gamma[c] * istd[c] / nn[c];
+                sa[c] = gstats[c * 2];
+                sb[c] = gstats[c * 2 + 1];
+            }
+            let (mean, istd, coef) = (&mean[..wc], &istd[..wc], &coef[..wc]);
+            let (nn, sa, sb) = (&nn[..wc], &sa[..wc], &sb[..wc]);
+            let rows_per_task = sh.centres_per_task() * sh.slots.max(1);
+            let run = |t: usize, out: &mut [f32]| {
+                let e0 = t * rows_per_task;
+                for (j, o) in out.chunks_mut(c_n).enumerate() {
+                    let e = e0 + j;
+                    let o = &mut o[..wc];
+                    if e % sh.slots >= count[e / sh.slots] as usize {
+                        o.fill(0.0);
+                        continue;
+                    }
+                    let row = e * c_n..e * c_n + wc;
+                    for (c, ((o, &v), &g)) in o.iter_mut().zip(&x[row.clone()]).zip(&dy[row]).enumerate() {
+                        let xh = (v - mean[c]) * istd[c];
+                        *o = coef[c] * (nn[c] * g - sa[c] - xh * sb[c]);
+                    }
+                }
+            };
+            let dx = &mut dx[..lim * c_n];
+            if lim * c_n >= PAR_MIN {
+                dx.par_chunks_mut(rows_per_task * c_n).enumerate().for_each(|(t, o)| run(t, o));
+            } else {
+                run(0, dx);
+            }
+        });
     }
 }
 

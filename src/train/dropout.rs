@@ -97,7 +97,7 @@ impl Dropout {
         let k = gpu.kernel(&KernelDesc::plain(
             "dropout_apply",
             &[HASH, SRC],
-            &[Access::Read, Access::ReadWrite, Access::Uniform], crate::gpu::host::unported,
+            &[Access::Read, Access::ReadWrite, Access::Uniform], host::dropout_apply,
         ))?;
         let groups = n.div_ceil(256);
         let gx = groups.min(65_535);
@@ -124,6 +124,49 @@ impl Dropout {
 
     pub fn record(&self, rec: &mut Recorder) {
         rec.dispatch(&self.dispatch);
+    }
+}
+
+/// `dropout_apply` on the host device: the same hash, so the same mask bit
+/// for bit; rayon over chunks of the elements.
+mod host {
+    use rayon::prelude::*;
+
+    use super::DropParams;
+    use crate::gpu::HostCall;
+
+    const CHUNK: usize = 1 << 14;
+
+    pub(super) fn dropout_apply(call: &HostCall<'_>) {
+        let p: DropParams = call.params(2);
+        let [gx, gy, _] = call.workgroups();
+        let n = (p.n as usize).min(gx as usize * gy as usize * 256);
+        let x = &call.input::<f32>(0)[..n];
+        let out = &mut call.output::<f32>(1)[..n];
+        let (seed, threshold, scale, acc) = (p.seed, p.threshold, p.scale, p.accumulate != 0);
+        let kept = move |i: usize, v: f32| {
+            if super::cpu::hash(seed, i as u32) >= threshold {
+                v * scale
+            } else {
+                0.0
+            }
+        };
+        let run = |start: usize, out: &mut [f32], x: &[f32]| {
+            let pairs = out.iter_mut().zip(x).enumerate();
+            if acc {
+                pairs.for_each(|(k, (o, &v))| *o += kept(start + k, v));
+            } else {
+                pairs.for_each(|(k, (o, &v))| *o = kept(start + k, v));
+            }
+        };
+        if n > CHUNK {
+            out.par_chunks_mut(CHUNK)
+                .zip(x.par_chunks(CHUNK))
+                .enumerate()
+                .for_each(|(c, (o, x))| run(c * CHUNK, o, x));
+        } else {
+            run(0, out, x);
+        }
     }
 }
 

@@ -20,6 +20,10 @@ use crate::rollout::correct::{jacobian_tables, joints_above};
 use crate::scene::collision::GpuScenes;
 use crate::scene::Obstacles;
 
+/// The host device's versions of the two kernels.
+#[path = "loss_host.rs"]
+mod host;
+
 const SDF_COMMON: &str = include_str!("../../shaders/sdf_common.wgsl");
 const COMMON: &str = include_str!("../../shaders/train_loss.wgsl");
 const PREPARE: &str = include_str!("../../shaders/train_loss_prepare.wgsl");
@@ -304,7 +308,7 @@ impl TrainLoss {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ], host::train_loss_prepare,
         ))?;
         let prepare = k_prepare.dispatch(
             gpu,
@@ -334,7 +338,7 @@ impl TrainLoss {
         let k_grad = gpu.kernel(&KernelDesc::plain(
             "train_loss_grad",
             &[SDF_COMMON, COMMON, GRAD],
-            &ACCESS, crate::gpu::host::unported,
+            &ACCESS, host::train_loss_grad,
         ))?;
         let loss = k_grad.dispatch(
             gpu,

@@ -38,6 +38,75 @@ const TOKEN_PARAMS_ACCESS: [crate::gpu::Access; 11] = {
     a
 };
 
+/// The host version of a `token_params.wgsl` entry.
+fn token_params_host(entry: &str) -> crate::gpu::host::HostFn {
+    match entry {
+        "pack_token_constants" => host_pack_token_constants,
+        "unpack_token_grads" => host_unpack_token_grads,
+        _ => crate::gpu::host::unported,
+    }
+}
+
+/// The (channels, rows) a token-params grid covers: c < d, r < 10.
+fn token_params_extent(call: &crate::gpu::HostCall<'_>) -> (usize, usize) {
+    let d = call.params::<[u32; 4]>(10)[0] as usize;
+    let [gx, gy, _] = call.workgroups();
+    (d.min(gx as usize * 64), (gy as usize).min(TOKEN_CONSTANT_ROWS))
+}
+
+/// Small (10 × d): serial row copies.
+fn host_pack_token_constants(call: &crate::gpu::HostCall<'_>) {
+    let d = call.params::<[u32; 4]>(10)[0] as usize;
+    let (w, rows) = token_params_extent(call);
+    let types = &*call.output::<f32>(0);
+    let action = &*call.output::<f32>(1);
+    let joint_b = &*call.output::<f32>(2);
+    let joint_wt = &*call.output::<f32>(3);
+    let consts = call.output::<f32>(4);
+    for r in 0..rows {
+        let dst = &mut consts[r * d..r * d + w];
+        match r {
+            0 => dst.copy_from_slice(&types[..w]),
+            1 | 2 => {
+                let (a, t) = if r == 1 {
+                    (&action[..w], &types[2 * d..2 * d + w])
+                } else {
+                    (&joint_b[..w], &types[d..d + w])
+                };
+                for ((o, &a), &t) in dst.iter_mut().zip(a).zip(t) {
+                    *o = a + t;
+                }
+            }
+            _ => dst.copy_from_slice(&joint_wt[(r - 3) * d..(r - 3) * d + w]),
+        }
+    }
+}
+
+fn host_unpack_token_grads(call: &crate::gpu::HostCall<'_>) {
+    let d = call.params::<[u32; 4]>(10)[0] as usize;
+    let (w, rows) = token_params_extent(call);
+    let dconsts = &*call.output::<f32>(5);
+    let dtypes = call.output::<f32>(6);
+    let daction = call.output::<f32>(7);
+    let djoint_b = call.output::<f32>(8);
+    let djoint_wt = call.output::<f32>(9);
+    for r in 0..rows {
+        let g = &dconsts[r * d..r * d + w];
+        match r {
+            0 => dtypes[..w].copy_from_slice(g),
+            1 => {
+                dtypes[2 * d..2 * d + w].copy_from_slice(g);
+                daction[..w].copy_from_slice(g);
+            }
+            2 => {
+                dtypes[d..d + w].copy_from_slice(g);
+                djoint_b[..w].copy_from_slice(g);
+            }
+            _ => djoint_wt[(r - 3) * d..(r - 3) * d + w].copy_from_slice(g),
+        }
+    }
+}
+
 /// Copies `len` floats from `src[from..]` to `dst[to..]`.
 fn copy_span(
     rec: &mut Recorder,
@@ -393,7 +462,7 @@ impl MpiFormerTrain {
             gpu.kernel(&crate::gpu::KernelDesc::plain(
                 entry,
                 &[TOKEN_PARAMS],
-                &TOKEN_PARAMS_ACCESS, crate::gpu::host::unported,
+                &TOKEN_PARAMS_ACCESS, token_params_host(entry),
             ))
         };
         let buffers = [

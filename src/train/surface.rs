@@ -105,7 +105,7 @@ impl SurfacePoints {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ], host::surface_points,
         ))?;
         let dispatch = k.dispatch(
             gpu,
@@ -141,6 +141,94 @@ impl SurfacePoints {
         };
         gpu.write_uniform(&self.params, &p);
         rec.dispatch(&self.dispatch);
+    }
+}
+
+/// `surface_points` on the host device: the kernel's f32 math in its order,
+/// the same hash (bit-exact), rayon over the scenes.
+mod host {
+    use rayon::prelude::*;
+
+    use super::SurfaceParams;
+    use crate::gpu::HostCall;
+    use crate::train::dropout::cpu::hash;
+
+    /// Words of one `Primitive` (sdf_common.wgsl): centre, size, inv0..2, info.
+    const PRIM: usize = 24;
+    const PI: f32 = 3.14159265358979;
+
+    fn uniform01(seed: u32, i: u32) -> f32 {
+        (hash(seed, i) >> 8) as f32 / 16777216.0
+    }
+
+    pub(super) fn surface_points(call: &HostCall<'_>) {
+        let p: SurfaceParams = call.params(3);
+        let prims = call.input::<f32>(0);
+        let kinds = call.input::<u32>(0);
+        let offsets = call.input::<u32>(1);
+        let out = call.shared::<[f32; 4]>(2);
+        let [gx, gy, _] = call.workgroups();
+        let n = (p.n_points as usize).min(gx as usize * 64);
+        let batch = (p.batch as usize).min(gy as usize);
+        let mp = p.max_prims as usize;
+        let row = |b: usize| {
+            let start = p.offset as usize + b * p.stride as usize;
+            // SAFETY: rows b·stride … b·stride + n are disjoint (stride ≥ n when B > 1, checked in `new`).
+            let dst = unsafe { out.slice(start, n) };
+            let o = b * (mp + 1);
+            let mut m = 0usize;
+            for (i, dst) in dst.iter_mut().enumerate() {
+                // The WGSL's search from 0 stops at the first m whose end exceeds i;
+                // every end passed for a smaller i is passed for this one, so resume.
+                while m + 1 < mp && offsets[o + m + 1] as usize <= i {
+                    m += 1;
+                }
+                let q = &prims[(b * mp + m) * PRIM..(b * mp + m + 1) * PRIM];
+                let base = ((b as u32).wrapping_mul(p.n_points).wrapping_add(i as u32)).wrapping_mul(8);
+                let u0 = uniform01(p.seed, base);
+                let u1 = uniform01(p.seed, base.wrapping_add(1));
+                let u2 = uniform01(p.seed, base.wrapping_add(2));
+                let u3 = uniform01(p.seed, base.wrapping_add(3));
+                let u4 = uniform01(p.seed, base.wrapping_add(4));
+                let u = if kinds[(b * mp + m) * PRIM + 20] == 1 {
+                    let h = [q[4], q[5], q[6]];
+                    let mut u = [(2.0 * u0 - 1.0) * h[0], (2.0 * u1 - 1.0) * h[1], (2.0 * u2 - 1.0) * h[2]];
+                    let w = [h[1] * h[2], h[0] * h[2], h[0] * h[1]];
+                    let pick = u3 * (w[0] + w[1] + w[2]);
+                    let sign = if u4 < 0.5 { 1.0 } else { -1.0 };
+                    if pick < w[0] {
+                        u[0] = sign * h[0];
+                    } else if pick < w[0] + w[1] {
+                        u[1] = sign * h[1];
+                    } else {
+                        u[2] = sign * h[2];
+                    }
+                    u
+                } else {
+                    let (r, a) = (q[4], q[5]);
+                    let cap = PI * r * r;
+                    let total = 2.0 * PI * r * (2.0 * a) + 2.0 * cap;
+                    let pick = u3 * total;
+                    let angle = (2.0 * u0 - 1.0) * PI;
+                    let (sin, cos) = angle.sin_cos();
+                    if pick < cap || pick >= total - cap {
+                        let z = if pick < cap { -a } else { a };
+                        let rho = u1 * r;
+                        [rho * cos, rho * sin, z]
+                    } else {
+                        [r * cos, r * sin, (2.0 * u2 - 1.0) * a]
+                    }
+                };
+                // to_world(q, u) + centre.
+                let world = |k: usize| u[0] * q[8 + k] + u[1] * q[12 + k] + u[2] * q[16 + k] + q[k];
+                *dst = [world(0), world(1), world(2), p.label];
+            }
+        };
+        if batch * n >= 8192 {
+            (0..batch).into_par_iter().for_each(row);
+        } else {
+            (0..batch).for_each(row);
+        }
     }
 }
 

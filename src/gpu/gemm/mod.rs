@@ -407,12 +407,13 @@ impl Gemm {
         ];
         let bias_buffer = bias.map_or(&gpu.placeholder, |t| t.buffer());
         let label = format!("gemm {}x{}x{}", spec.m, spec.k, spec.n);
-        let dispatch = kernel.dispatch(
+        let mut dispatch = kernel.dispatch(
             gpu,
             label,
             &[a.buffer(), b.buffer(), bias_buffer, c.buffer(), &params],
             grid,
         )?;
+        dispatch.flops = spec.flops() as u64;
         Ok(Gemm {
             spec,
             variant,

@@ -7,6 +7,7 @@
 //! Panda-specific is in the kernels.
 
 pub mod cpu;
+mod host;
 
 use std::sync::Arc;
 
@@ -132,8 +133,8 @@ impl GpuRobot {
             })
             .collect();
         let joints = gpu.tensor("joint table", &[table.len()], &table)?;
-        let fk = gpu.kernel(&KernelDesc::plain("fk_frames", &[FK], RW5, crate::gpu::host::unported))?;
-        let place = gpu.kernel(&KernelDesc::plain("place_points", &[PLACE], RW5, crate::gpu::host::unported))?;
+        let fk = gpu.kernel(&KernelDesc::plain("fk_frames", &[FK], RW5, host::fk_frames))?;
+        let place = gpu.kernel(&KernelDesc::plain("place_points", &[PLACE], RW5, host::place_points))?;
         Ok(GpuRobot {
             robot: robot.clone(),
             joints,

@@ -86,7 +86,8 @@ impl ActivationBackward {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ],
+            host::host_for(entry),
         ))?;
         let params = uniform(
             gpu,
@@ -114,6 +115,112 @@ impl ActivationBackward {
 
     pub fn record(&self, rec: &mut Recorder) {
         rec.dispatch(&self.dispatch);
+    }
+}
+
+/// The host device's passes: the WGSL's formulas in f32 (GELU with
+/// `libm::erff`, the exact erf the WGSL's A&S 7.1.26 approximates to 1.5e-7),
+/// chunks of elements across rayon's threads.
+mod host {
+    use std::f32::consts::FRAC_1_SQRT_2;
+
+    use rayon::prelude::*;
+
+    use super::ActParams;
+    use crate::gpu::gemm::LEAKY_SLOPE;
+    use crate::gpu::host::{unported, HostFn};
+    use crate::gpu::HostCall;
+
+    /// Elements per task: GELU (erf, exp) pays for threads sooner than the
+    /// memory-bound piecewise-linear ones.
+    const GELU_CHUNK: usize = 1 << 12;
+    const CHUNK: usize = 1 << 16;
+
+    pub(super) fn host_for(entry: &str) -> HostFn {
+        match entry {
+            "activation_forward" => forward,
+            "activation_backward" => backward,
+            _ => unported,
+        }
+    }
+
+    #[inline(always)]
+    fn gelu(v: f32) -> f32 {
+        0.5 * v * (1.0 + libm::erff(v * FRAC_1_SQRT_2))
+    }
+
+    #[inline(always)]
+    fn gelu_slope(v: f32) -> f32 {
+        let cdf = 0.5 * (1.0 + libm::erff(v * FRAC_1_SQRT_2));
+        let pdf = 0.398_942_3 * (-0.5 * v * v).exp();
+        cdf + v * pdf
+    }
+
+    /// `o = f(a, b, o)` elementwise over equal-length slices, in chunks of
+    /// `chunk` across threads when there are several.
+    fn each(
+        o: &mut [f32],
+        a: &[f32],
+        b: &[f32],
+        chunk: usize,
+        f: impl Fn(f32, f32, f32) -> f32 + Sync,
+    ) {
+        let run = |o: &mut [f32], a: &[f32], b: &[f32]| {
+            for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+                *o = f(a, b, *o);
+            }
+        };
+        if o.len() <= 2 * chunk {
+            run(o, a, b);
+        } else {
+            o.par_chunks_mut(chunk)
+                .zip(a.par_chunks(chunk))
+                .zip(b.par_chunks(chunk))
+                .for_each(|((o, a), b)| run(o, a, b));
+        }
+    }
+
+    /// y = act(x) (binding 1 is x again, unused).
+    fn forward(call: &HostCall<'_>) {
+        let p: ActParams = call.params(3);
+        let n = p.n as usize;
+        let x = &call.input::<f32>(0)[..n];
+        let y = &mut call.output::<f32>(2)[..n];
+        match p.act {
+            1 => each(y, x, x, CHUNK, |v, _, _| v.max(0.0)),
+            2 => each(y, x, x, GELU_CHUNK, |v, _, _| gelu(v)),
+            _ => each(
+                y,
+                x,
+                x,
+                CHUNK,
+                |v, _, _| if v > 0.0 { v } else { LEAKY_SLOPE * v },
+            ),
+        }
+    }
+
+    /// dx = dy ⊙ act′(x), or dx += that.
+    fn backward(call: &HostCall<'_>) {
+        let p: ActParams = call.params(3);
+        let n = p.n as usize;
+        let x = &call.input::<f32>(0)[..n];
+        let dy = &call.input::<f32>(1)[..n];
+        let dx = &mut call.output::<f32>(2)[..n];
+        let acc = p.accumulate == 1;
+        macro_rules! run {
+            ($chunk:expr, $slope:expr) => {
+                if acc {
+                    each(dx, x, dy, $chunk, |v, g, o| o + g * $slope(v))
+                } else {
+                    each(dx, x, dy, $chunk, |v, g, _| g * $slope(v))
+                }
+            };
+        }
+        match p.act {
+            1 => run!(CHUNK, |v: f32| if v > 0.0 { 1.0f32 } else { 0.0 }),
+            2 => run!(GELU_CHUNK, gelu_slope),
+            _ => run!(CHUNK, |v: f32| if v > 0.0 { 1.0f32 } else { LEAKY_SLOPE }),
+        }
     }
 }
 

@@ -119,7 +119,12 @@ impl EdgeBackward {
             &params,
         ];
         let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS, crate::gpu::host::unported))?;
+            let k = gpu.kernel(&KernelDesc::plain(
+                entry,
+                &[SRC],
+                &ACCESS,
+                host::host_for(entry),
+            ))?;
             k.dispatch(gpu, entry, &buffers, grid)
         };
         let per_element = [
@@ -137,6 +142,130 @@ impl EdgeBackward {
     pub fn record(&self, rec: &mut Recorder) {
         rec.dispatch(&self.scatter);
         rec.dispatch(&self.pos_grad);
+    }
+}
+
+/// The host device's passes. The scatter is partitioned by destination:
+/// a task is one example (its edges only reach its own sources) and a block
+/// of channels, adding its edges in order (no atomics, no races). W_pos's
+/// gradient is column sums over fixed chunks of edges.
+mod host {
+    use rayon::prelude::*;
+
+    use super::super::host_util::{chunk_sums, chunking, PAR_MIN};
+    use super::{EdgeBackParams, EMPTY};
+    use crate::gpu::host::{unported, HostFn};
+    use crate::gpu::HostCall;
+
+    pub(super) fn host_for(entry: &str) -> HostFn {
+        match entry {
+            "edge_scatter" => scatter,
+            "edge_pos_grad" => pos_grad,
+            _ => unported,
+        }
+    }
+
+    /// dsrc[b·n + j, c] += dpre[e, c] over the real edges (zeros skipped, as the WGSL).
+    fn scatter(call: &HostCall<'_>) {
+        let p: EdgeBackParams = call.params(6);
+        let (n, w, batch) = (p.n as usize, p.width as usize, p.batch as usize);
+        let per_ex = p.k as usize * p.slots as usize;
+        let (first, off) = (p.first as usize, p.nbr_offset as usize);
+        if per_ex == 0 || w == 0 || batch == 0 {
+            return;
+        }
+        let nbr = call.input::<u32>(2);
+        let dpre = call.input::<f32>(3);
+        let dsrc = call.shared::<f32>(4);
+        // Channel blocks (≥ 16 wide) when there are fewer examples than threads.
+        let small = batch * per_ex * w < PAR_MIN;
+        let blocks = if small {
+            1
+        } else {
+            rayon::current_num_threads()
+                .div_ceil(batch)
+                .min(w.div_ceil(16))
+                .max(1)
+        };
+        let cb = w.div_ceil(blocks);
+        let blocks = w.div_ceil(cb);
+        let task = |t: usize| {
+            let (local, c0) = (t / blocks, (t % blocks) * cb);
+            let cw = cb.min(w - c0);
+            let b = first + local;
+            let lists = &nbr[off + b * per_ex..][..per_ex];
+            for (slot, &j) in lists.iter().enumerate() {
+                if j == EMPTY || j as usize >= n {
+                    continue;
+                }
+                let g = &dpre[(local * per_ex + slot) * w + c0..][..cw];
+                // SAFETY: task (example b, channels c0..c0 + cw) alone touches these
+                // elements: rows b·n + j with j < n belong to example b.
+                let d = unsafe { dsrc.slice((b * n + j as usize) * w + c0, cw) };
+                for (d, &g) in d.iter_mut().zip(g) {
+                    *d = if g != 0.0 { *d + g } else { *d };
+                }
+            }
+        };
+        let tasks = batch * blocks;
+        if small {
+            (0..tasks).for_each(task);
+        } else {
+            (0..tasks).into_par_iter().for_each(task);
+        }
+    }
+
+    /// dW_pos[a, c] += Σ_e (pos_j − pos_i)_a · dpre[e, c] over the real edges.
+    fn pos_grad(call: &HostCall<'_>) {
+        let p: EdgeBackParams = call.params(6);
+        let (n, k, w, slots) = (
+            p.n as usize,
+            p.k as usize,
+            p.width as usize,
+            p.slots as usize,
+        );
+        let per_ex = k * slots;
+        let (first, off) = (p.first as usize, p.nbr_offset as usize);
+        let edges = p.batch as usize * per_ex;
+        if w == 0 || per_ex == 0 {
+            return;
+        }
+        let pos = call.input::<[f32; 4]>(0);
+        let centres = call.input::<[f32; 4]>(1);
+        let nbr = call.input::<u32>(2);
+        let dpre = call.input::<f32>(3);
+        let dwpos = &mut call.output::<f32>(5)[..3 * w];
+        let (per, chunks) = chunking(edges, 3 * w);
+        chunk_sums(
+            chunks,
+            3 * w,
+            |ck, part| {
+                let (px, rest) = part.split_at_mut(w);
+                let (py, pz) = rest.split_at_mut(w);
+                for e in ck * per..((ck + 1) * per).min(edges) {
+                    let (b, slot) = (first + e / per_ex, e % per_ex);
+                    let j = nbr[off + b * per_ex + slot];
+                    if j == EMPTY || j as usize >= n {
+                        continue;
+                    }
+                    let (sp, cp) = (pos[b * n + j as usize], centres[b * k + slot / slots]);
+                    let (dx, dy, dz) = (sp[0] - cp[0], sp[1] - cp[1], sp[2] - cp[2]);
+                    let row = &dpre[e * w..][..w];
+                    for (((x, y), z), &g) in
+                        px.iter_mut().zip(py.iter_mut()).zip(pz.iter_mut()).zip(row)
+                    {
+                        *x += dx * g;
+                        *y += dy * g;
+                        *z += dz * g;
+                    }
+                }
+            },
+            |total| {
+                for (d, t) in dwpos.iter_mut().zip(total) {
+                    *d += t;
+                }
+            },
+        );
     }
 }
 

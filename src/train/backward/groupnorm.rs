@@ -111,7 +111,12 @@ impl GroupNormBackward {
             &params,
         ];
         let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[COMMON, SRC], &ACCESS, crate::gpu::host::unported))?;
+            let k = gpu.kernel(&KernelDesc::plain(
+                entry,
+                &[COMMON, SRC],
+                &ACCESS,
+                host::host_for(entry),
+            ))?;
             k.dispatch(gpu, entry, &buffers, grid)
         };
         Ok(GroupNormBackward {
@@ -130,6 +135,152 @@ impl GroupNormBackward {
     pub fn record(&self, rec: &mut Recorder) {
         rec.dispatch(&self.input);
         rec.dispatch(&self.params);
+    }
+}
+
+/// The host device's passes: rows (all their groups) across rayon's threads
+/// for dx; γ and β gradients as column sums over fixed chunks of rows.
+mod host {
+    use rayon::prelude::*;
+
+    use super::super::host_util::{chunk_sums, chunking, sum, sum_sq_dev, PAR_MIN};
+    use super::Params;
+    use crate::gpu::host::{unported, HostFn};
+    use crate::gpu::HostCall;
+
+    pub(super) fn host_for(entry: &str) -> HostFn {
+        match entry {
+            "group_norm_backward_input" => input,
+            "group_norm_backward_params" => params,
+            _ => unported,
+        }
+    }
+
+    /// The gradient at y: LeakyReLU's slope from the output's sign.
+    #[inline(always)]
+    fn dy_at(leaky: bool, out: f32, dout: f32) -> f32 {
+        if leaky && out < 0.0 {
+            dout * 0.01
+        } else {
+            dout
+        }
+    }
+
+    /// dx per (row, group) (written), and (μ, 1/√(σ² + eps)) into stats.
+    fn input(call: &HostCall<'_>) {
+        let p: Params = call.params(8);
+        let (rows, ch, groups) = (p.rows as usize, p.channels as usize, p.groups as usize);
+        if rows == 0 || ch == 0 || groups == 0 {
+            return;
+        }
+        let w = ch / groups;
+        let x = call.input::<f32>(0);
+        let gamma = &call.input::<f32>(1)[..ch];
+        let out = call.input::<f32>(2);
+        let dout = call.input::<f32>(3);
+        let dx = &mut call.output::<f32>(4)[..rows * ch];
+        let stats = &mut call.output::<f32>(7)[..rows * groups * 2];
+        let (leaky, eps, wf) = (p.act == 1, p.eps, w as f32);
+        let row = |b: usize, dxr: &mut [f32], st: &mut [f32]| {
+            for (g, (dxg, st)) in dxr.chunks_mut(w).zip(st.chunks_mut(2)).enumerate() {
+                let first = b * ch + g * w;
+                let (xg, og, gg) = (&x[first..][..w], &out[first..][..w], &dout[first..][..w]);
+                let gm = &gamma[g * w..][..w];
+                let mean = sum(xg) / wf;
+                let inv = 1.0 / (sum_sq_dev(xg, mean) / wf + eps).sqrt();
+                let (mut m1, mut m2) = ([0.0f32; 8], [0.0f32; 8]);
+                for (((xc, oc), dc), gc) in xg
+                    .chunks(8)
+                    .zip(og.chunks(8))
+                    .zip(gg.chunks(8))
+                    .zip(gm.chunks(8))
+                {
+                    for (l, (((&xv, &ov), &dv), &gv)) in
+                        xc.iter().zip(oc).zip(dc).zip(gc).enumerate()
+                    {
+                        let g_hat = dy_at(leaky, ov, dv) * gv;
+                        m1[l] += g_hat;
+                        m2[l] += g_hat * (xv - mean) * inv;
+                    }
+                }
+                let m1 = m1.iter().sum::<f32>() / wf;
+                let m2 = m2.iter().sum::<f32>() / wf;
+                for ((((o, &xv), &ov), &dv), &gv) in dxg.iter_mut().zip(xg).zip(og).zip(gg).zip(gm)
+                {
+                    let g_hat = dy_at(leaky, ov, dv) * gv;
+                    let xh = (xv - mean) * inv;
+                    *o = inv * (g_hat - m1 - xh * m2);
+                }
+                st[0] = mean;
+                st[1] = inv;
+            }
+        };
+        if rows * ch < PAR_MIN {
+            for (b, (d, st)) in dx
+                .chunks_mut(ch)
+                .zip(stats.chunks_mut(groups * 2))
+                .enumerate()
+            {
+                row(b, d, st);
+            }
+        } else {
+            dx.par_chunks_mut(ch)
+                .zip(stats.par_chunks_mut(groups * 2))
+                .with_min_len((4096 / ch).max(1))
+                .enumerate()
+                .for_each(|(b, (d, st))| row(b, d, st));
+        }
+    }
+
+    /// dγ[c] += Σ_b dy·x̂, dβ[c] += Σ_b dy (stats from the input pass).
+    fn params(call: &HostCall<'_>) {
+        let p: Params = call.params(8);
+        let (rows, ch, groups) = (p.rows as usize, p.channels as usize, p.groups as usize);
+        if ch == 0 || groups == 0 {
+            return;
+        }
+        let w = ch / groups;
+        let x = call.input::<f32>(0);
+        let out = call.input::<f32>(2);
+        let dout = call.input::<f32>(3);
+        let dgamma = &mut call.output::<f32>(5)[..ch];
+        let dbeta = &mut call.output::<f32>(6)[..ch];
+        let stats: &[f32] = call.output::<f32>(7);
+        let leaky = p.act == 1;
+        let (per, chunks) = chunking(rows, ch);
+        chunk_sums(
+            chunks,
+            2 * ch,
+            |k, part| {
+                let (pg, pb) = part.split_at_mut(ch);
+                for b in k * per..((k + 1) * per).min(rows) {
+                    let base = b * ch;
+                    for g in 0..groups {
+                        let s = (b * groups + g) * 2;
+                        let (mean, inv) = (stats[s], stats[s + 1]);
+                        let at = base + g * w;
+                        let (xg, og, dg) = (&x[at..][..w], &out[at..][..w], &dout[at..][..w]);
+                        let (pgg, pbg) = (&mut pg[g * w..][..w], &mut pb[g * w..][..w]);
+                        for ((((a, bb), &xv), &ov), &dv) in
+                            pgg.iter_mut().zip(pbg.iter_mut()).zip(xg).zip(og).zip(dg)
+                        {
+                            let dy = dy_at(leaky, ov, dv);
+                            *a += dy * (xv - mean) * inv;
+                            *bb += dy;
+                        }
+                    }
+                }
+            },
+            |total| {
+                let (tg, tb) = total.split_at(ch);
+                for (d, t) in dgamma.iter_mut().zip(tg) {
+                    *d += t;
+                }
+                for (d, t) in dbeta.iter_mut().zip(tb) {
+                    *d += t;
+                }
+            },
+        );
     }
 }
 

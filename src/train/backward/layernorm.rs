@@ -98,7 +98,12 @@ impl LayerNormBackward {
             &params,
         ];
         let bind = |entry: &'static str, count: usize| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS, crate::gpu::host::unported))?;
+            let k = gpu.kernel(&KernelDesc::plain(
+                entry,
+                &[SRC],
+                &ACCESS,
+                host::host_for(entry),
+            ))?;
             k.dispatch(gpu, entry, &buffers, [groups_for(count, 64), 1, 1])
         };
         let input = bind("layernorm_backward_input", rows)?;
@@ -113,6 +118,114 @@ impl LayerNormBackward {
     pub fn record(&self, rec: &mut Recorder) {
         rec.dispatch(&self.input);
         rec.dispatch(&self.params);
+    }
+}
+
+/// The host device's passes: rows across rayon's threads for dx; γ and β
+/// gradients as column sums over fixed chunks of rows.
+mod host {
+    use rayon::prelude::*;
+
+    use super::super::host_util::{chunk_sums, chunking, sum, sum_sq_dev, PAR_MIN};
+    use super::LnBackParams;
+    use crate::gpu::host::{unported, HostFn};
+    use crate::gpu::HostCall;
+
+    pub(super) fn host_for(entry: &str) -> HostFn {
+        match entry {
+            "layernorm_backward_input" => input,
+            "layernorm_backward_params" => params,
+            _ => unported,
+        }
+    }
+
+    /// dx per row, and the row's (μ, s) into stats.
+    fn input(call: &HostCall<'_>) {
+        let p: LnBackParams = call.params(7);
+        let (rows, w) = (p.rows as usize, p.width as usize);
+        if rows == 0 || w == 0 {
+            return;
+        }
+        let x = call.input::<f32>(0);
+        let gamma = &call.input::<f32>(1)[..w];
+        let dy = call.input::<f32>(2);
+        let dx = &mut call.output::<f32>(3)[..rows * w];
+        let stats = &mut call.output::<f32>(6)[..rows * 2];
+        let (acc, eps, wf) = (p.accumulate == 1, p.eps, w as f32);
+        let row = |r: usize, out: &mut [f32], st: &mut [f32]| {
+            let xr = &x[r * w..][..w];
+            let gr = &dy[r * w..][..w];
+            let mean = sum(xr) / wf;
+            let s = 1.0 / (sum_sq_dev(xr, mean) / wf + eps).sqrt();
+            st[0] = mean;
+            st[1] = s;
+            // Σ ĝ and Σ ĝ·x̂ in 8 lanes.
+            let (mut mg, mut mgx) = ([0.0f32; 8], [0.0f32; 8]);
+            for ((xc, gc), yc) in xr.chunks(8).zip(gamma.chunks(8)).zip(gr.chunks(8)) {
+                for (l, ((&xv, &gv), &yv)) in xc.iter().zip(gc).zip(yc).enumerate() {
+                    let g = yv * gv;
+                    mg[l] += g;
+                    mgx[l] += g * (xv - mean) * s;
+                }
+            }
+            let mean_g = mg.iter().sum::<f32>() / wf;
+            let mean_gx = mgx.iter().sum::<f32>() / wf;
+            for (((o, &xv), &gv), &yv) in out.iter_mut().zip(xr).zip(gamma).zip(gr) {
+                let xh = (xv - mean) * s;
+                let v = s * (yv * gv - mean_g - xh * mean_gx);
+                *o = if acc { *o + v } else { v };
+            }
+        };
+        if rows * w < PAR_MIN {
+            for (r, (o, st)) in dx.chunks_mut(w).zip(stats.chunks_mut(2)).enumerate() {
+                row(r, o, st);
+            }
+        } else {
+            dx.par_chunks_mut(w)
+                .zip(stats.par_chunks_mut(2))
+                .with_min_len((4096 / w).max(1))
+                .enumerate()
+                .for_each(|(r, (o, st))| row(r, o, st));
+        }
+    }
+
+    /// dγ += Σ_r dy·x̂, dβ += Σ_r dy (stats from the input pass).
+    fn params(call: &HostCall<'_>) {
+        let p: LnBackParams = call.params(7);
+        let (rows, w) = (p.rows as usize, p.width as usize);
+        if w == 0 {
+            return;
+        }
+        let x = call.input::<f32>(0);
+        let dy = call.input::<f32>(2);
+        let dgamma = &mut call.output::<f32>(4)[..w];
+        let dbeta = &mut call.output::<f32>(5)[..w];
+        let stats: &[f32] = call.output::<f32>(6);
+        let (per, chunks) = chunking(rows, w);
+        chunk_sums(
+            chunks,
+            2 * w,
+            |k, part| {
+                let (pg, pb) = part.split_at_mut(w);
+                for r in k * per..((k + 1) * per).min(rows) {
+                    let (mean, s) = (stats[2 * r], stats[2 * r + 1]);
+                    let (xr, gr) = (&x[r * w..][..w], &dy[r * w..][..w]);
+                    for (((a, b), &xv), &g) in pg.iter_mut().zip(pb.iter_mut()).zip(xr).zip(gr) {
+                        *a += g * (xv - mean) * s;
+                        *b += g;
+                    }
+                }
+            },
+            |total| {
+                let (tg, tb) = total.split_at(w);
+                for (d, t) in dgamma.iter_mut().zip(tg) {
+                    *d += t;
+                }
+                for (d, t) in dbeta.iter_mut().zip(tb) {
+                    *d += t;
+                }
+            },
+        );
     }
 }
 

@@ -6,6 +6,7 @@ pub mod activation;
 pub mod attention;
 pub mod edges;
 pub mod groupnorm;
+mod host_util;
 pub mod layernorm;
 pub mod linear;
 pub mod pool;

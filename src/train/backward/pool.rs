@@ -88,7 +88,12 @@ impl MaxPoolTrain {
             &params,
         ];
         let bind = |entry: &'static str, g: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS, crate::gpu::host::unported))?;
+            let k = gpu.kernel(&KernelDesc::plain(
+                entry,
+                &[SRC],
+                &ACCESS,
+                host::host_for(entry),
+            ))?;
             k.dispatch(gpu, entry, &buffers, g)
         };
         Ok(MaxPoolTrain {
@@ -103,6 +108,93 @@ impl MaxPoolTrain {
     }
     pub fn record_backward(&self, rec: &mut Recorder) {
         rec.dispatch(&self.backward);
+    }
+}
+
+/// The host device's passes: centre rows across rayon's threads, channels
+/// contiguous in the inner loops.
+mod host {
+    use rayon::prelude::*;
+
+    use super::super::host_util::PAR_MIN;
+    use super::PoolParams;
+    use crate::gpu::host::{unported, HostFn};
+    use crate::gpu::HostCall;
+
+    pub(super) fn host_for(entry: &str) -> HostFn {
+        match entry {
+            "max_pool_argmax" => argmax,
+            "max_pool_backward" => backward,
+            _ => unported,
+        }
+    }
+
+    /// out, arg per (row, channel): the first slot attaining the maximum
+    /// (strictly greater replaces, as the WGSL).
+    fn argmax(call: &HostCall<'_>) {
+        let p: PoolParams = call.params(5);
+        let (rows, slots, w) = (p.rows as usize, p.slots as usize, p.width as usize);
+        if rows == 0 || slots == 0 || w == 0 {
+            return;
+        }
+        let h = call.input::<f32>(0);
+        let out = &mut call.output::<f32>(1)[..rows * w];
+        let arg = &mut call.output::<u32>(2)[..rows * w];
+        let row = |r: usize, o: &mut [f32], a: &mut [u32]| {
+            let base = r * slots * w;
+            o.copy_from_slice(&h[base..base + w]);
+            a.fill(0);
+            for s in 1..slots {
+                let hs = &h[base + s * w..][..w];
+                for ((o, a), &v) in o.iter_mut().zip(a.iter_mut()).zip(hs) {
+                    let better = v > *o;
+                    *o = if better { v } else { *o };
+                    *a = if better { s as u32 } else { *a };
+                }
+            }
+        };
+        if rows * slots * w < PAR_MIN {
+            for (r, (o, a)) in out.chunks_mut(w).zip(arg.chunks_mut(w)).enumerate() {
+                row(r, o, a);
+            }
+        } else {
+            out.par_chunks_mut(w)
+                .zip(arg.par_chunks_mut(w))
+                .with_min_len((4096 / (slots * w)).max(1))
+                .enumerate()
+                .for_each(|(r, (o, a))| row(r, o, a));
+        }
+    }
+
+    /// dh[r·S + s, c] = dout[r, c] where s is the arg-max, else 0.
+    fn backward(call: &HostCall<'_>) {
+        let p: PoolParams = call.params(5);
+        let (rows, slots, w) = (p.rows as usize, p.slots as usize, p.width as usize);
+        if rows == 0 || slots == 0 || w == 0 {
+            return;
+        }
+        let arg = &call.output::<u32>(2)[..rows * w];
+        let dout = call.input::<f32>(3);
+        let dh = &mut call.output::<f32>(4)[..rows * slots * w];
+        let row = |r: usize, d: &mut [f32]| {
+            let (a, g) = (&arg[r * w..][..w], &dout[r * w..][..w]);
+            for (s, ds) in d.chunks_mut(w).enumerate() {
+                let s = s as u32;
+                for ((o, &a), &g) in ds.iter_mut().zip(a).zip(g) {
+                    *o = if a == s { g } else { 0.0 };
+                }
+            }
+        };
+        if rows * slots * w < PAR_MIN {
+            dh.chunks_mut(slots * w)
+                .enumerate()
+                .for_each(|(r, d)| row(r, d));
+        } else {
+            dh.par_chunks_mut(slots * w)
+                .with_min_len((4096 / (slots * w)).max(1))
+                .enumerate()
+                .for_each(|(r, d)| row(r, d));
+        }
     }
 }
 

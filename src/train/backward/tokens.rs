@@ -119,7 +119,8 @@ impl EmbeddingBackward {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ],
+            host::point_features_backward,
         ))?;
         let features = k.dispatch(
             gpu,
@@ -141,7 +142,8 @@ impl EmbeddingBackward {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], crate::gpu::host::unported,
+            ],
+            host::point_tokens_backward,
         ))?;
         let tokens = k.dispatch(
             gpu,
@@ -159,5 +161,150 @@ impl EmbeddingBackward {
     pub fn record(&self, rec: &mut Recorder) {
         rec.dispatch(&self.features);
         rec.dispatch(&self.tokens);
+    }
+}
+
+/// The host device's passes: column sums over fixed chunks of points or
+/// examples (partials summed in chunk order), rows of d point_id across
+/// rayon's threads.
+mod host {
+    use rayon::prelude::*;
+
+    use super::super::host_util::{chunk_sums, chunking, PAR_MIN};
+    use super::{TokBackParams, CONST_ROWS};
+    use crate::gpu::HostCall;
+
+    /// d label_embedding[r] += Σ dx over points labelled r (r < 3);
+    /// d point_id[i] += Σ_b dx[b, i].
+    pub(super) fn point_features_backward(call: &HostCall<'_>) {
+        let p: TokBackParams = call.params(4);
+        let (batch, n, f, robot) = (
+            p.batch as usize,
+            p.points as usize,
+            p.width as usize,
+            p.robot_points as usize,
+        );
+        if f == 0 {
+            return;
+        }
+        let cloud = call.input::<[f32; 4]>(0);
+        let dx = call.input::<f32>(1);
+        let dlabel = &mut call.output::<f32>(2)[..3 * f];
+        let dpoint_id = &mut call.output::<f32>(3)[..robot * f];
+        let points = batch * n;
+        let mut labels = || {
+            let (per, chunks) = chunking(points, f);
+            chunk_sums(
+                chunks,
+                3 * f,
+                |k, part| {
+                    for i in k * per..((k + 1) * per).min(points) {
+                        // u32(round(w)) as the WGSL (ties to even, negatives to 0).
+                        let r = cloud[i][3].round_ties_even() as u32 as usize;
+                        if r < 3 {
+                            let row = &dx[i * f..][..f];
+                            for (a, &v) in part[r * f..][..f].iter_mut().zip(row) {
+                                *a += v;
+                            }
+                        }
+                    }
+                },
+                |total| {
+                    for (d, t) in dlabel.iter_mut().zip(total) {
+                        *d += t;
+                    }
+                },
+            );
+        };
+        let mut ids = || {
+            if robot == 0 {
+                return;
+            }
+            // Each row i of d point_id: Σ over examples first, then added.
+            let row = |i: usize, d: &mut [f32]| {
+                let mut acc = [0.0f32; 64];
+                for c0 in (0..f).step_by(64) {
+                    let cw = (f - c0).min(64);
+                    let acc = &mut acc[..cw];
+                    acc.fill(0.0);
+                    for b in 0..batch {
+                        for (a, &v) in acc.iter_mut().zip(&dx[(b * n + i) * f + c0..][..cw]) {
+                            *a += v;
+                        }
+                    }
+                    for (o, a) in d[c0..c0 + cw].iter_mut().zip(acc.iter()) {
+                        *o += a;
+                    }
+                }
+            };
+            if robot * batch * f < PAR_MIN {
+                dpoint_id
+                    .chunks_mut(f)
+                    .enumerate()
+                    .for_each(|(i, d)| row(i, d));
+            } else {
+                dpoint_id
+                    .par_chunks_mut(f)
+                    .with_min_len((4096 / (batch * f).max(1)).max(1))
+                    .enumerate()
+                    .for_each(|(i, d)| row(i, d));
+            }
+        };
+        if (points + robot * batch) * f < PAR_MIN {
+            labels();
+            ids();
+        } else {
+            rayon::join(labels, ids);
+        }
+    }
+
+    /// d consts [10, d]: type0 Σ_{b, t < T} dtok[b, t]; action Σ_b dtok[b, T + 1];
+    /// joint_bias Σ_b dtok[b, T]; joint_wt[k] Σ_b q[b, k]·dtok[b, T].
+    pub(super) fn point_tokens_backward(call: &HostCall<'_>) {
+        let p: TokBackParams = call.params(3);
+        let (batch, t, d) = (p.batch as usize, p.points as usize, p.width as usize);
+        if d == 0 {
+            return;
+        }
+        let dtok = call.input::<f32>(0);
+        let q = call.input::<f32>(1);
+        let dconsts = &mut call.output::<f32>(2)[..CONST_ROWS * d];
+        let row = (t + 2) * d;
+        let (per, chunks) = chunking(batch, row);
+        chunk_sums(
+            chunks,
+            CONST_ROWS * d,
+            |k, part| {
+                let (type0, rest) = part.split_at_mut(d);
+                let (action, rest) = rest.split_at_mut(d);
+                let (bias, joint) = rest.split_at_mut(d);
+                for b in k * per..((k + 1) * per).min(batch) {
+                    let ex = &dtok[b * row..][..row];
+                    for tok in ex[..t * d].chunks_exact(d) {
+                        for (a, &v) in type0.iter_mut().zip(tok) {
+                            *a += v;
+                        }
+                    }
+                    let jt = &ex[t * d..][..d];
+                    for (a, &v) in action.iter_mut().zip(&ex[(t + 1) * d..][..d]) {
+                        *a += v;
+                    }
+                    for (a, &v) in bias.iter_mut().zip(jt) {
+                        *a += v;
+                    }
+                    for (kk, jr) in joint.chunks_exact_mut(d).enumerate() {
+                        let qk = q[b * 7 + kk];
+                        for (a, &v) in jr.iter_mut().zip(jt) {
+                            *a += qk * v;
+                        }
+                    }
+                }
+            },
+            |total| {
+                for (o, v) in dconsts.iter_mut().zip(total) {
+                    *o += v;
+                }
+            },
+        );
     }
 }

@@ -1,0 +1,237 @@
+//! The ROPE correction kernels on the host device: `hinge_grad` (loss and
+//! gradient per configuration, `shaders/hinge_grad.wgsl` over
+//! `sdf_common.wgsl`) and `hinge_update` (`shaders/hinge_update.wgsl`), in f32
+//! with the WGSL's formulas, one configuration per unit of work.
+
+use bytemuck::{Pod, Zeroable};
+use rayon::prelude::*;
+
+use super::{HingeParams, UpdateParams};
+use crate::gpu::HostCall;
+
+/// `Primitive` of sdf_common.wgsl.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Prim {
+    centre: [f32; 4],
+    size: [f32; 4],
+    inv: [[f32; 4]; 3],
+    info: [u32; 4],
+}
+
+const FAR: f32 = 3.4e38;
+
+/// Configurations covered by a 1-D grid of 64-wide groups, within `batch`.
+fn covered(call: &HostCall<'_>, batch: u32) -> usize {
+    (call.workgroups()[0] as usize * 64).min(batch as usize)
+}
+
+#[inline]
+fn dot3(a: &[f32; 4], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline]
+fn sign_of(v: f32) -> f32 {
+    if v >= 0.0 {
+        1.0
+    } else {
+        -1.0
+    }
+}
+
+/// `to_world`: g.x·inv0 + g.y·inv1 + g.z·inv2.
+#[inline]
+fn to_world(q: &Prim, g: [f32; 3]) -> [f32; 3] {
+    let [a, b, c] = &q.inv;
+    [
+        g[0] * a[0] + g[1] * b[0] + g[2] * c[0],
+        g[0] * a[1] + g[1] * b[1] + g[2] * c[1],
+        g[0] * a[2] + g[1] * b[2] + g[2] * c[2],
+    ]
+}
+
+/// `primitive_sdf_grad`: (∇sdf in world axes, sdf).
+fn sdf_grad(q: &Prim, x: [f32; 3]) -> ([f32; 3], f32) {
+    let d = [x[0] - q.centre[0], x[1] - q.centre[1], x[2] - q.centre[2]];
+    let u = [dot3(&q.inv[0], d), dot3(&q.inv[1], d), dot3(&q.inv[2], d)];
+    if q.info[0] == 1 {
+        let e = [
+            u[0].abs() - q.size[0],
+            u[1].abs() - q.size[1],
+            u[2].abs() - q.size[2],
+        ];
+        let s = [sign_of(u[0]), sign_of(u[1]), sign_of(u[2])];
+        let o = [e[0].max(0.0), e[1].max(0.0), e[2].max(0.0)];
+        let len = (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt();
+        if len > 0.0 {
+            let g = [s[0] * o[0] / len, s[1] * o[1] / len, s[2] * o[2] / len];
+            return (to_world(q, g), len);
+        }
+        // Inside: the face nearest (largest e), first axis on ties.
+        let mut g = [s[0], 0.0, 0.0];
+        let mut m = e[0];
+        if e[1] > m {
+            g = [0.0, s[1], 0.0];
+            m = e[1];
+        }
+        if e[2] > m {
+            g = [0.0, 0.0, s[2]];
+            m = e[2];
+        }
+        return (to_world(q, g), m);
+    }
+    let rho = (u[0] * u[0] + u[1] * u[1]).sqrt();
+    let radial = if rho > 0.0 {
+        [u[0] / rho, u[1] / rho, 0.0]
+    } else {
+        [1.0, 0.0, 0.0]
+    };
+    let axial = [0.0, 0.0, sign_of(u[2])];
+    let e = [rho - q.size[0], u[2].abs() - q.size[1]];
+    let o = [e[0].max(0.0), e[1].max(0.0)];
+    let len = (o[0] * o[0] + o[1] * o[1]).sqrt();
+    if len > 0.0 {
+        let g = [
+            (o[0] * radial[0] + o[1] * axial[0]) / len,
+            (o[0] * radial[1] + o[1] * axial[1]) / len,
+            (o[0] * radial[2] + o[1] * axial[2]) / len,
+        ];
+        return (to_world(q, g), len);
+    }
+    if e[0] > e[1] {
+        return (to_world(q, radial), e[0]);
+    }
+    (to_world(q, axial), e[1])
+}
+
+/// hinge_grad: out[b] = (loss, ∂loss/∂q[0..7]) for each configuration b.
+pub(super) fn hinge_grad(call: &HostCall<'_>) {
+    let p: HingeParams = call.params(5);
+    let frames = call.input::<[f32; 4]>(0);
+    let spheres = call.input::<[f32; 4]>(1);
+    let info = call.input::<[u32; 4]>(2);
+    let prims = call.input::<Prim>(3);
+    let out = call.output::<f32>(4);
+    let batch = covered(call, p.batch);
+    if batch == 0 {
+        return;
+    }
+    let (ns, nf, mp) = (
+        p.n_spheres as usize,
+        p.n_frames as usize,
+        p.max_prims as usize,
+    );
+    let spheres = &spheres[..ns];
+    let info = &info[..ns];
+    let one = |b: usize, row: &mut [f32]| {
+        let frame = |f: usize, r: usize| &frames[(b * nf + f) * 3 + r];
+        let scene = &prims[b * mp..(b + 1) * mp];
+        let mut loss = 0.0f32;
+        let mut grad = [0.0f32; 7];
+        for (s, inf) in spheres.iter().zip(info) {
+            let (f, mask) = (inf[0] as usize, inf[1]);
+            let sc = [s[0], s[1], s[2]];
+            let (r0, r1, r2) = (frame(f, 0), frame(f, 1), frame(f, 2));
+            let c = [
+                dot3(r0, sc) + r0[3],
+                dot3(r1, sc) + r1[3],
+                dot3(r2, sc) + r2[3],
+            ];
+            let mut best = FAR;
+            let mut normal = [0.0f32; 3];
+            for q in scene {
+                if q.info[0] != 0 {
+                    let (g, d) = sdf_grad(q, c);
+                    if d < best {
+                        best = d;
+                        normal = g;
+                    }
+                }
+            }
+            if best >= FAR {
+                continue;
+            }
+            let violation = p.margin - (best - s[3]);
+            if violation <= 0.0 {
+                continue;
+            }
+            loss += violation;
+            for (j, gj) in grad.iter_mut().enumerate() {
+                if mask & (1 << j) == 0 {
+                    continue;
+                }
+                let child = p.children[j] as usize;
+                let (q0, q1, q2) = (frame(child, 0), frame(child, 1), frame(child, 2));
+                let k = &p.axes[j];
+                let kx = [k[0], k[1], k[2]];
+                let axis = [dot3(q0, kx), dot3(q1, kx), dot3(q2, kx)];
+                let r = [c[0] - q0[3], c[1] - q1[3], c[2] - q2[3]];
+                let cr = [
+                    axis[1] * r[2] - axis[2] * r[1],
+                    axis[2] * r[0] - axis[0] * r[2],
+                    axis[0] * r[1] - axis[1] * r[0],
+                ];
+                let dp = [k[3] * cr[0], k[3] * cr[1], k[3] * cr[2]];
+                *gj -= normal[0] * dp[0] + normal[1] * dp[1] + normal[2] * dp[2];
+            }
+        }
+        row[0] = loss;
+        row[1..8].copy_from_slice(&grad);
+    };
+    let out = &mut out[..batch * 8];
+    // ~60 flops per sphere–primitive pair; threads pay from a few thousand pairs.
+    if batch * ns * mp < 2048 {
+        out.chunks_mut(8)
+            .enumerate()
+            .for_each(|(b, row)| one(b, row));
+    } else {
+        out.par_chunks_mut(8)
+            .enumerate()
+            .for_each(|(b, row)| one(b, row));
+    }
+}
+
+/// hinge_update: one optimiser step per configuration, clamped, written to
+/// s and to the FK variables. Tiny (7 joints × B): serial.
+pub(super) fn hinge_update(call: &HostCall<'_>) {
+    let p: UpdateParams = call.params(4);
+    let g_all = call.input::<f32>(0);
+    let s = call.output::<f32>(1);
+    let state = call.output::<f32>(2);
+    let vars = call.output::<f32>(3);
+    let batch = covered(call, p.batch);
+    let nv = p.n_vars as usize;
+    for b in 0..batch {
+        let st = &mut state[b * 16..b * 16 + 16];
+        let t = st[7] + 1.0;
+        if p.mode == 1 {
+            st[7] = t;
+        }
+        // Only the Adam branch uses them; pow as the WGSL's, per configuration.
+        let (c1, c2) = if p.mode != 0 {
+            (1.0 - p.beta1.powf(t), 1.0 - p.beta2.powf(t))
+        } else {
+            (1.0, 1.0)
+        };
+        for j in 0..7 {
+            let g = g_all[b * 8 + 1 + j];
+            let mut x = s[b * 7 + j];
+            if p.mode == 0 {
+                x -= p.lr * g / (g.abs() + p.eps);
+            } else {
+                let m = p.beta1 * st[j] + (1.0 - p.beta1) * g;
+                let v = p.beta2 * st[8 + j] + (1.0 - p.beta2) * g * g;
+                st[j] = m;
+                st[8 + j] = v;
+                let m_hat = m / c1;
+                let v_hat = v / c2;
+                x = x * (1.0 - p.lr * p.weight_decay) - p.lr * m_hat / (v_hat.sqrt() + p.eps);
+            }
+            // WGSL clamp(x, lo, hi) = min(max(x, lo), hi) (no panic when lo > hi).
+            x = x.max(p.lo[j]).min(p.hi[j]);
+            s[b * 7 + j] = x;
+            vars[b * nv + j] = x;
+        }
+    }
+}

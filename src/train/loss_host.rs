@@ -1,0 +1,250 @@
+//! `train_loss_prepare` and `train_loss_grad` on the host device: the WGSL's
+//! f32 math in its order (64 lanes per example, the same tree at the end),
+//! rayon over the examples.
+
+use rayon::prelude::*;
+
+use super::LossParams;
+use crate::gpu::HostCall;
+
+/// Words of one `Primitive` (sdf_common.wgsl): centre, size, inv0..2, info.
+const PRIM: usize = 24;
+const THREADS: usize = 64;
+const SLOTS: usize = 9;
+const FAR: f32 = 3.4e38;
+/// Below this much work (examples · points · (prims + 7)) one thread does it all.
+const PAR_MIN: usize = 1 << 14;
+
+type V3 = [f32; 3];
+
+fn dot(a: V3, b: V3) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn xyz(v: &[f32]) -> V3 {
+    [v[0], v[1], v[2]]
+}
+
+fn cross(a: V3, b: V3) -> V3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+fn sign_of(v: f32) -> f32 {
+    if v >= 0.0 {
+        1.0
+    } else {
+        -1.0
+    }
+}
+
+/// WGSL `sign`: 0 at 0.
+fn sign(v: f32) -> f32 {
+    if v > 0.0 {
+        1.0
+    } else if v < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// sdf_common.wgsl's `to_world`.
+fn to_world(q: &[f32], g: V3) -> V3 {
+    std::array::from_fn(|k| g[0] * q[8 + k] + g[1] * q[12 + k] + g[2] * q[16 + k])
+}
+
+/// sdf_common.wgsl's `primitive_sdf_grad`: (∇sdf, sdf); `cuboid` from info.x.
+fn primitive_sdf_grad(q: &[f32], cuboid: bool, x: V3) -> (V3, f32) {
+    let d = [x[0] - q[0], x[1] - q[1], x[2] - q[2]];
+    let u = [
+        dot(xyz(&q[8..]), d),
+        dot(xyz(&q[12..]), d),
+        dot(xyz(&q[16..]), d),
+    ];
+    if cuboid {
+        let e = [u[0].abs() - q[4], u[1].abs() - q[5], u[2].abs() - q[6]];
+        let s = [sign_of(u[0]), sign_of(u[1]), sign_of(u[2])];
+        let outside = [e[0].max(0.0), e[1].max(0.0), e[2].max(0.0)];
+        let len = dot(outside, outside).sqrt();
+        if len > 0.0 {
+            let g = std::array::from_fn(|k| s[k] * outside[k] / len);
+            return (to_world(q, g), len);
+        }
+        let (mut g, mut m) = ([s[0], 0.0, 0.0], e[0]);
+        if e[1] > m {
+            g = [0.0, s[1], 0.0];
+            m = e[1];
+        }
+        if e[2] > m {
+            g = [0.0, 0.0, s[2]];
+            m = e[2];
+        }
+        return (to_world(q, g), m);
+    }
+    let rho = (u[0] * u[0] + u[1] * u[1]).sqrt();
+    let radial = if rho > 0.0 {
+        [u[0] / rho, u[1] / rho, 0.0]
+    } else {
+        [1.0, 0.0, 0.0]
+    };
+    let axial = [0.0, 0.0, sign_of(u[2])];
+    let e = [rho - q[4], u[2].abs() - q[5]];
+    let outside = [e[0].max(0.0), e[1].max(0.0)];
+    let len = (outside[0] * outside[0] + outside[1] * outside[1]).sqrt();
+    if len > 0.0 {
+        let g = std::array::from_fn(|k| (outside[0] * radial[k] + outside[1] * axial[k]) / len);
+        return (to_world(q, g), len);
+    }
+    if e[0] > e[1] {
+        return (to_world(q, radial), e[0]);
+    }
+    (to_world(q, axial), e[1])
+}
+
+pub(super) fn train_loss_prepare(call: &HostCall<'_>) {
+    let p: LossParams = call.params(5);
+    let (q, delta, sup) = (
+        call.input::<f32>(0),
+        call.input::<f32>(1),
+        call.input::<f32>(2),
+    );
+    let vars_pred = call.output::<f32>(3);
+    let vars_expert = call.output::<f32>(4);
+    let batch = (p.batch as usize).min(call.workgroups()[0] as usize * 64);
+    let nv = p.n_vars as usize;
+    for b in 0..batch {
+        for j in 0..7 {
+            let half_range = (p.hi[j] - p.lo[j]) / 2.0;
+            let s = (q[b * 7 + j] + delta[b * 7 + j]).clamp(-1.0, 1.0);
+            vars_pred[b * nv + j] = (s + 1.0) * half_range + p.lo[j];
+            let t = sup[b * 7 + j].clamp(-1.0, 1.0);
+            vars_expert[b * nv + j] = (t + 1.0) * half_range + p.lo[j];
+        }
+    }
+}
+
+/// The bindings `train_loss_grad` reads.
+struct Inputs<'a> {
+    p: LossParams,
+    frames_pred: &'a [[f32; 4]],
+    frames_expert: &'a [[f32; 4]],
+    points: &'a [[f32; 4]],
+    info: &'a [[u32; 4]],
+    prims: &'a [f32],
+    kinds: &'a [u32],
+    q: &'a [f32],
+    delta: &'a [f32],
+}
+
+/// Frame rows (3 × vec4) of frame f of example b.
+fn frame<'a>(frames: &'a [[f32; 4]], p: &LossParams, b: usize, f: usize) -> &'a [[f32; 4]] {
+    let k = (b * p.n_frames as usize + f) * 3;
+    &frames[k..k + 3]
+}
+
+fn place(r: &[[f32; 4]], x: V3) -> V3 {
+    std::array::from_fn(|k| dot(xyz(&r[k]), x) + r[k][3])
+}
+
+/// Example b: its workgroup's 9 sums, then its terms and gradient row.
+fn example(inp: &Inputs<'_>, b: usize, terms: &mut [f32], grad: &mut [f32]) {
+    let p = &inp.p;
+    let mp = p.max_prims as usize;
+    let mut red = [[0.0f32; SLOTS]; THREADS];
+    for i in 0..p.n_points as usize {
+        let acc = &mut red[i % THREADS];
+        let [f, mask, _, _] = inp.info[i];
+        let x = xyz(&inp.points[i]);
+        let x_hat = place(frame(inp.frames_pred, p, b, f as usize), x);
+        let xe = place(frame(inp.frames_expert, p, b, f as usize), x);
+        let d = [x_hat[0] - xe[0], x_hat[1] - xe[1], x_hat[2] - xe[2]];
+        acc[0] = acc[0] + dot(d, d) + d[0].abs() + d[1].abs() + d[2].abs();
+        let mut g: V3 = std::array::from_fn(|k| p.w_pm * (2.0 * d[k] + sign(d[k])));
+        let (mut best, mut normal) = (FAR, [0.0f32; 3]);
+        for m in 0..mp {
+            let at = (b * mp + m) * PRIM;
+            let kind = inp.kinds[at + 20];
+            if kind != 0 {
+                let (n, s) = primitive_sdf_grad(&inp.prims[at..at + PRIM], kind == 1, x_hat);
+                if s < best {
+                    best = s;
+                    normal = n;
+                }
+            }
+        }
+        if best < FAR && p.margin - best > 0.0 {
+            acc[1] += p.margin - best;
+            g = std::array::from_fn(|k| g[k] - p.w_col * normal[k]);
+        }
+        for j in 0..7 {
+            if mask & (1 << j) == 0 {
+                continue;
+            }
+            let c = frame(inp.frames_pred, p, b, p.children[j] as usize);
+            let a = p.axes[j];
+            let axis = [
+                dot(xyz(&c[0]), xyz(&a)),
+                dot(xyz(&c[1]), xyz(&a)),
+                dot(xyz(&c[2]), xyz(&a)),
+            ];
+            let rel = [x_hat[0] - c[0][3], x_hat[1] - c[1][3], x_hat[2] - c[2][3]];
+            acc[2 + j] += a[3] * dot(g, cross(axis, rel));
+        }
+    }
+    let mut stride = THREADS / 2;
+    while stride > 0 {
+        let (lo, hi) = red.split_at_mut(stride);
+        for (a, b) in lo.iter_mut().zip(&hi[..stride]) {
+            for (a, &b) in a.iter_mut().zip(b) {
+                *a += b;
+            }
+        }
+        stride /= 2;
+    }
+    let r = &red[0];
+    terms[0] = r[0];
+    terms[1] = r[1];
+    for j in 0..7 {
+        let s = inp.q[b * 7 + j] + inp.delta[b * 7 + j];
+        let inside = (-1.0..=1.0).contains(&s);
+        grad[j] = if inside {
+            r[2 + j] * (p.hi[j] - p.lo[j]) / 2.0
+        } else {
+            0.0
+        };
+    }
+}
+
+pub(super) fn train_loss_grad(call: &HostCall<'_>) {
+    let p: LossParams = call.params(9);
+    let inp = Inputs {
+        p,
+        frames_pred: call.input(0),
+        frames_expert: call.input(1),
+        points: call.input(2),
+        info: call.input(3),
+        prims: call.input(4),
+        kinds: call.input(4),
+        q: call.input(5),
+        delta: call.input(6),
+    };
+    let batch = (p.batch as usize).min(call.workgroups()[0] as usize);
+    let terms = &mut call.output::<f32>(7)[..batch * 2];
+    let grad = &mut call.output::<f32>(8)[..batch * 7];
+    let work = batch * p.n_points as usize * (p.max_prims as usize + 7);
+    if work >= PAR_MIN && batch > 1 {
+        terms
+            .par_chunks_mut(2)
+            .zip(grad.par_chunks_mut(7))
+            .enumerate()
+            .for_each(|(b, (t, g))| example(&inp, b, t, g));
+    } else {
+        for (b, (t, g)) in terms.chunks_mut(2).zip(grad.chunks_mut(7)).enumerate() {
+            example(&inp, b, t, g);
+        }
+    }
+}
