@@ -14,13 +14,15 @@ edges, and checks itself against the references' `forward` before timing:
 - FPS: a torch loop over the k picks, each on the whole [B, N] batch (running
   minimum distance, argmax = first maximum, start at index 0 — the references'
   init and tie-breaking). This is the one Python loop left; the official
-  models run it in C++ (torch_cluster / pointnet2_ops), so it is a slight
-  handicap for torch at batch 1.
+  models run it in C++ (torch_cluster / pointnet2_ops), so its per-op dispatch
+  is a handicap for torch at batch 1.
 - Distances are computed on planar [B, N] coordinates, summed x, y, z left
   to right — bitwise the references' ((p − c) ** 2).sum(-1).
 - Ball query: squared distances [B, k, N] (in chunks of centres to bound
-  memory) < r², and the first `max_neighbours` by index with a top-k on the
-  index (out-of-ball points keyed N, past every real index).
+  memory) < r², the hits listed by nonzero (in index order per centre), the
+  first `max_neighbours` of each kept by a cumsum-derived rank. Brute force,
+  O(k·N): on CPU torch_cluster's radius uses a KD-tree (nanoflann), so in the
+  6272-point SA1 this is another handicap for torch; on GPU both are brute force.
 - MπFormer's SA MLP runs on the packed valid edges only, then a scatter-max per
   centre: what PyG's PointNetConv does (it never computes empty slots; a
   dense padded tensor would do up to 64× the work in the small-radius SA1).
@@ -53,8 +55,9 @@ import mpiformer_reference as former_ref  # noqa: E402
 import mpinets_reference as nets_ref  # noqa: E402
 
 PARITY_TOL = 1e-4
-# Elements of each [B, kc, N] ball-query temporary per chunk of centres (64 MiB of f32).
-BALL_CHUNK_ELEMS = 1 << 24
+# Elements of each [B, kc, N] ball-query temporary per chunk of centres: 1 MiB
+# of f32, so the five elementwise passes run in cache rather than streaming RAM.
+BALL_CHUNK_ELEMS = 1 << 18
 
 # The Rust benches' `small_on_robot()` sizes (src/model/config.rs,
 # src/model/mpinets/config.rs): the robot's own 2048 / 128 point sets with 512
@@ -123,24 +126,31 @@ def fps(pos, k, init, skip=None):
 
 
 def ball_query(pos, centres, r, max_n):
-    """First `max_n` sources by index with ‖p − c‖² < r².
+    """First `max_n` sources by index with ‖p − c‖² < r², as packed edges.
 
-    Returns nbr [B, k, min(max_n, N)] (N in the unused slots) and count [B, k].
-    Chunked over centres so each [B, kc, N] temporary stays ~64 MiB."""
+    Returns (b, ci, j, slot) — example, centre, source, and the source's rank
+    among its centre's hits (< max_n) — and count [B, k]. nonzero lists the
+    hits of a row in index order, so a hit's rank is its position minus the
+    row's start (a cumsum of the row counts): no sort over N. Chunked over
+    centres so each [B, kc, N] temporary stays in cache; the edge order across
+    chunks does not matter to the callers."""
     B, N, _ = pos.shape
     k = centres.shape[1]
-    s = min(max_n, N)
     xyz = planar(pos)[:, :, None, :]  # [3, B, 1, N]
-    key_of = torch.arange(N)
     kc = max(1, BALL_CHUNK_ELEMS // (B * N))
-    nbr, count = [], []
+    edges, count = [], []
     for c0 in range(0, k, kc):
-        cen = centres[:, c0 : c0 + kc]
-        inside = sq_dist(xyz, cen) < r * r  # [B, kc, N]
-        key = torch.where(inside, key_of, N)  # out-of-ball points sort last
-        nbr.append(torch.topk(key, s, dim=-1, largest=False, sorted=True).values)
-        count.append(inside.sum(-1).clamp(max=max_n))
-    return torch.cat(nbr, 1), torch.cat(count, 1)
+        inside = sq_dist(xyz, centres[:, c0 : c0 + kc]) < r * r  # [B, kc, N]
+        b, cl, j = inside.nonzero(as_tuple=True)  # row-major: by example, centre, then index
+        rows = inside.shape[1]
+        row = b * rows + cl
+        n = torch.bincount(row, minlength=B * rows)  # hits per (example, centre), O(hits)
+        start = n.cumsum(0) - n
+        slot = torch.arange(len(row)) - start[row]
+        keep = slot < max_n
+        edges.append((b[keep], cl[keep] + c0, j[keep], slot[keep]))
+        count.append(n.clamp(max=max_n).view(B, rows))
+    return [torch.cat(e) for e in zip(*edges)], torch.cat(count, 1)
 
 
 # ---------------------------------------------------------------- MπFormer
@@ -174,9 +184,7 @@ def former_set_abstraction(w, i, c, pos, x, train):
     with torch.no_grad():  # indices only: no gradient flows through the point ops
         idx = fps(pos, k, 5e4)
         centres = gather(pos, idx)
-        nbr, _ = ball_query(pos, centres, c["sa_radii"][i], c["max_neighbours"])
-        b, ci, sl = (nbr < N).nonzero(as_tuple=True)  # edges in (example, centre) order
-        j = nbr[b, ci, sl]
+        (b, ci, j, _), _ = ball_query(pos, centres, c["sa_radii"][i], c["max_neighbours"])
     msg = torch.cat([x[b, j], pos[b, j] - centres[b, ci]], dim=1)
     p = f"point_cloud_embedder.sa{i + 1}_module.conv.local_nn"
     h = former_mlp(w, p, msg, train)  # training: BatchNorm over all edges of the batch, as PyG
@@ -252,11 +260,11 @@ def nets_set_abstraction(w, i, c, pos, x):
     with torch.no_grad():
         idx = fps(pos, k, 1e10, skip=(pos * pos).sum(-1) <= 1e-3)
         centres = gather(pos, idx)
-        nbr, count = ball_query(pos, centres, r, ns)
-        if nbr.shape[2] < ns:  # fewer points than slots: pad (filled below)
-            nbr = F.pad(nbr, (0, ns - nbr.shape[2]), value=pos.shape[1])
-        slot = torch.arange(ns)
-        nbr = torch.where(slot < count[..., None], nbr, nbr[..., :1])  # unused slots repeat the first
+        (b, ci, j, slot), count = ball_query(pos, centres, r, ns)
+        nbr = torch.zeros(pos.shape[0], k, ns, dtype=torch.int64)
+        nbr[b, ci, slot] = j
+        # Unused slots repeat the first hit (every centre hits itself, so there is one).
+        nbr = torch.where(torch.arange(ns) < count[..., None], nbr, nbr[..., :1])
     grouped = torch.cat([(gather(pos, nbr) - centres[:, :, None, :]) / r, gather(x, nbr)], dim=-1)
     return nets_shared_mlp(w, i, grouped).max(dim=2).values, centres
 
