@@ -655,6 +655,9 @@ enum BenchCommand {
         /// Also MπNets (small; with --full also the paper's).
         #[arg(long)]
         mpinets: bool,
+        /// Also one PyTorch training step of each model on this CPU (this script).
+        #[arg(long, num_args = 0..=1, default_missing_value = "tools/reference/bench_torch.py")]
+        torch: Option<PathBuf>,
         #[arg(long, default_value = "bench-out/train.json")]
         json: PathBuf,
     },
@@ -1005,13 +1008,14 @@ fn main() -> Result<()> {
                     steps,
                     full,
                     mpinets,
+                    torch,
                     json,
                 },
         } => {
             let gpu = Gpu::new(cli.adapter)?;
             let models = bench::train::models(full, mpinets)?;
             let bar = spinner(cli.quiet);
-            let report = bench::train::run(&gpu, &models, &batches, steps, |m| {
+            let report = bench::train::run(&gpu, &models, &batches, steps, torch.as_deref(), |m| {
                 bar.set_message(m.to_string())
             })?;
             bar.finish_and_clear();

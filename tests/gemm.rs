@@ -348,7 +348,7 @@ fn row_norm_is_layernorm_before_the_product() {
     // the result; measured ≤ 7e-6 here.
     let gpu = testing::gpu();
     let mut rng = testing::rng(16);
-    let cases = [(100, 512, 1536), (37, 64, 20), (5, 12, 7)];
+    let cases = [(100, 512, 1536), (37, 64, 20), (5, 12, 7), (1, 512, 2048)];
     for (m, k, n) in cases {
         let mut a = testing::uniform(&mut rng, m * k, -2.0, 2.0);
         for (i, v) in a.iter_mut().enumerate() {
@@ -401,5 +401,28 @@ fn row_norm_is_layernorm_before_the_product() {
             testing::assert_comparison(&format!("row_norm {variant:?} {m}x{k}x{n}"), &cmp);
         }
     }
+    });
+}
+
+#[test]
+fn short_wide_and_matrix_vector_products_match_cpu() {
+    // The shapes the host splits by columns (M < 256, M < N) and runs as
+    // matrix-vector products (M ≤ 4): MπNets' fc layers, the decoders, the
+    // action token of the last encoder layer — large enough to run in parallel.
+    testing::each_device(|| {
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(17);
+        let specs = [
+            GemmSpec::new(1, 1024, 2048).trans_b().with_bias().activation(Activation::LeakyRelu),
+            GemmSpec::new(1, 512, 2048).with_bias().activation(Activation::Gelu),
+            GemmSpec::new(3, 512, 1536).trans_b().accumulate().activation(Activation::Gelu),
+            GemmSpec::new(2, 300, 700).trans_a().with_bias(),
+            GemmSpec::new(4, 256, 520).batched(3).accumulate(),
+            GemmSpec::new(100, 512, 2048).trans_b().with_bias().activation(Activation::Relu),
+            GemmSpec::new(120, 300, 900).trans_a().accumulate().activation(Activation::Gelu),
+        ];
+        for spec in specs {
+            run_case(gpu, &mut rng, spec, GemmVariant::Strided);
+        }
     });
 }

@@ -70,7 +70,7 @@ impl Options {
             former: MpiFormerConfig::small_on_robot(),
             nets: MpiNetsConfig::small_on_robot(),
             torch_script: None,
-            torch_config: "small",
+            torch_config: "small_on_robot",
         }
     }
 }

@@ -2,7 +2,9 @@
 //! GPU (clouds, forward, loss, backward, AdamW) — per model size and batch,
 //! with the GPU memory the step allocates, beside the paper's RTX 4090 rate.
 //! The data are a few generated problems with straight-line trajectories:
-//! the rate does not depend on what the trajectories are.
+//! the rate does not depend on what the trajectories are. With a PyTorch
+//! script (`bench::torch`), one training step of the same model in PyTorch on
+//! the same CPU, in the same run.
 
 use std::fmt;
 use std::time::Instant;
@@ -31,12 +33,28 @@ pub struct Row {
     pub samples_per_s: f64,
     pub gpu_mib: f64,
     pub last_loss: f64,
+    /// PyTorch's training step of the same model and batch, when asked for.
+    pub torch_ms: Option<f64>,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
     pub adapter: GpuInfo,
     pub rows: Vec<Row>,
+    /// What the PyTorch step contains and where it ran (first run's words).
+    pub torch_note: Option<String>,
+}
+
+/// The PyTorch reference's name of a benchmarked model and its config.
+fn torch_names(w: &ModelWeights) -> (&'static str, &'static str) {
+    match w {
+        ModelWeights::MpiFormer(f) if f.config == MpiFormerConfig::default() => ("mpiformer", "full"),
+        ModelWeights::MpiFormer(_) => ("mpiformer", "small_on_robot"),
+        ModelWeights::MpiNets(n) if n.config == crate::model::mpinets::MpiNetsConfig::default() => {
+            ("mpinets", "full")
+        }
+        ModelWeights::MpiNets(_) => ("mpinets", "small_on_robot"),
+    }
 }
 
 /// Two cubby and two tabletop problems, ten states each.
@@ -112,11 +130,13 @@ pub fn run(
     models: &[(&str, ModelWeights)],
     batches: &[usize],
     steps: usize,
+    torch_script: Option<&std::path::Path>,
     mut progress: impl FnMut(&str),
 ) -> Result<Report> {
     let robot = Robot::panda()?;
     let data = synthetic_data(&robot)?;
     let mut rows = Vec::new();
+    let mut torch_note = None;
     for (name, w) in models {
         for &b in batches {
             progress(&format!("{name} model, batch {b}"));
@@ -135,6 +155,26 @@ pub fn run(
                 last = t.step(gpu)?.total;
             }
             let s = began.elapsed().as_secs_f64() / steps.max(1) as f64;
+            let torch_ms = torch_script.and_then(|script| {
+                progress(&format!("PyTorch {name}, batch {b}"));
+                let (model, config) = torch_names(w);
+                let run = crate::bench::torch::measure(&crate::bench::torch::TorchRequest {
+                    script,
+                    model,
+                    config,
+                    batches: &[b],
+                    reps: steps.max(1),
+                    threads: rayon::current_num_threads(),
+                    train_batch: Some(b),
+                });
+                if torch_note.is_none() {
+                    torch_note = Some(match &run.error {
+                        Some(e) => format!("not measured: {e}"),
+                        None => format!("{}: {}", run.describe(), run.train_note.clone().unwrap_or_default()),
+                    });
+                }
+                run.train_ms
+            });
             rows.push(Row {
                 model: name.to_string(),
                 batch: b,
@@ -143,12 +183,14 @@ pub fn run(
                 samples_per_s: b as f64 / s,
                 gpu_mib: mib,
                 last_loss: last,
+                torch_ms,
             });
         }
     }
     Ok(Report {
         adapter: GpuInfo::of(gpu),
         rows,
+        torch_note,
     })
 }
 
@@ -161,19 +203,27 @@ impl fmt::Display for Report {
         )?;
         writeln!(
             f,
-            "| model | batch | ms per step | samples/s | GPU MiB allocated |"
+            "| model | batch | ms per step | samples/s | MiB allocated | PyTorch ms per step | PyTorch / ours |"
         )?;
-        writeln!(f, "|---|---:|---:|---:|---:|")?;
+        writeln!(f, "|---|---:|---:|---:|---:|---:|---:|")?;
         for r in &self.rows {
+            let (torch, ratio) = match r.torch_ms {
+                Some(t) => (format!("{t:.0}"), format!("{:.2}×", t / r.ms_per_step)),
+                None => ("–".into(), "–".into()),
+            };
             writeln!(
                 f,
-                "| {} | {} | {:.0} | {:.2} | {:.0} |",
+                "| {} | {} | {:.0} | {:.2} | {:.0} | {torch} | {ratio} |",
                 r.model, r.batch, r.ms_per_step, r.samples_per_s, r.gpu_mib
             )?;
         }
         writeln!(
             f,
-            "| paper, RTX 4090 (1.2 M steps of 50 in ~4 days) | 50 | – | {PAPER_SAMPLES_PER_S:.0} | – |"
-        )
+            "| paper, RTX 4090 (1.2 M steps of 50 in ~4 days) | 50 | – | {PAPER_SAMPLES_PER_S:.0} | – | – | – |"
+        )?;
+        if let Some(note) = &self.torch_note {
+            writeln!(f, "\nPyTorch: {note}")?;
+        }
+        Ok(())
     }
 }

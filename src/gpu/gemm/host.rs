@@ -18,18 +18,84 @@ const ROW_NORM: u32 = 16;
 
 /// Rows of C per task at least (smaller blocks cost more in packing than they save).
 const MIN_ROWS: usize = 16;
+/// Columns of C per task at least when a short, wide product is split by columns.
+const MIN_COLS: usize = 64;
+/// Products with at most this many rows run as matrix-vector products: sgemm
+/// would pack all of B for one or two rows of A (MπNets' fc layers, the
+/// decoders, the last encoder layer's action token).
+const GEMV_ROWS: usize = 4;
 
 thread_local! {
-    /// Per-thread scratch: normalised rows of A, and the product before an
-    /// accumulating epilogue. Grows to the largest block seen, then stays.
+    /// Per-thread scratch: normalised (or gathered) rows of A, and the product
+    /// before an accumulating epilogue. Grows to the largest block seen, then stays.
     static SCRATCH: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
 }
 
-/// One block of work: rows `rows` of batch `batch`.
+/// One block of C: rows `row0..row0 + rows`, columns `col0..col0 + cols` of batch `batch`.
+#[derive(Clone, Copy)]
 struct Task {
     batch: usize,
     row0: usize,
     rows: usize,
+    col0: usize,
+    cols: usize,
+}
+
+/// How C is cut into tasks: every batch into row blocks × column blocks.
+/// Tall products split by rows (each task packs its rows of A, all of B
+/// once per task); short, wide ones by columns (each task packs only its
+/// slice of B, which is where the bytes are).
+struct Plan {
+    batch: usize,
+    m: usize,
+    n: usize,
+    row_block: usize,
+    col_block: usize,
+}
+
+impl Plan {
+    fn new(m: usize, n: usize, k: usize, batch: usize) -> Plan {
+        let threads = rayon::current_num_threads().max(1);
+        let flops = 2 * m * n * k * batch;
+        // Below ~1 MFLOP the threads cost more than they give.
+        let want = if flops < 1 << 20 { 1 } else { 4 * threads };
+        let per_batch = want.div_ceil(batch).max(1);
+        let (row_block, col_block) = if m <= GEMV_ROWS || (m < 256 && m < n) {
+            (m, n.div_ceil(per_batch).max(MIN_COLS.min(n)))
+        } else {
+            (m.div_ceil(per_batch).max(MIN_ROWS.min(m)), n)
+        };
+        Plan {
+            batch,
+            m,
+            n,
+            row_block,
+            col_block,
+        }
+    }
+
+    fn row_tasks(&self) -> usize {
+        self.m.div_ceil(self.row_block)
+    }
+    fn col_tasks(&self) -> usize {
+        self.n.div_ceil(self.col_block)
+    }
+    fn count(&self) -> usize {
+        self.batch * self.row_tasks() * self.col_tasks()
+    }
+    fn task(&self, i: usize) -> Task {
+        let (rt, ct) = (self.row_tasks(), self.col_tasks());
+        let (batch, rest) = (i / (rt * ct), i % (rt * ct));
+        let (r, c) = (rest / ct, rest % ct);
+        let (row0, col0) = (r * self.row_block, c * self.col_block);
+        Task {
+            batch,
+            row0,
+            rows: self.row_block.min(self.m - row0),
+            col0,
+            cols: self.col_block.min(self.n - col0),
+        }
+    }
 }
 
 pub(super) fn gemm(call: &HostCall<'_>) {
@@ -43,90 +109,90 @@ pub(super) fn gemm(call: &HostCall<'_>) {
     if m == 0 || n == 0 || batch == 0 {
         return;
     }
-    let tasks = split(m, n, p.k as usize, batch);
-    let run = |t: &Task| {
-        // SAFETY: tasks cover disjoint rows of C (a GEMM's C blocks do not
+    let plan = Plan::new(m, n, p.k as usize, batch);
+    let run = |i: usize| {
+        // SAFETY: tasks cover disjoint blocks of C (a GEMM's C blocks do not
         // overlap), so each element of C is written by one task only.
-        unsafe { block(&p, a, b, bias, c.as_mut_ptr(), t) }
+        unsafe { block(&p, a, b, bias, c.as_mut_ptr(), plan.task(i)) }
     };
-    if tasks.len() == 1 {
-        run(&tasks[0]);
-    } else {
-        tasks.par_iter().for_each(run);
+    match plan.count() {
+        1 => run(0),
+        count => (0..count).into_par_iter().for_each(run),
     }
 }
 
-/// Splits batch × M rows into about four tasks per thread.
-fn split(m: usize, n: usize, k: usize, batch: usize) -> Vec<Task> {
-    let threads = rayon::current_num_threads().max(1);
-    let flops = 2 * m * n * k * batch;
-    // Below ~1 MFLOP the threads cost more than they give.
-    let want = if flops < 1 << 20 { 1 } else { 4 * threads };
-    let per_batch = want.div_ceil(batch).max(1);
-    let rows = m.div_ceil(per_batch).max(MIN_ROWS.min(m));
-    let mut tasks = Vec::new();
-    for batch in 0..batch {
-        let mut row0 = 0;
-        while row0 < m {
-            let r = rows.min(m - row0);
-            tasks.push(Task { batch, row0, rows: r });
-            row0 += r;
-        }
-    }
-    tasks
-}
-
-/// C rows `t.row0 .. t.row0 + t.rows` of batch `t.batch`.
+/// One task's block of C.
 ///
 /// # Safety
-/// `c` points at C's buffer; no other thread touches these rows.
-unsafe fn block(p: &GemmParams, a: &[f32], b: &[f32], bias: &[f32], c: *mut f32, t: &Task) {
-    let (n, k) = (p.n as usize, p.k as usize);
-    let (rows, bt) = (t.rows, t.batch);
+/// `c` points at C's buffer; no other thread touches this block.
+unsafe fn block(p: &GemmParams, a: &[f32], b: &[f32], bias: &[f32], c: *mut f32, t: Task) {
+    let k = p.k as usize;
+    let (rows, cols, bt) = (t.rows, t.cols, t.batch);
     let flags = p.flags;
     let a_base = p.a_off as usize + bt * p.a_bs as usize + t.row0 * p.a_rs as usize;
-    let b_base = p.b_off as usize + bt * p.b_bs as usize;
-    let c_base = p.c_off as usize + bt * p.c_bs as usize + t.row0 * p.c_rs as usize;
+    let b_base = p.b_off as usize + bt * p.b_bs as usize + t.col0 * p.b_cs as usize;
+    let c_base = p.c_off as usize + bt * p.c_bs as usize + t.row0 * p.c_rs as usize + t.col0;
     let c_rs = p.c_rs as usize;
     let act = flags & ACT_MASK;
     let accumulate = flags & ACCUMULATE != 0;
-    let bias = (flags & HAS_BIAS != 0).then(|| &bias[p.bias_off as usize..p.bias_off as usize + n]);
+    let bias = (flags & HAS_BIAS != 0).then(|| {
+        let at = p.bias_off as usize + t.col0;
+        &bias[at..at + cols]
+    });
+    let (a_rs, a_cs) = (p.a_rs as usize, p.a_cs as usize);
+    let (b_rs, b_cs) = (p.b_rs as isize, p.b_cs as isize);
+    let b_ptr = b.as_ptr().add(b_base);
+    let c_ptr = c.add(c_base);
 
     SCRATCH.with(|s| {
         let (norm, product) = &mut *s.borrow_mut();
-        // A's rows, normalised first when the kernel does LayerNorm on the fly.
+        let gemv = rows <= GEMV_ROWS && (b_cs == 1 || b_rs == 1);
+        // A's rows, normalised first when the kernel does LayerNorm on the
+        // fly; gathered contiguous for the matrix-vector path.
         let (a_ptr, a_rs, a_cs) = if flags & ROW_NORM != 0 {
-            normalise_rows(a, a_base, p.a_rs as usize, p.a_cs as usize, rows, k, p.eps, norm);
-            (norm.as_ptr(), k as isize, 1isize)
+            normalise_rows(a, a_base, a_rs, a_cs, rows, k, p.eps, norm);
+            (norm.as_ptr(), k, 1)
+        } else if gemv && a_cs != 1 {
+            gather_rows(a, a_base, a_rs, a_cs, rows, k, norm);
+            (norm.as_ptr(), k, 1)
         } else {
-            (a.as_ptr().add(a_base), p.a_rs as isize, p.a_cs as isize)
+            (a.as_ptr().add(a_base), a_rs, a_cs)
         };
-        let b_ptr = b.as_ptr().add(b_base);
-        let (b_rs, b_cs) = (p.b_rs as isize, p.b_cs as isize);
-        let c_ptr = c.add(c_base);
-        // Plain or accumulating without an activation: sgemm's beta does it.
-        if act == 0 || !accumulate {
-            let beta = if accumulate { 1.0 } else { 0.0 };
-            matrixmultiply::sgemm(
-                rows, k, n, 1.0, a_ptr, a_rs, a_cs, b_ptr, b_rs, b_cs, beta, c_ptr, c_rs as isize, 1,
-            );
-            if bias.is_some() || act != 0 {
-                for r in 0..rows {
-                    let row = std::slice::from_raw_parts_mut(c_ptr.add(r * c_rs), n);
-                    epilogue_in_place(row, bias, act);
+        // The product into C (plain, or accumulating without an activation,
+        // where beta does it) or into scratch (an accumulating epilogue).
+        let direct = act == 0 || !accumulate;
+        let (out, out_rs) = if direct {
+            (c_ptr, c_rs)
+        } else {
+            product.clear();
+            product.resize(rows * cols, 0.0);
+            (product.as_mut_ptr(), cols)
+        };
+        let beta = if direct && accumulate { 1.0 } else { 0.0 };
+        if gemv {
+            for r in 0..rows {
+                let x = std::slice::from_raw_parts(a_ptr.add(r * a_rs), k);
+                let y = std::slice::from_raw_parts_mut(out.add(r * out_rs), cols);
+                if b_cs == 1 {
+                    vec_times_rows(x, b_ptr, b_rs as usize, y, beta);
+                } else {
+                    vec_dot_columns(x, b_ptr, b_cs as usize, y, beta);
                 }
             }
         } else {
-            // C += act(A·B + bias): the product goes to scratch first.
-            product.clear();
-            product.resize(rows * n, 0.0);
             matrixmultiply::sgemm(
-                rows, k, n, 1.0, a_ptr, a_rs, a_cs, b_ptr, b_rs, b_cs, 0.0,
-                product.as_mut_ptr(), n as isize, 1,
+                rows, k, cols, 1.0, a_ptr, a_rs as isize, a_cs as isize, b_ptr, b_rs, b_cs, beta,
+                out, out_rs as isize, 1,
             );
-            for r in 0..rows {
-                let row = std::slice::from_raw_parts_mut(c_ptr.add(r * c_rs), n);
-                let prod = &mut product[r * n..(r + 1) * n];
+        }
+        for r in 0..rows {
+            let row = std::slice::from_raw_parts_mut(c_ptr.add(r * c_rs), cols);
+            if direct {
+                if bias.is_some() || act != 0 {
+                    epilogue_in_place(row, bias, act);
+                }
+            } else {
+                let prod = &mut product[r * cols..(r + 1) * cols];
                 epilogue_in_place(prod, bias, act);
                 for (o, v) in row.iter_mut().zip(prod.iter()) {
                     *o += *v;
@@ -134,6 +200,54 @@ unsafe fn block(p: &GemmParams, a: &[f32], b: &[f32], bias: &[f32], c: *mut f32,
             }
         }
     });
+}
+
+/// y = x·B (+ beta·y) for row-major B rows of `y.len()` columns, `rs` apart:
+/// axpy over B's rows, contiguous and vectorised.
+///
+/// # Safety
+/// B holds `x.len()` rows of `y.len()` floats at `b + k·rs`.
+unsafe fn vec_times_rows(x: &[f32], b: *const f32, rs: usize, y: &mut [f32], beta: f32) {
+    if beta == 0.0 {
+        y.fill(0.0);
+    }
+    for (kk, &xv) in x.iter().enumerate() {
+        let row = std::slice::from_raw_parts(b.add(kk * rs), y.len());
+        for (o, &bv) in y.iter_mut().zip(row) {
+            *o += xv * bv;
+        }
+    }
+}
+
+/// y_j = x · B(·, j) (+ beta·y_j) where column j of B is contiguous at
+/// `b + j·cs` (B stored transposed, as a Linear weight): dot products with
+/// eight accumulators so the compiler vectorises them.
+///
+/// # Safety
+/// Column j of B holds `x.len()` floats at `b + j·cs` for every j < y.len().
+unsafe fn vec_dot_columns(x: &[f32], b: *const f32, cs: usize, y: &mut [f32], beta: f32) {
+    for (j, o) in y.iter_mut().enumerate() {
+        let col = std::slice::from_raw_parts(b.add(j * cs), x.len());
+        let mut acc = [0.0f32; 8];
+        let (xc, cc) = (x.chunks_exact(8), col.chunks_exact(8));
+        let (xr, cr) = (xc.remainder(), cc.remainder());
+        for (xs, bs) in xc.zip(cc) {
+            for l in 0..8 {
+                acc[l] += xs[l] * bs[l];
+            }
+        }
+        let mut dot: f32 = acc.iter().sum();
+        for (xv, bv) in xr.iter().zip(cr) {
+            dot += xv * bv;
+        }
+        *o = if beta == 0.0 { dot } else { *o + dot };
+    }
+}
+
+/// `rows` rows of A (K long, strided) copied contiguous into `out`.
+fn gather_rows(a: &[f32], base: usize, rs: usize, cs: usize, rows: usize, k: usize, out: &mut Vec<f32>) {
+    out.clear();
+    out.extend((0..rows).flat_map(|r| (0..k).map(move |j| a[base + r * rs + j * cs])));
 }
 
 /// `rows` rows of A (K long, strided) normalised to mean 0, variance 1 with
