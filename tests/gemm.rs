@@ -426,3 +426,18 @@ fn short_wide_and_matrix_vector_products_match_cpu() {
         }
     });
 }
+
+#[test]
+fn a_gemm_taller_than_one_grid_runs_as_several_dispatches() {
+    // 65535 row blocks of 4 × 8 rows fit one grid dimension: a training
+    // batch's edge GEMMs (2.1 M rows at batch 50) need more.
+    testing::each_device(|| {
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(18);
+        let spec = GemmSpec::new(2_097_120 + 37, 2, 4).with_bias().activation(Activation::Relu);
+        let ((), used) = avoid_everything::gpu::counters::count(|| {
+            run_case(gpu, &mut rng, spec, GemmVariant::Strided)
+        });
+        assert!(used.dispatches >= 2, "{used}");
+    });
+}

@@ -60,7 +60,7 @@ impl Plan {
         // Below ~1 MFLOP the threads cost more than they give.
         let want = if flops < 1 << 20 { 1 } else { 4 * threads };
         let per_batch = want.div_ceil(batch).max(1);
-        let (row_block, col_block) = if m <= GEMV_ROWS || (m < 256 && m < n) {
+        let (row_block, col_block) = if m <= GEMV_ROWS || (m < 64 && m < n) {
             (m, n.div_ceil(per_batch).max(MIN_COLS.min(n)))
         } else {
             (m.div_ceil(per_batch).max(MIN_ROWS.min(m)), n)

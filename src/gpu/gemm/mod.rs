@@ -335,8 +335,10 @@ impl GemmTuning {
 pub struct Gemm {
     spec: GemmSpec,
     variant: GemmVariant,
-    dispatch: Dispatch,
-    _params: crate::gpu::Buffer,
+    /// One dispatch, or several over consecutive row ranges when M needs
+    /// more workgroups than the adapter allows in one grid dimension.
+    dispatches: Vec<Dispatch>,
+    _params: Vec<crate::gpu::Buffer>,
 }
 
 impl Gemm {
@@ -398,26 +400,37 @@ impl Gemm {
             constants: vec![("WG_X", wx as f64), ("WG_Y", wy as f64)],
             host: host::gemm,
         })?;
-        let params = uniform(gpu, "gemm params", &GemmParams::of(&spec));
         let (block_rows, block_cols) = variant.block();
-        let grid = [
-            groups_for(spec.n, block_cols * wx as usize),
-            groups_for(spec.m, block_rows * wy as usize),
-            spec.batch as u32,
-        ];
+        // Rows one dispatch can cover (65535 row blocks on most adapters).
+        let max_groups = gpu.limits().max_compute_workgroups_per_dimension.max(1) as usize;
+        let rows_per_dispatch = max_groups * block_rows * wy as usize;
         let bias_buffer = bias.map_or(&gpu.placeholder, |t| t.buffer());
-        let label = format!("gemm {}x{}x{}", spec.m, spec.k, spec.n);
-        let mut dispatch = kernel.dispatch(
-            gpu,
-            label,
-            &[a.buffer(), b.buffer(), bias_buffer, c.buffer(), &params],
-            grid,
-        )?;
-        dispatch.flops = spec.flops() as u64;
+        let (mut dispatches, mut params) = (Vec::new(), Vec::new());
+        let mut row0 = 0;
+        while row0 < spec.m {
+            let part = part_of(&spec, row0, rows_per_dispatch.min(spec.m - row0));
+            let u = uniform(gpu, "gemm params", &GemmParams::of(&part));
+            let grid = [
+                groups_for(part.n, block_cols * wx as usize),
+                groups_for(part.m, block_rows * wy as usize),
+                part.batch as u32,
+            ];
+            let label = format!("gemm {}x{}x{}", spec.m, spec.k, spec.n);
+            let mut dispatch = kernel.dispatch(
+                gpu,
+                label,
+                &[a.buffer(), b.buffer(), bias_buffer, c.buffer(), &u],
+                grid,
+            )?;
+            dispatch.flops = part.flops() as u64;
+            dispatches.push(dispatch);
+            params.push(u);
+            row0 += part.m;
+        }
         Ok(Gemm {
             spec,
             variant,
-            dispatch,
+            dispatches,
             _params: params,
         })
     }
@@ -429,8 +442,20 @@ impl Gemm {
         self.variant
     }
     pub fn record(&self, rec: &mut Recorder) {
-        rec.dispatch(&self.dispatch);
+        for d in &self.dispatches {
+            rec.dispatch(d);
+        }
     }
+}
+
+/// Rows `row0 .. row0 + rows` of `spec` as a spec of their own (A and C
+/// start `row0` rows later; B and the bias are shared).
+fn part_of(spec: &GemmSpec, row0: usize, rows: usize) -> GemmSpec {
+    let mut part = *spec;
+    part.m = rows;
+    part.a.offset += row0 * spec.a.row_stride;
+    part.c.offset += row0 * spec.c.row_stride;
+    part
 }
 
 #[cfg(test)]
