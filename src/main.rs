@@ -1015,9 +1015,10 @@ fn main() -> Result<()> {
             let gpu = Gpu::new(cli.adapter)?;
             let models = bench::train::models(full, mpinets)?;
             let bar = spinner(cli.quiet);
-            let report = bench::train::run(&gpu, &models, &batches, steps, torch.as_deref(), |m| {
-                bar.set_message(m.to_string())
-            })?;
+            let report =
+                bench::train::run(&gpu, &models, &batches, steps, torch.as_deref(), |m| {
+                    bar.set_message(m.to_string())
+                })?;
             bar.finish_and_clear();
             print_and_save(&report, &json, cli.quiet)
         }
@@ -1436,10 +1437,7 @@ fn info(choice: AdapterChoice, json: bool) -> Result<()> {
     println!("Chosen with --adapter {choice}:\n");
     print!("{info}");
     println!("\nAll devices on this machine:");
-    println!(
-        "- {} (--adapter cpu)",
-        Gpu::host().adapter_info().name
-    );
+    println!("- {} (--adapter cpu)", Gpu::host().adapter_info().name);
     for line in list_adapters() {
         println!("- {line}");
     }

@@ -69,272 +69,272 @@ fn fd_check(what: &str, x: &[f64], grad: &[f64], f: impl Fn(&[f64]) -> f64) {
 #[test]
 fn linear_backward_matches_its_twin_and_differences() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let (m, k, n) = (13, 20, 9);
-    let (x, w, b, c) = (
-        random(m * k, -1.0, 1.0, 1),
-        random(k * n, -1.0, 1.0, 2),
-        random(n, -1.0, 1.0, 3),
-        random(m * n, -1.0, 1.0, 4),
-    );
-    let loss = |x: &[f64], w: &[f64], b: &[f64]| -> f64 {
-        let mut l = 0.0;
-        for i in 0..m {
-            for j in 0..n {
-                let y: f64 = (0..k).map(|t| x[i * k + t] * w[t * n + j]).sum::<f64>() + b[j];
-                l += c[i * n + j] * y;
+        let gpu = testing::gpu();
+        let (m, k, n) = (13, 20, 9);
+        let (x, w, b, c) = (
+            random(m * k, -1.0, 1.0, 1),
+            random(k * n, -1.0, 1.0, 2),
+            random(n, -1.0, 1.0, 3),
+            random(m * n, -1.0, 1.0, 4),
+        );
+        let loss = |x: &[f64], w: &[f64], b: &[f64]| -> f64 {
+            let mut l = 0.0;
+            for i in 0..m {
+                for j in 0..n {
+                    let y: f64 = (0..k).map(|t| x[i * k + t] * w[t * n + j]).sum::<f64>() + b[j];
+                    l += c[i * n + j] * y;
+                }
             }
-        }
-        l
-    };
-    let (dx, dw, db) = lin_cpu::linear_backward(&x, &w, &c, m, k, n);
-    fd_check("dX", &x, &dx, |x| loss(x, &w, &b));
-    fd_check("dW", &w, &dw, |w| loss(&x, w, &b));
-    fd_check("db", &b, &db, |b| loss(&x, &w, b));
+            l
+        };
+        let (dx, dw, db) = lin_cpu::linear_backward(&x, &w, &c, m, k, n);
+        fd_check("dX", &x, &dx, |x| loss(x, &w, &b));
+        fd_check("dW", &w, &dw, |w| loss(&x, w, &b));
+        fd_check("db", &b, &db, |b| loss(&x, &w, b));
 
-    let (gx, gw, gdy) = (
-        upload(gpu, "x", &x),
-        upload(gpu, "w", &w),
-        upload(gpu, "dy", &c),
-    );
-    let (gdx, gdw, gdb) = (
-        gpu.zeros::<f32>("dx", &[m * k]),
-        gpu.zeros::<f32>("dw", &[k * n]),
-        gpu.zeros::<f32>("db", &[n]),
-    );
-    let t = LinearGrads {
-        x: &gx,
-        w: &gw,
-        dy: &gdy,
-        dx: Some(&gdx),
-        dw: &gdw,
-        db: Some(&gdb),
-    };
-    let back = LinearBackward::new(gpu, m, k, n, t, false, true).unwrap();
-    for pass in 1..=2 {
-        let mut rec = Recorder::new(gpu, "linear backward");
-        back.record(&mut rec);
-        rec.run().unwrap();
-        // dX is overwritten each pass; dW and db accumulate.
-        let p = pass as f64;
-        assert_near("dX", &read(gpu, &gdx), &dx, 1e-5);
-        let scaled = |v: &[f64]| v.iter().map(|x| x * p).collect::<Vec<_>>();
-        assert_near("dW", &read(gpu, &gdw), &scaled(&dw), 1e-5);
-        assert_near("db", &read(gpu, &gdb), &scaled(&db), 1e-5);
-    }
+        let (gx, gw, gdy) = (
+            upload(gpu, "x", &x),
+            upload(gpu, "w", &w),
+            upload(gpu, "dy", &c),
+        );
+        let (gdx, gdw, gdb) = (
+            gpu.zeros::<f32>("dx", &[m * k]),
+            gpu.zeros::<f32>("dw", &[k * n]),
+            gpu.zeros::<f32>("db", &[n]),
+        );
+        let t = LinearGrads {
+            x: &gx,
+            w: &gw,
+            dy: &gdy,
+            dx: Some(&gdx),
+            dw: &gdw,
+            db: Some(&gdb),
+        };
+        let back = LinearBackward::new(gpu, m, k, n, t, false, true).unwrap();
+        for pass in 1..=2 {
+            let mut rec = Recorder::new(gpu, "linear backward");
+            back.record(&mut rec);
+            rec.run().unwrap();
+            // dX is overwritten each pass; dW and db accumulate.
+            let p = pass as f64;
+            assert_near("dX", &read(gpu, &gdx), &dx, 1e-5);
+            let scaled = |v: &[f64]| v.iter().map(|x| x * p).collect::<Vec<_>>();
+            assert_near("dW", &read(gpu, &gdw), &scaled(&dw), 1e-5);
+            assert_near("db", &read(gpu, &gdb), &scaled(&db), 1e-5);
+        }
     });
 }
 
 #[test]
 fn activation_backward_matches_its_twin_and_differences() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let n = 1000;
-    let x = random(n, -3.0, 3.0, 5);
-    let dy = random(n, -1.0, 1.0, 6);
-    for act in [Activation::Relu, Activation::Gelu, Activation::LeakyRelu] {
-        // The twin's derivative against differences of the GEMM twin's activation.
-        for &v in x.iter().step_by(50) {
-            let h = 1e-6;
-            let fd = (activate(v + h, act) - activate(v - h, act)) / (2.0 * h);
-            assert!(
-                (fd - derivative(act, v)).abs() < 1e-6,
-                "{act:?} at {v}: {fd}"
-            );
+        let gpu = testing::gpu();
+        let n = 1000;
+        let x = random(n, -3.0, 3.0, 5);
+        let dy = random(n, -1.0, 1.0, 6);
+        for act in [Activation::Relu, Activation::Gelu, Activation::LeakyRelu] {
+            // The twin's derivative against differences of the GEMM twin's activation.
+            for &v in x.iter().step_by(50) {
+                let h = 1e-6;
+                let fd = (activate(v + h, act) - activate(v - h, act)) / (2.0 * h);
+                assert!(
+                    (fd - derivative(act, v)).abs() < 1e-6,
+                    "{act:?} at {v}: {fd}"
+                );
+            }
+            let want: Vec<f64> = x
+                .iter()
+                .zip(&dy)
+                .map(|(&v, &g)| g * derivative(act, v))
+                .collect();
+            let (gx, gdy) = (upload(gpu, "x", &x), upload(gpu, "dy", &dy));
+            let gdx = upload(gpu, "dx", &vec![0.5; n]);
+            let back = ActivationBackward::new(gpu, act, &gx, &gdy, &gdx, true).unwrap();
+            let mut rec = Recorder::new(gpu, "activation backward");
+            back.record(&mut rec);
+            rec.run().unwrap();
+            let plus_half: Vec<f64> = want.iter().map(|v| v + 0.5).collect();
+            assert_near(&format!("{act:?}"), &read(gpu, &gdx), &plus_half, 1e-6);
         }
-        let want: Vec<f64> = x
-            .iter()
-            .zip(&dy)
-            .map(|(&v, &g)| g * derivative(act, v))
-            .collect();
-        let (gx, gdy) = (upload(gpu, "x", &x), upload(gpu, "dy", &dy));
-        let gdx = upload(gpu, "dx", &vec![0.5; n]);
-        let back = ActivationBackward::new(gpu, act, &gx, &gdy, &gdx, true).unwrap();
-        let mut rec = Recorder::new(gpu, "activation backward");
-        back.record(&mut rec);
-        rec.run().unwrap();
-        let plus_half: Vec<f64> = want.iter().map(|v| v + 0.5).collect();
-        assert_near(&format!("{act:?}"), &read(gpu, &gdx), &plus_half, 1e-6);
-    }
-    let t = gpu.zeros::<f32>("t", &[4]);
-    assert!(ActivationBackward::new(
-        gpu,
-        Activation::Gelu,
-        &t,
-        &t,
-        &gpu.zeros::<f32>("s", &[3]),
-        false
-    )
-    .is_err());
+        let t = gpu.zeros::<f32>("t", &[4]);
+        assert!(ActivationBackward::new(
+            gpu,
+            Activation::Gelu,
+            &t,
+            &t,
+            &gpu.zeros::<f32>("s", &[3]),
+            false
+        )
+        .is_err());
     });
 }
 
 #[test]
 fn layernorm_backward_matches_its_twin_and_differences() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let (rows, width, eps) = (7, 33, 1e-5);
-    let x = random(rows * width, -2.0, 2.0, 7);
-    let gamma = random(width, 0.5, 1.5, 8);
-    let beta = random(width, -0.5, 0.5, 9);
-    let c = random(rows * width, -1.0, 1.0, 10);
-    let loss = |x: &[f64], gamma: &[f64], beta: &[f64]| -> f64 {
-        let mut l = 0.0;
-        for (r, row) in x.chunks(width).enumerate() {
-            let mean = row.iter().sum::<f64>() / width as f64;
-            let var = row.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / width as f64;
-            for (j, v) in row.iter().enumerate() {
-                let y = (v - mean) / (var + eps).sqrt() * gamma[j] + beta[j];
-                l += c[r * width + j] * y;
+        let gpu = testing::gpu();
+        let (rows, width, eps) = (7, 33, 1e-5);
+        let x = random(rows * width, -2.0, 2.0, 7);
+        let gamma = random(width, 0.5, 1.5, 8);
+        let beta = random(width, -0.5, 0.5, 9);
+        let c = random(rows * width, -1.0, 1.0, 10);
+        let loss = |x: &[f64], gamma: &[f64], beta: &[f64]| -> f64 {
+            let mut l = 0.0;
+            for (r, row) in x.chunks(width).enumerate() {
+                let mean = row.iter().sum::<f64>() / width as f64;
+                let var = row.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / width as f64;
+                for (j, v) in row.iter().enumerate() {
+                    let y = (v - mean) / (var + eps).sqrt() * gamma[j] + beta[j];
+                    l += c[r * width + j] * y;
+                }
             }
-        }
-        l
-    };
-    let (dx, dg, db) = ln_cpu::layernorm_backward(&x, &gamma, &c, width, eps);
-    fd_check("dx", &x, &dx, |x| loss(x, &gamma, &beta));
-    fd_check("dγ", &gamma, &dg, |g| loss(&x, g, &beta));
-    fd_check("dβ", &beta, &db, |b| loss(&x, &gamma, b));
+            l
+        };
+        let (dx, dg, db) = ln_cpu::layernorm_backward(&x, &gamma, &c, width, eps);
+        fd_check("dx", &x, &dx, |x| loss(x, &gamma, &beta));
+        fd_check("dγ", &gamma, &dg, |g| loss(&x, g, &beta));
+        fd_check("dβ", &beta, &db, |b| loss(&x, &gamma, b));
 
-    let (gx, gg, gdy) = (
-        upload(gpu, "x", &x),
-        upload(gpu, "gamma", &gamma),
-        upload(gpu, "dy", &c),
-    );
-    let (gdx, gdg, gdb) = (
-        gpu.zeros::<f32>("dx", &[rows * width]),
-        gpu.zeros::<f32>("dgamma", &[width]),
-        gpu.zeros::<f32>("dbeta", &[width]),
-    );
-    let t = LayerNormGrads {
-        x: &gx,
-        gamma: &gg,
-        dy: &gdy,
-        dx: &gdx,
-        dgamma: &gdg,
-        dbeta: &gdb,
-    };
-    let back = LayerNormBackward::new(gpu, rows, width, eps as f32, t, false).unwrap();
-    let mut rec = Recorder::new(gpu, "layernorm backward");
-    back.record(&mut rec);
-    rec.run().unwrap();
-    assert_near("dx", &read(gpu, &gdx), &dx, 1e-4);
-    assert_near("dγ", &read(gpu, &gdg), &dg, 1e-5);
-    assert_near("dβ", &read(gpu, &gdb), &db, 1e-5);
+        let (gx, gg, gdy) = (
+            upload(gpu, "x", &x),
+            upload(gpu, "gamma", &gamma),
+            upload(gpu, "dy", &c),
+        );
+        let (gdx, gdg, gdb) = (
+            gpu.zeros::<f32>("dx", &[rows * width]),
+            gpu.zeros::<f32>("dgamma", &[width]),
+            gpu.zeros::<f32>("dbeta", &[width]),
+        );
+        let t = LayerNormGrads {
+            x: &gx,
+            gamma: &gg,
+            dy: &gdy,
+            dx: &gdx,
+            dgamma: &gdg,
+            dbeta: &gdb,
+        };
+        let back = LayerNormBackward::new(gpu, rows, width, eps as f32, t, false).unwrap();
+        let mut rec = Recorder::new(gpu, "layernorm backward");
+        back.record(&mut rec);
+        rec.run().unwrap();
+        assert_near("dx", &read(gpu, &gdx), &dx, 1e-4);
+        assert_near("dγ", &read(gpu, &gdg), &dg, 1e-5);
+        assert_near("dβ", &read(gpu, &gdb), &db, 1e-5);
     });
 }
 
 #[test]
 fn attention_backward_matches_its_twin_and_differences() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    for q_begin in [0, 5] {
-        let s = AttnShape {
-            batch: 2,
-            tokens: 6,
-            heads: 2,
-            head_dim: 4,
-            q_begin,
-        };
-        let d = s.heads * s.head_dim;
-        let qkv = random(s.batch * s.tokens * 3 * d, -1.0, 1.0, 11);
-        let c = random(s.batch * s.tokens * d, -1.0, 1.0, 12);
-        // The f64 forward agrees with the model's forward twin.
-        let f32_qkv: Vec<f32> = qkv.iter().map(|&v| v as f32).collect();
-        let model: Vec<f64> = tf_cpu::attention(&f32_qkv, s)
-            .iter()
-            .map(|&v| v as f64)
-            .collect();
-        assert_near("forward", &attn_cpu::attention(&qkv, &s), &model, 1e-5);
-        let loss = |x: &[f64]| -> f64 {
-            attn_cpu::attention(x, &s)
+        let gpu = testing::gpu();
+        for q_begin in [0, 5] {
+            let s = AttnShape {
+                batch: 2,
+                tokens: 6,
+                heads: 2,
+                head_dim: 4,
+                q_begin,
+            };
+            let d = s.heads * s.head_dim;
+            let qkv = random(s.batch * s.tokens * 3 * d, -1.0, 1.0, 11);
+            let c = random(s.batch * s.tokens * d, -1.0, 1.0, 12);
+            // The f64 forward agrees with the model's forward twin.
+            let f32_qkv: Vec<f32> = qkv.iter().map(|&v| v as f32).collect();
+            let model: Vec<f64> = tf_cpu::attention(&f32_qkv, s)
                 .iter()
-                .zip(&c)
-                .map(|(a, b)| a * b)
-                .sum()
-        };
-        let want = attn_cpu::attention_backward(&qkv, &c, &s);
-        fd_check("dqkv", &qkv, &want, loss);
-        let (gq, gdo) = (upload(gpu, "qkv", &qkv), upload(gpu, "dout", &c));
-        let gdq = upload(gpu, "dqkv", &vec![7.0; qkv.len()]);
-        let back = AttentionBackward::new(gpu, &gq, &gdo, &gdq, s).unwrap();
-        let mut rec = Recorder::new(gpu, "attention backward");
-        back.record(&mut rec);
-        rec.run().unwrap();
-        assert_near(
-            &format!("dqkv (q_begin {q_begin})"),
-            &read(gpu, &gdq),
-            &want,
-            1e-5,
-        );
-    }
+                .map(|&v| v as f64)
+                .collect();
+            assert_near("forward", &attn_cpu::attention(&qkv, &s), &model, 1e-5);
+            let loss = |x: &[f64]| -> f64 {
+                attn_cpu::attention(x, &s)
+                    .iter()
+                    .zip(&c)
+                    .map(|(a, b)| a * b)
+                    .sum()
+            };
+            let want = attn_cpu::attention_backward(&qkv, &c, &s);
+            fd_check("dqkv", &qkv, &want, loss);
+            let (gq, gdo) = (upload(gpu, "qkv", &qkv), upload(gpu, "dout", &c));
+            let gdq = upload(gpu, "dqkv", &vec![7.0; qkv.len()]);
+            let back = AttentionBackward::new(gpu, &gq, &gdo, &gdq, s).unwrap();
+            let mut rec = Recorder::new(gpu, "attention backward");
+            back.record(&mut rec);
+            rec.run().unwrap();
+            assert_near(
+                &format!("dqkv (q_begin {q_begin})"),
+                &read(gpu, &gdq),
+                &want,
+                1e-5,
+            );
+        }
     });
 }
 
 #[test]
 fn attention_with_probability_dropout_matches_its_twin_and_differences() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let (seed, rate) = (91u32, 0.3);
-    for q_begin in [0, 5] {
-        let s = AttnShape {
-            batch: 2,
-            tokens: 6,
-            heads: 2,
-            head_dim: 4,
-            q_begin,
-        };
-        let d = s.heads * s.head_dim;
-        let qkv = random(s.batch * s.tokens * 3 * d, -1.0, 1.0, 13);
-        let c = random(s.batch * s.tokens * d, -1.0, 1.0, 14);
-        let drop = Some((seed, rate));
-        let dropped: usize = (0..s.batch)
-            .flat_map(|b| (0..s.heads).map(move |h| (b, h)))
-            .map(|(b, h)| {
-                attn_cpu::factors(&s, b, h, drop)
+        let gpu = testing::gpu();
+        let (seed, rate) = (91u32, 0.3);
+        for q_begin in [0, 5] {
+            let s = AttnShape {
+                batch: 2,
+                tokens: 6,
+                heads: 2,
+                head_dim: 4,
+                q_begin,
+            };
+            let d = s.heads * s.head_dim;
+            let qkv = random(s.batch * s.tokens * 3 * d, -1.0, 1.0, 13);
+            let c = random(s.batch * s.tokens * d, -1.0, 1.0, 14);
+            let drop = Some((seed, rate));
+            let dropped: usize = (0..s.batch)
+                .flat_map(|b| (0..s.heads).map(move |h| (b, h)))
+                .map(|(b, h)| {
+                    attn_cpu::factors(&s, b, h, drop)
+                        .iter()
+                        .flatten()
+                        .filter(|&&m| m == 0.0)
+                        .count()
+                })
+                .sum();
+            assert!(
+                dropped > 0,
+                "the mask drops nothing: the test tests nothing"
+            );
+            let gq = upload(gpu, "qkv", &qkv);
+            let out = gpu.zeros::<f32>("out", &[s.batch * s.tokens * d]);
+            let params = avoid_everything::gpu::uniform(
+                gpu,
+                "attention params",
+                &AttnParams::new(s).with_dropout(seed, rate),
+            );
+            let fwd = attention_with(gpu, &gq, s, &out, params).unwrap();
+            let gdo = upload(gpu, "dout", &c);
+            let gdq = upload(gpu, "dqkv", &vec![7.0; qkv.len()]);
+            let back = AttentionBackward::new(gpu, &gq, &gdo, &gdq, s).unwrap();
+            back.set_dropout(gpu, seed, rate);
+            let mut rec = Recorder::new(gpu, "attention with dropout");
+            rec.dispatch(&fwd);
+            back.record(&mut rec);
+            rec.run().unwrap();
+            let want_out = attn_cpu::attention_dropped(&qkv, &s, drop);
+            assert_near("forward", &read(gpu, &out), &want_out, 1e-5);
+            let loss = |x: &[f64]| -> f64 {
+                attn_cpu::attention_dropped(x, &s, drop)
                     .iter()
-                    .flatten()
-                    .filter(|&&m| m == 0.0)
-                    .count()
-            })
-            .sum();
-        assert!(
-            dropped > 0,
-            "the mask drops nothing: the test tests nothing"
-        );
-        let gq = upload(gpu, "qkv", &qkv);
-        let out = gpu.zeros::<f32>("out", &[s.batch * s.tokens * d]);
-        let params = avoid_everything::gpu::uniform(
-            gpu,
-            "attention params",
-            &AttnParams::new(s).with_dropout(seed, rate),
-        );
-        let fwd = attention_with(gpu, &gq, s, &out, params).unwrap();
-        let gdo = upload(gpu, "dout", &c);
-        let gdq = upload(gpu, "dqkv", &vec![7.0; qkv.len()]);
-        let back = AttentionBackward::new(gpu, &gq, &gdo, &gdq, s).unwrap();
-        back.set_dropout(gpu, seed, rate);
-        let mut rec = Recorder::new(gpu, "attention with dropout");
-        rec.dispatch(&fwd);
-        back.record(&mut rec);
-        rec.run().unwrap();
-        let want_out = attn_cpu::attention_dropped(&qkv, &s, drop);
-        assert_near("forward", &read(gpu, &out), &want_out, 1e-5);
-        let loss = |x: &[f64]| -> f64 {
-            attn_cpu::attention_dropped(x, &s, drop)
-                .iter()
-                .zip(&c)
-                .map(|(a, b)| a * b)
-                .sum()
-        };
-        let want = attn_cpu::attention_backward_dropped(&qkv, &c, &s, drop);
-        fd_check("dqkv with dropout", &qkv, &want, loss);
-        assert_near(
-            &format!("dqkv with dropout (q_begin {q_begin})"),
-            &read(gpu, &gdq),
-            &want,
-            1e-5,
-        );
-    }
+                    .zip(&c)
+                    .map(|(a, b)| a * b)
+                    .sum()
+            };
+            let want = attn_cpu::attention_backward_dropped(&qkv, &c, &s, drop);
+            fd_check("dqkv with dropout", &qkv, &want, loss);
+            assert_near(
+                &format!("dqkv with dropout (q_begin {q_begin})"),
+                &read(gpu, &gdq),
+                &want,
+                1e-5,
+            );
+        }
     });
 }
 
@@ -363,219 +363,223 @@ fn edges(rows: usize, slots: usize, width: usize, seed: u64) -> (Vec<f64>, Vec<u
 #[test]
 fn training_batchnorm_matches_its_twin_and_differences() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let (rows, slots, width, eps) = (10, 4, 6, 1e-5);
-    let (x, counts, real) = edges(rows, slots, width, 20);
-    let gamma = random(width, 0.5, 1.5, 22);
-    let beta = random(width, -0.5, 0.5, 23);
-    let c = random(x.len(), -1.0, 1.0, 24);
-    // Only real rows reach the loss (the repeated slots never win a max).
-    let dy: Vec<f64> = (0..x.len())
-        .map(|i| if real[i / width] { c[i] } else { 0.0 })
-        .collect();
-    let loss = |x: &[f64], g: &[f64], b: &[f64]| -> f64 {
-        let (y, ..) = bn_cpu::batchnorm_train(x, &real, g, b, &dy, eps);
-        y.iter().zip(&dy).map(|(a, b)| a * b).sum()
-    };
-    let (y, dx, dg, db, mean, var) = bn_cpu::batchnorm_train(&x, &real, &gamma, &beta, &dy, eps);
-    fd_check("dγ", &gamma, &dg, |g| loss(&x, g, &beta));
-    fd_check("dβ", &beta, &db, |b| loss(&x, &gamma, b));
-    // x: perturb real rows only (a repeated slot is a copy, not an input).
-    let real_x: Vec<usize> = (0..x.len()).filter(|&i| real[i / width]).collect();
-    let sub: Vec<f64> = real_x.iter().map(|&i| x[i]).collect();
-    let sub_dx: Vec<f64> = real_x.iter().map(|&i| dx[i]).collect();
-    fd_check("dx", &sub, &sub_dx, |v| {
-        let mut full = x.clone();
-        for (k, &i) in real_x.iter().enumerate() {
-            full[i] = v[k];
-        }
-        loss(&full, &gamma, &beta)
-    });
+        let gpu = testing::gpu();
+        let (rows, slots, width, eps) = (10, 4, 6, 1e-5);
+        let (x, counts, real) = edges(rows, slots, width, 20);
+        let gamma = random(width, 0.5, 1.5, 22);
+        let beta = random(width, -0.5, 0.5, 23);
+        let c = random(x.len(), -1.0, 1.0, 24);
+        // Only real rows reach the loss (the repeated slots never win a max).
+        let dy: Vec<f64> = (0..x.len())
+            .map(|i| if real[i / width] { c[i] } else { 0.0 })
+            .collect();
+        let loss = |x: &[f64], g: &[f64], b: &[f64]| -> f64 {
+            let (y, ..) = bn_cpu::batchnorm_train(x, &real, g, b, &dy, eps);
+            y.iter().zip(&dy).map(|(a, b)| a * b).sum()
+        };
+        let (y, dx, dg, db, mean, var) =
+            bn_cpu::batchnorm_train(&x, &real, &gamma, &beta, &dy, eps);
+        fd_check("dγ", &gamma, &dg, |g| loss(&x, g, &beta));
+        fd_check("dβ", &beta, &db, |b| loss(&x, &gamma, b));
+        // x: perturb real rows only (a repeated slot is a copy, not an input).
+        let real_x: Vec<usize> = (0..x.len()).filter(|&i| real[i / width]).collect();
+        let sub: Vec<f64> = real_x.iter().map(|&i| x[i]).collect();
+        let sub_dx: Vec<f64> = real_x.iter().map(|&i| dx[i]).collect();
+        fd_check("dx", &sub, &sub_dx, |v| {
+            let mut full = x.clone();
+            for (k, &i) in real_x.iter().enumerate() {
+                full[i] = v[k];
+            }
+            loss(&full, &gamma, &beta)
+        });
 
-    let g = |l: &str, v: &[f64]| upload(gpu, l, v);
-    let (gx, gg, gb, gdy) = (
-        g("x", &x),
-        g("gamma", &gamma),
-        g("beta", &beta),
-        g("dy", &dy),
-    );
-    let gc = gpu.tensor("counts", &[rows], &counts).unwrap();
-    let running0: Vec<f64> = [vec![0.0; width], vec![1.0; width]].concat();
-    let grun = g("running", &running0);
-    let (gy, gdx) = (
-        gpu.zeros::<f32>("y", &[x.len()]),
-        gpu.zeros::<f32>("dx", &[x.len()]),
-    );
-    let (gdg, gdb) = (
-        gpu.zeros::<f32>("dg", &[width]),
-        gpu.zeros::<f32>("db", &[width]),
-    );
-    let t = BatchNormTensors {
-        x: &gx,
-        count: &gc,
-        gamma: &gg,
-        beta: &gb,
-        y: &gy,
-        running: &grun,
-        dy: &gdy,
-        dx: &gdx,
-        dgamma: &gdg,
-        dbeta: &gdb,
-    };
-    let bn = BatchNormTrain::new(gpu, rows, slots, width, eps as f32, t).unwrap();
-    let mut rec = Recorder::new(gpu, "bn");
-    bn.record_forward(&mut rec);
-    bn.record_backward(&mut rec);
-    rec.run().unwrap();
-    assert_near("y", &read(gpu, &gy), &y, 1e-5);
-    assert_near("dx", &read(gpu, &gdx), &dx, 1e-4);
-    assert_near("dγ", &read(gpu, &gdg), &dg, 1e-5);
-    assert_near("dβ", &read(gpu, &gdb), &db, 1e-5);
-    let n = real.iter().filter(|&&r| r).count() as f64;
-    let want_running: Vec<f64> = mean
-        .iter()
-        .map(|m| 0.1 * m)
-        .chain(var.iter().map(|v| 0.9 + 0.1 * v * n / (n - 1.0)))
-        .collect();
-    assert_near("running", &read(gpu, &grun), &want_running, 1e-5);
+        let g = |l: &str, v: &[f64]| upload(gpu, l, v);
+        let (gx, gg, gb, gdy) = (
+            g("x", &x),
+            g("gamma", &gamma),
+            g("beta", &beta),
+            g("dy", &dy),
+        );
+        let gc = gpu.tensor("counts", &[rows], &counts).unwrap();
+        let running0: Vec<f64> = [vec![0.0; width], vec![1.0; width]].concat();
+        let grun = g("running", &running0);
+        let (gy, gdx) = (
+            gpu.zeros::<f32>("y", &[x.len()]),
+            gpu.zeros::<f32>("dx", &[x.len()]),
+        );
+        let (gdg, gdb) = (
+            gpu.zeros::<f32>("dg", &[width]),
+            gpu.zeros::<f32>("db", &[width]),
+        );
+        let t = BatchNormTensors {
+            x: &gx,
+            count: &gc,
+            gamma: &gg,
+            beta: &gb,
+            y: &gy,
+            running: &grun,
+            dy: &gdy,
+            dx: &gdx,
+            dgamma: &gdg,
+            dbeta: &gdb,
+        };
+        let bn = BatchNormTrain::new(gpu, rows, slots, width, eps as f32, t).unwrap();
+        let mut rec = Recorder::new(gpu, "bn");
+        bn.record_forward(&mut rec);
+        bn.record_backward(&mut rec);
+        rec.run().unwrap();
+        assert_near("y", &read(gpu, &gy), &y, 1e-5);
+        assert_near("dx", &read(gpu, &gdx), &dx, 1e-4);
+        assert_near("dγ", &read(gpu, &gdg), &dg, 1e-5);
+        assert_near("dβ", &read(gpu, &gdb), &db, 1e-5);
+        let n = real.iter().filter(|&&r| r).count() as f64;
+        let want_running: Vec<f64> = mean
+            .iter()
+            .map(|m| 0.1 * m)
+            .chain(var.iter().map(|v| 0.9 + 0.1 * v * n / (n - 1.0)))
+            .collect();
+        assert_near("running", &read(gpu, &grun), &want_running, 1e-5);
     });
 }
 
 #[test]
 fn training_max_pool_routes_the_gradient_to_the_first_maximum() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let (rows, slots, width) = (9, 5, 7);
-    let (h, _, real) = edges(rows, slots, width, 30);
-    // Empty slots are copies of slot 0: perturbing slot 0 moves its copies too.
-    let tie = |h: &[f64]| -> Vec<f64> {
-        let mut t = h.to_vec();
-        for e in (0..rows * slots).filter(|&e| !real[e]) {
-            let first = (e / slots) * slots;
+        let gpu = testing::gpu();
+        let (rows, slots, width) = (9, 5, 7);
+        let (h, _, real) = edges(rows, slots, width, 30);
+        // Empty slots are copies of slot 0: perturbing slot 0 moves its copies too.
+        let tie = |h: &[f64]| -> Vec<f64> {
+            let mut t = h.to_vec();
+            for e in (0..rows * slots).filter(|&e| !real[e]) {
+                let first = (e / slots) * slots;
+                for c in 0..width {
+                    t[e * width + c] = t[first * width + c];
+                }
+            }
+            t
+        };
+        let dout = random(rows * width, -1.0, 1.0, 31);
+        let (out, arg) = pool_cpu::max_pool_argmax(&h, slots, width);
+        let mut want_dh = vec![0.0; h.len()];
+        for r in 0..rows {
             for c in 0..width {
-                t[e * width + c] = t[first * width + c];
+                want_dh[(r * slots + arg[r * width + c] as usize) * width + c] =
+                    dout[r * width + c];
             }
         }
-        t
-    };
-    let dout = random(rows * width, -1.0, 1.0, 31);
-    let (out, arg) = pool_cpu::max_pool_argmax(&h, slots, width);
-    let mut want_dh = vec![0.0; h.len()];
-    for r in 0..rows {
-        for c in 0..width {
-            want_dh[(r * slots + arg[r * width + c] as usize) * width + c] = dout[r * width + c];
-        }
-    }
-    // Slot 0's copies never win: the gradient reaches real edges only.
-    fd_check("dh", &h, &want_dh, |h| {
-        let (o, _) = pool_cpu::max_pool_argmax(&tie(h), slots, width);
-        o.iter().zip(&dout).map(|(a, b)| a * b).sum()
-    });
-    let (gh, gdo) = (upload(gpu, "h", &h), upload(gpu, "dout", &dout));
-    let gout = gpu.zeros::<f32>("out", &[rows * width]);
-    let garg = gpu.zeros::<u32>("arg", &[rows * width]);
-    let gdh = upload(gpu, "dh", &vec![9.0; h.len()]);
-    let t = PoolTensors {
-        h: &gh,
-        out: &gout,
-        arg: &garg,
-        dout: &gdo,
-        dh: &gdh,
-    };
-    let pool = MaxPoolTrain::new(gpu, rows, slots, width, t).unwrap();
-    let mut rec = Recorder::new(gpu, "pool");
-    pool.record_forward(&mut rec);
-    pool.record_backward(&mut rec);
-    rec.run().unwrap();
-    assert_eq!(gpu.read(&garg).unwrap(), arg);
-    assert_near("out", &read(gpu, &gout), &out, 1e-7);
-    assert_near("dh", &read(gpu, &gdh), &want_dh, 1e-7);
+        // Slot 0's copies never win: the gradient reaches real edges only.
+        fd_check("dh", &h, &want_dh, |h| {
+            let (o, _) = pool_cpu::max_pool_argmax(&tie(h), slots, width);
+            o.iter().zip(&dout).map(|(a, b)| a * b).sum()
+        });
+        let (gh, gdo) = (upload(gpu, "h", &h), upload(gpu, "dout", &dout));
+        let gout = gpu.zeros::<f32>("out", &[rows * width]);
+        let garg = gpu.zeros::<u32>("arg", &[rows * width]);
+        let gdh = upload(gpu, "dh", &vec![9.0; h.len()]);
+        let t = PoolTensors {
+            h: &gh,
+            out: &gout,
+            arg: &garg,
+            dout: &gdo,
+            dh: &gdh,
+        };
+        let pool = MaxPoolTrain::new(gpu, rows, slots, width, t).unwrap();
+        let mut rec = Recorder::new(gpu, "pool");
+        pool.record_forward(&mut rec);
+        pool.record_backward(&mut rec);
+        rec.run().unwrap();
+        assert_eq!(gpu.read(&garg).unwrap(), arg);
+        assert_near("out", &read(gpu, &gout), &out, 1e-7);
+        assert_near("dh", &read(gpu, &gdh), &want_dh, 1e-7);
     });
 }
 
 #[test]
 fn edge_backward_scatters_to_shared_sources_and_w_pos() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    // A chunk of two examples (1 and 2) of three; the lists start at offset 7.
-    let s = EdgeShape {
-        n: 20,
-        k: 5,
-        batch: 2,
-        first: 1,
-        slots: 6,
-        width: 8,
-        nbr_offset: 7,
-    };
-    let total = s.first + s.batch;
-    let mut rng = testing::rng(40);
-    let mut nbr = vec![EMPTY; s.nbr_offset + total * s.k * s.slots];
-    for r in 0..total * s.k {
-        let count = rng.random_range(1..=s.slots);
-        for slot in 0..count {
-            // Shared sources: few of them, so many edges add into each.
-            nbr[s.nbr_offset + r * s.slots + slot] = rng.random_range(0..6);
-        }
-    }
-    let pos = random(total * s.n * 4, -1.0, 1.0, 41);
-    let centres = random(total * s.k * 4, -1.0, 1.0, 42);
-    let edges = s.batch * s.k * s.slots;
-    let dpre = random(edges * s.width, -1.0, 1.0, 43);
-    let src_part = random(total * s.n * s.width, -1.0, 1.0, 44);
-    let w_pos = random(3 * s.width, -1.0, 1.0, 45);
-    // L = Σ over real edges of dpre · (src_part[j] + (pos_j − pos_i)·W_pos).
-    let loss = |sp: &[f64], w: &[f64]| -> f64 {
-        let mut l = 0.0;
-        for local in 0..s.batch {
-            let b = s.first + local;
-            for slot in 0..s.k * s.slots {
-                let j = nbr[s.nbr_offset + b * s.k * s.slots + slot];
-                if j == EMPTY {
-                    continue;
-                }
-                let (src, centre) = (b * s.n + j as usize, b * s.k + slot / s.slots);
-                let e = local * s.k * s.slots + slot;
-                for c in 0..s.width {
-                    let rel: f64 = (0..3)
-                        .map(|a| (pos[src * 4 + a] - centres[centre * 4 + a]) * w[a * s.width + c])
-                        .sum();
-                    l += dpre[e * s.width + c] * (sp[src * s.width + c] + rel);
-                }
+        let gpu = testing::gpu();
+        // A chunk of two examples (1 and 2) of three; the lists start at offset 7.
+        let s = EdgeShape {
+            n: 20,
+            k: 5,
+            batch: 2,
+            first: 1,
+            slots: 6,
+            width: 8,
+            nbr_offset: 7,
+        };
+        let total = s.first + s.batch;
+        let mut rng = testing::rng(40);
+        let mut nbr = vec![EMPTY; s.nbr_offset + total * s.k * s.slots];
+        for r in 0..total * s.k {
+            let count = rng.random_range(1..=s.slots);
+            for slot in 0..count {
+                // Shared sources: few of them, so many edges add into each.
+                nbr[s.nbr_offset + r * s.slots + slot] = rng.random_range(0..6);
             }
         }
-        l
-    };
-    let (dsrc, dwpos) = edge_cpu::edge_backward(&s, &pos, &centres, &nbr, &dpre);
-    fd_check("dsrc", &src_part, &dsrc, |sp| loss(sp, &w_pos));
-    fd_check("dW_pos", &w_pos, &dwpos, |w| loss(&src_part, w));
+        let pos = random(total * s.n * 4, -1.0, 1.0, 41);
+        let centres = random(total * s.k * 4, -1.0, 1.0, 42);
+        let edges = s.batch * s.k * s.slots;
+        let dpre = random(edges * s.width, -1.0, 1.0, 43);
+        let src_part = random(total * s.n * s.width, -1.0, 1.0, 44);
+        let w_pos = random(3 * s.width, -1.0, 1.0, 45);
+        // L = Σ over real edges of dpre · (src_part[j] + (pos_j − pos_i)·W_pos).
+        let loss = |sp: &[f64], w: &[f64]| -> f64 {
+            let mut l = 0.0;
+            for local in 0..s.batch {
+                let b = s.first + local;
+                for slot in 0..s.k * s.slots {
+                    let j = nbr[s.nbr_offset + b * s.k * s.slots + slot];
+                    if j == EMPTY {
+                        continue;
+                    }
+                    let (src, centre) = (b * s.n + j as usize, b * s.k + slot / s.slots);
+                    let e = local * s.k * s.slots + slot;
+                    for c in 0..s.width {
+                        let rel: f64 = (0..3)
+                            .map(|a| {
+                                (pos[src * 4 + a] - centres[centre * 4 + a]) * w[a * s.width + c]
+                            })
+                            .sum();
+                        l += dpre[e * s.width + c] * (sp[src * s.width + c] + rel);
+                    }
+                }
+            }
+            l
+        };
+        let (dsrc, dwpos) = edge_cpu::edge_backward(&s, &pos, &centres, &nbr, &dpre);
+        fd_check("dsrc", &src_part, &dsrc, |sp| loss(sp, &w_pos));
+        fd_check("dW_pos", &w_pos, &dwpos, |w| loss(&src_part, w));
 
-    let (gpos, gcen, gdpre) = (
-        upload(gpu, "pos", &pos),
-        upload(gpu, "centres", &centres),
-        upload(gpu, "dpre", &dpre),
-    );
-    let gnbr = gpu.tensor("nbr", &[nbr.len()], &nbr).unwrap();
-    let gdsrc = upload(gpu, "dsrc", &vec![0.25; dsrc.len()]);
-    let gdw = upload(gpu, "dwpos", &vec![0.25; dwpos.len()]);
-    let t = EdgeTensors {
-        pos: &gpos,
-        centres: &gcen,
-        nbr: &gnbr,
-        dpre: &gdpre,
-        dsrc: &gdsrc,
-        dwpos: &gdw,
-    };
-    let back = EdgeBackward::new(gpu, s, t).unwrap();
-    let mut rec = Recorder::new(gpu, "edge backward");
-    back.record(&mut rec);
-    rec.run().unwrap();
-    let plus = |v: &[f64]| v.iter().map(|x| x + 0.25).collect::<Vec<_>>();
-    assert_near("dsrc", &read(gpu, &gdsrc), &plus(&dsrc), 1e-5);
-    assert_near("dW_pos", &read(gpu, &gdw), &plus(&dwpos), 1e-5);
-    // Example 0 is outside the chunk: its sources received nothing.
-    assert!(read(gpu, &gdsrc)[..s.n * s.width]
-        .iter()
-        .all(|&v| v == 0.25));
+        let (gpos, gcen, gdpre) = (
+            upload(gpu, "pos", &pos),
+            upload(gpu, "centres", &centres),
+            upload(gpu, "dpre", &dpre),
+        );
+        let gnbr = gpu.tensor("nbr", &[nbr.len()], &nbr).unwrap();
+        let gdsrc = upload(gpu, "dsrc", &vec![0.25; dsrc.len()]);
+        let gdw = upload(gpu, "dwpos", &vec![0.25; dwpos.len()]);
+        let t = EdgeTensors {
+            pos: &gpos,
+            centres: &gcen,
+            nbr: &gnbr,
+            dpre: &gdpre,
+            dsrc: &gdsrc,
+            dwpos: &gdw,
+        };
+        let back = EdgeBackward::new(gpu, s, t).unwrap();
+        let mut rec = Recorder::new(gpu, "edge backward");
+        back.record(&mut rec);
+        rec.run().unwrap();
+        let plus = |v: &[f64]| v.iter().map(|x| x + 0.25).collect::<Vec<_>>();
+        assert_near("dsrc", &read(gpu, &gdsrc), &plus(&dsrc), 1e-5);
+        assert_near("dW_pos", &read(gpu, &gdw), &plus(&dwpos), 1e-5);
+        // Example 0 is outside the chunk: its sources received nothing.
+        assert!(read(gpu, &gdsrc)[..s.n * s.width]
+            .iter()
+            .all(|&v| v == 0.25));
     });
 }
 
@@ -592,234 +596,234 @@ fn slope(x: &[f32], i: usize, f: &impl Fn(&[f32]) -> f64) -> f64 {
 #[test]
 fn embedding_backward_matches_the_forward_twins_slopes() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let (b, n, f, r, t, d) = (2, 12, 8, 5, 4, 8);
-    let mut rng = testing::rng(50);
-    let labels: Vec<f32> = (0..b * n)
-        .map(|k| {
-            if k % n < r {
-                0.0
-            } else {
-                rng.random_range(0..3) as f32
-            }
-        })
-        .collect();
-    let to32 = |v: Vec<f64>| v.into_iter().map(|x| x as f32).collect::<Vec<f32>>();
-    let label_emb = to32(random(3 * f, -1.0, 1.0, 51));
-    let point_id = to32(random(r * f, -1.0, 1.0, 52));
-    let c = to32(random(b * n * f, -1.0, 1.0, 53));
-    let feat_loss = |le: &[f32], pid: &[f32]| -> f64 {
-        (0..b)
-            .map(|e| {
-                let x = tok_cpu::point_features(&labels[e * n..(e + 1) * n], le, pid, r);
-                x.iter()
-                    .zip(&c[e * n * f..])
-                    .map(|(a, w)| *a as f64 * *w as f64)
-                    .sum::<f64>()
+        let gpu = testing::gpu();
+        let (b, n, f, r, t, d) = (2, 12, 8, 5, 4, 8);
+        let mut rng = testing::rng(50);
+        let labels: Vec<f32> = (0..b * n)
+            .map(|k| {
+                if k % n < r {
+                    0.0
+                } else {
+                    rng.random_range(0..3) as f32
+                }
             })
-            .sum()
-    };
-    let q = to32(random(b * 7, -1.0, 1.0, 54));
-    let consts = to32(random(10 * d, -1.0, 1.0, 55));
-    let feat = to32(random(b * t * d, -1.0, 1.0, 56));
-    let pos: Vec<[f32; 3]> = (0..b * t)
-        .map(|_| [rng.random(), rng.random(), rng.random()])
-        .collect();
-    let c2 = to32(random(b * (t + 2) * d, -1.0, 1.0, 57));
-    let tok_loss = |k: &[f32]| -> f64 {
-        (0..b)
-            .map(|e| {
-                let tok = tok_cpu::point_tokens(
-                    &feat[e * t * d..(e + 1) * t * d],
-                    &pos[e * t..(e + 1) * t],
-                    &q[e * 7..(e + 1) * 7],
-                    k,
-                    [0.0; 3],
-                    [1.0; 3],
-                    d,
-                );
-                tok.iter()
-                    .zip(&c2[e * (t + 2) * d..])
-                    .map(|(a, w)| *a as f64 * *w as f64)
-                    .sum::<f64>()
-            })
-            .sum()
-    };
-    let cloud: Vec<f32> = labels.iter().flat_map(|&l| [0.0, 0.0, 0.0, l]).collect();
-    let up = |l: &str, v: &[f32]| gpu.tensor(l, &[v.len()], v).unwrap();
-    let (gcloud, gdx, gdtok, gq) = (
-        up("cloud", &cloud),
-        up("dx", &c),
-        up("dtok", &c2),
-        up("q", &q),
-    );
-    let (gdl, gdp, gdc) = (
-        gpu.zeros::<f32>("dlabel", &[3 * f]),
-        gpu.zeros::<f32>("dpoint_id", &[r * f]),
-        gpu.zeros::<f32>("dconsts", &[10 * d]),
-    );
-    let fg = FeatureGrads {
-        cloud: &gcloud,
-        dx: &gdx,
-        dlabel: &gdl,
-        dpoint_id: &gdp,
-    };
-    let tg = TokenGrads {
-        dtok: &gdtok,
-        q: &gq,
-        dconsts: &gdc,
-    };
-    let back = EmbeddingBackward::new(gpu, b, n, f, r, t, d, fg, tg).unwrap();
-    let mut rec = Recorder::new(gpu, "embedding backward");
-    back.record(&mut rec);
-    rec.run().unwrap();
-    let want_l: Vec<f64> = (0..3 * f)
-        .map(|i| slope(&label_emb, i, &|v| feat_loss(v, &point_id)))
-        .collect();
-    let want_p: Vec<f64> = (0..r * f)
-        .map(|i| slope(&point_id, i, &|v| feat_loss(&label_emb, v)))
-        .collect();
-    let want_c: Vec<f64> = (0..10 * d).map(|i| slope(&consts, i, &tok_loss)).collect();
-    assert_near("d label embedding", &read(gpu, &gdl), &want_l, 1e-5);
-    assert_near("d point ids", &read(gpu, &gdp), &want_p, 1e-5);
-    assert_near("d token constants", &read(gpu, &gdc), &want_c, 1e-5);
+            .collect();
+        let to32 = |v: Vec<f64>| v.into_iter().map(|x| x as f32).collect::<Vec<f32>>();
+        let label_emb = to32(random(3 * f, -1.0, 1.0, 51));
+        let point_id = to32(random(r * f, -1.0, 1.0, 52));
+        let c = to32(random(b * n * f, -1.0, 1.0, 53));
+        let feat_loss = |le: &[f32], pid: &[f32]| -> f64 {
+            (0..b)
+                .map(|e| {
+                    let x = tok_cpu::point_features(&labels[e * n..(e + 1) * n], le, pid, r);
+                    x.iter()
+                        .zip(&c[e * n * f..])
+                        .map(|(a, w)| *a as f64 * *w as f64)
+                        .sum::<f64>()
+                })
+                .sum()
+        };
+        let q = to32(random(b * 7, -1.0, 1.0, 54));
+        let consts = to32(random(10 * d, -1.0, 1.0, 55));
+        let feat = to32(random(b * t * d, -1.0, 1.0, 56));
+        let pos: Vec<[f32; 3]> = (0..b * t)
+            .map(|_| [rng.random(), rng.random(), rng.random()])
+            .collect();
+        let c2 = to32(random(b * (t + 2) * d, -1.0, 1.0, 57));
+        let tok_loss = |k: &[f32]| -> f64 {
+            (0..b)
+                .map(|e| {
+                    let tok = tok_cpu::point_tokens(
+                        &feat[e * t * d..(e + 1) * t * d],
+                        &pos[e * t..(e + 1) * t],
+                        &q[e * 7..(e + 1) * 7],
+                        k,
+                        [0.0; 3],
+                        [1.0; 3],
+                        d,
+                    );
+                    tok.iter()
+                        .zip(&c2[e * (t + 2) * d..])
+                        .map(|(a, w)| *a as f64 * *w as f64)
+                        .sum::<f64>()
+                })
+                .sum()
+        };
+        let cloud: Vec<f32> = labels.iter().flat_map(|&l| [0.0, 0.0, 0.0, l]).collect();
+        let up = |l: &str, v: &[f32]| gpu.tensor(l, &[v.len()], v).unwrap();
+        let (gcloud, gdx, gdtok, gq) = (
+            up("cloud", &cloud),
+            up("dx", &c),
+            up("dtok", &c2),
+            up("q", &q),
+        );
+        let (gdl, gdp, gdc) = (
+            gpu.zeros::<f32>("dlabel", &[3 * f]),
+            gpu.zeros::<f32>("dpoint_id", &[r * f]),
+            gpu.zeros::<f32>("dconsts", &[10 * d]),
+        );
+        let fg = FeatureGrads {
+            cloud: &gcloud,
+            dx: &gdx,
+            dlabel: &gdl,
+            dpoint_id: &gdp,
+        };
+        let tg = TokenGrads {
+            dtok: &gdtok,
+            q: &gq,
+            dconsts: &gdc,
+        };
+        let back = EmbeddingBackward::new(gpu, b, n, f, r, t, d, fg, tg).unwrap();
+        let mut rec = Recorder::new(gpu, "embedding backward");
+        back.record(&mut rec);
+        rec.run().unwrap();
+        let want_l: Vec<f64> = (0..3 * f)
+            .map(|i| slope(&label_emb, i, &|v| feat_loss(v, &point_id)))
+            .collect();
+        let want_p: Vec<f64> = (0..r * f)
+            .map(|i| slope(&point_id, i, &|v| feat_loss(&label_emb, v)))
+            .collect();
+        let want_c: Vec<f64> = (0..10 * d).map(|i| slope(&consts, i, &tok_loss)).collect();
+        assert_near("d label embedding", &read(gpu, &gdl), &want_l, 1e-5);
+        assert_near("d point ids", &read(gpu, &gdp), &want_p, 1e-5);
+        assert_near("d token constants", &read(gpu, &gdc), &want_c, 1e-5);
     });
 }
 
 #[test]
 fn dropout_masks_are_seeded_reproducible_and_scaled() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let n = 100_000;
-    let x = random(n, -1.0, 1.0, 60);
-    let gx = upload(gpu, "x", &x);
-    let out = gpu.zeros::<f32>("out", &[n]);
-    let drop = Dropout::new(gpu, 0.1, &gx, &out).unwrap();
-    let mut masks = Vec::new();
-    for seed in [7u32, 8] {
-        let mut rec = Recorder::new(gpu, "dropout");
-        drop.set_seed(gpu, seed);
-        drop.record(&mut rec);
-        rec.run().unwrap();
-        let got = read(gpu, &out);
-        let keep: Vec<bool> = (0..n)
-            .map(|i| drop_cpu::keep(seed, i as u32, 0.1))
-            .collect();
-        for i in 0..n {
-            let want = if keep[i] { x[i] / 0.9 } else { 0.0 };
-            assert!(
-                (got[i] - want).abs() < 1e-6,
-                "seed {seed} element {i}: {} vs {want}",
-                got[i]
-            );
+        let gpu = testing::gpu();
+        let n = 100_000;
+        let x = random(n, -1.0, 1.0, 60);
+        let gx = upload(gpu, "x", &x);
+        let out = gpu.zeros::<f32>("out", &[n]);
+        let drop = Dropout::new(gpu, 0.1, &gx, &out).unwrap();
+        let mut masks = Vec::new();
+        for seed in [7u32, 8] {
+            let mut rec = Recorder::new(gpu, "dropout");
+            drop.set_seed(gpu, seed);
+            drop.record(&mut rec);
+            rec.run().unwrap();
+            let got = read(gpu, &out);
+            let keep: Vec<bool> = (0..n)
+                .map(|i| drop_cpu::keep(seed, i as u32, 0.1))
+                .collect();
+            for i in 0..n {
+                let want = if keep[i] { x[i] / 0.9 } else { 0.0 };
+                assert!(
+                    (got[i] - want).abs() < 1e-6,
+                    "seed {seed} element {i}: {} vs {want}",
+                    got[i]
+                );
+            }
+            let kept = keep.iter().filter(|&&k| k).count() as f64 / n as f64;
+            assert!((kept - 0.9).abs() < 0.005, "seed {seed}: kept {kept}");
+            masks.push(keep);
         }
-        let kept = keep.iter().filter(|&&k| k).count() as f64 / n as f64;
-        assert!((kept - 0.9).abs() < 0.005, "seed {seed}: kept {kept}");
-        masks.push(keep);
-    }
-    let differ = masks[0]
-        .iter()
-        .zip(&masks[1])
-        .filter(|(a, b)| a != b)
-        .count();
-    assert!(
-        differ > n / 10,
-        "two seeds share their mask ({differ} differences)"
-    );
-    assert!(Dropout::new(gpu, 1.0, &gx, &out).is_err());
+        let differ = masks[0]
+            .iter()
+            .zip(&masks[1])
+            .filter(|(a, b)| a != b)
+            .count();
+        assert!(
+            differ > n / 10,
+            "two seeds share their mask ({differ} differences)"
+        );
+        assert!(Dropout::new(gpu, 1.0, &gx, &out).is_err());
 
-    // The accumulating form adds the dropped values to what `out` holds.
-    let base = random(n, -1.0, 1.0, 61);
-    let acc = upload(gpu, "acc", &base);
-    let add = Dropout::accumulating(gpu, 0.1, &gx, &acc).unwrap();
-    add.set_seed(gpu, 7);
-    let mut rec = Recorder::new(gpu, "dropout add");
-    add.record(&mut rec);
-    rec.run().unwrap();
-    let want: Vec<f64> = (0..n)
-        .map(|i| base[i] + if masks[0][i] { x[i] / 0.9 } else { 0.0 })
-        .collect();
-    assert_near("accumulated dropout", &read(gpu, &acc), &want, 1e-6);
+        // The accumulating form adds the dropped values to what `out` holds.
+        let base = random(n, -1.0, 1.0, 61);
+        let acc = upload(gpu, "acc", &base);
+        let add = Dropout::accumulating(gpu, 0.1, &gx, &acc).unwrap();
+        add.set_seed(gpu, 7);
+        let mut rec = Recorder::new(gpu, "dropout add");
+        add.record(&mut rec);
+        rec.run().unwrap();
+        let want: Vec<f64> = (0..n)
+            .map(|i| base[i] + if masks[0][i] { x[i] / 0.9 } else { 0.0 })
+            .collect();
+        assert_near("accumulated dropout", &read(gpu, &acc), &want, 1e-6);
     });
 }
 
 #[test]
 fn group_norm_backward_matches_its_twin_and_differences() {
     testing::each_device(|| {
-    use avoid_everything::gpu::groupnorm::{cpu as gn_fwd_cpu, group_norm, GroupNormShape};
-    use avoid_everything::train::backward::groupnorm::{
-        cpu as gn_cpu, GroupNormBackward, GroupNormGrads,
-    };
-    let gpu = testing::gpu();
-    for activation in [Activation::None, Activation::LeakyRelu] {
-        let s = GroupNormShape {
-            rows: 5,
-            channels: 24,
-            groups: 4,
-            activation,
+        use avoid_everything::gpu::groupnorm::{cpu as gn_fwd_cpu, group_norm, GroupNormShape};
+        use avoid_everything::train::backward::groupnorm::{
+            cpu as gn_cpu, GroupNormBackward, GroupNormGrads,
         };
-        let n = s.rows * s.channels;
-        let x = random(n, -2.0, 2.0, 80);
-        let gamma = random(s.channels, 0.5, 1.5, 81);
-        let beta = random(s.channels, -0.5, 0.5, 82);
-        let c = random(n, -1.0, 1.0, 83);
-        // The f64 forward is the GPU forward's twin.
-        let f32s = |v: &[f64]| v.iter().map(|&a| a as f32).collect::<Vec<f32>>();
-        let fwd: Vec<f64> = gn_fwd_cpu::group_norm(&f32s(&x), s, &f32s(&gamma), &f32s(&beta))
-            .iter()
-            .map(|&v| v as f64)
-            .collect();
-        assert_near(
-            "forward",
-            &gn_cpu::group_norm(&x, s, &gamma, &beta),
-            &fwd,
-            1e-5,
-        );
-        let (dx, dg, db) = gn_cpu::group_norm_backward(&x, s, &gamma, &beta, &c);
-        let loss = |x: &[f64], g: &[f64], b: &[f64]| -> f64 {
-            gn_cpu::group_norm(x, s, g, b)
+        let gpu = testing::gpu();
+        for activation in [Activation::None, Activation::LeakyRelu] {
+            let s = GroupNormShape {
+                rows: 5,
+                channels: 24,
+                groups: 4,
+                activation,
+            };
+            let n = s.rows * s.channels;
+            let x = random(n, -2.0, 2.0, 80);
+            let gamma = random(s.channels, 0.5, 1.5, 81);
+            let beta = random(s.channels, -0.5, 0.5, 82);
+            let c = random(n, -1.0, 1.0, 83);
+            // The f64 forward is the GPU forward's twin.
+            let f32s = |v: &[f64]| v.iter().map(|&a| a as f32).collect::<Vec<f32>>();
+            let fwd: Vec<f64> = gn_fwd_cpu::group_norm(&f32s(&x), s, &f32s(&gamma), &f32s(&beta))
                 .iter()
-                .zip(&c)
-                .map(|(a, b)| a * b)
-                .sum()
-        };
-        fd_check("dx", &x, &dx, |v| loss(v, &gamma, &beta));
-        fd_check("dγ", &gamma, &dg, |v| loss(&x, v, &beta));
-        fd_check("dβ", &beta, &db, |v| loss(&x, &gamma, v));
-        let (gx, gg, gb, gc) = (
-            upload(gpu, "x", &x),
-            upload(gpu, "γ", &gamma),
-            upload(gpu, "β", &beta),
-            upload(gpu, "dout", &c),
-        );
-        let out = gpu.zeros::<f32>("out", &[n]);
-        let gdx = upload(gpu, "dx", &vec![3.0; n]);
-        // dγ and dβ accumulate onto what they hold.
-        let gdg = upload(gpu, "dγ", &vec![1.0; s.channels]);
-        let gdb = upload(gpu, "dβ", &vec![1.0; s.channels]);
-        let fwd = group_norm(gpu, &gx, s, &gg, &gb, &out).unwrap();
-        let back = GroupNormBackward::new(
-            gpu,
-            s,
-            GroupNormGrads {
-                x: &gx,
-                gamma: &gg,
-                out: &out,
-                dout: &gc,
-                dx: &gdx,
-                dgamma: &gdg,
-                dbeta: &gdb,
-            },
-        )
-        .unwrap();
-        let mut rec = Recorder::new(gpu, "group norm backward");
-        rec.dispatch(&fwd);
-        back.record(&mut rec);
-        rec.run().unwrap();
-        let plus1 = |v: &[f64]| v.iter().map(|a| a + 1.0).collect::<Vec<_>>();
-        assert_near(&format!("dx ({activation:?})"), &read(gpu, &gdx), &dx, 1e-4);
-        assert_near("dγ", &read(gpu, &gdg), &plus1(&dg), 1e-5);
-        assert_near("dβ", &read(gpu, &gdb), &plus1(&db), 1e-5);
-    }
+                .map(|&v| v as f64)
+                .collect();
+            assert_near(
+                "forward",
+                &gn_cpu::group_norm(&x, s, &gamma, &beta),
+                &fwd,
+                1e-5,
+            );
+            let (dx, dg, db) = gn_cpu::group_norm_backward(&x, s, &gamma, &beta, &c);
+            let loss = |x: &[f64], g: &[f64], b: &[f64]| -> f64 {
+                gn_cpu::group_norm(x, s, g, b)
+                    .iter()
+                    .zip(&c)
+                    .map(|(a, b)| a * b)
+                    .sum()
+            };
+            fd_check("dx", &x, &dx, |v| loss(v, &gamma, &beta));
+            fd_check("dγ", &gamma, &dg, |v| loss(&x, v, &beta));
+            fd_check("dβ", &beta, &db, |v| loss(&x, &gamma, v));
+            let (gx, gg, gb, gc) = (
+                upload(gpu, "x", &x),
+                upload(gpu, "γ", &gamma),
+                upload(gpu, "β", &beta),
+                upload(gpu, "dout", &c),
+            );
+            let out = gpu.zeros::<f32>("out", &[n]);
+            let gdx = upload(gpu, "dx", &vec![3.0; n]);
+            // dγ and dβ accumulate onto what they hold.
+            let gdg = upload(gpu, "dγ", &vec![1.0; s.channels]);
+            let gdb = upload(gpu, "dβ", &vec![1.0; s.channels]);
+            let fwd = group_norm(gpu, &gx, s, &gg, &gb, &out).unwrap();
+            let back = GroupNormBackward::new(
+                gpu,
+                s,
+                GroupNormGrads {
+                    x: &gx,
+                    gamma: &gg,
+                    out: &out,
+                    dout: &gc,
+                    dx: &gdx,
+                    dgamma: &gdg,
+                    dbeta: &gdb,
+                },
+            )
+            .unwrap();
+            let mut rec = Recorder::new(gpu, "group norm backward");
+            rec.dispatch(&fwd);
+            back.record(&mut rec);
+            rec.run().unwrap();
+            let plus1 = |v: &[f64]| v.iter().map(|a| a + 1.0).collect::<Vec<_>>();
+            assert_near(&format!("dx ({activation:?})"), &read(gpu, &gdx), &dx, 1e-4);
+            assert_near("dγ", &read(gpu, &gdg), &plus1(&dg), 1e-5);
+            assert_near("dβ", &read(gpu, &gdb), &plus1(&db), 1e-5);
+        }
     });
 }

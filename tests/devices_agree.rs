@@ -42,7 +42,13 @@ fn an_evaluation_agrees_on_both_devices() {
     };
     let [a, b] = devices().map(|g| demo::run(g, &opts, &mut |_| {}).unwrap());
     let mut worst = 0.0f64;
-    for (i, (x, y)) in a.evaluation.outcomes.iter().zip(&b.evaluation.outcomes).enumerate() {
+    for (i, (x, y)) in a
+        .evaluation
+        .outcomes
+        .iter()
+        .zip(&b.evaluation.outcomes)
+        .enumerate()
+    {
         assert_eq!(x.status, y.status, "problem {i}: status");
         assert_eq!(x.trajectory.len(), y.trajectory.len(), "problem {i}: steps");
         for (p, q) in x.trajectory.iter().zip(&y.trajectory) {
@@ -55,10 +61,20 @@ fn an_evaluation_agrees_on_both_devices() {
     assert!(worst <= 1e-3, "states differ by {worst} rad");
     let (sa, sb) = (a.evaluation.summary(), b.evaluation.summary());
     let rates = |s: &avoid_everything::eval::metrics::Summary| {
-        (s.success_rate, s.reaching_success_rate, s.collision_rate, s.self_collision_rate)
+        (
+            s.success_rate,
+            s.reaching_success_rate,
+            s.collision_rate,
+            s.self_collision_rate,
+        )
     };
     assert_eq!(rates(&sa), rates(&sb), "metrics");
-    close("mean position error", sa.mean_position_error_cm, sb.mean_position_error_cm, 1e-3);
+    close(
+        "mean position error",
+        sa.mean_position_error_cm,
+        sb.mean_position_error_cm,
+        1e-3,
+    );
 }
 
 #[test]
@@ -77,12 +93,23 @@ fn a_training_run_agrees_on_both_devices() {
             ..TrainerOptions::default()
         };
         let data = synthetic_data(&robot).unwrap();
-        let mut t = Trainer::new(gpu, &robot, &ModelWeights::MpiFormer(w.clone()), data, opts).unwrap();
+        let mut t =
+            Trainer::new(gpu, &robot, &ModelWeights::MpiFormer(w.clone()), data, opts).unwrap();
         (0..3).map(|_| t.step(gpu).unwrap()).collect::<Vec<_>>()
     });
     for (s, (x, y)) in losses[0].iter().zip(&losses[1]).enumerate() {
-        close(&format!("step {s} point match"), x.point_match, y.point_match, 1e-3);
-        close(&format!("step {s} collision"), x.collision, y.collision, 1e-3);
+        close(
+            &format!("step {s} point match"),
+            x.point_match,
+            y.point_match,
+            1e-3,
+        );
+        close(
+            &format!("step {s} collision"),
+            x.collision,
+            y.collision,
+            1e-3,
+        );
     }
 }
 
@@ -125,9 +152,20 @@ fn a_rope_round_agrees_on_both_devices() {
         seen
     });
     assert_eq!(runs[0].len(), runs[1].len(), "iterations");
-    assert!(runs[0].iter().any(|it| it.collided > 0), "nothing collided: nothing compared");
+    assert!(
+        runs[0].iter().any(|it| it.collided > 0),
+        "nothing collided: nothing compared"
+    );
     for (x, y) in runs[0].iter().zip(&runs[1]) {
-        let counts = |i: &IterationStats| (i.rolled_out, i.reached, i.collided, i.corrected, i.correction_failed);
+        let counts = |i: &IterationStats| {
+            (
+                i.rolled_out,
+                i.reached,
+                i.collided,
+                i.corrected,
+                i.correction_failed,
+            )
+        };
         assert_eq!(counts(x), counts(y), "iteration {}", x.iteration);
         match (&x.update, &y.update) {
             (Some(u), Some(v)) => close("update loss", u.total, v.total, 1e-3),

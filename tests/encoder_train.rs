@@ -85,14 +85,14 @@ fn reference(s: &LayerShape, p: &[Vec<f64>], x: &[f64], drop: Option<(u32, f64)>
 #[test]
 fn the_training_layer_matches_the_reference_and_its_differences() {
     testing::each_device(|| {
-    check_layer(None);
+        check_layer(None);
     });
 }
 
 #[test]
 fn the_layer_with_dropout_matches_the_reference_with_its_masks() {
     testing::each_device(|| {
-    check_layer(Some((2024, 0.1)));
+        check_layer(Some((2024, 0.1)));
     });
 }
 

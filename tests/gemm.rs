@@ -96,311 +96,311 @@ const SHAPES: &[(usize, usize, usize)] = &[
 #[test]
 fn strided_matches_cpu_at_odd_shapes() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let mut rng = testing::rng(11);
-    for &(m, k, n) in SHAPES {
-        run_case(gpu, &mut rng, GemmSpec::new(m, k, n), GemmVariant::Strided);
-    }
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(11);
+        for &(m, k, n) in SHAPES {
+            run_case(gpu, &mut rng, GemmSpec::new(m, k, n), GemmVariant::Strided);
+        }
     });
 }
 
 #[test]
 fn vec4_matches_cpu_where_it_applies() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let mut rng = testing::rng(12);
-    for &(m, k, n) in &[
-        (1, 8, 512),
-        (100, 512, 2048),
-        (98, 260, 516),
-        (5, 4, 4),
-        (37, 12, 20),
-        (131, 64, 68),
-    ] {
-        run_case(gpu, &mut rng, GemmSpec::new(m, k, n), GemmVariant::Vec4);
-    }
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(12);
+        for &(m, k, n) in &[
+            (1, 8, 512),
+            (100, 512, 2048),
+            (98, 260, 516),
+            (5, 4, 4),
+            (37, 12, 20),
+            (131, 64, 68),
+        ] {
+            run_case(gpu, &mut rng, GemmSpec::new(m, k, n), GemmVariant::Vec4);
+        }
     });
 }
 
 #[test]
 fn auto_variant_choice_follows_the_layout() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let a = gpu.zeros::<f32>("a", &[100 * 512]);
-    let b = gpu.zeros::<f32>("b", &[512 * 12]);
-    let c = gpu.zeros::<f32>("c", &[100 * 12]);
-    let aligned = Gemm::new(gpu, GemmSpec::new(100, 512, 12), &a, &b, None, &c).unwrap();
-    assert_eq!(aligned.variant(), GemmVariant::Vec4);
-    let odd = Gemm::new(gpu, GemmSpec::new(100, 512, 7), &a, &b, None, &c).unwrap();
-    assert_eq!(odd.variant(), GemmVariant::Strided);
+        let gpu = testing::gpu();
+        let a = gpu.zeros::<f32>("a", &[100 * 512]);
+        let b = gpu.zeros::<f32>("b", &[512 * 12]);
+        let c = gpu.zeros::<f32>("c", &[100 * 12]);
+        let aligned = Gemm::new(gpu, GemmSpec::new(100, 512, 12), &a, &b, None, &c).unwrap();
+        assert_eq!(aligned.variant(), GemmVariant::Vec4);
+        let odd = Gemm::new(gpu, GemmSpec::new(100, 512, 7), &a, &b, None, &c).unwrap();
+        assert_eq!(odd.variant(), GemmVariant::Strided);
     });
 }
 
 #[test]
 fn transposes_bias_activations_and_batches() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let mut rng = testing::rng(13);
-    for act in [
-        Activation::None,
-        Activation::Relu,
-        Activation::Gelu,
-        Activation::LeakyRelu,
-    ] {
-        let (m, k, n) = (19, 24, 36);
-        let specs = [
-            GemmSpec::new(m, k, n).with_bias().activation(act),
-            GemmSpec::new(m, k, n).trans_a().with_bias().activation(act),
-            GemmSpec::new(m, k, n).trans_b().with_bias().activation(act),
-            GemmSpec::new(m, k, n).trans_a().trans_b().activation(act),
-            GemmSpec::new(m, k, n)
-                .batched(3)
-                .with_bias()
-                .activation(act),
-            GemmSpec::new(m, k, n)
-                .trans_b()
-                .batched(5)
-                .accumulate()
-                .activation(act),
-        ];
-        for spec in specs {
-            run_case(gpu, &mut rng, spec, GemmVariant::Strided);
-            if spec.fits_vec4() {
-                run_case(gpu, &mut rng, spec, GemmVariant::Vec4);
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(13);
+        for act in [
+            Activation::None,
+            Activation::Relu,
+            Activation::Gelu,
+            Activation::LeakyRelu,
+        ] {
+            let (m, k, n) = (19, 24, 36);
+            let specs = [
+                GemmSpec::new(m, k, n).with_bias().activation(act),
+                GemmSpec::new(m, k, n).trans_a().with_bias().activation(act),
+                GemmSpec::new(m, k, n).trans_b().with_bias().activation(act),
+                GemmSpec::new(m, k, n).trans_a().trans_b().activation(act),
+                GemmSpec::new(m, k, n)
+                    .batched(3)
+                    .with_bias()
+                    .activation(act),
+                GemmSpec::new(m, k, n)
+                    .trans_b()
+                    .batched(5)
+                    .accumulate()
+                    .activation(act),
+            ];
+            for spec in specs {
+                run_case(gpu, &mut rng, spec, GemmVariant::Strided);
+                if spec.fits_vec4() {
+                    run_case(gpu, &mut rng, spec, GemmVariant::Vec4);
+                }
             }
         }
-    }
     });
 }
 
 #[test]
 fn gelu_is_the_exact_erf_form_over_a_wide_range() {
     testing::each_device(|| {
-    // GELU(x) on x in [-8, 8] through a 1×1×N product with A = 1.
-    let gpu = testing::gpu();
-    let n = 4001;
-    let xs: Vec<f32> = (0..n)
-        .map(|i| -8.0 + 16.0 * i as f32 / (n - 1) as f32)
-        .collect();
-    let spec = GemmSpec::new(1, 1, n).activation(Activation::Gelu);
-    let a = gpu.tensor("one", &[1], &[1.0f32]).unwrap();
-    let b = gpu.tensor("x", &[n], &xs).unwrap();
-    let c = testing::poisoned(gpu, "gelu", &[n]);
-    let gemm = Gemm::new(gpu, spec, &a, &b, None, &c).unwrap();
-    let mut rec = Recorder::new(gpu, "gelu");
-    gemm.record(&mut rec);
-    rec.run().unwrap();
-    let got = gpu.read(&c).unwrap();
-    let want: Vec<f32> = xs
-        .iter()
-        .map(|&x| cpu::activate(x as f64, Activation::Gelu) as f32)
-        .collect();
-    // erf approximation error 1.5e-7, times |x|/2, plus f32 rounding.
-    testing::assert_close(
-        "gelu",
-        &got,
-        &want,
-        testing::Tolerance {
-            abs: 1e-6,
-            rel: 1e-6,
-        },
-    );
+        // GELU(x) on x in [-8, 8] through a 1×1×N product with A = 1.
+        let gpu = testing::gpu();
+        let n = 4001;
+        let xs: Vec<f32> = (0..n)
+            .map(|i| -8.0 + 16.0 * i as f32 / (n - 1) as f32)
+            .collect();
+        let spec = GemmSpec::new(1, 1, n).activation(Activation::Gelu);
+        let a = gpu.tensor("one", &[1], &[1.0f32]).unwrap();
+        let b = gpu.tensor("x", &[n], &xs).unwrap();
+        let c = testing::poisoned(gpu, "gelu", &[n]);
+        let gemm = Gemm::new(gpu, spec, &a, &b, None, &c).unwrap();
+        let mut rec = Recorder::new(gpu, "gelu");
+        gemm.record(&mut rec);
+        rec.run().unwrap();
+        let got = gpu.read(&c).unwrap();
+        let want: Vec<f32> = xs
+            .iter()
+            .map(|&x| cpu::activate(x as f64, Activation::Gelu) as f32)
+            .collect();
+        // erf approximation error 1.5e-7, times |x|/2, plus f32 rounding.
+        testing::assert_close(
+            "gelu",
+            &got,
+            &want,
+            testing::Tolerance {
+                abs: 1e-6,
+                rel: 1e-6,
+            },
+        );
     });
 }
 
 #[test]
 fn strided_views_write_only_their_slice() {
     testing::each_device(|| {
-    // C is a 6-column slice (columns 3..9) of a 10-column buffer; B is a slice too.
-    let gpu = testing::gpu();
-    let mut rng = testing::rng(14);
-    let mut spec = GemmSpec::new(9, 5, 6);
-    spec.b.offset = 7;
-    spec.b.row_stride = 11;
-    spec.c.offset = 3;
-    spec.c.row_stride = 10;
-    run_case(gpu, &mut rng, spec, GemmVariant::Strided);
+        // C is a 6-column slice (columns 3..9) of a 10-column buffer; B is a slice too.
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(14);
+        let mut spec = GemmSpec::new(9, 5, 6);
+        spec.b.offset = 7;
+        spec.b.row_stride = 11;
+        spec.c.offset = 3;
+        spec.c.row_stride = 10;
+        run_case(gpu, &mut rng, spec, GemmVariant::Strided);
     });
 }
 
 #[test]
 fn bad_shapes_are_typed_errors() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let a = gpu.zeros::<f32>("a", &[10 * 4]);
-    let b = gpu.zeros::<f32>("b", &[4 * 3]);
-    let c = gpu.zeros::<f32>("c", &[10 * 3]);
-    let short_c = gpu.zeros::<f32>("c", &[29]);
-    assert!(Gemm::new(gpu, GemmSpec::new(10, 4, 3), &a, &b, None, &c).is_ok());
-    let err = Gemm::new(gpu, GemmSpec::new(10, 4, 3), &a, &b, None, &short_c)
+        let gpu = testing::gpu();
+        let a = gpu.zeros::<f32>("a", &[10 * 4]);
+        let b = gpu.zeros::<f32>("b", &[4 * 3]);
+        let c = gpu.zeros::<f32>("c", &[10 * 3]);
+        let short_c = gpu.zeros::<f32>("c", &[29]);
+        assert!(Gemm::new(gpu, GemmSpec::new(10, 4, 3), &a, &b, None, &c).is_ok());
+        let err = Gemm::new(gpu, GemmSpec::new(10, 4, 3), &a, &b, None, &short_c)
+            .err()
+            .unwrap();
+        assert!(
+            err.to_string().contains("operand C") && err.to_string().contains("at least 30"),
+            "{err}"
+        );
+        let err = Gemm::new(gpu, GemmSpec::new(10, 4, 3).with_bias(), &a, &b, None, &c)
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains("bias"), "{err}");
+        let err = Gemm::with_variant(
+            gpu,
+            GemmSpec::new(10, 4, 3),
+            GemmVariant::Vec4,
+            GemmTuning::for_gpu(gpu),
+            &a,
+            &b,
+            None,
+            &c,
+        )
         .err()
         .unwrap();
-    assert!(
-        err.to_string().contains("operand C") && err.to_string().contains("at least 30"),
-        "{err}"
-    );
-    let err = Gemm::new(gpu, GemmSpec::new(10, 4, 3).with_bias(), &a, &b, None, &c)
-        .err()
-        .unwrap();
-    assert!(err.to_string().contains("bias"), "{err}");
-    let err = Gemm::with_variant(
-        gpu,
-        GemmSpec::new(10, 4, 3),
-        GemmVariant::Vec4,
-        GemmTuning::for_gpu(gpu),
-        &a,
-        &b,
-        None,
-        &c,
-    )
-    .err()
-    .unwrap();
-    assert!(err.to_string().contains("vec4"), "{err}");
-    let err = Gemm::new(gpu, GemmSpec::new(0, 4, 3), &a, &b, None, &c)
-        .err()
-        .unwrap();
-    assert!(err.to_string().contains("positive"), "{err}");
+        assert!(err.to_string().contains("vec4"), "{err}");
+        let err = Gemm::new(gpu, GemmSpec::new(0, 4, 3), &a, &b, None, &c)
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains("positive"), "{err}");
     });
 }
 
 #[test]
 fn a_chain_of_gemms_is_one_submit() {
     testing::each_device(|| {
-    // A two-layer MLP recorded into one encoder: one pass, one submit.
-    let gpu = testing::gpu();
-    let mut rng = testing::rng(15);
-    let x = gpu
-        .tensor(
-            "x",
-            &[64 * 16],
-            &testing::uniform(&mut rng, 64 * 16, -1.0, 1.0),
+        // A two-layer MLP recorded into one encoder: one pass, one submit.
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(15);
+        let x = gpu
+            .tensor(
+                "x",
+                &[64 * 16],
+                &testing::uniform(&mut rng, 64 * 16, -1.0, 1.0),
+            )
+            .unwrap();
+        let w1 = gpu
+            .tensor(
+                "w1",
+                &[16 * 32],
+                &testing::uniform(&mut rng, 16 * 32, -1.0, 1.0),
+            )
+            .unwrap();
+        let w2 = gpu
+            .tensor(
+                "w2",
+                &[32 * 8],
+                &testing::uniform(&mut rng, 32 * 8, -1.0, 1.0),
+            )
+            .unwrap();
+        let h = gpu.zeros::<f32>("h", &[64 * 32]);
+        let y = gpu.zeros::<f32>("y", &[64 * 8]);
+        let l1 = Gemm::new(
+            gpu,
+            GemmSpec::new(64, 16, 32).activation(Activation::Relu),
+            &x,
+            &w1,
+            None,
+            &h,
         )
         .unwrap();
-    let w1 = gpu
-        .tensor(
-            "w1",
-            &[16 * 32],
-            &testing::uniform(&mut rng, 16 * 32, -1.0, 1.0),
-        )
-        .unwrap();
-    let w2 = gpu
-        .tensor(
-            "w2",
-            &[32 * 8],
-            &testing::uniform(&mut rng, 32 * 8, -1.0, 1.0),
-        )
-        .unwrap();
-    let h = gpu.zeros::<f32>("h", &[64 * 32]);
-    let y = gpu.zeros::<f32>("y", &[64 * 8]);
-    let l1 = Gemm::new(
-        gpu,
-        GemmSpec::new(64, 16, 32).activation(Activation::Relu),
-        &x,
-        &w1,
-        None,
-        &h,
-    )
-    .unwrap();
-    let l2 = Gemm::new(gpu, GemmSpec::new(64, 32, 8), &h, &w2, None, &y).unwrap();
-    let ((), used) = counters::count(|| {
-        let mut rec = Recorder::new(gpu, "mlp");
-        l1.record(&mut rec);
-        l2.record(&mut rec);
-        rec.run().unwrap();
-    });
-    assert_eq!(
-        (used.dispatches, used.passes, used.submits),
-        (2, 1, 1),
-        "{used}"
-    );
-    assert_eq!(used.uploads + used.readbacks, 0, "{used}");
-    // And the chained result is right.
-    let xs = gpu.read(&x).unwrap();
-    let (w1s, w2s) = (gpu.read(&w1).unwrap(), gpu.read(&w2).unwrap());
-    let mut hs = vec![0.0; 64 * 32];
-    cpu::gemm(
-        &GemmSpec::new(64, 16, 32).activation(Activation::Relu),
-        &xs,
-        &w1s,
-        None,
-        &mut hs,
-    );
-    let mut ys = vec![0.0; 64 * 8];
-    cpu::gemm(&GemmSpec::new(64, 32, 8), &hs, &w2s, None, &mut ys);
-    testing::assert_close(
-        "mlp",
-        &gpu.read(&y).unwrap(),
-        &ys,
-        testing::Tolerance {
-            abs: 1e-4,
-            rel: 1e-5,
-        },
-    );
+        let l2 = Gemm::new(gpu, GemmSpec::new(64, 32, 8), &h, &w2, None, &y).unwrap();
+        let ((), used) = counters::count(|| {
+            let mut rec = Recorder::new(gpu, "mlp");
+            l1.record(&mut rec);
+            l2.record(&mut rec);
+            rec.run().unwrap();
+        });
+        assert_eq!(
+            (used.dispatches, used.passes, used.submits),
+            (2, 1, 1),
+            "{used}"
+        );
+        assert_eq!(used.uploads + used.readbacks, 0, "{used}");
+        // And the chained result is right.
+        let xs = gpu.read(&x).unwrap();
+        let (w1s, w2s) = (gpu.read(&w1).unwrap(), gpu.read(&w2).unwrap());
+        let mut hs = vec![0.0; 64 * 32];
+        cpu::gemm(
+            &GemmSpec::new(64, 16, 32).activation(Activation::Relu),
+            &xs,
+            &w1s,
+            None,
+            &mut hs,
+        );
+        let mut ys = vec![0.0; 64 * 8];
+        cpu::gemm(&GemmSpec::new(64, 32, 8), &hs, &w2s, None, &mut ys);
+        testing::assert_close(
+            "mlp",
+            &gpu.read(&y).unwrap(),
+            &ys,
+            testing::Tolerance {
+                abs: 1e-4,
+                rel: 1e-5,
+            },
+        );
     });
 }
 
 #[test]
 fn row_norm_is_layernorm_before_the_product() {
     testing::each_device(|| {
-    // Rows with an offset and spread like a residual stream. Tolerance
-    // 1e-4·(1 + |want|): the kernel forms (A·B)/σ − μ/σ·ΣB in f32, so
-    // rounding scales with the un-normalised product (|μ|·√K·|B|), not with
-    // the result; measured ≤ 7e-6 here.
-    let gpu = testing::gpu();
-    let mut rng = testing::rng(16);
-    let cases = [(100, 512, 1536), (37, 64, 20), (5, 12, 7), (1, 512, 2048)];
-    for (m, k, n) in cases {
-        let mut a = testing::uniform(&mut rng, m * k, -2.0, 2.0);
-        for (i, v) in a.iter_mut().enumerate() {
-            *v += 0.3 * ((i / k) % 5) as f32 - 0.6;
-        }
-        let b = testing::uniform(&mut rng, k * n, -0.1, 0.1);
-        let bias = testing::uniform(&mut rng, n, -0.5, 0.5);
-        let spec = GemmSpec::new(m, k, n)
-            .row_norm(1e-5)
-            .with_bias()
-            .activation(Activation::Gelu);
-        let (ga, gb, gbias) = (
-            gpu.tensor("a", &[m * k], &a).unwrap(),
-            gpu.tensor("b", &[k * n], &b).unwrap(),
-            gpu.tensor("bias", &[n], &bias).unwrap(),
-        );
-        let mut want = vec![0.0; m * n];
-        cpu::gemm(&spec, &a, &b, Some(&bias), &mut want);
-        for variant in [GemmVariant::Strided, GemmVariant::Vec4] {
-            if variant == GemmVariant::Vec4 && !spec.fits_vec4() {
-                continue;
+        // Rows with an offset and spread like a residual stream. Tolerance
+        // 1e-4·(1 + |want|): the kernel forms (A·B)/σ − μ/σ·ΣB in f32, so
+        // rounding scales with the un-normalised product (|μ|·√K·|B|), not with
+        // the result; measured ≤ 7e-6 here.
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(16);
+        let cases = [(100, 512, 1536), (37, 64, 20), (5, 12, 7), (1, 512, 2048)];
+        for (m, k, n) in cases {
+            let mut a = testing::uniform(&mut rng, m * k, -2.0, 2.0);
+            for (i, v) in a.iter_mut().enumerate() {
+                *v += 0.3 * ((i / k) % 5) as f32 - 0.6;
             }
-            let gc = testing::poisoned(gpu, "c", &[m * n]);
-            let g = Gemm::with_variant(
-                gpu,
-                spec,
-                variant,
-                GemmTuning::for_gpu(gpu),
-                &ga,
-                &gb,
-                Some(&gbias),
-                &gc,
-            )
-            .unwrap();
-            let mut rec = Recorder::new(gpu, "row norm");
-            g.record(&mut rec);
-            rec.run().unwrap();
-            let cmp = testing::compare(
-                &gpu.read(&gc).unwrap(),
-                &want,
-                testing::Tolerance {
-                    abs: 1e-4,
-                    rel: 1e-4,
-                },
+            let b = testing::uniform(&mut rng, k * n, -0.1, 0.1);
+            let bias = testing::uniform(&mut rng, n, -0.5, 0.5);
+            let spec = GemmSpec::new(m, k, n)
+                .row_norm(1e-5)
+                .with_bias()
+                .activation(Activation::Gelu);
+            let (ga, gb, gbias) = (
+                gpu.tensor("a", &[m * k], &a).unwrap(),
+                gpu.tensor("b", &[k * n], &b).unwrap(),
+                gpu.tensor("bias", &[n], &bias).unwrap(),
             );
-            println!(
-                "row_norm {variant:?} {m}x{k}x{n}: max abs {:e}",
-                cmp.max_abs
-            );
-            testing::assert_comparison(&format!("row_norm {variant:?} {m}x{k}x{n}"), &cmp);
+            let mut want = vec![0.0; m * n];
+            cpu::gemm(&spec, &a, &b, Some(&bias), &mut want);
+            for variant in [GemmVariant::Strided, GemmVariant::Vec4] {
+                if variant == GemmVariant::Vec4 && !spec.fits_vec4() {
+                    continue;
+                }
+                let gc = testing::poisoned(gpu, "c", &[m * n]);
+                let g = Gemm::with_variant(
+                    gpu,
+                    spec,
+                    variant,
+                    GemmTuning::for_gpu(gpu),
+                    &ga,
+                    &gb,
+                    Some(&gbias),
+                    &gc,
+                )
+                .unwrap();
+                let mut rec = Recorder::new(gpu, "row norm");
+                g.record(&mut rec);
+                rec.run().unwrap();
+                let cmp = testing::compare(
+                    &gpu.read(&gc).unwrap(),
+                    &want,
+                    testing::Tolerance {
+                        abs: 1e-4,
+                        rel: 1e-4,
+                    },
+                );
+                println!(
+                    "row_norm {variant:?} {m}x{k}x{n}: max abs {:e}",
+                    cmp.max_abs
+                );
+                testing::assert_comparison(&format!("row_norm {variant:?} {m}x{k}x{n}"), &cmp);
+            }
         }
-    }
     });
 }
 
@@ -413,13 +413,27 @@ fn short_wide_and_matrix_vector_products_match_cpu() {
         let gpu = testing::gpu();
         let mut rng = testing::rng(17);
         let specs = [
-            GemmSpec::new(1, 1024, 2048).trans_b().with_bias().activation(Activation::LeakyRelu),
-            GemmSpec::new(1, 512, 2048).with_bias().activation(Activation::Gelu),
-            GemmSpec::new(3, 512, 1536).trans_b().accumulate().activation(Activation::Gelu),
+            GemmSpec::new(1, 1024, 2048)
+                .trans_b()
+                .with_bias()
+                .activation(Activation::LeakyRelu),
+            GemmSpec::new(1, 512, 2048)
+                .with_bias()
+                .activation(Activation::Gelu),
+            GemmSpec::new(3, 512, 1536)
+                .trans_b()
+                .accumulate()
+                .activation(Activation::Gelu),
             GemmSpec::new(2, 300, 700).trans_a().with_bias(),
             GemmSpec::new(4, 256, 520).batched(3).accumulate(),
-            GemmSpec::new(100, 512, 2048).trans_b().with_bias().activation(Activation::Relu),
-            GemmSpec::new(120, 300, 900).trans_a().accumulate().activation(Activation::Gelu),
+            GemmSpec::new(100, 512, 2048)
+                .trans_b()
+                .with_bias()
+                .activation(Activation::Relu),
+            GemmSpec::new(120, 300, 900)
+                .trans_a()
+                .accumulate()
+                .activation(Activation::Gelu),
         ];
         for spec in specs {
             run_case(gpu, &mut rng, spec, GemmVariant::Strided);
@@ -434,7 +448,9 @@ fn a_gemm_taller_than_one_grid_runs_as_several_dispatches() {
     testing::each_device(|| {
         let gpu = testing::gpu();
         let mut rng = testing::rng(18);
-        let spec = GemmSpec::new(2_097_120 + 37, 2, 4).with_bias().activation(Activation::Relu);
+        let spec = GemmSpec::new(2_097_120 + 37, 2, 4)
+            .with_bias()
+            .activation(Activation::Relu);
         let ((), used) = avoid_everything::gpu::counters::count(|| {
             run_case(gpu, &mut rng, spec, GemmVariant::Strided)
         });

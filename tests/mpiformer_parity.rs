@@ -113,36 +113,36 @@ fn check(fixture: &Fixture) {
 #[test]
 fn small_mpiformer_matches_the_pytorch_reference_stage_by_stage() {
     testing::each_device(|| {
-    let bytes = std::fs::read(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/assets/fixtures/mpiformer_small.safetensors"
-    ))
-    .unwrap();
-    check(&Fixture { bytes });
+        let bytes = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/assets/fixtures/mpiformer_small.safetensors"
+        ))
+        .unwrap();
+        check(&Fixture { bytes });
     });
 }
 
 #[test]
 fn full_size_fixture_when_present() {
     testing::each_device(|| {
-    // The full fixture is ~100 MB: made by `tools/reference/mpiformer_reference.py --config full`,
-    // not committed. Without it this test checks the small fixture's config instead.
-    match std::env::var_os("AVOID_FULL_FIXTURE") {
-        Some(path) => check(&Fixture {
-            bytes: std::fs::read(path).unwrap(),
-        }),
-        None => {
-            let bytes = std::fs::read(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/assets/fixtures/mpiformer_small.safetensors"
-            ))
-            .unwrap();
-            let w = Fixture { bytes }.weights();
-            assert_eq!(
-                (w.config.d_model, w.config.n_layers, w.config.tokens()),
-                (64, 2, 15)
-            );
+        // The full fixture is ~100 MB: made by `tools/reference/mpiformer_reference.py --config full`,
+        // not committed. Without it this test checks the small fixture's config instead.
+        match std::env::var_os("AVOID_FULL_FIXTURE") {
+            Some(path) => check(&Fixture {
+                bytes: std::fs::read(path).unwrap(),
+            }),
+            None => {
+                let bytes = std::fs::read(concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/assets/fixtures/mpiformer_small.safetensors"
+                ))
+                .unwrap();
+                let w = Fixture { bytes }.weights();
+                assert_eq!(
+                    (w.config.d_model, w.config.n_layers, w.config.tokens()),
+                    (64, 2, 15)
+                );
+            }
         }
-    }
     });
 }

@@ -42,129 +42,129 @@ fn loaded(
 #[test]
 fn every_parameter_gradient_matches_pytorch() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let f = fixture();
-    let (_, model) = loaded(gpu, &f);
-    model.zero_grads(gpu).unwrap();
-    let mut rec = Recorder::new(gpu, "train step");
-    model.record_forward(&mut rec);
-    model.record_backward(&mut rec);
-    rec.run().unwrap();
+        let gpu = testing::gpu();
+        let f = fixture();
+        let (_, model) = loaded(gpu, &f);
+        model.zero_grads(gpu).unwrap();
+        let mut rec = Recorder::new(gpu, "train step");
+        model.record_forward(&mut rec);
+        model.record_backward(&mut rec);
+        rec.run().unwrap();
 
-    let (_, want_delta) = f.f32("train.delta_q");
-    testing::assert_close(
-        "Δq̃ (training mode)",
-        &gpu.read(&model.delta).unwrap(),
-        &want_delta,
-        testing::Tolerance::rel(1e-4),
-    );
-    let grads = model.gradients(gpu).unwrap();
-    let names: Vec<String> = f
-        .st()
-        .names()
-        .iter()
-        .filter_map(|n| n.strip_prefix("grad.").map(String::from))
-        .collect();
-    assert!(names.len() > 50, "{} gradients in the fixture", names.len());
-    for name in &names {
-        let (_, want) = f.f32(&format!("grad.{name}"));
-        let got = grads
-            .get(name)
-            .unwrap_or_else(|| panic!("no gradient for {name}"));
-        assert_eq!(got.len(), want.len(), "{name}");
-        let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
-        for (i, (a, b)) in got.iter().zip(&want).enumerate() {
-            assert!(
-                (a - b).abs() <= 2e-3 * scale + 1e-6,
-                "{name}[{i}]: ours {a}, PyTorch {b} (scale {scale})"
-            );
+        let (_, want_delta) = f.f32("train.delta_q");
+        testing::assert_close(
+            "Δq̃ (training mode)",
+            &gpu.read(&model.delta).unwrap(),
+            &want_delta,
+            testing::Tolerance::rel(1e-4),
+        );
+        let grads = model.gradients(gpu).unwrap();
+        let names: Vec<String> = f
+            .st()
+            .names()
+            .iter()
+            .filter_map(|n| n.strip_prefix("grad.").map(String::from))
+            .collect();
+        assert!(names.len() > 50, "{} gradients in the fixture", names.len());
+        for name in &names {
+            let (_, want) = f.f32(&format!("grad.{name}"));
+            let got = grads
+                .get(name)
+                .unwrap_or_else(|| panic!("no gradient for {name}"));
+            assert_eq!(got.len(), want.len(), "{name}");
+            let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
+            for (i, (a, b)) in got.iter().zip(&want).enumerate() {
+                assert!(
+                    (a - b).abs() <= 2e-3 * scale + 1e-6,
+                    "{name}[{i}]: ours {a}, PyTorch {b} (scale {scale})"
+                );
+            }
         }
-    }
-    // Nothing we compute is missing from the reference (the running statistics take none).
-    for name in grads.keys() {
-        assert!(names.contains(name), "{name} has no reference gradient");
-    }
+        // Nothing we compute is missing from the reference (the running statistics take none).
+        for name in grads.keys() {
+            assert!(names.contains(name), "{name} has no reference gradient");
+        }
     });
 }
 
 #[test]
 fn two_optimiser_steps_update_the_weights_as_pytorch() {
     testing::each_device(|| {
-    use avoid_everything::train::adamw::{AdamW, AdamWOptions};
-    use avoid_everything::train::mpiformer::Which;
-    let gpu = testing::gpu();
-    let f = fixture();
-    let (w, model) = loaded(gpu, &f);
-    // Loading and exporting is the identity (transposes, splits and packing undone).
-    assert_eq!(model.weights(gpu).unwrap(), w);
-    let before = model.export(gpu, Which::Params).unwrap();
-    let lr = f.f32("train.lr").1[0] as f64;
-    let opts = AdamWOptions {
-        min_lr: lr,
-        max_lr: lr,
-        warmup_steps: 0,
-        ..AdamWOptions::default()
-    };
-    let mut opt = AdamW::group(gpu, &model.parameters(), opts).unwrap();
-    for step in 1..=2 {
-        model.zero_grads(gpu).unwrap();
-        let mut rec = Recorder::new(gpu, "train step");
-        model.record_forward(&mut rec);
-        model.record_backward(&mut rec);
-        opt.record_step(gpu, &mut rec);
-        rec.run().unwrap();
-        let after = model.export(gpu, Which::Params).unwrap();
-        let (mut compared, mut total, mut worst) = (0usize, 0usize, 0.0f64);
-        let mut off = Vec::new();
-        for (name, w0) in &before {
-            let (_, want) = f.f32(&format!("step{step}.{name}"));
-            let (_, g) = f.f32(&format!("grad.{name}"));
-            let got = &after[name];
-            let scale = g.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-            for i in 0..w0.len() {
-                total += 1;
-                let (ours, theirs) = ((got[i] - w0[i]) as f64, (want[i] - w0[i]) as f64);
-                // An AdamW update moves a weight at most ~lr per step.
-                assert!(
-                    ours.abs() <= 1.05 * lr * step as f64,
-                    "step {step} {name}[{i}]: update {ours}"
-                );
-                // Where the gradient's sign is well determined, the updates agree.
-                if g[i].abs() > (1e-2 * scale).max(1e-6) {
-                    compared += 1;
-                    let e = (ours - theirs).abs() / lr;
-                    worst = worst.max(e);
-                    if e > 0.02 {
-                        off.push(format!("{name}[{i}]: {e:.3}·lr"));
+        use avoid_everything::train::adamw::{AdamW, AdamWOptions};
+        use avoid_everything::train::mpiformer::Which;
+        let gpu = testing::gpu();
+        let f = fixture();
+        let (w, model) = loaded(gpu, &f);
+        // Loading and exporting is the identity (transposes, splits and packing undone).
+        assert_eq!(model.weights(gpu).unwrap(), w);
+        let before = model.export(gpu, Which::Params).unwrap();
+        let lr = f.f32("train.lr").1[0] as f64;
+        let opts = AdamWOptions {
+            min_lr: lr,
+            max_lr: lr,
+            warmup_steps: 0,
+            ..AdamWOptions::default()
+        };
+        let mut opt = AdamW::group(gpu, &model.parameters(), opts).unwrap();
+        for step in 1..=2 {
+            model.zero_grads(gpu).unwrap();
+            let mut rec = Recorder::new(gpu, "train step");
+            model.record_forward(&mut rec);
+            model.record_backward(&mut rec);
+            opt.record_step(gpu, &mut rec);
+            rec.run().unwrap();
+            let after = model.export(gpu, Which::Params).unwrap();
+            let (mut compared, mut total, mut worst) = (0usize, 0usize, 0.0f64);
+            let mut off = Vec::new();
+            for (name, w0) in &before {
+                let (_, want) = f.f32(&format!("step{step}.{name}"));
+                let (_, g) = f.f32(&format!("grad.{name}"));
+                let got = &after[name];
+                let scale = g.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+                for i in 0..w0.len() {
+                    total += 1;
+                    let (ours, theirs) = ((got[i] - w0[i]) as f64, (want[i] - w0[i]) as f64);
+                    // An AdamW update moves a weight at most ~lr per step.
+                    assert!(
+                        ours.abs() <= 1.05 * lr * step as f64,
+                        "step {step} {name}[{i}]: update {ours}"
+                    );
+                    // Where the gradient's sign is well determined, the updates agree.
+                    if g[i].abs() > (1e-2 * scale).max(1e-6) {
+                        compared += 1;
+                        let e = (ours - theirs).abs() / lr;
+                        worst = worst.max(e);
+                        if e > 0.02 {
+                            off.push(format!("{name}[{i}]: {e:.3}·lr"));
+                        }
                     }
                 }
             }
-        }
-        assert!(
-            compared * 2 > total,
-            "step {step}: only {compared} of {total} updates compared"
-        );
-        eprintln!("step {step}: {compared} of {total} updates compared, {} off by > 2 % of lr, worst {worst:.4}·lr", off.len());
-        if step == 1 {
-            // One step is Adam's first: the updates agree within 2 % of lr everywhere.
             assert!(
-                off.is_empty(),
-                "step 1: {} updates off by more than 2 % of lr: {:?}",
-                off.len(),
-                &off[..off.len().min(5)]
+                compared * 2 > total,
+                "step {step}: only {compared} of {total} updates compared"
             );
-        } else {
-            // The second step's gradients are at the first step's weights, where
-            // the two implementations' last-bit differences can move a max-pool's
-            // winner or a ReLU's side: nearly all updates still agree.
-            assert!(
-                off.len() * 100 < compared,
-                "step 2: {} of {compared} updates off by more than 2 % of lr",
-                off.len()
-            );
-            assert!(worst < 0.5, "step 2: an update off by {worst}·lr");
+            eprintln!("step {step}: {compared} of {total} updates compared, {} off by > 2 % of lr, worst {worst:.4}·lr", off.len());
+            if step == 1 {
+                // One step is Adam's first: the updates agree within 2 % of lr everywhere.
+                assert!(
+                    off.is_empty(),
+                    "step 1: {} updates off by more than 2 % of lr: {:?}",
+                    off.len(),
+                    &off[..off.len().min(5)]
+                );
+            } else {
+                // The second step's gradients are at the first step's weights, where
+                // the two implementations' last-bit differences can move a max-pool's
+                // winner or a ReLU's side: nearly all updates still agree.
+                assert!(
+                    off.len() * 100 < compared,
+                    "step 2: {} of {compared} updates off by more than 2 % of lr",
+                    off.len()
+                );
+                assert!(worst < 0.5, "step 2: an update off by {worst}·lr");
+            }
         }
-    }
-    assert_eq!(opt.steps, 2);
+        assert_eq!(opt.steps, 2);
     });
 }

@@ -129,16 +129,16 @@ fn check(fixture: &Fixture) {
 #[test]
 fn mpinets_matches_the_pytorch_reference_stage_by_stage() {
     testing::each_device(|| {
-    let bytes = std::fs::read(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/assets/fixtures/mpinets_small.safetensors"
-    ))
-    .unwrap();
-    check(&Fixture(bytes));
-    // The full-size fixture (~80 MB, `tools/reference/mpinets_reference.py --config full`)
-    // is not committed; it runs when named.
-    if let Some(path) = std::env::var_os("AVOID_MPINETS_FULL_FIXTURE") {
-        check(&Fixture(std::fs::read(path).unwrap()));
-    }
+        let bytes = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/assets/fixtures/mpinets_small.safetensors"
+        ))
+        .unwrap();
+        check(&Fixture(bytes));
+        // The full-size fixture (~80 MB, `tools/reference/mpinets_reference.py --config full`)
+        // is not committed; it runs when named.
+        if let Some(path) = std::env::var_os("AVOID_MPINETS_FULL_FIXTURE") {
+            check(&Fixture(std::fs::read(path).unwrap()));
+        }
     });
 }

@@ -61,138 +61,138 @@ fn block(centre: [f64; 3], dims: [f64; 3]) -> Cuboid {
 #[test]
 fn depth_is_the_distance_along_the_optical_axis() {
     testing::each_device(|| {
-    // A wall whose near face is at x = 2, and a box in front of its middle
-    // with its near face at x = 1.2: depth 2 and 1.2 exactly (f32: 1e-5).
-    let gpu = testing::gpu();
-    let robot = Robot::panda().unwrap();
-    let k = small_intrinsics();
-    let scene = Obstacles {
-        cuboids: vec![
-            block([2.05, 0.0, 1.0], [0.1, 20.0, 20.0]),
-            block([1.3, 0.0, 1.0], [0.2, 0.2, 0.2]),
-        ],
-        cylinders: vec![],
-    };
-    // The robot far behind the camera, out of view.
-    let mut rig =
-        DepthRig::new(gpu, &robot, 1, 2, k, [[-9.0, -9.0, -9.0], [9.0, 9.0, 9.0]]).unwrap();
-    let mut away = robot.neutral.clone();
-    away[0] = 3.0;
-    let pose = DMat4::from_translation(DVec3::new(0.0, 0.0, 0.0)) * looking_along_x();
-    let frame = rig
-        .render(
-            gpu,
-            &[View {
-                camera: pose,
-                obstacles: &scene,
-                q: Some(&away),
-            }],
-        )
-        .unwrap()
-        .remove(0);
-    let centre = (60 * 160 + 80) as usize;
-    assert!(
-        (frame.depth[centre] - 1.2).abs() < 1e-5,
-        "{}",
-        frame.depth[centre]
-    );
-    assert_eq!(frame.seg[centre], SEG_SCENE);
-    let corner = 0;
-    assert!(
-        (frame.depth[corner] - 2.0).abs() < 1e-5,
-        "{}",
-        frame.depth[corner]
-    );
-    // Back-projected points lie on those faces.
-    assert!(
-        frame.points.len() == 160 * 120,
-        "every pixel sees the wall: {}",
-        frame.points.len()
-    );
-    for p in &frame.points {
-        let on_wall = (p[0] - 2.0).abs() < 1e-4;
-        let on_box = (p[0] - 1.2).abs() < 1e-4
-            && p[1].abs() <= 0.1 + 1e-4
-            && (p[2] - 1.0).abs() <= 0.1 + 1e-4;
-        assert!(on_wall || on_box, "{p:?}");
-    }
+        // A wall whose near face is at x = 2, and a box in front of its middle
+        // with its near face at x = 1.2: depth 2 and 1.2 exactly (f32: 1e-5).
+        let gpu = testing::gpu();
+        let robot = Robot::panda().unwrap();
+        let k = small_intrinsics();
+        let scene = Obstacles {
+            cuboids: vec![
+                block([2.05, 0.0, 1.0], [0.1, 20.0, 20.0]),
+                block([1.3, 0.0, 1.0], [0.2, 0.2, 0.2]),
+            ],
+            cylinders: vec![],
+        };
+        // The robot far behind the camera, out of view.
+        let mut rig =
+            DepthRig::new(gpu, &robot, 1, 2, k, [[-9.0, -9.0, -9.0], [9.0, 9.0, 9.0]]).unwrap();
+        let mut away = robot.neutral.clone();
+        away[0] = 3.0;
+        let pose = DMat4::from_translation(DVec3::new(0.0, 0.0, 0.0)) * looking_along_x();
+        let frame = rig
+            .render(
+                gpu,
+                &[View {
+                    camera: pose,
+                    obstacles: &scene,
+                    q: Some(&away),
+                }],
+            )
+            .unwrap()
+            .remove(0);
+        let centre = (60 * 160 + 80) as usize;
+        assert!(
+            (frame.depth[centre] - 1.2).abs() < 1e-5,
+            "{}",
+            frame.depth[centre]
+        );
+        assert_eq!(frame.seg[centre], SEG_SCENE);
+        let corner = 0;
+        assert!(
+            (frame.depth[corner] - 2.0).abs() < 1e-5,
+            "{}",
+            frame.depth[corner]
+        );
+        // Back-projected points lie on those faces.
+        assert!(
+            frame.points.len() == 160 * 120,
+            "every pixel sees the wall: {}",
+            frame.points.len()
+        );
+        for p in &frame.points {
+            let on_wall = (p[0] - 2.0).abs() < 1e-4;
+            let on_box = (p[0] - 1.2).abs() < 1e-4
+                && p[1].abs() <= 0.1 + 1e-4
+                && (p[2] - 1.0).abs() <= 0.1 + 1e-4;
+            assert!(on_wall || on_box, "{p:?}");
+        }
     });
 }
 
 #[test]
 fn frames_match_the_cpu_twin_and_mask_the_robot() {
     testing::each_device(|| {
-    // Silhouette pixels may differ (a ray grazing an edge in f32 vs f64): at
-    // most 0.5 % of the pixels differ in segment or by more than 1e-4 m in depth.
-    let gpu = testing::gpu();
-    let robot = Robot::panda().unwrap();
-    let k = small_intrinsics();
-    let (scene, camera, _) = cubby_view(201, true);
-    let q = robot.neutral.clone();
-    let mut rig = DepthRig::new(gpu, &robot, 2, scene.primitives().len(), k, BOUNDS).unwrap();
-    // The same view with the robot, and without it.
-    let frames = rig
-        .render(
-            gpu,
-            &[
-                View {
-                    camera,
-                    obstacles: &scene,
-                    q: Some(&q),
-                },
-                View {
-                    camera,
-                    obstacles: &scene,
-                    q: None,
-                },
-            ],
-        )
-        .unwrap();
-    let poses = robot.fk(&q).unwrap();
-    let spheres: Vec<(DVec3, f64)> = robot
-        .spheres
-        .scene_all
-        .iter()
-        .map(|s| (poses[s.frame].transform_point3(s.centre), s.radius))
-        .collect();
-    let (depth, seg) = cpu::render(&k, camera, &scene, &spheres);
-    let f = &frames[0];
-    // A pixel differs if its segment does, or its depth by more than 1e-4 m
-    // (a ray grazing an edge hits the shelf in one and the wall in the other).
-    let differ = (0..seg.len())
-        .filter(|&i| f.seg[i] != seg[i] || (f.depth[i] - depth[i]).abs() > 1e-4)
-        .count();
-    assert!(
-        differ * 200 <= seg.len(),
-        "{differ} of {} pixels differ",
-        seg.len()
-    );
-    let robot_px = seg.iter().filter(|&&s| s == SEG_ROBOT).count();
-    let scene_px = seg.iter().filter(|&&s| s == SEG_SCENE).count();
-    assert!(
-        robot_px > 100 && scene_px > 1000,
-        "the view sees both: {robot_px} robot, {scene_px} scene pixels"
-    );
-    let want = cpu::points(&k, camera, &f.depth, &f.seg, BOUNDS);
-    assert_eq!(f.points.len(), want.len());
-    for (a, b) in f.points.iter().zip(&want) {
-        for c in 0..3 {
-            assert!((a[c] - b[c]).abs() < 1e-4, "{a:?} vs {b:?}");
+        // Silhouette pixels may differ (a ray grazing an edge in f32 vs f64): at
+        // most 0.5 % of the pixels differ in segment or by more than 1e-4 m in depth.
+        let gpu = testing::gpu();
+        let robot = Robot::panda().unwrap();
+        let k = small_intrinsics();
+        let (scene, camera, _) = cubby_view(201, true);
+        let q = robot.neutral.clone();
+        let mut rig = DepthRig::new(gpu, &robot, 2, scene.primitives().len(), k, BOUNDS).unwrap();
+        // The same view with the robot, and without it.
+        let frames = rig
+            .render(
+                gpu,
+                &[
+                    View {
+                        camera,
+                        obstacles: &scene,
+                        q: Some(&q),
+                    },
+                    View {
+                        camera,
+                        obstacles: &scene,
+                        q: None,
+                    },
+                ],
+            )
+            .unwrap();
+        let poses = robot.fk(&q).unwrap();
+        let spheres: Vec<(DVec3, f64)> = robot
+            .spheres
+            .scene_all
+            .iter()
+            .map(|s| (poses[s.frame].transform_point3(s.centre), s.radius))
+            .collect();
+        let (depth, seg) = cpu::render(&k, camera, &scene, &spheres);
+        let f = &frames[0];
+        // A pixel differs if its segment does, or its depth by more than 1e-4 m
+        // (a ray grazing an edge hits the shelf in one and the wall in the other).
+        let differ = (0..seg.len())
+            .filter(|&i| f.seg[i] != seg[i] || (f.depth[i] - depth[i]).abs() > 1e-4)
+            .count();
+        assert!(
+            differ * 200 <= seg.len(),
+            "{differ} of {} pixels differ",
+            seg.len()
+        );
+        let robot_px = seg.iter().filter(|&&s| s == SEG_ROBOT).count();
+        let scene_px = seg.iter().filter(|&&s| s == SEG_SCENE).count();
+        assert!(
+            robot_px > 100 && scene_px > 1000,
+            "the view sees both: {robot_px} robot, {scene_px} scene pixels"
+        );
+        let want = cpu::points(&k, camera, &f.depth, &f.seg, BOUNDS);
+        assert_eq!(f.points.len(), want.len());
+        for (a, b) in f.points.iter().zip(&want) {
+            for c in 0..3 {
+                assert!((a[c] - b[c]).abs() < 1e-4, "{a:?} vs {b:?}");
+            }
         }
-    }
-    // Masking: robot pixels give no points; every scene pixel of the robot's
-    // frame is the same scene pixel without the robot (it only occludes).
-    let without = &frames[1];
-    for i in 0..seg.len() {
-        if f.seg[i] == SEG_SCENE {
-            assert_eq!(without.seg[i], SEG_SCENE);
-            assert_eq!(without.depth[i], f.depth[i]);
+        // Masking: robot pixels give no points; every scene pixel of the robot's
+        // frame is the same scene pixel without the robot (it only occludes).
+        let without = &frames[1];
+        for i in 0..seg.len() {
+            if f.seg[i] == SEG_SCENE {
+                assert_eq!(without.seg[i], SEG_SCENE);
+                assert_eq!(without.depth[i], f.depth[i]);
+            }
         }
-    }
-    assert!(
-        without.points.len() > f.points.len(),
-        "the robot hides part of the scene"
-    );
+        assert!(
+            without.points.len() > f.points.len(),
+            "the robot hides part of the scene"
+        );
     });
 }
 
@@ -259,235 +259,238 @@ fn downsampling_draws_without_replacement() {
 #[test]
 fn depth_observations_lie_on_the_obstacles_and_follow_the_seed() {
     testing::each_device(|| {
-    use avoid_everything::eval::{load_problems, max_primitives, Observe, Observer, DEPTH_BOUNDS};
-    let gpu = testing::gpu();
-    let robot = Robot::panda().unwrap();
-    let problems = load_problems(
-        concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/assets/fixtures/official_train.hdf5"
+        use avoid_everything::eval::{
+            load_problems, max_primitives, Observe, Observer, DEPTH_BOUNDS,
+        };
+        let gpu = testing::gpu();
+        let robot = Robot::panda().unwrap();
+        let problems = load_problems(
+            concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/assets/fixtures/official_train.hdf5"
+            )
+            .as_ref(),
+            &robot,
         )
-        .as_ref(),
-        &robot,
-    )
-    .unwrap();
-    let how = |seed| Observe::Depth {
-        seed,
-        jitter: CameraJitter::default(),
-    };
-    let mut observer = Observer::new(gpu, how(4), &robot, 2, max_primitives(&problems)).unwrap();
-    let a = observer.points(gpu, &problems, 0, 1024).unwrap();
-    assert_eq!(a.len(), problems.len());
-    for (p, pts) in problems.iter().zip(&a) {
-        assert_eq!(pts.len(), 1024);
-        for q in pts {
-            let d = p
-                .obstacles
-                .sdf(DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64));
-            // A back-projected f32 depth: on the surface within 1 mm.
-            assert!(d.abs() < 1e-3, "{q:?} is {d} m from the scene");
-            assert!((0..3).all(|c| q[c] >= DEPTH_BOUNDS[0][c] && q[c] <= DEPTH_BOUNDS[1][c]));
+        .unwrap();
+        let how = |seed| Observe::Depth {
+            seed,
+            jitter: CameraJitter::default(),
+        };
+        let mut observer =
+            Observer::new(gpu, how(4), &robot, 2, max_primitives(&problems)).unwrap();
+        let a = observer.points(gpu, &problems, 0, 1024).unwrap();
+        assert_eq!(a.len(), problems.len());
+        for (p, pts) in problems.iter().zip(&a) {
+            assert_eq!(pts.len(), 1024);
+            for q in pts {
+                let d = p
+                    .obstacles
+                    .sdf(DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64));
+                // A back-projected f32 depth: on the surface within 1 mm.
+                assert!(d.abs() < 1e-3, "{q:?} is {d} m from the scene");
+                assert!((0..3).all(|c| q[c] >= DEPTH_BOUNDS[0][c] && q[c] <= DEPTH_BOUNDS[1][c]));
+            }
         }
-    }
-    assert_eq!(
-        observer.points(gpu, &problems, 0, 1024).unwrap(),
-        a,
-        "the same seed, the same clouds"
-    );
-    let mut other = Observer::new(gpu, how(5), &robot, 2, max_primitives(&problems)).unwrap();
-    assert_ne!(other.points(gpu, &problems, 0, 1024).unwrap(), a);
+        assert_eq!(
+            observer.points(gpu, &problems, 0, 1024).unwrap(),
+            a,
+            "the same seed, the same clouds"
+        );
+        let mut other = Observer::new(gpu, how(5), &robot, 2, max_primitives(&problems)).unwrap();
+        assert_ne!(other.points(gpu, &problems, 0, 1024).unwrap(), a);
     });
 }
 
 #[test]
 fn a_real_frame_loses_the_robot_by_its_geometry() {
     testing::each_device(|| {
-    // A rendered frame stands in for a real camera: its depth image, saved as
-    // a 16-bit PNG in millimetres and read back, goes through back-projection
-    // and geometric robot masking, against the twins.
-    use avoid_everything::perception::depth::{CameraFrame, ROBOT_MARGIN_M};
-    use avoid_everything::perception::image::{load_depth, save_depth_png};
-    let gpu = testing::gpu();
-    let robot = Robot::panda().unwrap();
-    let k = small_intrinsics();
-    let (scene, camera, _) = cubby_view(204, true);
-    let q = robot.neutral.clone();
-    let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
-    let rendered = rig
-        .render(
-            gpu,
-            &[View {
-                camera,
-                obstacles: &scene,
-                q: Some(&q),
-            }],
-        )
-        .unwrap()
-        .remove(0);
-    let path = std::env::temp_dir().join(format!("avoid-depth-{}.png", std::process::id()));
-    save_depth_png(&rendered.depth, k.width, k.height, &path).unwrap();
-    let depth = load_depth(&path, &k).unwrap();
-    std::fs::remove_file(&path).ok();
-    for (a, b) in depth.iter().zip(&rendered.depth) {
-        assert!(
-            (a - b).abs() <= 0.0005 + 1e-6,
-            "millimetre rounding: {a} vs {b}"
-        );
-    }
-    let got = rig
-        .observe(
-            gpu,
-            &[CameraFrame {
-                camera,
-                depth: &depth,
-                q: &q,
-            }],
-        )
-        .unwrap()
-        .remove(0);
-    // The twins: every pixel back-projected, then the robot's spheres cut out.
-    let poses = robot.fk(&q).unwrap();
-    let spheres: Vec<(DVec3, f64)> = robot
-        .spheres
-        .scene_all
-        .iter()
-        .map(|s| (poses[s.frame].transform_point3(s.centre), s.radius))
-        .collect();
-    let all_scene = vec![SEG_SCENE; depth.len()];
-    let want = cpu::mask(
-        &cpu::points(&k, camera, &depth, &all_scene, BOUNDS),
-        &spheres,
-        ROBOT_MARGIN_M as f64,
-    );
-    // f32 against f64 at the margin's edge: a handful of points may fall either side.
-    assert!(
-        got.len().abs_diff(want.len()) * 500 <= want.len(),
-        "{} vs {}",
-        got.len(),
-        want.len()
-    );
-    for p in &got {
-        let p = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-        let clear = spheres
+        // A rendered frame stands in for a real camera: its depth image, saved as
+        // a 16-bit PNG in millimetres and read back, goes through back-projection
+        // and geometric robot masking, against the twins.
+        use avoid_everything::perception::depth::{CameraFrame, ROBOT_MARGIN_M};
+        use avoid_everything::perception::image::{load_depth, save_depth_png};
+        let gpu = testing::gpu();
+        let robot = Robot::panda().unwrap();
+        let k = small_intrinsics();
+        let (scene, camera, _) = cubby_view(204, true);
+        let q = robot.neutral.clone();
+        let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
+        let rendered = rig
+            .render(
+                gpu,
+                &[View {
+                    camera,
+                    obstacles: &scene,
+                    q: Some(&q),
+                }],
+            )
+            .unwrap()
+            .remove(0);
+        let path = std::env::temp_dir().join(format!("avoid-depth-{}.png", std::process::id()));
+        save_depth_png(&rendered.depth, k.width, k.height, &path).unwrap();
+        let depth = load_depth(&path, &k).unwrap();
+        std::fs::remove_file(&path).ok();
+        for (a, b) in depth.iter().zip(&rendered.depth) {
+            assert!(
+                (a - b).abs() <= 0.0005 + 1e-6,
+                "millimetre rounding: {a} vs {b}"
+            );
+        }
+        let got = rig
+            .observe(
+                gpu,
+                &[CameraFrame {
+                    camera,
+                    depth: &depth,
+                    q: &q,
+                }],
+            )
+            .unwrap()
+            .remove(0);
+        // The twins: every pixel back-projected, then the robot's spheres cut out.
+        let poses = robot.fk(&q).unwrap();
+        let spheres: Vec<(DVec3, f64)> = robot
+            .spheres
+            .scene_all
             .iter()
-            .all(|&(c, r)| p.distance(c) >= r + ROBOT_MARGIN_M as f64 - 1e-4);
-        assert!(clear, "{p} is on the robot");
-    }
-    // Everything the segmentation called the robot is gone; the scene stays
-    // (but for points within the margin of the robot).
-    assert!(got.len() < rendered.points.len() + 1);
-    assert!(
-        got.len() * 100 >= rendered.points.len() * 95,
-        "{} of {}",
-        got.len(),
-        rendered.points.len()
-    );
-    // A depth image of the wrong size is refused.
-    assert!(rig
-        .observe(
-            gpu,
-            &[CameraFrame {
-                camera,
-                depth: &depth[1..],
-                q: &q
-            }]
-        )
-        .is_err());
+            .map(|s| (poses[s.frame].transform_point3(s.centre), s.radius))
+            .collect();
+        let all_scene = vec![SEG_SCENE; depth.len()];
+        let want = cpu::mask(
+            &cpu::points(&k, camera, &depth, &all_scene, BOUNDS),
+            &spheres,
+            ROBOT_MARGIN_M as f64,
+        );
+        // f32 against f64 at the margin's edge: a handful of points may fall either side.
+        assert!(
+            got.len().abs_diff(want.len()) * 500 <= want.len(),
+            "{} vs {}",
+            got.len(),
+            want.len()
+        );
+        for p in &got {
+            let p = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let clear = spheres
+                .iter()
+                .all(|&(c, r)| p.distance(c) >= r + ROBOT_MARGIN_M as f64 - 1e-4);
+            assert!(clear, "{p} is on the robot");
+        }
+        // Everything the segmentation called the robot is gone; the scene stays
+        // (but for points within the margin of the robot).
+        assert!(got.len() < rendered.points.len() + 1);
+        assert!(
+            got.len() * 100 >= rendered.points.len() * 95,
+            "{} of {}",
+            got.len(),
+            rendered.points.len()
+        );
+        // A depth image of the wrong size is refused.
+        assert!(rig
+            .observe(
+                gpu,
+                &[CameraFrame {
+                    camera,
+                    depth: &depth[1..],
+                    q: &q
+                }]
+            )
+            .is_err());
     });
 }
 
 #[test]
 fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
     testing::each_device(|| {
-    use avoid_everything::perception::camera::Calibration;
-    use avoid_everything::perception::image::save_depth_png;
-    use avoid_everything::scene::problem::Pose;
-    let gpu = testing::gpu();
-    let robot = Robot::panda().unwrap();
-    let k = Intrinsics::default();
-    let (scene, camera, _) = cubby_view(205, false);
-    let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
-    let q = robot.neutral.clone();
-    let frame = rig
-        .render(
-            gpu,
-            &[View {
-                camera,
-                obstacles: &scene,
-                q: Some(&q),
-            }],
-        )
-        .unwrap()
-        .remove(0);
-    let dir = std::env::temp_dir().join(format!("avoid-depth-cloud-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    save_depth_png(&frame.depth, k.width, k.height, &dir.join("depth.png")).unwrap();
-    let calib = Calibration {
-        intrinsics: k,
-        pose: Pose::of(camera),
-    };
-    std::fs::write(
-        dir.join("camera.json"),
-        serde_json::to_string(&calib).unwrap(),
-    )
-    .unwrap();
-    let q_arg = q
-        .iter()
-        .map(|v| v.to_string())
-        .collect::<Vec<_>>()
-        .join(",");
-    let run = |camera_file: &str, extra: &[&str]| {
-        std::process::Command::new(env!("CARGO_BIN_EXE_avoid"))
-            .args(["depth-cloud", "-q", "--points", "2048", "--q", &q_arg])
-            .args(extra)
-            .arg("--depth")
-            .arg(dir.join("depth.png"))
-            .arg("--camera")
-            .arg(dir.join(camera_file))
-            .arg("--out")
-            .arg(dir.join("cloud.safetensors"))
-            .output()
+        use avoid_everything::perception::camera::Calibration;
+        use avoid_everything::perception::image::save_depth_png;
+        use avoid_everything::scene::problem::Pose;
+        let gpu = testing::gpu();
+        let robot = Robot::panda().unwrap();
+        let k = Intrinsics::default();
+        let (scene, camera, _) = cubby_view(205, false);
+        let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
+        let q = robot.neutral.clone();
+        let frame = rig
+            .render(
+                gpu,
+                &[View {
+                    camera,
+                    obstacles: &scene,
+                    q: Some(&q),
+                }],
+            )
             .unwrap()
-    };
-    for extra in [&[][..], &["--voxel", "0.01"][..]] {
-        let out = run("camera.json", extra);
+            .remove(0);
+        let dir = std::env::temp_dir().join(format!("avoid-depth-cloud-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        save_depth_png(&frame.depth, k.width, k.height, &dir.join("depth.png")).unwrap();
+        let calib = Calibration {
+            intrinsics: k,
+            pose: Pose::of(camera),
+        };
+        std::fs::write(
+            dir.join("camera.json"),
+            serde_json::to_string(&calib).unwrap(),
+        )
+        .unwrap();
+        let q_arg = q
+            .iter()
+            .map(|v| v.to_string())
+            .collect::<Vec<_>>()
+            .join(",");
+        let run = |camera_file: &str, extra: &[&str]| {
+            std::process::Command::new(env!("CARGO_BIN_EXE_avoid"))
+                .args(["depth-cloud", "-q", "--points", "2048", "--q", &q_arg])
+                .args(extra)
+                .arg("--depth")
+                .arg(dir.join("depth.png"))
+                .arg("--camera")
+                .arg(dir.join(camera_file))
+                .arg("--out")
+                .arg(dir.join("cloud.safetensors"))
+                .output()
+                .unwrap()
+        };
+        for extra in [&[][..], &["--voxel", "0.01"][..]] {
+            let out = run("camera.json", extra);
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let bytes = std::fs::read(dir.join("cloud.safetensors")).unwrap();
+            let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+            let t = st.tensor("points").unwrap();
+            assert_eq!(t.shape(), [2048, 3]);
+            let pts: Vec<f32> = bytemuck::pod_collect_to_vec(t.data());
+            for p in pts.chunks(3) {
+                // Millimetre depths and a pose through JSON: on the scene within 2 mm.
+                let d = scene.sdf(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+                assert!(d.abs() < 2e-3, "{p:?} is {d} m from the scene");
+            }
+        }
+        // Calibration that does not match the image, and none at all.
+        let small = Calibration {
+            intrinsics: small_intrinsics(),
+            pose: Pose::of(camera),
+        };
+        std::fs::write(
+            dir.join("small.json"),
+            serde_json::to_string(&small).unwrap(),
+        )
+        .unwrap();
+        let out = run("small.json", &[]);
+        assert!(!out.status.success());
         assert!(
-            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).contains("640 × 480"),
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let bytes = std::fs::read(dir.join("cloud.safetensors")).unwrap();
-        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-        let t = st.tensor("points").unwrap();
-        assert_eq!(t.shape(), [2048, 3]);
-        let pts: Vec<f32> = bytemuck::pod_collect_to_vec(t.data());
-        for p in pts.chunks(3) {
-            // Millimetre depths and a pose through JSON: on the scene within 2 mm.
-            let d = scene.sdf(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
-            assert!(d.abs() < 2e-3, "{p:?} is {d} m from the scene");
-        }
-    }
-    // Calibration that does not match the image, and none at all.
-    let small = Calibration {
-        intrinsics: small_intrinsics(),
-        pose: Pose::of(camera),
-    };
-    std::fs::write(
-        dir.join("small.json"),
-        serde_json::to_string(&small).unwrap(),
-    )
-    .unwrap();
-    let out = run("small.json", &[]);
-    assert!(!out.status.success());
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("640 × 480"),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let out = run("missing.json", &[]);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.json"));
-    std::fs::remove_dir_all(&dir).ok();
+        let out = run("missing.json", &[]);
+        assert!(!out.status.success());
+        assert!(String::from_utf8_lossy(&out.stderr).contains("missing.json"));
+        std::fs::remove_dir_all(&dir).ok();
     });
 }
 
@@ -512,65 +515,65 @@ fn the_voxel_filter_keeps_one_point_per_voxel_nearest_its_centroid() {
 #[test]
 fn a_policy_steps_from_a_depth_frame() {
     testing::each_device(|| {
-    use avoid_everything::model::config::MpiFormerConfig;
-    use avoid_everything::model::weights::MpiFormerWeights;
-    use avoid_everything::perception::depth::{DepthObserver, Downsample};
-    use avoid_everything::policy::{Observation, Policy};
-    let gpu = testing::gpu();
-    let robot = Robot::panda().unwrap();
-    let k = small_intrinsics();
-    let (scene, camera, mut rng) = cubby_view(206, false);
-    let q = robot.neutral.clone();
-    let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
-    let depth = rig
-        .render(
-            gpu,
-            &[View {
-                camera,
-                obstacles: &scene,
-                q: Some(&q),
-            }],
-        )
-        .unwrap()
-        .remove(0)
-        .depth;
-    let config = MpiFormerConfig {
-        d_model: 32,
-        n_layers: 1,
-        ff_width: 64,
-        obstacle_points: 256,
-        ..MpiFormerConfig::default()
-    };
-    let w = MpiFormerWeights::random(config, &mut rng).unwrap();
-    let mut policy = Policy::new(gpu, &w, &robot, 1).unwrap();
-    let target = robot.target_pose(&robot.neutral).unwrap();
-    let mut observer = DepthObserver::new(gpu, &robot, k, 256, Downsample::Uniform, 3).unwrap();
-    let got = policy
-        .step_depth(gpu, &mut observer, &q, target, (camera, &depth))
-        .unwrap();
-    // The same as stepping on the points a same-seeded observer makes.
-    let mut twin = DepthObserver::new(gpu, &robot, k, 256, Downsample::Uniform, 3).unwrap();
-    let points = twin
-        .observe(
-            gpu,
-            avoid_everything::perception::depth::CameraFrame {
-                camera,
-                depth: &depth,
-                q: &q,
-            },
-        )
-        .unwrap();
-    let want = policy
-        .step(
-            gpu,
-            &[Observation {
-                q: &q,
-                target,
-                obstacle_points: &points,
-            }],
-        )
-        .unwrap()
-        .remove(0);
-    assert_eq!(got, want);
+        use avoid_everything::model::config::MpiFormerConfig;
+        use avoid_everything::model::weights::MpiFormerWeights;
+        use avoid_everything::perception::depth::{DepthObserver, Downsample};
+        use avoid_everything::policy::{Observation, Policy};
+        let gpu = testing::gpu();
+        let robot = Robot::panda().unwrap();
+        let k = small_intrinsics();
+        let (scene, camera, mut rng) = cubby_view(206, false);
+        let q = robot.neutral.clone();
+        let mut rig = DepthRig::new(gpu, &robot, 1, scene.primitives().len(), k, BOUNDS).unwrap();
+        let depth = rig
+            .render(
+                gpu,
+                &[View {
+                    camera,
+                    obstacles: &scene,
+                    q: Some(&q),
+                }],
+            )
+            .unwrap()
+            .remove(0)
+            .depth;
+        let config = MpiFormerConfig {
+            d_model: 32,
+            n_layers: 1,
+            ff_width: 64,
+            obstacle_points: 256,
+            ..MpiFormerConfig::default()
+        };
+        let w = MpiFormerWeights::random(config, &mut rng).unwrap();
+        let mut policy = Policy::new(gpu, &w, &robot, 1).unwrap();
+        let target = robot.target_pose(&robot.neutral).unwrap();
+        let mut observer = DepthObserver::new(gpu, &robot, k, 256, Downsample::Uniform, 3).unwrap();
+        let got = policy
+            .step_depth(gpu, &mut observer, &q, target, (camera, &depth))
+            .unwrap();
+        // The same as stepping on the points a same-seeded observer makes.
+        let mut twin = DepthObserver::new(gpu, &robot, k, 256, Downsample::Uniform, 3).unwrap();
+        let points = twin
+            .observe(
+                gpu,
+                avoid_everything::perception::depth::CameraFrame {
+                    camera,
+                    depth: &depth,
+                    q: &q,
+                },
+            )
+            .unwrap();
+        let want = policy
+            .step(
+                gpu,
+                &[Observation {
+                    q: &q,
+                    target,
+                    obstacle_points: &points,
+                }],
+            )
+            .unwrap()
+            .remove(0);
+        assert_eq!(got, want);
     });
 }

@@ -161,72 +161,72 @@ fn check_sampling_with(
 #[test]
 fn one_level_of_fps_and_ball_query_matches_the_cpu_twins() {
     testing::each_device(|| {
-    for (seed, batch, n) in [(71, 3, 1001), (72, 1, 5), (73, 2, 777)] {
-        for start in [FpsStart::First, FpsStart::Seeded(9)] {
-            check_sampling(seed, batch, n, &[0.3], start);
+        for (seed, batch, n) in [(71, 3, 1001), (72, 1, 5), (73, 2, 777)] {
+            for start in [FpsStart::First, FpsStart::Seeded(9)] {
+                check_sampling(seed, batch, n, &[0.3], start);
+            }
         }
-    }
-    assert_eq!(
-        (kept(6272, 0.25), kept(1568, 0.25), kept(392, 0.25)),
-        (1568, 392, 98)
-    );
+        assert_eq!(
+            (kept(6272, 0.25), kept(1568, 0.25), kept(392, 0.25)),
+            (1568, 392, 98)
+        );
     });
 }
 
 #[test]
 fn the_three_level_hierarchy_matches_the_cpu_twins_and_truncates_by_index() {
     testing::each_device(|| {
-    // The encoder's own sizes and radii, at batch 2.
-    let saturated = check_sampling(74, 2, 6272, &[0.05, 0.3, 0.5], FpsStart::First);
-    assert!(
-        saturated[1] > 0 && saturated[2] > 0,
-        "the large radii must overflow some balls: {saturated:?}"
-    );
-    check_sampling(75, 3, 900, &[0.1, 0.2], FpsStart::Seeded(4));
+        // The encoder's own sizes and radii, at batch 2.
+        let saturated = check_sampling(74, 2, 6272, &[0.05, 0.3, 0.5], FpsStart::First);
+        assert!(
+            saturated[1] > 0 && saturated[2] > 0,
+            "the large radii must overflow some balls: {saturated:?}"
+        );
+        check_sampling(75, 3, 900, &[0.1, 0.2], FpsStart::Seeded(4));
     });
 }
 
 #[test]
 fn pointnet2_rules_with_fixed_counts_match_the_cpu_twins() {
     testing::each_device(|| {
-    // MπNets: 512 then 128 centres, 128 neighbour slots.
-    check_sampling_with(
-        76,
-        2,
-        2000,
-        &[0.05, 0.3],
-        FpsStart::First,
-        FpsRule::Pointnet2,
-        Some(vec![512, 128]),
-        128,
-    );
+        // MπNets: 512 then 128 centres, 128 neighbour slots.
+        check_sampling_with(
+            76,
+            2,
+            2000,
+            &[0.05, 0.3],
+            FpsStart::First,
+            FpsRule::Pointnet2,
+            Some(vec![512, 128]),
+            128,
+        );
     });
 }
 
 #[test]
 fn bad_sampling_shapes_are_refused() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let pos = gpu.zeros::<f32>("pos", &[2, 10, 4]);
-    let shape = |batch, n, radii: Vec<f32>, max| SamplingShape {
-        batch,
-        n,
-        ratio: 0.25,
-        counts: None,
-        rule: FpsRule::TorchCluster,
-        radii,
-        max_neighbours: max,
-    };
-    for bad in [
-        shape(2, 10, vec![], 64),
-        shape(2, 10, vec![0.1; 4], 64),
-        shape(2, 10, vec![-0.1], 64),
-        shape(2, 10, vec![f32::NAN], 64),
-        shape(2, 10, vec![0.1], 0),
-        shape(3, 10, vec![0.1], 64),
-        shape(0, 10, vec![0.1], 64),
-    ] {
-        assert!(Sampling::new(gpu, &pos, &bad).is_err(), "{bad:?}");
-    }
+        let gpu = testing::gpu();
+        let pos = gpu.zeros::<f32>("pos", &[2, 10, 4]);
+        let shape = |batch, n, radii: Vec<f32>, max| SamplingShape {
+            batch,
+            n,
+            ratio: 0.25,
+            counts: None,
+            rule: FpsRule::TorchCluster,
+            radii,
+            max_neighbours: max,
+        };
+        for bad in [
+            shape(2, 10, vec![], 64),
+            shape(2, 10, vec![0.1; 4], 64),
+            shape(2, 10, vec![-0.1], 64),
+            shape(2, 10, vec![f32::NAN], 64),
+            shape(2, 10, vec![0.1], 0),
+            shape(3, 10, vec![0.1], 64),
+            shape(0, 10, vec![0.1], 64),
+        ] {
+            assert!(Sampling::new(gpu, &pos, &bad).is_err(), "{bad:?}");
+        }
     });
 }

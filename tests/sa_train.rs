@@ -104,14 +104,14 @@ fn reference(s: &SaShape, geo: &Geometry, p: &[Vec<f64>], x: &[f64]) -> Vec<f64>
 #[test]
 fn the_training_sa_layer_matches_the_reference_and_its_differences() {
     testing::each_device(|| {
-    check_layer(SaKind::MpiFormer);
+        check_layer(SaKind::MpiFormer);
     });
 }
 
 #[test]
 fn the_mpinets_training_sa_layer_matches_the_reference_and_its_differences() {
     testing::each_device(|| {
-    check_layer(SaKind::MpiNets);
+        check_layer(SaKind::MpiNets);
     });
 }
 

@@ -174,79 +174,79 @@ fn surface_samples_lie_on_the_surface_and_allocation_sums() {
 #[test]
 fn gpu_points_sdf_matches_the_cpu_twin() {
     testing::each_device(|| {
-    // Tolerance 1e-5 m: the kernel works in f32 on a ~1 m scene.
-    let gpu = testing::gpu();
-    let mut rng = testing::rng(33);
-    let (n_scenes, per_scene, n_points, max_prims) = (3, 2, 301, 9);
-    let scenes: Vec<Obstacles> = (0..n_scenes)
-        .map(|s| Obstacles {
-            cuboids: (0..3 + s)
-                .map(|_| random_cuboid(&mut rng))
-                .chain([Cuboid {
-                    centre: [0.0; 3],
-                    dims: [0.0; 3],
-                    quaternion: [0.0; 4],
-                }])
-                .collect(),
-            cylinders: (0..2).map(|_| random_cylinder(&mut rng)).collect(),
-        })
-        .collect();
-    let batch = n_scenes * per_scene;
-    let points: Vec<[f32; 4]> = (0..batch * n_points)
-        .map(|_| {
-            [
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(0.0..0.1),
-            ]
-        })
-        .collect();
-    let gs = GpuScenes::new(gpu, n_scenes, max_prims).unwrap();
-    gs.set(gpu, &scenes.iter().collect::<Vec<_>>()).unwrap();
-    let gp = gpu
-        .tensor(
-            "points",
-            &[batch, n_points, 4],
-            bytemuck::cast_slice::<[f32; 4], f32>(&points),
-        )
-        .unwrap();
-    let out = testing::poisoned(gpu, "sdf", &[batch, n_points]);
-    let d = gs
-        .points_sdf(gpu, &gp, batch, n_points, 0, n_points, &out)
-        .unwrap();
-    let mut rec = Recorder::new(gpu, "sdf");
-    rec.dispatch(&d);
-    rec.run().unwrap();
-    let got = gpu.read(&out).unwrap();
-    let want: Vec<f32> = (0..batch)
-        .flat_map(|b| {
-            cpu::points_sdf(
-                &scenes[b / per_scene],
-                &points[b * n_points..(b + 1) * n_points],
+        // Tolerance 1e-5 m: the kernel works in f32 on a ~1 m scene.
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(33);
+        let (n_scenes, per_scene, n_points, max_prims) = (3, 2, 301, 9);
+        let scenes: Vec<Obstacles> = (0..n_scenes)
+            .map(|s| Obstacles {
+                cuboids: (0..3 + s)
+                    .map(|_| random_cuboid(&mut rng))
+                    .chain([Cuboid {
+                        centre: [0.0; 3],
+                        dims: [0.0; 3],
+                        quaternion: [0.0; 4],
+                    }])
+                    .collect(),
+                cylinders: (0..2).map(|_| random_cylinder(&mut rng)).collect(),
+            })
+            .collect();
+        let batch = n_scenes * per_scene;
+        let points: Vec<[f32; 4]> = (0..batch * n_points)
+            .map(|_| {
+                [
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(0.0..0.1),
+                ]
+            })
+            .collect();
+        let gs = GpuScenes::new(gpu, n_scenes, max_prims).unwrap();
+        gs.set(gpu, &scenes.iter().collect::<Vec<_>>()).unwrap();
+        let gp = gpu
+            .tensor(
+                "points",
+                &[batch, n_points, 4],
+                bytemuck::cast_slice::<[f32; 4], f32>(&points),
             )
-        })
-        .collect();
-    testing::assert_close("points_sdf", &got, &want, Tolerance::abs(1e-5));
+            .unwrap();
+        let out = testing::poisoned(gpu, "sdf", &[batch, n_points]);
+        let d = gs
+            .points_sdf(gpu, &gp, batch, n_points, 0, n_points, &out)
+            .unwrap();
+        let mut rec = Recorder::new(gpu, "sdf");
+        rec.dispatch(&d);
+        rec.run().unwrap();
+        let got = gpu.read(&out).unwrap();
+        let want: Vec<f32> = (0..batch)
+            .flat_map(|b| {
+                cpu::points_sdf(
+                    &scenes[b / per_scene],
+                    &points[b * n_points..(b + 1) * n_points],
+                )
+            })
+            .collect();
+        testing::assert_close("points_sdf", &got, &want, Tolerance::abs(1e-5));
 
-    // Too many primitives for the buffer, or a NaN, is refused and nothing is written.
-    let big = Obstacles {
-        cuboids: (0..10).map(|_| random_cuboid(&mut rng)).collect(),
-        cylinders: vec![],
-    };
-    let err = gs.set(gpu, &[&big, &scenes[1], &scenes[2]]).unwrap_err();
-    assert!(err.to_string().contains("scene 0"), "{err}");
-    let mut nan = scenes[0].clone();
-    nan.cuboids[0].centre[1] = f64::NAN;
-    assert!(gs.set(gpu, &[&nan, &scenes[1], &scenes[2]]).is_err());
-    let mut rec = Recorder::new(gpu, "sdf again");
-    rec.dispatch(&d);
-    rec.run().unwrap();
-    testing::assert_close(
-        "points_sdf after refused writes",
-        &gpu.read(&out).unwrap(),
-        &want,
-        Tolerance::abs(1e-5),
-    );
+        // Too many primitives for the buffer, or a NaN, is refused and nothing is written.
+        let big = Obstacles {
+            cuboids: (0..10).map(|_| random_cuboid(&mut rng)).collect(),
+            cylinders: vec![],
+        };
+        let err = gs.set(gpu, &[&big, &scenes[1], &scenes[2]]).unwrap_err();
+        assert!(err.to_string().contains("scene 0"), "{err}");
+        let mut nan = scenes[0].clone();
+        nan.cuboids[0].centre[1] = f64::NAN;
+        assert!(gs.set(gpu, &[&nan, &scenes[1], &scenes[2]]).is_err());
+        let mut rec = Recorder::new(gpu, "sdf again");
+        rec.dispatch(&d);
+        rec.run().unwrap();
+        testing::assert_close(
+            "points_sdf after refused writes",
+            &gpu.read(&out).unwrap(),
+            &want,
+            Tolerance::abs(1e-5),
+        );
     });
 }

@@ -109,26 +109,26 @@ fn check_layer(
 #[test]
 fn sa1_widths_match_the_reference() {
     testing::each_device(|| {
-    check_layer([4 + 3, 64, 64, 64], 2, 1001, 0.05, 81, None, 1);
-    check_layer([4 + 3, 64, 64, 64], 1, 700, 0.3, 82, None, 1);
+        check_layer([4 + 3, 64, 64, 64], 2, 1001, 0.05, 81, None, 1);
+        check_layer([4 + 3, 64, 64, 64], 1, 700, 0.3, 82, None, 1);
     });
 }
 
 #[test]
 fn sa2_widths_match_the_reference() {
     testing::each_device(|| {
-    check_layer([64 + 3, 128, 128, 256], 2, 392, 0.3, 83, None, 1);
+        check_layer([64 + 3, 128, 128, 256], 2, 392, 0.3, 83, None, 1);
     });
 }
 
 #[test]
 fn the_edge_stage_runs_in_chunks_that_fit_the_binding_limit() {
     testing::each_device(|| {
-    // One example's widest edge buffer: 175 centres × 64 slots × 64 × 4 B = 2.9 MB;
-    // a 3 MB limit forces one example per chunk.
-    check_layer([4 + 3, 64, 64, 64], 3, 700, 0.3, 85, Some(3_000_000), 3);
-    // Two examples per chunk, the last chunk short.
-    check_layer([4 + 3, 64, 64, 64], 3, 700, 0.3, 86, Some(6_000_000), 2);
+        // One example's widest edge buffer: 175 centres × 64 slots × 64 × 4 B = 2.9 MB;
+        // a 3 MB limit forces one example per chunk.
+        check_layer([4 + 3, 64, 64, 64], 3, 700, 0.3, 85, Some(3_000_000), 3);
+        // Two examples per chunk, the last chunk short.
+        check_layer([4 + 3, 64, 64, 64], 3, 700, 0.3, 86, Some(6_000_000), 2);
     });
 }
 

@@ -98,93 +98,94 @@ fn joint_inputs_carry_the_released_noise_and_edge_padding() {
 #[test]
 fn gpu_batches_hold_the_right_clouds_and_joints() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let robot = Robot::panda().unwrap();
-    let set = expert_set(&robot);
-    let states = [(0, 0), (0, 4), (1, 2)];
-    let max_prims = set
-        .obstacles
-        .iter()
-        .map(|o| o.primitives().len())
-        .max()
-        .unwrap();
-    let batch = TrainingBatch::new(gpu, &robot, 3, max_prims, 4096).unwrap();
-    batch
-        .load(
-            gpu,
-            &robot,
-            &set,
-            &states,
-            INPUT_NOISE_RAD,
-            &mut rand_chacha::ChaCha8Rng::seed_from_u64(9),
-        )
-        .unwrap();
-    let mut rec = Recorder::new(gpu, "batch");
-    batch.record(gpu, &mut rec, 4);
-    rec.run().unwrap();
-    let cloud = gpu.read(&batch.cloud).unwrap();
-    let (q, sup) = (
-        gpu.read(&batch.q).unwrap(),
-        gpu.read(&batch.target).unwrap(),
-    );
-    // The same draws on the CPU.
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-    let (nr, ng) = (robot.points.robot.len(), robot.points.gripper.len());
-    let stride = nr + 4096 + ng;
-    let robot_frames = robot.points.robot.frames(&robot.chain).unwrap();
-    let grip_frames = robot.points.gripper.frames(&robot.chain).unwrap();
-    let at = |b: usize, i: usize| {
-        let e = (b * stride + i) * 4;
-        (
-            DVec3::new(cloud[e] as f64, cloud[e + 1] as f64, cloud[e + 2] as f64),
-            cloud[e + 3],
-        )
-    };
-    for (b, &(p, t)) in states.iter().enumerate() {
-        let x = sample_inputs(&robot, &set.trajectories[p], t, INPUT_NOISE_RAD, &mut rng).unwrap();
-        let (qn, sn, pose, noisy) = (x.q, x.supervision, x.target, x.noisy);
-        for j in 0..7 {
-            assert!((q[b * 7 + j] as f64 - qn[j]).abs() < 1e-6, "q[{b}, {j}]");
-            assert!(
-                (sup[b * 7 + j] as f64 - sn[j]).abs() < 1e-6,
-                "supervision[{b}, {j}]"
-            );
+        let gpu = testing::gpu();
+        let robot = Robot::panda().unwrap();
+        let set = expert_set(&robot);
+        let states = [(0, 0), (0, 4), (1, 2)];
+        let max_prims = set
+            .obstacles
+            .iter()
+            .map(|o| o.primitives().len())
+            .max()
+            .unwrap();
+        let batch = TrainingBatch::new(gpu, &robot, 3, max_prims, 4096).unwrap();
+        batch
+            .load(
+                gpu,
+                &robot,
+                &set,
+                &states,
+                INPUT_NOISE_RAD,
+                &mut rand_chacha::ChaCha8Rng::seed_from_u64(9),
+            )
+            .unwrap();
+        let mut rec = Recorder::new(gpu, "batch");
+        batch.record(gpu, &mut rec, 4);
+        rec.run().unwrap();
+        let cloud = gpu.read(&batch.cloud).unwrap();
+        let (q, sup) = (
+            gpu.read(&batch.q).unwrap(),
+            gpu.read(&batch.target).unwrap(),
+        );
+        // The same draws on the CPU.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let (nr, ng) = (robot.points.robot.len(), robot.points.gripper.len());
+        let stride = nr + 4096 + ng;
+        let robot_frames = robot.points.robot.frames(&robot.chain).unwrap();
+        let grip_frames = robot.points.gripper.frames(&robot.chain).unwrap();
+        let at = |b: usize, i: usize| {
+            let e = (b * stride + i) * 4;
+            (
+                DVec3::new(cloud[e] as f64, cloud[e + 1] as f64, cloud[e + 2] as f64),
+                cloud[e + 3],
+            )
+        };
+        for (b, &(p, t)) in states.iter().enumerate() {
+            let x =
+                sample_inputs(&robot, &set.trajectories[p], t, INPUT_NOISE_RAD, &mut rng).unwrap();
+            let (qn, sn, pose, noisy) = (x.q, x.supervision, x.target, x.noisy);
+            for j in 0..7 {
+                assert!((q[b * 7 + j] as f64 - qn[j]).abs() < 1e-6, "q[{b}, {j}]");
+                assert!(
+                    (sup[b * 7 + j] as f64 - sn[j]).abs() < 1e-6,
+                    "supervision[{b}, {j}]"
+                );
+            }
+            let frames = robot.fk(&noisy).unwrap();
+            for (i, local) in robot.points.robot.points.iter().enumerate() {
+                let want = frames[robot_frames[i] as usize].transform_point3(DVec3::new(
+                    local[0] as f64,
+                    local[1] as f64,
+                    local[2] as f64,
+                ));
+                let (got, label) = at(b, i);
+                assert!(
+                    got.distance(want) < 1e-4 && label == 0.0,
+                    "sample {b} robot point {i}"
+                );
+            }
+            let grip = robot.gripper_fk(glam::DMat4::IDENTITY);
+            for (i, local) in robot.points.gripper.points.iter().enumerate() {
+                let l = DVec3::new(local[0] as f64, local[1] as f64, local[2] as f64);
+                let want = pose.transform_point3(grip[grip_frames[i] as usize].transform_point3(l));
+                let (got, label) = at(b, nr + 4096 + i);
+                assert!(
+                    got.distance(want) < 1e-4 && label == 2.0,
+                    "sample {b} gripper point {i}"
+                );
+            }
+            let prims = set.obstacles[p].primitives();
+            for i in 0..4096 {
+                let (got, label) = at(b, nr + i);
+                let d = prims
+                    .iter()
+                    .map(|q| q.sdf(got).abs())
+                    .fold(f64::INFINITY, f64::min);
+                assert!(
+                    d < 1e-4 && label == 1.0,
+                    "sample {b} obstacle point {i}: {d} m off"
+                );
+            }
         }
-        let frames = robot.fk(&noisy).unwrap();
-        for (i, local) in robot.points.robot.points.iter().enumerate() {
-            let want = frames[robot_frames[i] as usize].transform_point3(DVec3::new(
-                local[0] as f64,
-                local[1] as f64,
-                local[2] as f64,
-            ));
-            let (got, label) = at(b, i);
-            assert!(
-                got.distance(want) < 1e-4 && label == 0.0,
-                "sample {b} robot point {i}"
-            );
-        }
-        let grip = robot.gripper_fk(glam::DMat4::IDENTITY);
-        for (i, local) in robot.points.gripper.points.iter().enumerate() {
-            let l = DVec3::new(local[0] as f64, local[1] as f64, local[2] as f64);
-            let want = pose.transform_point3(grip[grip_frames[i] as usize].transform_point3(l));
-            let (got, label) = at(b, nr + 4096 + i);
-            assert!(
-                got.distance(want) < 1e-4 && label == 2.0,
-                "sample {b} gripper point {i}"
-            );
-        }
-        let prims = set.obstacles[p].primitives();
-        for i in 0..4096 {
-            let (got, label) = at(b, nr + i);
-            let d = prims
-                .iter()
-                .map(|q| q.sdf(got).abs())
-                .fold(f64::INFINITY, f64::min);
-            assert!(
-                d < 1e-4 && label == 1.0,
-                "sample {b} obstacle point {i}: {d} m off"
-            );
-        }
-    }
     });
 }

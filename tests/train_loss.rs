@@ -123,54 +123,54 @@ fn the_twin_gradient_matches_central_differences() {
 #[test]
 fn the_gpu_loss_matches_the_twin() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let robot = Robot::panda().unwrap();
-    let points = LossPoints::of(&robot).unwrap();
-    let o = LossOptions::default();
-    for (n, seed) in [(1, 11), (5, 12)] {
-        let c = case(&robot, n, seed);
-        let delta = gpu.zeros::<f32>("delta", &[n, 7]);
-        let mut loss = TrainLoss::new(gpu, &robot, n, 4, o, &delta).unwrap();
-        let (got, grads) = loss.evaluate(gpu, &inputs(&c)).unwrap();
-        let (want, want_grads) = cpu::loss_and_grad(&robot, &points, &inputs(&c), &o).unwrap();
-        for (name, a, b) in [
-            ("point match", got.point_match, want.point_match),
-            ("collision", got.collision, want.collision),
-            ("total", got.total, want.total),
-        ] {
-            assert!(
-                (a - b).abs() <= 1e-4 * b.abs() + 1e-9,
-                "{name}: GPU {a}, CPU {b}"
-            );
-        }
-        let scale = want_grads
-            .iter()
-            .flatten()
-            .fold(0.0f64, |m, v| m.max(v.abs()));
-        for b in 0..n {
-            for j in 0..7 {
-                let (a, w) = (grads[b][j], want_grads[b][j]);
+        let gpu = testing::gpu();
+        let robot = Robot::panda().unwrap();
+        let points = LossPoints::of(&robot).unwrap();
+        let o = LossOptions::default();
+        for (n, seed) in [(1, 11), (5, 12)] {
+            let c = case(&robot, n, seed);
+            let delta = gpu.zeros::<f32>("delta", &[n, 7]);
+            let mut loss = TrainLoss::new(gpu, &robot, n, 4, o, &delta).unwrap();
+            let (got, grads) = loss.evaluate(gpu, &inputs(&c)).unwrap();
+            let (want, want_grads) = cpu::loss_and_grad(&robot, &points, &inputs(&c), &o).unwrap();
+            for (name, a, b) in [
+                ("point match", got.point_match, want.point_match),
+                ("collision", got.collision, want.collision),
+                ("total", got.total, want.total),
+            ] {
                 assert!(
-                    (a - w).abs() <= 2e-3 * w.abs() + 1e-4 * scale,
-                    "example {b} joint {j}: GPU {a}, CPU {w}"
+                    (a - b).abs() <= 1e-4 * b.abs() + 1e-9,
+                    "{name}: GPU {a}, CPU {b}"
                 );
             }
+            let scale = want_grads
+                .iter()
+                .flatten()
+                .fold(0.0f64, |m, v| m.max(v.abs()));
+            for b in 0..n {
+                for j in 0..7 {
+                    let (a, w) = (grads[b][j], want_grads[b][j]);
+                    assert!(
+                        (a - w).abs() <= 2e-3 * w.abs() + 1e-4 * scale,
+                        "example {b} joint {j}: GPU {a}, CPU {w}"
+                    );
+                }
+            }
         }
-    }
     });
 }
 
 #[test]
 fn a_bad_batch_is_refused() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let robot = Robot::panda().unwrap();
-    let delta = gpu.zeros::<f32>("delta", &[2, 7]);
-    assert!(TrainLoss::new(gpu, &robot, 3, 4, LossOptions::default(), &delta).is_err());
-    let mut loss = TrainLoss::new(gpu, &robot, 2, 4, LossOptions::default(), &delta).unwrap();
-    let c = case(&robot, 1, 3);
-    let err = loss.evaluate(gpu, &inputs(&c)).unwrap_err();
-    assert!(err.to_string().contains("loss batch"), "{err}");
+        let gpu = testing::gpu();
+        let robot = Robot::panda().unwrap();
+        let delta = gpu.zeros::<f32>("delta", &[2, 7]);
+        assert!(TrainLoss::new(gpu, &robot, 3, 4, LossOptions::default(), &delta).is_err());
+        let mut loss = TrainLoss::new(gpu, &robot, 2, 4, LossOptions::default(), &delta).unwrap();
+        let c = case(&robot, 1, 3);
+        let err = loss.evaluate(gpu, &inputs(&c)).unwrap_err();
+        assert!(err.to_string().contains("loss batch"), "{err}");
     });
 }
 
@@ -185,116 +185,117 @@ fn the_schedule_ramps_then_holds() {
 #[test]
 fn adamw_on_the_gpu_matches_the_twin_and_its_first_step() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let n = 3000;
-    let mut rng = testing::rng(21);
-    let w0: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let o = AdamWOptions {
-        warmup_steps: 3,
-        ..AdamWOptions::default()
-    };
-    let weights = gpu
-        .tensor("w", &[n], &w0.iter().map(|&v| v as f32).collect::<Vec<_>>())
-        .unwrap();
-    let grads = gpu.zeros::<f32>("g", &[n]);
-    let mut opt = AdamW::new(gpu, &weights, &grads, o).unwrap();
-    let mut w = w0.clone();
-    let mut state = adam_cpu::AdamWState::new(n);
-    for step in 0..5 {
-        // Norms from ~0.3 (no clipping) to ~30 (clipped to 1).
-        let scale = if step % 2 == 0 { 0.5 } else { 0.005 };
-        let g: Vec<f64> = (0..n).map(|_| rng.random_range(-scale..scale)).collect();
-        gpu.write(&grads, &g.iter().map(|&v| v as f32).collect::<Vec<_>>())
+        let gpu = testing::gpu();
+        let n = 3000;
+        let mut rng = testing::rng(21);
+        let w0: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let o = AdamWOptions {
+            warmup_steps: 3,
+            ..AdamWOptions::default()
+        };
+        let weights = gpu
+            .tensor("w", &[n], &w0.iter().map(|&v| v as f32).collect::<Vec<_>>())
             .unwrap();
-        let mut rec = avoid_everything::gpu::Recorder::new(gpu, "adamw");
-        opt.record_step(gpu, &mut rec);
-        rec.run().unwrap();
-        let before = w.clone();
-        let norm = adam_cpu::step(&mut w, &g, &mut state, &o);
-        if step == 0 {
-            // The first step is closed-form: ±lr·(clipped g)/(|clipped g| + eps) after decay.
-            assert!(norm > 1.0, "the first gradient is clipped");
-            let lr = o.min_lr;
+        let grads = gpu.zeros::<f32>("g", &[n]);
+        let mut opt = AdamW::new(gpu, &weights, &grads, o).unwrap();
+        let mut w = w0.clone();
+        let mut state = adam_cpu::AdamWState::new(n);
+        for step in 0..5 {
+            // Norms from ~0.3 (no clipping) to ~30 (clipped to 1).
+            let scale = if step % 2 == 0 { 0.5 } else { 0.005 };
+            let g: Vec<f64> = (0..n).map(|_| rng.random_range(-scale..scale)).collect();
+            gpu.write(&grads, &g.iter().map(|&v| v as f32).collect::<Vec<_>>())
+                .unwrap();
+            let mut rec = avoid_everything::gpu::Recorder::new(gpu, "adamw");
+            opt.record_step(gpu, &mut rec);
+            rec.run().unwrap();
+            let before = w.clone();
+            let norm = adam_cpu::step(&mut w, &g, &mut state, &o);
+            if step == 0 {
+                // The first step is closed-form: ±lr·(clipped g)/(|clipped g| + eps) after decay.
+                assert!(norm > 1.0, "the first gradient is clipped");
+                let lr = o.min_lr;
+                for i in 0..n {
+                    let gi = g[i] / (norm + 1e-6);
+                    let want =
+                        before[i] * (1.0 - lr * o.weight_decay) - lr * gi / (gi.abs() + o.eps);
+                    assert!((w[i] - want).abs() < 1e-12, "first step of weight {i}");
+                }
+            }
+            let got = gpu.read(&weights).unwrap();
             for i in 0..n {
-                let gi = g[i] / (norm + 1e-6);
-                let want = before[i] * (1.0 - lr * o.weight_decay) - lr * gi / (gi.abs() + o.eps);
-                assert!((w[i] - want).abs() < 1e-12, "first step of weight {i}");
+                assert!(
+                    (got[i] as f64 - w[i]).abs() <= 2e-7 * w[i].abs().max(1.0),
+                    "step {step} weight {i}: GPU {}, CPU {}",
+                    got[i],
+                    w[i]
+                );
             }
         }
-        let got = gpu.read(&weights).unwrap();
+        assert_eq!(opt.steps, 5);
+        let m = gpu.read(&opt.m[0]).unwrap();
+        let m_scale = state.m.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         for i in 0..n {
-            assert!(
-                (got[i] as f64 - w[i]).abs() <= 2e-7 * w[i].abs().max(1.0),
-                "step {step} weight {i}: GPU {}, CPU {}",
-                got[i],
-                w[i]
-            );
+            let (a, b) = (m[i] as f64, state.m[i]);
+            assert!((a - b).abs() <= 1e-5 * m_scale, "m[{i}]: GPU {a}, CPU {b}");
         }
-    }
-    assert_eq!(opt.steps, 5);
-    let m = gpu.read(&opt.m[0]).unwrap();
-    let m_scale = state.m.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    for i in 0..n {
-        let (a, b) = (m[i] as f64, state.m[i]);
-        assert!((a - b).abs() <= 1e-5 * m_scale, "m[{i}]: GPU {a}, CPU {b}");
-    }
     });
 }
 
 #[test]
 fn a_group_of_tensors_steps_as_one_arena_with_a_global_norm() {
     testing::each_device(|| {
-    let gpu = testing::gpu();
-    let sizes = [300, 7, 2000];
-    let mut rng = testing::rng(22);
-    let o = AdamWOptions::default();
-    let total: usize = sizes.iter().sum();
-    let mut w: Vec<f64> = (0..total).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let ws: Vec<_> = sizes
-        .iter()
-        .scan(0, |at, &n| {
-            let t = gpu
-                .tensor(
-                    "w",
-                    &[n],
-                    &w[*at..*at + n]
-                        .iter()
-                        .map(|&v| v as f32)
-                        .collect::<Vec<_>>(),
+        let gpu = testing::gpu();
+        let sizes = [300, 7, 2000];
+        let mut rng = testing::rng(22);
+        let o = AdamWOptions::default();
+        let total: usize = sizes.iter().sum();
+        let mut w: Vec<f64> = (0..total).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let ws: Vec<_> = sizes
+            .iter()
+            .scan(0, |at, &n| {
+                let t = gpu
+                    .tensor(
+                        "w",
+                        &[n],
+                        &w[*at..*at + n]
+                            .iter()
+                            .map(|&v| v as f32)
+                            .collect::<Vec<_>>(),
+                    )
+                    .unwrap();
+                *at += n;
+                Some(t)
+            })
+            .collect();
+        let gs: Vec<_> = sizes.iter().map(|&n| gpu.zeros::<f32>("g", &[n])).collect();
+        let pairs: Vec<_> = ws.iter().zip(&gs).collect();
+        let mut opt = AdamW::group(gpu, &pairs, o).unwrap();
+        let mut state = adam_cpu::AdamWState::new(total);
+        for _ in 0..3 {
+            // Norm ≈ 14: clipped, and only the global norm gives the right factor.
+            let g: Vec<f64> = (0..total).map(|_| rng.random_range(-0.5..0.5)).collect();
+            let mut at = 0;
+            for (t, &n) in gs.iter().zip(&sizes) {
+                gpu.write(
+                    t,
+                    &g[at..at + n].iter().map(|&v| v as f32).collect::<Vec<_>>(),
                 )
                 .unwrap();
-            *at += n;
-            Some(t)
-        })
-        .collect();
-    let gs: Vec<_> = sizes.iter().map(|&n| gpu.zeros::<f32>("g", &[n])).collect();
-    let pairs: Vec<_> = ws.iter().zip(&gs).collect();
-    let mut opt = AdamW::group(gpu, &pairs, o).unwrap();
-    let mut state = adam_cpu::AdamWState::new(total);
-    for _ in 0..3 {
-        // Norm ≈ 14: clipped, and only the global norm gives the right factor.
-        let g: Vec<f64> = (0..total).map(|_| rng.random_range(-0.5..0.5)).collect();
-        let mut at = 0;
-        for (t, &n) in gs.iter().zip(&sizes) {
-            gpu.write(
-                t,
-                &g[at..at + n].iter().map(|&v| v as f32).collect::<Vec<_>>(),
-            )
-            .unwrap();
-            at += n;
+                at += n;
+            }
+            let mut rec = avoid_everything::gpu::Recorder::new(gpu, "adamw group");
+            opt.record_step(gpu, &mut rec);
+            rec.run().unwrap();
+            assert!(adam_cpu::step(&mut w, &g, &mut state, &o) > 1.0);
         }
-        let mut rec = avoid_everything::gpu::Recorder::new(gpu, "adamw group");
-        opt.record_step(gpu, &mut rec);
-        rec.run().unwrap();
-        assert!(adam_cpu::step(&mut w, &g, &mut state, &o) > 1.0);
-    }
-    let got: Vec<f32> = ws.iter().flat_map(|t| gpu.read(t).unwrap()).collect();
-    for (i, (a, b)) in got.iter().zip(&w).enumerate() {
-        assert!(
-            (*a as f64 - b).abs() <= 2e-7 * b.abs().max(1.0),
-            "weight {i}: GPU {a}, CPU {b}"
-        );
-    }
-    assert!(AdamW::group(gpu, &[], o).is_err());
+        let got: Vec<f32> = ws.iter().flat_map(|t| gpu.read(t).unwrap()).collect();
+        for (i, (a, b)) in got.iter().zip(&w).enumerate() {
+            assert!(
+                (*a as f64 - b).abs() <= 2e-7 * b.abs().max(1.0),
+                "weight {i}: GPU {a}, CPU {b}"
+            );
+        }
+        assert!(AdamW::group(gpu, &[], o).is_err());
     });
 }

@@ -79,23 +79,42 @@ pub fn measure(req: &TorchRequest) -> TorchRun {
     };
     if !out.status.success() {
         let err = String::from_utf8_lossy(&out.stderr);
-        let last = err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
-        return failed(format!("{} exited with {}: {last}", req.script.display(), out.status));
+        let last = err
+            .lines()
+            .rev()
+            .find(|l| !l.trim().is_empty())
+            .unwrap_or("");
+        return failed(format!(
+            "{} exited with {}: {last}",
+            req.script.display(),
+            out.status
+        ));
     }
     let text = String::from_utf8_lossy(&out.stdout);
     // The JSON object is the last line the script prints.
-    let line = text.lines().rev().find(|l| l.trim_start().starts_with('{')).unwrap_or("");
-    serde_json::from_str(line).unwrap_or_else(|e| failed(format!("unreadable output ({e}): {line}")))
+    let line = text
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'))
+        .unwrap_or("");
+    serde_json::from_str(line)
+        .unwrap_or_else(|e| failed(format!("unreadable output ({e}): {line}")))
 }
 
 impl TorchRun {
     /// p50 at `batch`, if measured.
     pub fn p50(&self, batch: usize) -> Option<f64> {
-        self.rows.iter().find(|r| r.batch == batch).map(|r| r.p50_ms)
+        self.rows
+            .iter()
+            .find(|r| r.batch == batch)
+            .map(|r| r.p50_ms)
     }
 
     /// One line naming what ran: "PyTorch 2.x, 2 threads".
     pub fn describe(&self) -> String {
-        format!("PyTorch {} on the CPU, {} threads", self.torch, self.threads)
+        format!(
+            "PyTorch {} on the CPU, {} threads",
+            self.torch, self.threads
+        )
     }
 }

@@ -48,7 +48,9 @@ pub struct Report {
 /// The PyTorch reference's name of a benchmarked model and its config.
 fn torch_names(w: &ModelWeights) -> (&'static str, &'static str) {
     match w {
-        ModelWeights::MpiFormer(f) if f.config == MpiFormerConfig::default() => ("mpiformer", "full"),
+        ModelWeights::MpiFormer(f) if f.config == MpiFormerConfig::default() => {
+            ("mpiformer", "full")
+        }
         ModelWeights::MpiFormer(_) => ("mpiformer", "small_on_robot"),
         ModelWeights::MpiNets(n) if n.config == crate::model::mpinets::MpiNetsConfig::default() => {
             ("mpinets", "full")
@@ -170,7 +172,11 @@ pub fn run(
                 if torch_note.is_none() {
                     torch_note = Some(match &run.error {
                         Some(e) => format!("not measured: {e}"),
-                        None => format!("{}: {}", run.describe(), run.train_note.clone().unwrap_or_default()),
+                        None => format!(
+                            "{}: {}",
+                            run.describe(),
+                            run.train_note.clone().unwrap_or_default()
+                        ),
                     });
                 }
                 run.train_ms

@@ -132,13 +132,14 @@ impl Gpu {
             Some(w) => {
                 let mut padded = bytes.to_vec();
                 padded.resize(size as usize, 0);
-                Buffer::Wgpu(w.device.create_buffer_init(
-                    &wgpu::util::BufferInitDescriptor {
-                        label: Some(label),
-                        contents: &padded,
-                        usage: USAGE,
-                    },
-                ))
+                Buffer::Wgpu(
+                    w.device
+                        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                            label: Some(label),
+                            contents: &padded,
+                            usage: USAGE,
+                        }),
+                )
             }
             None => Buffer::Host(Arc::new(HostBuffer::from_bytes(bytes, size))),
         };

@@ -89,7 +89,8 @@ pub fn group_norm(
             Access::Read,
             Access::ReadWrite,
             Access::Uniform,
-        ], host::group_norm,
+        ],
+        host::group_norm,
     ))?;
     let params = uniform(
         gpu,

@@ -247,7 +247,8 @@ impl Kernel {
             if *access != Access::ReadWrite {
                 continue;
             }
-            if let Some(j) = (0..hosts.len()).find(|&j| j != i && Arc::ptr_eq(&hosts[i], &hosts[j])) {
+            if let Some(j) = (0..hosts.len()).find(|&j| j != i && Arc::ptr_eq(&hosts[i], &hosts[j]))
+            {
                 return Err(Error::Validation {
                     context: context.to_string(),
                     message: format!(
@@ -321,11 +322,14 @@ pub fn uniform<T: bytemuck::Pod>(gpu: &Gpu, label: &str, value: &T) -> Buffer {
     crate::gpu::counters::add_upload();
     let bytes = bytemuck::bytes_of(value);
     match gpu.wgpu() {
-        Some(w) => Buffer::Wgpu(w.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents: bytes,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-        })),
+        Some(w) => Buffer::Wgpu(
+            w.device
+                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(label),
+                    contents: bytes,
+                    usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                }),
+        ),
         None => Buffer::Host(Arc::new(HostBuffer::from_bytes(bytes, bytes.len() as u64))),
     }
 }

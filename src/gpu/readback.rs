@@ -191,7 +191,9 @@ impl Readback {
     }
 
     fn staging_for(&mut self, gpu: &Gpu, bytes: u64) -> Result<&wgpu::Buffer> {
-        let w = gpu.wgpu().ok_or_else(|| foreign_buffer("readback staging"))?;
+        let w = gpu
+            .wgpu()
+            .ok_or_else(|| foreign_buffer("readback staging"))?;
         if self.capacity() < bytes {
             let size = bytes.next_power_of_two().max(256);
             self.staging = Some(w.device.create_buffer(&wgpu::BufferDescriptor {

@@ -72,7 +72,10 @@ impl<'a> Recorder<'a> {
         counters::add_dispatch(d.flops);
         match (&mut self.commands, &d.bound) {
             (Commands::Host(ops), Bound::Host(bound)) => {
-                let timed = self.profiler.as_deref_mut().and_then(|p| p.next_host(&d.label));
+                let timed = self
+                    .profiler
+                    .as_deref_mut()
+                    .and_then(|p| p.next_host(&d.label));
                 // Counted as wgpu would: consecutive dispatches share a pass, a timed one has its own.
                 if timed.is_some() || !matches!(ops.last(), Some(HostOp::Dispatch { .. })) {
                     counters::add_pass();
@@ -134,7 +137,14 @@ impl<'a> Recorder<'a> {
 
     /// Copies `bytes` (rounded up to whole words) from `src` at byte
     /// `src_offset` to `dst` at byte `dst_offset`; offsets must be multiples of 4.
-    pub fn copy_bytes(&mut self, src: &Buffer, src_offset: u64, dst: &Buffer, dst_offset: u64, bytes: u64) {
+    pub fn copy_bytes(
+        &mut self,
+        src: &Buffer,
+        src_offset: u64,
+        dst: &Buffer,
+        dst_offset: u64,
+        bytes: u64,
+    ) {
         let bytes = bytes.div_ceil(4) * 4;
         if bytes == 0 {
             return;

@@ -72,7 +72,8 @@ pub fn row_min(
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
-        ], host::row_min,
+        ],
+        host::row_min,
     ))?;
     let params = uniform(
         gpu,
@@ -116,7 +117,9 @@ mod host {
                 lanes[l] = pick(lanes[l], ch[l]);
             }
         }
-        tail.iter().chain(&lanes).fold(3.4e38f32, |m, &v| pick(m, v))
+        tail.iter()
+            .chain(&lanes)
+            .fold(3.4e38f32, |m, &v| pick(m, v))
     }
 
     /// `row_min`: one row per invocation, 64 per workgroup.
@@ -131,7 +134,11 @@ mod host {
         let one = |(r, (m, f)): (usize, (&mut f32, &mut u32))| {
             let best = min_of(&values[r * len..(r + 1) * len]);
             *m = best;
-            *f = if strict { best < threshold } else { best <= threshold } as u32;
+            *f = if strict {
+                best < threshold
+            } else {
+                best <= threshold
+            } as u32;
         };
         let (mins, flags) = (&mut mins[at..at + rows], &mut flags[at..at + rows]);
         if rows * len >= PARALLEL_FROM && rows > 1 {
@@ -141,7 +148,10 @@ mod host {
                 .with_min_len(8)
                 .for_each(one);
         } else {
-            mins.iter_mut().zip(flags.iter_mut()).enumerate().for_each(one);
+            mins.iter_mut()
+                .zip(flags.iter_mut())
+                .enumerate()
+                .for_each(one);
         }
     }
 }

@@ -254,7 +254,8 @@ pub fn edge_hidden(
             Access::Read,
             Access::Read,
             Access::ReadWrite,
-        ], host::edge_hidden,
+        ],
+        host::edge_hidden,
     ))?;
     let params = sa_params(gpu, c, width, act);
     kernel.dispatch(
@@ -299,7 +300,8 @@ pub fn max_pool(
     let kernel = gpu.kernel(&KernelDesc::plain(
         "max_pool",
         &[COMMON, POOL],
-        &[Access::Uniform, Access::Read, Access::ReadWrite], host::max_pool,
+        &[Access::Uniform, Access::Read, Access::ReadWrite],
+        host::max_pool,
     ))?;
     let params = sa_params(gpu, c, width, 0);
     kernel.dispatch(

@@ -216,7 +216,8 @@ impl Sampling {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], host::fps,
+            ],
+            host::fps,
         ))?;
         let u = |v: usize| v as u32;
         let fps_params = uniform(
@@ -262,7 +263,8 @@ impl Sampling {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], host::ball_query,
+            ],
+            host::ball_query,
         ))?;
         let ball_params = uniform(
             gpu,

@@ -76,7 +76,8 @@ impl SelfPairs {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], host_self_clearance,
+            ],
+            host_self_clearance,
         ))?;
         let params = uniform(
             gpu,

@@ -192,7 +192,8 @@ pub fn advance(gpu: &Gpu, s: &StepShape, b: &StepBuffers) -> Result<Dispatch> {
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
-        ], host_advance,
+        ],
+        host_advance,
     ))?;
     let p = params(gpu, s, false)?;
     kernel.dispatch(
@@ -225,7 +226,8 @@ pub fn status(gpu: &Gpu, s: &StepShape, b: &StepBuffers, initial: bool) -> Resul
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
-        ], host_status,
+        ],
+        host_status,
     ))?;
     let p = params(gpu, s, initial)?;
     kernel.dispatch(

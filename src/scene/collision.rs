@@ -153,7 +153,8 @@ impl GpuScenes {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], host_points_sdf,
+            ],
+            host_points_sdf,
         ))?;
         let params = uniform(
             gpu,
@@ -237,7 +238,12 @@ fn host_points_sdf(call: &crate::gpu::HostCall<'_>) {
 
 /// best[i] = min(best[i], sdf(q, pts[i])) with `local` the primitive's distance in its frame.
 #[inline(always)]
-fn sdf_row(best: &mut [f32], pts: &[[f32; 4]], q: &GpuPrimitive, local: impl Fn([f32; 3], &[f32; 4]) -> f32) {
+fn sdf_row(
+    best: &mut [f32],
+    pts: &[[f32; 4]],
+    q: &GpuPrimitive,
+    local: impl Fn([f32; 3], &[f32; 4]) -> f32,
+) {
     let [cx, cy, cz, _] = q.centre;
     let [a, b, c] = q.inv;
     for (o, x) in best.iter_mut().zip(pts) {

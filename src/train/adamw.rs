@@ -137,7 +137,8 @@ impl AdamW {
         let k_sumsq = gpu.kernel(&KernelDesc::plain(
             "grad_sumsq",
             &[COMMON, SUMSQ],
-            &[Access::Read, Access::ReadWrite, Access::Uniform], host::grad_sumsq,
+            &[Access::Read, Access::ReadWrite, Access::Uniform],
+            host::grad_sumsq,
         ))?;
         let k_step = gpu.kernel(&KernelDesc::plain(
             "adamw_step",
@@ -149,7 +150,8 @@ impl AdamW {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], host::adamw_step,
+            ],
+            host::adamw_step,
         ))?;
         let (mut m, mut v, mut members) = (Vec::new(), Vec::new(), Vec::new());
         for (k, (w, g)) in pairs.iter().enumerate() {
@@ -195,7 +197,8 @@ impl AdamW {
             .kernel(&KernelDesc::plain(
                 "grad_norm_finish",
                 &[COMMON, FINISH],
-                &[Access::ReadWrite, Access::Uniform], host::grad_norm_finish,
+                &[Access::ReadWrite, Access::Uniform],
+                host::grad_norm_finish,
             ))?
             .dispatch(
                 gpu,

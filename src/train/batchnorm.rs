@@ -134,7 +134,12 @@ impl BatchNormTrain {
         ];
         let per_channel = [width as u32, 1, 1];
         let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(entry, &[SRC], &ACCESS, host::host_for(entry)))?;
+            let k = gpu.kernel(&KernelDesc::plain(
+                entry,
+                &[SRC],
+                &ACCESS,
+                host::host_for(entry),
+            ))?;
             k.dispatch(gpu, entry, &buffers, grid)
         };
         Ok(BatchNormTrain {
@@ -251,7 +256,10 @@ mod host {
         };
         let partial = &mut partial[..blocks * k];
         if blocks > 1 {
-            partial.par_chunks_mut(k).enumerate().for_each(|(b, acc)| run(b, acc));
+            partial
+                .par_chunks_mut(k)
+                .enumerate()
+                .for_each(|(b, acc)| run(b, acc));
         } else {
             run(0, partial);
         }
@@ -282,8 +290,15 @@ mod host {
     /// Rows the per-element grid covers (e = y + 65535·z) and its channels.
     fn element_extent(call: &HostCall<'_>, sh: &Shape) -> (usize, usize) {
         let [gx, gy, gz] = call.workgroups();
-        let covered = if gz <= 1 { gy as usize * gz as usize } else { (gz as usize - 1) * 65_535 + gy as usize };
-        (covered.min(sh.rows * sh.slots), sh.width.min(gx as usize * 64))
+        let covered = if gz <= 1 {
+            gy as usize * gz as usize
+        } else {
+            (gz as usize - 1) * 65_535 + gy as usize
+        };
+        (
+            covered.min(sh.rows * sh.slots),
+            sh.width.min(gx as usize * 64),
+        )
     }
 
     fn bn_stats(call: &HostCall<'_>) {
@@ -294,7 +309,9 @@ mod host {
         let running = call.output::<f32>(6);
         let c_n = sh.width;
         let wc = channels(call, c_n);
-        let n = (0..sh.rows).map(|r| real(count, r, sh.slots)).sum::<usize>() as f32;
+        let n = (0..sh.rows)
+            .map(|r| real(count, r, sh.slots))
+            .sum::<usize>() as f32;
         let (_, blocks) = sh.blocks();
         with_scratch((blocks + 2) * c_n, |s| {
             let (partial, rest) = s.split_at_mut(blocks * c_n);
@@ -338,7 +355,11 @@ mod host {
     fn bn_apply(call: &HostCall<'_>) {
         let p: BnParams = call.params(12);
         let sh = Shape::of(&p);
-        let (x, gamma, beta) = (call.input::<f32>(0), call.input::<f32>(2), call.input::<f32>(3));
+        let (x, gamma, beta) = (
+            call.input::<f32>(0),
+            call.input::<f32>(2),
+            call.input::<f32>(3),
+        );
         let y = call.output::<f32>(4);
         let stats = &*call.output::<f32>(5);
         let c_n = sh.width;
@@ -353,8 +374,12 @@ mod host {
                 let e0 = t * rows_per_task;
                 for (j, yr) in y.chunks_mut(c_n).enumerate() {
                     let xr = &x[(e0 + j) * c_n..(e0 + j) * c_n + wc];
-                    for ((((o, &v), &m), &i), (&g, &b)) in
-                        yr[..wc].iter_mut().zip(xr).zip(mean).zip(istd).zip(gamma.iter().zip(beta))
+                    for ((((o, &v), &m), &i), (&g, &b)) in yr[..wc]
+                        .iter_mut()
+                        .zip(xr)
+                        .zip(mean)
+                        .zip(istd)
+                        .zip(gamma.iter().zip(beta))
                     {
                         *o = (v - m) * i * g + b;
                     }
@@ -362,7 +387,9 @@ mod host {
             };
             let y = &mut y[..lim * c_n];
             if lim * c_n >= PAR_MIN {
-                y.par_chunks_mut(rows_per_task * c_n).enumerate().for_each(|(t, y)| run(t, y));
+                y.par_chunks_mut(rows_per_task * c_n)
+                    .enumerate()
+                    .for_each(|(t, y)| run(t, y));
             } else {
                 run(0, y);
             }
@@ -372,7 +399,11 @@ mod host {
     fn bn_grad_stats(call: &HostCall<'_>) {
         let p: BnParams = call.params(12);
         let sh = Shape::of(&p);
-        let (x, count, dy) = (call.input::<f32>(0), call.input::<u32>(1), call.input::<f32>(7));
+        let (x, count, dy) = (
+            call.input::<f32>(0),
+            call.input::<u32>(1),
+            call.input::<f32>(7),
+        );
         let stats = &*call.output::<f32>(5);
         let dgamma = call.output::<f32>(9);
         let dbeta = call.output::<f32>(10);
@@ -414,8 +445,12 @@ mod host {
     fn bn_grad_input(call: &HostCall<'_>) {
         let p: BnParams = call.params(12);
         let sh = Shape::of(&p);
-        let (x, count, gamma, dy) =
-            (call.input::<f32>(0), call.input::<u32>(1), call.input::<f32>(2), call.input::<f32>(7));
+        let (x, count, gamma, dy) = (
+            call.input::<f32>(0),
+            call.input::<u32>(1),
+            call.input::<f32>(2),
+            call.input::<f32>(7),
+        );
         let stats = &*call.output::<f32>(5);
         let dx = call.output::<f32>(8);
         let gstats = &*call.output::<f32>(11);
@@ -448,7 +483,9 @@ mod host {
                         continue;
                     }
                     let row = e * c_n..e * c_n + wc;
-                    for (c, ((o, &v), &g)) in o.iter_mut().zip(&x[row.clone()]).zip(&dy[row]).enumerate() {
+                    for (c, ((o, &v), &g)) in
+                        o.iter_mut().zip(&x[row.clone()]).zip(&dy[row]).enumerate()
+                    {
                         let xh = (v - mean[c]) * istd[c];
                         *o = coef[c] * (nn[c] * g - sa[c] - xh * sb[c]);
                     }
@@ -456,7 +493,9 @@ mod host {
             };
             let dx = &mut dx[..lim * c_n];
             if lim * c_n >= PAR_MIN {
-                dx.par_chunks_mut(rows_per_task * c_n).enumerate().for_each(|(t, o)| run(t, o));
+                dx.par_chunks_mut(rows_per_task * c_n)
+                    .enumerate()
+                    .for_each(|(t, o)| run(t, o));
             } else {
                 run(0, dx);
             }

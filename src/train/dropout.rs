@@ -97,7 +97,8 @@ impl Dropout {
         let k = gpu.kernel(&KernelDesc::plain(
             "dropout_apply",
             &[HASH, SRC],
-            &[Access::Read, Access::ReadWrite, Access::Uniform], host::dropout_apply,
+            &[Access::Read, Access::ReadWrite, Access::Uniform],
+            host::dropout_apply,
         ))?;
         let groups = n.div_ceil(256);
         let gx = groups.min(65_535);

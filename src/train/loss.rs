@@ -308,7 +308,8 @@ impl TrainLoss {
                 Access::ReadWrite,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], host::train_loss_prepare,
+            ],
+            host::train_loss_prepare,
         ))?;
         let prepare = k_prepare.dispatch(
             gpu,
@@ -338,7 +339,8 @@ impl TrainLoss {
         let k_grad = gpu.kernel(&KernelDesc::plain(
             "train_loss_grad",
             &[SDF_COMMON, COMMON, GRAD],
-            &ACCESS, host::train_loss_grad,
+            &ACCESS,
+            host::train_loss_grad,
         ))?;
         let loss = k_grad.dispatch(
             gpu,

@@ -51,7 +51,10 @@ fn token_params_host(entry: &str) -> crate::gpu::host::HostFn {
 fn token_params_extent(call: &crate::gpu::HostCall<'_>) -> (usize, usize) {
     let d = call.params::<[u32; 4]>(10)[0] as usize;
     let [gx, gy, _] = call.workgroups();
-    (d.min(gx as usize * 64), (gy as usize).min(TOKEN_CONSTANT_ROWS))
+    (
+        d.min(gx as usize * 64),
+        (gy as usize).min(TOKEN_CONSTANT_ROWS),
+    )
 }
 
 /// Small (10 × d): serial row copies.
@@ -462,7 +465,8 @@ impl MpiFormerTrain {
             gpu.kernel(&crate::gpu::KernelDesc::plain(
                 entry,
                 &[TOKEN_PARAMS],
-                &TOKEN_PARAMS_ACCESS, token_params_host(entry),
+                &TOKEN_PARAMS_ACCESS,
+                token_params_host(entry),
             ))
         };
         let buffers = [

@@ -105,7 +105,8 @@ impl SurfacePoints {
                 Access::Read,
                 Access::ReadWrite,
                 Access::Uniform,
-            ], host::surface_points,
+            ],
+            host::surface_points,
         ))?;
         let dispatch = k.dispatch(
             gpu,
@@ -184,7 +185,8 @@ mod host {
                     m += 1;
                 }
                 let q = &prims[(b * mp + m) * PRIM..(b * mp + m + 1) * PRIM];
-                let base = ((b as u32).wrapping_mul(p.n_points).wrapping_add(i as u32)).wrapping_mul(8);
+                let base =
+                    ((b as u32).wrapping_mul(p.n_points).wrapping_add(i as u32)).wrapping_mul(8);
                 let u0 = uniform01(p.seed, base);
                 let u1 = uniform01(p.seed, base.wrapping_add(1));
                 let u2 = uniform01(p.seed, base.wrapping_add(2));
@@ -192,7 +194,11 @@ mod host {
                 let u4 = uniform01(p.seed, base.wrapping_add(4));
                 let u = if kinds[(b * mp + m) * PRIM + 20] == 1 {
                     let h = [q[4], q[5], q[6]];
-                    let mut u = [(2.0 * u0 - 1.0) * h[0], (2.0 * u1 - 1.0) * h[1], (2.0 * u2 - 1.0) * h[2]];
+                    let mut u = [
+                        (2.0 * u0 - 1.0) * h[0],
+                        (2.0 * u1 - 1.0) * h[1],
+                        (2.0 * u2 - 1.0) * h[2],
+                    ];
                     let w = [h[1] * h[2], h[0] * h[2], h[0] * h[1]];
                     let pick = u3 * (w[0] + w[1] + w[2]);
                     let sign = if u4 < 0.5 { 1.0 } else { -1.0 };

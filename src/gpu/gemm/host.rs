@@ -181,8 +181,20 @@ unsafe fn block(p: &GemmParams, a: &[f32], b: &[f32], bias: &[f32], c: *mut f32,
             }
         } else {
             matrixmultiply::sgemm(
-                rows, k, cols, 1.0, a_ptr, a_rs as isize, a_cs as isize, b_ptr, b_rs, b_cs, beta,
-                out, out_rs as isize, 1,
+                rows,
+                k,
+                cols,
+                1.0,
+                a_ptr,
+                a_rs as isize,
+                a_cs as isize,
+                b_ptr,
+                b_rs,
+                b_cs,
+                beta,
+                out,
+                out_rs as isize,
+                1,
             );
         }
         for r in 0..rows {
@@ -245,7 +257,15 @@ unsafe fn vec_dot_columns(x: &[f32], b: *const f32, cs: usize, y: &mut [f32], be
 }
 
 /// `rows` rows of A (K long, strided) copied contiguous into `out`.
-fn gather_rows(a: &[f32], base: usize, rs: usize, cs: usize, rows: usize, k: usize, out: &mut Vec<f32>) {
+fn gather_rows(
+    a: &[f32],
+    base: usize,
+    rs: usize,
+    cs: usize,
+    rows: usize,
+    k: usize,
+    out: &mut Vec<f32>,
+) {
     out.clear();
     out.extend((0..rows).flat_map(|r| (0..k).map(move |j| a[base + r * rs + j * cs])));
 }
@@ -253,7 +273,16 @@ fn gather_rows(a: &[f32], base: usize, rs: usize, cs: usize, rows: usize, k: usi
 /// `rows` rows of A (K long, strided) normalised to mean 0, variance 1 with
 /// `eps` (two passes, as the WGSL's statistics), into `out` row-major.
 #[allow(clippy::too_many_arguments)]
-fn normalise_rows(a: &[f32], base: usize, rs: usize, cs: usize, rows: usize, k: usize, eps: f32, out: &mut Vec<f32>) {
+fn normalise_rows(
+    a: &[f32],
+    base: usize,
+    rs: usize,
+    cs: usize,
+    rows: usize,
+    k: usize,
+    eps: f32,
+    out: &mut Vec<f32>,
+) {
     out.clear();
     out.resize(rows * k, 0.0);
     for r in 0..rows {

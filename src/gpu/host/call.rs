@@ -114,10 +114,7 @@ impl<'a> HostCall<'a> {
         }
         let bit = 1u64 << binding;
         if self.taken.get() & bit != 0 {
-            panic!(
-                "host kernel {} took binding {binding} twice",
-                self.label
-            );
+            panic!("host kernel {} took binding {binding} twice", self.label);
         }
         self.taken.set(self.taken.get() | bit);
         let b = self.buffer(binding);

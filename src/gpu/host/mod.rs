@@ -16,7 +16,6 @@ mod ops;
 pub use call::{HostCall, SharedOut};
 pub(crate) use ops::{run_ops, HostOp};
 
-
 /// What a kernel runs on the host: one call per dispatch, over all its workgroups.
 pub type HostFn = fn(&HostCall<'_>);
 
@@ -96,7 +95,13 @@ impl HostBuffer {
     }
 
     /// Copies `bytes` from `src` at `src_offset` to `dst` at `dst_offset`.
-    pub(crate) fn copy(src: &HostBuffer, src_offset: u64, dst: &HostBuffer, dst_offset: u64, bytes: u64) {
+    pub(crate) fn copy(
+        src: &HostBuffer,
+        src_offset: u64,
+        dst: &HostBuffer,
+        dst_offset: u64,
+        bytes: u64,
+    ) {
         let n = (bytes as usize)
             .min(src.size().saturating_sub(src_offset) as usize)
             .min(dst.size().saturating_sub(dst_offset) as usize);

@@ -88,7 +88,9 @@ pub(super) fn edge_hidden(call: &HostCall<'_>) {
             .with_min_len(64)
             .for_each(|(e, out)| edge(e, out));
     } else {
-        h.chunks_mut(w).enumerate().for_each(|(e, out)| edge(e, out));
+        h.chunks_mut(w)
+            .enumerate()
+            .for_each(|(e, out)| edge(e, out));
     }
 }
 

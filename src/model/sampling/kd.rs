@@ -65,11 +65,22 @@ impl Tree {
         let n = src.len();
         let pts = &mut self.pts;
         pts.clear();
-        pts.extend(src.iter().enumerate().map(|(i, p)| [p[0], p[1], p[2], f32::from_bits(i as u32)]));
+        pts.extend(
+            src.iter()
+                .enumerate()
+                .map(|(i, p)| [p[0], p[1], p[2], f32::from_bits(i as u32)]),
+        );
         self.leaves.clear();
         split(pts, 0, leaf.max(1), &mut self.leaves);
         self.leaves.push(n as u32);
-        for v in [&mut self.x, &mut self.y, &mut self.z, &mut self.ox, &mut self.oy, &mut self.oz] {
+        for v in [
+            &mut self.x,
+            &mut self.y,
+            &mut self.z,
+            &mut self.ox,
+            &mut self.oy,
+            &mut self.oz,
+        ] {
             v.clear();
         }
         self.idx.clear();
@@ -83,10 +94,26 @@ impl Tree {
             self.start.push(self.x.len() as u32);
             let padded = leaf.len().div_ceil(LANES) * LANES;
             let pad = padded - leaf.len();
-            self.x.extend(leaf.iter().map(|p| p[0]).chain(std::iter::repeat_n(f32::NAN, pad)));
-            self.y.extend(leaf.iter().map(|p| p[1]).chain(std::iter::repeat_n(f32::NAN, pad)));
-            self.z.extend(leaf.iter().map(|p| p[2]).chain(std::iter::repeat_n(f32::NAN, pad)));
-            self.idx.extend(leaf.iter().map(|p| p[3].to_bits()).chain(std::iter::repeat_n(PAD, pad)));
+            self.x.extend(
+                leaf.iter()
+                    .map(|p| p[0])
+                    .chain(std::iter::repeat_n(f32::NAN, pad)),
+            );
+            self.y.extend(
+                leaf.iter()
+                    .map(|p| p[1])
+                    .chain(std::iter::repeat_n(f32::NAN, pad)),
+            );
+            self.z.extend(
+                leaf.iter()
+                    .map(|p| p[2])
+                    .chain(std::iter::repeat_n(f32::NAN, pad)),
+            );
+            self.idx.extend(
+                leaf.iter()
+                    .map(|p| p[3].to_bits())
+                    .chain(std::iter::repeat_n(PAD, pad)),
+            );
             let (lo, hi) = bounds(leaf.iter().map(|p| [p[0], p[1], p[2]]));
             for a in 0..3 {
                 self.lo[a].push(lo[a]);
@@ -254,7 +281,8 @@ impl FpsScratch {
     #[inline]
     fn play(&mut self, node: usize) {
         let (a, b) = (2 * node, 2 * node + 1);
-        let w = if self.tv[b] > self.tv[a] || (self.tv[b] == self.tv[a] && self.ti[b] < self.ti[a]) {
+        let w = if self.tv[b] > self.tv[a] || (self.tv[b] == self.tv[a] && self.ti[b] < self.ti[a])
+        {
             b
         } else {
             a
@@ -385,12 +413,25 @@ fn for_hits(bytes: &[u8; CH], len: usize, mut f: impl FnMut(usize) -> bool) -> b
 
 /// The first `out.len()` sources (by index) with squared distance to `c`
 /// strictly below `r2`, into `out` (unused slots `empty`); returns the count.
-pub fn ball(tree: &Tree, c: [f32; 3], r2: f32, out: &mut [u32], empty: u32, s: &mut BallScratch) -> u32 {
+pub fn ball(
+    tree: &Tree,
+    c: [f32; 3],
+    r2: f32,
+    out: &mut [u32],
+    empty: u32,
+    s: &mut BallScratch,
+) -> u32 {
     let max = out.len();
     let n = tree.sources();
     tree.lower_bounds(c, &mut s.lb);
     let candidates: usize = (0..tree.blocks())
-        .map(|j| if far(s.lb[j], r2) { 0 } else { tree.range(j).len() })
+        .map(|j| {
+            if far(s.lb[j], r2) {
+                0
+            } else {
+                tree.range(j).len()
+            }
+        })
         .sum();
     let mut bytes = [0u8; CH];
     // Dense balls fill up early in index order; sparse ones mark their few
@@ -400,7 +441,14 @@ pub fn ball(tree: &Tree, c: [f32; 3], r2: f32, out: &mut [u32], empty: u32, s: &
         let mut j0 = 0;
         while j0 < n && kept < max {
             let j1 = (j0 + CH).min(n);
-            let len = hit_bytes(&tree.ox[j0..j1], &tree.oy[j0..j1], &tree.oz[j0..j1], c, r2, &mut bytes);
+            let len = hit_bytes(
+                &tree.ox[j0..j1],
+                &tree.oy[j0..j1],
+                &tree.oz[j0..j1],
+                c,
+                r2,
+                &mut bytes,
+            );
             for_hits(&bytes, len, |t| {
                 out[kept] = (j0 + t) as u32;
                 kept += 1;
@@ -424,7 +472,14 @@ pub fn ball(tree: &Tree, c: [f32; 3], r2: f32, out: &mut [u32], empty: u32, s: &
             let mut t0 = r.start;
             while t0 < r.end {
                 let t1 = (t0 + CH).min(r.end);
-                let len = hit_bytes(&tree.x[t0..t1], &tree.y[t0..t1], &tree.z[t0..t1], c, r2, &mut bytes);
+                let len = hit_bytes(
+                    &tree.x[t0..t1],
+                    &tree.y[t0..t1],
+                    &tree.z[t0..t1],
+                    c,
+                    r2,
+                    &mut bytes,
+                );
                 let idx = &tree.idx[t0..t1];
                 for_hits(&bytes, len, |t| {
                     // Padding is NaN, never a hit: idx is a real source.

@@ -134,7 +134,12 @@ impl GpuRobot {
             .collect();
         let joints = gpu.tensor("joint table", &[table.len()], &table)?;
         let fk = gpu.kernel(&KernelDesc::plain("fk_frames", &[FK], RW5, host::fk_frames))?;
-        let place = gpu.kernel(&KernelDesc::plain("place_points", &[PLACE], RW5, host::place_points))?;
+        let place = gpu.kernel(&KernelDesc::plain(
+            "place_points",
+            &[PLACE],
+            RW5,
+            host::place_points,
+        ))?;
         Ok(GpuRobot {
             robot: robot.clone(),
             joints,
