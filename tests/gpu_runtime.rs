@@ -185,7 +185,7 @@ fn bad_wgsl_is_an_error_not_a_panic() {
         entry: "main",
         bindings: &[],
         constants: vec![],
-        host: avoid_everything::gpu::host::unported,
+        host: avoid_everything::gpu::host::no_host_kernel,
     };
     let err = gpu.kernel(&desc).err().expect("bad WGSL must fail");
     assert!(matches!(err, Error::Validation { .. }), "{err}");

@@ -31,14 +31,14 @@ struct LnParams {
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 pub struct AttnParams {
-    batch: u32,
-    tokens: u32,
-    heads: u32,
-    head_dim: u32,
-    q_begin: u32,
-    scale: f32,
-    dropout_seed: u32,
-    dropout_threshold: u32,
+    pub(crate) batch: u32,
+    pub(crate) tokens: u32,
+    pub(crate) heads: u32,
+    pub(crate) head_dim: u32,
+    pub(crate) q_begin: u32,
+    pub(crate) scale: f32,
+    pub(crate) dropout_seed: u32,
+    pub(crate) dropout_threshold: u32,
 }
 
 impl AttnParams {

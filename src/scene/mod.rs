@@ -3,6 +3,7 @@
 
 pub mod collision;
 pub mod env;
+pub(crate) mod host_sdf;
 pub mod obstacles;
 pub mod primitives;
 pub mod problem;

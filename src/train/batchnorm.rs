@@ -191,7 +191,7 @@ mod host {
             "bn_apply" => bn_apply,
             "bn_grad_stats" => bn_grad_stats,
             "bn_grad_input" => bn_grad_input,
-            _ => crate::gpu::host::unported,
+            _ => crate::gpu::host::no_host_kernel,
         }
     }
 

@@ -6,12 +6,10 @@ use rayon::prelude::*;
 
 use super::LossParams;
 use crate::gpu::HostCall;
+use crate::scene::host_sdf::{sdf_grad, HostPrimitive, FAR};
 
-/// Words of one `Primitive` (sdf_common.wgsl): centre, size, inv0..2, info.
-const PRIM: usize = 24;
 const THREADS: usize = 64;
 const SLOTS: usize = 9;
-const FAR: f32 = 3.4e38;
 /// Below this much work (examples · points · (prims + 7)) one thread does it all.
 const PAR_MIN: usize = 1 << 14;
 
@@ -33,14 +31,6 @@ fn cross(a: V3, b: V3) -> V3 {
     ]
 }
 
-fn sign_of(v: f32) -> f32 {
-    if v >= 0.0 {
-        1.0
-    } else {
-        -1.0
-    }
-}
-
 /// WGSL `sign`: 0 at 0.
 fn sign(v: f32) -> f32 {
     if v > 0.0 {
@@ -50,59 +40,6 @@ fn sign(v: f32) -> f32 {
     } else {
         0.0
     }
-}
-
-/// sdf_common.wgsl's `to_world`.
-fn to_world(q: &[f32], g: V3) -> V3 {
-    std::array::from_fn(|k| g[0] * q[8 + k] + g[1] * q[12 + k] + g[2] * q[16 + k])
-}
-
-/// sdf_common.wgsl's `primitive_sdf_grad`: (∇sdf, sdf); `cuboid` from info.x.
-fn primitive_sdf_grad(q: &[f32], cuboid: bool, x: V3) -> (V3, f32) {
-    let d = [x[0] - q[0], x[1] - q[1], x[2] - q[2]];
-    let u = [
-        dot(xyz(&q[8..]), d),
-        dot(xyz(&q[12..]), d),
-        dot(xyz(&q[16..]), d),
-    ];
-    if cuboid {
-        let e = [u[0].abs() - q[4], u[1].abs() - q[5], u[2].abs() - q[6]];
-        let s = [sign_of(u[0]), sign_of(u[1]), sign_of(u[2])];
-        let outside = [e[0].max(0.0), e[1].max(0.0), e[2].max(0.0)];
-        let len = dot(outside, outside).sqrt();
-        if len > 0.0 {
-            let g = std::array::from_fn(|k| s[k] * outside[k] / len);
-            return (to_world(q, g), len);
-        }
-        let (mut g, mut m) = ([s[0], 0.0, 0.0], e[0]);
-        if e[1] > m {
-            g = [0.0, s[1], 0.0];
-            m = e[1];
-        }
-        if e[2] > m {
-            g = [0.0, 0.0, s[2]];
-            m = e[2];
-        }
-        return (to_world(q, g), m);
-    }
-    let rho = (u[0] * u[0] + u[1] * u[1]).sqrt();
-    let radial = if rho > 0.0 {
-        [u[0] / rho, u[1] / rho, 0.0]
-    } else {
-        [1.0, 0.0, 0.0]
-    };
-    let axial = [0.0, 0.0, sign_of(u[2])];
-    let e = [rho - q[4], u[2].abs() - q[5]];
-    let outside = [e[0].max(0.0), e[1].max(0.0)];
-    let len = (outside[0] * outside[0] + outside[1] * outside[1]).sqrt();
-    if len > 0.0 {
-        let g = std::array::from_fn(|k| (outside[0] * radial[k] + outside[1] * axial[k]) / len);
-        return (to_world(q, g), len);
-    }
-    if e[0] > e[1] {
-        return (to_world(q, radial), e[0]);
-    }
-    (to_world(q, axial), e[1])
 }
 
 pub(super) fn train_loss_prepare(call: &HostCall<'_>) {
@@ -134,8 +71,7 @@ struct Inputs<'a> {
     frames_expert: &'a [[f32; 4]],
     points: &'a [[f32; 4]],
     info: &'a [[u32; 4]],
-    prims: &'a [f32],
-    kinds: &'a [u32],
+    prims: &'a [HostPrimitive],
     q: &'a [f32],
     delta: &'a [f32],
 }
@@ -165,11 +101,9 @@ fn example(inp: &Inputs<'_>, b: usize, terms: &mut [f32], grad: &mut [f32]) {
         acc[0] = acc[0] + dot(d, d) + d[0].abs() + d[1].abs() + d[2].abs();
         let mut g: V3 = std::array::from_fn(|k| p.w_pm * (2.0 * d[k] + sign(d[k])));
         let (mut best, mut normal) = (FAR, [0.0f32; 3]);
-        for m in 0..mp {
-            let at = (b * mp + m) * PRIM;
-            let kind = inp.kinds[at + 20];
-            if kind != 0 {
-                let (n, s) = primitive_sdf_grad(&inp.prims[at..at + PRIM], kind == 1, x_hat);
+        for prim in &inp.prims[b * mp..(b + 1) * mp] {
+            if prim.info[0] != 0 {
+                let (n, s) = sdf_grad(prim, x_hat);
                 if s < best {
                     best = s;
                     normal = n;
@@ -228,7 +162,6 @@ pub(super) fn train_loss_grad(call: &HostCall<'_>) {
         points: call.input(2),
         info: call.input(3),
         prims: call.input(4),
-        kinds: call.input(4),
         q: call.input(5),
         delta: call.input(6),
     };

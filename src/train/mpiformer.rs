@@ -43,7 +43,7 @@ fn token_params_host(entry: &str) -> crate::gpu::host::HostFn {
     match entry {
         "pack_token_constants" => host_pack_token_constants,
         "unpack_token_grads" => host_unpack_token_grads,
-        _ => crate::gpu::host::unported,
+        _ => crate::gpu::host::no_host_kernel,
     }
 }
 

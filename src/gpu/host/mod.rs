@@ -133,8 +133,10 @@ pub fn threads() -> usize {
     rayon::current_num_threads()
 }
 
-/// Placeholder while a kernel's host implementation is being written: panics
-/// naming the kernel. No kernel may keep it (grep for `unported`).
-pub fn unported(call: &HostCall<'_>) {
-    panic!("kernel {} has no host implementation yet", call.label());
+/// The fallback arm of a kernel family's per-entry match (`host_for(entry)`):
+/// every static entry has its own host function, so this is unreachable; it
+/// panics naming the kernel rather than computing nothing. Also the host of a
+/// test-only kernel that must never run on the host (bad WGSL).
+pub fn no_host_kernel(call: &HostCall<'_>) {
+    panic!("kernel {} has no host implementation", call.label());
 }

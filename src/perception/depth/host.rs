@@ -4,21 +4,11 @@
 
 use std::cell::RefCell;
 
-use bytemuck::{Pod, Zeroable};
 use rayon::prelude::*;
 
 use super::{DepthParams, GpuCam};
 use crate::gpu::HostCall;
-
-/// `Primitive` of sdf_common.wgsl.
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct Prim {
-    centre: [f32; 4],
-    size: [f32; 4],
-    inv: [[f32; 4]; 3],
-    info: [u32; 4],
-}
+use crate::scene::host_sdf::HostPrimitive as Prim;
 
 const NO_HIT: f32 = 3.4e38;
 

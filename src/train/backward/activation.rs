@@ -128,7 +128,7 @@ mod host {
 
     use super::ActParams;
     use crate::gpu::gemm::LEAKY_SLOPE;
-    use crate::gpu::host::{unported, HostFn};
+    use crate::gpu::host::{no_host_kernel, HostFn};
     use crate::gpu::HostCall;
 
     /// Elements per task: GELU (erf, exp) pays for threads sooner than the
@@ -140,7 +140,7 @@ mod host {
         match entry {
             "activation_forward" => forward,
             "activation_backward" => backward,
-            _ => unported,
+            _ => no_host_kernel,
         }
     }
 

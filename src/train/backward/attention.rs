@@ -98,26 +98,13 @@ impl AttentionBackward {
 mod host {
     use std::cell::RefCell;
 
-    use bytemuck::{Pod, Zeroable};
     use rayon::prelude::*;
 
-    use crate::gpu::host::{unported, HostFn, SharedOut};
+    use crate::gpu::host::{no_host_kernel, HostFn, SharedOut};
     use crate::gpu::HostCall;
     use crate::train::dropout::cpu::hash;
 
-    /// `model::transformer::AttnParams`, field for field (its fields are private).
-    #[repr(C)]
-    #[derive(Clone, Copy, Pod, Zeroable)]
-    struct Params {
-        batch: u32,
-        tokens: u32,
-        heads: u32,
-        head_dim: u32,
-        q_begin: u32,
-        scale: f32,
-        dropout_seed: u32,
-        dropout_threshold: u32,
-    }
+    use crate::model::transformer::AttnParams as Params;
 
     thread_local! {
         /// Per-thread [nq, L] scores and [nq, L] dO·Vᵀ, grown once, reused.
@@ -128,7 +115,7 @@ mod host {
         match entry {
             "attention_backward_queries" => queries,
             "attention_backward_keys" => keys,
-            _ => unported,
+            _ => no_host_kernel,
         }
     }
 

@@ -154,14 +154,14 @@ mod host {
 
     use super::super::host_util::{chunk_sums, chunking, PAR_MIN};
     use super::{EdgeBackParams, EMPTY};
-    use crate::gpu::host::{unported, HostFn};
+    use crate::gpu::host::{no_host_kernel, HostFn};
     use crate::gpu::HostCall;
 
     pub(super) fn host_for(entry: &str) -> HostFn {
         match entry {
             "edge_scatter" => scatter,
             "edge_pos_grad" => pos_grad,
-            _ => unported,
+            _ => no_host_kernel,
         }
     }
 

@@ -128,14 +128,14 @@ mod host {
 
     use super::super::host_util::{chunk_sums, chunking, sum, sum_sq_dev, PAR_MIN};
     use super::LnBackParams;
-    use crate::gpu::host::{unported, HostFn};
+    use crate::gpu::host::{no_host_kernel, HostFn};
     use crate::gpu::HostCall;
 
     pub(super) fn host_for(entry: &str) -> HostFn {
         match entry {
             "layernorm_backward_input" => input,
             "layernorm_backward_params" => params,
-            _ => unported,
+            _ => no_host_kernel,
         }
     }
 

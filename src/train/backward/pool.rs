@@ -118,14 +118,14 @@ mod host {
 
     use super::super::host_util::PAR_MIN;
     use super::PoolParams;
-    use crate::gpu::host::{unported, HostFn};
+    use crate::gpu::host::{no_host_kernel, HostFn};
     use crate::gpu::HostCall;
 
     pub(super) fn host_for(entry: &str) -> HostFn {
         match entry {
             "max_pool_argmax" => argmax,
             "max_pool_backward" => backward,
-            _ => unported,
+            _ => no_host_kernel,
         }
     }
 
