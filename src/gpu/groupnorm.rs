@@ -122,24 +122,11 @@ mod host {
     use rayon::prelude::*;
 
     use super::Params;
+    use crate::gpu::host::lanes::sum_of as sum;
     use crate::gpu::HostCall;
 
     /// Below this many floats a call runs on the calling thread.
     const PARALLEL_FROM: usize = 1 << 15;
-    const LANES: usize = 8;
-
-    /// Σ v in f32, eight interleaved partial sums (vectorises; rounding as a tree, not a chain).
-    fn sum(v: &[f32], f: impl Fn(f32) -> f32) -> f32 {
-        let mut lanes = [0.0f32; LANES];
-        let chunks = v.chunks_exact(LANES);
-        let tail = chunks.remainder();
-        for ch in chunks {
-            for l in 0..LANES {
-                lanes[l] += f(ch[l]);
-            }
-        }
-        lanes.iter().sum::<f32>() + tail.iter().map(|&x| f(x)).sum::<f32>()
-    }
 
     /// `group_norm`: one row per task, each group's μ and 1/√(σ² + eps) in two passes.
     pub(super) fn group_norm(call: &HostCall<'_>) {

@@ -215,6 +215,7 @@ mod host {
     use rayon::prelude::*;
 
     use super::{AttnParams, LnParams};
+    use crate::gpu::host::lanes::{sum, sum_sq_dev};
     use crate::gpu::HostCall;
     use crate::train::dropout::cpu::hash;
 
@@ -225,32 +226,6 @@ mod host {
     thread_local! {
         /// Per-thread score row of attention (L values), grown once, reused.
         static SCORES: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
-    }
-
-    #[inline(always)]
-    fn sum(x: &[f32]) -> f32 {
-        let mut acc = [0.0f32; LANES];
-        let chunks = x.chunks_exact(LANES);
-        let tail = chunks.remainder();
-        for ch in chunks {
-            for (a, &v) in acc.iter_mut().zip(ch) {
-                *a += v;
-            }
-        }
-        acc.iter().sum::<f32>() + tail.iter().sum::<f32>()
-    }
-
-    #[inline(always)]
-    fn sum_sq_dev(x: &[f32], mean: f32) -> f32 {
-        let mut acc = [0.0f32; LANES];
-        let chunks = x.chunks_exact(LANES);
-        let tail = chunks.remainder();
-        for ch in chunks {
-            for (a, &v) in acc.iter_mut().zip(ch) {
-                *a += (v - mean) * (v - mean);
-            }
-        }
-        acc.iter().sum::<f32>() + tail.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>()
     }
 
     #[inline(always)]

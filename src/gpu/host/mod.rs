@@ -11,6 +11,7 @@
 //! rows or examples), never across dispatches.
 
 mod call;
+pub mod lanes;
 mod ops;
 
 pub use call::{HostCall, SharedOut};

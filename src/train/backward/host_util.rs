@@ -6,42 +6,14 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
+pub(super) use crate::gpu::host::lanes::{sum, sum_sq_dev};
+
 /// Below this many elements a pass runs on the calling thread.
 pub(super) const PAR_MIN: usize = 1 << 15;
-
-/// Lanes of the split sums (8 independent accumulators vectorise; one f32 chain does not).
-const LANES: usize = 8;
 
 thread_local! {
     /// The chunks' partial sums, grown once per thread, reused.
     static PARTIALS: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
-}
-
-#[inline(always)]
-pub(super) fn sum(x: &[f32]) -> f32 {
-    let mut acc = [0.0f32; LANES];
-    let chunks = x.chunks_exact(LANES);
-    let tail = chunks.remainder();
-    for ch in chunks {
-        for (a, &v) in acc.iter_mut().zip(ch) {
-            *a += v;
-        }
-    }
-    acc.iter().sum::<f32>() + tail.iter().sum::<f32>()
-}
-
-/// Σ (x − mean)².
-#[inline(always)]
-pub(super) fn sum_sq_dev(x: &[f32], mean: f32) -> f32 {
-    let mut acc = [0.0f32; LANES];
-    let chunks = x.chunks_exact(LANES);
-    let tail = chunks.remainder();
-    for ch in chunks {
-        for (a, &v) in acc.iter_mut().zip(ch) {
-            *a += (v - mean) * (v - mean);
-        }
-    }
-    acc.iter().sum::<f32>() + tail.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>()
 }
 
 /// Rows per chunk for column sums over `rows` rows of `width` values: at
