@@ -75,10 +75,20 @@ impl<'a> HostCall<'a> {
     /// The uniform (or any binding) read as one `P` from its first bytes.
     pub fn params<P: Pod>(&self, binding: usize) -> P {
         let b = self.buffer(binding);
-        let bytes = b.read_bytes(0, std::mem::size_of::<P>() as u64);
-        let mut padded = bytes;
-        padded.resize(std::mem::size_of::<P>(), 0);
-        bytemuck::pod_read_unaligned(&padded)
+        let size = std::mem::size_of::<P>();
+        // A binding shorter than P (never the case for a uniform made from P)
+        // reads as zeros past its end.
+        let n = size.min(b.size() as usize);
+        let mut out = P::zeroed();
+        // SAFETY: n bytes are in bounds of both; no output of this call aliases b.
+        unsafe {
+            std::ptr::copy_nonoverlapping(
+                b.base(),
+                bytemuck::bytes_of_mut(&mut out).as_mut_ptr(),
+                n,
+            )
+        };
+        out
     }
 
     /// A read-only binding as a slice of `T` (its whole padded length).
