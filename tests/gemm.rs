@@ -442,6 +442,38 @@ fn short_wide_and_matrix_vector_products_match_cpu() {
 }
 
 #[test]
+fn tall_narrow_products_match_cpu() {
+    // The host's narrow path (N ≤ 64, rows of A contiguous, ≥ 64 rows per
+    // task): the SA edge MLPs. Rows not a multiple of its 6-row block, widths
+    // not a multiple of its 16-column panel, B either way round, LayerNorm'd
+    // rows, bias, activations and accumulation; then a wider product beside it.
+    testing::each_device(|| {
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(23);
+        let specs = [
+            GemmSpec::new(1003, 64, 64)
+                .with_bias()
+                .activation(Activation::Relu),
+            GemmSpec::new(997, 37, 50).trans_b().accumulate(),
+            GemmSpec::new(640, 131, 16)
+                .trans_b()
+                .with_bias()
+                .accumulate()
+                .activation(Activation::Gelu),
+            GemmSpec::new(385, 67, 61).batched(2).with_bias(),
+            GemmSpec::new(701, 64, 64).row_norm(1e-5).with_bias(),
+            GemmSpec::new(4099, 7, 64)
+                .with_bias()
+                .activation(Activation::LeakyRelu),
+            GemmSpec::new(300, 64, 65).with_bias(),
+        ];
+        for spec in specs {
+            run_case(gpu, &mut rng, spec, GemmVariant::Strided);
+        }
+    });
+}
+
+#[test]
 fn a_gemm_taller_than_one_grid_runs_as_several_dispatches() {
     // 65535 row blocks of 4 × 8 rows fit one grid dimension: a training
     // batch's edge GEMMs (2.1 M rows at batch 50) need more.

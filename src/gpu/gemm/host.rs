@@ -8,7 +8,7 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
-use super::{GemmParams, LEAKY_SLOPE};
+use super::{narrow, GemmParams, LEAKY_SLOPE};
 use crate::gpu::HostCall;
 
 const ACT_MASK: u32 = 3;
@@ -24,11 +24,30 @@ const MIN_COLS: usize = 64;
 /// would pack all of B for one or two rows of A (MπNets' fc layers, the
 /// decoders, the last encoder layer's action token).
 const GEMV_ROWS: usize = 4;
+/// Blocks with at least this many rows and a narrow B take the narrow path
+/// (`narrow.rs`); fewer rows do not repay packing B.
+const NARROW_MIN_ROWS: usize = 64;
+
+/// Per-thread scratch; each grows to the largest block seen, then stays.
+struct Scratch {
+    /// Normalised (or gathered) rows of A.
+    norm: Vec<f32>,
+    /// The product before an accumulating epilogue.
+    product: Vec<f32>,
+    /// B packed for the narrow path, and its tail block.
+    panels: Vec<f32>,
+    tail: Vec<f32>,
+}
 
 thread_local! {
-    /// Per-thread scratch: normalised (or gathered) rows of A, and the product
-    /// before an accumulating epilogue. Grows to the largest block seen, then stays.
-    static SCRATCH: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+    static SCRATCH: RefCell<Scratch> = const {
+        RefCell::new(Scratch {
+            norm: Vec::new(),
+            product: Vec::new(),
+            panels: Vec::new(),
+            tail: Vec::new(),
+        })
+    };
 }
 
 /// One block of C: rows `row0..row0 + rows`, columns `col0..col0 + cols` of batch `batch`.
@@ -42,9 +61,11 @@ struct Task {
 }
 
 /// How C is cut into tasks: every batch into row blocks × column blocks.
-/// Tall products split by rows (each task packs its rows of A, all of B
-/// once per task); short, wide ones by columns (each task packs only its
-/// slice of B, which is where the bytes are).
+/// sgemm packs its block's rows of A and its columns of B, so each row
+/// block packs B's columns again and each column block A's rows: the cut is
+/// the one of the wanted task count that packs the fewest elements
+/// (M · column blocks + N · row blocks). Tall products (the SA edges) split
+/// by rows, short wide ones (the transformer at batch 1) by columns.
 struct Plan {
     batch: usize,
     m: usize,
@@ -57,13 +78,27 @@ impl Plan {
     fn new(m: usize, n: usize, k: usize, batch: usize) -> Plan {
         let threads = rayon::current_num_threads().max(1);
         let flops = 2 * m * n * k * batch;
-        // Below ~1 MFLOP the threads cost more than they give.
-        let want = if flops < 1 << 20 { 1 } else { 4 * threads };
+        // Below ~1 MFLOP the threads cost more than they give. Twice the
+        // threads in tasks evens out a thread slowed by another process.
+        let want = if flops < 1 << 20 { 1 } else { 2 * threads };
         let per_batch = want.div_ceil(batch).max(1);
-        let (row_block, col_block) = if m <= GEMV_ROWS || (m < 64 && m < n) {
+        let (row_block, col_block) = if m <= GEMV_ROWS {
             (m, n.div_ceil(per_batch).max(MIN_COLS.min(n)))
         } else {
-            (m.div_ceil(per_batch).max(MIN_ROWS.min(m)), n)
+            (1..=per_batch)
+                .filter(|row_tasks| per_batch.is_multiple_of(*row_tasks))
+                .map(|row_tasks| {
+                    let rows = m.div_ceil(row_tasks).max(MIN_ROWS.min(m));
+                    let cols = n.div_ceil(per_batch / row_tasks).max(MIN_COLS.min(n));
+                    (rows, cols)
+                })
+                // As many tasks as wanted (the minimum block sizes may allow
+                // fewer), then the least packing.
+                .min_by_key(|&(rows, cols)| {
+                    let (rt, ct) = (m.div_ceil(rows), n.div_ceil(cols));
+                    (per_batch - (rt * ct).min(per_batch), m * ct + n * rt)
+                })
+                .expect("per_batch ≥ 1")
         };
         Plan {
             batch,
@@ -145,7 +180,12 @@ unsafe fn block(p: &GemmParams, a: &[f32], b: &[f32], bias: &[f32], c: *mut f32,
     let c_ptr = c.add(c_base);
 
     SCRATCH.with(|s| {
-        let (norm, product) = &mut *s.borrow_mut();
+        let Scratch {
+            norm,
+            product,
+            panels,
+            tail,
+        } = &mut *s.borrow_mut();
         let gemv = rows <= GEMV_ROWS && (b_cs == 1 || b_rs == 1);
         // A's rows, normalised first when the kernel does LayerNorm on the
         // fly; gathered contiguous for the matrix-vector path.
@@ -169,7 +209,16 @@ unsafe fn block(p: &GemmParams, a: &[f32], b: &[f32], bias: &[f32], c: *mut f32,
             (product.as_mut_ptr(), cols)
         };
         let beta = if direct && accumulate { 1.0 } else { 0.0 };
-        if gemv {
+        let narrow = !gemv
+            && a_cs == 1
+            && rows >= NARROW_MIN_ROWS
+            && cols <= narrow::MAX_N
+            && k <= narrow::MAX_K
+            && narrow::available();
+        if narrow {
+            narrow::pack_b(b_ptr, b_rs, b_cs, k, cols, panels);
+            narrow::gemm(a_ptr, a_rs, k, panels, cols, out, out_rs, rows, beta, tail);
+        } else if gemv {
             for r in 0..rows {
                 let x = std::slice::from_raw_parts(a_ptr.add(r * a_rs), k);
                 let y = std::slice::from_raw_parts_mut(out.add(r * out_rs), cols);

@@ -12,6 +12,7 @@
 
 pub mod cpu;
 mod host;
+mod narrow;
 
 use bytemuck::{Pod, Zeroable};
 
