@@ -193,8 +193,14 @@ enum Command {
         /// Problems per environment (cubby and tabletop).
         #[arg(long, default_value_t = 2)]
         per_env: usize,
-        /// auto: the paper's model on a GPU, a small one on a software adapter.
-        #[arg(long, default_value = "auto")]
+        /// Roll out this weights file instead of the shipped default model.
+        #[arg(long, conflicts_with = "untrained")]
+        weights: Option<PathBuf>,
+        /// Seeded random weights instead of a trained model (the engine without a policy).
+        #[arg(long)]
+        untrained: bool,
+        /// With --untrained, their size. auto: the paper's model on a GPU, a small one on a CPU device.
+        #[arg(long, default_value = "auto", requires = "untrained")]
         model: avoid_everything::demo::DemoModel,
         /// Folder for the pictures.
         #[arg(long, default_value = "demo-out")]
@@ -658,6 +664,9 @@ enum BenchCommand {
         /// Also one PyTorch training step of each model on this CPU (this script).
         #[arg(long, num_args = 0..=1, default_missing_value = "tools/reference/bench_torch.py")]
         torch: Option<PathBuf>,
+        /// Also time one step of the first row per dispatch label.
+        #[arg(long)]
+        profile: bool,
         #[arg(long, default_value = "bench-out/train.json")]
         json: PathBuf,
     },
@@ -841,17 +850,25 @@ fn main() -> Result<()> {
         }
         Command::Demo {
             per_env,
+            weights,
+            untrained,
             model,
             out,
             no_pictures,
         } => {
+            use avoid_everything::demo::DemoPolicy;
+            let policy = match (weights, untrained) {
+                (Some(path), _) => DemoPolicy::Weights(path),
+                (None, true) => DemoPolicy::Untrained(model),
+                (None, false) => DemoPolicy::Default,
+            };
             let gpu = Gpu::new(cli.adapter)?;
             let bar = spinner(cli.quiet);
             let report = avoid_everything::demo::run(
                 &gpu,
                 &avoid_everything::demo::DemoOptions {
                     per_env,
-                    model,
+                    policy,
                     out,
                     pictures: !no_pictures,
                 },
@@ -927,6 +944,12 @@ fn main() -> Result<()> {
                 summary.weights.display()
             );
             print_validations(&summary.validations, "step");
+            if !opts.settings.then.is_empty() && !summary.interrupted {
+                println!(
+                    "the recipe's next stages (from the repository root):\n  {}",
+                    opts.settings.then.join("\n  ")
+                );
+            }
             Ok(())
         }
         Command::Bench {
@@ -1009,16 +1032,22 @@ fn main() -> Result<()> {
                     full,
                     mpinets,
                     torch,
+                    profile,
                     json,
                 },
         } => {
             let gpu = Gpu::new(cli.adapter)?;
             let models = bench::train::models(full, mpinets)?;
             let bar = spinner(cli.quiet);
-            let report =
-                bench::train::run(&gpu, &models, &batches, steps, torch.as_deref(), |m| {
-                    bar.set_message(m.to_string())
-                })?;
+            let report = bench::train::run(
+                &gpu,
+                &models,
+                &batches,
+                steps,
+                torch.as_deref(),
+                profile,
+                |m| bar.set_message(m.to_string()),
+            )?;
             bar.finish_and_clear();
             print_and_save(&report, &json, cli.quiet)
         }

@@ -227,7 +227,53 @@ fn bench_policy_reports_latency_counts_and_a_breakdown() {
 }
 
 #[test]
-fn the_demo_runs_says_it_is_untrained_and_draws_each_problem() {
+fn bench_train_reports_a_rate_and_with_profile_where_the_step_goes() {
+    let dir = std::env::temp_dir().join(format!("avoid-bench-train-{}", std::process::id()));
+    let out = avoid()
+        .args([
+            "bench",
+            "train",
+            "--adapter",
+            "cpu",
+            "--batches",
+            "2",
+            "--steps",
+            "1",
+            "--profile",
+            "-q",
+            "--json",
+        ])
+        .arg(dir.join("t.json"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("t.json")).unwrap()).unwrap();
+    assert!(v["rows"][0]["samples_per_s"].as_f64().unwrap() > 0.0);
+    let entries = v["breakdown"][1]["entries"].as_array().unwrap();
+    assert!(entries.len() > 5, "{stdout}");
+    let times: Vec<f64> = entries[..entries.len() - 1]
+        .iter()
+        .map(|e| e["total_ns"].as_f64().unwrap())
+        .collect();
+    assert!(
+        times.windows(2).all(|w| w[0] >= w[1]),
+        "slowest first: {times:?}"
+    );
+    assert!(
+        stdout.contains("slowest first") && stdout.contains("| total |"),
+        "{stdout}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_demo_runs_the_default_model_and_draws_each_problem() {
     let dir = std::env::temp_dir().join(format!("avoid-demo-{}", std::process::id()));
     let out = avoid()
         .args(["demo", "-q", "--per-env", "1", "--out"])
@@ -240,7 +286,11 @@ fn the_demo_runs_says_it_is_untrained_and_draws_each_problem() {
         "{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(stdout.contains("UNTRAINED"), "{stdout}");
+    assert!(
+        stdout.contains("trained MπFormer") && stdout.contains("the default model"),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("UNTRAINED"), "{stdout}");
     assert!(
         stdout.contains("RSR — reaching within 1 cm and 15°"),
         "{stdout}"
@@ -254,6 +304,40 @@ fn the_demo_runs_says_it_is_untrained_and_draws_each_problem() {
         let img = image::open(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
         assert_eq!((img.width(), img.height()), (960, 360));
     }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_untrained_demo_says_so() {
+    let dir = std::env::temp_dir().join(format!("avoid-demo-untrained-{}", std::process::id()));
+    let out = avoid()
+        .args([
+            "demo",
+            "-q",
+            "--per-env",
+            "1",
+            "--untrained",
+            "--no-pictures",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains("UNTRAINED"),
+        "{stdout}"
+    );
+    // --model sizes only the untrained stand-in.
+    let out = avoid()
+        .args(["demo", "-q", "--model", "small"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("--untrained"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

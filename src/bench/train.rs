@@ -12,7 +12,7 @@ use std::time::Instant;
 use rand::SeedableRng;
 
 use crate::error::Result;
-use crate::gpu::{counters, Gpu, GpuInfo};
+use crate::gpu::{counters, Gpu, GpuInfo, ProfileEntry, ProfileReport, Profiler};
 use crate::model::any::ModelWeights;
 use crate::model::config::MpiFormerConfig;
 use crate::model::weights::MpiFormerWeights;
@@ -43,6 +43,23 @@ pub struct Report {
     pub rows: Vec<Row>,
     /// What the PyTorch step contains and where it ran (first run's words).
     pub torch_note: Option<String>,
+    /// Time per dispatch label of one step of the first row (`--profile`).
+    pub breakdown: Option<(String, ProfileReport)>,
+}
+
+/// The labels taking the most time first, at most `top` of them and the rest summed.
+fn slowest_first(report: &ProfileReport, top: usize) -> ProfileReport {
+    let mut entries = report.entries.clone();
+    entries.sort_by(|a, b| b.total_ns.total_cmp(&a.total_ns));
+    if entries.len() > top {
+        let rest = entries.split_off(top);
+        entries.push(ProfileEntry {
+            label: format!("({} other labels)", rest.len()),
+            calls: rest.iter().map(|e| e.calls).sum(),
+            total_ns: rest.iter().map(|e| e.total_ns).sum(),
+        });
+    }
+    ProfileReport { entries }
 }
 
 /// The PyTorch reference's name of a benchmarked model and its config.
@@ -126,19 +143,22 @@ pub fn models(full: bool, mpinets: bool) -> Result<Vec<(&'static str, ModelWeigh
     Ok(out)
 }
 
-/// `steps` timed steps (after one warm-up) per (model, batch).
+/// `steps` timed steps (after one warm-up) per (model, batch); with
+/// `profile`, one more step of the first row timed per dispatch.
 pub fn run(
     gpu: &Gpu,
     models: &[(&str, ModelWeights)],
     batches: &[usize],
     steps: usize,
     torch_script: Option<&std::path::Path>,
+    profile: bool,
     mut progress: impl FnMut(&str),
 ) -> Result<Report> {
     let robot = Robot::panda()?;
     let data = synthetic_data(&robot)?;
     let mut rows = Vec::new();
     let mut torch_note = None;
+    let mut breakdown = None;
     for (name, w) in models {
         for &b in batches {
             progress(&format!("{name} model, batch {b}"));
@@ -157,6 +177,12 @@ pub fn run(
                 last = t.step(gpu)?.total;
             }
             let s = began.elapsed().as_secs_f64() / steps.max(1) as f64;
+            if profile && breakdown.is_none() {
+                t.profiler = Some(Profiler::new(gpu, 2048)?);
+                t.step(gpu)?;
+                let report = t.profiler.as_ref().expect("just set").report(gpu)?;
+                breakdown = Some((format!("{name}, batch {b}"), slowest_first(&report, 30)));
+            }
             let torch_ms = torch_script.and_then(|script| {
                 progress(&format!("PyTorch {name}, batch {b}"));
                 let (model, config) = torch_names(w);
@@ -197,6 +223,7 @@ pub fn run(
         adapter: GpuInfo::of(gpu),
         rows,
         torch_note,
+        breakdown,
     })
 }
 
@@ -229,6 +256,13 @@ impl fmt::Display for Report {
         )?;
         if let Some(note) = &self.torch_note {
             writeln!(f, "\nPyTorch: {note}")?;
+        }
+        if let Some((what, report)) = &self.breakdown {
+            writeln!(
+                f,
+                "\nTime per dispatch label, one step of {what}, slowest first (GPU timestamps; wall clock on the host):\n"
+            )?;
+            write!(f, "{report}")?;
         }
         Ok(())
     }
