@@ -14,7 +14,9 @@
 //   w_pm·(2d + sgn d) − w_col·∇D·[margin > D] with w_pm = weight/(B·P·3),
 //   w_col = weight/(B·P); through the FK Jacobian to the radians of joint j
 //   (k·a_j × (x̂ − o_j) for the joints above the point), through the
-//   unnormalisation ((hi − lo)/2) and the clamp (zero outside [−1, 1]) to Δq̃.
+//   unnormalisation ((hi − lo)/2) and the clamp (zero outside [−1, 1], as
+//   released; with straight_through ≠ 0 the clamp passes the gradient as if
+//   it were the identity) to Δq̃.
 //   terms[b] = (Σ point match, Σ collision) (raw sums), grad[b, j] = ∂L/∂Δq̃_bj.
 //   Bindings: 0 frames_pred vec4 [B, F, 3] · 1 frames_expert vec4 [B, F, 3]
 //             · 2 points vec4 [P] (local xyz) · 3 info vec4<u32> [P] (frame,
@@ -30,6 +32,10 @@ struct LossParams {
     margin: f32,
     w_pm: f32,
     w_col: f32,
+    straight_through: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
     lo: array<vec4<f32>, 2>,
     hi: array<vec4<f32>, 2>,
     axes: array<vec4<f32>, 7>,     // local axis xyz, drive multiplier w

@@ -94,7 +94,7 @@ fn train_loss_grad(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
         terms[b * 2u + 1u] = red[1];
         for (var j = 0u; j < 7u; j = j + 1u) {
             let s = q[b * 7u + j] + delta[b * 7u + j];
-            let inside = s >= -1.0 && s <= 1.0;
+            let inside = (s >= -1.0 && s <= 1.0) || p.straight_through != 0u;
             grad[b * 7u + j] = select(0.0, red[2u + j] * (upper(j) - lower(j)) / 2.0, inside);
         }
     }

@@ -8,7 +8,9 @@ use avoid_everything::robot::Robot;
 use avoid_everything::scene::{Cuboid, Cylinder, Obstacles};
 use avoid_everything::testing;
 use avoid_everything::train::adamw::{cpu as adam_cpu, AdamW, AdamWOptions};
-use avoid_everything::train::loss::{cpu, LossInput, LossOptions, LossPoints, TrainLoss};
+use avoid_everything::train::loss::{
+    cpu, ClampGradient, LossInput, LossOptions, LossPoints, TrainLoss,
+};
 use rand::Rng;
 
 /// A batch whose predicted arms touch obstacles: a box on the forearm and a
@@ -121,13 +123,44 @@ fn the_twin_gradient_matches_central_differences() {
 }
 
 #[test]
+fn straight_through_passes_the_clamped_joints_gradient_and_changes_nothing_else() {
+    let robot = Robot::panda().unwrap();
+    let points = LossPoints::of(&robot).unwrap();
+    let c = case(&robot, 3, 5);
+    let zero = LossOptions::default();
+    let through = LossOptions {
+        clamp_gradient: ClampGradient::StraightThrough,
+        ..zero
+    };
+    let (t0, g0) = cpu::loss_and_grad(&robot, &points, &inputs(&c), &zero).unwrap();
+    let (t1, g1) = cpu::loss_and_grad(&robot, &points, &inputs(&c), &through).unwrap();
+    assert_eq!(t0, t1, "the loss itself is the same");
+    assert_eq!(g0[1][3], 0.0);
+    assert!(g1[1][3].abs() > 1e-6, "the clamped joint gets {}", g1[1][3]);
+    for b in 0..3 {
+        for j in 0..7 {
+            if (b, j) != (1, 3) {
+                assert_eq!(g0[b][j], g1[b][j], "example {b} joint {j}");
+            }
+        }
+    }
+}
+
+#[test]
 fn the_gpu_loss_matches_the_twin() {
     testing::each_device(|| {
         let gpu = testing::gpu();
         let robot = Robot::panda().unwrap();
         let points = LossPoints::of(&robot).unwrap();
-        let o = LossOptions::default();
-        for (n, seed) in [(1, 11), (5, 12)] {
+        for (n, seed, clamp_gradient) in [
+            (1, 11, ClampGradient::Zero),
+            (5, 12, ClampGradient::Zero),
+            (5, 12, ClampGradient::StraightThrough),
+        ] {
+            let o = LossOptions {
+                clamp_gradient,
+                ..LossOptions::default()
+            };
             let c = case(&robot, n, seed);
             let delta = gpu.zeros::<f32>("delta", &[n, 7]);
             let mut loss = TrainLoss::new(gpu, &robot, n, 4, o, &delta).unwrap();

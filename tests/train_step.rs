@@ -50,6 +50,7 @@ fn fixed_batch_loss_falls(w: ModelWeights) {
         adamw: opts,
         seed: 7,
         dropout: 0.0,
+        ..TrainerOptions::default()
     };
     let mut t = Trainer::new(gpu, &robot, &w, data, opts).unwrap();
     let probe = [(0, 3), (0, 6)];

@@ -13,6 +13,7 @@ use crate::model::config::MpiFormerConfig;
 use crate::model::mpinets::MpiNetsConfig;
 use crate::train::adamw::AdamWOptions;
 use crate::train::dropout::DROPOUT;
+use crate::train::loss::ClampGradient;
 use crate::train::run::{ModelChoice, TrainOptions, ValidationOptions};
 
 /// Which network `avoid train` trains.
@@ -49,6 +50,24 @@ pub struct TrainSettings {
     #[arg(long)]
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub small: bool,
+    /// MπFormer's width (d_model) of a fresh run [default: 512; --small 64].
+    #[arg(long)]
+    pub d_model: Option<usize>,
+    /// MπFormer's transformer layers of a fresh run [default: 8; --small 2].
+    #[arg(long)]
+    pub layers: Option<usize>,
+    /// MπFormer's attention heads of a fresh run [default: 8].
+    #[arg(long)]
+    pub heads: Option<usize>,
+    /// MπFormer's feed-forward width of a fresh run [default: 4 × d_model].
+    #[arg(long)]
+    pub ff_width: Option<usize>,
+    /// Robot points the model sees: every (2048 / n)-th of the robot's set [default: 2048].
+    #[arg(long)]
+    pub robot_points: Option<usize>,
+    /// Obstacle points per sample [default: 4096; --small 512].
+    #[arg(long)]
+    pub obstacle_points: Option<usize>,
     /// Start from these weights instead of a random initialisation.
     #[arg(long)]
     pub init: Option<PathBuf>,
@@ -65,6 +84,10 @@ pub struct TrainSettings {
     /// The transformer's dropout [default: 0.1].
     #[arg(long)]
     pub dropout: Option<f64>,
+    /// The loss's gradient through the clamp of the predicted state:
+    /// zero (released: none past a joint limit) or straight-through [default: zero].
+    #[arg(long, value_enum)]
+    pub clamp_gradient: Option<ClampGradient>,
     /// Steps between checkpoints [default: 100].
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
@@ -81,11 +104,27 @@ pub struct TrainSettings {
     /// Validation rollout batch [default: 16].
     #[arg(long)]
     pub val_batch: Option<usize>,
+    /// A recipe's data steps: the commands (run from the repository root)
+    /// that make `data` and `val_problems`. `avoid train` runs none of them;
+    /// it names them when the data are missing.
+    #[arg(skip)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub prepare: Vec<String>,
+    /// A recipe's later stages (DAgger, ROPE), as commands run from the
+    /// repository root after this training; printed when it ends.
+    #[arg(skip)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub then: Vec<String>,
 }
 
 macro_rules! or_fields {
     ($a:expr, $b:expr; $($f:ident),*) => {
-        TrainSettings { $($f: $a.$f.or($b.$f),)* small: $a.small || $b.small }
+        TrainSettings {
+            $($f: $a.$f.or($b.$f),)*
+            small: $a.small || $b.small,
+            prepare: if $a.prepare.is_empty() { $b.prepare } else { $a.prepare },
+            then: if $a.then.is_empty() { $b.then } else { $a.then },
+        }
     };
 }
 
@@ -127,8 +166,9 @@ impl TrainSettings {
 
     /// These settings, falling back to `other`'s where not given.
     pub fn or(self, other: TrainSettings) -> TrainSettings {
-        or_fields!(self, other; model, data, out, steps, batch, init, seed, lr_min, lr_max, warmup,
-            dropout, checkpoint_every, val_problems, val_every, val_count, val_batch)
+        or_fields!(self, other; model, data, out, steps, batch, d_model, layers, heads, ff_width,
+            robot_points, obstacle_points, init, seed, lr_min, lr_max, warmup, dropout,
+            clamp_gradient, checkpoint_every, val_problems, val_every, val_count, val_batch)
     }
 
     /// Everything filled in with the paper's defaults (the released
@@ -146,6 +186,7 @@ impl TrainSettings {
             lr_max: Some(a.max_lr),
             warmup: Some(a.warmup_steps),
             dropout: Some(DROPOUT),
+            clamp_gradient: Some(ClampGradient::Zero),
             checkpoint_every: Some(100),
             val_every: Some(1000),
             val_count: Some(64),
@@ -163,6 +204,21 @@ impl TrainSettings {
                 "no expert data given (flag or `data` in --config)",
             )
         })?;
+        for (what, path) in [
+            ("data", Some(&data)),
+            ("val_problems", s.val_problems.as_ref()),
+        ] {
+            if let Some(path) = path.filter(|p| !p.exists() && !s.prepare.is_empty()) {
+                return Err(Error::invalid(
+                    what,
+                    format!(
+                        "{} does not exist; the recipe makes it with (from the repository root):\n  {}",
+                        path.display(),
+                        s.prepare.join("\n  ")
+                    ),
+                ));
+            }
+        }
         let dropout = s.dropout.expect("defaulted");
         if !(0.0..1.0).contains(&dropout) {
             return Err(Error::invalid(
@@ -181,14 +237,7 @@ impl TrainSettings {
             out: s.out.clone().expect("defaulted"),
             steps: s.steps.expect("defaulted"),
             batch: s.batch.expect("defaulted"),
-            model: match (s.model.expect("defaulted"), s.small) {
-                (ModelKind::Mpiformer, true) => {
-                    ModelChoice::MpiFormer(MpiFormerConfig::small_on_robot())
-                }
-                (ModelKind::Mpiformer, false) => ModelChoice::MpiFormer(MpiFormerConfig::default()),
-                (ModelKind::Mpinets, true) => ModelChoice::MpiNets(MpiNetsConfig::small_on_robot()),
-                (ModelKind::Mpinets, false) => ModelChoice::MpiNets(MpiNetsConfig::default()),
-            },
+            model: s.model_choice()?,
             init: s.init.clone(),
             seed: s.seed.expect("defaulted"),
             adamw: AdamWOptions {
@@ -198,11 +247,59 @@ impl TrainSettings {
                 ..optimiser(s.model.expect("defaulted"))
             },
             dropout,
+            clamp_gradient: s.clamp_gradient.expect("defaulted"),
             checkpoint_every: s.checkpoint_every.expect("defaulted"),
             validation,
             resume,
             settings: s,
         })
+    }
+
+    /// The network of a fresh run: the paper's or the small one, with the
+    /// shape settings given applied over it.
+    fn model_choice(&self) -> Result<ModelChoice> {
+        let kind = self.model.expect("defaulted");
+        if kind == ModelKind::Mpinets {
+            if let Some(flag) = [
+                ("d_model", self.d_model),
+                ("layers", self.layers),
+                ("heads", self.heads),
+                ("ff_width", self.ff_width),
+            ]
+            .iter()
+            .find_map(|(name, v)| v.map(|_| *name))
+            {
+                return Err(Error::invalid(
+                    flag,
+                    "is a MπFormer setting; MπNets takes only robot_points and obstacle_points",
+                ));
+            }
+            let mut c = if self.small {
+                MpiNetsConfig::small_on_robot()
+            } else {
+                MpiNetsConfig::default()
+            };
+            c.robot_points = self.robot_points.unwrap_or(c.robot_points);
+            c.obstacle_points = self.obstacle_points.unwrap_or(c.obstacle_points);
+            c.validate()?;
+            return Ok(ModelChoice::MpiNets(c));
+        }
+        let mut c = if self.small {
+            MpiFormerConfig::small_on_robot()
+        } else {
+            MpiFormerConfig::default()
+        };
+        if let Some(d) = self.d_model {
+            c.d_model = d;
+            c.ff_width = 4 * d;
+        }
+        c.n_layers = self.layers.unwrap_or(c.n_layers);
+        c.n_heads = self.heads.unwrap_or(c.n_heads);
+        c.ff_width = self.ff_width.unwrap_or(c.ff_width);
+        c.robot_points = self.robot_points.unwrap_or(c.robot_points);
+        c.obstacle_points = self.obstacle_points.unwrap_or(c.obstacle_points);
+        c.validate()?;
+        Ok(ModelChoice::MpiFormer(c))
     }
 
     /// The settings as TOML, paths made absolute (the file is read again
@@ -218,5 +315,82 @@ impl TrainSettings {
             }
         }
         toml::to_string_pretty(&s).expect("settings serialise")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settings(toml: &str) -> TrainSettings {
+        let mut s: TrainSettings = toml::from_str(toml).unwrap();
+        s.data = Some("data.hdf5".into());
+        s
+    }
+
+    #[test]
+    fn shape_settings_apply_over_the_base_model() {
+        let opts = settings(
+            "small = true\nd_model = 32\nlayers = 3\nrobot_points = 512\nobstacle_points = 256",
+        )
+        .resolve(false)
+        .unwrap();
+        let ModelChoice::MpiFormer(c) = opts.model else {
+            panic!("MπFormer expected");
+        };
+        let base = MpiFormerConfig::small_on_robot();
+        assert_eq!(
+            (
+                c.d_model,
+                c.ff_width,
+                c.n_layers,
+                c.n_heads,
+                c.robot_points,
+                c.obstacle_points
+            ),
+            (32, 128, 3, base.n_heads, 512, 256)
+        );
+        // An explicit FF width wins over 4 × d_model.
+        let opts = settings("d_model = 128\nff_width = 256")
+            .resolve(false)
+            .unwrap();
+        let ModelChoice::MpiFormer(c) = opts.model else {
+            panic!("MπFormer expected");
+        };
+        assert_eq!((c.d_model, c.ff_width, c.n_layers), (128, 256, 8));
+    }
+
+    #[test]
+    fn missing_recipe_data_name_the_commands_that_make_them() {
+        let mut s = settings("prepare = [\"avoid gen --out x\"]");
+        s.data = Some("/nonexistent/data.hdf5".into());
+        let err = s.resolve(false).unwrap_err().to_string();
+        assert!(
+            err.contains("/nonexistent/data.hdf5") && err.contains("avoid gen --out x"),
+            "{err}"
+        );
+        // Without a recipe the missing file is left to the reader's own error.
+        let mut s = settings("");
+        s.data = Some("/nonexistent/data.hdf5".into());
+        assert!(s.resolve(false).is_ok());
+    }
+
+    #[test]
+    fn bad_shapes_are_named() {
+        let err = settings("d_model = 60\nheads = 8")
+            .resolve(false)
+            .unwrap_err();
+        assert!(err.to_string().contains("divisible"), "{err}");
+        let err = settings("model = \"mpinets\"\nlayers = 2")
+            .resolve(false)
+            .unwrap_err();
+        assert!(err.to_string().contains("layers"), "{err}");
+        let opts = settings("model = \"mpinets\"\nsmall = true\nobstacle_points = 256")
+            .resolve(false)
+            .unwrap();
+        let ModelChoice::MpiNets(c) = opts.model else {
+            panic!("MπNets expected");
+        };
+        assert_eq!(c.obstacle_points, 256);
     }
 }

@@ -35,6 +35,32 @@ pub struct LossOptions {
     pub point_match_weight: f64,
     pub collision_weight: f64,
     pub margin: f64,
+    /// The gradient through the clamp of ŝ = clamp(q̃ + Δq̃, −1, 1).
+    pub clamp_gradient: ClampGradient,
+}
+
+/// What the clamp of the predicted state passes back to Δq̃.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    clap::ValueEnum,
+    serde::Serialize,
+    serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClampGradient {
+    /// Nothing outside [−1, 1] (the released code, autograd's clamp): a joint
+    /// whose prediction overshoots its limit gets no gradient, so an output
+    /// that starts or lands past a limit can stay there.
+    #[default]
+    Zero,
+    /// The gradient as if the clamp were the identity (a straight-through
+    /// estimator), pulling an overshooting prediction back inside.
+    StraightThrough,
 }
 
 impl Default for LossOptions {
@@ -43,6 +69,7 @@ impl Default for LossOptions {
             point_match_weight: 1.0,
             collision_weight: 5.0,
             margin: 0.03,
+            clamp_gradient: ClampGradient::Zero,
         }
     }
 }
@@ -170,11 +197,9 @@ pub mod cpu {
             let mut gd = [0.0; 7];
             for j in 0..7 {
                 let half = (limits.upper[j] - limits.lower[j]) / 2.0;
-                gd[j] = if (-1.0..=1.0).contains(&raw[j]) {
-                    gq[j] * half
-                } else {
-                    0.0
-                };
+                let passes = (-1.0..=1.0).contains(&raw[j])
+                    || o.clamp_gradient == ClampGradient::StraightThrough;
+                gd[j] = if passes { gq[j] * half } else { 0.0 };
             }
             grads.push(gd);
         }
@@ -203,6 +228,8 @@ struct LossParams {
     margin: f32,
     w_pm: f32,
     w_col: f32,
+    straight_through: u32,
+    pad: [u32; 3],
     lo: [f32; 8],
     hi: [f32; 8],
     axes: [[f32; 4]; 7],
@@ -292,6 +319,8 @@ impl TrainLoss {
             margin: opts.margin as f32,
             w_pm: (opts.point_match_weight / (batch * np * 3) as f64) as f32,
             w_col: (opts.collision_weight / (batch * np) as f64) as f32,
+            straight_through: (opts.clamp_gradient == ClampGradient::StraightThrough) as u32,
+            pad: [0; 3],
             lo,
             hi,
             axes,

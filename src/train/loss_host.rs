@@ -144,7 +144,7 @@ fn example(inp: &Inputs<'_>, b: usize, terms: &mut [f32], grad: &mut [f32]) {
     terms[1] = r[1];
     for j in 0..7 {
         let s = inp.q[b * 7 + j] + inp.delta[b * 7 + j];
-        let inside = (-1.0..=1.0).contains(&s);
+        let inside = (-1.0..=1.0).contains(&s) || p.straight_through != 0;
         grad[j] = if inside {
             r[2 + j] * (p.hi[j] - p.lo[j]) / 2.0
         } else {

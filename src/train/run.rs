@@ -51,6 +51,8 @@ pub struct TrainOptions {
     pub adamw: AdamWOptions,
     /// The transformer's dropout rate.
     pub dropout: f64,
+    /// The loss's gradient through the clamp of the predicted state.
+    pub clamp_gradient: crate::train::loss::ClampGradient,
     pub checkpoint_every: u64,
     pub validation: Option<ValidationOptions>,
     pub resume: bool,
@@ -378,6 +380,7 @@ pub fn train(
         adamw: opts.adamw,
         seed: opts.seed,
         dropout: opts.dropout,
+        clamp_gradient: opts.clamp_gradient,
     };
     // A model on every k-th robot point (the demo's small model) trains on those.
     let model_robot = crate::eval::robot_for(robot, weights.robot_points())?;
@@ -413,6 +416,7 @@ pub fn train(
         "steps": opts.steps,
         "seed": opts.seed,
         "dropout": opts.dropout,
+        "clamp_gradient": opts.clamp_gradient,
         "model": match &weights {
             ModelWeights::MpiFormer(w) => serde_json::json!({"mpiformer": w.config}),
             ModelWeights::MpiNets(w) => serde_json::json!({"mpinets": w.config}),

@@ -15,7 +15,7 @@ use crate::scene::Obstacles;
 use crate::train::adamw::{AdamW, AdamWOptions};
 use crate::train::batch::{Example, StateSampler, TrainingBatch, INPUT_NOISE_RAD};
 use crate::train::dropout::{site_seed, DROPOUT};
-use crate::train::loss::{LossOptions, LossTerms, TrainLoss};
+use crate::train::loss::{ClampGradient, LossOptions, LossTerms, TrainLoss};
 use crate::train::model::TrainModel;
 
 /// What a trainer is built with besides the model and the data.
@@ -28,6 +28,8 @@ pub struct TrainerOptions {
     pub seed: u64,
     /// The transformer's dropout (spec-models §1.2.7: 0.1).
     pub dropout: f64,
+    /// The loss's gradient through the clamp (released: zero outside the limits).
+    pub clamp_gradient: ClampGradient,
 }
 
 impl Default for TrainerOptions {
@@ -37,6 +39,7 @@ impl Default for TrainerOptions {
             adamw: AdamWOptions::default(),
             seed: 0,
             dropout: DROPOUT,
+            clamp_gradient: ClampGradient::Zero,
         }
     }
 }
@@ -56,6 +59,8 @@ pub struct Trainer {
     readback: Readback,
     /// Mixed into each step's dropout seed (from the run's seed).
     dropout_seed: u32,
+    /// Times every dispatch of each step when set (`avoid bench train --profile`).
+    pub profiler: Option<crate::gpu::Profiler>,
 }
 
 impl Trainer {
@@ -94,7 +99,10 @@ impl Trainer {
             &robot,
             batch,
             max_prims,
-            LossOptions::default(),
+            LossOptions {
+                clamp_gradient: opts.clamp_gradient,
+                ..LossOptions::default()
+            },
             model.delta(),
         )?;
         let optimizer = AdamW::group(gpu, &model.parameters(), opts.adamw)?;
@@ -109,6 +117,7 @@ impl Trainer {
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x7a11),
             readback: Readback::new(),
             dropout_seed: (seed ^ (seed >> 32)) as u32,
+            profiler: None,
         })
     }
 
@@ -158,7 +167,10 @@ impl Trainer {
         let seed = (self.optimizer.steps as u32).wrapping_mul(0x9e37_79b9) ^ 0x5eed;
         self.model
             .set_dropout_seed(gpu, site_seed(seed, self.dropout_seed));
-        let mut rec = Recorder::new(gpu, "training step");
+        let mut rec = match self.profiler.as_mut() {
+            Some(p) => Recorder::profiled(gpu, "training step", p),
+            None => Recorder::new(gpu, "training step"),
+        };
         self.model.record_zero_grads(&mut rec);
         self.batch.record(gpu, &mut rec, seed);
         rec.copy(&self.batch.cloud, self.model.cloud())?;

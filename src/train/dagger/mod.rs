@@ -114,6 +114,7 @@ pub fn dagger(
         adamw: opts.adamw,
         seed: opts.seed,
         dropout: opts.dropout,
+        ..TrainerOptions::default()
     };
     let mut t = Trainer::new(gpu, &model_robot, &weights, data, trainer_opts)?;
     let validation = match &opts.validation {

@@ -163,6 +163,7 @@ pub fn rope(
         adamw: opts.adamw,
         seed: opts.seed,
         dropout: opts.dropout,
+        ..TrainerOptions::default()
     };
     let mut t = Trainer::new(gpu, &model_robot, &weights, data, trainer_opts)?;
     let resumed_at = if existing {
