@@ -1,14 +1,14 @@
 //! `avoid demo`, the README's main job, needing no files: a small problem set
 //! built from fixed seeds (cubby and tabletop), the policy rolled out on the
-//! GPU in one batch, the paper's metrics, the step rate, and a picture per
+//! device in one batch, the paper's metrics, the step rate, and a picture per
 //! problem with its ghosted trajectory.
 //!
-//! No trained default model exists yet (issue 8 trains one into
-//! `assets/weights/`), so the demo runs **seeded random weights** and says so:
-//! its metrics show the machinery, not a policy. On a software adapter it
-//! uses a small model (d 64, 2 layers; 512 robot points — every 4th of the
-//! 2048-point set — 512 obstacle points) so it ends in about a minute; on a
-//! GPU, the paper's model.
+//! The policy is the project's trained default model
+//! (`assets/weights/default.safetensors`, compiled into the binary; its card
+//! is `assets/weights/README.md`), or any weights file given. With
+//! `untrained` it runs seeded random weights instead and says so: a small
+//! model (d 64, 2 layers; 512 robot points — every 4th of the 2048-point set
+//! — 512 obstacle points) on a CPU device, the paper's on a GPU.
 
 use std::path::{Path, PathBuf};
 
@@ -16,10 +16,10 @@ use rand::SeedableRng;
 
 use crate::error::Result;
 use crate::eval::report::{self, RunInfo};
-use crate::eval::{evaluate, max_primitives, Evaluation, Observe};
+use crate::eval::{evaluate, max_primitives, robot_for, Evaluation, Observe};
 use crate::gpu::Gpu;
+use crate::model::any::{ModelWeights, NetWeights};
 use crate::model::config::MpiFormerConfig;
-use crate::model::mpiformer::MpiFormer;
 use crate::model::weights::MpiFormerWeights;
 use crate::render::trajectory::trajectory_picture;
 use crate::robot::Robot;
@@ -37,11 +37,30 @@ pub enum DemoModel {
     Full,
 }
 
+/// Which policy the demo rolls out.
+#[derive(Clone, Debug, PartialEq)]
+pub enum DemoPolicy {
+    /// The shipped default model.
+    Default,
+    /// A weights file (`avoid train`'s, or a converted official one).
+    Weights(PathBuf),
+    /// Seeded random weights of this size.
+    Untrained(DemoModel),
+}
+
+/// The default model, compiled in so the demo needs no files.
+pub const DEFAULT_WEIGHTS: &[u8] = include_bytes!("../assets/weights/default.safetensors");
+
+/// The shipped default model's weights.
+pub fn default_weights() -> Result<ModelWeights> {
+    ModelWeights::from_safetensors(DEFAULT_WEIGHTS, None)
+}
+
 #[derive(Clone, Debug)]
 pub struct DemoOptions {
     /// Problems per environment (cubby, tabletop).
     pub per_env: usize,
-    pub model: DemoModel,
+    pub policy: DemoPolicy,
     pub out: PathBuf,
     pub pictures: bool,
 }
@@ -50,7 +69,7 @@ impl Default for DemoOptions {
     fn default() -> Self {
         DemoOptions {
             per_env: 2,
-            model: DemoModel::Auto,
+            policy: DemoPolicy::Default,
             out: PathBuf::from("demo-out"),
             pictures: true,
         }
@@ -94,8 +113,8 @@ impl DemoReport {
         let mut s = String::new();
         if !self.trained {
             s.push_str(
-                "NOTE: the policy is UNTRAINED (seeded random weights; no trained default \
-                 model ships yet). The numbers below exercise the engine, not a policy.\n\n",
+                "NOTE: the policy is UNTRAINED (seeded random weights, as asked by \
+                 --untrained). The numbers below exercise the engine, not a policy.\n\n",
             );
         }
         s.push_str(&report::markdown(&self.info, &self.evaluation));
@@ -127,26 +146,76 @@ pub fn problems(robot: &Robot, per_env: usize) -> Result<Vec<Problem>> {
     Ok(all)
 }
 
+/// The demo's weights, the robot the model sees, a description, and whether
+/// they were trained.
+fn policy_weights(
+    gpu: &Gpu,
+    policy: &DemoPolicy,
+    full_robot: &Robot,
+) -> Result<(ModelWeights, Robot, String, bool)> {
+    let (weights, what, trained) = match policy {
+        DemoPolicy::Default => (
+            default_weights()?,
+            "the default model (assets/weights)".to_string(),
+            true,
+        ),
+        DemoPolicy::Weights(path) => {
+            let bytes = std::fs::read(path).map_err(|e| crate::error::Error::io(path, e))?;
+            (
+                ModelWeights::from_safetensors(&bytes, None)?,
+                path.display().to_string(),
+                true,
+            )
+        }
+        DemoPolicy::Untrained(model) => {
+            let small = match model {
+                DemoModel::Auto => gpu.is_software(),
+                DemoModel::Small => true,
+                DemoModel::Full => false,
+            };
+            let config = if small {
+                small_model(full_robot).0
+            } else {
+                MpiFormerConfig::default()
+            };
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(WEIGHT_SEED);
+            let what = if small {
+                "the small demo model"
+            } else {
+                "the paper's size"
+            };
+            (
+                ModelWeights::MpiFormer(MpiFormerWeights::random(config, &mut rng)?),
+                format!("seeded random weights, {what}"),
+                false,
+            )
+        }
+    };
+    let robot = robot_for(full_robot, weights.robot_points())?;
+    Ok((weights, robot, what, trained))
+}
+
+/// What a model is, for the report.
+fn describe(weights: &ModelWeights) -> String {
+    match weights {
+        ModelWeights::MpiFormer(w) => format!(
+            "MπFormer (d {}, {} layers, {} points)",
+            w.config.d_model,
+            w.config.n_layers,
+            w.config.points()
+        ),
+        ModelWeights::MpiNets(w) => format!("MπNets ({} points)", w.config.points()),
+    }
+}
+
 /// Runs the demo; `progress(message)` as it goes.
 pub fn run(gpu: &Gpu, opts: &DemoOptions, progress: &mut dyn FnMut(String)) -> Result<DemoReport> {
     let full_robot = Robot::panda()?;
-    let small = match opts.model {
-        DemoModel::Auto => gpu.is_software(),
-        DemoModel::Small => true,
-        DemoModel::Full => false,
-    };
-    let (config, robot) = if small {
-        small_model(&full_robot)
-    } else {
-        (MpiFormerConfig::default(), full_robot.clone())
-    };
+    let (weights, robot, what, trained) = policy_weights(gpu, &opts.policy, &full_robot)?;
     progress("building the problem set".into());
     let problems = problems(&full_robot, opts.per_env)?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(WEIGHT_SEED);
-    let weights = MpiFormerWeights::random(config.clone(), &mut rng)?;
-    let trained = false;
 
-    let net = MpiFormer::new(gpu, &weights, problems.len())?;
+    let net = weights.build(gpu, problems.len())?;
     let mut rollout = Rollout::new(
         gpu,
         net,
@@ -167,12 +236,9 @@ pub fn run(gpu: &Gpu, opts: &DemoOptions, progress: &mut dyn FnMut(String)) -> R
     let info = RunInfo {
         adapter: crate::gpu::GpuInfo::of(gpu).summary(),
         model: format!(
-            "{} MπFormer (d {}, {} layers, {} points{})",
+            "{} {}: {what}",
             if trained { "trained" } else { "UNTRAINED" },
-            config.d_model,
-            config.n_layers,
-            config.points(),
-            if small { ", the small demo model" } else { "" }
+            describe(&weights)
         ),
         problems_source: format!(
             "the demo set ({} cubby, seed {CUBBY_SEED}; {} tabletop, seed {TABLETOP_SEED})",

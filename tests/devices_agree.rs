@@ -9,7 +9,7 @@
 //! and losses to 1e-3 relative (measured: ~1e-6); counts must be equal.
 
 use avoid_everything::bench::train::synthetic_data;
-use avoid_everything::demo::{self, DemoModel, DemoOptions};
+use avoid_everything::demo::{self, DemoModel, DemoOptions, DemoPolicy};
 use avoid_everything::gpu::Gpu;
 use avoid_everything::model::any::ModelWeights;
 use avoid_everything::model::config::MpiFormerConfig;
@@ -36,7 +36,7 @@ fn close(what: &str, a: f64, b: f64, rel: f64) {
 fn an_evaluation_agrees_on_both_devices() {
     let opts = DemoOptions {
         per_env: 1,
-        model: DemoModel::Small,
+        policy: DemoPolicy::Untrained(DemoModel::Small),
         pictures: false,
         ..DemoOptions::default()
     };
