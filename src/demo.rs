@@ -51,6 +51,11 @@ pub enum DemoPolicy {
 /// The default model, compiled in so the demo needs no files.
 pub const DEFAULT_WEIGHTS: &[u8] = include_bytes!("../assets/weights/default.safetensors");
 
+/// What the shipped default model is today (its card, assets/weights/README.md, has the numbers).
+pub const DEFAULT_STATUS: &str = "NOTE: the default model is an early checkpoint (664 pretraining steps \
+of the small MπFormer on 2 CPU cores) and does not reach targets yet: 0 % RSR on held-out problems. \
+See assets/weights/README.md.";
+
 /// The shipped default model's weights.
 pub fn default_weights() -> Result<ModelWeights> {
     ModelWeights::from_safetensors(DEFAULT_WEIGHTS, None)
@@ -104,6 +109,8 @@ pub struct DemoReport {
     pub evaluation: Evaluation,
     pub info: RunInfo,
     pub trained: bool,
+    /// The shipped default model ran.
+    pub default_model: bool,
     pub pictures: Vec<PathBuf>,
 }
 
@@ -111,6 +118,10 @@ impl DemoReport {
     /// The text the command prints.
     pub fn text(&self) -> String {
         let mut s = String::new();
+        if self.default_model {
+            s.push_str(DEFAULT_STATUS);
+            s.push_str("\n\n");
+        }
         if !self.trained {
             s.push_str(
                 "NOTE: the policy is UNTRAINED (seeded random weights, as asked by \
@@ -259,6 +270,7 @@ pub fn run(gpu: &Gpu, opts: &DemoOptions, progress: &mut dyn FnMut(String)) -> R
         evaluation,
         info,
         trained,
+        default_model: opts.policy == DemoPolicy::Default,
         pictures,
     })
 }
