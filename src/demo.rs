@@ -206,19 +206,6 @@ fn policy_weights(
     Ok((weights, robot, what, trained))
 }
 
-/// What a model is, for the report.
-fn describe(weights: &ModelWeights) -> String {
-    match weights {
-        ModelWeights::MpiFormer(w) => format!(
-            "MπFormer (d {}, {} layers, {} points)",
-            w.config.d_model,
-            w.config.n_layers,
-            w.config.points()
-        ),
-        ModelWeights::MpiNets(w) => format!("MπNets ({} points)", w.config.points()),
-    }
-}
-
 /// Runs the demo; `progress(message)` as it goes.
 pub fn run(gpu: &Gpu, opts: &DemoOptions, progress: &mut dyn FnMut(String)) -> Result<DemoReport> {
     let full_robot = Robot::panda()?;
@@ -227,6 +214,7 @@ pub fn run(gpu: &Gpu, opts: &DemoOptions, progress: &mut dyn FnMut(String)) -> R
     let problems = problems(&full_robot, opts.per_env)?;
 
     let net = weights.build(gpu, problems.len())?;
+    let described = net.describe();
     let mut rollout = Rollout::new(
         gpu,
         net,
@@ -249,7 +237,7 @@ pub fn run(gpu: &Gpu, opts: &DemoOptions, progress: &mut dyn FnMut(String)) -> R
         model: format!(
             "{} {}: {what}",
             if trained { "trained" } else { "UNTRAINED" },
-            describe(&weights)
+            described
         ),
         problems_source: format!(
             "the demo set ({} cubby, seed {CUBBY_SEED}; {} tabletop, seed {TABLETOP_SEED})",
