@@ -474,6 +474,36 @@ fn tall_narrow_products_match_cpu() {
 }
 
 #[test]
+fn long_k_products_match_cpu() {
+    // The host's split-K path (K ≥ 8192 and ≥ 16 × M, N: the SA weight and
+    // bias gradients, K = the edge count): A transposed as in dW = Xᵀ·dY, K
+    // not a multiple of the slices' 256, a matrix-vector slice (M = 1),
+    // batches, bias, activations and accumulation into C.
+    testing::each_device(|| {
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(29);
+        let specs = [
+            GemmSpec::new(40, 20_011, 24).trans_a().accumulate(),
+            GemmSpec::new(64, 8_193, 64)
+                .trans_a()
+                .with_bias()
+                .activation(Activation::Relu),
+            GemmSpec::new(1, 9_000, 64).accumulate(),
+            GemmSpec::new(3, 12_000, 50).trans_b().with_bias(),
+            GemmSpec::new(16, 10_000, 16)
+                .batched(2)
+                .trans_b()
+                .with_bias()
+                .accumulate()
+                .activation(Activation::Gelu),
+        ];
+        for spec in specs {
+            run_case(gpu, &mut rng, spec, GemmVariant::Strided);
+        }
+    });
+}
+
+#[test]
 fn a_gemm_taller_than_one_grid_runs_as_several_dispatches() {
     // 65535 row blocks of 4 × 8 rows fit one grid dimension: a training
     // batch's edge GEMMs (2.1 M rows at batch 50) need more.

@@ -8,7 +8,7 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
-use super::{narrow, GemmParams, LEAKY_SLOPE};
+use super::{narrow, split_k, GemmParams, LEAKY_SLOPE};
 use crate::gpu::HostCall;
 
 const ACT_MASK: u32 = 3;
@@ -74,13 +74,21 @@ struct Plan {
     col_block: usize,
 }
 
+/// How many tasks a product is worth: below ~1 MFLOP the threads cost more
+/// than they give; above, twice the threads evens out a thread slowed by
+/// another process.
+fn wanted_tasks(m: usize, n: usize, k: usize, batch: usize) -> usize {
+    let threads = rayon::current_num_threads().max(1);
+    if 2 * m * n * k * batch < 1 << 20 {
+        1
+    } else {
+        2 * threads
+    }
+}
+
 impl Plan {
     fn new(m: usize, n: usize, k: usize, batch: usize) -> Plan {
-        let threads = rayon::current_num_threads().max(1);
-        let flops = 2 * m * n * k * batch;
-        // Below ~1 MFLOP the threads cost more than they give. Twice the
-        // threads in tasks evens out a thread slowed by another process.
-        let want = if flops < 1 << 20 { 1 } else { 2 * threads };
+        let want = wanted_tasks(m, n, k, batch);
         let per_batch = want.div_ceil(batch).max(1);
         let (row_block, col_block) = if m <= GEMV_ROWS {
             (m, n.div_ceil(per_batch).max(MIN_COLS.min(n)))
@@ -143,6 +151,27 @@ pub(super) fn gemm(call: &HostCall<'_>) {
     let batch = call.workgroups()[2] as usize;
     if m == 0 || n == 0 || batch == 0 {
         return;
+    }
+    if p.flags & ROW_NORM == 0 {
+        if let Some(slices) = split_k::slices(
+            m,
+            n,
+            p.k as usize,
+            batch,
+            wanted_tasks(m, n, p.k as usize, batch),
+        ) {
+            let c_addr = c.as_mut_ptr() as usize;
+            let product = |bt: usize, k0: usize, kk: usize, out: &mut [f32]| {
+                // SAFETY: the bindings are the host GEMM's checked ones.
+                unsafe { slice_product(&p, a, b, bt, k0, kk, out) }
+            };
+            let finish = |bt: usize, r: usize, row: &mut [f32]| {
+                // SAFETY: each (batch, row) of C is finished once, by one task.
+                unsafe { finish_row(&p, bias, c_addr as *mut f32, bt, r, row) }
+            };
+            split_k::gemm(&p, batch, slices, product, finish);
+            return;
+        }
     }
     let plan = Plan::new(m, n, p.k as usize, batch);
     let run = |i: usize| {
@@ -261,6 +290,88 @@ unsafe fn block(p: &GemmParams, a: &[f32], b: &[f32], bias: &[f32], c: *mut f32,
             }
         }
     });
+}
+
+/// `out` (M × N, row-major) = A(·, k0..k0+kk) · B(k0..k0+kk, ·) of batch
+/// `bt`: one slice of a split-K product, by matrix-vector products for a
+/// few rows (as `block`) and sgemm otherwise.
+///
+/// # Safety
+/// `a` and `b` hold the operands as `p` describes them.
+unsafe fn slice_product(
+    p: &GemmParams,
+    a: &[f32],
+    b: &[f32],
+    bt: usize,
+    k0: usize,
+    kk: usize,
+    out: &mut [f32],
+) {
+    let (m, n) = (p.m as usize, p.n as usize);
+    let (a_rs, a_cs) = (p.a_rs as usize, p.a_cs as usize);
+    let (b_rs, b_cs) = (p.b_rs as usize, p.b_cs as usize);
+    let a_base = p.a_off as usize + bt * p.a_bs as usize + k0 * a_cs;
+    let b_ptr = b
+        .as_ptr()
+        .add(p.b_off as usize + bt * p.b_bs as usize + k0 * b_rs);
+    if m <= GEMV_ROWS && (b_cs == 1 || b_rs == 1) {
+        SCRATCH.with(|s| {
+            let norm = &mut s.borrow_mut().norm;
+            gather_rows(a, a_base, a_rs, a_cs, m, kk, norm);
+            for (x, y) in norm.chunks_exact(kk).zip(out.chunks_exact_mut(n)) {
+                if b_cs == 1 {
+                    vec_times_rows(x, b_ptr, b_rs, y, 0.0);
+                } else {
+                    vec_dot_columns(x, b_ptr, b_cs, y, 0.0);
+                }
+            }
+        });
+    } else {
+        matrixmultiply::sgemm(
+            m,
+            kk,
+            n,
+            1.0,
+            a.as_ptr().add(a_base),
+            a_rs as isize,
+            a_cs as isize,
+            b_ptr,
+            b_rs as isize,
+            b_cs as isize,
+            0.0,
+            out.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+}
+
+/// Row `r` of batch `bt`'s C from its finished product `row`: through the
+/// epilogue, then written (or added, when accumulating) into C.
+///
+/// # Safety
+/// `c` points at C's buffer; no other thread touches this row.
+unsafe fn finish_row(
+    p: &GemmParams,
+    bias: &[f32],
+    c: *mut f32,
+    bt: usize,
+    r: usize,
+    row: &mut [f32],
+) {
+    let flags = p.flags;
+    let bias = (flags & HAS_BIAS != 0).then(|| {
+        let at = p.bias_off as usize;
+        &bias[at..at + row.len()]
+    });
+    epilogue_in_place(row, bias, flags & ACT_MASK);
+    let at = p.c_off as usize + bt * p.c_bs as usize + r * p.c_rs as usize;
+    let out = std::slice::from_raw_parts_mut(c.add(at), row.len());
+    if flags & ACCUMULATE != 0 {
+        out.iter_mut().zip(row.iter()).for_each(|(o, v)| *o += v);
+    } else {
+        out.copy_from_slice(row);
+    }
 }
 
 /// y = x·B (+ beta·y) for row-major B rows of `y.len()` columns, `rs` apart:

@@ -13,6 +13,7 @@
 pub mod cpu;
 mod host;
 mod narrow;
+mod split_k;
 
 use bytemuck::{Pod, Zeroable};
 
