@@ -15,6 +15,7 @@ pub mod render;
 pub mod robot;
 pub mod rollout;
 pub mod scene;
+pub mod selftest;
 pub mod testing;
 pub mod train;
 

@@ -188,6 +188,21 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Check every kernel on this adapter against its host twin (policy steps, a rollout, training steps); exits non-zero on any failure. auto: a hardware GPU, else lavapipe.
+    Selftest {
+        /// The paper's models for the policy steps (the small ones otherwise).
+        #[arg(long)]
+        paper: bool,
+        /// Batch of the policy steps.
+        #[arg(long, default_value_t = 2)]
+        batch: usize,
+        /// Largest error allowed, as a fraction of each output's largest magnitude.
+        #[arg(long, default_value_t = avoid_everything::gpu::twin::DEFAULT_TOLERANCE)]
+        tolerance: f64,
+        /// Also write the report (markdown) here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// The demo: a built-in problem set, batched rollouts, metrics, pictures.
     Demo {
         /// Problems per environment (cubby and tabletop).
@@ -847,6 +862,45 @@ fn main() -> Result<()> {
             write_atomic(&out, &w.to_safetensors()?)?;
             println!("wrote {} (untrained, seed {seed})", out.display());
             Ok(())
+        }
+        Command::Selftest {
+            paper,
+            batch,
+            tolerance,
+            out,
+        } => {
+            // The host runs the twins themselves: auto means a GPU, else lavapipe.
+            let gpu = match cli.adapter {
+                AdapterChoice::Auto => {
+                    Gpu::new(AdapterChoice::Gpu).or_else(|_| Gpu::new(AdapterChoice::Software))?
+                }
+                choice => Gpu::new(choice)?,
+            };
+            let bar = spinner(cli.quiet);
+            let report = avoid_everything::selftest::run(
+                &gpu,
+                &avoid_everything::selftest::SelftestOptions {
+                    paper,
+                    batch,
+                    tolerance,
+                },
+                &mut |m| bar.set_message(m.to_string()),
+            )?;
+            bar.finish_and_clear();
+            let text = report.to_string();
+            print!("{text}");
+            if let Some(path) = out {
+                write_atomic(&path, text.as_bytes())?;
+            }
+            if report.passed() {
+                Ok(())
+            } else {
+                anyhow::bail!(
+                    "selftest: {} failures on {}",
+                    report.failures(),
+                    report.adapter
+                )
+            }
         }
         Command::Demo {
             per_env,

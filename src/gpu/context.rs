@@ -11,6 +11,7 @@ use crate::gpu::buffer::Buffer;
 use crate::gpu::counters;
 use crate::gpu::host::{self, HostBuffer};
 use crate::gpu::kernel::{Kernel, KernelDesc, KernelKey};
+use crate::gpu::twin::TwinCheck;
 
 /// Features we use when the adapter offers them; none is required.
 const WANTED_FEATURES: wgpu::Features = wgpu::Features::TIMESTAMP_QUERY
@@ -23,6 +24,8 @@ pub struct Gpu {
     kernels: Mutex<HashMap<KernelKey, Arc<Kernel>>>,
     /// A small zeroed buffer bound where a kernel's optional input is absent.
     pub(crate) placeholder: Buffer,
+    /// The twin check in progress, if any (`twin.rs`).
+    twin: Mutex<Option<TwinCheck>>,
 }
 
 enum Backend {
@@ -74,6 +77,7 @@ impl Gpu {
             choice: AdapterChoice::Cpu,
             kernels: Mutex::default(),
             placeholder: Buffer::Host(Arc::new(HostBuffer::zeroed(16))),
+            twin: Mutex::default(),
         }
     }
 
@@ -122,7 +126,39 @@ impl Gpu {
             choice,
             kernels: Mutex::default(),
             placeholder: Buffer::Wgpu(placeholder),
+            twin: Mutex::default(),
         })
+    }
+
+    /// From now on every dispatch also runs on its host twin and is compared
+    /// (`twin.rs`); an error on the host device, which has nothing to compare.
+    pub fn start_twin_check(&self) -> Result<()> {
+        if self.is_host() {
+            return Err(Error::invalid(
+                "twin check",
+                "the host device runs the twins themselves: choose a wgpu adapter (--adapter gpu or software)",
+            ));
+        }
+        *self.twin.lock().unwrap_or_else(|e| e.into_inner()) = Some(TwinCheck::default());
+        Ok(())
+    }
+
+    /// Ends the twin check and returns what it found.
+    pub fn finish_twin_check(&self) -> Option<TwinCheck> {
+        self.twin.lock().unwrap_or_else(|e| e.into_inner()).take()
+    }
+
+    pub(crate) fn twin_check_on(&self) -> bool {
+        self.twin
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .is_some()
+    }
+
+    pub(crate) fn with_twin_check(&self, f: impl FnOnce(&mut TwinCheck)) {
+        if let Some(c) = self.twin.lock().unwrap_or_else(|e| e.into_inner()).as_mut() {
+            f(c);
+        }
     }
 
     /// The wgpu device, queue and adapter; `None` on the host.

@@ -216,13 +216,18 @@ impl Kernel {
                         resource: b.as_entire_binding(),
                     });
                 }
-                Bound::Wgpu(gpu.scoped(&context, || {
+                let group = gpu.scoped(&context, || {
                     w.device.create_bind_group(&wgpu::BindGroupDescriptor {
                         label: Some(&label),
                         layout,
                         entries: &entries,
                     })
-                })?)
+                })?;
+                let buffers = buffers
+                    .iter()
+                    .filter_map(|b| b.as_wgpu().cloned())
+                    .collect();
+                Bound::Wgpu(group, buffers)
             }
             (None, None) => Bound::Host(Arc::new(self.bind_host(&context, &label, buffers)?)),
             _ => return Err(foreign_buffer(&context)),
@@ -271,7 +276,8 @@ pub(crate) struct HostBinding {
 }
 
 pub(crate) enum Bound {
-    Wgpu(wgpu::BindGroup),
+    /// The bind group, and its buffers in binding order (for the twin check).
+    Wgpu(wgpu::BindGroup, Vec<wgpu::Buffer>),
     Host(Arc<HostBinding>),
 }
 
@@ -327,7 +333,10 @@ pub fn uniform<T: bytemuck::Pod>(gpu: &Gpu, label: &str, value: &T) -> Buffer {
                 .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some(label),
                     contents: bytes,
-                    usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                    // COPY_SRC: the twin check reads the parameters back.
+                    usage: wgpu::BufferUsages::UNIFORM
+                        | wgpu::BufferUsages::COPY_DST
+                        | wgpu::BufferUsages::COPY_SRC,
                 }),
         ),
         None => Buffer::Host(Arc::new(HostBuffer::from_bytes(bytes, bytes.len() as u64))),

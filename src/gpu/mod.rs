@@ -16,6 +16,7 @@ mod profiler;
 mod readback;
 mod recorder;
 pub mod reduce;
+pub mod twin;
 
 pub use adapter::{describe as describe_adapter, AdapterChoice, ADAPTER_ENV, INSTALL_HINT};
 pub use buffer::{Buffer, GpuTensor};

@@ -45,6 +45,11 @@ pub struct Readout {
 }
 
 impl Readout {
+    /// All the bytes, laid out as the tickets say.
+    pub(crate) fn bytes(&self) -> &[u8] {
+        &self.bytes
+    }
+
     pub fn get<T: Pod>(&self, ticket: &ReadTicket<T>) -> Vec<T> {
         let (a, b) = (
             ticket.offset as usize,

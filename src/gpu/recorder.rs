@@ -87,10 +87,33 @@ impl<'a> Recorder<'a> {
                     timed,
                 });
             }
-            (Commands::Wgpu { encoder, pass }, Bound::Wgpu(bind_group)) => {
+            (Commands::Wgpu { encoder, pass }, Bound::Wgpu(bind_group, _)) => {
                 let Some(pipeline) = d.kernel.pipeline() else {
                     return self.fail(foreign_buffer(&d.label));
                 };
+                if self.gpu.twin_check_on() {
+                    // Everything before this dispatch runs first, so its inputs are current.
+                    *pass = None;
+                    let fresh = self.gpu.wgpu().map(|w| {
+                        w.device
+                            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                                label: Some(&self.label),
+                            })
+                    });
+                    let Some(fresh) = fresh else {
+                        return self.fail(foreign_buffer(&d.label));
+                    };
+                    let earlier = std::mem::replace(encoder, fresh).finish();
+                    let ran = self
+                        .gpu
+                        .submit_buffers(&self.label, vec![earlier])
+                        .and_then(|s| self.gpu.wait(s))
+                        .and_then(|()| crate::gpu::twin::check_dispatch(self.gpu, d));
+                    if let Err(e) = ran {
+                        self.fail(e);
+                    }
+                    return;
+                }
                 let [x, y, z] = d.workgroups;
                 if let Some(profiler) = self.profiler.as_deref_mut() {
                     *pass = None;

@@ -32,6 +32,19 @@ pub struct AdamWOptions {
     pub weight_decay: f64,
     /// Global L2 norm the gradient is clipped to (≤ 0: no clipping).
     pub max_grad_norm: f64,
+    /// A linear decay after the constant phase (none in the paper's runs).
+    pub decay: Option<Decay>,
+}
+
+/// The rate falls linearly from max_lr to `final_lr` over `steps` steps
+/// from step `start`, then stays there: the end of a warm-up, stable, decay
+/// schedule, which a run cut short can still take (its constant phase is as
+/// long as the compute allows; the decay then brings the loss down).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decay {
+    pub start: u64,
+    pub steps: u64,
+    pub final_lr: f64,
 }
 
 impl Default for AdamWOptions {
@@ -46,6 +59,7 @@ impl Default for AdamWOptions {
             eps: 1e-8,
             weight_decay: 1e-4,
             max_grad_norm: 1.0,
+            decay: None,
         }
     }
 }
@@ -58,7 +72,14 @@ impl AdamWOptions {
         } else {
             (done as f64 / self.warmup_steps as f64).min(1.0)
         };
-        self.min_lr + (self.max_lr - self.min_lr) * ramp
+        let warm = self.min_lr + (self.max_lr - self.min_lr) * ramp;
+        match self.decay {
+            Some(d) if done >= d.start => {
+                let t = ((done - d.start) as f64 / d.steps.max(1) as f64).min(1.0);
+                warm + (d.final_lr - warm) * t
+            }
+            _ => warm,
+        }
     }
 }
 

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::model::config::MpiFormerConfig;
 use crate::model::mpinets::MpiNetsConfig;
-use crate::train::adamw::AdamWOptions;
+use crate::train::adamw::{AdamWOptions, Decay};
 use crate::train::dropout::DROPOUT;
 use crate::train::loss::ClampGradient;
 use crate::train::run::{ModelChoice, TrainOptions, ValidationOptions};
@@ -81,6 +81,14 @@ pub struct TrainSettings {
     pub lr_max: Option<f64>,
     #[arg(long)]
     pub warmup: Option<u64>,
+    /// A linear decay to lr-final over decay-steps steps from step
+    /// decay-start (all three, or none: the rate then stays constant).
+    #[arg(long)]
+    pub decay_start: Option<u64>,
+    #[arg(long)]
+    pub decay_steps: Option<u64>,
+    #[arg(long)]
+    pub lr_final: Option<f64>,
     /// The transformer's dropout [default: 0.1].
     #[arg(long)]
     pub dropout: Option<f64>,
@@ -167,8 +175,8 @@ impl TrainSettings {
     /// These settings, falling back to `other`'s where not given.
     pub fn or(self, other: TrainSettings) -> TrainSettings {
         or_fields!(self, other; model, data, out, steps, batch, d_model, layers, heads, ff_width,
-            robot_points, obstacle_points, init, seed, lr_min, lr_max, warmup, dropout,
-            clamp_gradient, checkpoint_every, val_problems, val_every, val_count, val_batch)
+            robot_points, obstacle_points, init, seed, lr_min, lr_max, warmup, decay_start, decay_steps, lr_final,
+            dropout, clamp_gradient, checkpoint_every, val_problems, val_every, val_count, val_batch)
     }
 
     /// Everything filled in with the paper's defaults (the released
@@ -244,6 +252,7 @@ impl TrainSettings {
                 min_lr: s.lr_min.expect("defaulted"),
                 max_lr: s.lr_max.expect("defaulted"),
                 warmup_steps: s.warmup.expect("defaulted"),
+                decay: s.decay()?,
                 ..optimiser(s.model.expect("defaulted"))
             },
             dropout,
@@ -253,6 +262,28 @@ impl TrainSettings {
             resume,
             settings: s,
         })
+    }
+
+    /// The decay phase: all of decay_start, decay_steps and lr_final, or none.
+    fn decay(&self) -> Result<Option<Decay>> {
+        match (self.decay_start, self.decay_steps, self.lr_final) {
+            (None, None, None) => Ok(None),
+            (Some(start), Some(steps), Some(final_lr)) if steps > 0 && final_lr >= 0.0 => {
+                Ok(Some(Decay {
+                    start,
+                    steps,
+                    final_lr,
+                }))
+            }
+            (Some(_), Some(_), Some(_)) => Err(Error::invalid(
+                "decay_steps / lr_final",
+                "decay_steps must be at least 1 and lr_final not negative",
+            )),
+            _ => Err(Error::invalid(
+                "decay_start / decay_steps / lr_final",
+                "a decay needs all three",
+            )),
+        }
     }
 
     /// The network of a fresh run: the paper's or the small one, with the
@@ -392,5 +423,29 @@ mod tests {
             panic!("MπNets expected");
         };
         assert_eq!(c.obstacle_points, 256);
+    }
+
+    #[test]
+    fn a_decay_takes_all_three_settings_and_falls_linearly() {
+        let opts = settings(
+            "lr_min = 1e-4\nlr_max = 1e-3\nwarmup = 10\ndecay_start = 100\ndecay_steps = 50\nlr_final = 5e-5",
+        )
+        .resolve(false)
+        .unwrap();
+        let a = opts.adamw;
+        let close = |x: f64, y: f64| (x - y).abs() < 1e-12;
+        assert!(close(a.learning_rate(5), 5.5e-4), "warm-up");
+        assert!(close(a.learning_rate(99), 1e-3), "stable");
+        assert!(close(a.learning_rate(125), 5.25e-4), "half way down");
+        assert!(close(a.learning_rate(150), 5e-5) && close(a.learning_rate(10_000), 5e-5));
+        assert!(settings("").resolve(false).unwrap().adamw.decay.is_none());
+        let err = settings("decay_start = 100\nlr_final = 1e-5")
+            .resolve(false)
+            .unwrap_err();
+        assert!(err.to_string().contains("all three"), "{err}");
+        let err = settings("decay_start = 1\ndecay_steps = 0\nlr_final = 1e-5")
+            .resolve(false)
+            .unwrap_err();
+        assert!(err.to_string().contains("decay_steps"), "{err}");
     }
 }
