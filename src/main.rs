@@ -199,6 +199,12 @@ enum Command {
         /// Largest error allowed, as a fraction of each output's largest magnitude.
         #[arg(long, default_value_t = avoid_everything::gpu::twin::DEFAULT_TOLERANCE)]
         tolerance: f64,
+        /// Only the reference fixtures, not the twin check of the workloads.
+        #[arg(long)]
+        parity_only: bool,
+        /// A PyTorch reference fixture to check too (tools/reference/*_reference.py, --config full for the paper's models); repeatable.
+        #[arg(long)]
+        fixture: Vec<PathBuf>,
         /// Also write the report (markdown) here.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -867,6 +873,8 @@ fn main() -> Result<()> {
             paper,
             batch,
             tolerance,
+            parity_only,
+            fixture,
             out,
         } => {
             // The host runs the twins themselves: auto means a GPU, else lavapipe.
@@ -883,6 +891,8 @@ fn main() -> Result<()> {
                     paper,
                     batch,
                     tolerance,
+                    fixtures: fixture,
+                    twin_workloads: !parity_only,
                 },
                 &mut |m| bar.set_message(m.to_string()),
             )?;

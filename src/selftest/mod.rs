@@ -1,5 +1,9 @@
 //! `avoid selftest`: does every kernel compute correctly on this adapter?
 //!
+//! Two parts: the twin check of whole workloads, and the PyTorch reference
+//! fixtures through our forward (`parity.rs`: the committed small ones, and
+//! any a user names, the paper-size ones included).
+//!
 //! Runs real workloads — policy steps of both models, an evaluation rollout
 //! (FK, the policy, the collision checks), training steps of both models
 //! (clouds, forward, loss, backward, AdamW) — under the twin check
@@ -7,8 +11,13 @@
 //! the same inputs. The cargo tests run the same workloads on lavapipe
 //! (`tests/selftest.rs`), so the cases have one source.
 
+pub mod parity;
+
 use std::fmt;
+use std::path::PathBuf;
 use std::time::Instant;
+
+use parity::ParityRow;
 
 use crate::bench::policy::BenchScene;
 use crate::bench::train::synthetic_data;
@@ -32,6 +41,10 @@ pub struct SelftestOptions {
     /// Batch of the policy steps.
     pub batch: usize,
     pub tolerance: f64,
+    /// Reference fixtures to check besides the committed ones.
+    pub fixtures: Vec<PathBuf>,
+    /// The twin check of the workloads (off: the fixtures only).
+    pub twin_workloads: bool,
 }
 
 impl Default for SelftestOptions {
@@ -40,6 +53,8 @@ impl Default for SelftestOptions {
             paper: false,
             batch: 2,
             tolerance: DEFAULT_TOLERANCE,
+            fixtures: Vec::new(),
+            twin_workloads: true,
         }
     }
 }
@@ -59,6 +74,7 @@ pub struct SelftestReport {
     pub workloads: Vec<Workload>,
     /// Worst first.
     pub rows: Vec<TwinRow>,
+    pub parity: Vec<ParityRow>,
 }
 
 impl SelftestReport {
@@ -68,10 +84,11 @@ impl SelftestReport {
             .filter(|r| !r.passes(self.tolerance))
             .count()
             + self.workloads.iter().filter(|w| w.error.is_some()).count()
+            + self.parity.iter().filter(|p| !p.passes()).count()
     }
 
     pub fn passed(&self) -> bool {
-        self.failures() == 0 && !self.rows.is_empty()
+        self.failures() == 0 && !(self.rows.is_empty() && self.parity.is_empty())
     }
 
     /// The kernels checked (distinct labels).
@@ -192,7 +209,15 @@ pub fn run(
             Box::new(|g| training_step(g, &train_nets)),
         ),
     ];
-    gpu.start_twin_check()?;
+    // The fixtures alone run on any device, the host included.
+    let jobs = if opts.twin_workloads {
+        jobs
+    } else {
+        Vec::new()
+    };
+    if !jobs.is_empty() {
+        gpu.start_twin_check()?;
+    }
     let mut workloads = Vec::new();
     for (name, job) in &jobs {
         progress(name);
@@ -205,11 +230,21 @@ pub fn run(
         });
     }
     let check = gpu.finish_twin_check().unwrap_or_default();
+    let mut parity = Vec::new();
+    for (name, bytes) in parity::COMMITTED {
+        progress(&format!("parity: {name}"));
+        parity.push(parity::check(gpu, name, bytes.to_vec()));
+    }
+    for path in &opts.fixtures {
+        progress(&format!("parity: {}", path.display()));
+        parity.push(parity::check_file(gpu, path));
+    }
     Ok(SelftestReport {
         adapter: GpuInfo::of(gpu).summary(),
         tolerance: opts.tolerance,
         workloads,
         rows: check.rows(),
+        parity,
     })
 }
 
@@ -248,10 +283,29 @@ impl fmt::Display for SelftestReport {
             };
             writeln!(f, "{r} {pass} |")?;
         }
+        writeln!(
+            f,
+            "\nPyTorch reference fixtures through our forward: worst = max |ours − PyTorch| / ({:.0e} + {:.0e} · |PyTorch|) over Δq̃, ≤ 1 passes.\n",
+            parity::ABS,
+            parity::REL
+        )?;
+        writeln!(
+            f,
+            "| fixture | model | batch | max abs error | worst | pass |"
+        )?;
+        writeln!(f, "|---|---|---:|---:|---:|---|")?;
+        for p in &self.parity {
+            writeln!(f, "{p}")?;
+        }
         let failures = self.failures();
-        if failures == 0 && !self.rows.is_empty() {
-            writeln!(f, "\nAll {} dispatch labels pass.", self.rows.len())
-        } else if self.rows.is_empty() {
+        if self.passed() {
+            writeln!(
+                f,
+                "\nAll {} dispatch labels and {} fixtures pass.",
+                self.rows.len(),
+                self.parity.len()
+            )
+        } else if self.rows.is_empty() && self.parity.is_empty() {
             writeln!(f, "\nNothing was checked.")
         } else {
             writeln!(f, "\n{failures} failures.")
