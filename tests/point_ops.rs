@@ -4,7 +4,7 @@
 use avoid_everything::gpu::{counters, Recorder};
 use avoid_everything::model::ball_query;
 use avoid_everything::model::fps::{self, kept, FpsRule, FpsStart};
-use avoid_everything::model::sampling::{Sampling, SamplingShape};
+use avoid_everything::model::sampling::{FpsReduction, Sampling, SamplingShape};
 use avoid_everything::testing;
 use rand::Rng;
 
@@ -75,6 +75,17 @@ fn check_sampling(seed: u64, batch: usize, n: usize, radii: &[f32], start: FpsSt
     )
 }
 
+/// FPS's reductions this device runs: the tree everywhere, subgroups where
+/// the adapter has them (lavapipe does, with subgroups of 8).
+fn reductions(gpu: &avoid_everything::gpu::Gpu) -> Vec<FpsReduction> {
+    match FpsReduction::for_gpu(gpu) {
+        FpsReduction::Subgroup if !gpu.is_host() => {
+            vec![FpsReduction::Tree, FpsReduction::Subgroup]
+        }
+        _ => vec![FpsReduction::Tree],
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn check_sampling_with(
     seed: u64,
@@ -85,6 +96,36 @@ fn check_sampling_with(
     rule: FpsRule,
     counts: Option<Vec<usize>>,
     max: usize,
+) -> Vec<usize> {
+    let gpu = testing::gpu();
+    let mut saturated = Vec::new();
+    for reduction in reductions(gpu) {
+        saturated = check_sampling_by(
+            seed,
+            batch,
+            n,
+            radii,
+            start,
+            rule,
+            counts.clone(),
+            max,
+            reduction,
+        );
+    }
+    saturated
+}
+
+#[allow(clippy::too_many_arguments)]
+fn check_sampling_by(
+    seed: u64,
+    batch: usize,
+    n: usize,
+    radii: &[f32],
+    start: FpsStart,
+    rule: FpsRule,
+    counts: Option<Vec<usize>>,
+    max: usize,
+    reduction: FpsReduction,
 ) -> Vec<usize> {
     let gpu = testing::gpu();
     let mut rng = testing::rng(seed);
@@ -103,7 +144,7 @@ fn check_sampling_with(
         radii: radii.to_vec(),
         max_neighbours: max,
     };
-    let sampling = Sampling::new(gpu, &pos, &shape).unwrap();
+    let sampling = Sampling::with_reduction(gpu, &pos, &shape, reduction).unwrap();
     sampling.set_start(gpu, start).unwrap();
     let ((), used) = counters::count(|| {
         let mut rec = Recorder::new(gpu, "sampling");
@@ -128,7 +169,7 @@ fn check_sampling_with(
         for (l, (idx, nbr, count, centres)) in want.iter().enumerate() {
             let lists = sampling.read_level(gpu, l).unwrap();
             let k = idx.len();
-            let what = format!("level {l}, example {b}, n {n}, {start:?}");
+            let what = format!("level {l}, example {b}, n {n}, {start:?}, {reduction:?}");
             assert_eq!(&lists.idx[b * k..(b + 1) * k], &idx[..], "FPS {what}");
             let mut unique = idx.clone();
             unique.sort_unstable();

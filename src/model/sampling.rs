@@ -18,7 +18,30 @@ use crate::model::fps::{kept, FpsRule, FpsStart};
 mod host;
 mod kd;
 
-const FPS: &str = include_str!("../../shaders/fps.wgsl");
+const FPS_COMMON: &str = include_str!("../../shaders/fps_common.wgsl");
+const FPS_TREE: &str = include_str!("../../shaders/fps.wgsl");
+const FPS_SUBGROUP: &str = include_str!("../../shaders/fps_subgroup.wgsl");
+
+/// How each FPS iteration finds the workgroup's furthest source: a tree in
+/// workgroup memory (any adapter) or subgroup operations (fewer barriers in
+/// FPS's ~2,000 sequential iterations; adapters with SUBGROUP). Both pick
+/// the same index; the host has one twin for both.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FpsReduction {
+    Tree,
+    Subgroup,
+}
+
+impl FpsReduction {
+    /// Subgroups where the adapter has them.
+    pub fn for_gpu(gpu: &Gpu) -> Self {
+        if gpu.features().contains(wgpu::Features::SUBGROUP) {
+            FpsReduction::Subgroup
+        } else {
+            FpsReduction::Tree
+        }
+    }
+}
 const BALL: &str = include_str!("../../shaders/ball_query.wgsl");
 
 /// Levels the kernels bind (the official encoder has three).
@@ -113,6 +136,25 @@ fn four<T: Copy + Default>(values: impl Iterator<Item = T>) -> [T; 4] {
 impl Sampling {
     /// Binds both kernels to `pos` [B, n, 4]. Starts at index 0 on every level.
     pub fn new(gpu: &Gpu, pos: &GpuTensor<f32>, shape: &SamplingShape) -> Result<Self> {
+        Self::with_reduction(gpu, pos, shape, FpsReduction::for_gpu(gpu))
+    }
+
+    /// As `new`, with FPS's reduction chosen (the tests run both).
+    pub fn with_reduction(
+        gpu: &Gpu,
+        pos: &GpuTensor<f32>,
+        shape: &SamplingShape,
+        reduction: FpsReduction,
+    ) -> Result<Self> {
+        if reduction == FpsReduction::Subgroup
+            && !gpu.is_host()
+            && !gpu.features().contains(wgpu::Features::SUBGROUP)
+        {
+            return Err(Error::invalid(
+                "FPS reduction",
+                "subgroups need an adapter with the SUBGROUP feature",
+            ));
+        }
         let SamplingShape {
             batch,
             n,
@@ -204,9 +246,13 @@ impl Sampling {
             .collect();
         let bound: Vec<&GpuTensor<f32>> = centres.iter().chain(&dummies).collect();
 
+        let (entry, sources): (_, &'static [&'static str]) = match reduction {
+            FpsReduction::Tree => ("fps", &[FPS_COMMON, FPS_TREE]),
+            FpsReduction::Subgroup => ("fps_subgroup", &[FPS_COMMON, FPS_SUBGROUP]),
+        };
         let fps_kernel = gpu.kernel(&KernelDesc::plain(
-            "fps",
-            &[FPS],
+            entry,
+            sources,
             &[
                 Access::Read,
                 Access::ReadWrite,

@@ -161,13 +161,14 @@ fn rollout(gpu: &Gpu) -> Result<()> {
 }
 
 fn training_step(gpu: &Gpu, weights: &ModelWeights) -> Result<()> {
-    let robot = Robot::panda()?;
+    let full = Robot::panda()?;
+    let robot = robot_for(&full, weights.robot_points())?;
     let opts = TrainerOptions {
         batch: 2,
         seed: 3,
         ..TrainerOptions::default()
     };
-    let mut t = Trainer::new(gpu, &robot, weights, synthetic_data(&robot)?, opts)?;
+    let mut t = Trainer::new(gpu, &robot, weights, synthetic_data(&full)?, opts)?;
     t.step(gpu)?;
     Ok(())
 }
@@ -184,7 +185,13 @@ pub fn run(
     let (former, nets) = seeded_weights(opts.paper)?;
     let size = if opts.paper { "paper" } else { "small" };
     let b = opts.batch;
-    let train_former = ModelWeights::MpiFormer(seeded_weights(false)?.0);
+    // The demo's small MπFormer (every 4th robot point): the backward kernels
+    // at a quarter of the edges, so the check stays quick on a software adapter.
+    let full = Robot::panda()?;
+    let train_former = ModelWeights::MpiFormer(MpiFormerWeights::random(
+        crate::demo::small_model(&full).0,
+        &mut crate::testing::rng(33),
+    )?);
     let train_nets = ModelWeights::MpiNets(seeded_weights(false)?.1);
     type Job<'a> = Box<dyn Fn(&Gpu) -> Result<()> + 'a>;
     let jobs: Vec<(String, Job)> = vec![
@@ -201,7 +208,7 @@ pub fn run(
             Box::new(rollout),
         ),
         (
-            "training step: MπFormer small, batch 2".into(),
+            "training step: the demo's MπFormer, batch 2".into(),
             Box::new(|g| training_step(g, &train_former)),
         ),
         (
