@@ -21,8 +21,12 @@ fn every_kernel_of_the_workloads_matches_its_twin_on_lavapipe() {
     // The workloads reach the families that matter: point ops, GEMMs,
     // attention, FK, collision, the loss, backward, AdamW.
     let kernels = report.kernels();
+    // FPS is `fps_subgroup` where the adapter has subgroups (lavapipe does), else `fps`.
+    assert!(
+        kernels.contains(&"fps") || kernels.contains(&"fps_subgroup"),
+        "FPS not checked: {kernels:?}"
+    );
     for family in [
-        "fps",
         "ball_query",
         "gemm_strided",
         "attention",
