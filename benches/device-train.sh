@@ -13,16 +13,8 @@ out="${OUT:-bench-out}"
 bin="${AVOID_BIN:-device-bundle/avoid}"
 [ -x "$bin" ] || { echo "no binary: run benches/device-prep.sh first"; exit 1; }
 [ -f assets/weights/data/train.hdf5 ] || { echo "no data: run the prepare commands of assets/weights/default.toml"; exit 1; }
-# The Vulkan loader and NVIDIA's ICD, as in device-check.sh.
-if ! ldconfig -p 2>/dev/null | grep -q libvulkan.so.1 && ls device-bundle/debs/*.deb >/dev/null 2>&1; then
-  vk="$(mktemp -d)"
-  for d in device-bundle/debs/*.deb; do dpkg-deb -x "$d" "$vk"; done
-  export LD_LIBRARY_PATH="$vk/usr/lib/x86_64-linux-gnu${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
-fi
-if [ -z "${VK_DRIVER_FILES:-}" ] && ! ls /usr/share/vulkan/icd.d/nvidia* /etc/vulkan/icd.d/nvidia* >/dev/null 2>&1; then
-  icd=$(ls /usr/local/nvidia/share/vulkan/icd.d/*.json 2>/dev/null | head -n1)
-  [ -n "$icd" ] && export VK_DRIVER_FILES="$icd"
-fi
+# The Vulkan loader and NVIDIA's ICD where the machine lacks them.
+source benches/device-env.sh
 mkdir -p "$out/run"
 cp assets/weights/checkpoint/* "$out/run/"
 "$bin" info > "$out/train.log" 2>&1

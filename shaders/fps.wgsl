@@ -17,11 +17,7 @@ fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid:
         let scratch = b * p.n0;
         let out = p.idx_offset[level] + b * k;
         let dst = b * k;
-        // Copy the level's sources next to their distances, so the hot loop
-        // reads one buffer without branching on the level.
-        for (var i = t; i < n; i = i + WG) {
-            work[scratch + i] = vec4<f32>(source(level, src + i).xyz, p.init_dist);
-        }
+        load_sources(level, src, scratch, n, t);
         workgroupBarrier();
         var last = starts[level * p.batch + b];
         if (t == 0u) {
@@ -30,21 +26,9 @@ fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid:
         }
         var c = work[scratch + last].xyz;
         for (var s = 1u; s < k; s = s + 1u) {
-            var bv = -1.0;
-            var bi = 0u;
-            for (var i = t; i < n; i = i + WG) {
-                let w = work[scratch + i];
-                if (dot(w.xyz, w.xyz) <= p.skip_r2) {
-                    continue;
-                }
-                let e = w.xyz - c;
-                let d = min(w.w, dot(e, e));
-                work[scratch + i].w = d;
-                if (d > bv) {
-                    bv = d;
-                    bi = i;
-                }
-            }
+            let mine = furthest_of_share(scratch, n, t, c, 0u);
+            let bv = mine.d;
+            let bi = mine.i;
             best_val[t] = bv;
             best_idx[t] = bi;
             workgroupBarrier();

@@ -71,3 +71,36 @@ fn write_centre(level: u32, i: u32, v: vec4<f32>) {
     }
 }
 
+// Copies level `level`'s n sources (example block `src`) into the example's
+// scratch next to their running distances, so the hot loop reads one buffer
+// without branching on the level. Invocation t copies t, t + WG, …
+fn load_sources(level: u32, src: u32, scratch: u32, n: u32, t: u32) {
+    for (var i = t; i < n; i = i + WG) {
+        work[scratch + i] = vec4<f32>(source(level, src + i).xyz, p.init_dist);
+    }
+}
+
+struct Candidate {
+    d: f32,
+    i: u32,
+}
+
+// Invocation t's share of one iteration: the running distances of sources
+// t, t + WG, … updated to the newest centre c, and the furthest of them
+// (ties to the lowest index; d = −1 and i = `none` when every one is skipped).
+fn furthest_of_share(scratch: u32, n: u32, t: u32, c: vec3<f32>, none: u32) -> Candidate {
+    var best = Candidate(-1.0, none);
+    for (var i = t; i < n; i = i + WG) {
+        let w = work[scratch + i];
+        if (dot(w.xyz, w.xyz) <= p.skip_r2) {
+            continue;
+        }
+        let e = w.xyz - c;
+        let d = min(w.w, dot(e, e));
+        work[scratch + i].w = d;
+        if (d > best.d) {
+            best = Candidate(d, i);
+        }
+    }
+    return best;
+}

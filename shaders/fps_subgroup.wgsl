@@ -39,9 +39,7 @@ fn fps_subgroup(
                 atomicStore(&best_i[q], NONE);
             }
         }
-        for (var i = t; i < n; i = i + WG) {
-            work[scratch + i] = vec4<f32>(source(level, src + i).xyz, p.init_dist);
-        }
+        load_sources(level, src, scratch, n, t);
         workgroupBarrier();
         var last = starts[level * p.batch + b];
         if (t == 0u) {
@@ -50,21 +48,9 @@ fn fps_subgroup(
         }
         var c = work[scratch + last].xyz;
         for (var s = 1u; s < k; s = s + 1u) {
-            var bv = -1.0;
-            var bi = NONE;
-            for (var i = t; i < n; i = i + WG) {
-                let w = work[scratch + i];
-                if (dot(w.xyz, w.xyz) <= p.skip_r2) {
-                    continue;
-                }
-                let e = w.xyz - c;
-                let d = min(w.w, dot(e, e));
-                work[scratch + i].w = d;
-                if (d > bv) {
-                    bv = d;
-                    bi = i;
-                }
-            }
+            let mine = furthest_of_share(scratch, n, t, c, NONE);
+            let bv = mine.d;
+            let bi = mine.i;
             let q = s & 1u;
             let top = subgroupMax(bv);
             let at = subgroupMin(select(NONE, bi, bv == top));
