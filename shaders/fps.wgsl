@@ -20,10 +20,7 @@ fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid:
         load_sources(level, src, scratch, n, t);
         workgroupBarrier();
         var last = starts[level * p.batch + b];
-        if (t == 0u) {
-            idx[out] = last;
-            write_centre(level, dst, source(level, src + last));
-        }
+        record_pick(t, level, out, dst, src, 0u, last);
         var c = work[scratch + last].xyz;
         for (var s = 1u; s < k; s = s + 1u) {
             let mine = furthest_of_share(scratch, n, t, c, 0u);
@@ -46,10 +43,7 @@ fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid:
             }
             last = best_idx[0];
             c = work[scratch + last].xyz;
-            if (t == 0u) {
-                idx[out + s] = last;
-                write_centre(level, dst + s, source(level, src + last));
-            }
+            record_pick(t, level, out, dst, src, s, last);
             workgroupBarrier();
         }
         // The next level's sources are this level's centres, written by invocation 0.

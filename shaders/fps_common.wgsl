@@ -104,3 +104,12 @@ fn furthest_of_share(scratch: u32, n: u32, t: u32, c: vec3<f32>, none: u32) -> C
     }
     return best;
 }
+
+// Invocation 0 records pick s of the level: its index (local to the level's
+// sources) and its centre.
+fn record_pick(t: u32, level: u32, out: u32, dst: u32, src: u32, s: u32, pick: u32) {
+    if (t == 0u) {
+        idx[out + s] = pick;
+        write_centre(level, dst + s, source(level, src + pick));
+    }
+}

@@ -42,10 +42,7 @@ fn fps_subgroup(
         load_sources(level, src, scratch, n, t);
         workgroupBarrier();
         var last = starts[level * p.batch + b];
-        if (t == 0u) {
-            idx[out] = last;
-            write_centre(level, dst, source(level, src + last));
-        }
+        record_pick(t, level, out, dst, src, 0u, last);
         var c = work[scratch + last].xyz;
         for (var s = 1u; s < k; s = s + 1u) {
             let mine = furthest_of_share(scratch, n, t, c, NONE);
@@ -71,10 +68,7 @@ fn fps_subgroup(
                 last = 0u; // no source left to pick: the tree's choice, index 0
             }
             c = work[scratch + last].xyz;
-            if (t == 0u) {
-                idx[out + s] = last;
-                write_centre(level, dst + s, source(level, src + last));
-            }
+            record_pick(t, level, out, dst, src, s, last);
         }
         // The next level's sources are this level's centres, written by invocation 0.
         storageBarrier();
