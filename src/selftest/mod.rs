@@ -182,61 +182,63 @@ pub fn run(
     if opts.batch == 0 {
         return Err(Error::invalid("--batch", "must be at least 1"));
     }
-    let (former, nets) = seeded_weights(opts.paper)?;
-    let size = if opts.paper { "paper" } else { "small" };
-    let b = opts.batch;
-    // The demo's small MπFormer (every 4th robot point): the backward kernels
-    // at a quarter of the edges, so the check stays quick on a software adapter.
-    let full = Robot::panda()?;
-    let train_former = ModelWeights::MpiFormer(MpiFormerWeights::random(
-        crate::demo::small_model(&full).0,
-        &mut crate::testing::rng(33),
-    )?);
-    let train_nets = ModelWeights::MpiNets(seeded_weights(false)?.1);
-    type Job<'a> = Box<dyn Fn(&Gpu) -> Result<()> + 'a>;
-    let jobs: Vec<(String, Job)> = vec![
-        (
-            format!("policy step: MπFormer {size}, batch {b}"),
-            Box::new(|g| policy_step(g, &former, former.config.obstacle_points, b)),
-        ),
-        (
-            format!("policy step: MπNets {size}, batch {b}"),
-            Box::new(|g| policy_step(g, &nets, nets.config.obstacle_points, b)),
-        ),
-        (
-            "rollout: 3 evaluation steps, small MπFormer, 2 demo problems".into(),
-            Box::new(rollout),
-        ),
-        (
-            "training step: the demo's MπFormer, batch 2".into(),
-            Box::new(|g| training_step(g, &train_former)),
-        ),
-        (
-            "training step: MπNets small, batch 2".into(),
-            Box::new(|g| training_step(g, &train_nets)),
-        ),
-    ];
-    // The fixtures alone run on any device, the host included.
-    let jobs = if opts.twin_workloads {
-        jobs
-    } else {
-        Vec::new()
-    };
-    if !jobs.is_empty() {
+    // The fixtures alone run on any device, the host included; the
+    // workloads' weights are made only when they run.
+    let (workloads, rows) = if opts.twin_workloads {
+        let (former, nets) = seeded_weights(opts.paper)?;
+        let size = if opts.paper { "paper" } else { "small" };
+        let b = opts.batch;
+        // The demo's small MπFormer (every 4th robot point): the backward kernels
+        // at a quarter of the edges, so the check stays quick on a software adapter.
+        let full = Robot::panda()?;
+        let train_former = ModelWeights::MpiFormer(MpiFormerWeights::random(
+            crate::demo::small_model(&full).0,
+            &mut crate::testing::rng(33),
+        )?);
+        let train_nets = ModelWeights::MpiNets(MpiNetsWeights::random(
+            MpiNetsConfig::small_on_robot(),
+            &mut crate::testing::rng(34),
+        )?);
+        type Job<'a> = Box<dyn Fn(&Gpu) -> Result<()> + 'a>;
+        let jobs: Vec<(String, Job)> = vec![
+            (
+                format!("policy step: MπFormer {size}, batch {b}"),
+                Box::new(|g| policy_step(g, &former, former.config.obstacle_points, b)),
+            ),
+            (
+                format!("policy step: MπNets {size}, batch {b}"),
+                Box::new(|g| policy_step(g, &nets, nets.config.obstacle_points, b)),
+            ),
+            (
+                "rollout: 3 evaluation steps, small MπFormer, 2 demo problems".into(),
+                Box::new(rollout),
+            ),
+            (
+                "training step: the demo's MπFormer, batch 2".into(),
+                Box::new(|g| training_step(g, &train_former)),
+            ),
+            (
+                "training step: MπNets small, batch 2".into(),
+                Box::new(|g| training_step(g, &train_nets)),
+            ),
+        ];
         gpu.start_twin_check()?;
-    }
-    let mut workloads = Vec::new();
-    for (name, job) in &jobs {
-        progress(name);
-        let began = Instant::now();
-        let outcome = job(gpu);
-        workloads.push(Workload {
-            name: name.clone(),
-            seconds: began.elapsed().as_secs_f64(),
-            error: outcome.err().map(|e| e.to_string()),
-        });
-    }
-    let check = gpu.finish_twin_check().unwrap_or_default();
+        let mut workloads = Vec::new();
+        for (name, job) in &jobs {
+            progress(name);
+            let began = Instant::now();
+            let outcome = job(gpu);
+            workloads.push(Workload {
+                name: name.clone(),
+                seconds: began.elapsed().as_secs_f64(),
+                error: outcome.err().map(|e| e.to_string()),
+            });
+        }
+        let rows = gpu.finish_twin_check().unwrap_or_default().rows();
+        (workloads, rows)
+    } else {
+        (Vec::new(), Vec::new())
+    };
     let mut parity = Vec::new();
     for (name, bytes) in parity::COMMITTED {
         progress(&format!("parity: {name}"));
@@ -250,7 +252,7 @@ pub fn run(
         adapter: GpuInfo::of(gpu).summary(),
         tolerance: opts.tolerance,
         workloads,
-        rows: check.rows(),
+        rows,
         parity,
     })
 }
