@@ -64,6 +64,14 @@ pub enum Error {
 
     #[error("{what}: {message}")]
     Format { what: String, message: String },
+
+    /// A result held NaN or infinity; it is never handed on as an answer.
+    #[error("{what} is not finite at {at}; {hint}")]
+    NonFinite {
+        what: String,
+        at: String,
+        hint: String,
+    },
 }
 
 impl Error {
@@ -79,6 +87,18 @@ impl Error {
         Error::InvalidArgument {
             what: what.into(),
             why: why.into(),
+        }
+    }
+
+    /// The first non-finite element of `values` (rows of `width`), if any.
+    pub fn check_finite(what: &str, values: &[f32], width: usize, hint: &str) -> Result<(), Self> {
+        match values.iter().position(|v| !v.is_finite()) {
+            None => Ok(()),
+            Some(i) => Err(Error::NonFinite {
+                what: what.into(),
+                at: format!("row {}, element {} ({})", i / width, i % width, values[i]),
+                hint: hint.into(),
+            }),
         }
     }
 

@@ -25,47 +25,78 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-/// A run directory held by one process: `DIR/.lock` (holding the pid) is
-/// created exclusively and removed when this is dropped, so a second run on
-/// the same directory is refused instead of interleaving its logs and
-/// checkpoints with the first's.
+/// An output folder, checked and made before any work: a file in its place
+/// is refused now, not after a long run whose results would be lost.
+pub fn prepare_out_dir(path: &Path) -> Result<()> {
+    if path.exists() && !path.is_dir() {
+        return Err(Error::invalid(
+            "--out",
+            format!("{} exists and is not a folder", path.display()),
+        ));
+    }
+    std::fs::create_dir_all(path).map_err(|e| Error::io(path, e))
+}
+
+/// An output file, checked before any work: a folder in its place is
+/// refused and the folder it goes in is made.
+pub fn prepare_out_file(path: &Path) -> Result<()> {
+    if path.is_dir() {
+        return Err(Error::invalid(
+            "output file",
+            format!("{} is a folder", path.display()),
+        ));
+    }
+    match path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) => prepare_out_dir(dir),
+        None => Ok(()),
+    }
+}
+
+/// A run directory held by one process: an OS lock (flock) on `DIR/.lock`,
+/// which records the holder's pid. A second run on the same directory is
+/// refused instead of interleaving its logs and checkpoints with the
+/// first's; the lock dies with its process, so a killed run never blocks
+/// the next one. The file stays (deleting it would let a third run lock a
+/// fresh file while a second still holds the old one).
 pub struct RunLock {
-    path: std::path::PathBuf,
+    _file: std::fs::File,
 }
 
 impl RunLock {
     pub fn acquire(dir: &Path) -> Result<RunLock> {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         let path = dir.join(".lock");
-        match std::fs::OpenOptions::new()
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
             .write(true)
-            .create_new(true)
+            .create(true)
+            .truncate(false)
             .open(&path)
-        {
-            Ok(mut f) => {
-                let _ = writeln!(f, "{}", std::process::id());
-                Ok(RunLock { path })
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            .map_err(|e| Error::io(&path, e))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
                 let holder = std::fs::read_to_string(&path).unwrap_or_default();
-                Err(Error::invalid(
+                return Err(Error::invalid(
                     "run directory",
                     format!(
-                        "{} is in use by process {} (its .lock exists); if no run is using it (one was killed), delete {}",
+                        "{} is in use by a running process ({}, holding {})",
                         dir.display(),
-                        holder.trim(),
+                        match holder.trim() {
+                            "" => "pid unknown".to_string(),
+                            pid => format!("pid {pid}"),
+                        },
                         path.display()
                     ),
-                ))
+                ));
             }
-            Err(e) => Err(Error::io(&path, e)),
+            Err(std::fs::TryLockError::Error(e)) => return Err(Error::io(&path, e)),
         }
-    }
-}
-
-impl Drop for RunLock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
+        let recorded = file
+            .set_len(0)
+            .and_then(|_| writeln!(file, "{}", std::process::id()));
+        recorded.map_err(|e| Error::io(&path, e))?;
+        Ok(RunLock { _file: file })
     }
 }
 
@@ -78,11 +109,38 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("avoid-lock-{}", std::process::id()));
         let first = RunLock::acquire(&dir).unwrap();
         let err = RunLock::acquire(&dir).err().expect("refused while held");
-        assert!(err.to_string().contains(".lock"), "{err}");
+        let pid = std::process::id().to_string();
+        assert!(
+            err.to_string().contains(".lock") && err.to_string().contains(&pid),
+            "{err}"
+        );
         drop(first);
         let again = RunLock::acquire(&dir).unwrap();
         drop(again);
-        assert!(!dir.join(".lock").exists());
+        // What a killed run leaves: the file with a dead pid, but no lock.
+        std::fs::write(dir.join(".lock"), "4194999\n").unwrap();
+        let after_a_crash = RunLock::acquire(&dir).expect("a stale .lock does not block");
+        assert_eq!(
+            std::fs::read_to_string(dir.join(".lock")).unwrap().trim(),
+            pid
+        );
+        drop(after_a_crash);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn outputs_are_checked_before_the_work() {
+        let dir = std::env::temp_dir().join(format!("avoid-out-{}", std::process::id()));
+        prepare_out_dir(&dir.join("a/b")).unwrap();
+        assert!(dir.join("a/b").is_dir());
+        std::fs::write(dir.join("file"), "x").unwrap();
+        let err = prepare_out_dir(&dir.join("file")).unwrap_err();
+        assert!(err.to_string().contains("not a folder"), "{err}");
+        let err = prepare_out_file(&dir.join("a")).unwrap_err();
+        assert!(err.to_string().contains("is a folder"), "{err}");
+        prepare_out_file(&dir.join("c/out.json")).unwrap();
+        assert!(dir.join("c").is_dir() && !dir.join("c/out.json").exists());
+        assert!(prepare_out_file(&dir.join("file/out.json")).is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -1,6 +1,7 @@
 //! avoid-everything: a GPU-native engine for *Avoid Everything* (MπFormer +
 //! ROPE) on wgpu. See DESIGN.md in the shared folder and the README.
 
+pub mod args;
 pub mod bench;
 pub mod demo;
 pub mod error;
@@ -11,6 +12,7 @@ pub mod model;
 pub mod perception;
 pub mod plan;
 pub mod policy;
+pub mod progress;
 pub mod render;
 pub mod robot;
 pub mod rollout;

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
+use avoid_everything::progress;
 use clap::{Parser, Subcommand};
 
 use avoid_everything::bench;
@@ -30,7 +31,7 @@ struct Cli {
 
     /// Threads of the host device and of the CPU work (default: all cores;
     /// RAYON_NUM_THREADS is honoured too).
-    #[arg(long, global = true)]
+    #[arg(long, global = true, value_parser = avoid_everything::args::count)]
     threads: Option<usize>,
 
     /// Print only results (no progress).
@@ -39,6 +40,19 @@ struct Cli {
 
     #[command(subcommand)]
     command: Command,
+}
+
+/// The command line, with negative numbers taken as values everywhere, so
+/// that `--steps -3` is refused by the flag's range ("must be a whole
+/// number") rather than read as an unknown flag `-3`.
+fn parse_cli() -> Cli {
+    use clap::{CommandFactory, FromArgMatches};
+    fn numbers_as_values(cmd: clap::Command) -> clap::Command {
+        cmd.mut_args(|a| a.allow_negative_numbers(true))
+            .mut_subcommands(numbers_as_values)
+    }
+    let matches = numbers_as_values(Cli::command()).get_matches();
+    Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
 }
 
 #[derive(Subcommand)]
@@ -60,13 +74,13 @@ enum Command {
         env: EnvKind,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_parser = avoid_everything::args::count)]
         count: usize,
         /// Folder for problems.json and problem_NNNN.png.
         #[arg(long)]
         out: PathBuf,
         /// Collision-free IK retries per candidate (official: 1000).
-        #[arg(long, default_value_t = 1000)]
+        #[arg(long, default_value_t = 1000, value_parser = avoid_everything::args::count)]
         ik_retries: usize,
         /// Skip the pictures.
         #[arg(long)]
@@ -88,7 +102,7 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
         /// Attention heads, for official state dicts (which carry no config).
-        #[arg(long)]
+        #[arg(long, value_parser = avoid_everything::args::count)]
         heads: Option<usize>,
         /// Start FPS at seeded random indices (as the official random_start=True)
         /// instead of index 0.
@@ -104,13 +118,13 @@ enum Command {
         #[arg(long)]
         problems: PathBuf,
         /// Problems rolled out at once.
-        #[arg(long, default_value_t = 16)]
+        #[arg(long, default_value_t = 16, value_parser = avoid_everything::args::count)]
         batch: usize,
         /// Folder for eval.md, eval.json and problems.csv.
         #[arg(long, default_value = "eval-out")]
         out: PathBuf,
         /// Attention heads, for official state dicts (which carry no config).
-        #[arg(long)]
+        #[arg(long, value_parser = avoid_everything::args::count)]
         heads: Option<usize>,
         /// Seed of the obstacle points (and of the depth cameras).
         #[arg(long, default_value_t = 0)]
@@ -133,10 +147,10 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
         /// Expert states rolled out at once (the released code's b).
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = 10, value_parser = avoid_everything::args::count)]
         batch: usize,
         /// At most this many expert states, drawn at random.
-        #[arg(long, default_value_t = 1000)]
+        #[arg(long, default_value_t = 1000, value_parser = avoid_everything::args::count)]
         max_states: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -145,7 +159,7 @@ enum Command {
         #[arg(long, default_value = "released")]
         optimizer: CorrectionOptimizer,
         /// Attention heads, for official state dicts (which carry no config).
-        #[arg(long)]
+        #[arg(long, value_parser = avoid_everything::args::count)]
         heads: Option<usize>,
     },
     /// ROPE fine-tuning: roll the latest policy out from expert states, correct
@@ -167,12 +181,12 @@ enum Command {
         /// The robot's configuration when the frame was taken (radians, comma-separated).
         #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
         q: Vec<f64>,
-        #[arg(long, default_value_t = 4096)]
+        #[arg(long, default_value_t = 4096, value_parser = avoid_everything::args::count)]
         points: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Voxel-filter first (edge in metres), then downsample uniformly.
-        #[arg(long)]
+        #[arg(long, value_parser = avoid_everything::args::positive_f32)]
         voxel: Option<f32>,
         /// safetensors with `points` [N, 3].
         #[arg(long)]
@@ -194,10 +208,10 @@ enum Command {
         #[arg(long)]
         paper: bool,
         /// Batch of the policy steps.
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = avoid_everything::args::count)]
         batch: usize,
         /// Largest error allowed, as a fraction of each output's largest magnitude.
-        #[arg(long, default_value_t = avoid_everything::gpu::twin::DEFAULT_TOLERANCE)]
+        #[arg(long, default_value_t = avoid_everything::gpu::twin::DEFAULT_TOLERANCE, value_parser = avoid_everything::args::positive)]
         tolerance: f64,
         /// Only the reference fixtures, not the twin check of the workloads.
         #[arg(long)]
@@ -212,7 +226,7 @@ enum Command {
     /// The demo: a built-in problem set, batched rollouts, metrics, pictures.
     Demo {
         /// Problems per environment (cubby and tabletop).
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = avoid_everything::args::count)]
         per_env: usize,
         /// Roll out this weights file instead of the shipped default model.
         #[arg(long, conflicts_with = "untrained")]
@@ -261,7 +275,7 @@ struct GenArgs {
     #[arg(long)]
     neutral: bool,
     /// Scenes of the whole run (all shards together).
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 4, value_parser = avoid_everything::args::steps)]
     scenes: u64,
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -269,30 +283,30 @@ struct GenArgs {
     #[arg(long, default_value = "0/1")]
     shard: avoid_everything::plan::gen::Shard,
     /// Worker threads (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = avoid_everything::args::count)]
     jobs: Option<usize>,
     /// Run directory (resumed if it holds a run with the same options).
     #[arg(long, default_value = "gen-out")]
     out: PathBuf,
     /// Candidates per set (official 7: 49 cubby pairs, 64 tabletop pairs).
-    #[arg(long, default_value_t = 7)]
+    #[arg(long, default_value_t = 7, value_parser = avoid_everything::args::count)]
     set_size: usize,
     #[arg(long, default_value = "rrt-star")]
     planner: avoid_everything::plan::expert::Planner,
     /// RRT* iteration budget per pair.
-    #[arg(long, default_value_t = 6000)]
+    #[arg(long, default_value_t = 6000, value_parser = avoid_everything::args::count)]
     plan_iterations: usize,
     /// strict: cubics keep the velocity/acceleration limits; released: the released timing.
     #[arg(long, default_value = "strict")]
     timing: avoid_everything::plan::smooth::Timing,
     /// Smoothings tried per direction before a pair is rejected (released: 1).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = avoid_everything::args::count)]
     smooth_attempts: usize,
     /// Scene buffer of planning and of every stored sample (m).
-    #[arg(long, default_value_t = 0.005)]
+    #[arg(long, default_value_t = 0.005, value_parser = avoid_everything::args::non_negative)]
     buffer: f64,
     /// Collision-free IK retries per candidate pose (official 1000).
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = avoid_everything::args::count)]
     ik_retries: usize,
 }
 
@@ -311,10 +325,10 @@ enum GenAction {
         #[arg(long)]
         out: PathBuf,
         /// Share of problems for validation.
-        #[arg(long, default_value_t = 0.05)]
+        #[arg(long, default_value_t = 0.05, value_parser = avoid_everything::args::share)]
         val: f64,
         /// Share of problems for testing.
-        #[arg(long, default_value_t = 0.05)]
+        #[arg(long, default_value_t = 0.05, value_parser = avoid_everything::args::share)]
         test: f64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -337,13 +351,13 @@ enum CorrectionOptimizer {
 #[derive(clap::Args)]
 struct FineTuneArgs {
     /// Warm-up over updates from --lr-min to --lr-max (rope.yaml: 1e-5, 7e-5, 5000).
-    #[arg(long, default_value_t = 1e-5)]
+    #[arg(long, default_value_t = 1e-5, value_parser = avoid_everything::args::non_negative)]
     lr_min: f64,
-    #[arg(long, default_value_t = 7e-5)]
+    #[arg(long, default_value_t = 7e-5, value_parser = avoid_everything::args::non_negative)]
     lr_max: f64,
     #[arg(long, default_value_t = 5000)]
     warmup: u64,
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.1, value_parser = avoid_everything::args::probability)]
     dropout: f64,
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -373,38 +387,38 @@ struct RopeArgs {
     #[arg(long, default_value = "rope-out")]
     out: PathBuf,
     /// Total updates (optimiser steps).
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = avoid_everything::args::steps)]
     updates: u64,
     /// Stop after this many iterations even if fewer updates were possible.
-    #[arg(long, default_value_t = 100_000)]
+    #[arg(long, default_value_t = 100_000, value_parser = avoid_everything::args::steps)]
     max_iterations: u64,
     /// b: states rolled out per iteration, examples per update (rope.yaml: 10; paper: 50).
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = avoid_everything::args::count)]
     batch: usize,
     /// r: the share of corrected examples in each update (Appendix J).
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, value_parser = avoid_everything::args::share)]
     ratio: f64,
     /// Rollout length before a state counts as not colliding.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 50, value_parser = avoid_everything::args::count)]
     rollout_steps: usize,
     /// The correction's clearance margin (m).
-    #[arg(long, default_value_t = 0.001)]
+    #[arg(long, default_value_t = 0.001, value_parser = avoid_everything::args::non_negative_f32)]
     margin: f32,
     /// released: a fresh Adam per correction iteration; adam: persistent Adam.
     #[arg(long, default_value = "released")]
     correction_optimizer: CorrectionOptimizer,
     #[command(flatten)]
     tune: FineTuneArgs,
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = avoid_everything::args::steps)]
     checkpoint_every: u64,
     /// Validation problems: rolled out before, every --val-every updates and after.
     #[arg(long)]
     val_problems: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
     val_every: u64,
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = avoid_everything::args::count)]
     val_count: usize,
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = 16, value_parser = avoid_everything::args::count)]
     val_batch: usize,
     #[arg(long)]
     resume: bool,
@@ -421,20 +435,20 @@ struct DaggerArgs {
     /// Run directory: weights.safetensors, optimizer.safetensors, data.hdf5 (the aggregate), dagger.csv.
     #[arg(long, default_value = "dagger-out")]
     out: PathBuf,
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = avoid_everything::args::count)]
     rounds: usize,
     /// Training problems rolled out per round.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = avoid_everything::args::count)]
     problems_per_round: usize,
     /// Expert queries per colliding rollout (states before the collision, evenly spaced).
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = avoid_everything::args::count)]
     states_per_trajectory: usize,
     /// Fine-tuning steps on the aggregate per round.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = avoid_everything::args::steps)]
     steps_per_round: u64,
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = avoid_everything::args::count)]
     batch: usize,
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = 16, value_parser = avoid_everything::args::count)]
     rollout_batch: usize,
     /// Plan with the 2 cm buffer; drop states invalid under it or unsolvable.
     #[arg(long)]
@@ -446,9 +460,9 @@ struct DaggerArgs {
     /// Validation problems: rolled out before the first round and after the last.
     #[arg(long)]
     val_problems: Option<PathBuf>,
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = avoid_everything::args::count)]
     val_count: usize,
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = 16, value_parser = avoid_everything::args::count)]
     val_batch: usize,
 }
 
@@ -486,7 +500,7 @@ fn dagger(
             batch: args.val_batch,
         }),
     };
-    let bar = spinner(quiet);
+    let bar = progress::spinner(quiet);
     let summary = dagger::dagger(&gpu, &robot, &opts, |m| bar.set_message(m.to_string()))?;
     bar.finish_and_clear();
     println!("| round | rollouts | collided | queries | demonstrations | invalid state | no plan | rejected | trajectories | mean loss |");
@@ -579,7 +593,7 @@ fn rope(args: RopeArgs, adapter: avoid_everything::gpu::AdapterChoice, quiet: bo
     let flag = stop.clone();
     ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
         .context("installing the Ctrl-C handler")?;
-    let bar = progress_bar(quiet, opts.updates as usize);
+    let bar = progress::bar(quiet, opts.updates as usize);
     let summary = rope::rope(&gpu, &robot, &opts, &stop, |it| {
         bar.set_position(it.step);
         bar.set_message(format!(
@@ -630,9 +644,9 @@ enum RobotCommand {
 enum BenchCommand {
     /// Policy step latency (p50/p99) and throughput for the full MπFormer, with a per-op breakdown.
     Policy {
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = 10, value_parser = avoid_everything::args::count)]
         reps: usize,
-        #[arg(long, value_delimiter = ',', default_value = "1,16,64")]
+        #[arg(long, value_delimiter = ',', default_value = "1,16,64", value_parser = avoid_everything::args::count)]
         batches: Vec<usize>,
         /// Use the small test configuration instead of the paper's.
         #[arg(long)]
@@ -642,9 +656,9 @@ enum BenchCommand {
     },
     /// MπFormer and MπNets side by side: Hz at batch 1, throughput, memory, per-op times.
     Hz {
-        #[arg(long, default_value_t = 20)]
+        #[arg(long, default_value_t = 20, value_parser = avoid_everything::args::count)]
         reps: usize,
-        #[arg(long, value_delimiter = ',', default_value = "1,16,64,256")]
+        #[arg(long, value_delimiter = ',', default_value = "1,16,64,256", value_parser = avoid_everything::args::count)]
         batches: Vec<usize>,
         /// Small models instead of the paper's.
         #[arg(long)]
@@ -659,7 +673,7 @@ enum BenchCommand {
     /// Each planner + the full post-processing on fixed cubby and tabletop problems: success, time, checks/s.
     Plan {
         /// Problems per environment.
-        #[arg(long, default_value_t = 20)]
+        #[arg(long, default_value_t = 20, value_parser = avoid_everything::args::count)]
         problems: usize,
         #[arg(long, value_delimiter = ',', default_value = "rrt-connect,rrt-star")]
         planners: Vec<avoid_everything::plan::expert::Planner>,
@@ -671,10 +685,10 @@ enum BenchCommand {
     },
     /// Training samples per second (clouds, forward, loss, backward, AdamW) and GPU memory.
     Train {
-        #[arg(long, value_delimiter = ',', default_value = "2,10")]
+        #[arg(long, value_delimiter = ',', default_value = "2,10", value_parser = avoid_everything::args::count)]
         batches: Vec<usize>,
         /// Timed steps per row (after one warm-up step).
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = avoid_everything::args::count)]
         steps: usize,
         /// Also the paper's model (slow on a software adapter).
         #[arg(long)]
@@ -693,35 +707,35 @@ enum BenchCommand {
     },
     /// Depth pipeline time per frame: render, back-projection, masking, downsampling.
     Perception {
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = 10, value_parser = avoid_everything::args::count)]
         reps: usize,
-        #[arg(long, value_delimiter = ',', default_value = "1,8")]
+        #[arg(long, value_delimiter = ',', default_value = "1,8", value_parser = avoid_everything::args::count)]
         batches: Vec<usize>,
         #[arg(long, default_value = "bench-out/perception.json")]
         json: PathBuf,
     },
     /// Policy steps per second in batched rollouts, and ROPE corrections per second.
     Rollout {
-        #[arg(long, value_delimiter = ',', default_value = "1,16,64,256")]
+        #[arg(long, value_delimiter = ',', default_value = "1,16,64,256", value_parser = avoid_everything::args::count)]
         batches: Vec<usize>,
         /// Policy steps per timed rollout.
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 3, value_parser = avoid_everything::args::count)]
         steps: usize,
         /// The demo's small model instead of the paper's.
         #[arg(long)]
         small: bool,
         /// Configurations corrected jointly, per row.
-        #[arg(long, value_delimiter = ',', default_value = "1,8,32")]
+        #[arg(long, value_delimiter = ',', default_value = "1,8,32", value_parser = avoid_everything::args::count)]
         corrections: Vec<usize>,
         #[arg(long, default_value = "bench-out/rollout.json")]
         json: PathBuf,
     },
     /// Batched FK + spheres + robot points (B = 1, 1024, 16384) and collision checks per second.
     Kinematics {
-        #[arg(long, default_value_t = 5)]
+        #[arg(long, default_value_t = 5, value_parser = avoid_everything::args::count)]
         reps: usize,
         /// Batch sizes, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "1,1024,16384")]
+        #[arg(long, value_delimiter = ',', default_value = "1,1024,16384", value_parser = avoid_everything::args::count)]
         batches: Vec<usize>,
         #[arg(long, default_value = "bench-out/kinematics.json")]
         json: PathBuf,
@@ -729,7 +743,7 @@ enum BenchCommand {
     /// GFLOP/s of the GEMM kernels at MπFormer's shapes, beside a CPU GEMM.
     Gemm {
         /// Timed runs per shape (after one warm-up).
-        #[arg(long, default_value_t = 5)]
+        #[arg(long, default_value_t = 5, value_parser = avoid_everything::args::count)]
         reps: usize,
         /// Three shapes instead of all eleven.
         #[arg(long)]
@@ -740,14 +754,52 @@ enum BenchCommand {
     },
 }
 
+impl BenchCommand {
+    /// Where the report's JSON goes.
+    fn json(&self) -> &std::path::Path {
+        match self {
+            BenchCommand::Policy { json, .. }
+            | BenchCommand::Hz { json, .. }
+            | BenchCommand::Plan { json, .. }
+            | BenchCommand::Train { json, .. }
+            | BenchCommand::Perception { json, .. }
+            | BenchCommand::Rollout { json, .. }
+            | BenchCommand::Kinematics { json, .. }
+            | BenchCommand::Gemm { json, .. } => json,
+        }
+    }
+}
+
+/// Every output path of the command, checked (and its folder made) before
+/// any work starts. Run directories (train, rope, dagger, gen) are checked
+/// when their lock is taken, which is also before the work.
+fn check_outputs(command: &Command) -> Result<()> {
+    use avoid_everything::fsutil::{prepare_out_dir, prepare_out_file};
+    match command {
+        Command::Infer { out, .. }
+        | Command::RopeCollect { out, .. }
+        | Command::DepthCloud { out, .. }
+        | Command::InitWeights { out, .. } => prepare_out_file(out)?,
+        Command::Selftest { out: Some(out), .. } => prepare_out_file(out)?,
+        Command::Eval { out, .. } | Command::Scene { out, .. } => prepare_out_dir(out)?,
+        Command::Demo {
+            out, no_pictures, ..
+        } if !no_pictures => prepare_out_dir(out)?,
+        Command::Bench { which } => prepare_out_file(which.json())?,
+        _ => {}
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
-    let cli = Cli::parse();
+    let cli = parse_cli();
     if let Some(n) = cli.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n.max(1))
             .build_global()
             .context("starting the worker threads")?;
     }
+    check_outputs(&cli.command)?;
     match cli.command {
         Command::Info { json } => info(cli.adapter, json),
         Command::Robot { which } => robot(which),
@@ -820,11 +872,17 @@ fn main() -> Result<()> {
             out,
         } => {
             use avoid_everything::perception::{camera::Calibration, depth, image::load_depth};
-            let gpu = Gpu::new(cli.adapter)?;
             let robot = Robot::panda()?;
             robot.real_limits.check(&q).context("--q")?;
             let calib = Calibration::load(&camera)?;
             let image = load_depth(&depth, &calib.intrinsics)?;
+            let pixels = image.len();
+            if points > pixels {
+                anyhow::bail!(
+                    "--points {points} is more than the frame's {pixels} pixels: a depth frame gives at most one point per pixel"
+                );
+            }
+            let gpu = Gpu::new(cli.adapter)?;
             let how = match voxel {
                 Some(v) => depth::Downsample::Voxel(v),
                 None => depth::Downsample::Uniform,
@@ -836,7 +894,7 @@ fn main() -> Result<()> {
                 depth: &image,
                 q: &q,
             };
-            let cloud = observer.observe(&gpu, frame).with_context(|| {
+            let cloud = observer.observe_at_most(&gpu, frame).with_context(|| {
                 format!("{} after cropping and removing the robot", depth.display())
             })?;
             let flat: Vec<f32> = cloud.iter().flatten().copied().collect();
@@ -853,7 +911,15 @@ fn main() -> Result<()> {
                 &out,
                 &safetensors::serialize([("points", view)], Some(meta))?,
             )?;
-            println!("wrote {} ({} points)", out.display(), cloud.len());
+            if cloud.len() < points {
+                println!(
+                    "wrote {} ({} points: all that are visible, fewer than --points {points}; none repeated)",
+                    out.display(),
+                    cloud.len()
+                );
+            } else {
+                println!("wrote {} ({} points)", out.display(), cloud.len());
+            }
             Ok(())
         }
         Command::InitWeights { out, small, seed } => {
@@ -884,7 +950,7 @@ fn main() -> Result<()> {
                 }
                 choice => Gpu::new(choice)?,
             };
-            let bar = spinner(cli.quiet);
+            let bar = progress::spinner(cli.quiet);
             let report = avoid_everything::selftest::run(
                 &gpu,
                 &avoid_everything::selftest::SelftestOptions {
@@ -927,7 +993,7 @@ fn main() -> Result<()> {
                 (None, false) => DemoPolicy::Default,
             };
             let gpu = Gpu::new(cli.adapter)?;
-            let bar = spinner(cli.quiet);
+            let bar = progress::spinner(cli.quiet);
             let report = avoid_everything::demo::run(
                 &gpu,
                 &avoid_everything::demo::DemoOptions {
@@ -990,7 +1056,7 @@ fn main() -> Result<()> {
             let flag = stop.clone();
             ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
                 .context("installing the Ctrl-C handler")?;
-            let bar = progress_bar(cli.quiet, steps as usize);
+            let bar = progress::bar(cli.quiet, steps as usize);
             let summary = run::train(&gpu, &robot, &opts, &stop, |step, terms| {
                 bar.set_position(step);
                 bar.set_message(format!("loss {:.4}", terms.total));
@@ -1026,7 +1092,7 @@ fn main() -> Result<()> {
                 },
         } => {
             let gpu = Gpu::new(cli.adapter)?;
-            let bar = progress_bar(cli.quiet, batches.len());
+            let bar = progress::bar(cli.quiet, batches.len());
             let config = if small {
                 avoid_everything::model::config::MpiFormerConfig::small_on_robot()
             } else {
@@ -1058,7 +1124,7 @@ fn main() -> Result<()> {
                 },
         } => {
             let gpu = Gpu::new(cli.adapter)?;
-            let bar = progress_bar(cli.quiet, 2 * batches.len() + 2);
+            let bar = progress::bar(cli.quiet, 2 * batches.len() + 2);
             let mut opts = if small {
                 bench::hz::Options::small(reps, batches)
             } else {
@@ -1081,7 +1147,7 @@ fn main() -> Result<()> {
                     json,
                 },
         } => {
-            let bar = spinner(cli.quiet);
+            let bar = progress::spinner(cli.quiet);
             let report = bench::plan::run(problems, &planners, gen_scenes, |m| {
                 bar.set_message(m.to_string())
             })?;
@@ -1102,7 +1168,7 @@ fn main() -> Result<()> {
         } => {
             let gpu = Gpu::new(cli.adapter)?;
             let models = bench::train::models(full, mpinets)?;
-            let bar = spinner(cli.quiet);
+            let bar = progress::spinner(cli.quiet);
             let report = bench::train::run(
                 &gpu,
                 &models,
@@ -1124,7 +1190,7 @@ fn main() -> Result<()> {
                 },
         } => {
             let gpu = Gpu::new(cli.adapter)?;
-            let bar = progress_bar(cli.quiet, batches.len());
+            let bar = progress::bar(cli.quiet, batches.len());
             let report = bench::perception::run(&gpu, reps, &batches, |m| {
                 bar.set_message(m.to_string());
                 bar.inc(1);
@@ -1149,7 +1215,7 @@ fn main() -> Result<()> {
             } else {
                 (Default::default(), full)
             };
-            let bar = progress_bar(cli.quiet, batches.len() + corrections.len());
+            let bar = progress::bar(cli.quiet, batches.len() + corrections.len());
             let report = bench::rollout::run(
                 &gpu,
                 &bench::rollout::Options {
@@ -1176,7 +1242,7 @@ fn main() -> Result<()> {
                 },
         } => {
             let gpu = Gpu::new(cli.adapter)?;
-            let bar = progress_bar(cli.quiet, 2 * batches.len());
+            let bar = progress::bar(cli.quiet, 2 * batches.len());
             let report =
                 bench::kinematics::run(&gpu, &bench::kinematics::Options { reps, batches }, |m| {
                     bar.set_message(m.to_string());
@@ -1197,7 +1263,7 @@ fn main() -> Result<()> {
                     bench::gemm::MPIFORMER
                 },
             };
-            let bar = progress_bar(cli.quiet, opts.shapes.len());
+            let bar = progress::bar(cli.quiet, opts.shapes.len());
             let report = bench::gemm::run(&gpu, &opts, |s| {
                 bar.set_message(s.what);
                 bar.inc(1);
@@ -1265,7 +1331,7 @@ fn scene(
         ik_retries,
         ..EnvOptions::default()
     };
-    let bar = progress_bar(quiet, count);
+    let bar = progress::bar(quiet, count);
     bar.set_message(format!("{env} problems"));
     let problems =
         avoid_everything::scene::env::generate_set(&robot, env, seed, count, &opts, &|| {
@@ -1343,7 +1409,7 @@ fn eval(
     }
     let mut md = String::new();
     for (what, suffix, how) in runs {
-        let bar = progress_bar(quiet, 1);
+        let bar = progress::bar(quiet, 1);
         bar.set_message(what);
         let evaluation =
             eval::evaluate(gpu, &mut rollout, &robot, &set, how, &mut |done, total| {
@@ -1408,7 +1474,7 @@ fn rope_collect(
     };
     let group = ((0.2 * batch as f64) as usize).max(1);
     let mut corrector = correct::Corrector::new(gpu, &robot, group, max_prims, opts.correct)?;
-    let bar = progress_bar(quiet, 1);
+    let bar = progress::bar(quiet, 1);
     let (examples, stats) = collect::collect(
         gpu,
         &mut rollout,
@@ -1498,7 +1564,7 @@ fn gen(args: GenArgs, quiet: bool) -> Result<()> {
         pool = pool.num_threads(j.max(1));
     }
     let pool = pool.build().context("starting the worker threads")?;
-    let bar = progress_bar(quiet, 0);
+    let bar = progress::bar(quiet, 0);
     bar.set_message("scenes");
     let summary = pool.install(|| {
         gen::run(&robot, &opts, &args.out, &|done, total| {
@@ -1509,15 +1575,6 @@ fn gen(args: GenArgs, quiet: bool) -> Result<()> {
     bar.finish_and_clear();
     println!("{summary}");
     Ok(())
-}
-
-fn spinner(quiet: bool) -> indicatif::ProgressBar {
-    if quiet {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new_spinner();
-    bar.enable_steady_tick(std::time::Duration::from_millis(200));
-    bar
 }
 
 fn info(choice: AdapterChoice, json: bool) -> Result<()> {
@@ -1535,16 +1592,4 @@ fn info(choice: AdapterChoice, json: bool) -> Result<()> {
         println!("- {line}");
     }
     Ok(())
-}
-
-fn progress_bar(quiet: bool, len: usize) -> indicatif::ProgressBar {
-    if quiet {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new(len as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
-            .expect("valid template"),
-    );
-    bar
 }

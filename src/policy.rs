@@ -52,6 +52,9 @@ pub struct Policy {
     readback: Readback,
 }
 
+/// What makes a forward overflow, for the error a non-finite Δq raises.
+pub const NON_FINITE_HINT: &str = "the weights may hold NaN or infinity (a diverged training run: check the file with `avoid selftest --parity-only` and the run's log.csv) or the observation may lie far outside what the model was trained on";
+
 /// Checks one input of a policy step or rollout (`what` names it): a
 /// configuration inside `limits`, a rigid target pose, exactly `obstacles`
 /// finite obstacle points.
@@ -248,6 +251,14 @@ impl Policy {
         self.net.record(&mut rec)?;
         let ticket = rec.read(self.net.delta());
         let delta = rec.run_and_read(&mut self.readback)?.get(&ticket);
+        // Δq is read back anyway: checking its 7·B values here costs nothing
+        // and no controller ever acts on a NaN.
+        Error::check_finite(
+            "the policy's Δq (observation, joint)",
+            &delta,
+            7,
+            NON_FINITE_HINT,
+        )?;
 
         (0..b)
             .map(|i| {

@@ -803,22 +803,28 @@ fn train_trains_mpinets_into_a_model_file_eval_loads() {
 }
 
 #[test]
-fn a_run_directory_in_use_is_refused() {
+fn a_run_directory_in_use_is_refused_and_a_dead_runs_lock_is_not() {
     let dir = std::env::temp_dir().join(format!("avoid-train-lock-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let data = training_data(&dir);
     let run = dir.join("run");
     std::fs::create_dir_all(&run).unwrap();
     std::fs::write(run.join(".lock"), "12345\n").unwrap();
-    let out = avoid()
-        .args([
-            "train", "--small", "--batch", "2", "--steps", "1", "-q", "--data",
-        ])
-        .arg(&data)
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .unwrap();
+    let train = || {
+        avoid()
+            .args([
+                "train", "--small", "--batch", "2", "--steps", "1", "-q", "--data",
+            ])
+            .arg(&data)
+            .arg("--out")
+            .arg(&run)
+            .output()
+            .unwrap()
+    };
+    // Another live process holds the OS lock (this test, standing in for it).
+    let held = std::fs::File::open(run.join(".lock")).unwrap();
+    held.lock().unwrap();
+    let out = train();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         !out.status.success() && err.contains("12345") && err.contains(".lock"),
@@ -826,5 +832,14 @@ fn a_run_directory_in_use_is_refused() {
     );
     // The other run's lock is left alone, and nothing was written.
     assert!(run.join(".lock").exists() && !run.join("log.csv").exists());
+    // The holder dies (its lock with it); the file it leaves blocks nothing.
+    drop(held);
+    let out = train();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(run.join("weights.safetensors").exists());
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -66,7 +66,7 @@ pub fn infer(
 
 /// MπNets' `forward(xyz [B, N, 4], q [B, 7])`.
 fn infer_mpinets(gpu: &Gpu, weights: &MpiNetsWeights, observation: &[u8]) -> Result<Vec<u8>> {
-    let st = safetensors::SafeTensors::deserialize(observation).map_err(|e| fail(e.to_string()))?;
+    let st = crate::model::tensor_file::deserialize(observation).map_err(fail)?;
     let (shape, xyz) = input(
         &st,
         "xyz",
@@ -105,6 +105,12 @@ fn run_and_write(
     record(&mut rec)?;
     let ticket = rec.read(delta);
     let delta = rec.run_and_read(&mut Readback::new())?.get(&ticket);
+    Error::check_finite(
+        "delta_q (batch row, joint)",
+        &delta,
+        7,
+        crate::policy::NON_FINITE_HINT,
+    )?;
     let view = safetensors::tensor::TensorView::new(
         safetensors::Dtype::F32,
         vec![b, 7],
@@ -121,7 +127,7 @@ fn infer_mpiformer(
     observation: &[u8],
     start: FpsStart,
 ) -> Result<Vec<u8>> {
-    let st = safetensors::SafeTensors::deserialize(observation).map_err(|e| fail(e.to_string()))?;
+    let st = crate::model::tensor_file::deserialize(observation).map_err(fail)?;
     let (shape, cloud) = input(
         &st,
         "point_cloud",
@@ -137,6 +143,14 @@ fn infer_mpiformer(
     )?;
     let (_, q) = input(&st, "q", |s| s == [b, 7], &format!("[{b}, 7]"))?;
     let (_, bounds) = input(&st, "bounds", |s| s == [2, 3], "[2, 3]")?;
+    if let Some(c) = (0..3).find(|&c| bounds[3 + c] <= bounds[c]) {
+        return Err(fail(format!(
+            "bounds (rows: lower, upper corner) are empty along axis {}: lower {} is not below upper {}",
+            ["x", "y", "z"][c],
+            bounds[c],
+            bounds[3 + c]
+        )));
+    }
     if let Some(i) = labels
         .iter()
         .position(|&l| l != 0.0 && l != 1.0 && l != 2.0)

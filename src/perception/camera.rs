@@ -156,6 +156,22 @@ impl Calibration {
                 format!("intrinsics {k:?} are not a camera"),
             ));
         }
+        let p = &c.pose;
+        let norm = p.quaternion.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let finite = p
+            .position
+            .iter()
+            .chain(&p.quaternion)
+            .all(|v| v.is_finite());
+        if !finite || (norm - 1.0).abs() > 1e-3 {
+            return Err(crate::error::Error::invalid(
+                format!("camera calibration {}", path.display()),
+                format!(
+                    "the pose's quaternion {:?} (w, x, y, z) has norm {norm}, expected 1 (and a finite position {:?})",
+                    p.quaternion, p.position
+                ),
+            ));
+        }
         Ok(c)
     }
 

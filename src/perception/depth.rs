@@ -546,19 +546,31 @@ impl DepthObserver {
         })
     }
 
-    /// The obstacle points of one frame (`Observation::obstacle_points`).
+    /// The obstacle points of one frame (`Observation::obstacle_points`):
+    /// exactly `n`, repeating visible points at random when fewer are seen
+    /// (a policy takes a fixed count).
     pub fn observe(&mut self, gpu: &Gpu, frame: CameraFrame) -> Result<Vec<[f32; 3]>> {
-        let seen = self.rig.observe(gpu, &[frame])?.remove(0);
-        let seen = match self.downsample {
-            Downsample::Uniform => seen,
-            Downsample::Voxel(size) if size > 0.0 => voxel_filter(&seen, size),
-            Downsample::Voxel(size) => {
-                return Err(Error::invalid(
-                    "voxel size",
-                    format!("{size} m is not positive"),
-                ))
-            }
-        };
+        let seen = self.visible(gpu, frame)?;
         downsample(&seen, self.n, &mut self.rng)
+    }
+
+    /// At most `n` of the frame's points, none repeated: all of them when
+    /// fewer are visible (what `avoid depth-cloud` writes).
+    pub fn observe_at_most(&mut self, gpu: &Gpu, frame: CameraFrame) -> Result<Vec<[f32; 3]>> {
+        let seen = self.visible(gpu, frame)?;
+        downsample(&seen, self.n.min(seen.len()), &mut self.rng)
+    }
+
+    /// The cropped, robot-free points of a frame, voxel-filtered if asked.
+    fn visible(&mut self, gpu: &Gpu, frame: CameraFrame) -> Result<Vec<[f32; 3]>> {
+        let seen = self.rig.observe(gpu, &[frame])?.remove(0);
+        match self.downsample {
+            Downsample::Uniform => Ok(seen),
+            Downsample::Voxel(size) if size > 0.0 => Ok(voxel_filter(&seen, size)),
+            Downsample::Voxel(size) => Err(Error::invalid(
+                "voxel size",
+                format!("{size} m is not positive"),
+            )),
+        }
     }
 }

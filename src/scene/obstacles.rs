@@ -39,7 +39,9 @@ impl Obstacles {
             .fold(f64::INFINITY, f64::min)
     }
 
-    /// Refuses non-finite numbers and negative sizes.
+    /// Refuses non-finite numbers, negative sizes and an all-zero
+    /// quaternion on a real primitive (only padding rows, of zero volume,
+    /// may hold one: which rotation it meant cannot be known).
     pub fn validate(&self) -> Result<()> {
         let bad = |what: String| Err(Error::invalid("obstacles", what));
         for (i, c) in self.cuboids.iter().enumerate() {
@@ -54,6 +56,9 @@ impl Obstacles {
             if c.dims.iter().any(|&d| d < 0.0) {
                 return bad(format!("cuboid {i} has negative dims {:?}", c.dims));
             }
+            if !c.is_zero_volume() && zero_rotation(c.quaternion) {
+                return bad(format!("cuboid {i} {ZERO_QUATERNION}"));
+            }
         }
         for (i, c) in self.cylinders.iter().enumerate() {
             if c.centre
@@ -66,6 +71,9 @@ impl Obstacles {
             }
             if c.radius < 0.0 || c.height < 0.0 {
                 return bad(format!("cylinder {i} has negative radius or height"));
+            }
+            if !c.is_zero_volume() && zero_rotation(c.quaternion) {
+                return bad(format!("cylinder {i} {ZERO_QUATERNION}"));
             }
         }
         Ok(())
@@ -122,4 +130,11 @@ pub fn allocate(a: &[f64], n: usize) -> Vec<usize> {
         counts[i] += diff;
     }
     counts.into_iter().map(|c| c.max(0) as usize).collect()
+}
+
+const ZERO_QUATERNION: &str =
+    "has the quaternion [0, 0, 0, 0], which is no rotation; give [1, 0, 0, 0] (w, x, y, z) for none";
+
+fn zero_rotation(wxyz: [f64; 4]) -> bool {
+    wxyz.iter().map(|v| v * v).sum::<f64>() < 1e-12
 }

@@ -34,6 +34,8 @@ pub struct AdamWOptions {
     pub max_grad_norm: f64,
     /// A linear decay after the constant phase (none in the paper's runs).
     pub decay: Option<Decay>,
+    /// A warm restart after it (none in the paper's runs).
+    pub restart: Option<Restart>,
 }
 
 /// The rate falls linearly from max_lr to `final_lr` over `steps` steps
@@ -43,6 +45,18 @@ pub struct AdamWOptions {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Decay {
     pub start: u64,
+    pub steps: u64,
+    pub final_lr: f64,
+}
+
+/// From step `start` on the rate is `lr`, falling linearly to `final_lr`
+/// over `steps` steps, then staying there: a run resumed after its decay
+/// (which sat at the low rate without improving) gets a second, longer
+/// anneal, and its recipe still gives the rate of every step it took.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Restart {
+    pub start: u64,
+    pub lr: f64,
     pub steps: u64,
     pub final_lr: f64,
 }
@@ -60,6 +74,7 @@ impl Default for AdamWOptions {
             weight_decay: 1e-4,
             max_grad_norm: 1.0,
             decay: None,
+            restart: None,
         }
     }
 }
@@ -67,6 +82,10 @@ impl Default for AdamWOptions {
 impl AdamWOptions {
     /// The LambdaLR schedule: the rate of the step taken after `done` steps.
     pub fn learning_rate(&self, done: u64) -> f64 {
+        if let Some(r) = self.restart.filter(|r| done >= r.start) {
+            let t = ((done - r.start) as f64 / r.steps.max(1) as f64).min(1.0);
+            return r.lr + (r.final_lr - r.lr) * t;
+        }
         let ramp = if self.warmup_steps == 0 {
             1.0
         } else {

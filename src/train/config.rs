@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::model::config::MpiFormerConfig;
 use crate::model::mpinets::MpiNetsConfig;
-use crate::train::adamw::{AdamWOptions, Decay};
+use crate::train::adamw::{AdamWOptions, Decay, Restart};
 use crate::train::dropout::DROPOUT;
 use crate::train::loss::ClampGradient;
 use crate::train::run::{ModelChoice, TrainOptions, ValidationOptions};
@@ -41,32 +41,32 @@ pub struct TrainSettings {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Total optimiser steps; a resumed run continues up to it [default: 1000].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::steps)]
     pub steps: Option<u64>,
     /// Samples per step [default: 50, the paper's; MπNets 10].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::count)]
     pub batch: Option<usize>,
     /// The small model (MπFormer d 64, 2 layers; 512 obstacle points) instead of the paper's.
     #[arg(long)]
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub small: bool,
     /// MπFormer's width (d_model) of a fresh run [default: 512; --small 64].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::count)]
     pub d_model: Option<usize>,
     /// MπFormer's transformer layers of a fresh run [default: 8; --small 2].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::count)]
     pub layers: Option<usize>,
     /// MπFormer's attention heads of a fresh run [default: 8].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::count)]
     pub heads: Option<usize>,
     /// MπFormer's feed-forward width of a fresh run [default: 4 × d_model].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::count)]
     pub ff_width: Option<usize>,
     /// Robot points the model sees: every (2048 / n)-th of the robot's set [default: 2048].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::count)]
     pub robot_points: Option<usize>,
     /// Obstacle points per sample [default: 4096; --small 512].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::count)]
     pub obstacle_points: Option<usize>,
     /// Start from these weights instead of a random initialisation.
     #[arg(long)]
@@ -75,9 +75,9 @@ pub struct TrainSettings {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Warm-up from lr-min to lr-max over warmup steps [defaults: 1e-5, 5e-5, 5000, as pretraining.yaml; MπNets 1e-4 constant].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::non_negative)]
     pub lr_min: Option<f64>,
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::non_negative)]
     pub lr_max: Option<f64>,
     #[arg(long)]
     pub warmup: Option<u64>,
@@ -85,19 +85,30 @@ pub struct TrainSettings {
     /// decay-start (all three, or none: the rate then stays constant).
     #[arg(long)]
     pub decay_start: Option<u64>,
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::steps)]
     pub decay_steps: Option<u64>,
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::non_negative)]
     pub lr_final: Option<f64>,
-    /// The transformer's dropout [default: 0.1].
+    /// A warm restart: from step restart-start the rate is restart-lr,
+    /// falling linearly to restart-final over restart-steps steps (all
+    /// four, or none).
     #[arg(long)]
+    pub restart_start: Option<u64>,
+    #[arg(long, value_parser = crate::args::non_negative)]
+    pub restart_lr: Option<f64>,
+    #[arg(long, value_parser = crate::args::steps)]
+    pub restart_steps: Option<u64>,
+    #[arg(long, value_parser = crate::args::non_negative)]
+    pub restart_final: Option<f64>,
+    /// The transformer's dropout [default: 0.1].
+    #[arg(long, value_parser = crate::args::probability)]
     pub dropout: Option<f64>,
     /// The loss's gradient through the clamp of the predicted state:
     /// zero (released: none past a joint limit) or straight-through [default: zero].
     #[arg(long, value_enum)]
     pub clamp_gradient: Option<ClampGradient>,
     /// Steps between checkpoints [default: 100].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::steps)]
     pub checkpoint_every: Option<u64>,
     /// Validation problems (problems.json or official HDF5): rolled out
     /// before the first step, every val-every steps and at the end.
@@ -107,10 +118,10 @@ pub struct TrainSettings {
     #[arg(long)]
     pub val_every: Option<u64>,
     /// At most this many validation problems [default: 64].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::count)]
     pub val_count: Option<usize>,
     /// Validation rollout batch [default: 16].
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::count)]
     pub val_batch: Option<usize>,
     /// A recipe's data steps: the commands (run from the repository root)
     /// that make `data` and `val_problems`. `avoid train` runs none of them;
@@ -176,6 +187,7 @@ impl TrainSettings {
     pub fn or(self, other: TrainSettings) -> TrainSettings {
         or_fields!(self, other; model, data, out, steps, batch, d_model, layers, heads, ff_width,
             robot_points, obstacle_points, init, seed, lr_min, lr_max, warmup, decay_start, decay_steps, lr_final,
+            restart_start, restart_lr, restart_steps, restart_final,
             dropout, clamp_gradient, checkpoint_every, val_problems, val_every, val_count, val_batch)
     }
 
@@ -227,6 +239,7 @@ impl TrainSettings {
                 ));
             }
         }
+        s.check_ranges()?;
         let dropout = s.dropout.expect("defaulted");
         if !(0.0..1.0).contains(&dropout) {
             return Err(Error::invalid(
@@ -253,6 +266,7 @@ impl TrainSettings {
                 max_lr: s.lr_max.expect("defaulted"),
                 warmup_steps: s.warmup.expect("defaulted"),
                 decay: s.decay()?,
+                restart: s.restart()?,
                 ..optimiser(s.model.expect("defaulted"))
             },
             dropout,
@@ -262,6 +276,43 @@ impl TrainSettings {
             resume,
             settings: s,
         })
+    }
+
+    /// What the flags' parsers check, for settings from a file too: counts
+    /// of at least 1, rates finite and not negative.
+    fn check_ranges(&self) -> Result<()> {
+        let counts = [
+            ("steps", self.steps.map(|n| n as usize)),
+            ("batch", self.batch),
+            ("d_model", self.d_model),
+            ("layers", self.layers),
+            ("heads", self.heads),
+            ("ff_width", self.ff_width),
+            ("robot_points", self.robot_points),
+            ("obstacle_points", self.obstacle_points),
+            (
+                "checkpoint_every",
+                self.checkpoint_every.map(|n| n as usize),
+            ),
+            ("val_count", self.val_count),
+            ("val_batch", self.val_batch),
+        ];
+        if let Some((what, _)) = counts.iter().find(|(_, v)| *v == Some(0)) {
+            return Err(Error::invalid(*what, "must be at least 1, not 0"));
+        }
+        let rates = [
+            ("lr_min", self.lr_min),
+            ("lr_max", self.lr_max),
+            ("lr_final", self.lr_final),
+            ("restart_lr", self.restart_lr),
+            ("restart_final", self.restart_final),
+        ];
+        for (what, rate) in rates {
+            if let Some(r) = rate.filter(|r| !(r.is_finite() && *r >= 0.0)) {
+                return Err(Error::invalid(what, format!("{r} is not a rate ≥ 0")));
+            }
+        }
+        Ok(())
     }
 
     /// The decay phase: all of decay_start, decay_steps and lr_final, or none.
@@ -282,6 +333,37 @@ impl TrainSettings {
             _ => Err(Error::invalid(
                 "decay_start / decay_steps / lr_final",
                 "a decay needs all three",
+            )),
+        }
+    }
+
+    /// The warm restart: all of restart_start, restart_lr, restart_steps
+    /// and restart_final, or none.
+    fn restart(&self) -> Result<Option<Restart>> {
+        match (
+            self.restart_start,
+            self.restart_lr,
+            self.restart_steps,
+            self.restart_final,
+        ) {
+            (None, None, None, None) => Ok(None),
+            (Some(start), Some(lr), Some(steps), Some(final_lr))
+                if steps > 0 && lr >= 0.0 && final_lr >= 0.0 =>
+            {
+                Ok(Some(Restart {
+                    start,
+                    lr,
+                    steps,
+                    final_lr,
+                }))
+            }
+            (Some(_), Some(_), Some(_), Some(_)) => Err(Error::invalid(
+                "restart_steps / restart_lr / restart_final",
+                "restart_steps must be at least 1 and the rates not negative",
+            )),
+            _ => Err(Error::invalid(
+                "restart_start / restart_lr / restart_steps / restart_final",
+                "a restart needs all four",
             )),
         }
     }
@@ -447,5 +529,43 @@ mod tests {
             .resolve(false)
             .unwrap_err();
         assert!(err.to_string().contains("decay_steps"), "{err}");
+    }
+
+    #[test]
+    fn counts_of_zero_and_negative_rates_in_a_file_are_refused() {
+        for (text, what) in [
+            ("steps = 0", "steps"),
+            ("batch = 0", "batch"),
+            ("val_batch = 0", "val_batch"),
+            ("lr_max = -1e-3", "lr_max"),
+        ] {
+            let err = settings(text).resolve(false).unwrap_err();
+            assert!(err.to_string().contains(what), "{text}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_restart_takes_all_four_settings_and_overrides_the_schedule_from_its_step() {
+        let opts = settings(
+            "lr_min = 1e-4\nlr_max = 1e-3\nwarmup = 10\ndecay_start = 100\ndecay_steps = 50\nlr_final = 5e-5\n\
+             restart_start = 200\nrestart_lr = 3e-4\nrestart_steps = 100\nrestart_final = 1e-5",
+        )
+        .resolve(false)
+        .unwrap();
+        let a = opts.adamw;
+        let close = |x: f64, y: f64| (x - y).abs() < 1e-12;
+        assert!(close(a.learning_rate(199), 5e-5), "the decay's end");
+        assert!(close(a.learning_rate(200), 3e-4), "the restart");
+        assert!(close(a.learning_rate(250), 1.55e-4), "half way down");
+        assert!(close(a.learning_rate(300), 1e-5) && close(a.learning_rate(10_000), 1e-5));
+        let err = settings("restart_start = 100\nrestart_lr = 1e-4")
+            .resolve(false)
+            .unwrap_err();
+        assert!(err.to_string().contains("all four"), "{err}");
+        let err =
+            settings("restart_start = 1\nrestart_lr = 1e-4\nrestart_steps = 0\nrestart_final = 0")
+                .resolve(false)
+                .unwrap_err();
+        assert!(err.to_string().contains("restart_steps"), "{err}");
     }
 }

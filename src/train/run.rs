@@ -245,10 +245,9 @@ pub(crate) fn checkpoint(gpu: &Gpu, t: &Trainer, dir: &Path) -> Result<()> {
 /// Restores the optimiser state of a checkpoint into `t`.
 pub(crate) fn restore_optimizer(gpu: &Gpu, t: &mut Trainer, path: &Path) -> Result<()> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let st = safetensors::SafeTensors::deserialize(&bytes)
-        .map_err(|e| format_err(path, e.to_string()))?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
-        .map_err(|e| format_err(path, e.to_string()))?;
+    let st = crate::model::tensor_file::deserialize(&bytes).map_err(|e| format_err(path, e))?;
+    let (_, header) =
+        crate::model::tensor_file::read_metadata(&bytes).map_err(|e| format_err(path, e))?;
     let meta = |key: &str| -> Result<u128> {
         header
             .metadata()

@@ -156,7 +156,8 @@ mod host {
 
     /// Words of one `Primitive` (sdf_common.wgsl): centre, size, inv0..2, info.
     const PRIM: usize = 24;
-    const PI: f32 = 3.14159265358979;
+    // The f32 the WGSL literal 3.14159265358979 rounds to.
+    const PI: f32 = std::f32::consts::PI;
 
     fn uniform01(seed: u32, i: u32) -> f32 {
         (hash(seed, i) >> 8) as f32 / 16777216.0
