@@ -752,6 +752,32 @@ enum BenchCommand {
         #[arg(long, default_value = "bench-out/gemm.json")]
         json: PathBuf,
     },
+    /// Every file loader fed seeded corruptions of valid inputs, until the
+    /// time is out: cases tried, refused, failures (a panic, or a non-finite
+    /// number accepted); failing inputs are saved beside the JSON. Exits
+    /// non-zero on any failure.
+    Fuzz {
+        #[arg(long, default_value_t = 1.0, value_parser = avoid_everything::args::positive)]
+        minutes: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value = "bench-out/fuzz.json")]
+        json: PathBuf,
+    },
+    /// The control loop held for minutes at a fixed rate on a changing
+    /// observation: latency p50/p99/p99.9/max, missed deadlines, memory growth.
+    Soak {
+        #[arg(long, default_value_t = 1.0, value_parser = avoid_everything::args::positive)]
+        minutes: f64,
+        /// Steps per second [default: half the rate a warm-up sustains].
+        #[arg(long, value_parser = avoid_everything::args::positive)]
+        hz: Option<f64>,
+        /// Weights to step [default: the shipped default model].
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        #[arg(long, default_value = "bench-out/soak.json")]
+        json: PathBuf,
+    },
 }
 
 impl BenchCommand {
@@ -765,7 +791,9 @@ impl BenchCommand {
             | BenchCommand::Perception { json, .. }
             | BenchCommand::Rollout { json, .. }
             | BenchCommand::Kinematics { json, .. }
-            | BenchCommand::Gemm { json, .. } => json,
+            | BenchCommand::Gemm { json, .. }
+            | BenchCommand::Fuzz { json, .. }
+            | BenchCommand::Soak { json, .. } => json,
         }
     }
 }
@@ -1268,6 +1296,77 @@ fn main() -> Result<()> {
                 bar.set_message(s.what);
                 bar.inc(1);
             })?;
+            bar.finish_and_clear();
+            print_and_save(&report, &json, cli.quiet)
+        }
+        Command::Bench {
+            which:
+                BenchCommand::Fuzz {
+                    minutes,
+                    seed,
+                    json,
+                },
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let targets = bench::fuzz::targets(&gpu)?;
+            let duration = std::time::Duration::from_secs_f64(60.0 * minutes);
+            if !cli.quiet {
+                eprintln!("fuzzing {} loaders for {minutes} min", targets.len());
+            }
+            let start = std::time::Instant::now();
+            let reports = bench::fuzz::run(&targets, 0, Some(duration), seed);
+            let report = bench::fuzz::FuzzReport {
+                adapter: gpu.adapter_info().name,
+                seed,
+                seconds: start.elapsed().as_secs_f64(),
+                targets: reports,
+            };
+            let dir = json.with_file_name("fuzz-failures");
+            for r in &report.targets {
+                for (i, input) in r.inputs.iter().enumerate() {
+                    let name: String = r
+                        .name
+                        .chars()
+                        .map(|c| if c.is_alphanumeric() { c } else { '_' })
+                        .collect();
+                    write_atomic(&dir.join(format!("{name}-{i}.bin")), input)?;
+                }
+            }
+            print_and_save(&report, &json, cli.quiet)?;
+            if report.failures() > 0 {
+                anyhow::bail!(
+                    "{} fuzz cases failed; their inputs are in {}",
+                    report.failures(),
+                    dir.display()
+                );
+            }
+            Ok(())
+        }
+        Command::Bench {
+            which:
+                BenchCommand::Soak {
+                    minutes,
+                    hz,
+                    weights,
+                    json,
+                },
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let (w, model) = match &weights {
+                Some(path) => (load_weights(path, None)?, path.display().to_string()),
+                None => (
+                    avoid_everything::demo::default_weights()?,
+                    "the default model".to_string(),
+                ),
+            };
+            let opts = bench::soak::Options {
+                duration: std::time::Duration::from_secs_f64(60.0 * minutes),
+                hz,
+                steps_per_problem: 70,
+            };
+            let bar = progress::bar(cli.quiet, (60.0 * minutes) as usize);
+            bar.set_message("seconds");
+            let report = bench::soak::run(&gpu, &w, &model, &opts, |s| bar.set_position(s as u64))?;
             bar.finish_and_clear();
             print_and_save(&report, &json, cli.quiet)
         }

@@ -1,6 +1,7 @@
 //! Benchmarks that print markdown tables and write JSON; shared by the
 //! `avoid bench` command and `cargo bench`. A benchmark never fails a build.
 
+pub mod fuzz;
 pub mod gemm;
 pub mod hz;
 pub mod kinematics;
@@ -8,6 +9,7 @@ pub mod perception;
 pub mod plan;
 pub mod policy;
 pub mod rollout;
+pub mod soak;
 pub mod torch;
 pub mod train;
 

@@ -145,14 +145,19 @@ pub struct Calibration {
 impl Calibration {
     pub fn load(path: &std::path::Path) -> crate::error::Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| crate::error::Error::io(path, e))?;
-        let c: Calibration = serde_json::from_str(&text).map_err(|e| crate::error::Error::Format {
-            what: format!("camera calibration {}", path.display()),
+        Self::from_json(&text, &path.display().to_string())
+    }
+
+    /// A calibration from its JSON text (`source` names it in errors).
+    pub fn from_json(text: &str, source: &str) -> crate::error::Result<Self> {
+        let c: Calibration = serde_json::from_str(text).map_err(|e| crate::error::Error::Format {
+            what: format!("camera calibration {source}"),
             message: format!("{e} (expected {{\"intrinsics\": {{width, height, fx, fy, cx, cy}}, \"pose\": {{position, quaternion (w, x, y, z)}}}})"),
         })?;
         let k = c.intrinsics;
         if k.width == 0 || k.height == 0 || !(k.fx > 0.0 && k.fy > 0.0) {
             return Err(crate::error::Error::invalid(
-                format!("camera calibration {}", path.display()),
+                format!("camera calibration {source}"),
                 format!("intrinsics {k:?} are not a camera"),
             ));
         }
@@ -165,7 +170,7 @@ impl Calibration {
             .all(|v| v.is_finite());
         if !finite || (norm - 1.0).abs() > 1e-3 {
             return Err(crate::error::Error::invalid(
-                format!("camera calibration {}", path.display()),
+                format!("camera calibration {source}"),
                 format!(
                     "the pose's quaternion {:?} (w, x, y, z) has norm {norm}, expected 1 (and a finite position {:?})",
                     p.quaternion, p.position

@@ -148,6 +148,7 @@ impl Chain {
                 });
             };
             let axis = DVec3::from(j.axis.xyz.0);
+            check_joint_numbers(j, axis)?;
             let origin = DMat4::from_rotation_translation(
                 glam::DQuat::from_mat3(&rpy_matrix(j.origin.rpy.0)),
                 DVec3::from(j.origin.xyz.0),
@@ -158,11 +159,7 @@ impl Chain {
                 parent: frame(&j.parent.link)?,
                 child: frame(&j.child.link)?,
                 origin,
-                axis: if axis.length() > 0.0 {
-                    axis.normalize()
-                } else {
-                    DVec3::X
-                },
+                axis: axis.normalize(),
                 drive,
                 hard_limits: (j.limit.lower, j.limit.upper),
                 soft_limits: j
@@ -272,4 +269,49 @@ fn depth_first(joints: &[ChainJoint], base: usize, n_frames: usize) -> Result<Ve
         }
     }
     Ok(out)
+}
+
+/// A joint's numbers, refused when not finite, when its origin lies
+/// absurdly far (over 1 km: its FK would overflow), or when its axis is zero
+/// (which direction was meant cannot be known).
+fn check_joint_numbers(j: &urdf_rs::Joint, axis: DVec3) -> Result<()> {
+    let bad = |why: String| {
+        Err(Error::Format {
+            what: "URDF".into(),
+            message: format!("joint {:?}: {why}", j.name),
+        })
+    };
+    let (xyz, rpy) = (j.origin.xyz.0, j.origin.rpy.0);
+    if xyz.iter().chain(&rpy).any(|v| !v.is_finite()) {
+        return bad(format!("origin xyz {xyz:?} rpy {rpy:?} is not finite"));
+    }
+    if xyz.iter().any(|v| v.abs() > 1e3) {
+        return bad(format!(
+            "origin xyz {xyz:?} is more than 1 km from its parent"
+        ));
+    }
+    if !axis.is_finite() || axis.length() < 1e-9 {
+        return bad(format!("axis {:?} is not a direction", j.axis.xyz.0));
+    }
+    let l = &j.limit;
+    if [l.lower, l.upper, l.velocity, l.effort]
+        .iter()
+        .any(|v| !v.is_finite())
+        || l.lower > l.upper
+    {
+        return bad(format!(
+            "limit lower {} upper {} velocity {} is not a range",
+            l.lower, l.upper, l.velocity
+        ));
+    }
+    if let Some(m) = &j.mimic {
+        if [m.multiplier, m.offset]
+            .iter()
+            .flatten()
+            .any(|v| !v.is_finite())
+        {
+            return bad("mimic multiplier / offset is not finite".into());
+        }
+    }
+    Ok(())
 }
