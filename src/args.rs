@@ -16,8 +16,8 @@ pub fn count(s: &str) -> Result<usize, String> {
     }
 }
 
-/// A whole number ≥ 1, as a step or update count.
-pub fn steps(s: &str) -> Result<u64, String> {
+/// A whole number ≥ 1, as u64 (steps, updates, scenes).
+pub fn count_u64(s: &str) -> Result<u64, String> {
     match number::<u64>(s, "a whole number ≥ 1")? {
         0 => Err("must be at least 1".into()),
         n => Ok(n),
@@ -84,8 +84,8 @@ mod tests {
         assert_eq!(count("16"), Ok(16));
         assert!(count("0").unwrap_err().contains("at least 1"));
         assert!(count("-3").unwrap_err().contains("whole number"));
-        assert_eq!(steps("7"), Ok(7));
-        assert!(steps("0").is_err());
+        assert_eq!(count_u64("7"), Ok(7));
+        assert!(count_u64("0").is_err());
         assert!(positive("0").is_err() && positive("1e-3").is_ok());
         assert!(positive("inf").unwrap_err().contains("finite"));
         assert!(non_negative("-1e-5").is_err() && non_negative("0").is_ok());

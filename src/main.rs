@@ -48,8 +48,12 @@ struct Cli {
 fn parse_cli() -> Cli {
     use clap::{CommandFactory, FromArgMatches};
     fn numbers_as_values(cmd: clap::Command) -> clap::Command {
-        cmd.mut_args(|a| a.allow_negative_numbers(true))
-            .mut_subcommands(numbers_as_values)
+        cmd.mut_args(|a| {
+            // Only for arguments that take a value (clap asserts it).
+            let takes = a.get_action().takes_values();
+            a.allow_negative_numbers(takes)
+        })
+        .mut_subcommands(numbers_as_values)
     }
     let matches = numbers_as_values(Cli::command()).get_matches();
     Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
@@ -275,7 +279,7 @@ struct GenArgs {
     #[arg(long)]
     neutral: bool,
     /// Scenes of the whole run (all shards together).
-    #[arg(long, default_value_t = 4, value_parser = avoid_everything::args::steps)]
+    #[arg(long, default_value_t = 4, value_parser = avoid_everything::args::count_u64)]
     scenes: u64,
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -387,10 +391,10 @@ struct RopeArgs {
     #[arg(long, default_value = "rope-out")]
     out: PathBuf,
     /// Total updates (optimiser steps).
-    #[arg(long, default_value_t = 1000, value_parser = avoid_everything::args::steps)]
+    #[arg(long, default_value_t = 1000, value_parser = avoid_everything::args::count_u64)]
     updates: u64,
     /// Stop after this many iterations even if fewer updates were possible.
-    #[arg(long, default_value_t = 100_000, value_parser = avoid_everything::args::steps)]
+    #[arg(long, default_value_t = 100_000, value_parser = avoid_everything::args::count_u64)]
     max_iterations: u64,
     /// b: states rolled out per iteration, examples per update (rope.yaml: 10; paper: 50).
     #[arg(long, default_value_t = 10, value_parser = avoid_everything::args::count)]
@@ -409,7 +413,7 @@ struct RopeArgs {
     correction_optimizer: CorrectionOptimizer,
     #[command(flatten)]
     tune: FineTuneArgs,
-    #[arg(long, default_value_t = 100, value_parser = avoid_everything::args::steps)]
+    #[arg(long, default_value_t = 100, value_parser = avoid_everything::args::count_u64)]
     checkpoint_every: u64,
     /// Validation problems: rolled out before, every --val-every updates and after.
     #[arg(long)]
@@ -444,7 +448,7 @@ struct DaggerArgs {
     #[arg(long, default_value_t = 5, value_parser = avoid_everything::args::count)]
     states_per_trajectory: usize,
     /// Fine-tuning steps on the aggregate per round.
-    #[arg(long, default_value_t = 100, value_parser = avoid_everything::args::steps)]
+    #[arg(long, default_value_t = 100, value_parser = avoid_everything::args::count_u64)]
     steps_per_round: u64,
     #[arg(long, default_value_t = 10, value_parser = avoid_everything::args::count)]
     batch: usize,

@@ -843,3 +843,116 @@ fn a_run_directory_in_use_is_refused_and_a_dead_runs_lock_is_not() {
     assert!(run.join("weights.safetensors").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn numbers_out_of_range_are_refused_by_the_flag_before_any_work() {
+    for (args, flag, why) in [
+        (&["train", "--steps", "0"][..], "--steps", "at least 1"),
+        (&["train", "--steps", "-3"][..], "--steps", "whole number"),
+        (&["train", "--dropout", "1.5"][..], "--dropout", "below 1"),
+        (
+            &["eval", "--batch", "0", "--weights", "w", "--problems", "p"][..],
+            "--batch",
+            "at least 1",
+        ),
+        (
+            &["bench", "hz", "--batches", "1,0"][..],
+            "--batches",
+            "at least 1",
+        ),
+        (&["demo", "--per-env", "0"][..], "--per-env", "at least 1"),
+        (
+            &["bench", "soak", "--minutes", "-1"][..],
+            "--minutes",
+            "greater than 0",
+        ),
+    ] {
+        let out = avoid().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(flag) && err.contains(why),
+            "{args:?}: {err}"
+        );
+    }
+}
+
+#[test]
+fn an_output_that_cannot_be_written_is_refused_before_the_rollouts() {
+    let dir = std::env::temp_dir().join(format!("avoid-out-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let taken = dir.join("taken");
+    std::fs::write(&taken, "a file, not a folder").unwrap();
+    // The weights and problems do not exist either: the output is checked first.
+    let out = avoid()
+        .args([
+            "eval",
+            "-q",
+            "--weights",
+            "missing.safetensors",
+            "--problems",
+            "missing.json",
+            "--out",
+        ])
+        .arg(&taken)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("not a folder"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&taken).unwrap(),
+        "a file, not a folder"
+    );
+    let out = avoid()
+        .args(["bench", "gemm", "--quick", "--json"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("is a folder"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn without_a_terminal_progress_is_a_plain_line_every_few_seconds() {
+    let dir = std::env::temp_dir().join(format!("avoid-progress-{}", std::process::id()));
+    let out = avoid()
+        .env("AVOID_PROGRESS_EVERY", "0.05")
+        .args(["scene", "--env", "cubby", "--count", "2", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    // stderr is a pipe here: lines such as "problems: 1/2 (0.9/s, ETA 1 s)".
+    assert!(
+        err.lines().any(|l| l.contains("/2 (") && l.contains("ETA")),
+        "{err}"
+    );
+    let quiet = avoid()
+        .env("AVOID_PROGRESS_EVERY", "0.05")
+        .args([
+            "scene",
+            "-q",
+            "--env",
+            "cubby",
+            "--count",
+            "2",
+            "--no-pictures",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        quiet.status.success() && quiet.stderr.is_empty(),
+        "{}",
+        text(&quiet)
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -201,3 +201,39 @@ fn the_cli_writes_delta_q_and_names_a_missing_key() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The fixture's observation with `bounds` replaced.
+fn with_bounds(fixture: &[u8], bounds: [f32; 6]) -> Vec<u8> {
+    let st = SafeTensors::deserialize(fixture).unwrap();
+    let b = safetensors::tensor::TensorView::new(
+        safetensors::Dtype::F32,
+        vec![2, 3],
+        bytemuck::cast_slice(&bounds),
+    )
+    .unwrap();
+    let mut views: Vec<_> = ["point_cloud", "point_cloud_labels", "q"]
+        .iter()
+        .map(|n| (n.to_string(), st.tensor(n).unwrap()))
+        .collect();
+    views.push(("bounds".to_string(), b));
+    safetensors::serialize(views, None).unwrap()
+}
+
+#[test]
+fn empty_or_inverted_bounds_are_refused_not_turned_into_nan() {
+    let gpu = testing::gpu();
+    let fixture = std::fs::read(FIXTURE).unwrap();
+    let w = ModelWeights::MpiFormer(
+        MpiFormerWeights::from_safetensors(&official_state_dict(&fixture), None).unwrap(),
+    );
+    let good = with_bounds(&fixture, [-1.5, -1.5, -0.1, 1.5, 1.5, 1.5]);
+    assert!(infer(gpu, &w, &good, FpsStart::First).is_ok());
+    for (bounds, axis) in [
+        ([-1.5, -1.5, -0.1, 1.5, 1.5, -0.1], "axis z"),
+        ([1.5, -1.5, -0.1, -1.5, 1.5, 1.5], "axis x"),
+    ] {
+        let err = infer(gpu, &w, &with_bounds(&fixture, bounds), FpsStart::First).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("bounds") && msg.contains(axis), "{msg}");
+    }
+}

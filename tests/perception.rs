@@ -441,7 +441,12 @@ fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
             .join(",");
         let run = |camera_file: &str, extra: &[&str]| {
             std::process::Command::new(env!("CARGO_BIN_EXE_avoid"))
-                .args(["depth-cloud", "-q", "--points", "2048", "--q", &q_arg])
+                .args(["depth-cloud", "-q", "--q", &q_arg])
+                .args(if extra.contains(&"--points") {
+                    &[][..]
+                } else {
+                    &["--points", "2048"][..]
+                })
                 .args(extra)
                 .arg("--depth")
                 .arg(dir.join("depth.png"))
@@ -470,6 +475,32 @@ fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
                 assert!(d.abs() < 2e-3, "{p:?} is {d} m from the scene");
             }
         }
+        // More points than pixels: refused up front. More than are visible:
+        // all visible ones, none repeated, and the message says so.
+        let out = run("camera.json", &["--points", "400000"]);
+        assert!(
+            !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("pixels"),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let out = run("camera.json", &["--points", "300000"]);
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success() && said.contains("none repeated"),
+            "{said}"
+        );
+        let bytes = std::fs::read(dir.join("cloud.safetensors")).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let pts: Vec<f32> = bytemuck::pod_collect_to_vec(st.tensor("points").unwrap().data());
+        let n = pts.len() / 3;
+        assert!(n < 300_000, "{n} points");
+        let mut distinct: Vec<[u32; 3]> = pts
+            .chunks(3)
+            .map(|p| [p[0].to_bits(), p[1].to_bits(), p[2].to_bits()])
+            .collect();
+        distinct.sort_unstable();
+        distinct.dedup();
+        assert_eq!(distinct.len(), n, "no point is repeated");
         // Calibration that does not match the image, and none at all.
         let small = Calibration {
             intrinsics: small_intrinsics(),

@@ -230,3 +230,30 @@ fn a_step_at_the_papers_depth_stays_within_64_dispatches() {
     assert_eq!(used.dispatches, planned, "{used}");
     assert!(used.dispatches <= 64 && used.submits == 1, "{used}");
 }
+
+#[test]
+fn a_forward_that_overflows_is_a_typed_error_never_a_nan_delta() {
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let mut rng = testing::rng(103);
+    let mut w = MpiFormerWeights::random(MpiFormerConfig::small_on_robot(), &mut rng).unwrap();
+    // Finite weights that overflow f32 within two layers (a diverged run).
+    for t in w.tensors.values_mut() {
+        t.data.iter_mut().for_each(|v| *v *= 1e30);
+    }
+    let mut policy = Policy::new(gpu, &w, &robot, 1).unwrap();
+    let pts = vec![[0.5f32, 0.0, 0.3]; 512];
+    let target = robot.target_pose(&robot.neutral).unwrap();
+    let err = policy
+        .step(
+            gpu,
+            &[Observation {
+                q: &robot.neutral,
+                target,
+                obstacle_points: &pts,
+            }],
+        )
+        .expect_err("a NaN Δq must not be returned");
+    let msg = err.to_string();
+    assert!(msg.contains("not finite") && msg.contains("Δq"), "{msg}");
+}

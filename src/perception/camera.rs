@@ -187,3 +187,26 @@ impl Calibration {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Calibration;
+
+    fn calibration(quaternion: &str) -> String {
+        format!(
+            r#"{{"intrinsics": {{"width": 64, "height": 48, "fx": 60, "fy": 60, "cx": 32, "cy": 24}},
+               "pose": {{"position": [1, 0, 1], "quaternion": {quaternion}}}}}"#
+        )
+    }
+
+    #[test]
+    fn a_camera_pose_without_a_rotation_is_refused_by_name() {
+        assert!(Calibration::from_json(&calibration("[1, 0, 0, 0]"), "c.json").is_ok());
+        let err = Calibration::from_json(&calibration("[0, 0, 0, 0]"), "c.json").unwrap_err();
+        assert!(
+            err.to_string().contains("quaternion") && err.to_string().contains("c.json"),
+            "{err}"
+        );
+        assert!(Calibration::from_json(&calibration("[2, 0, 0, 0]"), "c.json").is_err());
+    }
+}

@@ -400,6 +400,13 @@ impl<N: PolicyNet> Rollout<N> {
             .map(|i| {
                 let st = status[i];
                 let written = st.steps as usize + 1;
+                let states = &traj[i * self.traj_len * 7..(i * self.traj_len + written) * 7];
+                Error::check_finite(
+                    &format!("problem {i}'s rollout (state, joint)"),
+                    states,
+                    7,
+                    crate::policy::NON_FINITE_HINT,
+                )?;
                 let trajectory = (0..written)
                     .map(|t| {
                         let at = (i * self.traj_len + t) * 7;

@@ -138,3 +138,38 @@ const ZERO_QUATERNION: &str =
 fn zero_rotation(wxyz: [f64; 4]) -> bool {
     wxyz.iter().map(|v| v * v).sum::<f64>() < 1e-12
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_zero_quaternion_is_refused_on_a_real_primitive_and_allowed_on_padding() {
+        let mut box_ = Cuboid::axis_aligned([0.5, 0.0, 0.2], [0.1, 0.2, 0.3]);
+        let ok = Obstacles {
+            cuboids: vec![box_],
+            ..Default::default()
+        };
+        assert!(ok.validate().is_ok());
+        box_.quaternion = [0.0; 4];
+        let bad = Obstacles {
+            cuboids: vec![box_],
+            ..Default::default()
+        };
+        let err = bad.validate().unwrap_err();
+        assert!(
+            err.to_string().contains("cuboid 0") && err.to_string().contains("[1, 0, 0, 0]"),
+            "{err}"
+        );
+        // A padding row of the official files: zero volume, zero quaternion.
+        let padding = Obstacles {
+            cuboids: vec![Cuboid {
+                centre: [0.0; 3],
+                dims: [0.0; 3],
+                quaternion: [0.0; 4],
+            }],
+            ..Default::default()
+        };
+        assert!(padding.validate().is_ok());
+    }
+}

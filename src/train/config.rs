@@ -41,7 +41,7 @@ pub struct TrainSettings {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Total optimiser steps; a resumed run continues up to it [default: 1000].
-    #[arg(long, value_parser = crate::args::steps)]
+    #[arg(long, value_parser = crate::args::count_u64)]
     pub steps: Option<u64>,
     /// Samples per step [default: 50, the paper's; MπNets 10].
     #[arg(long, value_parser = crate::args::count)]
@@ -85,7 +85,7 @@ pub struct TrainSettings {
     /// decay-start (all three, or none: the rate then stays constant).
     #[arg(long)]
     pub decay_start: Option<u64>,
-    #[arg(long, value_parser = crate::args::steps)]
+    #[arg(long, value_parser = crate::args::count_u64)]
     pub decay_steps: Option<u64>,
     #[arg(long, value_parser = crate::args::non_negative)]
     pub lr_final: Option<f64>,
@@ -96,7 +96,7 @@ pub struct TrainSettings {
     pub restart_start: Option<u64>,
     #[arg(long, value_parser = crate::args::non_negative)]
     pub restart_lr: Option<f64>,
-    #[arg(long, value_parser = crate::args::steps)]
+    #[arg(long, value_parser = crate::args::count_u64)]
     pub restart_steps: Option<u64>,
     #[arg(long, value_parser = crate::args::non_negative)]
     pub restart_final: Option<f64>,
@@ -108,7 +108,7 @@ pub struct TrainSettings {
     #[arg(long, value_enum)]
     pub clamp_gradient: Option<ClampGradient>,
     /// Steps between checkpoints [default: 100].
-    #[arg(long, value_parser = crate::args::steps)]
+    #[arg(long, value_parser = crate::args::count_u64)]
     pub checkpoint_every: Option<u64>,
     /// Validation problems (problems.json or official HDF5): rolled out
     /// before the first step, every val-every steps and at the end.
