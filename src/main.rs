@@ -782,6 +782,28 @@ enum BenchCommand {
         #[arg(long, default_value = "bench-out/soak.json")]
         json: PathBuf,
     },
+    /// An ESTIMATE of a batch-1 step of both paper models on a GPU not at
+    /// hand, from a cost model of their recorded dispatches (roofline of
+    /// FLOPs and bound bytes, a launch cost, FPS's dependent iterations);
+    /// the defaults are an H100 SXM's datasheet peaks and assumed costs.
+    Estimate {
+        #[arg(long, default_value_t = 67_000.0, value_parser = avoid_everything::args::positive)]
+        peak_gflops: f64,
+        #[arg(long, default_value_t = 3_350.0, value_parser = avoid_everything::args::positive)]
+        bandwidth_gbs: f64,
+        #[arg(long, default_value_t = 3.0, value_parser = avoid_everything::args::non_negative)]
+        launch_us: f64,
+        #[arg(long, default_value_t = 0.25, value_parser = avoid_everything::args::non_negative)]
+        iteration_us: f64,
+        /// The share of both peaks the kernels reach (1: the roofline).
+        #[arg(long, default_value_t = 0.25, value_parser = avoid_everything::args::share)]
+        efficiency: f64,
+        /// The device's name in the report [default: the H100 figures' description].
+        #[arg(long)]
+        device: Option<String>,
+        #[arg(long, default_value = "bench-out/estimate.json")]
+        json: PathBuf,
+    },
 }
 
 impl BenchCommand {
@@ -797,7 +819,8 @@ impl BenchCommand {
             | BenchCommand::Kinematics { json, .. }
             | BenchCommand::Gemm { json, .. }
             | BenchCommand::Fuzz { json, .. }
-            | BenchCommand::Soak { json, .. } => json,
+            | BenchCommand::Soak { json, .. }
+            | BenchCommand::Estimate { json, .. } => json,
         }
     }
 }
@@ -1301,6 +1324,31 @@ fn main() -> Result<()> {
                 bar.inc(1);
             })?;
             bar.finish_and_clear();
+            print_and_save(&report, &json, cli.quiet)
+        }
+        Command::Bench {
+            which:
+                BenchCommand::Estimate {
+                    peak_gflops,
+                    bandwidth_gbs,
+                    launch_us,
+                    iteration_us,
+                    efficiency,
+                    device,
+                    json,
+                },
+        } => {
+            let gpu = Gpu::new(cli.adapter)?;
+            let h100 = bench::estimate::DeviceFigures::h100();
+            let figures = bench::estimate::DeviceFigures {
+                name: device.unwrap_or(h100.name),
+                peak_gflops,
+                bandwidth_gbs,
+                launch_us,
+                iteration_us,
+                efficiency,
+            };
+            let report = bench::estimate::run(&gpu, &figures)?;
             print_and_save(&report, &json, cli.quiet)
         }
         Command::Bench {

@@ -956,3 +956,33 @@ fn without_a_terminal_progress_is_a_plain_line_every_few_seconds() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn bench_estimate_labels_itself_and_counts_what_the_step_records() {
+    let dir = std::env::temp_dir().join(format!("avoid-estimate-{}", std::process::id()));
+    let json = dir.join("estimate.json");
+    let out = avoid()
+        .args(["--adapter", "cpu", "bench", "estimate", "-q", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.starts_with("ESTIMATE (not a measurement)"),
+        "{stdout}"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let models = v["models"].as_array().unwrap();
+    assert_eq!(models.len(), 2);
+    for m in models {
+        let labels = m["labels"].as_array().unwrap();
+        let calls: u64 = labels.iter().map(|l| l["calls"].as_u64().unwrap()).sum();
+        assert_eq!(calls, m["dispatches"].as_u64().unwrap());
+        // FPS carries its chain of picks: 1568 + 392 + 98 (MπFormer), 512 + 128 (MπNets).
+        let serial: u64 = labels.iter().map(|l| l["serial"].as_u64().unwrap()).sum();
+        assert!([2058, 640].contains(&serial), "{serial}");
+        assert!(labels.iter().any(|l| l["gflop"].as_f64().unwrap() > 0.1));
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

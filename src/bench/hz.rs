@@ -163,7 +163,7 @@ impl fmt::Display for Report {
             self.batches,
             self.reps
         )?;
-        writeln!(f, "| model | batch | p50 ms | p99 ms | Hz (B = 1) / steps/s | GEMM GFLOP/s | workspace MiB | dispatches | PyTorch p50 ms | PyTorch / ours |")?;
+        writeln!(f, "| model | batch | p50 ms | p99 ms | Hz (B = 1) / steps/s | matmul GFLOP/s | workspace MiB | dispatches | PyTorch p50 ms | PyTorch / ours |")?;
         writeln!(f, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")?;
         for m in &self.models {
             for r in &m.rows {

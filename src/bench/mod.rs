@@ -1,6 +1,7 @@
 //! Benchmarks that print markdown tables and write JSON; shared by the
 //! `avoid bench` command and `cargo bench`. A benchmark never fails a build.
 
+pub mod estimate;
 pub mod fuzz;
 pub mod gemm;
 pub mod hz;

@@ -184,7 +184,7 @@ impl fmt::Display for Report {
         )?;
         writeln!(
             f,
-            "| batch | p50 ms | p99 ms | examples/s | GEMM GFLOP | GFLOP/s | dispatches | submits |"
+            "| batch | p50 ms | p99 ms | examples/s | matmul GFLOP | GFLOP/s | dispatches | submits |"
         )?;
         writeln!(f, "|---:|---:|---:|---:|---:|---:|---:|---:|")?;
         for r in &self.rows {

@@ -24,7 +24,8 @@ pub struct Counts {
     /// Bytes of tensors created (a workspace's GPU memory when counted around
     /// its construction; buffers freed meanwhile are not subtracted).
     pub bytes_allocated: u64,
-    /// Floating-point operations of the GEMMs recorded (2·M·N·K·batch each):
+    /// Floating-point operations of the matrix products recorded (GEMMs,
+    /// 2·M·N·K·batch each, and attention's QKᵀ and PV):
     /// with a step's time, the GFLOP/s the step achieves in its GEMMs' terms.
     pub gemm_flops: u64,
 }
@@ -56,6 +57,44 @@ impl fmt::Display for Counts {
 
 thread_local! {
     static COUNTS: Cell<Counts> = Cell::new(Counts::default());
+    static TRACE: std::cell::RefCell<Option<Vec<DispatchCost>>> = const { std::cell::RefCell::new(None) };
+}
+
+/// What one recorded dispatch costs, for the cost model (`bench estimate`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct DispatchCost {
+    pub label: String,
+    pub flops: u64,
+    /// Storage bytes bound (an upper bound of its memory traffic).
+    pub bytes: u64,
+    /// Dependent barrier-separated iterations inside a workgroup.
+    pub serial: u32,
+    pub workgroups: u64,
+}
+
+pub(crate) fn trace_dispatch(d: &crate::gpu::Dispatch) {
+    TRACE.with(|t| {
+        if let Some(v) = t.borrow_mut().as_mut() {
+            let [x, y, z] = d.workgroups();
+            v.push(DispatchCost {
+                label: d.label().to_string(),
+                flops: d.flops(),
+                bytes: d.bytes(),
+                serial: d.serial(),
+                workgroups: x as u64 * y as u64 * z as u64,
+            });
+        }
+    });
+}
+
+/// Runs `f` and returns every dispatch it recorded on this thread, in order.
+pub fn trace<T>(f: impl FnOnce() -> T) -> (T, Vec<DispatchCost>) {
+    let outer = TRACE.with(|t| t.borrow_mut().replace(Vec::new()));
+    let out = f();
+    let traced = TRACE
+        .with(|t| std::mem::replace(&mut *t.borrow_mut(), outer))
+        .unwrap_or_default();
+    (out, traced)
 }
 
 fn bump(f: impl FnOnce(&mut Counts)) {

@@ -232,12 +232,22 @@ impl Kernel {
             (None, None) => Bound::Host(Arc::new(self.bind_host(&context, &label, buffers)?)),
             _ => return Err(foreign_buffer(&context)),
         };
+        // The memory a run may touch: every storage binding once (uniforms are
+        // parameters). An upper bound of the traffic, for the cost model.
+        let bytes = buffers
+            .iter()
+            .zip(self.bindings)
+            .filter(|(_, a)| **a != Access::Uniform)
+            .map(|(b, _)| b.size())
+            .sum();
         Ok(Dispatch {
             kernel: self.clone(),
             bound,
             workgroups,
             label,
             flops: 0,
+            bytes,
+            serial: 0,
         })
     }
 
@@ -288,8 +298,14 @@ pub struct Dispatch {
     pub(crate) bound: Bound,
     pub(crate) workgroups: [u32; 3],
     pub(crate) label: Cow<'static, str>,
-    /// Floating-point operations per run, for `counters` (GEMMs set it).
+    /// Floating-point operations per run, for `counters` (GEMMs and
+    /// attention set it).
     pub(crate) flops: u64,
+    /// Bytes of the storage buffers bound (what a run may read or write).
+    pub(crate) bytes: u64,
+    /// Dependent iterations inside one workgroup, each ending in a barrier
+    /// (FPS: one per sample), which no parallelism hides.
+    pub(crate) serial: u32,
 }
 
 impl Dispatch {
@@ -298,6 +314,25 @@ impl Dispatch {
     }
     pub fn workgroups(&self) -> [u32; 3] {
         self.workgroups
+    }
+    pub fn flops(&self) -> u64 {
+        self.flops
+    }
+    pub fn bytes(&self) -> u64 {
+        self.bytes
+    }
+    pub fn serial(&self) -> u32 {
+        self.serial
+    }
+    /// Its floating-point operations per run (for counters and the cost model).
+    pub fn with_flops(mut self, flops: u64) -> Self {
+        self.flops = flops;
+        self
+    }
+    /// Its dependent, barrier-separated iterations per run.
+    pub fn with_serial(mut self, iterations: u32) -> Self {
+        self.serial = iterations;
+        self
     }
     /// Changes the grid (for kernels whose size is read from a uniform).
     pub fn set_workgroups(&mut self, workgroups: [u32; 3]) {

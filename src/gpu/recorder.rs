@@ -70,6 +70,7 @@ impl<'a> Recorder<'a> {
     /// Records one dispatch.
     pub fn dispatch(&mut self, d: &Dispatch) {
         counters::add_dispatch(d.flops);
+        counters::trace_dispatch(d);
         match (&mut self.commands, &d.bound) {
             (Commands::Host(ops), Bound::Host(bound)) => {
                 let timed = self

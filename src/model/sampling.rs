@@ -282,21 +282,25 @@ impl Sampling {
             },
         );
         let ks: Vec<String> = levels.iter().map(|l| l.k.to_string()).collect();
-        let fps = fps_kernel.dispatch(
-            gpu,
-            format!("fps {n}→{}", ks.join("→")),
-            &[
-                pos.buffer(),
-                work.buffer(),
-                idx.buffer(),
-                starts.buffer(),
-                bound[0].buffer(),
-                bound[1].buffer(),
-                bound[2].buffer(),
-                &fps_params,
-            ],
-            [u(batch), 1, 1],
-        )?;
+        let fps = fps_kernel
+            .dispatch(
+                gpu,
+                format!("fps {n}→{}", ks.join("→")),
+                &[
+                    pos.buffer(),
+                    work.buffer(),
+                    idx.buffer(),
+                    starts.buffer(),
+                    bound[0].buffer(),
+                    bound[1].buffer(),
+                    bound[2].buffer(),
+                    &fps_params,
+                ],
+                [u(batch), 1, 1],
+            )?
+            // One pick per sample of every level, each a reduction across the
+            // workgroup: the chain a GPU cannot parallelise.
+            .with_serial(levels.iter().map(|l| u(l.k)).sum());
 
         let ball_kernel = gpu.kernel(&KernelDesc::plain(
             "ball_query",

@@ -195,16 +195,25 @@ pub fn attention_with(
         &[Access::Read, Access::ReadWrite, Access::Uniform],
         host::attention,
     ))?;
-    kernel.dispatch(
-        gpu,
-        "attention",
-        &[qkv.buffer(), out.buffer(), &params],
-        [
-            groups_for(shape.tokens - shape.q_begin, 32),
-            shape.heads as u32,
-            shape.batch as u32,
-        ],
-    )
+    // QKᵀ and PV: 2 multiply-adds per (query, key, channel), per head and example.
+    let flops = 4
+        * shape.batch
+        * shape.heads
+        * (shape.tokens - shape.q_begin)
+        * shape.tokens
+        * shape.head_dim;
+    Ok(kernel
+        .dispatch(
+            gpu,
+            "attention",
+            &[qkv.buffer(), out.buffer(), &params],
+            [
+                groups_for(shape.tokens - shape.q_begin, 32),
+                shape.heads as u32,
+                shape.batch as u32,
+            ],
+        )?
+        .with_flops(flops as u64))
 }
 
 /// The host device's LayerNorm and attention: the WGSL's formulas in f32,
