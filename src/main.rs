@@ -798,6 +798,9 @@ enum BenchCommand {
         /// The share of both peaks the kernels reach (1: the roofline).
         #[arg(long, default_value_t = 0.25, value_parser = avoid_everything::args::share)]
         efficiency: f64,
+        /// Streaming multiprocessors: smaller grids reach that share of the peaks only.
+        #[arg(long, default_value_t = 132, value_parser = avoid_everything::args::count)]
+        sms: usize,
         /// The device's name in the report [default: the H100 figures' description].
         #[arg(long)]
         device: Option<String>,
@@ -1334,6 +1337,7 @@ fn main() -> Result<()> {
                     launch_us,
                     iteration_us,
                     efficiency,
+                    sms,
                     device,
                     json,
                 },
@@ -1347,6 +1351,7 @@ fn main() -> Result<()> {
                 launch_us,
                 iteration_us,
                 efficiency,
+                sms: sms as u32,
             };
             let report = bench::estimate::run(&gpu, &figures)?;
             print_and_save(&report, &json, cli.quiet)

@@ -348,7 +348,13 @@ fn row_norm_is_layernorm_before_the_product() {
         // the result; measured ≤ 7e-6 here.
         let gpu = testing::gpu();
         let mut rng = testing::rng(16);
-        let cases = [(100, 512, 1536), (37, 64, 20), (5, 12, 7), (1, 512, 2048)];
+        let cases = [
+            (100, 512, 1536),
+            (37, 64, 20),
+            (5, 12, 7),
+            (1, 512, 2048),
+            (3, 40, 21),
+        ];
         for (m, k, n) in cases {
             let mut a = testing::uniform(&mut rng, m * k, -2.0, 2.0);
             for (i, v) in a.iter_mut().enumerate() {
@@ -367,8 +373,14 @@ fn row_norm_is_layernorm_before_the_product() {
             );
             let mut want = vec![0.0; m * n];
             cpu::gemm(&spec, &a, &b, Some(&bias), &mut want);
-            for variant in [GemmVariant::Strided, GemmVariant::Vec4] {
-                if variant == GemmVariant::Vec4 && !spec.fits_vec4() {
+            for variant in [
+                GemmVariant::Strided,
+                GemmVariant::Vec4,
+                GemmVariant::RowVector,
+            ] {
+                if (variant == GemmVariant::Vec4 && !spec.fits_vec4())
+                    || (variant == GemmVariant::RowVector && m > 4)
+                {
                     continue;
                 }
                 let gc = testing::poisoned(gpu, "c", &[m * n]);
@@ -517,5 +529,63 @@ fn a_gemm_taller_than_one_grid_runs_as_several_dispatches() {
             run_case(gpu, &mut rng, spec, GemmVariant::Strided)
         });
         assert!(used.dispatches >= 2, "{used}");
+    });
+}
+
+#[test]
+fn row_vector_matches_cpu_for_every_epilogue_and_layout() {
+    testing::each_device(|| {
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(31);
+        for m in 1..=4 {
+            // K below, at and well above the 16 lanes; N not a multiple of the 16 columns.
+            for &(k, n) in &[(3, 5), (16, 16), (37, 50), (512, 33), (2112, 70)] {
+                run_case(
+                    gpu,
+                    &mut rng,
+                    GemmSpec::new(m, k, n),
+                    GemmVariant::RowVector,
+                );
+            }
+        }
+        for act in [
+            Activation::None,
+            Activation::Relu,
+            Activation::Gelu,
+            Activation::LeakyRelu,
+        ] {
+            for spec in [
+                GemmSpec::new(1, 300, 40).with_bias().activation(act),
+                GemmSpec::new(3, 64, 21)
+                    .trans_a()
+                    .with_bias()
+                    .activation(act),
+                GemmSpec::new(2, 45, 18).trans_b().activation(act),
+                GemmSpec::new(4, 29, 17)
+                    .trans_a()
+                    .trans_b()
+                    .batched(3)
+                    .with_bias()
+                    .activation(act),
+                GemmSpec::new(1, 130, 24)
+                    .batched(5)
+                    .accumulate()
+                    .activation(act),
+            ] {
+                run_case(gpu, &mut rng, spec, GemmVariant::RowVector);
+            }
+        }
+        // More than four rows is refused, and the automatic choice takes it for M ≤ 4.
+        let a = gpu.zeros::<f32>("a", &[5 * 8]);
+        let b = gpu.zeros::<f32>("b", &[8 * 8]);
+        let c = gpu.zeros::<f32>("c", &[5 * 8]);
+        let five = GemmSpec::new(5, 8, 8);
+        let tuning = GemmTuning::for_gpu(gpu);
+        assert!(
+            Gemm::with_variant(gpu, five, GemmVariant::RowVector, tuning, &a, &b, None, &c)
+                .is_err()
+        );
+        let one = Gemm::new(gpu, GemmSpec::new(1, 8, 8), &a, &b, None, &c).unwrap();
+        assert_eq!(one.variant(), GemmVariant::RowVector);
     });
 }

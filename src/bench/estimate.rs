@@ -38,6 +38,9 @@ pub struct DeviceFigures {
     pub iteration_us: f64,
     /// The share of both peaks our kernels reach (1: the roofline itself).
     pub efficiency: f64,
+    /// Streaming multiprocessors (compute units): a dispatch of fewer
+    /// workgroups reaches that share of the peaks only.
+    pub sms: u32,
 }
 
 impl DeviceFigures {
@@ -47,7 +50,7 @@ impl DeviceFigures {
     /// pick is a 256-lane update and an 8-level tree reduction, a few
     /// hundred cycles at ~1.8 GHz), to be replaced by measurements; so is
     /// the 25 % of peak assumed for hand-written WGSL without tensor cores
-    /// (our GEMMs reach ~10 % of a CPU's peak on lavapipe).
+    /// (our GEMMs reach ~10 % of a CPU's peak on lavapipe); 132 SMs.
     pub fn h100() -> Self {
         DeviceFigures {
             name: "H100 SXM (datasheet peaks; launch and iteration costs assumed)".into(),
@@ -56,6 +59,7 @@ impl DeviceFigures {
             launch_us: 3.0,
             iteration_us: 0.25,
             efficiency: 0.25,
+            sms: 132,
         }
     }
 }
@@ -120,8 +124,12 @@ pub fn estimate(model: &str, trace: &[DispatchCost], d: &DeviceFigures) -> Model
             launch_us: 0.0,
             serial_us: 0.0,
         });
-        let compute_us = c.flops as f64 / (d.efficiency * d.peak_gflops * 1e3);
-        let memory_us = c.bytes as f64 / (d.efficiency * d.bandwidth_gbs * 1e3);
+        // One workgroup per SM at most is assumed busy: a grid of 2
+        // workgroups reaches 2/132 of the peaks.
+        let occupancy = (c.workgroups as f64 / d.sms.max(1) as f64).min(1.0);
+        let share = d.efficiency * occupancy;
+        let compute_us = c.flops as f64 / (share * d.peak_gflops * 1e3);
+        let memory_us = c.bytes as f64 / (share * d.bandwidth_gbs * 1e3);
         e.calls += 1;
         e.gflop += c.flops as f64 / 1e9;
         e.mbytes += c.bytes as f64 / 1e6;
@@ -181,8 +189,8 @@ impl fmt::Display for Report {
         let d = &self.device;
         writeln!(
             f,
-            "ESTIMATE (not a measurement) of a batch-1 policy step on {}: {:.0} GFLOP/s, {:.0} GB/s, {:.0} % of both reached, {} µs per dispatch, {} µs per dependent iteration; dispatches recorded on {}.\n",
-            d.name, d.peak_gflops, d.bandwidth_gbs, 100.0 * d.efficiency, d.launch_us, d.iteration_us, self.recorded_on
+            "ESTIMATE (not a measurement) of a batch-1 policy step on {}: {:.0} GFLOP/s, {:.0} GB/s, {:.0} % of both reached by a grid filling its {} SMs, {} µs per dispatch, {} µs per dependent iteration; dispatches recorded on {}.\n",
+            d.name, d.peak_gflops, d.bandwidth_gbs, 100.0 * d.efficiency, d.sms, d.launch_us, d.iteration_us, self.recorded_on
         )?;
         writeln!(f, "| model | dispatches | GFLOP | MB bound | serial iterations | roofline ms | launch ms | serial ms | estimate ms | Hz |")?;
         writeln!(f, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")?;
@@ -249,6 +257,7 @@ mod tests {
             launch_us: 2.0,
             iteration_us: 0.5,
             efficiency: 1.0,
+            sms: 1,
         };
         let c = |label: &str, flops, bytes, serial| DispatchCost {
             label: label.into(),
@@ -284,5 +293,15 @@ mod tests {
         assert!((fps.roofline_us - 10.0).abs() < 1e-9 && (fps.serial_us - 50.0).abs() < 1e-9);
         assert_eq!(m.labels[0].label, "gemm", "slowest first");
         assert!((m.total_ms() - (1004.0 + 62.0) / 1e3).abs() < 1e-12);
+        // A grid of one workgroup on a 4-SM device reaches a quarter of the peaks.
+        let wide = estimate(
+            "m",
+            &trace[..1],
+            &DeviceFigures {
+                sms: 4,
+                ..d.clone()
+            },
+        );
+        assert!((wide.labels[0].roofline_us - 4000.0).abs() < 1e-9);
     }
 }

@@ -8,7 +8,12 @@
 //!   and strides multiples of 4; 4×8 register block with vec4 loads.
 //!   About twice as fast on lavapipe (see BENCHMARKS.md).
 //!
-//! `Gemm::new` picks `Vec4` whenever the layout allows it.
+//! - `RowVector` (`shaders/gemm_rowvec.wgsl`): M ≤ 4, any strides; a
+//!   workgroup owns 16 columns and splits K across 16 lanes, so a batch-1
+//!   product fills a GPU with N/16 workgroups instead of N/4 invocations.
+//!
+//! `Gemm::new` picks `RowVector` for M ≤ 4, else `Vec4` whenever the layout
+//! allows it.
 
 pub mod cpu;
 mod host;
@@ -25,6 +30,10 @@ pub const ERF: &str = include_str!("../../../shaders/erf.wgsl");
 const COMMON: &str = include_str!("../../../shaders/gemm_common.wgsl");
 const STRIDED: &str = include_str!("../../../shaders/gemm_strided.wgsl");
 const VEC4: &str = include_str!("../../../shaders/gemm_vec4.wgsl");
+const ROWVEC: &str = include_str!("../../../shaders/gemm_rowvec.wgsl");
+
+/// The most rows `GemmVariant::RowVector` computes.
+pub const ROW_VECTOR_MAX_M: usize = 4;
 
 const BINDINGS: &[Access] = &[
     Access::Read,
@@ -302,6 +311,7 @@ impl GemmParams {
 pub enum GemmVariant {
     Strided,
     Vec4,
+    RowVector,
 }
 
 impl GemmVariant {
@@ -310,6 +320,7 @@ impl GemmVariant {
         match self {
             GemmVariant::Strided => (4, 4),
             GemmVariant::Vec4 => (4, 8),
+            GemmVariant::RowVector => (ROW_VECTOR_MAX_M, 16),
         }
     }
 }
@@ -353,7 +364,9 @@ impl Gemm {
         bias: Option<&GpuTensor<f32>>,
         c: &GpuTensor<f32>,
     ) -> Result<Self> {
-        let variant = if spec.fits_vec4() {
+        let variant = if spec.m <= ROW_VECTOR_MAX_M {
+            GemmVariant::RowVector
+        } else if spec.fits_vec4() {
             GemmVariant::Vec4
         } else {
             GemmVariant::Strided
@@ -389,10 +402,24 @@ impl Gemm {
                 format!("vec4 needs row-major operands with K, N, offsets and strides multiples of 4: {spec:?}"),
             ));
         }
-        let (wx, wy) = tuning.workgroup;
+        if variant == GemmVariant::RowVector && spec.m > ROW_VECTOR_MAX_M {
+            return Err(Error::invalid(
+                "GEMM variant",
+                format!(
+                    "the row-vector variant computes at most {ROW_VECTOR_MAX_M} rows, not {}",
+                    spec.m
+                ),
+            ));
+        }
+        // The row-vector kernel's shape is fixed (16 columns × 16 K lanes).
+        let (wx, wy) = match variant {
+            GemmVariant::RowVector => (1, 1),
+            _ => tuning.workgroup,
+        };
         let (entry, sources): (_, &'static [&'static str]) = match variant {
             GemmVariant::Strided => ("gemm_strided", &[ERF, COMMON, STRIDED]),
             GemmVariant::Vec4 => ("gemm_vec4", &[ERF, COMMON, VEC4]),
+            GemmVariant::RowVector => ("gemm_rowvec", &[ERF, COMMON, ROWVEC]),
         };
         let kernel = gpu.kernel(&KernelDesc {
             label: entry,
