@@ -53,7 +53,7 @@ pub struct Policy {
 }
 
 /// What makes a forward overflow, for the error a non-finite Δq raises.
-pub const NON_FINITE_HINT: &str = "the weights may hold NaN or infinity (a diverged training run: check the file with `avoid selftest --parity-only` and the run's log.csv) or the observation may lie far outside what the model was trained on";
+pub const NON_FINITE_HINT: &str = "the forward overflowed: the weights may hold values too large for f32 arithmetic (a diverged training run: see its log.csv) or the observation may lie far outside what the model was trained on";
 
 /// Checks one input of a policy step or rollout (`what` names it): a
 /// configuration inside `limits`, a rigid target pose, exactly `obstacles`
