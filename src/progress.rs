@@ -65,7 +65,8 @@ fn plain_when_not_a_terminal(bar: ProgressBar) -> ProgressBar {
     bar
 }
 
-/// "eval: 12/64 (3.1/s, ETA 17 s)" or, without a length, "eval: 12 done after 40 s".
+/// "eval: 12/64 (3.1/s, ETA 17 s)"; without a length "gen: 12 done after 40 s",
+/// or for a spinner "rollout step 65/70 (10 s in)".
 fn plain_line(bar: &ProgressBar) -> String {
     let msg = bar.message();
     let what = if msg.is_empty() {
@@ -80,6 +81,8 @@ fn plain_line(bar: &ProgressBar) -> String {
             bar.per_sec(),
             bar.eta().as_secs_f64()
         ),
+        // A spinner counts nothing: its message says where the work is.
+        None if done == 0 => format!("{what} ({:.0} s in)", bar.elapsed().as_secs_f64()),
         None => format!(
             "{what}: {done} done after {:.0} s",
             bar.elapsed().as_secs_f64()
@@ -102,6 +105,12 @@ mod tests {
         assert!(line.contains("/s, ETA"), "{line}");
         let open = ProgressBar::hidden();
         open.set_length(0);
-        assert!(plain_line(&open).starts_with("progress: 0 done after"));
+        assert!(
+            plain_line(&open).starts_with("progress (0 s in)"),
+            "{}",
+            plain_line(&open)
+        );
+        open.set_position(3);
+        assert!(plain_line(&open).starts_with("progress: 3 done after"));
     }
 }
