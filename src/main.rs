@@ -706,6 +706,10 @@ enum BenchCommand {
         /// Also time one step of the first row per dispatch label.
         #[arg(long)]
         profile: bool,
+        /// Also this second device (e.g. `software` beside `--adapter cpu`),
+        /// its steps interleaved with the main device's, one after the other.
+        #[arg(long)]
+        against: Option<AdapterChoice>,
         #[arg(long, default_value = "bench-out/train.json")]
         json: PathBuf,
     },
@@ -1221,14 +1225,17 @@ fn main() -> Result<()> {
                     mpinets,
                     torch,
                     profile,
+                    against,
                     json,
                 },
         } => {
             let gpu = Gpu::new(cli.adapter)?;
+            let against = against.map(Gpu::new).transpose()?;
             let models = bench::train::models(full, mpinets)?;
             let bar = progress::spinner(cli.quiet);
             let report = bench::train::run(
                 &gpu,
+                against.as_ref(),
                 &models,
                 &batches,
                 steps,

@@ -5,12 +5,13 @@
 //! forward of each, the MπFormer/MπNets time ratio, and the paper's figures
 //! (33 Hz vs 150 Hz on an RTX 4090) as a reference row. With `torch`, the
 //! PyTorch baseline of both models on the same CPU in the same run
-//! (`bench::torch`), and each of our rows' time against it.
+//! (`bench::torch`), one PyTorch forward after each of our timed steps, and
+//! each row's ratio as the median of those paired ratios.
 
 use std::fmt;
 
-use crate::bench::policy::{measure, BenchScene, Row};
-use crate::bench::torch::{self, TorchRequest, TorchRun};
+use crate::bench::policy::{measure_paired, BenchScene, Row};
+use crate::bench::torch::{TorchRow, TorchRun, TorchServer};
 use crate::error::Result;
 use crate::gpu::{Gpu, GpuInfo, ProfileReport};
 use crate::model::any::NetWeights;
@@ -107,25 +108,57 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<
     let mut out = Vec::new();
     for (name, weights, obstacle_points, torch_name) in models {
         let scene = BenchScene::new(obstacle_points)?;
+        // PyTorch, when asked for, answers one forward after each of our
+        // timed steps: paired samples under the same load (`TorchServer`).
+        let mut server = opts.torch_script.as_deref().map(|script| {
+            progress(&format!("PyTorch {torch_name}: self-check"));
+            TorchServer::start(
+                script,
+                torch_name,
+                opts.torch_config,
+                rayon::current_num_threads(),
+            )
+        });
+        let mut torch_rows = Vec::new();
+        let mut torch_error = None;
         let mut rows = Vec::new();
         let mut breakdown = None;
         for &batch in &opts.batches {
             progress(&format!("{name}, B = {batch}"));
-            let (row, profile) = measure(gpu, weights, &scene, batch, opts.reps, batch == 1);
+            let mut pairs = Vec::new();
+            let mut after_rep = |ours_ms: f64| {
+                if let Some(Ok(s)) = server.as_mut().filter(|_| torch_error.is_none()) {
+                    match s.forward_ms(batch) {
+                        Ok(t) => pairs.push((ours_ms, t)),
+                        Err(e) => torch_error = Some(e),
+                    }
+                }
+            };
+            let (row, profile) = measure_paired(
+                gpu,
+                weights,
+                &scene,
+                batch,
+                opts.reps,
+                batch == 1,
+                &mut after_rep,
+            );
             rows.push(row);
             breakdown = breakdown.or(profile);
+            torch_rows.extend(TorchRow::from_pairs(batch, &pairs));
         }
-        let torch = opts.torch_script.as_deref().map(|script| {
-            progress(&format!("PyTorch {torch_name}"));
-            torch::measure(&TorchRequest {
-                script,
-                model: torch_name,
-                config: opts.torch_config,
-                batches: &opts.batches,
-                reps: opts.reps,
-                threads: rayon::current_num_threads(),
-                train_batch: None,
-            })
+        let torch = server.take().map(|s| match s {
+            Ok(s) => TorchRun {
+                rows: torch_rows,
+                error: torch_error,
+                ..s.header.clone()
+            },
+            Err(e) => TorchRun {
+                model: torch_name.to_string(),
+                config: opts.torch_config.to_string(),
+                error: Some(e),
+                ..TorchRun::default()
+            },
         });
         out.push(ModelRows {
             model: name,
@@ -167,10 +200,16 @@ impl fmt::Display for Report {
         writeln!(f, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")?;
         for m in &self.models {
             for r in &m.rows {
-                let torch = m.torch.as_ref().and_then(|t| t.p50(r.batch));
+                let torch = m.torch.as_ref().and_then(|t| t.row(r.batch));
                 let (torch_ms, ratio) = match (torch, r.p50_ms) {
-                    (Some(t), Some(ours)) => (format!("{t:.1}"), format!("{:.2}×", t / ours)),
-                    (Some(t), None) => (format!("{t:.1}"), "–".into()),
+                    (Some(t), Some(ours)) => (
+                        format!("{:.1}", t.p50_ms),
+                        match t.paired_ratio {
+                            Some(p) => p.to_string(),
+                            None => format!("{:.2}×", t.p50_ms / ours),
+                        },
+                    ),
+                    (Some(t), None) => (format!("{:.1}", t.p50_ms), "–".into()),
                     _ => ("–".into(), "–".into()),
                 };
                 match (&r.error, r.p50_ms, r.p99_ms, r.steps_per_s) {

@@ -97,6 +97,21 @@ pub fn measure(
     reps: usize,
     profile: bool,
 ) -> (Row, Option<ProfileReport>) {
+    measure_paired(gpu, weights, scene, batch, reps, profile, &mut |_| {})
+}
+
+/// `measure`, calling `after_rep` with each timed step's milliseconds right
+/// after it (`bench hz --torch` times one PyTorch forward there, so that the
+/// two are sampled under the same load).
+pub fn measure_paired(
+    gpu: &Gpu,
+    weights: &dyn NetWeights,
+    scene: &BenchScene,
+    batch: usize,
+    reps: usize,
+    profile: bool,
+    after_rep: &mut dyn FnMut(f64),
+) -> (Row, Option<ProfileReport>) {
     let mut breakdown = None;
     let attempt = (|| -> Result<Row> {
         let (policy, built) = counters::count(|| Policy::new(gpu, weights, &scene.robot, batch));
@@ -114,7 +129,9 @@ pub fn measure(
         for _ in 0..reps.max(1) {
             let t = Instant::now();
             policy.step(gpu, &obs)?;
-            times.push(t.elapsed());
+            let elapsed = t.elapsed();
+            times.push(elapsed);
+            after_rep(elapsed.as_secs_f64() * 1e3);
         }
         times.sort();
         if profile && gpu.has_timestamps() {

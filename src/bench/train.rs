@@ -4,13 +4,16 @@
 //! The data are a few generated problems with straight-line trajectories:
 //! the rate does not depend on what the trajectories are. With a PyTorch
 //! script (`bench::torch`), one training step of the same model in PyTorch on
-//! the same CPU, in the same run.
+//! the same CPU, in the same run. With a second device (`--against`), the
+//! same steps on it, interleaved with the main device's one by one, and the
+//! median of the paired ratios (this VM's speed drifts within a minute).
 
 use std::fmt;
 use std::time::Instant;
 
 use rand::SeedableRng;
 
+use crate::bench::torch::PairedRatio;
 use crate::error::Result;
 use crate::gpu::{counters, Gpu, GpuInfo, ProfileEntry, ProfileReport, Profiler};
 use crate::model::any::ModelWeights;
@@ -35,11 +38,16 @@ pub struct Row {
     pub last_loss: f64,
     /// PyTorch's training step of the same model and batch, when asked for.
     pub torch_ms: Option<f64>,
+    /// The second device's mean step and its time over ours, step by step.
+    pub against_ms: Option<f64>,
+    pub against_ratio: Option<PairedRatio>,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
     pub adapter: GpuInfo,
+    /// The second device, when asked for.
+    pub against: Option<GpuInfo>,
     pub rows: Vec<Row>,
     /// What the PyTorch step contains and where it ran (first run's words).
     pub torch_note: Option<String>,
@@ -147,6 +155,7 @@ pub fn models(full: bool, mpinets: bool) -> Result<Vec<(&'static str, ModelWeigh
 /// `profile`, one more step of the first row timed per dispatch.
 pub fn run(
     gpu: &Gpu,
+    against: Option<&Gpu>,
     models: &[(&str, ModelWeights)],
     batches: &[usize],
     steps: usize,
@@ -171,12 +180,32 @@ pub fn run(
             let mut t = Trainer::new(gpu, &robot, w, data.clone(), opts)?;
             t.step(gpu)?;
             let mib = (counters::snapshot() - before).bytes_allocated as f64 / (1 << 20) as f64;
-            let began = Instant::now();
+            let mut other = match against {
+                Some(g) => {
+                    let mut o = Trainer::new(g, &robot, w, data.clone(), opts)?;
+                    o.step(g)?;
+                    Some((g, o))
+                }
+                None => None,
+            };
+            let mut ours = Vec::new();
+            let mut pairs = Vec::new();
             let mut last = 0.0;
             for _ in 0..steps.max(1) {
+                let began = Instant::now();
                 last = t.step(gpu)?.total;
+                let ms = began.elapsed().as_secs_f64() * 1e3;
+                ours.push(ms);
+                if let Some((g, o)) = other.as_mut() {
+                    let began = Instant::now();
+                    o.step(g)?;
+                    pairs.push((ms, began.elapsed().as_secs_f64() * 1e3));
+                }
             }
-            let s = began.elapsed().as_secs_f64() / steps.max(1) as f64;
+            let s = ours.iter().sum::<f64>() / ours.len() as f64 / 1e3;
+            let against_ms = (!pairs.is_empty())
+                .then(|| pairs.iter().map(|p| p.1).sum::<f64>() / pairs.len() as f64);
+            let against_ratio = PairedRatio::of(&pairs);
             if profile && breakdown.is_none() {
                 t.profiler = Some(Profiler::new(gpu, 2048)?);
                 t.step(gpu)?;
@@ -216,11 +245,14 @@ pub fn run(
                 gpu_mib: mib,
                 last_loss: last,
                 torch_ms,
+                against_ms,
+                against_ratio,
             });
         }
     }
     Ok(Report {
         adapter: GpuInfo::of(gpu),
+        against: against.map(GpuInfo::of),
         rows,
         torch_note,
         breakdown,
@@ -234,25 +266,35 @@ impl fmt::Display for Report {
             "{} ({}): one training step = clouds + forward + loss + backward + AdamW, one submit.\n",
             self.adapter.name, self.adapter.device_type
         )?;
-        writeln!(
+        let other = self.against.as_ref().map(|a| a.name.as_str());
+        write!(
             f,
             "| model | batch | ms per step | samples/s | MiB allocated | PyTorch ms per step | PyTorch / ours |"
         )?;
-        writeln!(f, "|---|---:|---:|---:|---:|---:|---:|")?;
+        match other {
+            Some(name) => writeln!(f, " {name} ms per step | {name} / ours (paired) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|")?,
+            None => writeln!(f, "\n|---|---:|---:|---:|---:|---:|---:|")?,
+        }
         for r in &self.rows {
             let (torch, ratio) = match r.torch_ms {
                 Some(t) => (format!("{t:.0}"), format!("{:.2}×", t / r.ms_per_step)),
                 None => ("–".into(), "–".into()),
             };
-            writeln!(
+            write!(
                 f,
                 "| {} | {} | {:.0} | {:.2} | {:.0} | {torch} | {ratio} |",
                 r.model, r.batch, r.ms_per_step, r.samples_per_s, r.gpu_mib
             )?;
+            match (other, r.against_ms, r.against_ratio) {
+                (Some(_), Some(ms), Some(p)) => writeln!(f, " {ms:.0} | {p} |")?,
+                (Some(_), ..) => writeln!(f, " – | – |")?,
+                (None, ..) => writeln!(f)?,
+            }
         }
         writeln!(
             f,
-            "| paper, RTX 4090 (1.2 M steps of 50 in ~4 days) | 50 | – | {PAPER_SAMPLES_PER_S:.0} | – | – | – |"
+            "| paper, RTX 4090 (1.2 M steps of 50 in ~4 days) | 50 | – | {PAPER_SAMPLES_PER_S:.0} | – | – | – |{}",
+            if other.is_some() { " – | – |" } else { "" }
         )?;
         if let Some(note) = &self.torch_note {
             writeln!(f, "\nPyTorch: {note}")?;

@@ -34,6 +34,16 @@ edges, and checks itself against the references' `forward` before timing:
   `h @ W.T + b` and (h − μ) / √(σ² + ε) · γ + β (same math, fewer passes).
 
 One JSON object goes to stdout; the self-check's lines go to stderr.
+
+With --serve the script times nothing by itself: after the self-check it
+prints one JSON header line and then answers requests on stdin, one line
+each, so that a caller can interleave its own repetitions with PyTorch's
+(`avoid bench hz --torch` does: on a shared VM the speed drifts by tens of
+per cent within a minute, and only paired samples give a fair ratio):
+
+    forward B   ->  {"batch": B, "ms": ...}   (the first request at a batch is
+                                               preceded by an untimed warm-up)
+    quit / EOF  ->  exit 0
 """
 
 import argparse
@@ -400,6 +410,29 @@ def time_train(m, batch, reps):
     return {"train_batch": batch, "train_ms": s["p50_ms"], "train_min_ms": s["min_ms"], "train_p99_ms": s["p99_ms"]}
 
 
+def serve(m, header):
+    """Answer `forward B` requests on stdin until `quit` or EOF (module docstring)."""
+    print(json.dumps(header), flush=True)
+    cached = {}
+    with torch.inference_mode():
+        for line in sys.stdin:
+            words = line.split()
+            if not words:
+                continue
+            if words[0] == "quit":
+                break
+            if words[0] != "forward" or len(words) != 2 or not words[1].isdigit() or int(words[1]) < 1:
+                print(json.dumps({"error": f"unknown request {line.strip()!r}"}), flush=True)
+                continue
+            batch = int(words[1])
+            if batch not in cached:
+                cached[batch] = m.inputs(batch)
+                m.forward(m.w, cached[batch])  # warm-up, as in time_forward
+            t0 = time.perf_counter()
+            m.forward(m.w, cached[batch])
+            print(json.dumps({"batch": batch, "ms": (time.perf_counter() - t0) * 1e3}), flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", choices=["mpiformer", "mpinets"], required=True)
@@ -411,6 +444,7 @@ def main():
     ap.add_argument("--train", action="store_true", help="also time one training step")
     ap.add_argument("--train-batch", type=int, help="batch of the training step (default: the largest of --batches)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--serve", action="store_true", help="answer timing requests on stdin (module docstring)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     batches = [int(b) for b in args.batches.split(",") if b]
@@ -422,6 +456,10 @@ def main():
         sys.exit(1)
 
     m = Model(args.model, config(args.model, args.config), args.seed)
+    if args.serve:
+        serve(m, {"torch": torch.__version__, "threads": torch.get_num_threads(), "model": args.model,
+                  "config": args.config, **check})
+        return
     out = {"torch": torch.__version__, "threads": torch.get_num_threads(), "model": args.model, "config": args.config,
            "rows": [time_forward(m, b, args.reps) for b in batches], **check}
     if args.train:
