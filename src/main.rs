@@ -644,6 +644,24 @@ enum RobotCommand {
     },
 }
 
+/// The peak rates the per-dispatch breakdown's achieved fractions are of:
+/// a datasheet's figures, or (both flags absent) measured on the device.
+#[derive(clap::Args)]
+struct PeakArgs {
+    /// Peak GFLOP/s of the device (both --peak-* or neither).
+    #[arg(long, requires = "peak_gbs", value_parser = avoid_everything::args::positive)]
+    peak_gflops: Option<f64>,
+    /// Peak memory bandwidth, GB/s.
+    #[arg(long, requires = "peak_gflops", value_parser = avoid_everything::args::positive)]
+    peak_gbs: Option<f64>,
+}
+
+impl PeakArgs {
+    fn given(&self) -> Option<avoid_everything::gpu::Peaks> {
+        bench::peaks::given(self.peak_gflops, self.peak_gbs)
+    }
+}
+
 #[derive(Subcommand)]
 enum BenchCommand {
     /// Policy step latency (p50/p99) and throughput for the full MπFormer, with a per-op breakdown.
@@ -655,6 +673,8 @@ enum BenchCommand {
         /// Use the small test configuration instead of the paper's.
         #[arg(long)]
         small: bool,
+        #[command(flatten)]
+        peaks: PeakArgs,
         #[arg(long, default_value = "bench-out/policy.json")]
         json: PathBuf,
     },
@@ -671,6 +691,8 @@ enum BenchCommand {
         /// forwards of this script (needs python3 with torch and numpy).
         #[arg(long, num_args = 0..=1, default_missing_value = "tools/reference/bench_torch.py")]
         torch: Option<PathBuf>,
+        #[command(flatten)]
+        peaks: PeakArgs,
         #[arg(long, default_value = "bench-out/hz.json")]
         json: PathBuf,
     },
@@ -1150,6 +1172,7 @@ fn main() -> Result<()> {
                     reps,
                     batches,
                     small,
+                    peaks,
                     json,
                 },
         } => {
@@ -1166,6 +1189,7 @@ fn main() -> Result<()> {
                     reps,
                     batches,
                     config,
+                    peaks: peaks.given(),
                 },
                 |m| {
                     bar.set_message(m.to_string());
@@ -1182,6 +1206,7 @@ fn main() -> Result<()> {
                     batches,
                     small,
                     torch,
+                    peaks,
                     json,
                 },
         } => {
@@ -1193,6 +1218,7 @@ fn main() -> Result<()> {
                 bench::hz::Options::paper(reps, batches)
             };
             opts.torch_script = torch;
+            opts.peaks = peaks.given();
             let report = bench::hz::run(&gpu, &opts, |m| {
                 bar.set_message(m.to_string());
                 bar.inc(1);

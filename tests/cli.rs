@@ -448,7 +448,21 @@ fn bench_hz_puts_both_models_and_the_paper_side_by_side() {
         let row = &m["rows"][0];
         assert!(row["p50_ms"].as_f64().unwrap() > 0.0, "{m}");
         assert!(row["workspace_bytes"].as_u64().unwrap() > 1 << 20, "{m}");
+        // The breakdown carries each label's FLOPs and bytes and the peaks
+        // (measured here: no --peak-* flags) its fractions are of.
+        let b = &m["breakdown"];
+        assert!(b["peaks"]["gflops"].as_f64().unwrap() > 0.0, "{b}");
+        assert!(b["peaks"]["gbs"].as_f64().unwrap() > 0.0, "{b}");
+        let gemm_flops: u64 = b["entries"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|e| e["label"].as_str().unwrap().starts_with("gemm"))
+            .map(|e| e["flops"].as_u64().unwrap())
+            .sum();
+        assert!(gemm_flops > 1_000_000, "{b}");
     }
+    assert!(stdout.contains("| of peak |"), "{stdout}");
 }
 
 #[test]

@@ -13,7 +13,7 @@ use std::fmt;
 use crate::bench::policy::{measure_paired, BenchScene, Row};
 use crate::bench::torch::{TorchRow, TorchRun, TorchServer};
 use crate::error::Result;
-use crate::gpu::{Gpu, GpuInfo, ProfileReport};
+use crate::gpu::{Gpu, GpuInfo, Peaks, ProfileReport};
 use crate::model::any::NetWeights;
 use crate::model::config::MpiFormerConfig;
 use crate::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
@@ -48,6 +48,8 @@ pub struct Options {
     pub torch_script: Option<std::path::PathBuf>,
     /// The reference's name of the configs (`full` or `small`).
     pub torch_config: &'static str,
+    /// The peaks of the breakdowns' fractions (measured when not given).
+    pub peaks: Option<Peaks>,
 }
 
 impl Options {
@@ -60,6 +62,7 @@ impl Options {
             nets: MpiNetsConfig::default(),
             torch_script: None,
             torch_config: "full",
+            peaks: None,
         }
     }
 
@@ -72,6 +75,7 @@ impl Options {
             nets: MpiNetsConfig::small_on_robot(),
             torch_script: None,
             torch_config: "small_on_robot",
+            peaks: None,
         }
     }
 }
@@ -166,6 +170,16 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<
             breakdown,
             torch,
         });
+    }
+    progress("peak rates");
+    let peaks = opts
+        .peaks
+        .clone()
+        .or_else(|| crate::bench::peaks::measure(gpu).ok());
+    for m in &mut out {
+        if let Some(b) = m.breakdown.as_mut() {
+            b.peaks = peaks.clone();
+        }
     }
     Ok(Report {
         adapter: GpuInfo::of(gpu),

@@ -6,6 +6,7 @@ pub mod fuzz;
 pub mod gemm;
 pub mod hz;
 pub mod kinematics;
+pub mod peaks;
 pub mod perception;
 pub mod plan;
 pub mod policy;

@@ -7,7 +7,7 @@ use std::fmt;
 use std::time::{Duration, Instant};
 
 use crate::error::Result;
-use crate::gpu::{counters, Gpu, GpuInfo, ProfileReport, Profiler, Recorder};
+use crate::gpu::{counters, Gpu, GpuInfo, Peaks, ProfileReport, Profiler, Recorder};
 use crate::model::any::NetWeights;
 use crate::model::config::MpiFormerConfig;
 use crate::model::weights::MpiFormerWeights;
@@ -47,6 +47,8 @@ pub struct Options {
     pub reps: usize,
     pub batches: Vec<usize>,
     pub config: MpiFormerConfig,
+    /// The peaks of the breakdown's fractions (measured when not given).
+    pub peaks: Option<Peaks>,
 }
 
 impl Default for Options {
@@ -55,6 +57,7 @@ impl Default for Options {
             reps: 10,
             batches: vec![1, 16, 64],
             config: MpiFormerConfig::default(),
+            peaks: None,
         }
     }
 }
@@ -137,9 +140,10 @@ pub fn measure_paired(
         if profile && gpu.has_timestamps() {
             let mut profiler = Profiler::new(gpu, 512)?;
             let mut rec = Recorder::profiled(gpu, "profiled step", &mut profiler);
-            policy.net.record(&mut rec)?;
+            let (recorded, costs) = counters::trace(|| policy.net.record(&mut rec));
+            recorded?;
             rec.run()?;
-            breakdown = Some(profiler.report(gpu)?);
+            breakdown = Some(profiler.report(gpu)?.with_costs(&costs, None));
         }
         let p50 = percentile(&times, 0.5);
         Ok(Row {
@@ -182,6 +186,8 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<
         rows.push(row);
         breakdown = breakdown.or(profile);
     }
+    progress("peak rates");
+    let breakdown = crate::bench::peaks::attach(breakdown, gpu, &opts.peaks);
     Ok(Report {
         adapter: GpuInfo::of(gpu),
         config: opts.config.clone(),

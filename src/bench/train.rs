@@ -65,9 +65,14 @@ fn slowest_first(report: &ProfileReport, top: usize) -> ProfileReport {
             label: format!("({} other labels)", rest.len()),
             calls: rest.iter().map(|e| e.calls).sum(),
             total_ns: rest.iter().map(|e| e.total_ns).sum(),
+            flops: rest.iter().map(|e| e.flops).sum(),
+            bytes: rest.iter().map(|e| e.bytes).sum(),
         });
     }
-    ProfileReport { entries }
+    ProfileReport {
+        entries,
+        peaks: report.peaks.clone(),
+    }
 }
 
 /// The PyTorch reference's name of a benchmarked model and its config.

@@ -24,6 +24,6 @@ pub use context::{Gpu, Submission};
 pub use host::{HostCall, HostFn};
 pub use info::{list_adapters, GpuInfo};
 pub use kernel::{groups_for, strided_span, uniform, Access, Dispatch, Kernel, KernelDesc};
-pub use profiler::{ProfileEntry, ProfileReport, Profiler};
+pub use profiler::{Peaks, ProfileEntry, ProfileReport, Profiler};
 pub use readback::{ReadTicket, Readback, Readout};
 pub use recorder::Recorder;

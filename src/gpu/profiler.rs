@@ -30,15 +30,44 @@ pub struct ProfileEntry {
     pub label: String,
     pub calls: u32,
     pub total_ns: f64,
+    /// The label's FLOPs and bound storage bytes over its calls, when the
+    /// step was traced (`ProfileReport::with_costs`); 0 otherwise.
+    pub flops: u64,
+    pub bytes: u64,
 }
 
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct ProfileReport {
     /// In order of first appearance.
     pub entries: Vec<ProfileEntry>,
+    /// The peaks the achieved fractions are of, when known.
+    pub peaks: Option<Peaks>,
+}
+
+/// A device's peak rates: what a breakdown's achieved fractions are of.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Peaks {
+    pub gflops: f64,
+    /// Memory bandwidth, GB/s (read + write).
+    pub gbs: f64,
+    /// Where the figures come from ("measured: …", "given").
+    pub source: String,
 }
 
 impl ProfileReport {
+    /// The FLOPs and bytes of a traced recording of the same step
+    /// (`counters::trace`), summed per label, and the peaks to compare with.
+    pub fn with_costs(mut self, costs: &[counters::DispatchCost], peaks: Option<Peaks>) -> Self {
+        for e in &mut self.entries {
+            for c in costs.iter().filter(|c| c.label == e.label) {
+                e.flops += c.flops;
+                e.bytes += c.bytes;
+            }
+        }
+        self.peaks = peaks;
+        self
+    }
+
     pub fn total_ns(&self) -> f64 {
         self.entries.iter().map(|e| e.total_ns).sum()
     }
@@ -49,11 +78,23 @@ impl ProfileReport {
 
 impl fmt::Display for ProfileReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "| dispatch | calls | GPU µs | share |")?;
-        writeln!(f, "|---|---:|---:|---:|")?;
+        let costs = self.entries.iter().any(|e| e.flops > 0 || e.bytes > 0);
+        if !costs {
+            writeln!(f, "| dispatch | calls | GPU µs | share |")?;
+            writeln!(f, "|---|---:|---:|---:|")?;
+        } else {
+            // Bytes bound are an upper bound of the traffic, so GB/s and its
+            // share of the peak are upper bounds too.
+            writeln!(f, "| dispatch | calls | GPU µs | share | GFLOP | GFLOP/s | of peak | MB bound | GB/s (≤) | of peak |")?;
+            writeln!(f, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")?;
+        }
         let total = self.total_ns().max(1e-9);
+        let share = |rate: f64, peak: Option<f64>| match peak {
+            Some(p) if rate > 0.0 && p > 0.0 => format!("{:.0}%", 100.0 * rate / p),
+            _ => "–".to_string(),
+        };
         for e in &self.entries {
-            writeln!(
+            write!(
                 f,
                 "| {} | {} | {:.1} | {:.1}% |",
                 e.label,
@@ -61,8 +102,31 @@ impl fmt::Display for ProfileReport {
                 e.total_ns / 1e3,
                 100.0 * e.total_ns / total
             )?;
+            if costs {
+                let s = e.total_ns.max(1e-3) / 1e9;
+                let (gflops, gbs) = (e.flops as f64 / 1e9 / s, e.bytes as f64 / 1e9 / s);
+                write!(
+                    f,
+                    " {:.3} | {:.1} | {} | {:.1} | {:.1} | {} |",
+                    e.flops as f64 / 1e9,
+                    gflops,
+                    share(gflops, self.peaks.as_ref().map(|p| p.gflops)),
+                    e.bytes as f64 / 1e6,
+                    gbs,
+                    share(gbs, self.peaks.as_ref().map(|p| p.gbs)),
+                )?;
+            }
+            writeln!(f)?;
         }
-        writeln!(f, "| total | | {:.1} | |", total / 1e3)
+        writeln!(f, "| total | | {:.1} | |", total / 1e3)?;
+        if let (true, Some(p)) = (costs, &self.peaks) {
+            writeln!(
+                f,
+                "\nPeaks: {:.1} GFLOP/s, {:.1} GB/s ({}).",
+                p.gflops, p.gbs, p.source
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -224,6 +288,8 @@ fn summarise(labels: &[String], ns: impl Fn(usize) -> f64) -> ProfileReport {
                     label: label.clone(),
                     calls: 0,
                     total_ns: 0.0,
+                    flops: 0,
+                    bytes: 0,
                 }
             });
             e.calls += 1;
@@ -234,6 +300,7 @@ fn summarise(labels: &[String], ns: impl Fn(usize) -> f64) -> ProfileReport {
                 .into_iter()
                 .map(|l| by_label.remove(&l).expect("label seen"))
                 .collect(),
+            peaks: None,
         }
     }
 }
