@@ -4,7 +4,7 @@
 //!
 //!     cargo run --release --example expert_collisions -- DATA.hdf5 [--max 400]
 
-use avoid_everything::plan::dataset::ExpertSet;
+use avoid_everything::data::expert::ExpertSet;
 use avoid_everything::robot::Robot;
 use avoid_everything::scene::collision::{cpu, CollisionRule};
 

@@ -19,10 +19,10 @@
 use anyhow::{bail, Context};
 use glam::DMat4;
 
-use avoid_everything::eval::robot_for;
+use avoid_everything::data::expert::ExpertSet;
 use avoid_everything::gpu::Gpu;
 use avoid_everything::model::any::{ModelWeights, NetWeights};
-use avoid_everything::plan::dataset::ExpertSet;
+use avoid_everything::observe::robot_for;
 use avoid_everything::policy::{JointDelta, Observation, Policy};
 use avoid_everything::robot::Robot;
 use avoid_everything::train::step::{Trainer, TrainerOptions};

@@ -16,16 +16,18 @@ use rand::SeedableRng;
 
 use crate::error::Result;
 use crate::eval::report::{self, RunInfo};
-use crate::eval::{evaluate, max_primitives, robot_for, Evaluation, Observe};
+use crate::eval::{evaluate, Evaluation};
 use crate::gpu::Gpu;
 use crate::model::any::{ModelWeights, NetWeights};
 use crate::model::config::MpiFormerConfig;
 use crate::model::weights::MpiFormerWeights;
+use crate::observe::{robot_for, Observe};
 use crate::render::trajectory::trajectory_picture;
 use crate::robot::Robot;
 use crate::rollout::{Rollout, RolloutMode};
 use crate::scene::collision::{self, CollisionRule};
 use crate::scene::env::{generate_set, EnvKind, EnvOptions};
+use crate::scene::max_primitives;
 use crate::scene::Problem;
 
 /// Which model the demo runs.

@@ -5,6 +5,9 @@ use std::path::PathBuf;
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
+/// What makes a forward overflow, for the error a non-finite Δq raises.
+pub const NON_FINITE_HINT: &str = "the forward overflowed: the weights may hold values too large for f32 arithmetic (a diverged training run: see its log.csv) or the observation may lie far outside what the model was trained on";
+
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// No adapter matched the requested choice.

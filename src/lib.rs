@@ -3,12 +3,14 @@
 
 pub mod args;
 pub mod bench;
+pub mod data;
 pub mod demo;
 pub mod error;
 pub mod eval;
 pub mod fsutil;
 pub mod gpu;
 pub mod model;
+pub mod observe;
 pub mod perception;
 pub mod plan;
 pub mod policy;
@@ -18,6 +20,7 @@ pub mod robot;
 pub mod rollout;
 pub mod scene;
 pub mod selftest;
+pub mod tensor_file;
 pub mod testing;
 pub mod train;
 

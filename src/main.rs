@@ -1558,7 +1558,7 @@ fn eval(
 ) -> Result<()> {
     use avoid_everything::eval::{self, report};
     let full = Robot::panda()?;
-    let robot = eval::robot_for(&full, w.robot_points())?;
+    let robot = avoid_everything::observe::robot_for(&full, w.robot_points())?;
     let set = eval::load_problems(problems, &full)
         .with_context(|| format!("loading {}", problems.display()))?;
     let batch = batch.clamp(1, set.len().max(1));
@@ -1568,7 +1568,7 @@ fn eval(
         net,
         &robot,
         avoid_everything::rollout::RolloutMode::EVALUATION,
-        eval::max_primitives(&set),
+        avoid_everything::scene::max_primitives(&set),
     )?;
     let info = report::RunInfo {
         adapter: avoid_everything::gpu::GpuInfo::of(gpu).summary(),
@@ -1582,7 +1582,7 @@ fn eval(
     let mut runs = vec![(
         "fully observed (points on the primitives)",
         "",
-        eval::Observe::FullyObserved {
+        avoid_everything::observe::Observe::FullyObserved {
             seed: observation_seed,
         },
     )];
@@ -1590,7 +1590,7 @@ fn eval(
         runs.push((
             "partially observed (one randomised depth camera per problem, robot masked)",
             "-depth",
-            eval::Observe::Depth {
+            avoid_everything::observe::Observe::Depth {
                 seed: observation_seed,
                 jitter: avoid_everything::perception::camera::CameraJitter::default(),
             },
@@ -1639,9 +1639,9 @@ fn rope_collect(
 ) -> Result<()> {
     use avoid_everything::rollout::{collect, correct, Rollout, RolloutMode};
     let full = Robot::panda()?;
-    let robot = avoid_everything::eval::robot_for(&full, w.robot_points())?;
+    let robot = avoid_everything::observe::robot_for(&full, w.robot_points())?;
     let bytes = std::fs::read(data).with_context(|| format!("reading {}", data.display()))?;
-    let file = avoid_everything::eval::official::read_file(&bytes, &full)
+    let file = avoid_everything::data::official::read_file(&bytes, &full)
         .with_context(|| format!("loading {}", data.display()))?;
     if file.key == "satisfiable_problems" {
         anyhow::bail!(
@@ -1649,13 +1649,13 @@ fn rope_collect(
             data.display()
         );
     }
-    let max_prims = avoid_everything::eval::max_primitives(&file.problems);
+    let max_prims = avoid_everything::scene::max_primitives(&file.problems);
     let net = w.build(gpu, batch.max(1))?;
     let mut rollout = Rollout::new(gpu, net, &robot, RolloutMode::ROPE, max_prims)?;
     let opts = collect::CollectOptions {
         max_states,
         seed,
-        observe: avoid_everything::eval::Observe::FullyObserved { seed },
+        observe: avoid_everything::observe::Observe::FullyObserved { seed },
         correct: correct::CorrectOptions {
             optimizer,
             ..correct::CorrectOptions::default()

@@ -7,13 +7,14 @@
 //! encoder, submits once and maps once. Radians in, radians out: joints are
 //! normalised with the Real limits inside.
 
-use glam::{DMat3, DMat4};
+use glam::DMat4;
 
 use crate::error::{Error, Result};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Readback, Recorder};
 use crate::model::any::NetWeights;
 use crate::model::net::PolicyNet;
 use crate::robot::kinematics::{pose_rows, FkStep, GpuPointSet, GpuRobot, POSE_FLOATS};
+use crate::robot::pose::check_rigid;
 use crate::robot::JointLimits;
 use crate::robot::Robot;
 
@@ -52,8 +53,7 @@ pub struct Policy {
     readback: Readback,
 }
 
-/// What makes a forward overflow, for the error a non-finite Δq raises.
-pub const NON_FINITE_HINT: &str = "the forward overflowed: the weights may hold values too large for f32 arithmetic (a diverged training run: see its log.csv) or the observation may lie far outside what the model was trained on";
+pub use crate::error::NON_FINITE_HINT;
 
 /// Checks one input of a policy step or rollout (`what` names it): a
 /// configuration inside `limits`, a rigid target pose, exactly `obstacles`
@@ -88,33 +88,6 @@ pub fn check_input(
         return Err(Error::invalid(
             format!("{what} obstacle points"),
             format!("point {p} is not finite"),
-        ));
-    }
-    Ok(())
-}
-
-/// Errors unless `m` is a rigid transform (orthonormal rotation, det 1, last row 0 0 0 1).
-pub fn check_rigid(m: DMat4, what: &str) -> Result<()> {
-    let r = DMat3::from_mat4(m);
-    let err = (r * r.transpose() - DMat3::IDENTITY)
-        .to_cols_array()
-        .iter()
-        .fold(0.0f64, |a, v| a.max(v.abs()));
-    let row = m.row(3);
-    if !m.to_cols_array().iter().all(|v| v.is_finite())
-        || err > 1e-4
-        || (r.determinant() - 1.0).abs() > 1e-4
-        || (row - glam::DVec4::new(0.0, 0.0, 0.0, 1.0))
-            .abs()
-            .max_element()
-            > 1e-9
-    {
-        return Err(Error::invalid(
-            what,
-            format!(
-                "not a rigid transform (‖RRᵀ − I‖ = {err:.1e}, det {:.6}, last row {row:?})",
-                r.determinant()
-            ),
         ));
     }
     Ok(())

@@ -322,3 +322,16 @@ mod tests {
         );
     }
 }
+
+/// The committed small fixtures of both models (compiled in: a user's
+/// `avoid selftest` and the fuzzer need no files).
+pub const COMMITTED_FIXTURES: [(&str, &[u8]); 2] = [
+    (
+        "assets/fixtures/mpiformer_small.safetensors",
+        include_bytes!("../assets/fixtures/mpiformer_small.safetensors"),
+    ),
+    (
+        "assets/fixtures/mpinets_small.safetensors",
+        include_bytes!("../assets/fixtures/mpinets_small.safetensors"),
+    ),
+];

@@ -6,7 +6,7 @@
 //! drops states the 5 mm expert plans from.
 
 use avoid_everything::bench::train::synthetic_data;
-use avoid_everything::plan::dataset::ExpertSet;
+use avoid_everything::data::expert::ExpertSet;
 use avoid_everything::plan::expert::{ExpertOptions, Planner};
 use avoid_everything::plan::validity::{Validity, CONSERVATIVE_BUFFER_M, PLANNING_BUFFER_M};
 use avoid_everything::robot::Robot;

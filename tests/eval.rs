@@ -4,8 +4,9 @@
 
 use std::process::Command;
 
+use avoid_everything::data::official;
+use avoid_everything::eval::load_problems;
 use avoid_everything::eval::metrics::{pose_errors, ProblemResult, Summary};
-use avoid_everything::eval::{load_problems, official};
 use avoid_everything::robot::Robot;
 use avoid_everything::scene::env::EnvKind;
 use avoid_everything::scene::ProblemSet;

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use avoid_everything::plan::dataset::ExpertSet;
+use avoid_everything::data::expert::ExpertSet;
 use avoid_everything::plan::gen::split::{merge, scenes, split};
 use avoid_everything::plan::gen::{run, GenOptions, Shard};
 use avoid_everything::plan::smooth::TIMESTEP_S;

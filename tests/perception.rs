@@ -259,9 +259,10 @@ fn downsampling_draws_without_replacement() {
 #[test]
 fn depth_observations_lie_on_the_obstacles_and_follow_the_seed() {
     testing::each_device(|| {
-        use avoid_everything::eval::{
-            load_problems, max_primitives, Observe, Observer, DEPTH_BOUNDS,
-        };
+        use avoid_everything::eval::load_problems;
+        use avoid_everything::observe::{Observe, Observer};
+        use avoid_everything::perception::depth::DEPTH_BOUNDS;
+        use avoid_everything::scene::max_primitives;
         let gpu = testing::gpu();
         let robot = Robot::panda().unwrap();
         let problems = load_problems(

@@ -4,7 +4,7 @@
 
 use std::process::Command;
 
-use avoid_everything::eval::official;
+use avoid_everything::data::official;
 use avoid_everything::robot::Robot;
 use avoid_everything::rollout::collect::expert_states;
 use avoid_everything::scene::collision::{self, CollisionRule};

@@ -3,8 +3,8 @@
 //! robot model — robot points at the noisy q, gripper points at the target,
 //! obstacle points on the sample's own scene.
 
+use avoid_everything::data::expert::ExpertSet;
 use avoid_everything::gpu::Recorder;
-use avoid_everything::plan::dataset::ExpertSet;
 use avoid_everything::robot::Robot;
 use avoid_everything::scene::env::{generate_set, EnvKind, EnvOptions};
 use avoid_everything::testing;

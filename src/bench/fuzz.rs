@@ -69,7 +69,7 @@ pub fn targets(gpu: &Gpu) -> Result<Vec<Target<'_>>> {
         false,
         Box::new(|b| weights_values(&ModelWeights::from_safetensors(b, None)?)),
     ));
-    let [(_, former), (_, nets)] = crate::selftest::parity::COMMITTED;
+    let [(_, former), (_, nets)] = crate::testing::COMMITTED_FIXTURES;
     t.push(Target::new(
         "weights (MπNets)",
         prefixed(nets, "w.")?,
@@ -83,7 +83,7 @@ pub fn targets(gpu: &Gpu) -> Result<Vec<Target<'_>>> {
         false,
         Box::new(move |b| {
             let out = crate::model::infer::infer(gpu, &weights, b, FpsStart::First)?;
-            let st = crate::model::tensor_file::deserialize(&out).map_err(|e| Error::Format {
+            let st = crate::tensor_file::deserialize(&out).map_err(|e| Error::Format {
                 what: "infer output".into(),
                 message: e,
             })?;
@@ -164,7 +164,7 @@ pub fn targets(gpu: &Gpu) -> Result<Vec<Target<'_>>> {
             bytes.to_vec(),
             false,
             Box::new(move |b| {
-                let data = crate::eval::official::read_file(b, &robot)?;
+                let data = crate::data::official::read_file(b, &robot)?;
                 Ok(data.rows.iter().flatten().flatten().copied().collect())
             }),
         ));
@@ -419,8 +419,7 @@ fn weights_values(w: &ModelWeights) -> Result<Vec<f64>> {
 
 /// The tensors of a fixture named with `prefix`, under their short names.
 fn prefixed(fixture: &[u8], prefix: &str) -> Result<Vec<u8>> {
-    let st = crate::model::tensor_file::deserialize(fixture)
-        .map_err(|e| Error::invalid("fixture", e))?;
+    let st = crate::tensor_file::deserialize(fixture).map_err(|e| Error::invalid("fixture", e))?;
     let views: Vec<_> = st
         .names()
         .into_iter()
@@ -434,8 +433,7 @@ fn prefixed(fixture: &[u8], prefix: &str) -> Result<Vec<u8>> {
 
 /// The forward arguments of the MπFormer fixture, as `avoid infer` takes them.
 fn observation(fixture: &[u8]) -> Result<Vec<u8>> {
-    let st = crate::model::tensor_file::deserialize(fixture)
-        .map_err(|e| Error::invalid("fixture", e))?;
+    let st = crate::tensor_file::deserialize(fixture).map_err(|e| Error::invalid("fixture", e))?;
     let views: Vec<_> = ["point_cloud", "point_cloud_labels", "q", "bounds"]
         .iter()
         .map(|n| {

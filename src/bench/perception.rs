@@ -49,7 +49,7 @@ pub fn run(
     let k = Intrinsics::default();
     let camera = DepthCamera::for_env(EnvKind::Cubby, CameraJitter::default(), &mut rng).pose;
     let q = robot.neutral.clone();
-    let bounds = crate::eval::DEPTH_BOUNDS;
+    let bounds = crate::perception::depth::DEPTH_BOUNDS;
     let mut rows = Vec::new();
     for &b in batches {
         progress(&format!("depth frames, B = {b}"));

@@ -84,7 +84,7 @@ pub fn run(
     progress: impl Fn(f64),
 ) -> Result<Report> {
     use crate::model::any::NetWeights;
-    let robot = crate::eval::robot_for(&Robot::panda()?, weights.robot_points())?;
+    let robot = crate::observe::robot_for(&Robot::panda()?, weights.robot_points())?;
     let problems = problems(&robot)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let n = weights.obstacle_points();

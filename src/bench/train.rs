@@ -14,12 +14,12 @@ use std::time::Instant;
 use rand::SeedableRng;
 
 use crate::bench::torch::PairedRatio;
+use crate::data::expert::ExpertSet;
 use crate::error::Result;
 use crate::gpu::{counters, Gpu, GpuInfo, ProfileEntry, ProfileReport, Profiler};
 use crate::model::any::ModelWeights;
 use crate::model::config::MpiFormerConfig;
 use crate::model::weights::MpiFormerWeights;
-use crate::plan::dataset::ExpertSet;
 use crate::robot::Robot;
 use crate::scene::env::{generate_set, EnvKind, EnvOptions};
 use crate::train::step::{Trainer, TrainerOptions};

@@ -9,6 +9,7 @@ mod context;
 pub mod counters;
 pub mod gemm;
 pub mod groupnorm;
+pub mod hash;
 pub mod host;
 mod info;
 mod kernel;

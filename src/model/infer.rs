@@ -66,7 +66,7 @@ pub fn infer(
 
 /// MπNets' `forward(xyz [B, N, 4], q [B, 7])`.
 fn infer_mpinets(gpu: &Gpu, weights: &MpiNetsWeights, observation: &[u8]) -> Result<Vec<u8>> {
-    let st = crate::model::tensor_file::deserialize(observation).map_err(fail)?;
+    let st = crate::tensor_file::deserialize(observation).map_err(fail)?;
     let (shape, xyz) = input(
         &st,
         "xyz",
@@ -109,7 +109,7 @@ fn run_and_write(
         "delta_q (batch row, joint)",
         &delta,
         7,
-        crate::policy::NON_FINITE_HINT,
+        crate::error::NON_FINITE_HINT,
     )?;
     let view = safetensors::tensor::TensorView::new(
         safetensors::Dtype::F32,
@@ -127,7 +127,7 @@ fn infer_mpiformer(
     observation: &[u8],
     start: FpsStart,
 ) -> Result<Vec<u8>> {
-    let st = crate::model::tensor_file::deserialize(observation).map_err(fail)?;
+    let st = crate::tensor_file::deserialize(observation).map_err(fail)?;
     let (shape, cloud) = input(
         &st,
         "point_cloud",

@@ -14,7 +14,6 @@ pub mod mpinets;
 pub mod net;
 pub mod sa;
 pub mod sampling;
-pub mod tensor_file;
 pub mod tokens;
 pub mod transformer;
 pub mod weights;

@@ -9,7 +9,7 @@ use crate::gpu::{groups_for, strided_span, uniform, Access, Dispatch, Gpu, GpuTe
 
 const LN: &str = include_str!("../../shaders/layernorm.wgsl");
 const ATTN: &str = include_str!("../../shaders/attention.wgsl");
-const HASH: &str = crate::train::dropout::HASH;
+const HASH: &str = crate::gpu::hash::WGSL;
 
 /// torch.nn.LayerNorm's default.
 pub const LN_EPS: f32 = 1e-5;
@@ -56,10 +56,10 @@ impl AttnParams {
     }
 
     /// With probability dropout at `rate` under `seed` (the mask of element
-    /// ((b·H + h)·L + i)·L + j is `train::dropout::cpu::keep(seed, ·, rate)`).
+    /// ((b·H + h)·L + i)·L + j is `gpu::hash::keep(seed, ·, rate)`).
     pub fn with_dropout(mut self, seed: u32, rate: f64) -> Self {
         self.dropout_seed = seed;
-        self.dropout_threshold = crate::train::dropout::threshold(rate);
+        self.dropout_threshold = crate::gpu::hash::threshold(rate);
         self
     }
 }
@@ -224,9 +224,9 @@ mod host {
     use rayon::prelude::*;
 
     use super::{AttnParams, LnParams};
+    use crate::gpu::hash::hash;
     use crate::gpu::host::lanes::{sum, sum_sq_dev};
     use crate::gpu::HostCall;
-    use crate::train::dropout::cpu::hash;
 
     /// Lanes of the split sums (8 independent accumulators vectorise; a
     /// single f32 chain does not).

@@ -232,8 +232,8 @@ pub fn read_tensors(
         what: what.into(),
         message: m,
     };
-    let (_, header) = crate::model::tensor_file::read_metadata(bytes).map_err(fail)?;
-    let st = crate::model::tensor_file::deserialize(bytes).map_err(fail)?;
+    let (_, header) = crate::tensor_file::read_metadata(bytes).map_err(fail)?;
+    let st = crate::tensor_file::deserialize(bytes).map_err(fail)?;
     let mut found: BTreeMap<String, Tensor> = BTreeMap::new();
     for name in st.names() {
         let short = name.strip_prefix(prefix).unwrap_or(name).to_string();

@@ -20,6 +20,9 @@ use crate::robot::Robot;
 use crate::scene::collision::GpuScenes;
 use crate::scene::Obstacles;
 
+/// The workspace the depth points are cropped to (MπFormer's pc_bounds).
+pub const DEPTH_BOUNDS: [[f32; 3]; 2] = [[-1.5, -1.5, -0.1], [1.5, 1.5, 1.5]];
+
 mod host;
 
 const SDF_COMMON: &str = include_str!("../../shaders/sdf_common.wgsl");
@@ -267,7 +270,7 @@ impl DepthRig {
         let scenes: Vec<&Obstacles> = (0..b).map(|i| pick(i).obstacles).collect();
         let mut q = Vec::with_capacity(b * 7);
         for i in 0..b {
-            crate::policy::check_rigid(pick(i).camera, &format!("view {i} camera pose"))?;
+            crate::robot::pose::check_rigid(pick(i).camera, &format!("view {i} camera pose"))?;
             let at = pick(i).q.unwrap_or(&self.neutral);
             q.extend(at.iter().map(|&v| v as f32));
         }
@@ -335,7 +338,7 @@ impl DepthRig {
                     format!("pixel {k} is {}", f.depth[k]),
                 ));
             }
-            crate::policy::check_rigid(f.camera, &format!("frame {i} camera pose"))?;
+            crate::robot::pose::check_rigid(f.camera, &format!("frame {i} camera pose"))?;
         }
         for i in 0..b {
             depth.extend_from_slice(pick(i).depth);
@@ -539,7 +542,7 @@ impl DepthObserver {
     ) -> Result<Self> {
         use rand::SeedableRng;
         Ok(DepthObserver {
-            rig: DepthRig::new(gpu, robot, 1, 1, intrinsics, crate::eval::DEPTH_BOUNDS)?,
+            rig: DepthRig::new(gpu, robot, 1, 1, intrinsics, DEPTH_BOUNDS)?,
             n,
             downsample,
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),

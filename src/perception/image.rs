@@ -18,7 +18,7 @@ pub fn load_depth(path: &Path, k: &Intrinsics) -> Result<Vec<f32>> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let is_st = path.extension().and_then(|e| e.to_str()) == Some("safetensors");
     let (w, h, depth) = if is_st {
-        let st = crate::model::tensor_file::deserialize(&bytes).map_err(|e| bad(path, e))?;
+        let st = crate::tensor_file::deserialize(&bytes).map_err(|e| bad(path, e))?;
         let t = st.tensor("depth").map_err(|_| {
             bad(
                 path,

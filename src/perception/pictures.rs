@@ -23,14 +23,14 @@ pub fn depth_pictures(
     seed: u64,
     out: &Path,
 ) -> Result<Vec<PathBuf>> {
-    let max_prims = crate::eval::max_primitives(problems);
+    let max_prims = crate::scene::max_primitives(problems);
     let mut rig = DepthRig::new(
         gpu,
         robot,
         1,
         max_prims,
         Default::default(),
-        crate::eval::DEPTH_BOUNDS,
+        crate::perception::depth::DEPTH_BOUNDS,
     )?;
     let mut written = Vec::new();
     for (i, p) in problems.iter().enumerate() {

@@ -14,7 +14,7 @@ use crate::plan::smooth::{smooth, SmoothOptions};
 use crate::plan::validity::Validity;
 
 /// The data's longest trajectory (samples).
-pub const SEQUENCE_LENGTH: usize = 60;
+pub const SEQUENCE_LENGTH: usize = crate::data::expert::SEQUENCE_LENGTH;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]

@@ -7,7 +7,6 @@
 
 pub mod bspline;
 pub mod curve;
-pub mod dataset;
 pub mod expert;
 pub mod gen;
 pub mod ramp;

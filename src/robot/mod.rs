@@ -7,6 +7,7 @@ pub mod kinematics;
 pub mod limits;
 pub mod model;
 pub mod points;
+pub mod pose;
 pub mod report;
 pub mod self_collision;
 pub mod spheres;

@@ -201,9 +201,9 @@ impl PointSets {
             what: "point sets (safetensors)".into(),
             message: m,
         };
-        let (_, header) = crate::model::tensor_file::read_metadata(bytes).map_err(fail)?;
+        let (_, header) = crate::tensor_file::read_metadata(bytes).map_err(fail)?;
         let meta = header.metadata().clone().unwrap_or_default();
-        let st = crate::model::tensor_file::deserialize(bytes).map_err(fail)?;
+        let st = crate::tensor_file::deserialize(bytes).map_err(fail)?;
         let mut sets = Vec::new();
         for name in SET_NAMES {
             let points = st

@@ -18,14 +18,13 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
 use crate::error::{Error, Result};
-use crate::eval::{observe, Observe};
 use crate::gpu::Gpu;
 use crate::model::net::PolicyNet;
-use crate::robot::kinematics::pose_rows;
+use crate::observe::{observe, Observe};
 use crate::robot::Robot;
-use crate::rollout::correct::{CorrectOptions, Correction, Corrector};
-use crate::rollout::kernels::cpu::reaches;
-use crate::rollout::{Rollout, RolloutMode, RolloutProblem};
+use crate::rollout::correct::{CorrectOptions, Corrector};
+use crate::rollout::rope_round::{rope_round, RopeStart, RoundStats};
+use crate::rollout::{Rollout, RolloutMode};
 use crate::scene::Problem;
 
 /// An expert state: problem `problem`, trajectory row `t` (its supervision is row t + 1).
@@ -58,6 +57,20 @@ pub struct CollectStats {
     pub corrections_exhausted: usize,
     pub batches: usize,
     pub early_exits: usize,
+}
+
+impl CollectStats {
+    fn add(&mut self, r: &RoundStats) {
+        self.batches += 1;
+        self.early_exits += r.early_exit as usize;
+        self.skipped_reaching += r.skipped_reaching;
+        self.rollouts += r.rolled_out;
+        self.reached += r.reached;
+        self.collisions += r.collided;
+        self.corrections_succeeded += r.corrections_succeeded;
+        self.corrections_given_up += r.corrections_given_up;
+        self.corrections_exhausted += r.corrections_exhausted;
+    }
 }
 
 /// One corrected example (radians).
@@ -131,70 +144,23 @@ pub fn collect<N: PolicyNet>(
                 )?);
             }
         }
-        let targets: Vec<_> = chunk
+        let starts: Vec<RopeStart> = chunk
             .iter()
-            .map(|s| problems[s.problem].target.matrix())
-            .collect();
-        let batch: Vec<RolloutProblem> = chunk
-            .iter()
-            .zip(&targets)
-            .map(|(s, &target)| {
-                let next = &rows[s.problem][s.t + 1];
-                let skip = reaches(
-                    &pose_rows(robot.target_pose(next)?).concat(),
-                    &pose_rows(target).concat(),
-                );
-                Ok(RolloutProblem {
-                    start: &rows[s.problem][s.t],
-                    target,
-                    obstacles: &problems[s.problem].obstacles,
-                    obstacle_points: &points[&s.problem],
-                    skip,
-                })
+            .map(|s| RopeStart {
+                state: &rows[s.problem][s.t],
+                expert_next: &rows[s.problem][s.t + 1],
+                target: problems[s.problem].target.matrix(),
+                obstacles: &problems[s.problem].obstacles,
+                obstacle_points: &points[&s.problem],
             })
-            .collect::<Result<_>>()?;
-        let skipped = batch.iter().filter(|p| p.skip).count();
-        stats.skipped_reaching += skipped;
-        stats.rollouts += batch.len() - skipped;
-        let run = rollout.run(gpu, &batch, &mut |_| {})?;
-        stats.batches += 1;
-        stats.early_exits += run.early_exit as usize;
-        stats.reached += run
-            .outcomes
-            .iter()
-            .filter(|o| o.reached_at().is_some())
-            .count();
-        let hits: Vec<(usize, &crate::rollout::Outcome)> = run
-            .outcomes
-            .iter()
-            .enumerate()
-            .filter(|(_, o)| o.colliding.is_some())
             .collect();
-        stats.collisions += hits.len();
-        for g in hits.chunks(group) {
-            let configs: Vec<Vec<f64>> = g
-                .iter()
-                .map(|(_, o)| o.colliding.clone().expect("filtered"))
-                .collect();
-            let scenes: Vec<_> = g
-                .iter()
-                .map(|(i, _)| &problems[chunk[*i].problem].obstacles)
-                .collect();
-            match corrector.correct(gpu, &configs, &scenes)? {
-                Correction::Succeeded { configs: fixed, .. } => {
-                    stats.corrections_succeeded += g.len();
-                    for ((i, o), next) in g.iter().zip(fixed) {
-                        examples.push(CorrectedExample {
-                            problem: chunk[*i].problem,
-                            state: o.preceding.clone(),
-                            next,
-                        });
-                    }
-                }
-                Correction::GaveUp { .. } => stats.corrections_given_up += g.len(),
-                Correction::Exhausted { .. } => stats.corrections_exhausted += g.len(),
-            }
-        }
+        let (corrected, round) = rope_round(gpu, rollout, corrector, robot, &starts, group)?;
+        stats.add(&round);
+        examples.extend(corrected.into_iter().map(|c| CorrectedExample {
+            problem: chunk[c.start].problem,
+            state: c.state,
+            next: c.next,
+        }));
         progress(c + 1, states.len().div_ceil(b));
     }
     Ok((examples, stats))

@@ -405,7 +405,7 @@ impl<N: PolicyNet> Rollout<N> {
                     &format!("problem {i}'s rollout (state, joint)"),
                     states,
                     7,
-                    crate::policy::NON_FINITE_HINT,
+                    crate::error::NON_FINITE_HINT,
                 )?;
                 let trajectory = (0..written)
                     .map(|t| {

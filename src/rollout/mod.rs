@@ -7,5 +7,6 @@ pub mod collect;
 pub mod correct;
 pub mod engine;
 pub mod kernels;
+pub mod rope_round;
 
 pub use engine::{Outcome, Rollout, RolloutMode, RolloutProblem, RolloutRun};

@@ -18,7 +18,7 @@ use std::path::Path;
 use glam::{DMat3, DMat4, DQuat, DVec3};
 
 use crate::error::{Error, Result};
-use crate::scene::env::EnvKind;
+use crate::scene::kind::EnvKind;
 use crate::scene::Obstacles;
 
 pub const FORMAT: &str = "avoid-everything/problems/1";

@@ -22,16 +22,18 @@ use parity::ParityRow;
 use crate::bench::policy::BenchScene;
 use crate::bench::train::synthetic_data;
 use crate::error::{Error, Result};
-use crate::eval::{evaluate, max_primitives, robot_for, Observe};
+use crate::eval::evaluate;
 use crate::gpu::twin::{TwinRow, DEFAULT_TOLERANCE};
 use crate::gpu::{Gpu, GpuInfo};
 use crate::model::any::{ModelWeights, NetWeights};
 use crate::model::config::MpiFormerConfig;
 use crate::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
 use crate::model::weights::MpiFormerWeights;
+use crate::observe::{robot_for, Observe};
 use crate::policy::{Observation, Policy};
 use crate::robot::Robot;
 use crate::rollout::{Rollout, RolloutMode};
+use crate::scene::max_primitives;
 use crate::train::step::{Trainer, TrainerOptions};
 
 #[derive(Clone, Debug)]

@@ -74,18 +74,8 @@ fn forward(gpu: &Gpu, f: &Fixture) -> crate::Result<(String, usize, Vec<f32>)> {
     }
 }
 
-/// The committed small fixtures of both models (compiled in: a user's
-/// `avoid selftest` needs no files).
-pub const COMMITTED: [(&str, &[u8]); 2] = [
-    (
-        "assets/fixtures/mpiformer_small.safetensors",
-        include_bytes!("../../assets/fixtures/mpiformer_small.safetensors"),
-    ),
-    (
-        "assets/fixtures/mpinets_small.safetensors",
-        include_bytes!("../../assets/fixtures/mpinets_small.safetensors"),
-    ),
-];
+/// The committed small fixtures of both models (`testing`).
+pub use crate::testing::COMMITTED_FIXTURES as COMMITTED;
 
 fn failed(fixture: String, error: String) -> ParityRow {
     ParityRow {

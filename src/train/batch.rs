@@ -11,9 +11,9 @@ use glam::DMat4;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
+use crate::data::expert::ExpertSet;
 use crate::error::{Error, Result};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
-use crate::plan::dataset::ExpertSet;
 use crate::robot::kinematics::{pose_rows, FkStep, GpuPointSet, GpuRobot};
 use crate::robot::Robot;
 use crate::scene::collision::GpuScenes;

@@ -14,7 +14,47 @@ use crate::model::mpinets::MpiNetsConfig;
 use crate::train::adamw::{AdamWOptions, Decay, Restart};
 use crate::train::dropout::DROPOUT;
 use crate::train::loss::ClampGradient;
-use crate::train::run::{ModelChoice, TrainOptions, ValidationOptions};
+
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    pub data: PathBuf,
+    pub out: PathBuf,
+    /// Total optimiser steps of the run (a resume continues up to it).
+    pub steps: u64,
+    pub batch: usize,
+    /// The model for a fresh run without `init`.
+    pub model: ModelChoice,
+    /// Weights to start from (a fresh run only).
+    pub init: Option<PathBuf>,
+    pub seed: u64,
+    pub adamw: AdamWOptions,
+    /// The transformer's dropout rate.
+    pub dropout: f64,
+    /// The loss's gradient through the clamp of the predicted state.
+    pub clamp_gradient: crate::train::loss::ClampGradient,
+    pub checkpoint_every: u64,
+    pub validation: Option<ValidationOptions>,
+    pub resume: bool,
+    /// What the options were resolved from (written as `train.toml`).
+    pub settings: TrainSettings,
+}
+
+/// Validation rollouts: before the first step of a fresh run, every `every`
+/// steps, and at the end.
+#[derive(Clone, Debug)]
+pub struct ValidationOptions {
+    pub problems: PathBuf,
+    pub every: u64,
+    pub count: usize,
+    pub batch: usize,
+}
+
+/// Which model a fresh run initialises.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ModelChoice {
+    MpiFormer(MpiFormerConfig),
+    MpiNets(MpiNetsConfig),
+}
 
 /// Which network `avoid train` trains.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]

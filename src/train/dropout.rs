@@ -9,8 +9,9 @@ use crate::error::{Error, Result};
 use crate::gpu::{uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
 
 const SRC: &str = include_str!("../../shaders/dropout.wgsl");
-/// The counter-based hash (shared with the surface sampler).
-pub const HASH: &str = include_str!("../../shaders/hash.wgsl");
+/// The counter-based hash (shared with the surface sampler and attention).
+pub const HASH: &str = crate::gpu::hash::WGSL;
+pub use crate::gpu::hash::threshold;
 
 /// The transformer's rate (spec-models §1.2.4).
 pub const DROPOUT: f64 = 0.1;
@@ -24,12 +25,6 @@ struct DropParams {
     accumulate: u32,
     scale: f32,
     _pad1: [u32; 3],
-}
-
-/// The kernels' keep threshold for `rate`: element i survives when
-/// hash(seed, i) ≥ it (0 keeps everything).
-pub fn threshold(rate: f64) -> u32 {
-    (rate * 4_294_967_296.0).round().min(u32::MAX as f64) as u32
 }
 
 fn params(n: usize, seed: u32, rate: f64, accumulate: bool) -> DropParams {
@@ -171,23 +166,8 @@ mod host {
     }
 }
 
+/// The hash and the mask on the CPU (`gpu::hash`), under the names the
+/// training code uses.
 pub mod cpu {
-    /// The kernel's hash.
-    pub fn hash(seed: u32, i: u32) -> u32 {
-        let state = (i ^ seed.wrapping_mul(0x9e37_79b9))
-            .wrapping_mul(747_796_405)
-            .wrapping_add(2_891_336_453);
-        let word = ((state >> ((state >> 28) + 4)) ^ state).wrapping_mul(277_803_737);
-        (word >> 22) ^ word
-    }
-
-    /// The kernels' `uniform01`: [0, 1) from the hash's top 24 bits.
-    pub fn uniform01(seed: u32, i: u32) -> f64 {
-        (hash(seed, i) >> 8) as f64 / 16_777_216.0
-    }
-
-    /// Whether element i survives at `rate` with `seed`.
-    pub fn keep(seed: u32, i: u32, rate: f64) -> bool {
-        hash(seed, i) >= super::threshold(rate)
-    }
+    pub use crate::gpu::hash::{hash, keep, uniform01};
 }

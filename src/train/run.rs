@@ -20,55 +20,21 @@ use std::time::Instant;
 
 use rand::SeedableRng;
 
+use crate::data::expert::ExpertSet;
 use crate::error::{Error, Result};
 use crate::eval::Summary;
 use crate::fsutil::write_atomic;
 use crate::gpu::Gpu;
 use crate::model::any::{ModelWeights, NetWeights};
-use crate::model::config::MpiFormerConfig;
-use crate::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
+use crate::model::mpinets::MpiNetsWeights;
 use crate::model::weights::MpiFormerWeights;
-use crate::plan::dataset::ExpertSet;
 use crate::robot::Robot;
-use crate::train::adamw::AdamWOptions;
-use crate::train::config::TrainSettings;
 use crate::train::loss::LossTerms;
 use crate::train::step::{Trainer, TrainerOptions};
 use crate::train::validate::Validation;
 
-#[derive(Clone, Debug)]
-pub struct TrainOptions {
-    pub data: PathBuf,
-    pub out: PathBuf,
-    /// Total optimiser steps of the run (a resume continues up to it).
-    pub steps: u64,
-    pub batch: usize,
-    /// The model for a fresh run without `init`.
-    pub model: ModelChoice,
-    /// Weights to start from (a fresh run only).
-    pub init: Option<PathBuf>,
-    pub seed: u64,
-    pub adamw: AdamWOptions,
-    /// The transformer's dropout rate.
-    pub dropout: f64,
-    /// The loss's gradient through the clamp of the predicted state.
-    pub clamp_gradient: crate::train::loss::ClampGradient,
-    pub checkpoint_every: u64,
-    pub validation: Option<ValidationOptions>,
-    pub resume: bool,
-    /// What the options were resolved from (written as `train.toml`).
-    pub settings: TrainSettings,
-}
-
-/// Validation rollouts: before the first step of a fresh run, every `every`
-/// steps, and at the end.
-#[derive(Clone, Debug)]
-pub struct ValidationOptions {
-    pub problems: PathBuf,
-    pub every: u64,
-    pub count: usize,
-    pub batch: usize,
-}
+/// The resolved options live beside the settings they come from.
+pub use crate::train::config::{ModelChoice, TrainOptions, ValidationOptions};
 
 /// One validation's place in the run and its metrics.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -245,9 +211,8 @@ pub(crate) fn checkpoint(gpu: &Gpu, t: &Trainer, dir: &Path) -> Result<()> {
 /// Restores the optimiser state of a checkpoint into `t`.
 pub(crate) fn restore_optimizer(gpu: &Gpu, t: &mut Trainer, path: &Path) -> Result<()> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let st = crate::model::tensor_file::deserialize(&bytes).map_err(|e| format_err(path, e))?;
-    let (_, header) =
-        crate::model::tensor_file::read_metadata(&bytes).map_err(|e| format_err(path, e))?;
+    let st = crate::tensor_file::deserialize(&bytes).map_err(|e| format_err(path, e))?;
+    let (_, header) = crate::tensor_file::read_metadata(&bytes).map_err(|e| format_err(path, e))?;
     let meta = |key: &str| -> Result<u128> {
         header
             .metadata()
@@ -309,13 +274,6 @@ pub(crate) fn restore_optimizer(gpu: &Gpu, t: &mut Trainer, path: &Path) -> Resu
 pub(crate) fn load_weights(path: &Path) -> Result<ModelWeights> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     ModelWeights::from_safetensors(&bytes, None)
-}
-
-/// Which model a fresh run initialises.
-#[derive(Clone, Debug, PartialEq)]
-pub enum ModelChoice {
-    MpiFormer(MpiFormerConfig),
-    MpiNets(MpiNetsConfig),
 }
 
 impl ModelChoice {
@@ -382,7 +340,7 @@ pub fn train(
         clamp_gradient: opts.clamp_gradient,
     };
     // A model on every k-th robot point (the demo's small model) trains on those.
-    let model_robot = crate::eval::robot_for(robot, weights.robot_points())?;
+    let model_robot = crate::observe::robot_for(robot, weights.robot_points())?;
     let mut t = Trainer::new(gpu, &model_robot, &weights, data, trainer_opts)?;
     let resumed_at = match resumed_at {
         Some(()) => {

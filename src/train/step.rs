@@ -6,10 +6,10 @@
 
 use rand::SeedableRng;
 
+use crate::data::expert::ExpertSet;
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Readback, Recorder};
 use crate::model::any::{ModelWeights, NetWeights};
-use crate::plan::dataset::ExpertSet;
 use crate::robot::Robot;
 use crate::scene::Obstacles;
 use crate::train::adamw::{AdamW, AdamWOptions};

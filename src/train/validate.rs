@@ -5,9 +5,10 @@
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::eval::{self, metrics::Summary, Observe};
+use crate::eval::{self, metrics::Summary};
 use crate::gpu::Gpu;
 use crate::model::any::{ModelWeights, NetWeights};
+use crate::observe::Observe;
 use crate::robot::Robot;
 use crate::rollout::{Rollout, RolloutMode};
 use crate::scene::Problem;
@@ -42,14 +43,14 @@ impl Validation {
 
     /// Rolls the weights out on every problem (70 steps) and summarises.
     pub fn run(&self, gpu: &Gpu, weights: &ModelWeights, robot: &Robot) -> Result<Summary> {
-        let model_robot = eval::robot_for(robot, weights.robot_points())?;
+        let model_robot = crate::observe::robot_for(robot, weights.robot_points())?;
         let net = weights.build(gpu, self.batch)?;
         let mut rollout = Rollout::new(
             gpu,
             net,
             &model_robot,
             RolloutMode::EVALUATION,
-            eval::max_primitives(&self.problems),
+            crate::scene::max_primitives(&self.problems),
         )?;
         let how = Observe::FullyObserved { seed: self.seed };
         let e = eval::evaluate(

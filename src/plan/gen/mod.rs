@@ -16,8 +16,8 @@ pub mod split;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::data::expert::ExpertSet;
 use crate::error::{Error, Result};
-use crate::plan::dataset::ExpertSet;
 use crate::plan::expert::ExpertOptions;
 use crate::robot::Robot;
 use crate::scene::env::{EnvKind, EnvOptions};

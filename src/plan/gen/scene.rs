@@ -5,8 +5,8 @@
 use rand::seq::SliceRandom;
 use rand::Rng;
 
+use crate::data::expert::ExpertSet;
 use crate::error::Result;
-use crate::plan::dataset::ExpertSet;
 use crate::plan::expert::{expert_pair, Rejection};
 use crate::plan::gen::GenOptions;
 use crate::plan::rrt::{rrt_connect, RrtOptions};

@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
+use crate::data::expert::ExpertSet;
 use crate::error::{Error, Result};
-use crate::plan::dataset::ExpertSet;
 use crate::robot::Robot;
 use crate::scene::Obstacles;
 

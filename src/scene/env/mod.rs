@@ -6,9 +6,6 @@ pub mod candidates;
 pub mod cubby;
 pub mod tabletop;
 
-use std::fmt;
-use std::str::FromStr;
-
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -16,35 +13,8 @@ use crate::error::{Error, Result};
 use crate::robot::Robot;
 use crate::scene::problem::Problem;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum EnvKind {
-    Cubby,
-    Tabletop,
-}
-
-impl FromStr for EnvKind {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "cubby" => Ok(EnvKind::Cubby),
-            "tabletop" => Ok(EnvKind::Tabletop),
-            _ => Err(Error::invalid(
-                "environment",
-                format!("{s:?}: expected cubby or tabletop"),
-            )),
-        }
-    }
-}
-
-impl fmt::Display for EnvKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            EnvKind::Cubby => "cubby",
-            EnvKind::Tabletop => "tabletop",
-        })
-    }
-}
+/// The environment kinds live with the problems they tag (`scene::kind`).
+pub use crate::scene::kind::EnvKind;
 
 /// Effort settings; the defaults are the official ones.
 #[derive(Clone, Copy, Debug)]

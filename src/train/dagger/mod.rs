@@ -22,11 +22,10 @@ use std::time::Instant;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
+use crate::data::expert::ExpertSet;
 use crate::error::{Error, Result};
-use crate::eval;
 use crate::gpu::Gpu;
 use crate::model::any::NetWeights;
-use crate::plan::dataset::ExpertSet;
 use crate::plan::expert::ExpertOptions;
 use crate::plan::validity::{CONSERVATIVE_BUFFER_M, PLANNING_BUFFER_M};
 use crate::robot::Robot;
@@ -108,7 +107,7 @@ pub fn dagger(
     let data = ExpertSet::read(&opts.data, robot)?;
     let original = data.len();
     let weights = load_weights(&opts.init)?;
-    let model_robot = eval::robot_for(robot, weights.robot_points())?;
+    let model_robot = crate::observe::robot_for(robot, weights.robot_points())?;
     let trainer_opts = TrainerOptions {
         batch: opts.batch,
         adamw: opts.adamw,
@@ -149,7 +148,7 @@ pub fn dagger(
     } else {
         PLANNING_BUFFER_M
     };
-    let max_prims = eval::max_primitives_of(&t.data.obstacles);
+    let max_prims = crate::scene::max_primitives_of(&t.data.obstacles);
     let n_obstacles = weights.obstacle_points();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(opts.seed ^ 0xda99);
     let began = Instant::now();

@@ -29,18 +29,17 @@ use std::time::Instant;
 
 use rand::SeedableRng;
 
+use crate::data::expert::ExpertSet;
 use crate::error::{Error, Result};
-use crate::eval::{self, Summary};
+use crate::eval::Summary;
 use crate::fsutil::write_atomic;
 use crate::gpu::Gpu;
 use crate::model::any::NetWeights;
-use crate::plan::dataset::ExpertSet;
-use crate::robot::kinematics::pose_rows;
+use crate::observe::fully_observed;
 use crate::robot::Robot;
-use crate::rollout::correct::{CorrectOptions, Correction, Corrector};
-use crate::rollout::kernels::cpu::reaches;
-use crate::rollout::{Rollout, RolloutMode, RolloutProblem};
-use crate::scene::env::problem_rng;
+use crate::rollout::correct::{CorrectOptions, Corrector};
+use crate::rollout::rope_round::{rope_round, RopeStart};
+use crate::rollout::{Rollout, RolloutMode};
 use crate::train::adamw::AdamWOptions;
 use crate::train::batch::{Example, INPUT_NOISE_RAD};
 use crate::train::loss::LossTerms;
@@ -157,7 +156,7 @@ pub fn rope(
     } else {
         opts.init.clone()
     })?;
-    let model_robot = eval::robot_for(robot, weights.robot_points())?;
+    let model_robot = crate::observe::robot_for(robot, weights.robot_points())?;
     let trainer_opts = TrainerOptions {
         batch: opts.batch,
         adamw: opts.adamw,
@@ -235,7 +234,7 @@ pub fn rope(
         hard_negative_ratio: opts.ratio,
     };
     let mut buffers = Buffers::new(b, opts.ratio, 100 * b);
-    let max_prims = eval::max_primitives_of(&t.data.obstacles);
+    let max_prims = crate::scene::max_primitives_of(&t.data.obstacles);
     let mut corrector = Corrector::new(gpu, &model_robot, buffers.k, max_prims, opts.correct)?;
     let n_obstacles = weights.obstacle_points();
     let mut points: HashMap<usize, Vec<[f32; 3]>> = HashMap::new();
@@ -279,66 +278,48 @@ pub fn rope(
             let trajectory = &t.data.trajectories[e.problem];
             targets.push(t.robot.target_pose(&trajectory[trajectory.len() - 1])?);
             if let std::collections::hash_map::Entry::Vacant(slot) = points.entry(e.problem) {
-                let mut prng = problem_rng(opts.seed, e.problem as u64);
-                slot.insert(t.data.obstacles[e.problem].surface_points(n_obstacles, &mut prng)?);
+                slot.insert(fully_observed(
+                    &t.data.obstacles[e.problem],
+                    opts.seed,
+                    e.problem,
+                    n_obstacles,
+                )?);
             }
         }
-        let batch: Vec<RolloutProblem> = examples
+        let starts: Vec<RopeStart> = examples
             .iter()
             .zip(&targets)
-            .map(|(e, &target)| {
-                let next = t.robot.target_pose(&e.next)?;
-                Ok(RolloutProblem {
-                    start: &e.state,
-                    target,
-                    obstacles: &t.data.obstacles[e.problem],
-                    obstacle_points: &points[&e.problem],
-                    skip: reaches(&pose_rows(next).concat(), &pose_rows(target).concat()),
-                })
+            .map(|(e, &target)| RopeStart {
+                state: &e.state,
+                expert_next: &e.next,
+                target,
+                obstacles: &t.data.obstacles[e.problem],
+                obstacle_points: &points[&e.problem],
             })
-            .collect::<Result<_>>()?;
-        it.skipped_reaching = batch.iter().filter(|p| p.skip).count();
-        it.rolled_out = b - it.skipped_reaching;
-        let run = engine.run(gpu, &batch, &mut |_| {})?;
-        it.early_exit = run.early_exit;
-        it.reached = run
-            .outcomes
-            .iter()
-            .filter(|o| o.reached_at().is_some())
-            .count();
-        // 3. Correct the colliding states, in groups that succeed together.
-        let hits: Vec<(usize, &crate::rollout::Outcome)> = run
-            .outcomes
-            .iter()
-            .enumerate()
-            .filter(|(_, o)| o.colliding.is_some())
             .collect();
-        it.collided = hits.len();
-        let mut corrected = Vec::new();
-        for g in hits.chunks(buffers.k) {
-            let configs: Vec<Vec<f64>> = g
-                .iter()
-                .map(|(_, o)| o.colliding.clone().expect("filtered"))
-                .collect();
-            let scenes: Vec<_> = g
-                .iter()
-                .map(|(i, _)| &t.data.obstacles[examples[*i].problem])
-                .collect();
-            match corrector.correct(gpu, &configs, &scenes)? {
-                Correction::Succeeded { configs: fixed, .. } => {
-                    for ((i, o), next) in g.iter().zip(fixed) {
-                        corrected.push(Example {
-                            problem: examples[*i].problem,
-                            state: o.preceding.clone(),
-                            next,
-                        });
-                    }
-                }
-                Correction::GaveUp { .. } | Correction::Exhausted { .. } => {
-                    it.correction_failed += g.len()
-                }
-            }
-        }
+        // 3. … and correct the colliding states, in groups that succeed together.
+        let (fixed, round) = rope_round(
+            gpu,
+            engine,
+            &mut corrector,
+            &model_robot,
+            &starts,
+            buffers.k,
+        )?;
+        it.skipped_reaching = round.skipped_reaching;
+        it.rolled_out = round.rolled_out;
+        it.early_exit = round.early_exit;
+        it.reached = round.reached;
+        it.collided = round.collided;
+        it.correction_failed = round.corrections_failed();
+        let corrected: Vec<Example> = fixed
+            .into_iter()
+            .map(|c| Example {
+                problem: examples[c.start].problem,
+                state: c.state,
+                next: c.next,
+            })
+            .collect();
         it.corrected = corrected.len();
         buffers.add_corrections(corrected);
         buffers.add_expert(examples);

@@ -1,6 +1,6 @@
 //! Expert data in the official HDF5 layout (spec-world §5.3), written with
 //! the pure-Rust `hdf5-writer` (no libhdf5) and read back through the same
-//! reader as the official files (`eval::official`):
+//! reader as the official files (`data::official`):
 //!
 //! | key | shape | dtype |
 //! |---|---|---|
@@ -25,7 +25,7 @@ use crate::scene::env::EnvKind;
 use crate::scene::Obstacles;
 
 /// The stored trajectory width (samples); shorter ones are edge-padded.
-pub const SEQUENCE_LENGTH: usize = crate::plan::expert::SEQUENCE_LENGTH;
+pub const SEQUENCE_LENGTH: usize = 60;
 
 /// Problems with their expert trajectories (row 0 the start, the last row the goal).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -236,7 +236,7 @@ impl ExpertSet {
     /// Reads a file in the official layout (ours or the released data).
     pub fn read(path: &Path, robot: &Robot) -> Result<ExpertSet> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let data = crate::eval::official::read_file(&bytes, robot).map_err(|e| match e {
+        let data = crate::data::official::read_file(&bytes, robot).map_err(|e| match e {
             Error::Format { message, .. } => bad(&path.display().to_string(), message),
             other => other,
         })?;
