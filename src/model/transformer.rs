@@ -225,7 +225,7 @@ mod host {
 
     use super::{AttnParams, LnParams};
     use crate::gpu::hash::hash;
-    use crate::gpu::host::lanes::{sum, sum_sq_dev};
+    use crate::gpu::host::lanes::{exp_nonpositive, sum, sum_sq_dev};
     use crate::gpu::HostCall;
 
     /// Lanes of the split sums (8 independent accumulators vectorise; a
@@ -340,11 +340,13 @@ mod host {
                     // which only this task writes.
                     let o = unsafe { out.slice((b * l + i) * d + h * dk, dk) };
                     o.fill(0.0);
-                    let mut total = 0.0f32;
+                    // The weights first, in one pass that vectorises.
+                    for s in scores.iter_mut() {
+                        *s = exp_nonpositive(*s - m);
+                    }
+                    let total = sum(scores);
                     let e0 = (((b * heads + h) * l + i) * l) as u32;
-                    for (j, &s) in scores.iter().enumerate() {
-                        let w = (s - m).exp();
-                        total += w;
+                    for (j, &w) in scores.iter().enumerate() {
                         // Dropped weights still add 0·V, as the WGSL does.
                         let wk = if threshold == 0 {
                             w

@@ -30,3 +30,47 @@ pub fn sum(x: &[f32]) -> f32 {
 pub fn sum_sq_dev(x: &[f32], mean: f32) -> f32 {
     sum_of(x, |v| (v - mean) * (v - mean))
 }
+
+/// e^x for x ≤ 0 (softmax weights after the row maximum is subtracted),
+/// written so that a loop over a slice vectorises (libm's expf does not):
+/// x = n·ln 2 + r with |r| ≤ ln 2 / 2, e^r by its Taylor series to r⁶
+/// (relative error < 2e-7, about 2 ulp), 2ⁿ built in the exponent bits.
+/// Below −87 (e^x < 1.7e-38, where f32 turns subnormal) it returns e^−87.
+#[inline(always)]
+pub fn exp_nonpositive(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 split so that n·LN2_HI is exact for |n| < 2¹⁰.
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // 1.5·2²³: adding and subtracting it rounds to the nearest integer.
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 0.0);
+    let n = (x * LOG2E + ROUND) - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::exp_nonpositive;
+
+    #[test]
+    fn exp_nonpositive_is_within_a_few_ulp_of_exp_over_its_range() {
+        let mut worst = 0.0f64;
+        let mut x = 0.0f32;
+        while x > -87.0 {
+            let want = (x as f64).exp();
+            let got = exp_nonpositive(x) as f64;
+            worst = worst.max(((got - want) / want).abs());
+            x -= 0.001_37;
+        }
+        assert!(worst < 3e-7, "worst relative error {worst:e}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert!(exp_nonpositive(-1000.0) > 0.0 && exp_nonpositive(-1000.0) < 2e-38);
+        assert!(exp_nonpositive(f32::NEG_INFINITY) < 2e-38);
+    }
+}
