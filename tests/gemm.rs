@@ -486,6 +486,37 @@ fn tall_narrow_products_match_cpu() {
 }
 
 #[test]
+fn short_wide_products_match_cpu() {
+    // Short products with a wide B, as the transformer runs at small
+    // batches (the host cuts them by columns): odd row counts and widths,
+    // long K, B either way round, LayerNorm'd rows, bias, activations,
+    // accumulation, batches.
+    testing::each_device(|| {
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(29);
+        let specs = [
+            GemmSpec::new(100, 2048, 512)
+                .trans_b()
+                .with_bias()
+                .accumulate(),
+            GemmSpec::new(101, 600, 1000)
+                .with_bias()
+                .activation(Activation::Gelu),
+            GemmSpec::new(17, 257, 83).trans_b().accumulate(),
+            GemmSpec::new(250, 300, 130)
+                .trans_b()
+                .accumulate()
+                .activation(Activation::LeakyRelu),
+            GemmSpec::new(64, 512, 1536).row_norm(1e-5).trans_b(),
+            GemmSpec::new(33, 100, 200).batched(3).with_bias(),
+        ];
+        for spec in specs {
+            run_case(gpu, &mut rng, spec, GemmVariant::Strided);
+        }
+    });
+}
+
+#[test]
 fn long_k_products_match_cpu() {
     // The host's split-K path (K ≥ 8192 and ≥ 16 × M, N: the SA weight and
     // bias gradients, K = the edge count): A transposed as in dW = Xᵀ·dY, K
