@@ -1,4 +1,7 @@
-//! `avoid`: the command line. Thin: parse, call the library, print.
+//! `avoid`: the command line. Thin: parse, call the library, print
+//! (`cli/`: the benchmarks' flags and runners).
+
+mod cli;
 
 use std::path::PathBuf;
 
@@ -6,15 +9,15 @@ use anyhow::{Context, Result};
 use avoid_everything::progress;
 use clap::{Parser, Subcommand};
 
-use avoid_everything::bench;
 use avoid_everything::fsutil::write_atomic;
 use avoid_everything::gpu::{list_adapters, AdapterChoice, Gpu, GpuInfo};
-use avoid_everything::model::any::{ModelWeights, NetWeights};
+use avoid_everything::model::any::ModelWeights;
 use avoid_everything::model::fps::FpsStart;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::{Robot, RobotFiles};
 use avoid_everything::scene::env::{EnvKind, EnvOptions};
 use avoid_everything::scene::ProblemSet;
+use cli::bench::BenchCommand;
 
 #[derive(Parser)]
 #[command(
@@ -644,216 +647,6 @@ enum RobotCommand {
     },
 }
 
-/// The peak rates the per-dispatch breakdown's achieved fractions are of:
-/// a datasheet's figures, or (both flags absent) measured on the device.
-#[derive(clap::Args)]
-struct PeakArgs {
-    /// Peak GFLOP/s of the device (both --peak-* or neither).
-    #[arg(long, requires = "peak_gbs", value_parser = avoid_everything::args::positive)]
-    peak_gflops: Option<f64>,
-    /// Peak memory bandwidth, GB/s.
-    #[arg(long, requires = "peak_gflops", value_parser = avoid_everything::args::positive)]
-    peak_gbs: Option<f64>,
-}
-
-impl PeakArgs {
-    fn given(&self) -> Option<avoid_everything::gpu::Peaks> {
-        bench::peaks::given(self.peak_gflops, self.peak_gbs)
-    }
-}
-
-#[derive(Subcommand)]
-enum BenchCommand {
-    /// Policy step latency (p50/p99) and throughput for the full MπFormer, with a per-op breakdown.
-    Policy {
-        #[arg(long, default_value_t = 10, value_parser = avoid_everything::args::count)]
-        reps: usize,
-        #[arg(long, value_delimiter = ',', default_value = "1,16,64", value_parser = avoid_everything::args::count)]
-        batches: Vec<usize>,
-        /// Use the small test configuration instead of the paper's.
-        #[arg(long)]
-        small: bool,
-        #[command(flatten)]
-        peaks: PeakArgs,
-        #[arg(long, default_value = "bench-out/policy.json")]
-        json: PathBuf,
-    },
-    /// MπFormer and MπNets side by side: Hz at batch 1, throughput, memory, per-op times.
-    Hz {
-        #[arg(long, default_value_t = 20, value_parser = avoid_everything::args::count)]
-        reps: usize,
-        #[arg(long, value_delimiter = ',', default_value = "1,16,64,256", value_parser = avoid_everything::args::count)]
-        batches: Vec<usize>,
-        /// Small models instead of the paper's.
-        #[arg(long)]
-        small: bool,
-        /// Also time PyTorch on this CPU in the same run: the vectorised
-        /// forwards of this script (needs python3 with torch and numpy).
-        #[arg(long, num_args = 0..=1, default_missing_value = "tools/reference/bench_torch.py")]
-        torch: Option<PathBuf>,
-        #[command(flatten)]
-        peaks: PeakArgs,
-        #[arg(long, default_value = "bench-out/hz.json")]
-        json: PathBuf,
-    },
-    /// Each planner + the full post-processing on fixed cubby and tabletop problems: success, time, checks/s.
-    Plan {
-        /// Problems per environment.
-        #[arg(long, default_value_t = 20, value_parser = avoid_everything::args::count)]
-        problems: usize,
-        #[arg(long, value_delimiter = ',', default_value = "rrt-connect,rrt-star")]
-        planners: Vec<avoid_everything::plan::expert::Planner>,
-        /// Scenes per environment run through `avoid gen` (0: skip).
-        #[arg(long, default_value_t = 2)]
-        gen_scenes: u64,
-        #[arg(long, default_value = "bench-out/plan.json")]
-        json: PathBuf,
-    },
-    /// Training samples per second (clouds, forward, loss, backward, AdamW) and GPU memory.
-    Train {
-        #[arg(long, value_delimiter = ',', default_value = "2,10", value_parser = avoid_everything::args::count)]
-        batches: Vec<usize>,
-        /// Timed steps per row (after one warm-up step).
-        #[arg(long, default_value_t = 2, value_parser = avoid_everything::args::count)]
-        steps: usize,
-        /// Also the paper's model (slow on a software adapter).
-        #[arg(long)]
-        full: bool,
-        /// Also MπNets (small; with --full also the paper's).
-        #[arg(long)]
-        mpinets: bool,
-        /// Also one PyTorch training step of each model on this CPU (this script).
-        #[arg(long, num_args = 0..=1, default_missing_value = "tools/reference/bench_torch.py")]
-        torch: Option<PathBuf>,
-        /// Also time one step of the first row per dispatch label.
-        #[arg(long)]
-        profile: bool,
-        /// Also this second device (e.g. `software` beside `--adapter cpu`),
-        /// its steps interleaved with the main device's, one after the other.
-        #[arg(long)]
-        against: Option<AdapterChoice>,
-        #[arg(long, default_value = "bench-out/train.json")]
-        json: PathBuf,
-    },
-    /// Depth pipeline time per frame: render, back-projection, masking, downsampling.
-    Perception {
-        #[arg(long, default_value_t = 10, value_parser = avoid_everything::args::count)]
-        reps: usize,
-        #[arg(long, value_delimiter = ',', default_value = "1,8", value_parser = avoid_everything::args::count)]
-        batches: Vec<usize>,
-        #[arg(long, default_value = "bench-out/perception.json")]
-        json: PathBuf,
-    },
-    /// Policy steps per second in batched rollouts, and ROPE corrections per second.
-    Rollout {
-        #[arg(long, value_delimiter = ',', default_value = "1,16,64,256", value_parser = avoid_everything::args::count)]
-        batches: Vec<usize>,
-        /// Policy steps per timed rollout.
-        #[arg(long, default_value_t = 3, value_parser = avoid_everything::args::count)]
-        steps: usize,
-        /// The demo's small model instead of the paper's.
-        #[arg(long)]
-        small: bool,
-        /// Configurations corrected jointly, per row.
-        #[arg(long, value_delimiter = ',', default_value = "1,8,32", value_parser = avoid_everything::args::count)]
-        corrections: Vec<usize>,
-        #[arg(long, default_value = "bench-out/rollout.json")]
-        json: PathBuf,
-    },
-    /// Batched FK + spheres + robot points (B = 1, 1024, 16384) and collision checks per second.
-    Kinematics {
-        #[arg(long, default_value_t = 5, value_parser = avoid_everything::args::count)]
-        reps: usize,
-        /// Batch sizes, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "1,1024,16384", value_parser = avoid_everything::args::count)]
-        batches: Vec<usize>,
-        #[arg(long, default_value = "bench-out/kinematics.json")]
-        json: PathBuf,
-    },
-    /// GFLOP/s of the GEMM kernels at MπFormer's shapes, beside a CPU GEMM.
-    Gemm {
-        /// Timed runs per shape (after one warm-up).
-        #[arg(long, default_value_t = 5, value_parser = avoid_everything::args::count)]
-        reps: usize,
-        /// Three shapes instead of all eleven.
-        #[arg(long)]
-        quick: bool,
-        /// Where to write the JSON report.
-        #[arg(long, default_value = "bench-out/gemm.json")]
-        json: PathBuf,
-    },
-    /// Every file loader fed seeded corruptions of valid inputs, until the
-    /// time is out: cases tried, refused, failures (a panic, or a non-finite
-    /// number accepted); failing inputs are saved beside the JSON. Exits
-    /// non-zero on any failure.
-    Fuzz {
-        #[arg(long, default_value_t = 1.0, value_parser = avoid_everything::args::positive)]
-        minutes: f64,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long, default_value = "bench-out/fuzz.json")]
-        json: PathBuf,
-    },
-    /// The control loop held for minutes at a fixed rate on a changing
-    /// observation: latency p50/p99/p99.9/max, missed deadlines, memory growth.
-    Soak {
-        #[arg(long, default_value_t = 1.0, value_parser = avoid_everything::args::positive)]
-        minutes: f64,
-        /// Steps per second [default: half the rate a warm-up sustains].
-        #[arg(long, value_parser = avoid_everything::args::positive)]
-        hz: Option<f64>,
-        /// Weights to step [default: the shipped default model].
-        #[arg(long)]
-        weights: Option<PathBuf>,
-        #[arg(long, default_value = "bench-out/soak.json")]
-        json: PathBuf,
-    },
-    /// An ESTIMATE of a batch-1 step of both paper models on a GPU not at
-    /// hand, from a cost model of their recorded dispatches (roofline of
-    /// FLOPs and bound bytes, a launch cost, FPS's dependent iterations);
-    /// the defaults are an H100 SXM's datasheet peaks and assumed costs.
-    Estimate {
-        #[arg(long, default_value_t = 67_000.0, value_parser = avoid_everything::args::positive)]
-        peak_gflops: f64,
-        #[arg(long, default_value_t = 3_350.0, value_parser = avoid_everything::args::positive)]
-        bandwidth_gbs: f64,
-        #[arg(long, default_value_t = 3.0, value_parser = avoid_everything::args::non_negative)]
-        launch_us: f64,
-        #[arg(long, default_value_t = 0.25, value_parser = avoid_everything::args::non_negative)]
-        iteration_us: f64,
-        /// The share of both peaks the kernels reach (1: the roofline).
-        #[arg(long, default_value_t = 0.25, value_parser = avoid_everything::args::share)]
-        efficiency: f64,
-        /// Streaming multiprocessors: smaller grids reach that share of the peaks only.
-        #[arg(long, default_value_t = 132, value_parser = avoid_everything::args::count)]
-        sms: usize,
-        /// The device's name in the report [default: the H100 figures' description].
-        #[arg(long)]
-        device: Option<String>,
-        #[arg(long, default_value = "bench-out/estimate.json")]
-        json: PathBuf,
-    },
-}
-
-impl BenchCommand {
-    /// Where the report's JSON goes.
-    fn json(&self) -> &std::path::Path {
-        match self {
-            BenchCommand::Policy { json, .. }
-            | BenchCommand::Hz { json, .. }
-            | BenchCommand::Plan { json, .. }
-            | BenchCommand::Train { json, .. }
-            | BenchCommand::Perception { json, .. }
-            | BenchCommand::Rollout { json, .. }
-            | BenchCommand::Kinematics { json, .. }
-            | BenchCommand::Gemm { json, .. }
-            | BenchCommand::Fuzz { json, .. }
-            | BenchCommand::Soak { json, .. }
-            | BenchCommand::Estimate { json, .. } => json,
-        }
-    }
-}
-
 /// Every output path of the command, checked (and its folder made) before
 /// any work starts. Run directories (train, rope, dagger, gen) are checked
 /// when their lock is taken, which is also before the work.
@@ -1166,315 +959,8 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
-        Command::Bench {
-            which:
-                BenchCommand::Policy {
-                    reps,
-                    batches,
-                    small,
-                    peaks,
-                    json,
-                },
-        } => {
-            let gpu = Gpu::new(cli.adapter)?;
-            let bar = progress::bar(cli.quiet, batches.len());
-            let config = if small {
-                avoid_everything::model::config::MpiFormerConfig::small_on_robot()
-            } else {
-                Default::default()
-            };
-            let report = bench::policy::run(
-                &gpu,
-                &bench::policy::Options {
-                    reps,
-                    batches,
-                    config,
-                    peaks: peaks.given(),
-                },
-                |m| {
-                    bar.set_message(m.to_string());
-                    bar.inc(1);
-                },
-            )?;
-            bar.finish_and_clear();
-            print_and_save(&report, &json, cli.quiet)
-        }
-        Command::Bench {
-            which:
-                BenchCommand::Hz {
-                    reps,
-                    batches,
-                    small,
-                    torch,
-                    peaks,
-                    json,
-                },
-        } => {
-            let gpu = Gpu::new(cli.adapter)?;
-            let bar = progress::bar(cli.quiet, 2 * batches.len() + 2);
-            let mut opts = if small {
-                bench::hz::Options::small(reps, batches)
-            } else {
-                bench::hz::Options::paper(reps, batches)
-            };
-            opts.torch_script = torch;
-            opts.peaks = peaks.given();
-            let report = bench::hz::run(&gpu, &opts, |m| {
-                bar.set_message(m.to_string());
-                bar.inc(1);
-            })?;
-            bar.finish_and_clear();
-            print_and_save(&report, &json, cli.quiet)
-        }
-        Command::Bench {
-            which:
-                BenchCommand::Plan {
-                    problems,
-                    planners,
-                    gen_scenes,
-                    json,
-                },
-        } => {
-            let bar = progress::spinner(cli.quiet);
-            let report = bench::plan::run(problems, &planners, gen_scenes, |m| {
-                bar.set_message(m.to_string())
-            })?;
-            bar.finish_and_clear();
-            print_and_save(&report, &json, cli.quiet)
-        }
-        Command::Bench {
-            which:
-                BenchCommand::Train {
-                    batches,
-                    steps,
-                    full,
-                    mpinets,
-                    torch,
-                    profile,
-                    against,
-                    json,
-                },
-        } => {
-            let gpu = Gpu::new(cli.adapter)?;
-            let against = against.map(Gpu::new).transpose()?;
-            let models = bench::train::models(full, mpinets)?;
-            let bar = progress::spinner(cli.quiet);
-            let report = bench::train::run(
-                &gpu,
-                against.as_ref(),
-                &models,
-                &batches,
-                steps,
-                torch.as_deref(),
-                profile,
-                |m| bar.set_message(m.to_string()),
-            )?;
-            bar.finish_and_clear();
-            print_and_save(&report, &json, cli.quiet)
-        }
-        Command::Bench {
-            which:
-                BenchCommand::Perception {
-                    reps,
-                    batches,
-                    json,
-                },
-        } => {
-            let gpu = Gpu::new(cli.adapter)?;
-            let bar = progress::bar(cli.quiet, batches.len());
-            let report = bench::perception::run(&gpu, reps, &batches, |m| {
-                bar.set_message(m.to_string());
-                bar.inc(1);
-            })?;
-            bar.finish_and_clear();
-            print_and_save(&report, &json, cli.quiet)
-        }
-        Command::Bench {
-            which:
-                BenchCommand::Rollout {
-                    batches,
-                    steps,
-                    small,
-                    corrections,
-                    json,
-                },
-        } => {
-            let gpu = Gpu::new(cli.adapter)?;
-            let full = Robot::panda()?;
-            let (config, robot) = if small {
-                avoid_everything::demo::small_model(&full)
-            } else {
-                (Default::default(), full)
-            };
-            let bar = progress::bar(cli.quiet, batches.len() + corrections.len());
-            let report = bench::rollout::run(
-                &gpu,
-                &bench::rollout::Options {
-                    batches,
-                    steps,
-                    config,
-                    robot,
-                    correction_sizes: corrections,
-                },
-                |m| {
-                    bar.set_message(m.to_string());
-                    bar.inc(1);
-                },
-            )?;
-            bar.finish_and_clear();
-            print_and_save(&report, &json, cli.quiet)
-        }
-        Command::Bench {
-            which:
-                BenchCommand::Kinematics {
-                    reps,
-                    batches,
-                    json,
-                },
-        } => {
-            let gpu = Gpu::new(cli.adapter)?;
-            let bar = progress::bar(cli.quiet, 2 * batches.len());
-            let report =
-                bench::kinematics::run(&gpu, &bench::kinematics::Options { reps, batches }, |m| {
-                    bar.set_message(m.to_string());
-                    bar.inc(1);
-                })?;
-            bar.finish_and_clear();
-            print_and_save(&report, &json, cli.quiet)
-        }
-        Command::Bench {
-            which: BenchCommand::Gemm { reps, quick, json },
-        } => {
-            let gpu = Gpu::new(cli.adapter)?;
-            let opts = bench::gemm::Options {
-                reps,
-                shapes: if quick {
-                    bench::gemm::QUICK
-                } else {
-                    bench::gemm::MPIFORMER
-                },
-            };
-            let bar = progress::bar(cli.quiet, opts.shapes.len());
-            let report = bench::gemm::run(&gpu, &opts, |s| {
-                bar.set_message(s.what);
-                bar.inc(1);
-            })?;
-            bar.finish_and_clear();
-            print_and_save(&report, &json, cli.quiet)
-        }
-        Command::Bench {
-            which:
-                BenchCommand::Estimate {
-                    peak_gflops,
-                    bandwidth_gbs,
-                    launch_us,
-                    iteration_us,
-                    efficiency,
-                    sms,
-                    device,
-                    json,
-                },
-        } => {
-            let gpu = Gpu::new(cli.adapter)?;
-            let h100 = bench::estimate::DeviceFigures::h100();
-            let figures = bench::estimate::DeviceFigures {
-                name: device.unwrap_or(h100.name),
-                peak_gflops,
-                bandwidth_gbs,
-                launch_us,
-                iteration_us,
-                efficiency,
-                sms: sms as u32,
-            };
-            let report = bench::estimate::run(&gpu, &figures)?;
-            print_and_save(&report, &json, cli.quiet)
-        }
-        Command::Bench {
-            which:
-                BenchCommand::Fuzz {
-                    minutes,
-                    seed,
-                    json,
-                },
-        } => {
-            let gpu = Gpu::new(cli.adapter)?;
-            let targets = bench::fuzz::targets(&gpu)?;
-            let duration = std::time::Duration::from_secs_f64(60.0 * minutes);
-            if !cli.quiet {
-                eprintln!("fuzzing {} loaders for {minutes} min", targets.len());
-            }
-            let start = std::time::Instant::now();
-            let reports = bench::fuzz::run(&targets, 0, Some(duration), seed);
-            let report = bench::fuzz::FuzzReport {
-                adapter: gpu.adapter_info().name,
-                seed,
-                seconds: start.elapsed().as_secs_f64(),
-                targets: reports,
-            };
-            let dir = json.with_file_name("fuzz-failures");
-            for r in &report.targets {
-                for (i, input) in r.inputs.iter().enumerate() {
-                    let name: String = r
-                        .name
-                        .chars()
-                        .map(|c| if c.is_alphanumeric() { c } else { '_' })
-                        .collect();
-                    write_atomic(&dir.join(format!("{name}-{i}.bin")), input)?;
-                }
-            }
-            print_and_save(&report, &json, cli.quiet)?;
-            if report.failures() > 0 {
-                anyhow::bail!(
-                    "{} fuzz cases failed; their inputs are in {}",
-                    report.failures(),
-                    dir.display()
-                );
-            }
-            Ok(())
-        }
-        Command::Bench {
-            which:
-                BenchCommand::Soak {
-                    minutes,
-                    hz,
-                    weights,
-                    json,
-                },
-        } => {
-            let gpu = Gpu::new(cli.adapter)?;
-            let (w, model) = match &weights {
-                Some(path) => (load_weights(path, None)?, path.display().to_string()),
-                None => (
-                    avoid_everything::demo::default_weights()?,
-                    "the default model".to_string(),
-                ),
-            };
-            let opts = bench::soak::Options {
-                duration: std::time::Duration::from_secs_f64(60.0 * minutes),
-                hz,
-                steps_per_problem: 70,
-            };
-            let bar = progress::bar(cli.quiet, (60.0 * minutes) as usize);
-            bar.set_message("seconds");
-            let report = bench::soak::run(&gpu, &w, &model, &opts, |s| bar.set_position(s as u64))?;
-            bar.finish_and_clear();
-            print_and_save(&report, &json, cli.quiet)
-        }
+        Command::Bench { which } => cli::bench::run(which, cli.adapter, cli.quiet),
     }
-}
-
-/// Prints a benchmark's table and writes its JSON.
-fn print_and_save(
-    report: &(impl std::fmt::Display + serde::Serialize),
-    json: &std::path::Path,
-    quiet: bool,
-) -> Result<()> {
-    print!("{report}");
-    write_atomic(json, serde_json::to_string_pretty(report)?.as_bytes())?;
-    if !quiet {
-        eprintln!("wrote {}", json.display());
-    }
-    Ok(())
 }
 
 fn robot(which: RobotCommand) -> Result<()> {
@@ -1556,69 +1042,30 @@ fn eval(
     observation: Observation,
     quiet: bool,
 ) -> Result<()> {
-    use avoid_everything::eval::{self, report};
-    let full = Robot::panda()?;
-    let robot = avoid_everything::observe::robot_for(&full, w.robot_points())?;
-    let set = eval::load_problems(problems, &full)
-        .with_context(|| format!("loading {}", problems.display()))?;
-    let batch = batch.clamp(1, set.len().max(1));
-    let net = w.build(gpu, batch)?;
-    let mut rollout = avoid_everything::rollout::Rollout::new(
+    use avoid_everything::eval::run::{run, EvalRun};
+    let bar = progress::bar(quiet, 1);
+    let (tables, _) = run(
         gpu,
-        net,
-        &robot,
-        avoid_everything::rollout::RolloutMode::EVALUATION,
-        avoid_everything::scene::max_primitives(&set),
-    )?;
-    let info = report::RunInfo {
-        adapter: avoid_everything::gpu::GpuInfo::of(gpu).summary(),
-        model: format!("{}: {}", weights.display(), rollout.net.describe()),
-        problems_source: problems.display().to_string(),
-        steps: 70,
-        batch,
-    };
-    // Fully observed always; with --observation depth also one camera view
-    // per problem, on the same problems, as the paper's Tables 1 and 2.
-    let mut runs = vec![(
-        "fully observed (points on the primitives)",
-        "",
-        avoid_everything::observe::Observe::FullyObserved {
-            seed: observation_seed,
+        &EvalRun {
+            weights: w,
+            weights_path: weights,
+            problems,
+            batch,
+            out,
+            observation_seed,
+            depth: observation == Observation::Depth,
         },
-    )];
-    if observation == Observation::Depth {
-        runs.push((
-            "partially observed (one randomised depth camera per problem, robot masked)",
-            "-depth",
-            avoid_everything::observe::Observe::Depth {
-                seed: observation_seed,
-                jitter: avoid_everything::perception::camera::CameraJitter::default(),
-            },
-        ));
+        &mut |what, done, total| {
+            bar.set_message(what.to_string());
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        },
+    )
+    .with_context(|| format!("evaluating {} on {}", weights.display(), problems.display()))?;
+    bar.finish_and_clear();
+    for t in &tables {
+        print!("{}", t.markdown);
     }
-    let mut md = String::new();
-    for (what, suffix, how) in runs {
-        let bar = progress::bar(quiet, 1);
-        bar.set_message(what);
-        let evaluation =
-            eval::evaluate(gpu, &mut rollout, &robot, &set, how, &mut |done, total| {
-                bar.set_length(total as u64);
-                bar.set_position(done as u64);
-            })?;
-        bar.finish_and_clear();
-        let table = format!("### {what}\n\n{}\n", report::markdown(&info, &evaluation));
-        print!("{table}");
-        md.push_str(&table);
-        write_atomic(
-            &out.join(format!("eval{suffix}.json")),
-            report::json(&info, &evaluation).as_bytes(),
-        )?;
-        write_atomic(
-            &out.join(format!("problems{suffix}.csv")),
-            report::csv(&evaluation).as_bytes(),
-        )?;
-    }
-    write_atomic(&out.join("eval.md"), md.as_bytes())?;
     if !quiet {
         eprintln!("wrote {}/eval.md, eval*.json, problems*.csv", out.display());
     }
@@ -1637,63 +1084,31 @@ fn rope_collect(
     optimizer: avoid_everything::rollout::correct::Optimizer,
     quiet: bool,
 ) -> Result<()> {
-    use avoid_everything::rollout::{collect, correct, Rollout, RolloutMode};
-    let full = Robot::panda()?;
-    let robot = avoid_everything::observe::robot_for(&full, w.robot_points())?;
-    let bytes = std::fs::read(data).with_context(|| format!("reading {}", data.display()))?;
-    let file = avoid_everything::data::official::read_file(&bytes, &full)
-        .with_context(|| format!("loading {}", data.display()))?;
-    if file.key == "satisfiable_problems" {
-        anyhow::bail!(
-            "{} holds only start and goal (satisfiable_problems); rope-collect needs expert trajectories (global_solutions or hybrid_solutions)",
-            data.display()
-        );
-    }
-    let max_prims = avoid_everything::scene::max_primitives(&file.problems);
-    let net = w.build(gpu, batch.max(1))?;
-    let mut rollout = Rollout::new(gpu, net, &robot, RolloutMode::ROPE, max_prims)?;
-    let opts = collect::CollectOptions {
-        max_states,
-        seed,
-        observe: avoid_everything::observe::Observe::FullyObserved { seed },
-        correct: correct::CorrectOptions {
-            optimizer,
-            ..correct::CorrectOptions::default()
-        },
-    };
-    let group = ((0.2 * batch as f64) as usize).max(1);
-    let mut corrector = correct::Corrector::new(gpu, &robot, group, max_prims, opts.correct)?;
+    use avoid_everything::rollout::collect::{collect_file, CollectRun};
     let bar = progress::bar(quiet, 1);
-    let (examples, stats) = collect::collect(
+    let (examples, stats) = collect_file(
         gpu,
-        &mut rollout,
-        &mut corrector,
-        &robot,
-        &file.problems,
-        &file.rows,
-        &opts,
+        &CollectRun {
+            weights: w,
+            data,
+            out,
+            batch,
+            max_states,
+            seed,
+            optimizer,
+        },
         &mut |done, total| {
             bar.set_length(total as u64);
             bar.set_position(done as u64);
         },
-    )?;
+    )
+    .with_context(|| format!("collecting corrections from {}", data.display()))?;
     bar.finish_and_clear();
-    let bytes = collect::to_safetensors(
-        &examples,
-        &file.problems,
-        &stats,
-        &data.display().to_string(),
-    )?;
-    write_atomic(out, &bytes)?;
     println!("| count | value |\n|---|---:|");
     for (k, v) in serde_json::to_value(&stats)?.as_object().expect("a struct") {
         println!("| {k} | {v} |");
     }
-    println!(
-        "wrote {} ({} corrected examples)",
-        out.display(),
-        examples.len()
-    );
+    println!("wrote {} ({examples} corrected examples)", out.display());
     Ok(())
 }
 

@@ -287,6 +287,19 @@ pub fn slow_random_policy(path: &std::path::Path) -> crate::model::weights::MpiF
     w
 }
 
+/// The committed small fixtures of both models (compiled in: a user's
+/// `avoid selftest` and the fuzzer need no files).
+pub const COMMITTED_FIXTURES: [(&str, &[u8]); 2] = [
+    (
+        "assets/fixtures/mpiformer_small.safetensors",
+        include_bytes!("../assets/fixtures/mpiformer_small.safetensors"),
+    ),
+    (
+        "assets/fixtures/mpinets_small.safetensors",
+        include_bytes!("../assets/fixtures/mpinets_small.safetensors"),
+    ),
+];
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -322,16 +335,3 @@ mod tests {
         );
     }
 }
-
-/// The committed small fixtures of both models (compiled in: a user's
-/// `avoid selftest` and the fuzzer need no files).
-pub const COMMITTED_FIXTURES: [(&str, &[u8]); 2] = [
-    (
-        "assets/fixtures/mpiformer_small.safetensors",
-        include_bytes!("../assets/fixtures/mpiformer_small.safetensors"),
-    ),
-    (
-        "assets/fixtures/mpinets_small.safetensors",
-        include_bytes!("../assets/fixtures/mpinets_small.safetensors"),
-    ),
-];

@@ -1,7 +1,8 @@
 //! The layer rule of ARCHITECTURE.md: each top-level module of `src/` uses
 //! only the modules before it in `LAYERS` (and itself). An arrow against the
 //! order, or a new module not placed in it, fails here with the file and
-//! line. `main.rs` and `lib.rs` sit above everything.
+//! line. `main.rs`, `cli/` (the binary's own modules) and `lib.rs` sit
+//! above everything.
 
 use std::path::{Path, PathBuf};
 
@@ -78,7 +79,7 @@ fn every_module_uses_only_the_layers_below_it() {
             .as_os_str()
             .to_string_lossy();
         let module = first.trim_end_matches(".rs").to_string();
-        if module == "main" || module == "lib" {
+        if module == "main" || module == "lib" || module == "cli" {
             continue;
         }
         let Some(own) = rank(&module) else {

@@ -74,7 +74,7 @@ pub fn measure(gpu: &Gpu) -> Result<Peaks> {
         gbs: moved / t.wall_s / 1e9,
         source: format!(
             "measured here: a {n}³ GEMM and a {} MiB buffer copy, best of our kernels, not the hardware's ceiling",
-            COPY_FLOATS * 4 >> 20
+            (COPY_FLOATS * 4) >> 20
         ),
     })
 }

@@ -158,6 +158,7 @@ pub fn models(full: bool, mpinets: bool) -> Result<Vec<(&'static str, ModelWeigh
 
 /// `steps` timed steps (after one warm-up) per (model, batch); with
 /// `profile`, one more step of the first row timed per dispatch.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     gpu: &Gpu,
     against: Option<&Gpu>,

@@ -4,6 +4,7 @@
 
 pub mod metrics;
 pub mod report;
+pub mod run;
 
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;

@@ -34,7 +34,7 @@ pub fn depth_pictures(
     )?;
     let mut written = Vec::new();
     for (i, p) in problems.iter().enumerate() {
-        // The camera and points `eval::Observer` draws for problem i: its rng
+        // The camera and points `observe::Observer` draws for problem i: its rng
         // gives the camera, then the downsampling.
         let mut rng = problem_rng(seed, i as u64);
         let camera = DepthCamera::for_env(

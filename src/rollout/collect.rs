@@ -13,18 +13,21 @@
 //! and the examples are collected offline instead of inside a training step.
 
 use std::collections::HashMap;
+use std::path::Path;
 
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
+use crate::model::any::{ModelWeights, NetWeights};
 use crate::model::net::PolicyNet;
-use crate::observe::{observe, Observe};
+use crate::observe::{observe, robot_for, Observe};
 use crate::robot::Robot;
-use crate::rollout::correct::{CorrectOptions, Corrector};
+use crate::rollout::correct::{CorrectOptions, Corrector, Optimizer};
 use crate::rollout::rope_round::{rope_round, RopeStart, RoundStats};
 use crate::rollout::{Rollout, RolloutMode};
+use crate::scene::max_primitives;
 use crate::scene::Problem;
 
 /// An expert state: problem `problem`, trajectory row `t` (its supervision is row t + 1).
@@ -95,6 +98,70 @@ pub fn expert_states(rows: &[Vec<Vec<f64>>], max: usize, seed: u64) -> Vec<Exper
     all.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
     all.truncate(max);
     all
+}
+
+/// `avoid rope-collect` as a library call: the expert trajectories of an
+/// official-layout file, the model's ROPE rollouts from them (batches of
+/// `batch`, groups of ⌊0.2·batch⌋ corrected together), the examples written
+/// to `out` (`to_safetensors`).
+pub struct CollectRun<'a> {
+    pub weights: &'a ModelWeights,
+    pub data: &'a Path,
+    pub out: &'a Path,
+    pub batch: usize,
+    pub max_states: usize,
+    pub seed: u64,
+    pub optimizer: Optimizer,
+}
+
+/// Runs `run`; returns the number of examples written and the counts.
+pub fn collect_file(
+    gpu: &Gpu,
+    run: &CollectRun,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(usize, CollectStats)> {
+    let full = Robot::panda()?;
+    let robot = robot_for(&full, run.weights.robot_points())?;
+    let bytes = std::fs::read(run.data).map_err(|e| Error::io(run.data, e))?;
+    let file = crate::data::official::read_file(&bytes, &full)?;
+    if file.key == "satisfiable_problems" {
+        return Err(Error::invalid(
+            run.data.display().to_string(),
+            "holds only start and goal (satisfiable_problems); rope-collect needs expert trajectories (global_solutions or hybrid_solutions)",
+        ));
+    }
+    let max_prims = max_primitives(&file.problems);
+    let net = run.weights.build(gpu, run.batch.max(1))?;
+    let mut rollout = Rollout::new(gpu, net, &robot, RolloutMode::ROPE, max_prims)?;
+    let opts = CollectOptions {
+        max_states: run.max_states,
+        seed: run.seed,
+        observe: Observe::FullyObserved { seed: run.seed },
+        correct: CorrectOptions {
+            optimizer: run.optimizer,
+            ..CorrectOptions::default()
+        },
+    };
+    let group = ((0.2 * run.batch as f64) as usize).max(1);
+    let mut corrector = Corrector::new(gpu, &robot, group, max_prims, opts.correct)?;
+    let (examples, stats) = collect(
+        gpu,
+        &mut rollout,
+        &mut corrector,
+        &robot,
+        &file.problems,
+        &file.rows,
+        &opts,
+        progress,
+    )?;
+    let bytes = to_safetensors(
+        &examples,
+        &file.problems,
+        &stats,
+        &run.data.display().to_string(),
+    )?;
+    crate::fsutil::write_atomic(run.out, &bytes)?;
+    Ok((examples.len(), stats))
 }
 
 /// Runs the collection with `rollout` (ROPE mode) and `corrector`.

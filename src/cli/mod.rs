@@ -1,0 +1,3 @@
+//! The CLI's parts beside main.rs (the binary crate, not the library).
+
+pub mod bench;
