@@ -222,6 +222,15 @@ impl BenchCommand {
     }
 }
 
+/// A benchmark's progress callback: each call names the next stage and
+/// moves the bar on by one.
+fn advance(bar: &indicatif::ProgressBar) -> impl FnMut(&str) + '_ {
+    move |m| {
+        bar.set_message(m.to_string());
+        bar.inc(1);
+    }
+}
+
 /// Runs one benchmark on `adapter`.
 pub fn run(which: BenchCommand, adapter: AdapterChoice, quiet: bool) -> Result<()> {
     match which {
@@ -247,10 +256,7 @@ pub fn run(which: BenchCommand, adapter: AdapterChoice, quiet: bool) -> Result<(
                     config,
                     peaks: peaks.given(),
                 },
-                |m| {
-                    bar.set_message(m.to_string());
-                    bar.inc(1);
-                },
+                advance(&bar),
             )?;
             bar.finish_and_clear();
             print_and_save(&report, &json, quiet)
@@ -272,10 +278,7 @@ pub fn run(which: BenchCommand, adapter: AdapterChoice, quiet: bool) -> Result<(
             };
             opts.torch_script = torch;
             opts.peaks = peaks.given();
-            let report = bench::hz::run(&gpu, &opts, |m| {
-                bar.set_message(m.to_string());
-                bar.inc(1);
-            })?;
+            let report = bench::hz::run(&gpu, &opts, advance(&bar))?;
             bar.finish_and_clear();
             print_and_save(&report, &json, quiet)
         }
@@ -326,10 +329,7 @@ pub fn run(which: BenchCommand, adapter: AdapterChoice, quiet: bool) -> Result<(
         } => {
             let gpu = Gpu::new(adapter)?;
             let bar = progress::bar(quiet, batches.len());
-            let report = bench::perception::run(&gpu, reps, &batches, |m| {
-                bar.set_message(m.to_string());
-                bar.inc(1);
-            })?;
+            let report = bench::perception::run(&gpu, reps, &batches, advance(&bar))?;
             bar.finish_and_clear();
             print_and_save(&report, &json, quiet)
         }
@@ -357,10 +357,7 @@ pub fn run(which: BenchCommand, adapter: AdapterChoice, quiet: bool) -> Result<(
                     robot,
                     correction_sizes: corrections,
                 },
-                |m| {
-                    bar.set_message(m.to_string());
-                    bar.inc(1);
-                },
+                advance(&bar),
             )?;
             bar.finish_and_clear();
             print_and_save(&report, &json, quiet)
@@ -372,11 +369,11 @@ pub fn run(which: BenchCommand, adapter: AdapterChoice, quiet: bool) -> Result<(
         } => {
             let gpu = Gpu::new(adapter)?;
             let bar = progress::bar(quiet, 2 * batches.len());
-            let report =
-                bench::kinematics::run(&gpu, &bench::kinematics::Options { reps, batches }, |m| {
-                    bar.set_message(m.to_string());
-                    bar.inc(1);
-                })?;
+            let report = bench::kinematics::run(
+                &gpu,
+                &bench::kinematics::Options { reps, batches },
+                advance(&bar),
+            )?;
             bar.finish_and_clear();
             print_and_save(&report, &json, quiet)
         }
