@@ -734,10 +734,16 @@ fn main() -> Result<()> {
         } => {
             let gpu = Gpu::new(cli.adapter)?;
             let w = load_weights(&weights, heads)?;
-            let optimizer = correction_optimizer(optimizer);
-            rope_collect(
-                &gpu, &w, &data, &out, batch, max_states, seed, optimizer, cli.quiet,
-            )
+            let run = avoid_everything::rollout::collect::CollectRun {
+                weights: &w,
+                data: &data,
+                out: &out,
+                batch,
+                max_states,
+                seed,
+                optimizer: correction_optimizer(optimizer),
+            };
+            rope_collect(&gpu, &run, cli.quiet)
         }
         Command::DepthCloud {
             depth,
@@ -1072,43 +1078,27 @@ fn eval(
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
 fn rope_collect(
     gpu: &Gpu,
-    w: &ModelWeights,
-    data: &std::path::Path,
-    out: &std::path::Path,
-    batch: usize,
-    max_states: usize,
-    seed: u64,
-    optimizer: avoid_everything::rollout::correct::Optimizer,
+    run: &avoid_everything::rollout::collect::CollectRun,
     quiet: bool,
 ) -> Result<()> {
-    use avoid_everything::rollout::collect::{collect_file, CollectRun};
+    use avoid_everything::rollout::collect::collect_file;
     let bar = progress::bar(quiet, 1);
-    let (examples, stats) = collect_file(
-        gpu,
-        &CollectRun {
-            weights: w,
-            data,
-            out,
-            batch,
-            max_states,
-            seed,
-            optimizer,
-        },
-        &mut |done, total| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        },
-    )
-    .with_context(|| format!("collecting corrections from {}", data.display()))?;
+    let (examples, stats) = collect_file(gpu, run, &mut |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })
+    .with_context(|| format!("collecting corrections from {}", run.data.display()))?;
     bar.finish_and_clear();
     println!("| count | value |\n|---|---:|");
     for (k, v) in serde_json::to_value(&stats)?.as_object().expect("a struct") {
         println!("| {k} | {v} |");
     }
-    println!("wrote {} ({examples} corrected examples)", out.display());
+    println!(
+        "wrote {} ({examples} corrected examples)",
+        run.out.display()
+    );
     Ok(())
 }
 
