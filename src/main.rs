@@ -97,13 +97,16 @@ enum Command {
         #[arg(long)]
         depth: bool,
     },
-    /// One MπFormer or MπNets step on a saved observation (the official forward
-    /// arguments) → delta_q; the weights say which model.
+    /// One MπFormer or MπNets step on a saved observation → delta_q; the
+    /// weights say which model. Or, when the file holds `obstacle_points`, one
+    /// control-loop policy step (as `Policy::step` and the Python package).
     Infer {
         #[arg(long)]
         weights: PathBuf,
         /// safetensors with the forward arguments: MπFormer point_cloud [B,N,3],
         /// point_cloud_labels [B,N,1], q [B,7], bounds [2,3]; MπNets xyz [B,N,4], q [B,7].
+        /// Or a policy step: obstacle_points f32 [B,N,3], q f64 [B,7] (radians),
+        /// target f64 [B,4,4] (row-major) → next_q, delta, delta_normalized.
         #[arg(long)]
         input: PathBuf,
         #[arg(long)]
@@ -692,8 +695,13 @@ fn main() -> Result<()> {
             let observation =
                 std::fs::read(&input).with_context(|| format!("reading {}", input.display()))?;
             let start = fps_seed.map_or(FpsStart::First, FpsStart::Seeded);
-            let bytes = avoid_everything::model::infer::infer(&gpu, &w, &observation, start)
-                .with_context(|| format!("running {}", input.display()))?;
+            use avoid_everything::policy::replay;
+            let bytes = if replay::is_step_observation(&observation) {
+                replay::step_file(&gpu, &w, &Robot::panda()?, &observation)
+            } else {
+                avoid_everything::model::infer::infer(&gpu, &w, &observation, start)
+            }
+            .with_context(|| format!("running {}", input.display()))?;
             write_atomic(&out, &bytes)?;
             if !cli.quiet {
                 eprintln!("wrote {}", out.display());

@@ -253,3 +253,117 @@ impl Policy {
             .collect()
     }
 }
+
+/// `avoid infer` on a saved control-loop observation: `obstacle_points`
+/// f32 [B, N, 3], `q` f64 [B, 7] (radians) and `target` f64 [B, 4, 4]
+/// (world ← right_gripper, row-major) → the serialised step: `next_q`,
+/// `delta` and `delta_normalized`, each f64 [B, 7]. The same `Policy::step`
+/// a control loop (or the Python package) runs.
+pub mod replay {
+    use super::{Observation, Policy};
+    use crate::error::{Error, Result};
+    use crate::gpu::Gpu;
+    use crate::model::any::ModelWeights;
+    use crate::robot::Robot;
+
+    /// Whether a file holds a control-loop observation (else the official forward arguments).
+    pub fn is_step_observation(bytes: &[u8]) -> bool {
+        safetensors::SafeTensors::deserialize(bytes)
+            .map(|st| st.names().contains(&"obstacle_points"))
+            .unwrap_or(false)
+    }
+
+    fn fail(m: String) -> Error {
+        Error::Format {
+            what: "step observation".into(),
+            message: m,
+        }
+    }
+
+    fn tensor<T: bytemuck::Pod>(
+        st: &safetensors::SafeTensors,
+        name: &str,
+        dtype: safetensors::Dtype,
+        shape: &dyn Fn(&[usize]) -> bool,
+        expected: &str,
+    ) -> Result<(Vec<usize>, Vec<T>)> {
+        let t = st
+            .tensor(name)
+            .map_err(|_| fail(format!("missing key {name:?} ({expected})")))?;
+        if t.dtype() != dtype || !shape(t.shape()) {
+            return Err(fail(format!(
+                "{name} is {:?} {:?}; expected {expected}",
+                t.dtype(),
+                t.shape()
+            )));
+        }
+        Ok((t.shape().to_vec(), bytemuck::pod_collect_to_vec(t.data())))
+    }
+
+    /// Runs the step; returns the output file's bytes.
+    pub fn step_file(
+        gpu: &Gpu,
+        weights: &ModelWeights,
+        robot: &Robot,
+        bytes: &[u8],
+    ) -> Result<Vec<u8>> {
+        use safetensors::Dtype::{F32, F64};
+        let st = crate::tensor_file::deserialize(bytes).map_err(fail)?;
+        let n = weights.obstacle_points();
+        let (shape, q) = tensor::<f64>(
+            &st,
+            "q",
+            F64,
+            &|s| s.len() == 2 && s[1] == 7 && s[0] > 0,
+            "f64 [B, 7]",
+        )?;
+        let b = shape[0];
+        let (_, pts) = tensor::<f32>(
+            &st,
+            "obstacle_points",
+            F32,
+            &|s| s == [b, n, 3],
+            &format!("f32 [{b}, {n}, 3]"),
+        )?;
+        let (_, target) = tensor::<f64>(
+            &st,
+            "target",
+            F64,
+            &|s| s == [b, 4, 4],
+            &format!("f64 [{b}, 4, 4]"),
+        )?;
+        let robot =
+            crate::observe::robot_for(robot, crate::model::any::NetWeights::robot_points(weights))?;
+        let mut policy = Policy::new(gpu, weights, &robot, b)?;
+        let pts: &[[f32; 3]] = bytemuck::cast_slice(&pts);
+        let obs: Vec<Observation> = (0..b)
+            .map(|i| Observation {
+                q: &q[i * 7..(i + 1) * 7],
+                target: glam::DMat4::from_cols_slice(&target[i * 16..(i + 1) * 16]).transpose(),
+                obstacle_points: &pts[i * n..(i + 1) * n],
+            })
+            .collect();
+        let out = policy.step(gpu, &obs)?;
+        let cols = |f: &dyn Fn(&super::JointDelta) -> &Vec<f64>| -> Vec<f64> {
+            out.iter().flat_map(|d| f(d).iter().copied()).collect()
+        };
+        let outputs = [
+            ("next_q", cols(&|d| &d.next_q)),
+            ("delta", cols(&|d| &d.delta)),
+            ("delta_normalized", cols(&|d| &d.delta_normalized)),
+        ];
+        let views: Vec<(&str, safetensors::tensor::TensorView)> = outputs
+            .iter()
+            .map(|(name, v)| {
+                safetensors::tensor::TensorView::new(F64, vec![b, 7], bytemuck::cast_slice(v))
+                    .map(|t| (*name, t))
+                    .map_err(|e| fail(e.to_string()))
+            })
+            .collect::<Result<_>>()?;
+        let meta = std::collections::HashMap::from([(
+            "source".to_string(),
+            "avoid infer (policy step)".to_string(),
+        )]);
+        safetensors::serialize(views, Some(meta)).map_err(|e| fail(e.to_string()))
+    }
+}

@@ -10,4 +10,11 @@ if ! bash .ci/install-vulkan.sh; then
   exit 1
 fi
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
-exec cargo test "$@"
+# --workspace: the Python package's native module is a workspace member, and
+# building both in one feature resolution lets its build reuse every crate
+# compiled here.
+cargo test --workspace "$@"
+# The Python package (pyo3 wheel + pytest); AVOID_SKIP_PYTHON=1 skips it.
+if [ "${AVOID_SKIP_PYTHON:-0}" != 1 ]; then
+  bash python/test.sh
+fi

@@ -29,7 +29,7 @@ impl CloudLayout {
     }
 }
 
-pub trait PolicyNet {
+pub trait PolicyNet: Send {
     fn batch(&self) -> usize;
     fn layout(&self) -> CloudLayout;
     /// [B, N, 4]: xyz and the label (0 robot, 1 obstacle, 2 target) as w.

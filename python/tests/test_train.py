@@ -1,0 +1,52 @@
+"""Training from Python: a short run, Ctrl-C (a checkpoint, then
+KeyboardInterrupt), and resuming from that checkpoint."""
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+import avoid_everything as ae
+from conftest import FIXTURES
+
+DATA = FIXTURES / "official_train.hdf5"
+TINY = dict(small=True, d_model=32, layers=1, batch=2, checkpoint_every=1000)
+
+SCRIPT = """
+import sys
+import avoid_everything as ae
+ae.train(data=sys.argv[1], out=sys.argv[2], steps=1000, adapter="cpu", quiet=True,
+         small=True, d_model=32, layers=1, batch=2, checkpoint_every=1000)
+"""
+
+
+def test_ctrl_c_writes_a_checkpoint_and_the_run_resumes(tmp_path):
+    run = tmp_path / "run"
+    child = subprocess.Popen(
+        [sys.executable, "-c", SCRIPT, str(DATA), str(run)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    log = run / "log.csv"
+    began = time.time()
+    while not (log.exists() and len(log.read_text().splitlines()) >= 2):
+        assert child.poll() is None, child.communicate()
+        assert time.time() - began < 300, "no step logged"
+        time.sleep(0.2)
+    child.send_signal(signal.SIGINT)
+    _, stderr = child.communicate(timeout=300)
+    assert child.returncode != 0 and "KeyboardInterrupt" in stderr, stderr
+    assert (run / "weights.safetensors").exists() and (run / "optimizer.safetensors").exists()
+    done = len(log.read_text().splitlines()) - 1
+    assert 1 <= done < 1000
+
+    summary = ae.train(data=DATA, out=run, steps=done + 2, resume=True, adapter="cpu", quiet=True, **TINY)
+    assert summary["resumed_at"] == done and summary["steps"] == done + 2
+    assert not summary["interrupted"]
+    policy = ae.Policy(summary["weights"], adapter="cpu")
+    assert policy.config["d_model"] == 32
+
+
+def test_unknown_settings_are_refused(tmp_path):
+    with pytest.raises(ae.InvalidInputError, match="learning_rate"):
+        ae.train(data=DATA, out=tmp_path / "r", learning_rate=1.0, adapter="cpu", quiet=True)
