@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The test suite on a fresh machine: installs the software Vulkan driver
 # (lavapipe) when it is missing — the WGSL kernel tests run every kernel on it
-# and on the host device — then runs cargo test. Extra arguments go to cargo.
+# and on the host device — then runs cargo test over the workspace, then the
+# Python package's tests (python/test.sh). Extra arguments go to cargo.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
