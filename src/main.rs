@@ -17,6 +17,7 @@ use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::{Robot, RobotFiles};
 use avoid_everything::scene::env::{EnvKind, EnvOptions};
 use avoid_everything::scene::ProblemSet;
+use avoid_everything::train::finetune::{CorrectionOptimizer, DaggerArgs, RopeArgs};
 use cli::bench::BenchCommand;
 
 #[derive(Parser)]
@@ -351,165 +352,15 @@ enum Observation {
     Depth,
 }
 
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-enum CorrectionOptimizer {
-    Released,
-    Adam,
-}
-
-/// The fine-tuning schedule `avoid rope` and `avoid dagger` share.
-#[derive(clap::Args)]
-struct FineTuneArgs {
-    /// Warm-up over updates from --lr-min to --lr-max (rope.yaml: 1e-5, 7e-5, 5000).
-    #[arg(long, default_value_t = 1e-5, value_parser = avoid_everything::args::non_negative)]
-    lr_min: f64,
-    #[arg(long, default_value_t = 7e-5, value_parser = avoid_everything::args::non_negative)]
-    lr_max: f64,
-    #[arg(long, default_value_t = 5000)]
-    warmup: u64,
-    #[arg(long, default_value_t = 0.1, value_parser = avoid_everything::args::probability)]
-    dropout: f64,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-}
-
-impl FineTuneArgs {
-    /// rope.yaml's AdamW with this warm-up.
-    fn adamw(&self) -> avoid_everything::train::adamw::AdamWOptions {
-        avoid_everything::train::adamw::AdamWOptions {
-            min_lr: self.lr_min,
-            max_lr: self.lr_max,
-            warmup_steps: self.warmup,
-            ..avoid_everything::train::rope::RopeOptions::rope_adamw()
-        }
-    }
-}
-
-#[derive(clap::Args)]
-struct RopeArgs {
-    /// The pretrained weights (either model; `avoid train` output or converted official ones).
-    #[arg(long)]
-    init: PathBuf,
-    /// Expert trajectories (the pretraining data, official layout).
-    #[arg(long)]
-    data: PathBuf,
-    /// Run directory: weights.safetensors, optimizer.safetensors, rope.csv, val.csv, rope.json.
-    #[arg(long, default_value = "rope-out")]
-    out: PathBuf,
-    /// Total updates (optimiser steps).
-    #[arg(long, default_value_t = 1000, value_parser = avoid_everything::args::count_u64)]
-    updates: u64,
-    /// Stop after this many iterations even if fewer updates were possible.
-    #[arg(long, default_value_t = 100_000, value_parser = avoid_everything::args::count_u64)]
-    max_iterations: u64,
-    /// b: states rolled out per iteration, examples per update (rope.yaml: 10; paper: 50).
-    #[arg(long, default_value_t = 10, value_parser = avoid_everything::args::count)]
-    batch: usize,
-    /// r: the share of corrected examples in each update (Appendix J).
-    #[arg(long, default_value_t = 0.2, value_parser = avoid_everything::args::share)]
-    ratio: f64,
-    /// Rollout length before a state counts as not colliding.
-    #[arg(long, default_value_t = 50, value_parser = avoid_everything::args::count)]
-    rollout_steps: usize,
-    /// The correction's clearance margin (m).
-    #[arg(long, default_value_t = 0.001, value_parser = avoid_everything::args::non_negative_f32)]
-    margin: f32,
-    /// released: a fresh Adam per correction iteration; adam: persistent Adam.
-    #[arg(long, default_value = "released")]
-    correction_optimizer: CorrectionOptimizer,
-    #[command(flatten)]
-    tune: FineTuneArgs,
-    #[arg(long, default_value_t = 100, value_parser = avoid_everything::args::count_u64)]
-    checkpoint_every: u64,
-    /// Validation problems: rolled out before, every --val-every updates and after.
-    #[arg(long)]
-    val_problems: Option<PathBuf>,
-    #[arg(long, default_value_t = 0)]
-    val_every: u64,
-    #[arg(long, default_value_t = 64, value_parser = avoid_everything::args::count)]
-    val_count: usize,
-    #[arg(long, default_value_t = 16, value_parser = avoid_everything::args::count)]
-    val_batch: usize,
-    #[arg(long)]
-    resume: bool,
-}
-
-#[derive(clap::Args)]
-struct DaggerArgs {
-    /// The pretrained weights.
-    #[arg(long)]
-    init: PathBuf,
-    /// Expert trajectories (the pretraining data, official layout).
-    #[arg(long)]
-    data: PathBuf,
-    /// Run directory: weights.safetensors, optimizer.safetensors, data.hdf5 (the aggregate), dagger.csv.
-    #[arg(long, default_value = "dagger-out")]
-    out: PathBuf,
-    #[arg(long, default_value_t = 3, value_parser = avoid_everything::args::count)]
-    rounds: usize,
-    /// Training problems rolled out per round.
-    #[arg(long, default_value_t = 64, value_parser = avoid_everything::args::count)]
-    problems_per_round: usize,
-    /// Expert queries per colliding rollout (states before the collision, evenly spaced).
-    #[arg(long, default_value_t = 5, value_parser = avoid_everything::args::count)]
-    states_per_trajectory: usize,
-    /// Fine-tuning steps on the aggregate per round.
-    #[arg(long, default_value_t = 100, value_parser = avoid_everything::args::count_u64)]
-    steps_per_round: u64,
-    #[arg(long, default_value_t = 10, value_parser = avoid_everything::args::count)]
-    batch: usize,
-    #[arg(long, default_value_t = 16, value_parser = avoid_everything::args::count)]
-    rollout_batch: usize,
-    /// Plan with the 2 cm buffer; drop states invalid under it or unsolvable.
-    #[arg(long)]
-    conservative: bool,
-    #[arg(long, default_value = "rrt-connect")]
-    planner: avoid_everything::plan::expert::Planner,
-    #[command(flatten)]
-    tune: FineTuneArgs,
-    /// Validation problems: rolled out before the first round and after the last.
-    #[arg(long)]
-    val_problems: Option<PathBuf>,
-    #[arg(long, default_value_t = 64, value_parser = avoid_everything::args::count)]
-    val_count: usize,
-    #[arg(long, default_value_t = 16, value_parser = avoid_everything::args::count)]
-    val_batch: usize,
-}
-
 fn dagger(
     args: DaggerArgs,
     adapter: avoid_everything::gpu::AdapterChoice,
     quiet: bool,
 ) -> Result<()> {
-    use avoid_everything::train::dagger::{self, DaggerOptions};
-    use avoid_everything::train::run::ValidationOptions;
+    use avoid_everything::train::dagger;
     let gpu = Gpu::new(adapter)?;
     let robot = Robot::panda()?;
-    let opts = DaggerOptions {
-        data: args.data,
-        out: args.out,
-        init: args.init,
-        rounds: args.rounds,
-        problems_per_round: args.problems_per_round,
-        states_per_trajectory: args.states_per_trajectory,
-        steps_per_round: args.steps_per_round,
-        batch: args.batch,
-        rollout_batch: args.rollout_batch,
-        conservative: args.conservative,
-        expert: avoid_everything::plan::expert::ExpertOptions {
-            planner: args.planner,
-            ..Default::default()
-        },
-        adamw: args.tune.adamw(),
-        dropout: args.tune.dropout,
-        seed: args.tune.seed,
-        validation: args.val_problems.map(|problems| ValidationOptions {
-            problems,
-            every: 0,
-            count: args.val_count,
-            batch: args.val_batch,
-        }),
-    };
+    let opts = args.options();
     let bar = progress::spinner(quiet);
     let summary = dagger::dagger(&gpu, &robot, &opts, |m| bar.set_message(m.to_string()))?;
     bar.finish_and_clear();
@@ -554,51 +405,11 @@ fn print_validations(rows: &[avoid_everything::train::run::ValidationRow], unit:
     }
 }
 
-fn correction_optimizer(
-    kind: CorrectionOptimizer,
-) -> avoid_everything::rollout::correct::Optimizer {
-    use avoid_everything::rollout::correct::Optimizer;
-    match kind {
-        CorrectionOptimizer::Released => Optimizer::FreshAdam { lr: 1e-3 },
-        CorrectionOptimizer::Adam => Optimizer::Adam {
-            lr: 1e-3,
-            weight_decay: 0.0,
-        },
-    }
-}
-
 fn rope(args: RopeArgs, adapter: avoid_everything::gpu::AdapterChoice, quiet: bool) -> Result<()> {
-    use avoid_everything::rollout::correct::CorrectOptions;
-    use avoid_everything::train::rope::{self, RopeOptions};
-    use avoid_everything::train::run::ValidationOptions;
+    use avoid_everything::train::rope;
     let gpu = Gpu::new(adapter)?;
     let robot = Robot::panda()?;
-    let opts = RopeOptions {
-        data: args.data,
-        out: args.out,
-        init: args.init,
-        updates: args.updates,
-        max_iterations: args.max_iterations,
-        batch: args.batch,
-        ratio: args.ratio,
-        rollout_steps: args.rollout_steps,
-        correct: CorrectOptions {
-            margin: args.margin,
-            optimizer: correction_optimizer(args.correction_optimizer),
-            ..CorrectOptions::default()
-        },
-        adamw: args.tune.adamw(),
-        dropout: args.tune.dropout,
-        seed: args.tune.seed,
-        checkpoint_every: args.checkpoint_every,
-        validation: args.val_problems.map(|problems| ValidationOptions {
-            problems,
-            every: args.val_every,
-            count: args.val_count,
-            batch: args.val_batch,
-        }),
-        resume: args.resume,
-    };
+    let opts = args.options();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let flag = stop.clone();
     ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
@@ -749,7 +560,7 @@ fn main() -> Result<()> {
                 batch,
                 max_states,
                 seed,
-                optimizer: correction_optimizer(optimizer),
+                optimizer: optimizer.optimizer(),
             };
             rope_collect(&gpu, &run, cli.quiet)
         }

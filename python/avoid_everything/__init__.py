@@ -56,12 +56,14 @@ __all__ = [
     "Scene",
     "Step",
     "collision_check",
+    "dagger",
     "device_info",
     "evaluate",
     "generate",
     "load_problems",
     "plan",
     "rollout",
+    "rope",
     "save_problems",
     "train",
 ]
@@ -323,3 +325,57 @@ def train(
         adapter,
         quiet,
     )
+
+
+def _flags(settings: Dict[str, Any]) -> List[str]:
+    """Keyword arguments as the CLI's flags: ``max_iterations=5`` →
+    ``--max-iterations 5``, ``conservative=True`` → ``--conservative``,
+    ``False`` and ``None`` left out."""
+    flags: List[str] = []
+    for key, value in settings.items():
+        if value is None or value is False:
+            continue
+        flags.append("--" + key.replace("_", "-"))
+        if value is not True:
+            flags.append(os.fspath(value) if isinstance(value, os.PathLike) else str(value))
+    return flags
+
+
+def rope(
+    init: PathLike,
+    data: PathLike,
+    out: PathLike = "rope-out",
+    *,
+    adapter: Optional[str] = None,
+    quiet: bool = False,
+    **settings: Any,
+) -> Dict[str, Any]:
+    """ROPE fine-tuning, ``avoid rope`` as a call: roll the policy out from
+    the expert states of ``data``, correct the states that collide, and
+    train on the corrections. ``settings``: any of the CLI's flags in
+    snake_case (``updates=1000``, ``batch=10``, ``ratio=0.2``,
+    ``rollout_steps=50``, ``margin=0.001``, ``correction_optimizer="released"``,
+    ``lr_max=7e-5``, ``val_problems=...``, ``resume=True`` …), with the CLI's
+    defaults. Ctrl-C finishes the update, writes a checkpoint and raises
+    KeyboardInterrupt. Returns the run's summary."""
+    flags = _flags({"init": init, "data": data, "out": out, **settings})
+    return _native.rope(flags, adapter, quiet)
+
+
+def dagger(
+    init: PathLike,
+    data: PathLike,
+    out: PathLike = "dagger-out",
+    *,
+    adapter: Optional[str] = None,
+    quiet: bool = False,
+    **settings: Any,
+) -> Dict[str, Any]:
+    """DAgger (``conservative=True``: conservative DAgger), ``avoid dagger``
+    as a call: roll out, ask the expert planner at the states before each
+    collision, aggregate, fine-tune. ``settings``: the CLI's flags in
+    snake_case (``rounds=3``, ``problems_per_round=64``,
+    ``steps_per_round=100``, ``planner="rrt-connect"`` …). Returns the
+    run's summary (one row per round)."""
+    flags = _flags({"init": init, "data": data, "out": out, **settings})
+    return _native.dagger(flags, adapter, quiet)

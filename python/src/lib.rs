@@ -28,5 +28,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(run::rollout, m)?)?;
     m.add_function(wrap_pyfunction!(run::train, m)?)?;
+    m.add_function(wrap_pyfunction!(run::rope, m)?)?;
+    m.add_function(wrap_pyfunction!(run::dagger, m)?)?;
     Ok(())
 }

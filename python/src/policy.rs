@@ -70,6 +70,51 @@ pub fn load_weights(
 }
 
 impl Policy {
+    /// Checks the step's inputs, then runs the step `repetitions` (≥ 1)
+    /// times with the GIL released: the last step's output and each step's seconds.
+    fn run_steps(
+        &self,
+        py: Python<'_>,
+        obstacle_points: &PyReadonlyArrayDyn<'_, f32>,
+        q: &PyReadonlyArrayDyn<'_, f64>,
+        target: &PyReadonlyArrayDyn<'_, f64>,
+        repetitions: usize,
+    ) -> PyResult<(Vec<avoid_everything::policy::JointDelta>, Vec<f64>)> {
+        let n = self.weights.obstacle_points();
+        let (q, shape) = view(q, "q", &[None, Some(7)])?;
+        let b = shape[0];
+        if b == 0 {
+            return Err(invalid("q", "holds no configuration (batch 0)"));
+        }
+        let (pts, _) = view(
+            obstacle_points,
+            "obstacle_points",
+            &[Some(b), Some(n), Some(3)],
+        )?;
+        let (target, _) = view(target, "target", &[Some(b), Some(4), Some(4)])?;
+        let pts: &[[f32; 3]] = bytemuck::cast_slice(pts);
+        py.detach(|| {
+            let mut engines = self.engines.lock().unwrap_or_else(|e| e.into_inner());
+            let engine = self.engine(&mut engines, b)?;
+            let obs: Vec<Observation> = (0..b)
+                .map(|i| Observation {
+                    q: &q[i * 7..(i + 1) * 7],
+                    target: mat4(&target[i * 16..(i + 1) * 16]),
+                    obstacle_points: &pts[i * n..(i + 1) * n],
+                })
+                .collect();
+            let mut seconds = Vec::with_capacity(repetitions.max(1));
+            let mut out = Vec::new();
+            for _ in 0..repetitions.max(1) {
+                let t = std::time::Instant::now();
+                out = engine.step(&self.gpu, &obs)?;
+                seconds.push(t.elapsed().as_secs_f64());
+            }
+            Ok((out, seconds))
+        })
+        .py_err()
+    }
+
     /// The engine for batch `b`, built on first use.
     fn engine<'a>(
         &self,
@@ -164,33 +209,8 @@ impl Policy {
         Bound<'py, PyArrayDyn<f64>>,
         Bound<'py, PyArrayDyn<f64>>,
     )> {
-        let n = self.weights.obstacle_points();
-        let (q, shape) = view(&q, "q", &[None, Some(7)])?;
-        let b = shape[0];
-        if b == 0 {
-            return Err(invalid("q", "holds no configuration (batch 0)"));
-        }
-        let (pts, _) = view(
-            &obstacle_points,
-            "obstacle_points",
-            &[Some(b), Some(n), Some(3)],
-        )?;
-        let (target, _) = view(&target, "target", &[Some(b), Some(4), Some(4)])?;
-        let pts: &[[f32; 3]] = bytemuck::cast_slice(pts);
-        let out = py
-            .detach(|| {
-                let mut engines = self.engines.lock().unwrap_or_else(|e| e.into_inner());
-                let engine = self.engine(&mut engines, b)?;
-                let obs: Vec<Observation> = (0..b)
-                    .map(|i| Observation {
-                        q: &q[i * 7..(i + 1) * 7],
-                        target: mat4(&target[i * 16..(i + 1) * 16]),
-                        obstacle_points: &pts[i * n..(i + 1) * n],
-                    })
-                    .collect();
-                engine.step(&self.gpu, &obs)
-            })
-            .py_err()?;
+        let (out, _) = self.run_steps(py, &obstacle_points, &q, &target, 1)?;
+        let b = out.len();
         let flat = |f: &dyn Fn(&avoid_everything::policy::JointDelta) -> &Vec<f64>| {
             out.iter()
                 .flat_map(|d| f(d).iter().copied())
@@ -201,6 +221,22 @@ impl Policy {
             new_array(py, flat(&|d| &d.delta), &[b, 7])?,
             new_array(py, flat(&|d| &d.delta_normalized), &[b, 7])?,
         ))
+    }
+
+    /// The same step `repetitions` times with no Python in the loop: the
+    /// seconds of each, timed around the library's `Policy::step` (what
+    /// examples/python/bench_step.py sets beside the Python call).
+    fn time_steps<'py>(
+        &self,
+        py: Python<'py>,
+        obstacle_points: PyReadonlyArrayDyn<'py, f32>,
+        q: PyReadonlyArrayDyn<'py, f64>,
+        target: PyReadonlyArrayDyn<'py, f64>,
+        repetitions: usize,
+    ) -> PyResult<Vec<f64>> {
+        Ok(self
+            .run_steps(py, &obstacle_points, &q, &target, repetitions)?
+            .1)
     }
 
     /// One batch-1 step from a depth frame: depth f32 [H, W] (metres, 0 =

@@ -138,6 +138,45 @@ pub fn rollout<'py>(
     Ok(d)
 }
 
+/// Ctrl-C for runs that work with the GIL released: Python's handler only
+/// runs when Python does, so each progress call looks once; a pending
+/// KeyboardInterrupt asks the run to stop after its step (with a checkpoint)
+/// and is raised when the run has returned.
+#[derive(Default)]
+struct Interrupt {
+    stop: AtomicBool,
+    pending: std::sync::Mutex<Option<PyErr>>,
+}
+
+impl Interrupt {
+    fn poll(&self) {
+        if let Err(e) = Python::attach(|py| py.check_signals()) {
+            *self.pending.lock().unwrap_or_else(|e| e.into_inner()) = Some(e);
+            self.stop.store(true, Ordering::Relaxed);
+        }
+    }
+
+    fn raise(self) -> PyResult<()> {
+        match self.pending.into_inner().unwrap_or_else(|e| e.into_inner()) {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+}
+
+/// A run's summary (serde) as a dict.
+fn to_dict<'py, T: serde::Serialize>(
+    py: Python<'py>,
+    what: &str,
+    value: &T,
+) -> PyResult<Bound<'py, PyDict>> {
+    let text = serde_json::to_string(value).map_err(|e| invalid(what, e.to_string()))?;
+    Ok(py
+        .import("json")?
+        .call_method1("loads", (text,))?
+        .cast_into::<PyDict>()?)
+}
+
 /// `train(settings_json, config, resume, adapter, quiet)`: `avoid train` as a
 /// call. Settings not given fall back to the config file's, then to the
 /// defaults. Returns the run's summary as a dict.
@@ -161,31 +200,79 @@ pub fn train<'py>(
     let opts = given.or(file).resolve(resume).py_err()?;
     let gpu = crate::device::device(py, adapter)?;
     let robot = avoid_everything::robot::Robot::panda().py_err()?;
-    let stop = AtomicBool::new(false);
-    let interrupt: std::sync::Mutex<Option<PyErr>> = std::sync::Mutex::new(None);
+    let interrupt = Interrupt::default();
     let bar = avoid_everything::progress::bar(quiet, opts.steps as usize);
     let summary = py
         .detach(|| {
-            run::train(&gpu, &robot, &opts, &stop, |step, terms| {
+            run::train(&gpu, &robot, &opts, &interrupt.stop, |step, terms| {
                 bar.set_position(step);
                 bar.set_message(format!("loss {:.4}", terms.total));
-                // Ctrl-C reaches Python's handler only when Python runs:
-                // look once per step, and stop after it with a checkpoint.
-                if let Err(e) = Python::attach(|py| py.check_signals()) {
-                    *interrupt.lock().unwrap_or_else(|e| e.into_inner()) = Some(e);
-                    stop.store(true, Ordering::Relaxed);
-                }
+                interrupt.poll();
             })
         })
         .py_err()?;
     bar.finish_and_clear();
-    if let Some(e) = interrupt.into_inner().unwrap_or_else(|e| e.into_inner()) {
-        return Err(e);
-    }
-    let text =
-        serde_json::to_string(&summary).map_err(|e| invalid("training summary", e.to_string()))?;
-    Ok(py
-        .import("json")?
-        .call_method1("loads", (text,))?
-        .cast_into::<PyDict>()?)
+    interrupt.raise()?;
+    to_dict(py, "training summary", &summary)
+}
+
+/// `rope(flags, adapter, quiet)`: `avoid rope` with these flags (the CLI's
+/// spelling and defaults). Returns the run's summary.
+#[pyfunction]
+#[pyo3(signature = (flags, adapter=None, quiet=false))]
+pub fn rope<'py>(
+    py: Python<'py>,
+    flags: Vec<String>,
+    adapter: Option<&str>,
+    quiet: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    use avoid_everything::train::finetune::{parse, RopeArgs};
+    let opts = parse::<RopeArgs>("rope", &flags).py_err()?.options();
+    let gpu = crate::device::device(py, adapter)?;
+    let robot = avoid_everything::robot::Robot::panda().py_err()?;
+    let interrupt = Interrupt::default();
+    let bar = avoid_everything::progress::bar(quiet, opts.updates as usize);
+    let summary = py
+        .detach(|| {
+            avoid_everything::train::rope::rope(&gpu, &robot, &opts, &interrupt.stop, |it| {
+                bar.set_position(it.step);
+                bar.set_message(format!(
+                    "iteration {}: {} collided, {} corrected",
+                    it.iteration, it.collided, it.corrected
+                ));
+                interrupt.poll();
+            })
+        })
+        .py_err()?;
+    bar.finish_and_clear();
+    interrupt.raise()?;
+    to_dict(py, "ROPE summary", &summary)
+}
+
+/// `dagger(flags, adapter, quiet)`: `avoid dagger` with these flags. A
+/// DAgger round has no checkpoint to stop at: Ctrl-C is raised when the
+/// run returns.
+#[pyfunction]
+#[pyo3(signature = (flags, adapter=None, quiet=false))]
+pub fn dagger<'py>(
+    py: Python<'py>,
+    flags: Vec<String>,
+    adapter: Option<&str>,
+    quiet: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    use avoid_everything::train::finetune::{parse, DaggerArgs};
+    let opts = parse::<DaggerArgs>("dagger", &flags).py_err()?.options();
+    let gpu = crate::device::device(py, adapter)?;
+    let robot = avoid_everything::robot::Robot::panda().py_err()?;
+    let bar = avoid_everything::progress::spinner(quiet);
+    let summary = py
+        .detach(|| {
+            avoid_everything::train::dagger::dagger(&gpu, &robot, &opts, |m| {
+                bar.set_message(m.to_string())
+            })
+        })
+        .py_err()?;
+    bar.finish_and_clear();
+    py.check_signals()?;
+    to_dict(py, "DAgger summary", &summary)
 }

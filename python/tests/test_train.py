@@ -50,3 +50,23 @@ def test_ctrl_c_writes_a_checkpoint_and_the_run_resumes(tmp_path):
 def test_unknown_settings_are_refused(tmp_path):
     with pytest.raises(ae.InvalidInputError, match="learning_rate"):
         ae.train(data=DATA, out=tmp_path / "r", learning_rate=1.0, adapter="cpu", quiet=True)
+
+
+def test_rope_and_dagger_run_with_the_clis_flags(tmp_path):
+    from conftest import DEFAULT_WEIGHTS
+
+    rope = ae.rope(
+        DEFAULT_WEIGHTS, DATA, tmp_path / "rope", updates=1, max_iterations=2, batch=2, rollout_steps=5,
+        adapter="cpu", quiet=True,
+    )
+    assert 1 <= rope["iterations"] <= 2 and rope["rolled_out"] >= 2
+    assert (tmp_path / "rope" / "weights.safetensors").exists()
+    dagger = ae.dagger(
+        DEFAULT_WEIGHTS, DATA, tmp_path / "dagger", rounds=1, problems_per_round=2, steps_per_round=1, batch=2,
+        rollout_batch=2, adapter="cpu", quiet=True,
+    )
+    assert len(dagger["rounds"]) == 1 and dagger["steps"] == 1
+    with pytest.raises(ae.InvalidInputError, match="--updates"):
+        ae.rope(DEFAULT_WEIGHTS, DATA, tmp_path / "bad", updates=0, adapter="cpu", quiet=True)
+    with pytest.raises(ae.InvalidInputError, match="--warp"):
+        ae.dagger(DEFAULT_WEIGHTS, DATA, tmp_path / "bad2", warp=9, adapter="cpu", quiet=True)

@@ -15,6 +15,7 @@ pub mod config;
 pub mod dagger;
 pub mod dropout;
 pub mod encoder;
+pub mod finetune;
 pub mod loss;
 pub mod model;
 pub mod mpiformer;
