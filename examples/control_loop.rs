@@ -3,16 +3,19 @@
 //! start configuration, feeding each next q back, and report the achieved rate
 //! and step-time jitter.
 //!
-//!     cargo run --release --example control_loop -- [--hz 30] [--steps 60] [--small]
+//!     cargo run --release --example control_loop -- [--hz 30] [--steps 60] [--paper]
 //!
-//! Weights are random (no trained model ships yet), so the arm does not reach
-//! the target: this measures the loop, not the policy's skill. With `--small`
-//! a small MπFormer is used, so the software adapter can hold a useful rate.
+//! The policy is the shipped default model (which does not reach targets
+//! yet: this measures the loop, not the policy's skill); `--paper` runs
+//! seeded random weights of the paper's size instead, for its step rate.
+//! examples/python/control_loop.py is the same loop from Python.
 
 use std::time::{Duration, Instant};
 
 use avoid_everything::gpu::Gpu;
 use avoid_everything::model::config::MpiFormerConfig;
+use avoid_everything::model::any::{ModelWeights, NetWeights};
+use avoid_everything::model::net::PolicyNet;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::policy::{Observation, Policy};
 use avoid_everything::robot::Robot;
@@ -30,21 +33,19 @@ fn arg<T: std::str::FromStr>(name: &str, default: T) -> T {
 fn main() -> anyhow::Result<()> {
     let hz: f64 = arg("--hz", 30.0);
     let steps: usize = arg("--steps", 60);
-    let small = std::env::args().any(|a| a == "--small");
+    let paper = std::env::args().any(|a| a == "--paper");
     let gpu = Gpu::from_env()?;
     let robot = Robot::panda()?;
-    let config = if small {
-        MpiFormerConfig {
-            d_model: 64,
-            n_layers: 2,
-            ff_width: 256,
-            ..MpiFormerConfig::default()
-        }
-    } else {
-        MpiFormerConfig::default()
-    };
     let mut rng = avoid_everything::testing::rng(1);
-    let weights = MpiFormerWeights::random(config.clone(), &mut rng)?;
+    let weights = if paper {
+        ModelWeights::MpiFormer(MpiFormerWeights::random(
+            MpiFormerConfig::default(),
+            &mut rng,
+        )?)
+    } else {
+        ModelWeights::from_safetensors(avoid_everything::demo::DEFAULT_WEIGHTS, None)?
+    };
+    let model_robot = avoid_everything::observe::robot_for(&robot, weights.robot_points())?;
     let problem = generate(
         &robot,
         EnvKind::Cubby,
@@ -57,13 +58,12 @@ fn main() -> anyhow::Result<()> {
     )?;
     let obstacles = problem
         .obstacles
-        .surface_points(config.obstacle_points, &mut rng)?;
-    let mut policy = Policy::new(&gpu, &weights, &robot, 1)?;
+        .surface_points(weights.obstacle_points(), &mut rng)?;
+    let mut policy = Policy::new(&gpu, &weights, &model_robot, 1)?;
     println!(
-        "adapter: {}; model d {} × {} layers; {steps} steps at {hz} Hz",
+        "adapter: {}; {}; {steps} steps at {hz} Hz",
         gpu.adapter_info().name,
-        config.d_model,
-        config.n_layers
+        policy.net.describe()
     );
 
     let period = Duration::from_secs_f64(1.0 / hz);
@@ -101,6 +101,6 @@ fn main() -> anyhow::Result<()> {
     let err = (robot.target_pose(&q)?.w_axis.truncate()
         - problem.target.matrix().w_axis.truncate())
     .length();
-    println!("final distance to target {err:.3} m (random weights: not expected to reach)");
+    println!("final distance to target {err:.3} m");
     Ok(())
 }

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Any, Dict, List, NamedTuple, Optional, Sequence, Union
+from typing import Any, Dict, List, NamedTuple, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -211,14 +211,15 @@ class Policy:
         return repr(self._native)
 
 
-def _problems(problems: Union[PathLike, Sequence[Problem]]) -> List[Problem]:
+def _problems(problems: Union[PathLike, Sequence[Problem]]) -> Tuple[List[Problem], str]:
+    """The problems, and where they came from (as a report names it)."""
     if isinstance(problems, (str, os.PathLike)):
-        return load_problems(problems)
+        return load_problems(problems), os.fspath(problems)
     problems = list(problems)
     for i, p in enumerate(problems):
         if not isinstance(p, Problem):
             raise InvalidTypeError(f"problems[{i}] is a {type(p).__name__}, not a Problem")
-    return problems
+    return problems, f"{len(problems)} problems from Python"
 
 
 def _policy(policy: Union[Policy, PathLike, bytes, None], adapter: Optional[str]) -> Policy:
@@ -279,8 +280,9 @@ def rollout(
     problem). Returns ``trajectories`` (a [T, 7] array per problem, the
     start first), ``results`` (per problem: reached_at, collisions, errors)
     and ``summary`` (the metrics)."""
+    problems, source = _problems(problems)
     return _native.rollout(
-        _policy(policy, adapter)._native, _problems(problems), steps, batch, observation, observation_seed
+        _policy(policy, adapter)._native, problems, steps, batch, observation, observation_seed, source
     )
 
 
@@ -296,8 +298,9 @@ def evaluate(
     eval`` writes as eval.json — ``summary`` (success_rate,
     reaching_success_rate, scene_collision_rate_of_reached, collision_rate,
     …, in per cent), ``problems`` (one row each) and ``info``."""
+    problems, source = _problems(problems)
     return _native.evaluate(
-        _policy(policy, adapter)._native, _problems(problems), batch, observation, observation_seed
+        _policy(policy, adapter)._native, problems, batch, observation, observation_seed, source
     )
 
 

@@ -90,10 +90,11 @@ fn report_dict<'py>(
         .call_method1("loads", (report::json(&info, e),))
 }
 
-/// `evaluate(policy, problems, …)`: the paper's metrics, as `avoid eval`
+/// `evaluate(policy, problems, …)` (`source`: where the problems came from,
+/// as the report names it): the paper's metrics, as `avoid eval`
 /// reports them (the eval.json layout: info, summary, problems).
 #[pyfunction]
-#[pyo3(signature = (policy, problems, batch=16, observation="full", observation_seed=0))]
+#[pyo3(signature = (policy, problems, batch=16, observation="full", observation_seed=0, source="python"))]
 pub fn evaluate<'py>(
     py: Python<'py>,
     policy: &Policy,
@@ -101,17 +102,19 @@ pub fn evaluate<'py>(
     batch: usize,
     observation: &str,
     observation_seed: u64,
+    source: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
     let how = self::observation(observation, observation_seed)?;
     let problems = rust_problems(&problems);
     let e = roll(py, policy, &problems, (batch, 70), how)?;
-    report_dict(py, policy, &e, "python", 70)
+    report_dict(py, policy, &e, source, 70)
 }
 
 /// `rollout(policy, problems, steps, …)`: every problem's trajectory
 /// (f64 [T, 7], the start first) and its judgement.
 #[pyfunction]
-#[pyo3(signature = (policy, problems, steps=70, batch=16, observation="full", observation_seed=0))]
+#[pyo3(signature = (policy, problems, steps=70, batch=16, observation="full", observation_seed=0, source="python"))]
+#[allow(clippy::too_many_arguments)]
 pub fn rollout<'py>(
     py: Python<'py>,
     policy: &Policy,
@@ -120,6 +123,7 @@ pub fn rollout<'py>(
     batch: usize,
     observation: &str,
     observation_seed: u64,
+    source: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     let how = self::observation(observation, observation_seed)?;
     let problems = rust_problems(&problems);
@@ -132,7 +136,7 @@ pub fn rollout<'py>(
     }
     let d = PyDict::new(py);
     d.set_item("trajectories", trajectories)?;
-    let report = report_dict(py, policy, &e, "python", steps)?;
+    let report = report_dict(py, policy, &e, source, steps)?;
     d.set_item("results", report.get_item("problems")?)?;
     d.set_item("summary", report.get_item("summary")?)?;
     Ok(d)

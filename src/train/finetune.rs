@@ -249,7 +249,7 @@ mod tests {
         )
         .unwrap();
         assert_eq!(
-            (rope.updates, rope.batch, rope.out),
+            (rope.updates, rope.batch, rope.out.clone()),
             (7, 10, PathBuf::from("rope-out"))
         );
         let o = rope.options();
