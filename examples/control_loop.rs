@@ -13,8 +13,8 @@
 use std::time::{Duration, Instant};
 
 use avoid_everything::gpu::Gpu;
-use avoid_everything::model::config::MpiFormerConfig;
 use avoid_everything::model::any::{ModelWeights, NetWeights};
+use avoid_everything::model::config::MpiFormerConfig;
 use avoid_everything::model::net::PolicyNet;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::policy::{Observation, Policy};

@@ -1,9 +1,11 @@
-"""The Python call overhead of Policy.step at batch 1: the same engine and
-the same inputs timed from Python (`policy.step`, numpy in, a Step of numpy
-arrays out) and inside the library with no Python in the loop
-(`time_steps`), interleaved in pairs so that drift of the machine cancels.
+"""The Python call overhead of Policy.step at batch 1: each call's wall time
+from Python (numpy in, a Step of numpy arrays out) less the time the
+library's own `Policy::step` took inside that same call (timed in Rust,
+`last_step_seconds`), so the machine's noise in the step itself cancels
+exactly; the library step alone (`time_steps`, no Python in the loop) is
+shown beside it.
 
-    python examples/python/bench_step.py [--pairs 30] [--adapter cpu] [--weights W]
+    python examples/python/bench_step.py [--calls 50] [--adapter cpu] [--weights W]
 
 Goal (the Python issue): at most 5 % or 50 µs added, whichever is larger.
 """
@@ -18,7 +20,7 @@ import avoid_everything as ae
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--pairs", type=int, default=30)
+    parser.add_argument("--calls", type=int, default=50)
     parser.add_argument("--adapter", default="cpu")
     parser.add_argument("--weights", default=None, help="default: the shipped model")
     args = parser.parse_args()
@@ -27,25 +29,28 @@ def main() -> None:
     problem = ae.generate("cubby", seed=1)[0]
     points = problem.scene.surface_points(policy.obstacle_points)
     q, target = problem.start, problem.target
-    native = policy._native
-    # The inputs as the native call takes them, for the library-side timing.
-    pts_b, q_b, t_b = points[None], q[None].copy(), target[None].copy()
     for _ in range(3):  # warm-up: the engine is built on the first call
         policy.step(points, q, target)
 
-    python_s, rust_s = [], []
-    for _ in range(args.pairs):
+    wall, inside = [], []
+    for _ in range(args.calls):
         t = time.perf_counter()
         policy.step(points, q, target)
-        python_s.append(time.perf_counter() - t)
-        rust_s.extend(native.time_steps(pts_b, q_b, t_b, 1))
-    py_ms, rs_ms = 1e3 * np.median(python_s), 1e3 * np.median(rust_s)
-    added = np.median(np.array(python_s) - np.array(rust_s)) * 1e6
-    goal = max(0.05 * rs_ms * 1e3, 50.0)
-    print(f"{policy!r}")
-    print(f"| pairs | Python step (ms) | library step (ms) | added (µs, median of pairs) | goal (µs) | met |")
-    print(f"|---|---|---|---|---|---|")
-    print(f"| {args.pairs} | {py_ms:.3f} | {rs_ms:.3f} | {added:.1f} | {goal:.1f} | {'yes' if added <= goal else 'no'} |")
+        wall.append(time.perf_counter() - t)
+        inside.append(policy._native.last_step_seconds)
+    added_us = 1e6 * (np.array(wall) - np.array(inside))
+    alone = policy._native.time_steps(points[None], q[None].copy(), target[None].copy(), args.calls)
+    step_ms = 1e3 * np.median(alone)
+    goal = max(0.05 * step_ms * 1e3, 50.0)
+    median = float(np.median(added_us))
+    print(repr(policy))
+    print("| calls | library step alone (ms, p50) | Python call (ms, p50) | added per call (µs: p50 / p90 / max) | goal (µs) | met |")
+    print("|---|---|---|---|---|---|")
+    print(
+        f"| {args.calls} | {step_ms:.3f} | {1e3 * np.median(wall):.3f} | "
+        f"{median:.1f} / {np.percentile(added_us, 90):.1f} / {added_us.max():.1f} | {goal:.1f} | "
+        f"{'yes' if median <= goal else 'no'} |"
+    )
 
 
 if __name__ == "__main__":

@@ -29,6 +29,9 @@ pub struct Policy {
     pub(crate) robot: Robot,
     pub(crate) source: String,
     engines: Mutex<HashMap<usize, Engine>>,
+    /// Seconds the library's step took in the last `step` call (bench_step.py
+    /// subtracts it from the Python call's time: the binding's overhead).
+    last_step_seconds: Mutex<f64>,
     /// The depth observer of `step_depth`, for one (intrinsics, seed).
     depth: Mutex<Option<(Intrinsics, u64, DepthObserver)>>,
 }
@@ -150,6 +153,7 @@ impl Policy {
             robot,
             source,
             engines: Mutex::new(HashMap::new()),
+            last_step_seconds: Mutex::new(f64::NAN),
             depth: Mutex::new(None),
         })
     }
@@ -184,6 +188,15 @@ impl Policy {
         json.map_err(|e| invalid("model config", e.to_string()))
     }
 
+    /// Seconds the library's `Policy::step` took inside the last `step` call (NaN before one).
+    #[getter]
+    fn last_step_seconds(&self) -> f64 {
+        *self
+            .last_step_seconds
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+    }
+
     #[getter]
     fn source(&self) -> &str {
         &self.source
@@ -209,7 +222,11 @@ impl Policy {
         Bound<'py, PyArrayDyn<f64>>,
         Bound<'py, PyArrayDyn<f64>>,
     )> {
-        let (out, _) = self.run_steps(py, &obstacle_points, &q, &target, 1)?;
+        let (out, seconds) = self.run_steps(py, &obstacle_points, &q, &target, 1)?;
+        *self
+            .last_step_seconds
+            .lock()
+            .unwrap_or_else(|e| e.into_inner()) = seconds[0];
         let b = out.len();
         let flat = |f: &dyn Fn(&avoid_everything::policy::JointDelta) -> &Vec<f64>| {
             out.iter()

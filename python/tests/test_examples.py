@@ -25,5 +25,5 @@ def test_evaluate():
 
 
 def test_bench_step():
-    text = run("bench_step.py", "--pairs", "2", "--adapter", "cpu")
-    assert "| 2 |" in text
+    text = run("bench_step.py", "--calls", "2", "--adapter", "cpu")
+    assert "| 2 |" in text and "added per call" in text
