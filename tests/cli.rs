@@ -1,5 +1,7 @@
 //! The `avoid` binary end to end: info, robot, scene, demo, the benchmarks, and bad arguments.
 
+mod common;
+
 use std::process::Command;
 
 fn avoid() -> Command {
@@ -58,7 +60,8 @@ fn a_bad_adapter_choice_is_refused_clearly() {
 
 #[test]
 fn bench_gemm_prints_a_table_and_writes_json() {
-    let dir = std::env::temp_dir().join(format!("avoid-cli-{}", std::process::id()));
+    let dir_tmp = common::TempDir::unmade("cli");
+    let dir = dir_tmp.path().to_path_buf();
     let json = dir.join("gemm.json");
     let out = avoid()
         .args(["bench", "gemm", "--quick", "--reps", "1", "-q", "--json"])
@@ -83,7 +86,6 @@ fn bench_gemm_prints_a_table_and_writes_json() {
         assert!(r["gpu_gflops"].as_f64().unwrap() > 0.0);
         assert!(r["max_rel_err"].as_f64().unwrap() < 1e-4, "{r}");
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -120,7 +122,8 @@ fn robot_fk_prints_the_target_pose_and_spheres() {
 
 #[test]
 fn scene_writes_problems_and_pictures() {
-    let dir = std::env::temp_dir().join(format!("avoid-scene-{}", std::process::id()));
+    let dir_tmp = common::TempDir::unmade("scene");
+    let dir = dir_tmp.path().to_path_buf();
     let out = avoid()
         .args([
             "scene",
@@ -157,12 +160,12 @@ fn scene_writes_problems_and_pictures() {
     assert!(
         !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("cubby or tabletop")
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn bench_kinematics_prints_a_table() {
-    let dir = std::env::temp_dir().join(format!("avoid-kin-{}", std::process::id()));
+    let dir_tmp = common::TempDir::unmade("kin");
+    let dir = dir_tmp.path().to_path_buf();
     let out = avoid()
         .args([
             "bench",
@@ -191,12 +194,12 @@ fn bench_kinematics_prints_a_table() {
         stdout.contains("| collision check (scene + self), upload to flags | 64 |"),
         "{stdout}"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn bench_policy_reports_latency_counts_and_a_breakdown() {
-    let dir = std::env::temp_dir().join(format!("avoid-pol-{}", std::process::id()));
+    let dir_tmp = common::TempDir::unmade("pol");
+    let dir = dir_tmp.path().to_path_buf();
     let out = avoid()
         .args([
             "bench",
@@ -223,12 +226,12 @@ fn bench_policy_reports_latency_counts_and_a_breakdown() {
     assert_eq!(row["submits"], 1);
     assert!(row["p50_ms"].as_f64().unwrap() > 0.0 && row["dispatches"].as_u64().unwrap() > 30);
     assert!(String::from_utf8_lossy(&out.stdout).contains("| attention |"));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn bench_train_reports_a_rate_and_with_profile_where_the_step_goes() {
-    let dir = std::env::temp_dir().join(format!("avoid-bench-train-{}", std::process::id()));
+    let dir_tmp = common::TempDir::unmade("bench-train");
+    let dir = dir_tmp.path().to_path_buf();
     let out = avoid()
         .args([
             "bench",
@@ -269,12 +272,12 @@ fn bench_train_reports_a_rate_and_with_profile_where_the_step_goes() {
         stdout.contains("slowest first") && stdout.contains("| total |"),
         "{stdout}"
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn the_demo_runs_the_default_model_and_draws_each_problem() {
-    let dir = std::env::temp_dir().join(format!("avoid-demo-{}", std::process::id()));
+    let dir_tmp = common::TempDir::unmade("demo");
+    let dir = dir_tmp.path().to_path_buf();
     let out = avoid()
         .args(["demo", "-q", "--per-env", "1", "--out"])
         .arg(&dir)
@@ -304,12 +307,12 @@ fn the_demo_runs_the_default_model_and_draws_each_problem() {
         let img = image::open(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
         assert_eq!((img.width(), img.height()), (960, 360));
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn the_untrained_demo_says_so() {
-    let dir = std::env::temp_dir().join(format!("avoid-demo-untrained-{}", std::process::id()));
+    let dir_tmp = common::TempDir::unmade("demo-untrained");
+    let dir = dir_tmp.path().to_path_buf();
     let out = avoid()
         .args([
             "demo",
@@ -338,12 +341,12 @@ fn the_untrained_demo_says_so() {
         !out.status.success() && err.contains("--untrained"),
         "{err}"
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn scene_depth_writes_what_the_camera_saw() {
-    let dir = std::env::temp_dir().join(format!("avoid-scene-depth-{}", std::process::id()));
+    let dir_tmp = common::TempDir::unmade("scene-depth");
+    let dir = dir_tmp.path().to_path_buf();
     let out = avoid()
         .args([
             "scene",
@@ -381,7 +384,6 @@ fn scene_depth_writes_what_the_camera_saw() {
     assert_eq!((seg.width(), seg.height()), (640, 480));
     let cloud = image::open(dir.join("problem_0000_cloud.png")).unwrap();
     assert_eq!((cloud.width(), cloud.height()), (960, 360));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// Runs `avoid bench <which> -q <args> --json <tmp>`, asserts it succeeded, and
@@ -497,8 +499,8 @@ fn bench_plan_reports_success_and_times_per_environment() {
 
 #[test]
 fn gen_writes_merges_and_splits_official_files() {
-    let dir = std::env::temp_dir().join(format!("avoid-gen-cli-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir_tmp = common::TempDir::unmade("gen-cli");
+    let dir = dir_tmp.path().to_path_buf();
     let run = |args: &[&str]| {
         let out = avoid().arg("gen").args(args).arg("-q").output().unwrap();
         let text = text(&out);
@@ -569,7 +571,6 @@ fn gen_writes_merges_and_splits_official_files() {
         dir.join("nope.hdf5").to_str().unwrap(),
     ]);
     assert!(!ok && text.contains("nope.hdf5"), "{text}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// A small expert file for the training commands, in `dir`.
@@ -585,8 +586,8 @@ fn training_data(dir: &std::path::Path) -> std::path::PathBuf {
 
 #[test]
 fn train_logs_checkpoints_and_resumes() {
-    let dir = std::env::temp_dir().join(format!("avoid-train-cli-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir_tmp = common::TempDir::unmade("train-cli");
+    let dir = dir_tmp.path().to_path_buf();
     let data = training_data(&dir);
     let run = dir.join("run");
     let train = |steps: &str, extra: &[&str]| {
@@ -651,13 +652,12 @@ fn train_logs_checkpoints_and_resumes() {
             "resumed {a:?} vs straight {b:?}"
         );
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn an_interrupted_training_writes_a_checkpoint() {
-    let dir = std::env::temp_dir().join(format!("avoid-train-int-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir_tmp = common::TempDir::unmade("train-int");
+    let dir = dir_tmp.path().to_path_buf();
     let data = training_data(&dir);
     let run = dir.join("run");
     let child = avoid()
@@ -700,14 +700,13 @@ fn an_interrupted_training_writes_a_checkpoint() {
     assert!(run.join("weights.safetensors").exists() && run.join("optimizer.safetensors").exists());
     let steps = std::fs::read_to_string(&log).unwrap().lines().count() - 1;
     assert!((1..1000).contains(&steps), "{steps} steps");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn train_reads_a_toml_config_logs_json_and_validates() {
     use avoid_everything::scene::env::{generate_set, EnvKind, EnvOptions};
-    let dir = std::env::temp_dir().join(format!("avoid-train-cfg-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir_tmp = common::TempDir::unmade("train-cfg");
+    let dir = dir_tmp.path().to_path_buf();
     let data = training_data(&dir);
     assert_eq!(data, dir.join("data.hdf5"));
     let robot = avoid_everything::robot::Robot::panda().unwrap();
@@ -781,13 +780,12 @@ fn train_reads_a_toml_config_logs_json_and_validates() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("bach"), "{err}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn train_trains_mpinets_into_a_model_file_eval_loads() {
-    let dir = std::env::temp_dir().join(format!("avoid-train-mpinets-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir_tmp = common::TempDir::unmade("train-mpinets");
+    let dir = dir_tmp.path().to_path_buf();
     let data = training_data(&dir);
     let run = dir.join("run");
     let out = avoid()
@@ -813,13 +811,12 @@ fn train_trains_mpinets_into_a_model_file_eval_loads() {
     assert!(log.lines().nth(1).unwrap().starts_with("1,1e-4,"), "{log}");
     let settings = std::fs::read_to_string(run.join("train.toml")).unwrap();
     assert!(settings.contains("model = \"mpinets\""), "{settings}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn a_run_directory_in_use_is_refused_and_a_dead_runs_lock_is_not() {
-    let dir = std::env::temp_dir().join(format!("avoid-train-lock-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir_tmp = common::TempDir::unmade("train-lock");
+    let dir = dir_tmp.path().to_path_buf();
     let data = training_data(&dir);
     let run = dir.join("run");
     std::fs::create_dir_all(&run).unwrap();
@@ -855,7 +852,6 @@ fn a_run_directory_in_use_is_refused_and_a_dead_runs_lock_is_not() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(run.join("weights.safetensors").exists());
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -892,8 +888,8 @@ fn numbers_out_of_range_are_refused_by_the_flag_before_any_work() {
 
 #[test]
 fn an_output_that_cannot_be_written_is_refused_before_the_rollouts() {
-    let dir = std::env::temp_dir().join(format!("avoid-out-check-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir_tmp = common::TempDir::new("out-check");
+    let dir = dir_tmp.path().to_path_buf();
     let taken = dir.join("taken");
     std::fs::write(&taken, "a file, not a folder").unwrap();
     // The weights and problems do not exist either: the output is checked first.
@@ -929,12 +925,12 @@ fn an_output_that_cannot_be_written_is_refused_before_the_rollouts() {
         !out.status.success() && err.contains("is a folder"),
         "{err}"
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn without_a_terminal_progress_is_a_plain_line_every_few_seconds() {
-    let dir = std::env::temp_dir().join(format!("avoid-progress-{}", std::process::id()));
+    let dir_tmp = common::TempDir::unmade("progress");
+    let dir = dir_tmp.path().to_path_buf();
     let out = avoid()
         .env("AVOID_PROGRESS_EVERY", "0.05")
         .args(["scene", "--env", "cubby", "--count", "2", "--out"])
@@ -968,12 +964,12 @@ fn without_a_terminal_progress_is_a_plain_line_every_few_seconds() {
         "{}",
         text(&quiet)
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn bench_estimate_labels_itself_and_counts_what_the_step_records() {
-    let dir = std::env::temp_dir().join(format!("avoid-estimate-{}", std::process::id()));
+    let dir_tmp = common::TempDir::unmade("estimate");
+    let dir = dir_tmp.path().to_path_buf();
     let json = dir.join("estimate.json");
     let out = avoid()
         .args(["--adapter", "cpu", "bench", "estimate", "-q", "--json"])
@@ -998,5 +994,4 @@ fn bench_estimate_labels_itself_and_counts_what_the_step_records() {
         assert!([2058, 640].contains(&serial), "{serial}");
         assert!(labels.iter().any(|l| l["gflop"].as_f64().unwrap() > 0.1));
     }
-    std::fs::remove_dir_all(&dir).ok();
 }

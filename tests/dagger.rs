@@ -5,6 +5,8 @@
 //! trajectories and the new ones. The conservative expert's 2 cm buffer
 //! drops states the 5 mm expert plans from.
 
+mod common;
+
 use avoid_everything::bench::train::synthetic_data;
 use avoid_everything::data::expert::ExpertSet;
 use avoid_everything::plan::expert::{ExpertOptions, Planner};
@@ -29,9 +31,8 @@ fn states_are_chosen_evenly_before_the_collision() {
 #[test]
 fn dagger_aggregates_valid_demonstrations() {
     let gpu = testing::gpu();
-    let dir = std::env::temp_dir().join(format!("avoid-dagger-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir_tmp = common::TempDir::new("dagger");
+    let dir = dir_tmp.path().to_path_buf();
     let robot = Robot::panda().unwrap();
     let data = dir.join("data.hdf5");
     synthetic_data(&robot).unwrap().write(&data).unwrap();
@@ -100,7 +101,6 @@ fn dagger_aggregates_valid_demonstrations() {
         dagger(gpu, &robot, &opts, |_| {}).is_err(),
         "a second run in the same directory"
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

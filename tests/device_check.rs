@@ -4,12 +4,14 @@
 //! the report. The steps other tests cover are skipped here to keep CI short
 //! (the selftest: tests/selftest.rs; training and the demo: tests/cli.rs).
 
+mod common;
+
 use std::process::Command;
 
 #[test]
 fn the_dry_run_records_every_step_and_its_results() {
-    let out = std::env::temp_dir().join(format!("avoid-device-check-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
+    let out_tmp = common::TempDir::unmade("device-check");
+    let out = out_tmp.path().to_path_buf();
     let status = Command::new("bash")
         .arg("benches/device-check.sh")
         .current_dir(env!("CARGO_MANIFEST_DIR"))
@@ -38,5 +40,4 @@ fn the_dry_run_records_every_step_and_its_results() {
         assert!(out.join(format!("{json}.json")).is_file(), "{json}.json");
     }
     assert!(report.contains("total: "), "{report}");
-    let _ = std::fs::remove_dir_all(&out);
 }

@@ -8,6 +8,8 @@
 //! states are compared to 1e-3 rad over the demo's 70 steps (measured: ~1e-5)
 //! and losses to 1e-3 relative (measured: ~1e-6); counts must be equal.
 
+mod common;
+
 use avoid_everything::bench::train::synthetic_data;
 use avoid_everything::demo::{self, DemoModel, DemoOptions, DemoPolicy};
 use avoid_everything::gpu::Gpu;
@@ -117,13 +119,7 @@ fn a_training_run_agrees_on_both_devices() {
 fn a_rope_round_agrees_on_both_devices() {
     let robot = Robot::panda().unwrap();
     let runs = devices().map(|gpu| {
-        let dir = std::env::temp_dir().join(format!(
-            "avoid-agree-{}-{}",
-            std::process::id(),
-            gpu.is_host()
-        ));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = common::TempDir::new(&format!("agree-{}", gpu.is_host()));
         let data = dir.join("data.hdf5");
         synthetic_data(&robot).unwrap().write(&data).unwrap();
         let init = dir.join("init.safetensors");
@@ -148,7 +144,6 @@ fn a_rope_round_agrees_on_both_devices() {
         let stop = std::sync::atomic::AtomicBool::new(false);
         let mut seen: Vec<IterationStats> = Vec::new();
         rope(gpu, &robot, &opts, &stop, |it| seen.push(it.clone())).unwrap();
-        std::fs::remove_dir_all(&dir).ok();
         seen
     });
     assert_eq!(runs[0].len(), runs[1].len(), "iterations");

@@ -2,6 +2,8 @@
 //! tools/make_official_fixture.py from assets/fixtures/official_source.json),
 //! the metric definitions on hand-made results, and `avoid eval` end to end.
 
+mod common;
+
 use std::process::Command;
 
 use avoid_everything::data::official;
@@ -176,8 +178,8 @@ fn pose_errors_measure_distance_and_rotation_angle() {
 
 #[test]
 fn avoid_eval_writes_the_table_json_and_csv() {
-    let dir = std::env::temp_dir().join(format!("avoid-eval-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir_tmp = common::TempDir::new("eval");
+    let dir = dir_tmp.path().to_path_buf();
     // A tiny untrained model on every 4th robot point (512), as the demo's.
     let weights = testing::tiny_weights_file(&dir, 151);
     let out = Command::new(env!("CARGO_BIN_EXE_avoid"))
@@ -231,5 +233,4 @@ fn avoid_eval_writes_the_table_json_and_csv() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/problems.json"));
-    std::fs::remove_dir_all(&dir).ok();
 }

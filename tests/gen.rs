@@ -3,7 +3,9 @@
 //! that redoes nothing and changes no byte, the official layout (checked
 //! with h5py when it is installed), merge and scene-disjoint splits.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 
 use avoid_everything::data::expert::ExpertSet;
 use avoid_everything::plan::gen::split::{merge, scenes, split};
@@ -14,10 +16,9 @@ use avoid_everything::robot::Robot;
 use avoid_everything::scene::env::EnvKind;
 use avoid_everything::scene::{Cuboid, Cylinder, Obstacles};
 
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("avoid-gen-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+/// A scratch folder, not made (`avoid gen` makes its own), removed on drop.
+fn dir(name: &str) -> common::TempDir {
+    common::TempDir::unmade(&format!("gen-{name}"))
 }
 
 /// Two candidates per set and a short RRT* budget: a scene in seconds.
@@ -93,7 +94,7 @@ fn runs_are_valid_shard_independent_and_resume_without_changes() {
     check_problems(&robot, &set, opts.buffer);
 
     // Shards make the same scenes, byte for byte.
-    let mut shard_files = Vec::new();
+    let (mut shard_files, mut shard_dirs) = (Vec::new(), Vec::new());
     for i in 0..2 {
         let d = dir(&format!("shard{i}"));
         let o = GenOptions {
@@ -106,6 +107,7 @@ fn runs_are_valid_shard_independent_and_resume_without_changes() {
         let name = format!("scenes/scene_{i:07}.hdf5");
         assert_eq!(bytes(&d.join(&name)), bytes(&whole.join(&name)), "{name}");
         shard_files.push(r.output);
+        shard_dirs.push(d);
     }
     let merged = whole.join("merged.hdf5");
     assert_eq!(merge(&robot, &shard_files, &merged).unwrap(), set.len());
@@ -133,9 +135,6 @@ fn runs_are_valid_shard_independent_and_resume_without_changes() {
 
     // The layout as libhdf5 sees it.
     h5py_check(&s.output, set.len());
-    for d in [whole, dir("shard0"), dir("shard1")] {
-        let _ = std::fs::remove_dir_all(d);
-    }
 }
 
 #[test]
@@ -178,8 +177,6 @@ fn cubby_and_neutral_scenes() {
             "{q:?} is not a neutral candidate"
         );
     }
-    let _ = std::fs::remove_dir_all(d);
-    let _ = std::fs::remove_dir_all(d2);
 }
 
 fn h5py_check(file: &Path, problems: usize) {
@@ -283,7 +280,6 @@ fn datasets_round_trip_and_reject_what_does_not_fit() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("missing.hdf5"), "{err}");
-    let _ = std::fs::remove_dir_all(d);
 }
 
 #[test]
@@ -326,5 +322,4 @@ fn splits_keep_scenes_whole() {
     assert_eq!(a.len() + b.len() + c.len(), 3);
     let err = split(&robot, &input, &d.join("bad"), 0.6, 0.5, 0).unwrap_err();
     assert!(err.to_string().contains("--val/--test"), "{err}");
-    let _ = std::fs::remove_dir_all(d);
 }

@@ -2,6 +2,8 @@
 //! fixture's inputs through weights saved as an official state dict (no
 //! config: it is inferred from the shapes) reproduce the reference's Δq̃.
 
+mod common;
+
 use avoid_everything::model::any::ModelWeights;
 use avoid_everything::model::fps::FpsStart;
 use std::collections::BTreeMap;
@@ -142,8 +144,8 @@ fn strict_loading_names_what_is_wrong() {
 
 #[test]
 fn the_cli_writes_delta_q_and_names_a_missing_key() {
-    let dir = std::env::temp_dir().join(format!("avoid-infer-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir_tmp = common::TempDir::new("infer");
+    let dir = dir_tmp.path().to_path_buf();
     let fixture = std::fs::read(FIXTURE).unwrap();
     std::fs::write(dir.join("w.safetensors"), official_state_dict(&fixture)).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_avoid"))
@@ -199,7 +201,6 @@ fn the_cli_writes_delta_q_and_names_a_missing_key() {
         !dir.join("never.safetensors").exists(),
         "nothing is written on failure"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// The fixture's observation with `bounds` replaced.

@@ -3,6 +3,8 @@
 //! control-loop Policy and the batched rollouts drive it with its own joint
 //! limits (joint 6 from 0.05).
 
+mod common;
+
 use std::process::Command;
 
 use avoid_everything::model::any::ModelWeights;
@@ -44,8 +46,8 @@ fn fixture_weights(bytes: &[u8]) -> Vec<u8> {
 
 #[test]
 fn avoid_infer_runs_mpinets_from_its_weights_file() {
-    let dir = std::env::temp_dir().join(format!("avoid-mpinets-infer-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir_tmp = common::TempDir::new("mpinets-infer");
+    let dir = dir_tmp.path().to_path_buf();
     let fixture = std::fs::read(FIXTURE).unwrap();
     let st = SafeTensors::deserialize(&fixture).unwrap();
     let weights = dir.join("w.safetensors");
@@ -96,7 +98,6 @@ fn avoid_infer_runs_mpinets_from_its_weights_file() {
         .unwrap();
     assert!(!run.status.success());
     assert!(String::from_utf8_lossy(&run.stderr).contains("\"xyz\""));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

@@ -2,6 +2,8 @@
 //! against their f64 CPU twins, robot masking, the randomised poses, and the
 //! downsampling rule.
 
+mod common;
+
 use avoid_everything::perception::camera::{
     jitter, predefined, CameraJitter, DepthCamera, Intrinsics,
 };
@@ -423,8 +425,8 @@ fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
             )
             .unwrap()
             .remove(0);
-        let dir = std::env::temp_dir().join(format!("avoid-depth-cloud-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir_tmp = common::TempDir::new("depth-cloud");
+        let dir = dir_tmp.path().to_path_buf();
         save_depth_png(&frame.depth, k.width, k.height, &dir.join("depth.png")).unwrap();
         let calib = Calibration {
             intrinsics: k,
@@ -522,7 +524,6 @@ fn avoid_depth_cloud_turns_a_depth_image_into_obstacle_points() {
         let out = run("missing.json", &[]);
         assert!(!out.status.success());
         assert!(String::from_utf8_lossy(&out.stderr).contains("missing.json"));
-        std::fs::remove_dir_all(&dir).ok();
     });
 }
 

@@ -2,6 +2,8 @@
 //! rolled out from noisy expert states, its collisions are corrected, and
 //! mixed batches (K corrections + b − K expert examples) update it.
 
+mod common;
+
 use avoid_everything::bench::train::synthetic_data;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::Robot;
@@ -12,9 +14,8 @@ use avoid_everything::train::rope::{rope, RopeOptions};
 #[test]
 fn rope_corrects_collisions_and_updates_on_mixed_batches() {
     let gpu = testing::gpu();
-    let dir = std::env::temp_dir().join(format!("avoid-rope-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir_tmp = common::TempDir::new("rope");
+    let dir = dir_tmp.path().to_path_buf();
     let robot = Robot::panda().unwrap();
     let data = dir.join("data.hdf5");
     synthetic_data(&robot).unwrap().write(&data).unwrap();
@@ -65,5 +66,4 @@ fn rope_corrects_collisions_and_updates_on_mixed_batches() {
     // Another run in the same directory is refused without --resume.
     let again = rope(gpu, &robot, &opts, &stop, |_| {});
     assert!(again.is_err());
-    std::fs::remove_dir_all(&dir).ok();
 }

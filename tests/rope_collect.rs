@@ -2,6 +2,8 @@
 //! untrained policy: the counts add up, and every corrected next state is
 //! clear of its scene by the 1 mm margin.
 
+mod common;
+
 use std::process::Command;
 
 use avoid_everything::data::official;
@@ -30,8 +32,8 @@ fn expert_states_cover_rows_with_a_next_row_once() {
 
 #[test]
 fn rope_collect_writes_corrected_examples_clear_of_their_scenes() {
-    let dir = std::env::temp_dir().join(format!("avoid-rope-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir_tmp = common::TempDir::new("rope");
+    let dir = dir_tmp.path().to_path_buf();
     // A tiny untrained model on every 4th robot point (512), as the demo's.
     let weights = testing::tiny_weights_file(&dir, 171);
     let out_file = dir.join("corrections.safetensors");
@@ -120,5 +122,4 @@ fn rope_collect_writes_corrected_examples_clear_of_their_scenes() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("expert trajectories"));
-    std::fs::remove_dir_all(&dir).ok();
 }

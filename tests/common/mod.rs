@@ -1,0 +1,53 @@
+//! Helpers shared by the integration tests (`mod common;` in each; not every
+//! test uses every helper).
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// A scratch folder under the system's temp dir, unique to this process and
+/// this call, removed when dropped — also when the test fails, as the drop
+/// runs while a panic unwinds.
+pub struct TempDir(PathBuf);
+
+static NEXT: AtomicUsize = AtomicUsize::new(0);
+
+impl TempDir {
+    /// The path, reserved but not made (for commands that make their own output folder).
+    pub fn unmade(name: &str) -> Self {
+        let n = NEXT.fetch_add(1, Ordering::Relaxed);
+        let path = std::env::temp_dir().join(format!("avoid-{name}-{}-{n}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&path);
+        TempDir(path)
+    }
+
+    /// An empty folder.
+    pub fn new(name: &str) -> Self {
+        let dir = Self::unmade(name);
+        std::fs::create_dir_all(&dir.0).expect("making a scratch folder");
+        dir
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl std::ops::Deref for TempDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for TempDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
