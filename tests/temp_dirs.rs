@@ -13,7 +13,10 @@ fn a_scratch_folder_is_removed_even_when_its_test_panics() {
         std::panic::resume_unwind(Box::new(dir.to_path_buf()));
     });
     let path = *unwound.unwrap_err().downcast::<PathBuf>().unwrap();
-    assert!(path.starts_with(std::env::temp_dir()) && !path.exists(), "{path:?}");
+    assert!(
+        path.starts_with(std::env::temp_dir()) && !path.exists(),
+        "{path:?}"
+    );
     let a = common::TempDir::unmade("twice");
     let b = common::TempDir::unmade("twice");
     assert_ne!(a.path(), b.path(), "two calls, two folders");

@@ -11,7 +11,7 @@ use avoid_everything::model::fps::FpsStart;
 use avoid_everything::observe::robot_for;
 use avoid_everything::perception::camera::Intrinsics;
 use avoid_everything::perception::depth::{DepthObserver, Downsample};
-use avoid_everything::policy::{Observation, Policy as Engine};
+use avoid_everything::policy::{JointDelta, Observation, Policy as Engine};
 use avoid_everything::robot::Robot;
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
@@ -34,6 +34,29 @@ pub struct Policy {
     last_step_seconds: Mutex<f64>,
     /// The depth observer of `step_depth`, for one (intrinsics, seed).
     depth: Mutex<Option<(Intrinsics, u64, DepthObserver)>>,
+}
+
+/// A step's (next_q, delta, delta_normalized) as three arrays.
+type StepArrays<'py> = (
+    Bound<'py, PyArrayDyn<f64>>,
+    Bound<'py, PyArrayDyn<f64>>,
+    Bound<'py, PyArrayDyn<f64>>,
+);
+
+/// The steps' outputs, row after row, as arrays of `shape`.
+fn step_arrays<'py>(
+    py: Python<'py>,
+    out: &[JointDelta],
+    shape: &[usize],
+) -> PyResult<StepArrays<'py>> {
+    let flat = |f: &dyn Fn(&JointDelta) -> &Vec<f64>| -> Vec<f64> {
+        out.iter().flat_map(|d| f(d).iter().copied()).collect()
+    };
+    Ok((
+        new_array(py, flat(&|d| &d.next_q), shape)?,
+        new_array(py, flat(&|d| &d.delta), shape)?,
+        new_array(py, flat(&|d| &d.delta_normalized), shape)?,
+    ))
 }
 
 /// The weights of `weights`: a path, the bytes of a safetensors file, or
@@ -82,7 +105,7 @@ impl Policy {
         q: &PyReadonlyArrayDyn<'_, f64>,
         target: &PyReadonlyArrayDyn<'_, f64>,
         repetitions: usize,
-    ) -> PyResult<(Vec<avoid_everything::policy::JointDelta>, Vec<f64>)> {
+    ) -> PyResult<(Vec<JointDelta>, Vec<f64>)> {
         let n = self.weights.obstacle_points();
         let (q, shape) = view(q, "q", &[None, Some(7)])?;
         let b = shape[0];
@@ -217,27 +240,13 @@ impl Policy {
         obstacle_points: PyReadonlyArrayDyn<'py, f32>,
         q: PyReadonlyArrayDyn<'py, f64>,
         target: PyReadonlyArrayDyn<'py, f64>,
-    ) -> PyResult<(
-        Bound<'py, PyArrayDyn<f64>>,
-        Bound<'py, PyArrayDyn<f64>>,
-        Bound<'py, PyArrayDyn<f64>>,
-    )> {
+    ) -> PyResult<StepArrays<'py>> {
         let (out, seconds) = self.run_steps(py, &obstacle_points, &q, &target, 1)?;
         *self
             .last_step_seconds
             .lock()
             .unwrap_or_else(|e| e.into_inner()) = seconds[0];
-        let b = out.len();
-        let flat = |f: &dyn Fn(&avoid_everything::policy::JointDelta) -> &Vec<f64>| {
-            out.iter()
-                .flat_map(|d| f(d).iter().copied())
-                .collect::<Vec<f64>>()
-        };
-        Ok((
-            new_array(py, flat(&|d| &d.next_q), &[b, 7])?,
-            new_array(py, flat(&|d| &d.delta), &[b, 7])?,
-            new_array(py, flat(&|d| &d.delta_normalized), &[b, 7])?,
-        ))
+        step_arrays(py, &out, &[out.len(), 7])
     }
 
     /// The same step `repetitions` times with no Python in the loop: the
@@ -271,11 +280,7 @@ impl Policy {
         target: PyReadonlyArrayDyn<'py, f64>,
         intrinsics_json: Option<&str>,
         seed: u64,
-    ) -> PyResult<(
-        Bound<'py, PyArrayDyn<f64>>,
-        Bound<'py, PyArrayDyn<f64>>,
-        Bound<'py, PyArrayDyn<f64>>,
-    )> {
+    ) -> PyResult<StepArrays<'py>> {
         let intrinsics: Intrinsics = match intrinsics_json {
             Some(text) => serde_json::from_str(text).map_err(|e| {
                 invalid(
@@ -312,11 +317,7 @@ impl Policy {
                 engine.step_depth(&self.gpu, observer, q, target, (camera, depth))
             })
             .py_err()?;
-        Ok((
-            new_array(py, out.next_q, &[7])?,
-            new_array(py, out.delta, &[7])?,
-            new_array(py, out.delta_normalized, &[7])?,
-        ))
+        step_arrays(py, &[out], &[7])
     }
 
     /// The official forward on the official arguments (each f32): MπFormer

@@ -4,7 +4,7 @@
 
 use avoid_everything::robot::kinematics::GpuRobot;
 use avoid_everything::robot::Robot as RustRobot;
-use avoid_everything::scene::collision::{CollisionCheck, CollisionRule};
+use avoid_everything::scene::collision::{CollisionCheck, CollisionResult, CollisionRule};
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -207,27 +207,27 @@ pub fn collision_check<'py>(
         })
         .py_err()?;
     let d = PyDict::new(py);
-    let flags = |f: &dyn Fn(&avoid_everything::scene::collision::CollisionResult) -> bool| {
-        results.iter().map(f).collect::<Vec<bool>>()
-    };
-    d.set_item(
-        "scene_collision",
-        new_array(py, flags(&|r| r.scene_collision), &shape(&[]))?,
-    )?;
-    d.set_item(
-        "self_collision",
-        new_array(py, flags(&|r| r.self_collision), &shape(&[]))?,
-    )?;
-    let clear = |f: &dyn Fn(&avoid_everything::scene::collision::CollisionResult) -> f32| {
-        results.iter().map(f).collect::<Vec<f32>>()
-    };
-    d.set_item(
-        "scene_clearance",
-        new_array(py, clear(&|r| r.scene_clearance), &shape(&[]))?,
-    )?;
-    d.set_item(
-        "self_clearance",
-        new_array(py, clear(&|r| r.self_clearance), &shape(&[]))?,
-    )?;
+    type Flag = fn(&CollisionResult) -> bool;
+    type Clearance = fn(&CollisionResult) -> f32;
+    let flags: [(&str, Flag); 2] = [
+        ("scene_collision", |r| r.scene_collision),
+        ("self_collision", |r| r.self_collision),
+    ];
+    for (name, flag) in flags {
+        d.set_item(
+            name,
+            new_array(py, results.iter().map(flag).collect(), &shape(&[]))?,
+        )?;
+    }
+    let clearances: [(&str, Clearance); 2] = [
+        ("scene_clearance", |r| r.scene_clearance),
+        ("self_clearance", |r| r.self_clearance),
+    ];
+    for (name, clearance) in clearances {
+        d.set_item(
+            name,
+            new_array(py, results.iter().map(clearance).collect(), &shape(&[]))?,
+        )?;
+    }
     Ok(d)
 }

@@ -222,6 +222,13 @@ impl Problem {
     }
 }
 
+fn wrap(problems: Vec<RustProblem>) -> Vec<Problem> {
+    problems
+        .into_iter()
+        .map(|problem| Problem { problem })
+        .collect()
+}
+
 pub fn rust_problems(problems: &[PyRef<'_, Problem>]) -> Vec<RustProblem> {
     problems.iter().map(|p| p.problem.clone()).collect()
 }
@@ -233,10 +240,7 @@ pub fn load_problems(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Vec<P
     let problems = py
         .detach(|| avoid_everything::eval::load_problems(&path, &robot))
         .py_err()?;
-    Ok(problems
-        .into_iter()
-        .map(|problem| Problem { problem })
-        .collect())
+    Ok(wrap(problems))
 }
 
 /// Writes problems.json (atomically: a failed write leaves no half file).
@@ -270,10 +274,7 @@ pub fn generate(
     let problems = py
         .detach(|| generate_set(&robot, kind, seed, count, &opts, &|| {}))
         .py_err()?;
-    Ok(problems
-        .into_iter()
-        .map(|problem| Problem { problem })
-        .collect())
+    Ok(wrap(problems))
 }
 
 /// The expert's trajectory from the problem's start to its goal
