@@ -36,3 +36,13 @@ def test_a_rollout_runs_the_steps_asked():
     run = ae.rollout(None, problems, steps=5, adapter="cpu")
     for traj in run["trajectories"]:
         assert 1 <= len(traj) <= 6
+
+
+def test_depth_observation_matches_avoid_eval(tmp_path, avoid_bin):
+    problems = ae.generate("tabletop", seed=13, count=1, ik_retries=200)
+    path = tmp_path / "problems.json"
+    ae.save_problems(problems, path)
+    avoid_bin("eval", "--weights", DEFAULT_WEIGHTS, "--problems", path, "--observation", "depth", "--out", tmp_path / "eval")
+    want = json.loads((tmp_path / "eval" / "eval-depth.json").read_text())
+    got = ae.evaluate(ae.Policy(DEFAULT_WEIGHTS, adapter="cpu"), path, observation="depth")
+    assert got["problems"] == want["problems"] and got["summary"] == want["summary"]
