@@ -88,21 +88,30 @@ class Policy:
     checkpoint (``tools/convert_checkpoint.py``), its bytes, or ``None`` for
     the shipped default model. ``adapter``: ``"auto"`` (a hardware GPU if
     there is one, else the CPU), ``"gpu"``, ``"software"`` (lavapipe) or
-    ``"cpu"``; ``None`` reads ``AVOID_ADAPTER``. ``heads``: the attention
-    heads of an official state dict (which carries no config).
+    ``"cpu"``; ``None`` reads ``AVOID_ADAPTER``. ``model``: ``"mpiformer"``
+    or ``"mpinets"`` to insist on one (the file's tensors say which it is; a
+    mismatch is an error). ``heads``: the attention heads of an official
+    state dict (which carries no config).
     """
 
     def __init__(
         self,
         weights: Union[PathLike, bytes, None] = None,
         adapter: Optional[str] = None,
+        model: Optional[str] = None,
         heads: Optional[int] = None,
     ) -> None:
+        if model not in (None, "mpiformer", "mpinets"):
+            raise InvalidInputError(f"model {model!r}: expected 'mpiformer', 'mpinets' or None")
         if weights is not None and not isinstance(weights, (bytes, bytearray)):
             weights = os.fspath(weights)
         elif isinstance(weights, bytearray):
             weights = bytes(weights)
         self._native = _native.Policy(weights, adapter, heads)
+        if model is not None and model != self._native.model:
+            raise InvalidInputError(
+                f"the weights ({self._native.source}) hold a {self._native.model} model, not {model}"
+            )
 
     @property
     def model(self) -> str:

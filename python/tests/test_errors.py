@@ -74,3 +74,14 @@ def test_forward_argument_count(setup):
 def test_every_error_is_an_avoid_error():
     for cls in [ae.InvalidInputError, ae.InvalidTypeError, ae.AvoidFileNotFoundError, ae.AvoidOSError, ae.DeviceError]:
         assert issubclass(cls, ae.AvoidError)
+
+
+def test_a_policy_can_insist_on_its_model():
+    from conftest import fixture_weights
+
+    _, mpinets = fixture_weights("mpinets_small.safetensors", "")
+    assert ae.Policy(mpinets, adapter="cpu", model="mpinets").model == "mpinets"
+    with pytest.raises(ae.InvalidInputError, match="mpinets model, not mpiformer"):
+        ae.Policy(mpinets, adapter="cpu", model="mpiformer")
+    with pytest.raises(ae.InvalidInputError, match="model 'transformer'"):
+        ae.Policy(adapter="cpu", model="transformer")
