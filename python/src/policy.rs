@@ -168,7 +168,7 @@ impl Policy {
     ) -> PyResult<Self> {
         let gpu = device(py, adapter)?;
         let (weights, source) = load_weights(weights, heads)?;
-        let robot = Robot::panda().py_err()?;
+        let robot = crate::robot::panda()?;
         let robot = robot_for(&robot, weights.robot_points()).py_err()?;
         Ok(Policy {
             gpu,

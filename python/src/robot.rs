@@ -47,13 +47,24 @@ fn configurations<'a>(
     Ok((q, b, shape_of))
 }
 
+/// The shipped Panda, parsed once per process (its URDF, sphere model and
+/// point sets are compiled in; every binding that needs a robot shares it).
+pub fn panda() -> PyResult<&'static RustRobot> {
+    static PANDA: std::sync::OnceLock<RustRobot> = std::sync::OnceLock::new();
+    if let Some(robot) = PANDA.get() {
+        return Ok(robot);
+    }
+    let robot = RustRobot::panda().py_err()?;
+    Ok(PANDA.get_or_init(|| robot))
+}
+
 #[pymethods]
 impl Robot {
     /// The shipped Franka Panda (assets/panda).
     #[new]
     fn new() -> PyResult<Self> {
         Ok(Robot {
-            robot: RustRobot::panda().py_err()?,
+            robot: panda()?.clone(),
         })
     }
 
@@ -187,7 +198,7 @@ pub fn collision_check<'py>(
             ))
         }
     };
-    let robot = RustRobot::panda().py_err()?;
+    let robot = panda()?;
     let q = float::<f64>(q, "q")?;
     let (q, b, shape) = configurations(&q, robot.dof())?;
     if b == 0 {

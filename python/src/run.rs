@@ -203,7 +203,7 @@ pub fn train<'py>(
     };
     let opts = given.or(file).resolve(resume).py_err()?;
     let gpu = crate::device::device(py, adapter)?;
-    let robot = avoid_everything::robot::Robot::panda().py_err()?;
+    let robot = crate::robot::panda()?;
     let interrupt = Interrupt::default();
     let bar = avoid_everything::progress::bar(quiet, opts.steps as usize);
     let summary = py
@@ -233,7 +233,7 @@ pub fn rope<'py>(
     use avoid_everything::train::finetune::{parse, RopeArgs};
     let opts = parse::<RopeArgs>("rope", &flags).py_err()?.options();
     let gpu = crate::device::device(py, adapter)?;
-    let robot = avoid_everything::robot::Robot::panda().py_err()?;
+    let robot = crate::robot::panda()?;
     let interrupt = Interrupt::default();
     let bar = avoid_everything::progress::bar(quiet, opts.updates as usize);
     let summary = py
@@ -267,7 +267,7 @@ pub fn dagger<'py>(
     use avoid_everything::train::finetune::{parse, DaggerArgs};
     let opts = parse::<DaggerArgs>("dagger", &flags).py_err()?.options();
     let gpu = crate::device::device(py, adapter)?;
-    let robot = avoid_everything::robot::Robot::panda().py_err()?;
+    let robot = crate::robot::panda()?;
     let bar = avoid_everything::progress::spinner(quiet);
     let summary = py
         .detach(|| {

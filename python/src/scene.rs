@@ -3,7 +3,6 @@
 //! builds them from dicts and lists (the problems.json layout), so the one
 //! serde definition of the library is also the Python one.
 
-use avoid_everything::robot::Robot;
 use avoid_everything::scene::env::{generate_set, EnvKind, EnvOptions};
 use avoid_everything::scene::{Obstacles, Problem as RustProblem, ProblemSet};
 use numpy::PyArrayDyn;
@@ -236,7 +235,7 @@ pub fn rust_problems(problems: &[PyRef<'_, Problem>]) -> Vec<RustProblem> {
 /// Problems from our problems.json or an official .hdf5 file.
 #[pyfunction]
 pub fn load_problems(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Vec<Problem>> {
-    let robot = Robot::panda().py_err()?;
+    let robot = crate::robot::panda()?;
     let problems = py
         .detach(|| avoid_everything::eval::load_problems(&path, &robot))
         .py_err()?;
@@ -266,7 +265,7 @@ pub fn generate(
     if count == 0 || ik_retries == 0 {
         return Err(invalid("count / ik_retries", "must be at least 1"));
     }
-    let robot = Robot::panda().py_err()?;
+    let robot = crate::robot::panda()?;
     let opts = EnvOptions {
         ik_retries,
         ..EnvOptions::default()
@@ -302,7 +301,7 @@ pub fn plan<'py>(
         planner: planner.parse().py_err()?,
         ..ExpertOptions::default()
     };
-    let robot = Robot::panda().py_err()?;
+    let robot = crate::robot::panda()?;
     let samples = py.detach(|| {
         let v = Validity::new(&robot, &p.obstacles, PLANNING_BUFFER_M);
         for (what, q) in [("start", &p.start), ("goal", &goal)] {
