@@ -230,7 +230,7 @@ fn adamw_on_the_gpu_matches_the_twin_and_its_first_step() {
             .tensor("w", &[n], &w0.iter().map(|&v| v as f32).collect::<Vec<_>>())
             .unwrap();
         let grads = gpu.zeros::<f32>("g", &[n]);
-        let mut opt = AdamW::new(gpu, &weights, &grads, o).unwrap();
+        let mut opt = AdamW::new(gpu, &weights, &grads, o.clone()).unwrap();
         let mut w = w0.clone();
         let mut state = adam_cpu::AdamWState::new(n);
         for step in 0..5 {
@@ -303,7 +303,7 @@ fn a_group_of_tensors_steps_as_one_arena_with_a_global_norm() {
             .collect();
         let gs: Vec<_> = sizes.iter().map(|&n| gpu.zeros::<f32>("g", &[n])).collect();
         let pairs: Vec<_> = ws.iter().zip(&gs).collect();
-        let mut opt = AdamW::group(gpu, &pairs, o).unwrap();
+        let mut opt = AdamW::group(gpu, &pairs, o.clone()).unwrap();
         let mut state = adam_cpu::AdamWState::new(total);
         for _ in 0..3 {
             // Norm ≈ 14: clipped, and only the global norm gives the right factor.

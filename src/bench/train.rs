@@ -183,7 +183,7 @@ pub fn run(
                 seed: 1,
                 ..TrainerOptions::default()
             };
-            let mut t = Trainer::new(gpu, &robot, w, data.clone(), opts)?;
+            let mut t = Trainer::new(gpu, &robot, w, data.clone(), opts.clone())?;
             t.step(gpu)?;
             let mib = (counters::snapshot() - before).bytes_allocated as f64 / (1 << 20) as f64;
             let mut other = match against {

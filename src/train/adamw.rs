@@ -20,7 +20,7 @@ const FINISH: &str = include_str!("../../shaders/adamw_finish.wgsl");
 /// Workgroups of the g² pass (each strides over the gradient).
 const PARTIALS: usize = 64;
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct AdamWOptions {
     pub min_lr: f64,
     pub max_lr: f64,
@@ -34,8 +34,9 @@ pub struct AdamWOptions {
     pub max_grad_norm: f64,
     /// A linear decay after the constant phase (none in the paper's runs).
     pub decay: Option<Decay>,
-    /// A warm restart after it (none in the paper's runs).
-    pub restart: Option<Restart>,
+    /// Warm restarts after it, by increasing start (none in the paper's
+    /// runs): from each one's start the rate follows it.
+    pub restarts: Vec<Restart>,
 }
 
 /// The rate falls linearly from max_lr to `final_lr` over `steps` steps
@@ -53,7 +54,8 @@ pub struct Decay {
 /// over `steps` steps, then staying there: a run resumed after its decay
 /// (which sat at the low rate without improving) gets a second, longer
 /// anneal, and its recipe still gives the rate of every step it took.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Restart {
     pub start: u64,
     pub lr: f64,
@@ -74,7 +76,7 @@ impl Default for AdamWOptions {
             weight_decay: 1e-4,
             max_grad_norm: 1.0,
             decay: None,
-            restart: None,
+            restarts: Vec::new(),
         }
     }
 }
@@ -82,7 +84,7 @@ impl Default for AdamWOptions {
 impl AdamWOptions {
     /// The LambdaLR schedule: the rate of the step taken after `done` steps.
     pub fn learning_rate(&self, done: u64) -> f64 {
-        if let Some(r) = self.restart.filter(|r| done >= r.start) {
+        if let Some(r) = self.restarts.iter().rev().find(|r| done >= r.start) {
             let t = ((done - r.start) as f64 / r.steps.max(1) as f64).min(1.0);
             return r.lr + (r.final_lr - r.lr) * t;
         }
@@ -452,3 +454,4 @@ pub mod cpu {
         norm
     }
 }
+

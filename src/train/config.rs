@@ -11,8 +11,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::model::config::MpiFormerConfig;
 use crate::model::mpinets::MpiNetsConfig;
+use crate::ops::dropout::DROPOUT;
 use crate::train::adamw::{AdamWOptions, Decay, Restart};
-use crate::train::dropout::DROPOUT;
 use crate::train::loss::ClampGradient;
 
 #[derive(Clone, Debug)]
@@ -163,6 +163,12 @@ pub struct TrainSettings {
     /// Validation rollout batch [default: 16].
     #[arg(long, value_parser = crate::args::count)]
     pub val_batch: Option<usize>,
+    /// Further warm restarts (`[[restarts]]` tables of start, lr, steps,
+    /// final_lr in a --config file), after the one the flags above give:
+    /// a run resumed more than once keeps the rate of every step it took.
+    #[arg(skip)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub restarts: Vec<Restart>,
     /// A recipe's data steps: the commands (run from the repository root)
     /// that make `data` and `val_problems`. `avoid train` runs none of them;
     /// it names them when the data are missing.
@@ -181,6 +187,7 @@ macro_rules! or_fields {
         TrainSettings {
             $($f: $a.$f.or($b.$f),)*
             small: $a.small || $b.small,
+            restarts: if $a.restarts.is_empty() { $b.restarts } else { $a.restarts },
             prepare: if $a.prepare.is_empty() { $b.prepare } else { $a.prepare },
             then: if $a.then.is_empty() { $b.then } else { $a.then },
         }
@@ -306,7 +313,7 @@ impl TrainSettings {
                 max_lr: s.lr_max.expect("defaulted"),
                 warmup_steps: s.warmup.expect("defaulted"),
                 decay: s.decay()?,
-                restart: s.restart()?,
+                restarts: s.restarts()?,
                 ..optimiser(s.model.expect("defaulted"))
             },
             dropout,
@@ -377,35 +384,56 @@ impl TrainSettings {
         }
     }
 
-    /// The warm restart: all of restart_start, restart_lr, restart_steps
-    /// and restart_final, or none.
-    fn restart(&self) -> Result<Option<Restart>> {
-        match (
+    /// The warm restarts: restart_start, restart_lr, restart_steps and
+    /// restart_final (all four, or none), then the `restarts` tables, each
+    /// with at least one step, rates not negative and starts increasing.
+    fn restarts(&self) -> Result<Vec<Restart>> {
+        let mut all = match (
             self.restart_start,
             self.restart_lr,
             self.restart_steps,
             self.restart_final,
         ) {
-            (None, None, None, None) => Ok(None),
-            (Some(start), Some(lr), Some(steps), Some(final_lr))
-                if steps > 0 && lr >= 0.0 && final_lr >= 0.0 =>
-            {
-                Ok(Some(Restart {
-                    start,
-                    lr,
-                    steps,
-                    final_lr,
-                }))
+            (None, None, None, None) => Vec::new(),
+            (Some(start), Some(lr), Some(steps), Some(final_lr)) => vec![Restart {
+                start,
+                lr,
+                steps,
+                final_lr,
+            }],
+            _ => {
+                return Err(Error::invalid(
+                    "restart_start / restart_lr / restart_steps / restart_final",
+                    "a restart needs all four",
+                ))
             }
-            (Some(_), Some(_), Some(_), Some(_)) => Err(Error::invalid(
-                "restart_steps / restart_lr / restart_final",
-                "restart_steps must be at least 1 and the rates not negative",
-            )),
-            _ => Err(Error::invalid(
-                "restart_start / restart_lr / restart_steps / restart_final",
-                "a restart needs all four",
-            )),
+        };
+        all.extend(self.restarts.iter().copied());
+        let rate = |r: f64| r.is_finite() && r >= 0.0;
+        for (i, r) in all.iter().enumerate() {
+            if r.steps == 0 || !rate(r.lr) || !rate(r.final_lr) {
+                return Err(Error::invalid(
+                    "restart_steps / restart_lr / restart_final",
+                    format!(
+                        "restart {} (from step {}): steps must be at least 1 and the rates finite and not negative",
+                        i + 1,
+                        r.start
+                    ),
+                ));
+            }
+            if i > 0 && r.start <= all[i - 1].start {
+                return Err(Error::invalid(
+                    "restarts",
+                    format!(
+                        "restart {} starts at step {}, not after the one before it (step {})",
+                        i + 1,
+                        r.start,
+                        all[i - 1].start
+                    ),
+                ));
+            }
         }
+        Ok(all)
     }
 
     /// The network of a fresh run: the paper's or the small one, with the
@@ -607,5 +635,47 @@ mod tests {
                 .resolve(false)
                 .unwrap_err();
         assert!(err.to_string().contains("restart_steps"), "{err}");
+    }
+
+    #[test]
+    fn later_restarts_follow_the_first_and_must_start_after_it() {
+        let restart =
+            "restart_start = 200\nrestart_lr = 3e-4\nrestart_steps = 100\nrestart_final = 1e-5\n";
+        let opts = settings(&format!(
+            "{restart}[[restarts]]\nstart = 400\nlr = 2e-4\nsteps = 200\nfinal_lr = 0.0"
+        ))
+        .resolve(false)
+        .unwrap();
+        let a = &opts.adamw;
+        let close = |x: f64, y: f64| (x - y).abs() < 1e-12;
+        assert!(close(a.learning_rate(399), 1e-5), "the first restart's end");
+        assert!(close(a.learning_rate(400), 2e-4), "the second restart");
+        assert!(
+            close(a.learning_rate(500), 1e-4),
+            "half way down the second"
+        );
+        assert!(close(a.learning_rate(700), 0.0));
+        // The resolved settings keep the table, so a resumed run reads it back.
+        let again: TrainSettings = toml::from_str(&opts.settings.to_toml()).unwrap();
+        assert_eq!(again.restarts, opts.settings.restarts);
+        for (text, what) in [
+            (
+                "[[restarts]]\nstart = 150\nlr = 1e-4\nsteps = 10\nfinal_lr = 0.0",
+                "not after",
+            ),
+            (
+                "[[restarts]]\nstart = 400\nlr = 1e-4\nsteps = 0\nfinal_lr = 0.0",
+                "restart 2",
+            ),
+            (
+                "[[restarts]]\nstart = 400\nlr = -1.0\nsteps = 10\nfinal_lr = 0.0",
+                "rates",
+            ),
+        ] {
+            let err = settings(&format!("{restart}{text}"))
+                .resolve(false)
+                .unwrap_err();
+            assert!(err.to_string().contains(what), "{text}: {err}");
+        }
     }
 }

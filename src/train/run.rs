@@ -334,7 +334,7 @@ pub fn train(
     let resumed_at = existing.then_some(());
     let trainer_opts = TrainerOptions {
         batch: opts.batch,
-        adamw: opts.adamw,
+        adamw: opts.adamw.clone(),
         seed: opts.seed,
         dropout: opts.dropout,
         clamp_gradient: opts.clamp_gradient,

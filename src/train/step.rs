@@ -10,16 +10,16 @@ use crate::data::expert::ExpertSet;
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, Readback, Recorder};
 use crate::model::any::{ModelWeights, NetWeights};
+use crate::ops::dropout::{site_seed, DROPOUT};
 use crate::robot::Robot;
 use crate::scene::Obstacles;
 use crate::train::adamw::{AdamW, AdamWOptions};
 use crate::train::batch::{Example, StateSampler, TrainingBatch, INPUT_NOISE_RAD};
-use crate::train::dropout::{site_seed, DROPOUT};
 use crate::train::loss::{ClampGradient, LossOptions, LossTerms, TrainLoss};
 use crate::train::model::TrainModel;
 
 /// What a trainer is built with besides the model and the data.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct TrainerOptions {
     /// Samples per step (the paper: 50).
     pub batch: usize,

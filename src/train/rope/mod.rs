@@ -159,7 +159,7 @@ pub fn rope(
     let model_robot = crate::observe::robot_for(robot, weights.robot_points())?;
     let trainer_opts = TrainerOptions {
         batch: opts.batch,
-        adamw: opts.adamw,
+        adamw: opts.adamw.clone(),
         seed: opts.seed,
         dropout: opts.dropout,
         ..TrainerOptions::default()
