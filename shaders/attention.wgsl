@@ -8,31 +8,11 @@
 // stored (L is small: 100 tokens). Training drops probabilities: a_j becomes
 // a_j·keep_j/(1 − p) with keep_j = hash(seed, ((b·H + h)·L + i)·L + j) ≥
 // threshold (hash.wgsl, prepended); threshold 0 is inference (no dropout).
+// AttnParams and dropout_factor are attention_common.wgsl (prepended).
 //
 // Bindings: 0 qkv storage read       f32 [B, L, 3d]
 //           1 out storage read_write f32 [B, L, d] (rows < q_begin untouched)
-//           2 p   uniform            AttnParams (mirrors src/model/transformer.rs)
-
-struct AttnParams {
-    batch: u32,
-    tokens: u32,
-    heads: u32,
-    head_dim: u32,
-    q_begin: u32,
-    scale: f32,
-    dropout_seed: u32,
-    dropout_threshold: u32, // p · 2³²; 0 = off
-}
-
-// The kept probability's factor for score (i, j) of head h of example b.
-fn dropout_factor(b: u32, h: u32, i: u32, j: u32) -> f32 {
-    if (p.dropout_threshold == 0u) {
-        return 1.0;
-    }
-    let e = ((b * p.heads + h) * p.tokens + i) * p.tokens + j;
-    let rate = f32(p.dropout_threshold) * 2.3283064e-10;
-    return select(0.0, 1.0 / (1.0 - rate), hash(p.dropout_seed, e) >= p.dropout_threshold);
-}
+//           2 p   uniform            AttnParams
 
 @group(0) @binding(0) var<storage, read> qkv: array<f32>;
 @group(0) @binding(1) var<storage, read_write> out: array<f32>;

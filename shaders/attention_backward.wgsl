@@ -14,27 +14,7 @@
 //   after the first pass: writes dK_j and dV_j.
 // Bindings (both): 0 qkv f32 [B, L, 3d] · 1 dout f32 [B, L, d]
 //   · 2 dqkv f32 [B, L, 3d] · 3 stats f32 [B, H, L, 3] · 4 p AttnParams
-
-struct AttnParams {
-    batch: u32,
-    tokens: u32,
-    heads: u32,
-    head_dim: u32,
-    q_begin: u32,
-    scale: f32,
-    dropout_seed: u32,
-    dropout_threshold: u32, // p · 2³²; 0 = off
-}
-
-// As attention.wgsl's (hash.wgsl prepended).
-fn dropout_factor(b: u32, h: u32, i: u32, j: u32) -> f32 {
-    if (p.dropout_threshold == 0u) {
-        return 1.0;
-    }
-    let e = ((b * p.heads + h) * p.tokens + i) * p.tokens + j;
-    let rate = f32(p.dropout_threshold) * 2.3283064e-10;
-    return select(0.0, 1.0 / (1.0 - rate), hash(p.dropout_seed, e) >= p.dropout_threshold);
-}
+// AttnParams and dropout_factor are attention_common.wgsl (prepended).
 
 @group(0) @binding(0) var<storage, read> qkv: array<f32>;
 @group(0) @binding(1) var<storage, read> dout: array<f32>;

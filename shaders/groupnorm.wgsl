@@ -6,7 +6,7 @@
 //   out[b, c] = act((x[b, c] − μ) / √(σ² + eps) · γ[c] + β[c]),
 //   act = identity (0) or LeakyReLU with slope 0.01 (1).
 // Bindings: 0 x f32 [B, C] · 1 gamma f32 [C] · 2 beta f32 [C] · 3 out f32 [B, C]
-//           · 4 p GroupNormParams (mirrors src/gpu/groupnorm.rs)
+//           · 4 p GroupNormParams (mirrors src/ops/groupnorm/mod.rs)
 
 // GroupNormParams and group_stats come from groupnorm_common.wgsl.
 

@@ -1,5 +1,5 @@
 // groupnorm_common.wgsl — shared by groupnorm.wgsl and groupnorm_backward.wgsl
-// (prepended by the host): the parameters (mirroring src/gpu/groupnorm.rs)
+// (prepended by the host): the parameters (mirroring src/ops/groupnorm/mod.rs)
 // and one group's statistics, μ and 1/√(σ² + eps) (two passes, biased
 // variance, as torch.nn.GroupNorm), over x[first .. first + width] of the
 // including file's `x` binding.

@@ -3,13 +3,14 @@
 // One invocation per row r of a strided view: row r's elements are
 // x[offset + r·row_stride + c], c < width (so the action-token rows of a
 // [B, L, d] token buffer are a view too). Mean and variance in f32, two passes
-// (biased variance, as torch). Output rows are written contiguously [rows, width].
+// (biased variance, as torch: layernorm_common.wgsl, prepended). Output rows
+// are written contiguously [rows, width].
 //
 // Bindings: 0 x     storage read       f32
 //           1 gamma storage read       f32 [width]
 //           2 beta  storage read       f32 [width]
 //           3 out   storage read_write f32 [rows, width]
-//           4 p     uniform            LnParams (mirrors src/model/transformer.rs)
+//           4 p     uniform            LnParams (mirrors src/ops/layernorm/mod.rs)
 
 struct LnParams {
     rows: u32,
@@ -35,17 +36,9 @@ fn layernorm(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let base = p.offset + r * p.row_stride;
-    var mean = 0.0;
-    for (var c = 0u; c < p.width; c = c + 1u) {
-        mean = mean + x[base + c];
-    }
-    mean = mean / f32(p.width);
-    var var_sum = 0.0;
-    for (var c = 0u; c < p.width; c = c + 1u) {
-        let d = x[base + c] - mean;
-        var_sum = var_sum + d * d;
-    }
-    let inv = 1.0 / sqrt(var_sum / f32(p.width) + p.eps);
+    let stats = row_stats(base, p.width);
+    let mean = stats.x;
+    let inv = stats.y;
     for (var c = 0u; c < p.width; c = c + 1u) {
         out[r * p.width + c] = (x[base + c] - mean) * inv * gamma[c] + beta[c];
     }

@@ -9,7 +9,7 @@
 //   parameter gradients sum over uses; zero them at the start of a step).
 // Bindings (both): 0 x f32 [R, W] · 1 gamma f32 [W] · 2 dy f32 [R, W]
 //   · 3 dx f32 [R, W] · 4 dgamma f32 [W] · 5 dbeta f32 [W] · 6 stats f32 [R, 2]
-//   · 7 p LnBackParams
+//   · 7 p LnBackParams (row_stats: layernorm_common.wgsl, prepended)
 
 struct LnBackParams {
     rows: u32,
@@ -31,29 +31,13 @@ struct LnBackParams {
 @group(0) @binding(6) var<storage, read_write> stats: array<f32>;
 @group(0) @binding(7) var<uniform> p: LnBackParams;
 
-// Mean and 1/√(var + eps) of row r, two passes as the forward.
-fn row_stats(r: u32) -> vec2<f32> {
-    let base = r * p.width;
-    var mean = 0.0;
-    for (var c = 0u; c < p.width; c = c + 1u) {
-        mean = mean + x[base + c];
-    }
-    mean = mean / f32(p.width);
-    var var_ = 0.0;
-    for (var c = 0u; c < p.width; c = c + 1u) {
-        let d = x[base + c] - mean;
-        var_ = var_ + d * d;
-    }
-    return vec2<f32>(mean, inverseSqrt(var_ / f32(p.width) + p.eps));
-}
-
 @compute @workgroup_size(64)
 fn layernorm_backward_input(@builtin(global_invocation_id) gid: vec3<u32>) {
     let r = gid.x;
     if (r >= p.rows) {
         return;
     }
-    let st = row_stats(r);
+    let st = row_stats(r * p.width, p.width);
     stats[r * 2u] = st.x;
     stats[r * 2u + 1u] = st.y;
     let base = r * p.width;

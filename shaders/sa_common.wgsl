@@ -33,5 +33,5 @@ struct Params {
     act: u32,        // edge_hidden: 0 ReLU, 1 LeakyReLU(0.01), 2 none
 }
 
-// One uniform block for both kernels (mirrors SaParams in src/model/sa.rs).
+// One uniform block for both kernels (mirrors SaParams in src/ops/sa/mod.rs).
 @group(0) @binding(0) var<uniform> p: Params;

@@ -33,9 +33,9 @@ struct LossParams {
     w_pm: f32,
     w_col: f32,
     straight_through: u32,
-    pad0: u32,
-    pad1: u32,
-    pad2: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
     lo: array<vec4<f32>, 2>,
     hi: array<vec4<f32>, 2>,
     axes: array<vec4<f32>, 7>,     // local axis xyz, drive multiplier w

@@ -11,6 +11,7 @@ pub mod fsutil;
 pub mod gpu;
 pub mod model;
 pub mod observe;
+pub mod ops;
 pub mod perception;
 pub mod plan;
 pub mod policy;

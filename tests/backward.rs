@@ -4,22 +4,23 @@
 
 use avoid_everything::gpu::gemm::{cpu::activate, Activation};
 use avoid_everything::gpu::{Gpu, GpuTensor, Recorder};
-use avoid_everything::model::tokens::cpu as tok_cpu;
-use avoid_everything::model::transformer::{attention_with, cpu as tf_cpu, AttnParams, AttnShape};
-use avoid_everything::testing;
-use avoid_everything::train::backward::activation::{derivative, ActivationBackward};
-use avoid_everything::train::backward::attention::{cpu as attn_cpu, AttentionBackward};
-use avoid_everything::train::backward::edges::{
-    cpu as edge_cpu, EdgeBackward, EdgeShape, EdgeTensors, EMPTY,
-};
-use avoid_everything::train::backward::layernorm::{
+use avoid_everything::ops::activation::{derivative, ActivationBackward};
+use avoid_everything::ops::attention::backward::{cpu as attn_cpu, AttentionBackward};
+use avoid_everything::ops::attention::{attention_with, AttnParams, AttnShape};
+use avoid_everything::ops::batchnorm::{cpu as bn_cpu, BatchNormTensors, BatchNormTrain};
+use avoid_everything::ops::dropout::{cpu as drop_cpu, Dropout};
+use avoid_everything::ops::layernorm::backward::{
     cpu as ln_cpu, LayerNormBackward, LayerNormGrads,
 };
-use avoid_everything::train::backward::linear::{cpu as lin_cpu, LinearBackward, LinearGrads};
-use avoid_everything::train::backward::pool::{cpu as pool_cpu, MaxPoolTrain, PoolTensors};
-use avoid_everything::train::backward::tokens::{EmbeddingBackward, FeatureGrads, TokenGrads};
-use avoid_everything::train::batchnorm::{cpu as bn_cpu, BatchNormTensors, BatchNormTrain};
-use avoid_everything::train::dropout::{cpu as drop_cpu, Dropout};
+use avoid_everything::ops::linear::{cpu as lin_cpu, LinearBackward, LinearGrads};
+use avoid_everything::ops::sa::edges_backward::{
+    cpu as edge_cpu, EdgeBackward, EdgeShape, EdgeTensors,
+};
+use avoid_everything::ops::sa::pool_train::{cpu as pool_cpu, MaxPoolTrain, PoolTensors};
+use avoid_everything::ops::sa::EMPTY;
+use avoid_everything::ops::tokens::backward::{EmbeddingBackward, FeatureGrads, TokenGrads};
+use avoid_everything::ops::tokens::cpu as tok_cpu;
+use avoid_everything::testing;
 use rand::Rng;
 
 fn random(n: usize, lo: f64, hi: f64, seed: u64) -> Vec<f64> {
@@ -240,7 +241,7 @@ fn attention_backward_matches_its_twin_and_differences() {
             let c = random(s.batch * s.tokens * d, -1.0, 1.0, 12);
             // The f64 forward agrees with the model's forward twin.
             let f32_qkv: Vec<f32> = qkv.iter().map(|&v| v as f32).collect();
-            let model: Vec<f64> = tf_cpu::attention(&f32_qkv, s)
+            let model: Vec<f64> = avoid_everything::ops::attention::cpu::attention(&f32_qkv, s)
                 .iter()
                 .map(|&v| v as f64)
                 .collect();
@@ -750,10 +751,10 @@ fn dropout_masks_are_seeded_reproducible_and_scaled() {
 #[test]
 fn group_norm_backward_matches_its_twin_and_differences() {
     testing::each_device(|| {
-        use avoid_everything::gpu::groupnorm::{cpu as gn_fwd_cpu, group_norm, GroupNormShape};
-        use avoid_everything::train::backward::groupnorm::{
+        use avoid_everything::ops::groupnorm::backward::{
             cpu as gn_cpu, GroupNormBackward, GroupNormGrads,
         };
+        use avoid_everything::ops::groupnorm::{cpu as gn_fwd_cpu, group_norm, GroupNormShape};
         let gpu = testing::gpu();
         for activation in [Activation::None, Activation::LeakyRelu] {
             let s = GroupNormShape {

@@ -4,10 +4,10 @@
 //! L = Σ C ⊙ layer(x).
 
 use avoid_everything::gpu::Recorder;
-use avoid_everything::model::transformer::AttnShape;
+use avoid_everything::ops::attention::backward::cpu::attention_dropped;
+use avoid_everything::ops::attention::AttnShape;
+use avoid_everything::ops::dropout::{cpu::keep, site_seed};
 use avoid_everything::testing;
-use avoid_everything::train::backward::attention::cpu::attention_dropped;
-use avoid_everything::train::dropout::{cpu::keep, site_seed};
 use avoid_everything::train::encoder::{
     EncoderLayerTrain, LayerParams, LayerShape, SITE_ATTN_BRANCH, SITE_FF_BRANCH, SITE_FF_HIDDEN,
     SITE_PROBS,

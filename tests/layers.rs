@@ -14,6 +14,7 @@ const LAYERS: &[&str] = &[
     "progress",
     "tensor_file",
     "gpu",
+    "ops",
     "robot",
     "scene",
     "data",

@@ -1,8 +1,8 @@
 //! GroupNorm (+ LeakyReLU) on the GPU against its f64 CPU twin.
 
 use avoid_everything::gpu::gemm::Activation;
-use avoid_everything::gpu::groupnorm::{cpu, group_norm, GroupNormShape};
 use avoid_everything::gpu::Recorder;
+use avoid_everything::ops::groupnorm::{cpu, group_norm, GroupNormShape};
 use avoid_everything::testing::{self, Tolerance};
 
 #[test]

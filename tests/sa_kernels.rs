@@ -4,7 +4,7 @@
 use avoid_everything::gpu::gemm::Activation;
 use avoid_everything::gpu::{Dispatch, Recorder};
 use avoid_everything::model::ball_query::EMPTY;
-use avoid_everything::model::sa::{self, cpu, EdgeChunk};
+use avoid_everything::ops::sa::{self, cpu, EdgeChunk};
 use avoid_everything::testing::{self, Tolerance};
 use rand::Rng;
 

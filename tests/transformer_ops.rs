@@ -2,8 +2,9 @@
 //! their CPU twins, on seeded random inputs with poisoned outputs.
 
 use avoid_everything::gpu::Recorder;
-use avoid_everything::model::tokens::{self, frequencies};
-use avoid_everything::model::transformer::{self, AttnShape, Rows};
+use avoid_everything::ops::attention::{self, AttnShape};
+use avoid_everything::ops::layernorm::{self, Rows};
+use avoid_everything::ops::tokens::{self, frequencies};
 use avoid_everything::testing::{self, Tolerance};
 use rand::Rng;
 
@@ -39,8 +40,8 @@ fn layernorm_matches_on_contiguous_and_strided_rows() {
             },
         ] {
             let out = testing::poisoned(gpu, "ln", &[rows.rows, width]);
-            run(&transformer::layernorm(gpu, &gx, rows, &gg, &gb, &out).unwrap());
-            let want = transformer::cpu::layernorm(&x, rows, &gamma, &beta);
+            run(&layernorm::layernorm(gpu, &gx, rows, &gg, &gb, &out).unwrap());
+            let want = layernorm::cpu::layernorm(&x, rows, &gamma, &beta);
             testing::assert_close(
                 &format!("layernorm {rows:?}"),
                 &gpu.read(&out).unwrap(),
@@ -76,8 +77,8 @@ fn attention_matches_for_all_and_last_queries() {
                 gpu.write_at(&out, at, &vec![testing::POISON; (s.tokens - q_begin) * d])
                     .unwrap();
             }
-            run(&transformer::attention(gpu, &gq, s, &out).unwrap());
-            let want = transformer::cpu::attention(&qkv, s);
+            run(&attention::attention(gpu, &gq, s, &out).unwrap());
+            let want = attention::cpu::attention(&qkv, s);
             testing::assert_close(
                 &format!("attention q_begin {q_begin}"),
                 &gpu.read(&out).unwrap(),

@@ -1,18 +1,20 @@
 //! The GPU runtime: device choice (a wgpu adapter or the host), typed
 //! buffers, kernels, recording, counters and the profiler. It knows nothing
-//! about robots or models; the model-agnostic kernel families (GEMM) live here
-//! too, under `gpu::gemm`. `gpu::host` is the host device's side of the seam.
+//! about robots or models; the model-agnostic kernel families (GEMM, the row
+//! minimum) live here too, under `gpu::gemm` and `gpu::reduce`; the networks'
+//! op families are `ops/`. `gpu::host` is the host device's side of the seam.
 
 mod adapter;
 mod buffer;
 mod context;
 pub mod counters;
 pub mod gemm;
-pub mod groupnorm;
 pub mod hash;
 pub mod host;
 mod info;
 mod kernel;
+#[cfg(test)]
+pub(crate) mod layout;
 mod profiler;
 mod readback;
 mod recorder;

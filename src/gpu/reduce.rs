@@ -183,3 +183,20 @@ pub mod cpu {
         (mins, flags)
     }
 }
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            RowMinParams,
+            "RowMinParams",
+            &[SRC],
+            [rows, row_len, strict, threshold, out_offset]
+        );
+    }
+}

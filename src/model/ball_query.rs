@@ -2,8 +2,8 @@
 //! with squared distance strictly below r², and the count kept. The CPU twin of
 //! the kernel (`shaders/ball_query.wgsl`, bound by `model::sampling`).
 
-/// Marks an unused neighbour slot.
-pub const EMPTY: u32 = u32::MAX;
+/// Marks an unused neighbour slot (the SA kernels skip it).
+pub use crate::ops::sa::EMPTY;
 
 pub mod cpu {
     use super::EMPTY;

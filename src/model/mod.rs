@@ -1,6 +1,6 @@
-//! Models: MπFormer (its building blocks — sampling, set abstraction,
-//! embeddings and tokens, LayerNorm and attention — the forward, weights and
-//! configs), MπNets (`mpinets`, on the same sampling and SA kernels), the
+//! Models: MπFormer (its building blocks — sampling and the set-abstraction
+//! layer, assembled from `ops/` with the embeddings, LayerNorm and attention
+//! — the forward, weights and configs), MπNets (`mpinets`, on the same sampling and SA kernels), the
 //! `PolicyNet` seam the policy and the rollouts drive, and `any` for either
 //! model's weights.
 
@@ -14,6 +14,4 @@ pub mod mpinets;
 pub mod net;
 pub mod sa;
 pub mod sampling;
-pub mod tokens;
-pub mod transformer;
 pub mod weights;

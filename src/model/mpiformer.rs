@@ -15,9 +15,10 @@ use crate::model::config::MpiFormerConfig;
 use crate::model::fps::FpsRule;
 use crate::model::sa::SaLayer;
 use crate::model::sampling::{Sampling, SamplingShape};
-use crate::model::tokens::{point_features, point_tokens, token_constants, TOKEN_CONSTANT_ROWS};
-use crate::model::transformer::{self, attention, AttnShape, Rows, LN_EPS};
 use crate::model::weights::MpiFormerWeights;
+use crate::ops::attention::{attention, AttnShape};
+use crate::ops::layernorm::{self, Rows, LN_EPS};
+use crate::ops::tokens::{point_features, point_tokens, token_constants, TOKEN_CONSTANT_ROWS};
 
 enum Step {
     Dispatch(Dispatch),
@@ -382,7 +383,7 @@ impl MpiFormer {
             row_stride: l * d,
         };
         let x = gpu.read(&self.residual)?;
-        Ok(transformer::cpu::layernorm(
+        Ok(layernorm::cpu::layernorm(
             &x,
             rows,
             &self.final_norm.0,

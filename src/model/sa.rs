@@ -7,22 +7,16 @@
 //! first Linear is split into a per-source GEMM over the features x_j and the
 //! position part (pos_j − pos_i)·W_pos, three multiply-adds per output that
 //! edge_hidden does itself; so only layers 2 and 3 run per edge: the source
-//! GEMM, edge_hidden, two GEMMs per edge, max_pool.
-//! `cpu::set_abstraction` is the plain, unfolded reference.
+//! GEMM, edge_hidden, two GEMMs per edge, max_pool (the kernels are
+//! `ops::sa`). `cpu::set_abstraction` is the plain, unfolded reference.
 
-use bytemuck::{Pod, Zeroable};
 use rand::Rng;
 
 use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec, Operand};
-use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::sampling::{Level, Sampling};
-
-mod host;
-
-const COMMON: &str = include_str!("../../shaders/sa_common.wgsl");
-const EDGES: &str = include_str!("../../shaders/sa_edges.wgsl");
-const POOL: &str = include_str!("../../shaders/sa_pool.wgsl");
+use crate::ops::sa::{edge_hidden, max_pool, EdgeChunk};
 
 /// torch.nn.BatchNorm1d's default.
 pub const BN_EPS: f64 = 1e-5;
@@ -126,22 +120,6 @@ impl SaWeights {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct SaParams {
-    n: u32,
-    k: u32,
-    batch: u32,
-    width: u32,
-    slots: u32,
-    /// First example of the dispatch (the edge stage runs in chunks).
-    first: u32,
-    /// Where the layer's block starts in the shared neighbour tensor.
-    nbr_offset: u32,
-    /// edge_hidden's activation: 0 ReLU, 1 LeakyReLU(0.01), 2 none.
-    act: u32,
-}
-
 /// One layer bound to sampling level `level`: sources `pos` [B, n, 4] and
 /// their features `x` [B, n, C_in] in, `features` [B, k, C_out] out (the
 /// centres are the sampling level's).
@@ -159,157 +137,6 @@ pub struct SaLayer {
 enum Step {
     Dispatch(Dispatch),
     Gemm(Gemm),
-}
-
-/// Examples `first .. first + examples` of a batch whose examples have `n`
-/// sources, `k` centres and `slots` neighbour slots: one chunk of the edge stage.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct EdgeChunk {
-    pub n: usize,
-    pub k: usize,
-    pub slots: usize,
-    pub first: usize,
-    pub examples: usize,
-    /// Where the layer's lists start in the neighbour tensor.
-    pub nbr_offset: usize,
-}
-
-fn sa_params(gpu: &Gpu, c: EdgeChunk, width: usize, act: u32) -> crate::gpu::Buffer {
-    let u = |v: usize| v as u32;
-    uniform(
-        gpu,
-        "sa params",
-        &SaParams {
-            n: u(c.n),
-            k: u(c.k),
-            batch: u(c.examples),
-            width: u(width),
-            slots: u(c.slots),
-            first: u(c.first),
-            nbr_offset: u(c.nbr_offset),
-            act,
-        },
-    )
-}
-
-/// Binds edge_hidden for one chunk: `h` [examples·k·slots, width] from the
-/// per-source product `src_part` [B·n, width], the sources `pos` [B·n, 4], the
-/// `centres` [B·k, 4], `w_pos` [3, width] and the neighbour lists in `nbr`.
-#[allow(clippy::too_many_arguments)]
-pub fn edge_hidden(
-    gpu: &Gpu,
-    src_part: &GpuTensor<f32>,
-    pos: &GpuTensor<f32>,
-    centres: &GpuTensor<f32>,
-    w_pos: &GpuTensor<f32>,
-    nbr: &GpuTensor<u32>,
-    c: EdgeChunk,
-    act: Activation,
-    h: &GpuTensor<f32>,
-) -> Result<Dispatch> {
-    let width = w_pos.len() / 3;
-    let act = match act {
-        Activation::Relu => 0,
-        Activation::LeakyRelu => 1,
-        // Training: the BatchNorm between the Linear and its activation cannot be folded.
-        Activation::None => 2,
-        other => {
-            return Err(Error::invalid(
-                "edge_hidden activation",
-                format!("{other:?} is not supported (ReLU, LeakyReLU or none)"),
-            ))
-        }
-    };
-    let batch = c.first + c.examples;
-    if !width.is_multiple_of(4)
-        || w_pos.len() != 3 * width
-        || src_part.len() < batch * c.n * width
-        || pos.len() < batch * c.n * 4
-        || centres.len() < batch * c.k * 4
-        || nbr.len() < c.nbr_offset + batch * c.k * c.slots
-        || h.len() < c.examples * c.k * c.slots * width
-    {
-        return Err(Error::shape(
-            "edge_hidden buffers",
-            format!("{c:?}, width {width} (a multiple of 4)"),
-            format!(
-                "{} / {} / {} / {} / {} / {}",
-                src_part.len(),
-                pos.len(),
-                centres.len(),
-                w_pos.len(),
-                nbr.len(),
-                h.len()
-            ),
-        ));
-    }
-    let kernel = gpu.kernel(&KernelDesc::plain(
-        "edge_hidden",
-        &[COMMON, EDGES],
-        &[
-            Access::Uniform,
-            Access::Read,
-            Access::Read,
-            Access::Read,
-            Access::Read,
-            Access::Read,
-            Access::ReadWrite,
-        ],
-        host::edge_hidden,
-    ))?;
-    let params = sa_params(gpu, c, width, act);
-    kernel.dispatch(
-        gpu,
-        "sa edge_hidden",
-        &[
-            &params,
-            src_part.buffer(),
-            pos.buffer(),
-            centres.buffer(),
-            w_pos.buffer(),
-            nbr.buffer(),
-            h.buffer(),
-        ],
-        [
-            groups_for(c.k * c.slots * width / 4, 64),
-            c.examples as u32,
-            1,
-        ],
-    )
-}
-
-/// Binds max_pool for one chunk: `out[first + b, i, :]` = max over the slots of
-/// the chunk's `h` [examples·k·slots, width].
-pub fn max_pool(
-    gpu: &Gpu,
-    h: &GpuTensor<f32>,
-    c: EdgeChunk,
-    width: usize,
-    out: &GpuTensor<f32>,
-) -> Result<Dispatch> {
-    if !width.is_multiple_of(4)
-        || h.len() < c.examples * c.k * c.slots * width
-        || out.len() < (c.first + c.examples) * c.k * width
-    {
-        return Err(Error::shape(
-            "max_pool buffers",
-            format!("{c:?}, width {width} (a multiple of 4)"),
-            format!("h {}, out {}", h.len(), out.len()),
-        ));
-    }
-    let kernel = gpu.kernel(&KernelDesc::plain(
-        "max_pool",
-        &[COMMON, POOL],
-        &[Access::Uniform, Access::Read, Access::ReadWrite],
-        host::max_pool,
-    ))?;
-    let params = sa_params(gpu, c, width, 0);
-    kernel.dispatch(
-        gpu,
-        "sa max_pool",
-        &[&params, h.buffer(), out.buffer()],
-        [groups_for(c.k * width / 4, 64), c.examples as u32, 1],
-    )
 }
 
 /// How a layer's MLP is wired.
@@ -566,60 +393,7 @@ impl SaLayer {
 }
 
 pub mod cpu {
-    use super::{EdgeChunk, SaWeights, BN_EPS};
-    use crate::gpu::gemm::cpu::activate;
-    use crate::gpu::gemm::Activation;
-    use crate::model::ball_query::EMPTY;
-
-    /// edge_hidden for one chunk: relu(src_part[j] + (pos_j − pos_i)·W_pos), an
-    /// empty slot taking slot 0's source.
-    pub fn edge_hidden(
-        src_part: &[f32],
-        pos: &[f32],
-        centres: &[f32],
-        w_pos: &[f32],
-        nbr: &[u32],
-        c: EdgeChunk,
-        act: Activation,
-    ) -> Vec<f32> {
-        let width = w_pos.len() / 3;
-        let nbr = &nbr[c.nbr_offset..];
-        let mut h = Vec::with_capacity(c.examples * c.k * c.slots * width);
-        for b in c.first..c.first + c.examples {
-            for i in 0..c.k {
-                let centre = b * c.k + i;
-                let p = &centres[centre * 4..centre * 4 + 3];
-                for s in 0..c.slots {
-                    let mut j = nbr[centre * c.slots + s];
-                    if j == EMPTY {
-                        j = nbr[centre * c.slots];
-                    }
-                    let row = b * c.n + j as usize;
-                    let q = &pos[row * 4..row * 4 + 3];
-                    h.extend((0..width).map(|o| {
-                        let pos_part = (0..3)
-                            .map(|d| (q[d] as f64 - p[d] as f64) * w_pos[d * width + o] as f64)
-                            .sum::<f64>();
-                        activate(src_part[row * width + o] as f64 + pos_part, act) as f32
-                    }));
-                }
-            }
-        }
-        h
-    }
-
-    /// max_pool for one chunk: [examples·k, width] maxima over the slots.
-    pub fn max_pool(h: &[f32], c: EdgeChunk, width: usize) -> Vec<f32> {
-        (0..c.examples * c.k)
-            .flat_map(|centre| {
-                (0..width).map(move |o| {
-                    (0..c.slots)
-                        .map(|s| h[(centre * c.slots + s) * width + o])
-                        .fold(f32::NEG_INFINITY, f32::max)
-                })
-            })
-            .collect()
-    }
+    use super::{SaWeights, BN_EPS};
 
     /// The layer as the official PointNetConv computes it, in f64 with the
     /// BatchNorms unfolded: for centre i, max over its neighbours j of

@@ -408,3 +408,35 @@ impl Sampling {
         })
     }
 }
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            FpsParams,
+            "FpsParams",
+            &[FPS_COMMON, FPS_TREE],
+            [batch, levels, n0, k, idx_offset, init_dist, skip_r2]
+        );
+        assert_mirrors_wgsl!(
+            BallParams,
+            "BallParams",
+            &[BALL],
+            [
+                batch,
+                levels,
+                n0,
+                max_neighbours,
+                k,
+                r2,
+                nbr_offset,
+                count_offset
+            ]
+        );
+    }
+}

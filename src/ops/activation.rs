@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, ERF, LEAKY_SLOPE};
 use crate::gpu::{uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
 
-const SRC: &str = include_str!("../../../shaders/activation_train.wgsl");
+const SRC: &str = include_str!("../../shaders/activation_train.wgsl");
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -241,5 +241,17 @@ pub fn derivative(act: Activation, x: f64) -> f64 {
                 LEAKY_SLOPE as f64
             }
         }
+    }
+}
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(ActParams, "ActParams", &[ERF, SRC], [n, act, accumulate]);
     }
 }

@@ -554,3 +554,20 @@ pub mod cpu {
         (y, dx, dg, db, mean, var)
     }
 }
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            BnParams,
+            "BnParams",
+            &[SRC],
+            [rows, slots, width, eps, momentum]
+        );
+    }
+}

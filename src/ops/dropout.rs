@@ -171,3 +171,20 @@ mod host {
 pub mod cpu {
     pub use crate::gpu::hash::{hash, keep, uniform01};
 }
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            DropParams,
+            "DropParams",
+            &[HASH, SRC],
+            [n, seed, threshold, accumulate, scale]
+        );
+    }
+}

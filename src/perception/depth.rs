@@ -577,3 +577,31 @@ impl DepthObserver {
         }
     }
 }
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(GpuCam, "Cam", &[SDF_COMMON, COMMON, RENDER], [rows => ["r0", "r1", "r2"], k, opts]);
+        assert_mirrors_wgsl!(
+            DepthParams,
+            "DepthParams",
+            &[SDF_COMMON, COMMON, RENDER],
+            [
+                batch,
+                width,
+                height,
+                max_prims,
+                n_spheres,
+                max_depth,
+                robot_margin,
+                lo,
+                hi
+            ]
+        );
+    }
+}

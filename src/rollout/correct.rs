@@ -536,3 +536,21 @@ pub mod cpu {
             .sum())
     }
 }
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            HingeParams,
+            "HingeParams",
+            &[SDF_COMMON, COMMON, GRAD],
+            [batch, n_spheres, n_frames, max_prims, margin, axes, children]
+        );
+        assert_mirrors_wgsl!(UpdateParams, "UpdateParams", &[COMMON, UPDATE], [batch, n_vars, mode, lr, beta1, beta2, eps, weight_decay, lo => ["lo0", "lo1"], hi => ["hi0", "hi1"]]);
+    }
+}

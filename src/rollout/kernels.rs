@@ -460,3 +460,28 @@ pub mod cpu {
         Some((st, commit))
     }
 }
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            Status,
+            "Status",
+            &[COMMON, ADVANCE],
+            [
+                steps,
+                first_reach,
+                scene_hit,
+                self_hit,
+                first_scene,
+                running
+            ]
+        );
+        assert_mirrors_wgsl!(Params, "Params", &[COMMON, ADVANCE], [batch, mode, initial, n_vars, n_frames, target_frame, traj_len, pos_tol, ang_tol_deg, lo => ["lo0", "lo1"], hi => ["hi0", "hi1"]]);
+    }
+}

@@ -500,3 +500,28 @@ impl CollisionCheck {
             .collect())
     }
 }
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(GpuPrimitive, "Primitive", &[SDF_COMMON, SDF], [centre, size, inv => ["inv0", "inv1", "inv2"], info]);
+        assert_mirrors_wgsl!(
+            SdfParams,
+            "SdfParams",
+            &[SDF_COMMON, SDF],
+            [
+                batch,
+                n_points,
+                max_prims,
+                configs_per_scene,
+                point_offset,
+                point_stride
+            ]
+        );
+    }
+}

@@ -99,3 +99,15 @@ pub(crate) fn sdf_grad(q: &HostPrimitive, x: [f32; 3]) -> ([f32; 3], f32) {
     }
     (to_world(q, axial), e[1])
 }
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(HostPrimitive, "Primitive", &[include_str!("../../shaders/sdf_common.wgsl"), include_str!("../../shaders/sdf.wgsl")], [centre, size, inv => ["inv0", "inv1", "inv2"], info]);
+    }
+}

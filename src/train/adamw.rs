@@ -455,3 +455,31 @@ pub mod cpu {
     }
 }
 
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            AdamWParams,
+            "AdamWParams",
+            &[COMMON, STEP],
+            [
+                n,
+                n_partials,
+                partial_offset,
+                lr,
+                beta1,
+                beta2,
+                eps,
+                weight_decay,
+                max_norm,
+                correction1,
+                correction2
+            ]
+        );
+    }
+}

@@ -18,12 +18,13 @@ use crate::error::Result;
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec};
 use crate::gpu::uniform;
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
-use crate::model::transformer::{attention_with, layernorm, AttnParams, AttnShape, Rows, LN_EPS};
-use crate::train::backward::activation::{ActivationBackward, ActivationForward};
-use crate::train::backward::attention::AttentionBackward;
-use crate::train::backward::layernorm::{LayerNormBackward, LayerNormGrads};
-use crate::train::backward::linear::{LinearBackward, LinearGrads};
-use crate::train::dropout::{site_seed, Dropout};
+use crate::ops::activation::{ActivationBackward, ActivationForward};
+use crate::ops::attention::backward::AttentionBackward;
+use crate::ops::attention::{attention_with, AttnParams, AttnShape};
+use crate::ops::dropout::{site_seed, Dropout};
+use crate::ops::layernorm::backward::{LayerNormBackward, LayerNormGrads};
+use crate::ops::layernorm::{layernorm, Rows, LN_EPS};
+use crate::ops::linear::{LinearBackward, LinearGrads};
 
 /// Shape of one layer's batch: `batch` sequences of `tokens`, width d, heads, FF width.
 #[derive(Clone, Copy, Debug)]

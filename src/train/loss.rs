@@ -229,7 +229,7 @@ struct LossParams {
     w_pm: f32,
     w_col: f32,
     straight_through: u32,
-    pad: [u32; 3],
+    _pad: [u32; 3],
     lo: [f32; 8],
     hi: [f32; 8],
     axes: [[f32; 4]; 7],
@@ -320,7 +320,7 @@ impl TrainLoss {
             w_pm: (opts.point_match_weight / (batch * np * 3) as f64) as f32,
             w_col: (opts.collision_weight / (batch * np) as f64) as f32,
             straight_through: (opts.clamp_gradient == ClampGradient::StraightThrough) as u32,
-            pad: [0; 3],
+            _pad: [0; 3],
             lo,
             hi,
             axes,
@@ -459,5 +459,36 @@ impl TrainLoss {
             LossTerms::from_sums(pm, col, self.batch, self.n_points, &self.opts),
             grads,
         ))
+    }
+}
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            LossParams,
+            "LossParams",
+            &[SDF_COMMON, COMMON, GRAD],
+            [
+                batch,
+                n_points,
+                n_frames,
+                max_prims,
+                n_vars,
+                margin,
+                w_pm,
+                w_col,
+                straight_through,
+                lo,
+                hi,
+                axes,
+                children
+            ]
+        );
     }
 }

@@ -21,13 +21,13 @@ use crate::model::fps::FpsRule;
 // Wᵀ of a row-major [rows, cols] matrix (the inference model's loader).
 use crate::model::mpiformer::transpose;
 use crate::model::sampling::{Sampling, SamplingShape};
-use crate::model::tokens::{point_features, point_tokens, TOKEN_CONSTANT_ROWS};
-use crate::model::transformer::{layernorm, Rows, LN_EPS};
 use crate::model::weights::MpiFormerWeights;
-use crate::train::backward::layernorm::{LayerNormBackward, LayerNormGrads};
-use crate::train::backward::linear::{LinearBackward, LinearGrads};
-use crate::train::backward::tokens::{EmbeddingBackward, FeatureGrads, TokenGrads};
-use crate::train::dropout::site_seed;
+use crate::ops::dropout::site_seed;
+use crate::ops::layernorm::backward::{LayerNormBackward, LayerNormGrads};
+use crate::ops::layernorm::{layernorm, Rows, LN_EPS};
+use crate::ops::linear::{LinearBackward, LinearGrads};
+use crate::ops::tokens::backward::{EmbeddingBackward, FeatureGrads, TokenGrads};
+use crate::ops::tokens::{point_features, point_tokens, TOKEN_CONSTANT_ROWS};
 use crate::train::encoder::{EncoderLayerTrain, LayerParams, LayerShape};
 use crate::train::sa::{SaInputs, SaKind, SaLayerTrain, SaShape};
 

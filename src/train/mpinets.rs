@@ -17,15 +17,15 @@ use std::collections::BTreeMap;
 
 use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec};
-use crate::gpu::groupnorm::{group_norm, GroupNormShape};
 use crate::gpu::{Gpu, GpuTensor, Recorder};
 use crate::model::fps::FpsRule;
 use crate::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
 use crate::model::sampling::{Sampling, SamplingShape};
 use crate::model::weights::Tensor;
-use crate::train::backward::activation::{ActivationBackward, ActivationForward};
-use crate::train::backward::groupnorm::{GroupNormBackward, GroupNormGrads};
-use crate::train::backward::linear::{LinearBackward, LinearGrads};
+use crate::ops::activation::{ActivationBackward, ActivationForward};
+use crate::ops::groupnorm::backward::{GroupNormBackward, GroupNormGrads};
+use crate::ops::groupnorm::{group_norm, GroupNormShape};
+use crate::ops::linear::{LinearBackward, LinearGrads};
 use crate::train::sa::{SaInputs, SaKind, SaLayerTrain, SaShape};
 
 type Step = Box<dyn Fn(&mut Recorder)>;

@@ -16,12 +16,13 @@
 use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
-use crate::model::sa::{edge_hidden, EdgeChunk, BN_EPS};
-use crate::train::backward::activation::{ActivationBackward, ActivationForward};
-use crate::train::backward::edges::{EdgeBackward, EdgeShape, EdgeTensors};
-use crate::train::backward::linear::{LinearBackward, LinearGrads};
-use crate::train::backward::pool::{MaxPoolTrain, PoolTensors};
-use crate::train::batchnorm::{BatchNormTensors, BatchNormTrain};
+use crate::model::sa::BN_EPS;
+use crate::ops::activation::{ActivationBackward, ActivationForward};
+use crate::ops::batchnorm::{BatchNormTensors, BatchNormTrain};
+use crate::ops::linear::{LinearBackward, LinearGrads};
+use crate::ops::sa::edges_backward::{EdgeBackward, EdgeShape, EdgeTensors};
+use crate::ops::sa::pool_train::{MaxPoolTrain, PoolTensors};
+use crate::ops::sa::{edge_hidden, EdgeChunk};
 
 /// Which layer: MπFormer's (PyG PointNetConv: Lin → BN → ReLU twice, then
 /// a plain Lin) or MπNets' (pointnet2_ops: Lin → LeakyReLU three times, no

@@ -9,10 +9,10 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+use crate::ops::dropout::HASH;
 use crate::scene::collision::GpuScenes;
 use crate::scene::obstacles::allocate;
 use crate::scene::Obstacles;
-use crate::train::dropout::HASH;
 
 const SDF_COMMON: &str = include_str!("../../shaders/sdf_common.wgsl");
 const SRC: &str = include_str!("../../shaders/surface_points.wgsl");
@@ -152,7 +152,7 @@ mod host {
 
     use super::SurfaceParams;
     use crate::gpu::HostCall;
-    use crate::train::dropout::cpu::hash;
+    use crate::ops::dropout::cpu::hash;
 
     /// Words of one `Primitive` (sdf_common.wgsl): centre, size, inv0..2, info.
     const PRIM: usize = 24;
@@ -243,8 +243,8 @@ pub mod cpu {
     use glam::DVec3;
 
     use crate::error::Result;
+    use crate::ops::dropout::cpu::uniform01;
     use crate::scene::{Obstacles, Primitive};
-    use crate::train::dropout::cpu::uniform01;
 
     /// The kernel's points for scene `b` of a batch (n per scene), in f64.
     pub fn surface_points(scene: &Obstacles, b: usize, n: usize, seed: u32) -> Result<Vec<DVec3>> {
@@ -295,5 +295,22 @@ pub mod cpu {
             out.push(p);
         }
         Ok(out)
+    }
+}
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            SurfaceParams,
+            "SurfaceParams",
+            &[HASH, SDF_COMMON, SRC],
+            [batch, max_prims, n_points, offset, stride, seed, label]
+        );
     }
 }

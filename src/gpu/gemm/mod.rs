@@ -492,12 +492,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn params_match_the_wgsl_struct_size() {
-        // 20 four-byte fields in shaders/gemm_common.wgsl.
-        assert_eq!(std::mem::size_of::<GemmParams>(), 80);
-    }
-
-    #[test]
     fn spans_and_vec4_eligibility() {
         let s = GemmSpec::new(5, 8, 12);
         assert_eq!(s.spans(), (40, 96, 0, 60));
@@ -511,5 +505,25 @@ mod tests {
             .with_bias();
         // A stored 4×3, B stored 5×4, two batches each.
         assert_eq!(t.spans(), (24, 40, 5, 30));
+    }
+}
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            GemmParams,
+            "GemmParams",
+            &[ERF, COMMON, STRIDED],
+            [
+                m, n, k, flags, a_off, a_rs, a_cs, a_bs, b_off, b_rs, b_cs, b_bs, c_off, c_rs,
+                c_bs, bias_off, eps
+            ]
+        );
     }
 }

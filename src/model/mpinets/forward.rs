@@ -9,13 +9,13 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec, Operand};
-use crate::gpu::groupnorm::{group_norm, GroupNormShape};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::fps::FpsRule;
 use crate::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
 use crate::model::net::{CloudLayout, PolicyNet};
 use crate::model::sa::{Linear, SaGeometry, SaLayer, SaSpec};
 use crate::model::sampling::{Sampling, SamplingShape};
+use crate::ops::groupnorm::{group_norm, GroupNormShape};
 use crate::robot::{JointLimits, Robot};
 
 enum Step {

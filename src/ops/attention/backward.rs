@@ -3,10 +3,9 @@
 //! two passes (queries, then keys and values) that recompute the scores
 //! instead of storing the L × L attention (L is ~100 tokens).
 
+use super::{AttnParams, AttnShape, COMMON, HASH};
 use crate::error::{Error, Result};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
-use crate::model::transformer::{AttnParams, AttnShape};
-use crate::train::dropout::HASH;
 
 const SRC: &str = include_str!("../../../shaders/attention_backward.wgsl");
 
@@ -64,7 +63,7 @@ impl AttentionBackward {
         let bind = |entry: &'static str| -> Result<Dispatch> {
             let k = gpu.kernel(&KernelDesc::plain(
                 entry,
-                &[HASH, SRC],
+                &[HASH, COMMON, SRC],
                 &ACCESS,
                 host::host_for(entry),
             ))?;
@@ -102,9 +101,9 @@ mod host {
 
     use crate::gpu::host::{no_host_kernel, HostFn, SharedOut};
     use crate::gpu::HostCall;
-    use crate::train::dropout::cpu::hash;
+    use crate::ops::dropout::cpu::hash;
 
-    use crate::model::transformer::AttnParams as Params;
+    use crate::ops::attention::AttnParams as Params;
 
     thread_local! {
         /// Per-thread [nq, L] scores and [nq, L] dO·Vᵀ, grown once, reused.
@@ -395,7 +394,7 @@ mod host {
 }
 
 pub mod cpu {
-    use crate::model::transformer::AttnShape;
+    use crate::ops::attention::AttnShape;
 
     fn idx(s: &AttnShape, b: usize, t: usize, part: usize, h: usize, c: usize) -> usize {
         let d = s.heads * s.head_dim;
@@ -412,7 +411,7 @@ pub mod cpu {
                         None => 1.0,
                         Some((seed, rate)) => {
                             let e = (((b * s.heads + h) * s.tokens + i) * s.tokens + j) as u32;
-                            if crate::train::dropout::cpu::keep(seed, e, rate) {
+                            if crate::ops::dropout::cpu::keep(seed, e, rate) {
                                 1.0 / (1.0 - rate)
                             } else {
                                 0.0

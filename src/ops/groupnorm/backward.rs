@@ -1,11 +1,11 @@
 //! GroupNorm (+ LeakyReLU) backward (`shaders/groupnorm_backward.wgsl`),
-//! the backward of `gpu::groupnorm::group_norm` (MπNets' fc layers): the
+//! the backward of `ops::groupnorm::group_norm` (MπNets' fc layers): the
 //! input gradient per (row, group), then γ and β gradients per channel.
 
 use crate::error::{Error, Result};
 use crate::gpu::gemm::Activation;
-use crate::gpu::groupnorm::{GroupNormShape, COMMON, GROUP_NORM_EPS};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+use crate::ops::groupnorm::{GroupNormShape, COMMON, GROUP_NORM_EPS};
 
 const SRC: &str = include_str!("../../../shaders/groupnorm_backward.wgsl");
 
@@ -143,10 +143,10 @@ impl GroupNormBackward {
 mod host {
     use rayon::prelude::*;
 
-    use super::super::host_util::{chunk_sums, chunking, sum, sum_sq_dev, PAR_MIN};
     use super::Params;
     use crate::gpu::host::{no_host_kernel, HostFn};
     use crate::gpu::HostCall;
+    use crate::ops::host_util::{chunk_sums, chunking, sum, sum_sq_dev, PAR_MIN};
 
     pub(super) fn host_for(entry: &str) -> HostFn {
         match entry {
@@ -286,7 +286,7 @@ mod host {
 
 pub mod cpu {
     use crate::gpu::gemm::Activation;
-    use crate::gpu::groupnorm::{GroupNormShape, GROUP_NORM_EPS};
+    use crate::ops::groupnorm::{GroupNormShape, GROUP_NORM_EPS};
 
     /// act(GroupNorm(x)·γ + β) in f64 (for differences).
     pub fn group_norm(x: &[f64], s: GroupNormShape, gamma: &[f64], beta: &[f64]) -> Vec<f64> {
@@ -347,5 +347,22 @@ pub mod cpu {
             }
         }
         (dx, dg, db)
+    }
+}
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            Params,
+            "GroupNormParams",
+            &[COMMON, SRC],
+            [rows, channels, groups, act, eps]
+        );
     }
 }

@@ -1,5 +1,6 @@
 //! GroupNorm over the channels of each row, with an optional LeakyReLU after
-//! it (`shaders/groupnorm.wgsl`; MπNets' fc layers), and its CPU twin.
+//! it (`shaders/groupnorm.wgsl`; MπNets' fc layers), its host version and its
+//! CPU twin; the backward is `backward.rs`.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -7,9 +8,11 @@ use crate::error::{Error, Result};
 use crate::gpu::gemm::Activation;
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc};
 
-const SRC: &str = include_str!("../../shaders/groupnorm.wgsl");
+pub mod backward;
+
+const SRC: &str = include_str!("../../../shaders/groupnorm.wgsl");
 /// The parameters and group statistics both GroupNorm files use.
-pub const COMMON: &str = include_str!("../../shaders/groupnorm_common.wgsl");
+pub const COMMON: &str = include_str!("../../../shaders/groupnorm_common.wgsl");
 
 /// torch.nn.GroupNorm's default.
 pub const GROUP_NORM_EPS: f32 = 1e-5;
@@ -191,5 +194,22 @@ pub mod cpu {
             }
         }
         out
+    }
+}
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            Params,
+            "GroupNormParams",
+            &[COMMON, SRC],
+            [rows, channels, groups, act, eps]
+        );
     }
 }

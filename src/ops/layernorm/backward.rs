@@ -100,7 +100,7 @@ impl LayerNormBackward {
         let bind = |entry: &'static str, count: usize| -> Result<Dispatch> {
             let k = gpu.kernel(&KernelDesc::plain(
                 entry,
-                &[SRC],
+                &[super::COMMON, SRC],
                 &ACCESS,
                 host::host_for(entry),
             ))?;
@@ -126,10 +126,10 @@ impl LayerNormBackward {
 mod host {
     use rayon::prelude::*;
 
-    use super::super::host_util::{chunk_sums, chunking, sum, sum_sq_dev, PAR_MIN};
     use super::LnBackParams;
     use crate::gpu::host::{no_host_kernel, HostFn};
     use crate::gpu::HostCall;
+    use crate::ops::host_util::{chunk_sums, chunking, sum, sum_sq_dev, PAR_MIN};
 
     pub(super) fn host_for(entry: &str) -> HostFn {
         match entry {
@@ -255,5 +255,22 @@ pub mod cpu {
             }
         }
         (dx, dg, db)
+    }
+}
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            LnBackParams,
+            "LnBackParams",
+            &[super::super::COMMON, SRC],
+            [rows, width, accumulate, eps]
+        );
     }
 }

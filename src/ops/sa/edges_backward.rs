@@ -11,9 +11,6 @@ use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDe
 
 const SRC: &str = include_str!("../../../shaders/sa_edges_backward.wgsl");
 
-/// The empty-slot marker of the neighbour lists.
-pub const EMPTY: u32 = u32::MAX;
-
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct EdgeBackParams {
@@ -152,10 +149,11 @@ impl EdgeBackward {
 mod host {
     use rayon::prelude::*;
 
-    use super::super::host_util::{chunk_sums, chunking, PAR_MIN};
-    use super::{EdgeBackParams, EMPTY};
+    use super::EdgeBackParams;
     use crate::gpu::host::{no_host_kernel, HostFn};
     use crate::gpu::HostCall;
+    use crate::ops::host_util::{chunk_sums, chunking, PAR_MIN};
+    use crate::ops::sa::EMPTY;
 
     pub(super) fn host_for(entry: &str) -> HostFn {
         match entry {
@@ -270,7 +268,8 @@ mod host {
 }
 
 pub mod cpu {
-    use super::{EdgeShape, EMPTY};
+    use super::EdgeShape;
+    use crate::ops::sa::EMPTY;
 
     /// (dsrc [total·n, C], dwpos [3, C]) in f64; `pos`, `centres` as [·, 4].
     pub fn edge_backward(
@@ -301,5 +300,22 @@ pub mod cpu {
             }
         }
         (dsrc, dwpos)
+    }
+}
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            EdgeBackParams,
+            "EdgeBackParams",
+            &[SRC],
+            [n, k, batch, width, slots, first, nbr_offset]
+        );
     }
 }

@@ -5,8 +5,8 @@
 use rayon::prelude::*;
 
 use super::SaParams;
+use super::EMPTY;
 use crate::gpu::HostCall;
-use crate::model::ball_query::EMPTY;
 
 /// Below this many output floats a call runs on the calling thread.
 const PARALLEL_FROM: usize = 1 << 15;

@@ -116,10 +116,10 @@ impl MaxPoolTrain {
 mod host {
     use rayon::prelude::*;
 
-    use super::super::host_util::PAR_MIN;
     use super::PoolParams;
     use crate::gpu::host::{no_host_kernel, HostFn};
     use crate::gpu::HostCall;
+    use crate::ops::host_util::PAR_MIN;
 
     pub(super) fn host_for(entry: &str) -> HostFn {
         match entry {
@@ -216,5 +216,17 @@ pub mod cpu {
             }
         }
         (out, arg)
+    }
+}
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(PoolParams, "PoolParams", &[SRC], [rows, slots, width]);
     }
 }

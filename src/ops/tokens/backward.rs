@@ -1,4 +1,4 @@
-//! The backward of MπFormer's input embeddings (`model::tokens`,
+//! The backward of MπFormer's input embeddings (`ops::tokens`,
 //! `shaders/tokens*_backward.wgsl`): the label embedding and robot point ids
 //! from the per-point features' gradient, and the token constants (type
 //! embedding, action token, joint embedding) from the tokens' gradient.
@@ -22,7 +22,7 @@ struct TokBackParams {
     robot_points: u32,
 }
 
-/// Rows of the token constants (as `model::tokens::token_constants`).
+/// Rows of the token constants (as `ops::tokens::token_constants`).
 pub const CONST_ROWS: usize = 10;
 
 pub struct FeatureGrads<'a> {
@@ -170,9 +170,9 @@ impl EmbeddingBackward {
 mod host {
     use rayon::prelude::*;
 
-    use super::super::host_util::{chunk_sums, chunking, PAR_MIN};
     use super::{TokBackParams, CONST_ROWS};
     use crate::gpu::HostCall;
+    use crate::ops::host_util::{chunk_sums, chunking, PAR_MIN};
 
     /// d label_embedding[r] += Σ dx over points labelled r (r < 3);
     /// d point_id[i] += Σ_b dx[b, i].
@@ -305,6 +305,23 @@ mod host {
                     *o += v;
                 }
             },
+        );
+    }
+}
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            TokBackParams,
+            "TokBackParams",
+            &[COMMON, FEATURES],
+            [batch, points, width, robot_points]
         );
     }
 }

@@ -1,16 +1,18 @@
 //! Input embeddings and token assembly (`shaders/tokens*.wgsl`): per-point
 //! features (label embedding + robot point ids), and the 100-token sequence —
 //! 98 point tokens with the 3-D positional encoding, the joint token, the
-//! action token. With CPU twins.
+//! action token. With CPU twins; the backward is `backward.rs`.
 
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc};
 
-const COMMON: &str = include_str!("../../shaders/tokens.wgsl");
-const FEATURES: &str = include_str!("../../shaders/tokens_features.wgsl");
-const ASSEMBLE: &str = include_str!("../../shaders/tokens_assemble.wgsl");
+pub mod backward;
+
+const COMMON: &str = include_str!("../../../shaders/tokens.wgsl");
+const FEATURES: &str = include_str!("../../../shaders/tokens_features.wgsl");
+const ASSEMBLE: &str = include_str!("../../../shaders/tokens_assemble.wgsl");
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -413,5 +415,22 @@ pub mod cpu {
         }
         tok[(t + 1) * d..].copy_from_slice(action);
         tok
+    }
+}
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(
+            Params,
+            "Params",
+            &[COMMON, FEATURES],
+            [batch, points, width, robot_points, frequencies]
+        );
     }
 }

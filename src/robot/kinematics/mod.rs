@@ -438,3 +438,22 @@ impl FkStep {
         rec.dispatch(&self.dispatch);
     }
 }
+
+/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
+#[cfg(test)]
+mod wgsl_layout {
+    use super::*;
+    use crate::gpu::layout::assert_mirrors_wgsl;
+
+    #[test]
+    fn structs_mirror_the_wgsl() {
+        assert_mirrors_wgsl!(GpuJoint, "Joint", &[FK], [origin => ["origin0", "origin1", "origin2"], axis, info, extra]);
+        assert_mirrors_wgsl!(FkParams, "FkParams", &[FK], [batch, n_frames, n_vars, root_frame, joint_begin, joint_end, root_offset => ["root_offset0", "root_offset1", "root_offset2"]]);
+        assert_mirrors_wgsl!(
+            PlaceParams,
+            "PlaceParams",
+            &[PLACE],
+            [batch, n_points, n_frames, out_offset, out_stride]
+        );
+    }
+}
