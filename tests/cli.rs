@@ -258,6 +258,11 @@ fn bench_train_reports_a_rate_and_with_profile_where_the_step_goes() {
     let v: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("t.json")).unwrap()).unwrap();
     assert!(v["rows"][0]["samples_per_s"].as_f64().unwrap() > 0.0);
+    // MπFormer's training pieces copy each stage's output into the next's input.
+    assert!(
+        v["rows"][0]["copied_mib"].as_f64().unwrap() > 0.0,
+        "{stdout}"
+    );
     let entries = v["breakdown"][1]["entries"].as_array().unwrap();
     assert!(entries.len() > 5, "{stdout}");
     let times: Vec<f64> = entries[..entries.len() - 1]

@@ -116,6 +116,24 @@ fn readback_reuses_its_staging_buffer() {
 }
 
 #[test]
+fn copies_are_counted_with_their_bytes() {
+    testing::each_device(|| {
+        let gpu = testing::gpu();
+        let a = gpu.tensor("a", &[10], &[3.0f32; 10]).unwrap();
+        let b = gpu.zeros::<f32>("b", &[10]);
+        let ((), used) = counters::count(|| {
+            let mut rec = Recorder::new(gpu, "copies");
+            rec.copy(&a, &b).unwrap();
+            // Rounded up to whole words, as the copy itself.
+            rec.copy_bytes(a.buffer(), 4, b.buffer(), 0, 6);
+            rec.run().unwrap();
+        });
+        assert_eq!((used.copies, used.bytes_copied), (2, 48), "{used:?}");
+        assert_eq!(gpu.read(&b).unwrap(), vec![3.0; 10]);
+    });
+}
+
+#[test]
 fn kernels_are_cached_and_keep_unused_bindings() {
     testing::each_device(|| {
         let gpu = testing::gpu();

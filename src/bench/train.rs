@@ -35,6 +35,9 @@ pub struct Row {
     pub ms_per_step: f64,
     pub samples_per_s: f64,
     pub gpu_mib: f64,
+    /// Bytes the step copies between buffers (stage outputs into the next
+    /// stage's inputs, residual streams), MiB.
+    pub copied_mib: f64,
     pub last_loss: f64,
     /// PyTorch's training step of the same model and batch, when asked for.
     pub torch_ms: Option<f64>,
@@ -197,10 +200,13 @@ pub fn run(
             let mut ours = Vec::new();
             let mut pairs = Vec::new();
             let mut last = 0.0;
+            let mut copied = 0;
             for _ in 0..steps.max(1) {
                 let began = Instant::now();
-                last = t.step(gpu)?.total;
+                let (loss, used) = counters::count(|| t.step(gpu));
+                last = loss?.total;
                 let ms = began.elapsed().as_secs_f64() * 1e3;
+                copied = used.bytes_copied;
                 ours.push(ms);
                 if let Some((g, o)) = other.as_mut() {
                     let began = Instant::now();
@@ -249,6 +255,7 @@ pub fn run(
                 ms_per_step: s * 1e3,
                 samples_per_s: b as f64 / s,
                 gpu_mib: mib,
+                copied_mib: copied as f64 / (1 << 20) as f64,
                 last_loss: last,
                 torch_ms,
                 against_ms,
@@ -275,11 +282,11 @@ impl fmt::Display for Report {
         let other = self.against.as_ref().map(|a| a.name.as_str());
         write!(
             f,
-            "| model | batch | ms per step | samples/s | MiB allocated | PyTorch ms per step | PyTorch / ours |"
+            "| model | batch | ms per step | samples/s | MiB allocated | MiB copied per step | PyTorch ms per step | PyTorch / ours |"
         )?;
         match other {
-            Some(name) => writeln!(f, " {name} ms per step | {name} / ours (paired) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|")?,
-            None => writeln!(f, "\n|---|---:|---:|---:|---:|---:|---:|")?,
+            Some(name) => writeln!(f, " {name} ms per step | {name} / ours (paired) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")?,
+            None => writeln!(f, "\n|---|---:|---:|---:|---:|---:|---:|---:|")?,
         }
         for r in &self.rows {
             let (torch, ratio) = match r.torch_ms {
@@ -288,8 +295,8 @@ impl fmt::Display for Report {
             };
             write!(
                 f,
-                "| {} | {} | {:.0} | {:.2} | {:.0} | {torch} | {ratio} |",
-                r.model, r.batch, r.ms_per_step, r.samples_per_s, r.gpu_mib
+                "| {} | {} | {:.0} | {:.2} | {:.0} | {:.1} | {torch} | {ratio} |",
+                r.model, r.batch, r.ms_per_step, r.samples_per_s, r.gpu_mib, r.copied_mib
             )?;
             match (other, r.against_ms, r.against_ratio) {
                 (Some(_), Some(ms), Some(p)) => writeln!(f, " {ms:.0} | {p} |")?,

@@ -28,6 +28,10 @@ pub struct Counts {
     /// 2·M·N·K·batch each, and attention's QKᵀ and PV):
     /// with a step's time, the GFLOP/s the step achieves in its GEMMs' terms.
     pub gemm_flops: u64,
+    /// Buffer-to-buffer copies recorded, and their bytes (what a workspace
+    /// whose stages read each other in place would not move).
+    pub copies: u64,
+    pub bytes_copied: u64,
 }
 
 impl Sub for Counts {
@@ -41,6 +45,8 @@ impl Sub for Counts {
             readbacks: self.readbacks - o.readbacks,
             bytes_allocated: self.bytes_allocated - o.bytes_allocated,
             gemm_flops: self.gemm_flops - o.gemm_flops,
+            copies: self.copies - o.copies,
+            bytes_copied: self.bytes_copied - o.bytes_copied,
         }
     }
 }
@@ -122,6 +128,12 @@ pub(crate) fn add_upload() {
 }
 pub(crate) fn add_readback() {
     bump(|c| c.readbacks += 1);
+}
+pub(crate) fn add_copy(bytes: u64) {
+    bump(|c| {
+        c.copies += 1;
+        c.bytes_copied += bytes;
+    });
 }
 pub(crate) fn add_allocation(bytes: u64) {
     bump(|c| c.bytes_allocated += bytes);

@@ -173,6 +173,7 @@ impl<'a> Recorder<'a> {
         if bytes == 0 {
             return;
         }
+        counters::add_copy(bytes);
         match (&mut self.commands, src, dst) {
             (Commands::Host(ops), Buffer::Host(s), Buffer::Host(d)) => ops.push(HostOp::Copy {
                 src: s.clone(),
