@@ -5,7 +5,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::gemm::Activation;
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
-use crate::ops::groupnorm::{GroupNormShape, COMMON, GROUP_NORM_EPS};
+use crate::ops::groupnorm::{GroupNormShape, Params, COMMON, GROUP_NORM_EPS};
 
 const SRC: &str = include_str!("../../../shaders/groupnorm_backward.wgsl");
 
@@ -20,17 +20,6 @@ const ACCESS: [Access; 9] = [
     Access::ReadWrite,
     Access::Uniform,
 ];
-
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    rows: u32,
-    channels: u32,
-    groups: u32,
-    act: u32,
-    eps: f32,
-    _pad: [u32; 3],
-}
 
 /// Where the backward reads ([rows, channels] x, the forward's output and
 /// its gradient) and writes (dx; dγ, dβ accumulate).
@@ -347,22 +336,5 @@ pub mod cpu {
             }
         }
         (dx, dg, db)
-    }
-}
-
-/// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
-#[cfg(test)]
-mod wgsl_layout {
-    use super::*;
-    use crate::gpu::layout::assert_mirrors_wgsl;
-
-    #[test]
-    fn structs_mirror_the_wgsl() {
-        assert_mirrors_wgsl!(
-            Params,
-            "GroupNormParams",
-            &[COMMON, SRC],
-            [rows, channels, groups, act, eps]
-        );
     }
 }

@@ -17,6 +17,7 @@ pub const COMMON: &str = include_str!("../../../shaders/groupnorm_common.wgsl");
 /// torch.nn.GroupNorm's default.
 pub const GROUP_NORM_EPS: f32 = 1e-5;
 
+/// GroupNormParams of groupnorm_common.wgsl, for the forward and the backward.
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct Params {
