@@ -185,6 +185,8 @@ fn check_layer(kind: SaKind) {
         centres: &gcen,
         nbr: &gnbr,
         counts: &gcounts,
+        x: None,
+        dx: None,
     };
     let layer = SaLayerTrain::new(gpu, s, &values, inputs).unwrap();
     gpu.write(&layer.x, &f32s(&x)).unwrap();

@@ -638,6 +638,27 @@ mod tests {
     }
 
     #[test]
+    fn the_default_recipe_parses_and_its_rate_never_jumps_within_a_restart() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let mut s = TrainSettings::load(&root.join("assets/weights/default.toml")).unwrap();
+        // The recipe's data are made by its `prepare` commands; any file will do here.
+        s.data = Some(root.join("Cargo.toml"));
+        s.val_problems = None;
+        let opts = s.resolve(false).unwrap();
+        let a = &opts.adamw;
+        assert_eq!(a.restarts.len(), 3);
+        let close = |x: f64, y: f64| (x - y).abs() < 1e-9;
+        assert!(close(a.learning_rate(3001), 3e-4) && close(a.learning_rate(5000), 3e-4));
+        // The third restart takes over from the second at the rate it had.
+        let second = |done: u64| 3e-4 + (1e-5 - 3e-4) * (done - 5000) as f64 / 3000.0;
+        assert!((a.learning_rate(5408) - second(5408)).abs() < 1e-8);
+        assert!(
+            close(a.learning_rate(opts.steps), 1e-5),
+            "annealed at the last step"
+        );
+    }
+
+    #[test]
     fn later_restarts_follow_the_first_and_must_start_after_it() {
         let restart =
             "restart_start = 200\nrestart_lr = 3e-4\nrestart_steps = 100\nrestart_final = 1e-5\n";

@@ -14,7 +14,7 @@ use std::sync::Arc;
 
 use rand::Rng;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec};
 use crate::gpu::uniform;
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
@@ -143,6 +143,16 @@ pub struct EncoderLayerTrain {
     dropout: Option<DropoutSites>,
 }
 
+/// Where a layer of a stack reads its input and writes its input's
+/// gradient: the previous stage's output and output gradient, read and
+/// written in place, so nothing is copied between layers. `None`: a buffer
+/// of the layer's own.
+#[derive(Clone, Copy, Default)]
+pub struct LayerIo<'a> {
+    pub x: Option<&'a GpuTensor<f32>>,
+    pub dx: Option<&'a GpuTensor<f32>>,
+}
+
 impl EncoderLayerTrain {
     /// The layer without dropout.
     pub fn new(gpu: &Gpu, s: LayerShape, p: &LayerParams) -> Result<Self> {
@@ -150,7 +160,30 @@ impl EncoderLayerTrain {
     }
 
     pub fn with_dropout(gpu: &Gpu, s: LayerShape, p: &LayerParams, rate: f64) -> Result<Self> {
+        Self::chained(gpu, s, p, rate, LayerIo::default())
+    }
+
+    /// The layer reading `io.x` and writing `io.dx` where given ([rows, d]
+    /// each; the layer's own `x` and `dx` are then those tensors).
+    pub fn chained(
+        gpu: &Gpu,
+        s: LayerShape,
+        p: &LayerParams,
+        rate: f64,
+        io: LayerIo<'_>,
+    ) -> Result<Self> {
         let (r, d, ff) = (s.rows(), s.d, s.ff);
+        let given = |label: &str, t: Option<&GpuTensor<f32>>| -> Result<GpuTensor<f32>> {
+            match t {
+                None => Ok(gpu.zeros::<f32>(label, &[r * d])),
+                Some(t) if t.len() == r * d => Ok(t.clone_handle()),
+                Some(t) => Err(Error::shape(
+                    "encoder layer input",
+                    format!("{label}: {} floats ([{r}, {d}])", r * d),
+                    t.len().to_string(),
+                )),
+            }
+        };
         let dropping = rate > 0.0;
         let t = |label: &str, n: usize| gpu.zeros::<f32>(label, &[n]);
         let params: Vec<GpuTensor<f32>> = p
@@ -170,7 +203,7 @@ impl EncoderLayerTrain {
             unreachable!("twelve gradients")
         };
         let (x, z1, qkv, att, x1) = (
-            t("x", r * d),
+            given("x", io.x)?,
             t("z1", r * d),
             t("qkv", r * 3 * d),
             t("att", r * d),
@@ -304,7 +337,7 @@ impl EncoderLayerTrain {
             t("datt", r * d),
             t("dqkv", r * 3 * d),
             t("dz1", r * d),
-            t("dx", r * d),
+            given("dx", io.dx)?,
         );
         let lin = |x: &GpuTensor<f32>,
                    w: &GpuTensor<f32>,

@@ -28,7 +28,7 @@ use crate::ops::layernorm::{layernorm, Rows, LN_EPS};
 use crate::ops::linear::{LinearBackward, LinearGrads};
 use crate::ops::tokens::backward::{EmbeddingBackward, FeatureGrads, TokenGrads};
 use crate::ops::tokens::{point_features, point_tokens, TOKEN_CONSTANT_ROWS};
-use crate::train::encoder::{EncoderLayerTrain, LayerParams, LayerShape};
+use crate::train::encoder::{EncoderLayerTrain, LayerIo, LayerParams, LayerShape};
 use crate::train::sa::{SaInputs, SaKind, SaLayerTrain, SaShape};
 
 const TOKEN_PARAMS: &str = include_str!("../../shaders/token_params.wgsl");
@@ -163,12 +163,10 @@ pub struct MpiFormerTrain {
     /// Output Δq̃ [B, 7] and, for the backward, its gradient.
     pub delta: GpuTensor<f32>,
     pub ddelta: GpuTensor<f32>,
-    feats: GpuTensor<f32>,
     features: Dispatch,
     sampling: Sampling,
     counts: Vec<GpuTensor<u32>>,
     sa: Vec<SaLayerTrain>,
-    tokens: GpuTensor<f32>,
     make_tokens: Dispatch,
     layers: Vec<EncoderLayerTrain>,
     /// The action token's rows (the final LayerNorm's input), the final
@@ -295,11 +293,16 @@ impl MpiFormerTrain {
             } else {
                 &sampling.centres[i - 1]
             };
+            // Each layer reads the stage before in place (the point features,
+            // then the previous layer's output) and writes its input gradient
+            // into that layer's dout (SA1's stays its own: the embeddings' input).
             let inputs = SaInputs {
                 pos,
                 centres: &sampling.centres[i],
                 nbr: &sampling.nbr,
                 counts: &count,
+                x: Some(sa.last().map_or(&feats, |prev| &prev.out)),
+                dx: sa.last().map(|prev| &prev.dout),
             };
             let layer = SaLayerTrain::new(gpu, shape, &values, inputs)?;
             // Training continues the checkpoint's running statistics.
@@ -347,7 +350,7 @@ impl MpiFormerTrain {
             heads: c.n_heads,
             ff: c.ff_width,
         };
-        let mut layers = Vec::new();
+        let mut layers: Vec<EncoderLayerTrain> = Vec::new();
         for layer in 0..c.n_layers {
             let p = format!("encoder.layers.{layer}");
             let g = |name: &str| w.get(&format!("{p}.{name}")).to_vec();
@@ -376,7 +379,20 @@ impl MpiFormerTrain {
                 w2: lin_t("feed_forward.layer2", d, c.ff_width),
                 b2: g("feed_forward.layer2.bias"),
             };
-            layers.push(EncoderLayerTrain::with_dropout(gpu, ls, &params, dropout)?);
+            // Each layer reads the one before in place (the first, the
+            // tokens) and writes its input gradient into that one's dout.
+            let io = match layers.last() {
+                Some(prev) => LayerIo {
+                    x: Some(&prev.out),
+                    dx: Some(&prev.dout),
+                },
+                None => LayerIo {
+                    x: Some(&tokens),
+                    dx: None,
+                },
+            };
+            let layer = EncoderLayerTrain::chained(gpu, ls, &params, dropout, io)?;
+            layers.push(layer);
         }
 
         let final_norm = [
@@ -514,12 +530,10 @@ impl MpiFormerTrain {
             q,
             delta,
             ddelta,
-            feats,
             features,
             sampling,
             counts,
             sa,
-            tokens,
             make_tokens,
             layers,
             action_x,
@@ -565,21 +579,13 @@ impl MpiFormerTrain {
                 0,
                 (b * lv.k * 4) as u64,
             );
-            let src = if i == 0 {
-                &self.feats
-            } else {
-                &self.sa[i - 1].out
-            };
-            copy_span(rec, src, 0, &layer.x, 0, layer.x.len());
             layer.record_forward(rec);
         }
         rec.dispatch(&self.make_tokens);
-        let mut prev = &self.tokens;
         for layer in &self.layers {
-            copy_span(rec, prev, 0, &layer.x, 0, layer.x.len());
             layer.record_forward(rec);
-            prev = &layer.out;
         }
+        let prev = &self.layers.last().expect("at least one layer").out;
         let (l, d) = (self.config.tokens(), self.config.d_model);
         copy_blocks(rec, prev, (l - 1) * d, l * d, &self.action_x, 0, d, b, d);
         rec.dispatch(&self.norm);
@@ -606,12 +612,9 @@ impl MpiFormerTrain {
             b,
             d,
         );
-        for (i, layer) in self.layers.iter().enumerate().rev() {
+        // Each layer writes its input gradient into the previous one's dout.
+        for layer in self.layers.iter().rev() {
             layer.record_backward(rec);
-            if i > 0 {
-                let prev = &self.layers[i - 1];
-                copy_span(rec, &layer.dx, 0, &prev.dout, 0, layer.dx.len());
-            }
         }
         // The point tokens' gradient is SA3's output gradient.
         let t = l - 2;
@@ -626,12 +629,8 @@ impl MpiFormerTrain {
             b,
             t * d,
         );
-        for i in (0..3).rev() {
-            self.sa[i].record_backward(rec);
-            if i > 0 {
-                let (src, dst) = (&self.sa[i].dx, &self.sa[i - 1].dout);
-                copy_span(rec, src, 0, dst, 0, src.len());
-            }
+        for layer in self.sa.iter().rev() {
+            layer.record_backward(rec);
         }
         self.embed_back.record(rec);
         rec.dispatch(&self.unpack);

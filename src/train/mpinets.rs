@@ -66,8 +66,6 @@ pub struct MpiNetsTrain {
     grads: Vec<GpuTensor<f32>>,
     /// Gradient tensors the backward accumulates into besides `grads`.
     scratch: Vec<GpuTensor<f32>>,
-    /// SA1's input feature (the cloud's label column).
-    labels: GpuTensor<f32>,
     _keep: Vec<GpuTensor<f32>>,
     official: Vec<Official>,
     forward: Vec<Step>,
@@ -275,6 +273,8 @@ impl MpiNetsTrain {
                     centres: &geometry[2 * i + 1],
                     nbr: &sampling.nbr,
                     counts: &counts[i],
+                    x: Some(sa.last().map_or(&labels, |prev: &SaLayerTrain| &prev.out)),
+                    dx: sa.last().map(|prev: &SaLayerTrain| &prev.dout),
                 };
                 (shape, inputs)
             } else {
@@ -292,6 +292,8 @@ impl MpiNetsTrain {
                     centres: &origin,
                     nbr: &all,
                     counts: &all_count,
+                    x: sa.last().map(|prev: &SaLayerTrain| &prev.out),
+                    dx: sa.last().map(|prev: &SaLayerTrain| &prev.dout),
                 };
                 (shape, inputs)
             };
@@ -604,7 +606,6 @@ impl MpiNetsTrain {
             params: reg.params,
             grads: reg.grads,
             scratch,
-            labels,
             _keep: keep,
             official: reg.official,
             forward,
@@ -627,11 +628,6 @@ impl MpiNetsTrain {
                     (b * lv.k * 4) as u64,
                 );
             }
-            let src = match i {
-                0 => &self.labels,
-                _ => &self.sa[i - 1].out,
-            };
-            rec.copy(src, &layer.x).expect("same size");
             layer.record_forward(rec);
         }
         for step in &self.forward[1..] {
@@ -645,12 +641,10 @@ impl MpiNetsTrain {
         for step in &self.backward {
             step(rec);
         }
-        for i in (0..3).rev() {
-            self.sa[i].record_backward(rec);
-            if i > 0 {
-                rec.copy(&self.sa[i].dx, &self.sa[i - 1].dout)
-                    .expect("same size");
-            }
+        // Each layer reads the stage before in place and writes its input
+        // gradient into the previous layer's dout.
+        for layer in self.sa.iter().rev() {
+            layer.record_backward(rec);
         }
     }
 

@@ -117,13 +117,20 @@ impl SaShape {
     }
 }
 
-/// The geometry a layer reads (shared with the sampling pass).
+/// The geometry a layer reads (shared with the sampling pass), and in a
+/// stack where its features come from and its input gradient goes.
 pub struct SaInputs<'a> {
     pub pos: &'a GpuTensor<f32>,
     pub centres: &'a GpuTensor<f32>,
     pub nbr: &'a GpuTensor<u32>,
     /// [B·k] real neighbours per centre.
     pub counts: &'a GpuTensor<u32>,
+    /// The source features [B·n, c_in] read in place (the previous stage's
+    /// output), or `None` for a buffer of the layer's own (`x`).
+    pub x: Option<&'a GpuTensor<f32>>,
+    /// Where the input gradient is written (the previous layer's dout), or
+    /// `None` for the layer's own (`dx`).
+    pub dx: Option<&'a GpuTensor<f32>>,
 }
 
 enum Op {
@@ -136,7 +143,7 @@ enum Op {
 
 pub struct SaLayerTrain {
     pub shape: SaShape,
-    /// [B·n, c_in] source features (an input; bind the previous layer's output here).
+    /// [B·n, c_in] source features (`SaInputs::x`, or the layer's own to write).
     pub x: GpuTensor<f32>,
     pub out: GpuTensor<f32>,
     pub dout: GpuTensor<f32>,
@@ -197,7 +204,18 @@ impl SaLayerTrain {
             .map(|(name, &n)| t(&format!("d {name}"), n))
             .collect();
         let (bn_n, e, rows_src) = (s.batch * s.k, s.edges(), s.batch * s.n);
-        let x = t("sa x", rows_src * ci);
+        let given = |label: &str, t: Option<&GpuTensor<f32>>| -> Result<GpuTensor<f32>> {
+            match t {
+                None => Ok(gpu.zeros::<f32>(label, &[rows_src * ci])),
+                Some(t) if t.len() == rows_src * ci => Ok(t.clone_handle()),
+                Some(t) => Err(Error::shape(
+                    "training SA layer input",
+                    format!("{label}: {} floats ([{rows_src}, {ci}])", rows_src * ci),
+                    t.len().to_string(),
+                )),
+            }
+        };
+        let x = given("sa x", g.x)?;
         let src = t("src part", rows_src * c1);
         let pre1 = t("pre1", e * c1);
         let y1 = t("y1", e * c1);
@@ -231,7 +249,7 @@ impl SaLayerTrain {
             t("dr1", e * c1),
             t("dpre1", e * c1),
             t("dsrc", rows_src * c1),
-            t("dx", rows_src * ci),
+            given("dx", g.dx)?,
         );
         let (dy1, dy2) = if plain {
             (dpre1.clone_handle(), dpre2.clone_handle())
