@@ -203,6 +203,62 @@ pub enum Which {
     Grads,
 }
 
+/// SA layer `sw`'s parameters in `SA_PARAMS` order, laid out as the training
+/// kernels read them: the official [out, in] Linears transposed, the first
+/// split by its input, [x (cin), pos (3)], into W₁ₓ [cin, c1] and W_pos [3, c1].
+fn sa_values(sw: &crate::model::sa::SaWeights) -> Vec<Vec<f32>> {
+    let cin = sw.lins[0].inputs - 3;
+    let first = &sw.lins[0];
+    let wt = transpose(&first.weight, first.outputs, first.inputs);
+    let (w1x, w1pos) = wt.split_at(cin * first.outputs);
+    vec![
+        w1x.to_vec(),
+        w1pos.to_vec(),
+        first.bias.clone(),
+        sw.norms[0].weight.clone(),
+        sw.norms[0].bias.clone(),
+        transpose(&sw.lins[1].weight, sw.lins[1].outputs, sw.lins[1].inputs),
+        sw.lins[1].bias.clone(),
+        sw.norms[1].weight.clone(),
+        sw.norms[1].bias.clone(),
+        transpose(&sw.lins[2].weight, sw.lins[2].outputs, sw.lins[2].inputs),
+        sw.lins[2].bias.clone(),
+    ]
+}
+
+/// Encoder layer `layer`'s parameters from the official tensors: the
+/// Linears transposed to [in, out], Q, K and V side by side in one [d, 3d].
+fn encoder_layer_params(w: &MpiFormerWeights, layer: usize) -> LayerParams {
+    let (d, ff) = (w.config.d_model, w.config.ff_width);
+    let p = format!("encoder.layers.{layer}");
+    let g = |name: &str| w.get(&format!("{p}.{name}")).to_vec();
+    let lin_t = |name: &str, out: usize, inp: usize| {
+        transpose(w.get(&format!("{p}.{name}.weight")), out, inp)
+    };
+    let mut wqkv = vec![0.0f32; d * 3 * d];
+    let mut bqkv = Vec::with_capacity(3 * d);
+    for (part, name) in ["query", "key", "value"].iter().enumerate() {
+        let wt = lin_t(&format!("self_attn.{name}.linear"), d, d);
+        for r in 0..d {
+            wqkv[r * 3 * d + part * d..r * 3 * d + (part + 1) * d]
+                .copy_from_slice(&wt[r * d..(r + 1) * d]);
+        }
+        bqkv.extend(g(&format!("self_attn.{name}.linear.bias")));
+    }
+    LayerParams {
+        ln1: (g("norm_self_attn.weight"), g("norm_self_attn.bias")),
+        wqkv,
+        bqkv,
+        wo: lin_t("self_attn.output", d, d),
+        bo: g("self_attn.output.bias"),
+        ln2: (g("norm_ff.weight"), g("norm_ff.bias")),
+        w1: lin_t("feed_forward.layer1", ff, d),
+        b1: g("feed_forward.layer1.bias"),
+        w2: lin_t("feed_forward.layer2", d, ff),
+        b2: g("feed_forward.layer2.bias"),
+    }
+}
+
 impl MpiFormerTrain {
     /// `dropout`: the transformer's rate (0.1 in training, 0 for the
     /// gradient-parity check); set each step's masks with `set_dropout_seed`.
@@ -261,23 +317,7 @@ impl MpiFormerTrain {
                 sw.lins[1].outputs,
                 sw.lins[2].outputs,
             ];
-            let first = &sw.lins[0];
-            // Official [out, in] with in = [x (cin), pos (3)] → W₁ₓ [cin, c1], W_pos [3, c1].
-            let wt = transpose(&first.weight, first.outputs, first.inputs);
-            let (w1x, w1pos) = wt.split_at(cin * first.outputs);
-            let values = vec![
-                w1x.to_vec(),
-                w1pos.to_vec(),
-                first.bias.clone(),
-                sw.norms[0].weight.clone(),
-                sw.norms[0].bias.clone(),
-                transpose(&sw.lins[1].weight, sw.lins[1].outputs, sw.lins[1].inputs),
-                sw.lins[1].bias.clone(),
-                sw.norms[1].weight.clone(),
-                sw.norms[1].bias.clone(),
-                transpose(&sw.lins[2].weight, sw.lins[2].outputs, sw.lins[2].inputs),
-                sw.lins[2].bias.clone(),
-            ];
+            let values = sa_values(&sw);
             let count = gpu.zeros::<u32>("level counts", &[batch * lv.k]);
             let shape = SaShape {
                 batch,
@@ -352,33 +392,7 @@ impl MpiFormerTrain {
         };
         let mut layers: Vec<EncoderLayerTrain> = Vec::new();
         for layer in 0..c.n_layers {
-            let p = format!("encoder.layers.{layer}");
-            let g = |name: &str| w.get(&format!("{p}.{name}")).to_vec();
-            let lin_t = |name: &str, out: usize, inp: usize| {
-                transpose(w.get(&format!("{p}.{name}.weight")), out, inp)
-            };
-            let mut wqkv = vec![0.0f32; d * 3 * d];
-            let mut bqkv = Vec::with_capacity(3 * d);
-            for (part, name) in ["query", "key", "value"].iter().enumerate() {
-                let wt = lin_t(&format!("self_attn.{name}.linear"), d, d);
-                for r in 0..d {
-                    wqkv[r * 3 * d + part * d..r * 3 * d + (part + 1) * d]
-                        .copy_from_slice(&wt[r * d..(r + 1) * d]);
-                }
-                bqkv.extend(g(&format!("self_attn.{name}.linear.bias")));
-            }
-            let params = LayerParams {
-                ln1: (g("norm_self_attn.weight"), g("norm_self_attn.bias")),
-                wqkv,
-                bqkv,
-                wo: lin_t("self_attn.output", d, d),
-                bo: g("self_attn.output.bias"),
-                ln2: (g("norm_ff.weight"), g("norm_ff.bias")),
-                w1: lin_t("feed_forward.layer1", c.ff_width, d),
-                b1: g("feed_forward.layer1.bias"),
-                w2: lin_t("feed_forward.layer2", d, c.ff_width),
-                b2: g("feed_forward.layer2.bias"),
-            };
+            let params = encoder_layer_params(w, layer);
             // Each layer reads the one before in place (the first, the
             // tokens) and writes its input gradient into that one's dout.
             let io = match layers.last() {
