@@ -14,7 +14,7 @@ use std::sync::Arc;
 
 use rand::Rng;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec};
 use crate::gpu::uniform;
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
@@ -25,6 +25,7 @@ use crate::ops::dropout::{site_seed, Dropout};
 use crate::ops::layernorm::backward::{LayerNormBackward, LayerNormGrads};
 use crate::ops::layernorm::{layernorm, Rows, LN_EPS};
 use crate::ops::linear::{LinearBackward, LinearGrads};
+use crate::train::given_or_zeros;
 
 /// Shape of one layer's batch: `batch` sequences of `tokens`, width d, heads, FF width.
 #[derive(Clone, Copy, Debug)]
@@ -173,17 +174,7 @@ impl EncoderLayerTrain {
         io: LayerIo<'_>,
     ) -> Result<Self> {
         let (r, d, ff) = (s.rows(), s.d, s.ff);
-        let given = |label: &str, t: Option<&GpuTensor<f32>>| -> Result<GpuTensor<f32>> {
-            match t {
-                None => Ok(gpu.zeros::<f32>(label, &[r * d])),
-                Some(t) if t.len() == r * d => Ok(t.clone_handle()),
-                Some(t) => Err(Error::shape(
-                    "encoder layer input",
-                    format!("{label}: {} floats ([{r}, {d}])", r * d),
-                    t.len().to_string(),
-                )),
-            }
-        };
+        let given = |label: &str, t| given_or_zeros(gpu, "encoder layer input", label, t, r * d);
         let dropping = rate > 0.0;
         let t = |label: &str, n: usize| gpu.zeros::<f32>(label, &[n]);
         let params: Vec<GpuTensor<f32>> = p

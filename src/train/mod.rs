@@ -22,3 +22,27 @@ pub mod sa;
 pub mod step;
 pub mod surface;
 pub mod validate;
+
+use crate::error::{Error, Result};
+use crate::gpu::{Gpu, GpuTensor};
+
+/// A stage's input (or input-gradient) tensor in a stack: `given` read or
+/// written in place when there is one (the neighbouring stage's, which must
+/// hold `len` floats), else a zeroed tensor of the stage's own.
+pub(crate) fn given_or_zeros(
+    gpu: &Gpu,
+    what: &str,
+    label: &str,
+    given: Option<&GpuTensor<f32>>,
+    len: usize,
+) -> Result<GpuTensor<f32>> {
+    match given {
+        None => Ok(gpu.zeros::<f32>(label, &[len])),
+        Some(t) if t.len() == len => Ok(t.clone_handle()),
+        Some(t) => Err(Error::shape(
+            what,
+            format!("{label}: {len} floats"),
+            t.len().to_string(),
+        )),
+    }
+}

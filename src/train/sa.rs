@@ -23,6 +23,7 @@ use crate::ops::linear::{LinearBackward, LinearGrads};
 use crate::ops::sa::edges_backward::{EdgeBackward, EdgeShape, EdgeTensors};
 use crate::ops::sa::pool_train::{MaxPoolTrain, PoolTensors};
 use crate::ops::sa::{edge_hidden, EdgeChunk};
+use crate::train::given_or_zeros;
 
 /// Which layer: MπFormer's (PyG PointNetConv: Lin → BN → ReLU twice, then
 /// a plain Lin) or MπNets' (pointnet2_ops: Lin → LeakyReLU three times, no
@@ -204,16 +205,8 @@ impl SaLayerTrain {
             .map(|(name, &n)| t(&format!("d {name}"), n))
             .collect();
         let (bn_n, e, rows_src) = (s.batch * s.k, s.edges(), s.batch * s.n);
-        let given = |label: &str, t: Option<&GpuTensor<f32>>| -> Result<GpuTensor<f32>> {
-            match t {
-                None => Ok(gpu.zeros::<f32>(label, &[rows_src * ci])),
-                Some(t) if t.len() == rows_src * ci => Ok(t.clone_handle()),
-                Some(t) => Err(Error::shape(
-                    "training SA layer input",
-                    format!("{label}: {} floats ([{rows_src}, {ci}])", rows_src * ci),
-                    t.len().to_string(),
-                )),
-            }
+        let given = |label: &str, t| {
+            given_or_zeros(gpu, "training SA layer input", label, t, rows_src * ci)
         };
         let x = given("sa x", g.x)?;
         let src = t("src part", rows_src * c1);
