@@ -1,5 +1,7 @@
 //! `avoid bench gemm`: GFLOP/s of the GEMM kernels at the shapes MπFormer
-//! uses, beside a CPU GEMM (matrixmultiply, one thread) measured in the same run.
+//! uses, beside the host GEMM's library (the `gemm` crate, one thread) and
+//! `matrixmultiply`'s sgemm (the library it replaced, one thread), both
+//! measured in the same run.
 
 use std::fmt;
 
@@ -58,6 +60,8 @@ pub struct Row {
     pub gpu_gflops: f64,
     pub cpu_ms: f64,
     pub cpu_gflops: f64,
+    /// The same product by `matrixmultiply`'s sgemm, one thread.
+    pub matrixmultiply_gflops: f64,
     /// max |gpu − cpu| / max |cpu|.
     pub max_rel_err: f64,
 }
@@ -98,7 +102,8 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&Shape)) -> Resul
         let mut rng = crate::testing::rng(1000 + i as u64);
         let a = crate::testing::uniform(&mut rng, s.m * s.k, -1.0, 1.0);
         let b = crate::testing::uniform(&mut rng, s.k * s.n, -1.0, 1.0);
-        let (want, cpu_s) = time_cpu_gemm(s, &a, &b, reps);
+        let (want, cpu_s) = time_cpu_gemm(s, &a, &b, reps, cpu_sgemm);
+        let (_, mm_s) = time_cpu_gemm(s, &a, &b, reps, matrixmultiply_sgemm);
         let spec = GemmSpec::new(s.m, s.k, s.n);
         let variants: &[GemmVariant] = if spec.fits_vec4() {
             &[GemmVariant::Vec4, GemmVariant::Strided]
@@ -124,6 +129,7 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&Shape)) -> Resul
                 gpu_gflops: spec.flops() / kernel.unwrap_or(wall) / 1e9,
                 cpu_ms: cpu_s * 1e3,
                 cpu_gflops: spec.flops() / cpu_s / 1e9,
+                matrixmultiply_gflops: spec.flops() / mm_s / 1e9,
                 max_rel_err: (max_err / scale) as f64,
             });
         }
@@ -163,14 +169,42 @@ fn time_gpu(
     Ok((gpu.read(&gc)?, times.wall_s, times.kernel_s()))
 }
 
-fn time_cpu_gemm(s: &Shape, a: &[f32], b: &[f32], reps: usize) -> (Vec<f32>, f64) {
+fn time_cpu_gemm(
+    s: &Shape,
+    a: &[f32],
+    b: &[f32],
+    reps: usize,
+    product: fn(&Shape, &[f32], &[f32], &mut [f32]),
+) -> (Vec<f32>, f64) {
     let mut c = vec![0.0f32; s.m * s.n];
-    let t = time_cpu(reps, || cpu_sgemm(s, a, b, &mut c));
+    let t = time_cpu(reps, || product(s, a, b, &mut c));
     (c, t)
 }
 
 fn cpu_sgemm(s: &Shape, a: &[f32], b: &[f32], c: &mut [f32]) {
     // SAFETY: a, b and c are row-major M×K, K×N and M×N slices of exactly those sizes.
+    unsafe {
+        crate::gpu::gemm::cpu_sgemm::sgemm(
+            s.m,
+            s.k,
+            s.n,
+            1.0,
+            a.as_ptr(),
+            s.k as isize,
+            1,
+            b.as_ptr(),
+            s.n as isize,
+            1,
+            0.0,
+            c.as_mut_ptr(),
+            s.n as isize,
+            1,
+        );
+    }
+}
+
+fn matrixmultiply_sgemm(s: &Shape, a: &[f32], b: &[f32], c: &mut [f32]) {
+    // SAFETY: as `cpu_sgemm`.
     unsafe {
         matrixmultiply::sgemm(
             s.m,
@@ -195,19 +229,19 @@ impl fmt::Display for Report {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "GEMM on {} ({}, {}), median of {} runs; GPU GFLOP/s from {} time; CPU = matrixmultiply sgemm, 1 thread.\n",
+            "GEMM on {} ({}, {}), median of {} runs; GPU GFLOP/s from {} time; CPU = the host GEMM's library (gemm crate), 1 thread; matrixmultiply's sgemm beside it.\n",
             self.adapter.name,
             self.adapter.backend,
             self.adapter.driver_info,
             self.reps,
             if self.rows.iter().any(|r| r.gpu_kernel_ms.is_some()) { "timestamp (kernel)" } else { "wall" }
         )?;
-        writeln!(f, "| product | M×K×N | variant | GPU wall ms | GPU kernel ms | GPU GFLOP/s | CPU ms | CPU GFLOP/s | max rel err |")?;
-        writeln!(f, "|---|---|---|---:|---:|---:|---:|---:|---:|")?;
+        writeln!(f, "| product | M×K×N | variant | GPU wall ms | GPU kernel ms | GPU GFLOP/s | CPU ms | CPU GFLOP/s | matrixmultiply GFLOP/s | max rel err |")?;
+        writeln!(f, "|---|---|---|---:|---:|---:|---:|---:|---:|---:|")?;
         for r in &self.rows {
             writeln!(
                 f,
-                "| {} | {}×{}×{} | {:?} | {:.3} | {} | {:.2} | {:.3} | {:.2} | {:.1e} |",
+                "| {} | {}×{}×{} | {:?} | {:.3} | {} | {:.2} | {:.3} | {:.2} | {:.2} | {:.1e} |",
                 r.what,
                 r.m,
                 r.k,
@@ -219,6 +253,7 @@ impl fmt::Display for Report {
                 r.gpu_gflops,
                 r.cpu_ms,
                 r.cpu_gflops,
+                r.matrixmultiply_gflops,
                 r.max_rel_err
             )?;
         }

@@ -118,9 +118,9 @@ impl ActivationBackward {
     }
 }
 
-/// The host device's passes: the WGSL's formulas in f32 (GELU with
-/// `libm::erff`, the exact erf the WGSL's A&S 7.1.26 approximates to 1.5e-7),
-/// chunks of elements across rayon's threads.
+/// The host device's passes: the WGSL's formulas in f32 (GELU with the
+/// WGSL's own erf, A&S 7.1.26, written to vectorise: `lanes::erf`), chunks
+/// of elements across rayon's threads.
 mod host {
     use std::f32::consts::FRAC_1_SQRT_2;
 
@@ -128,7 +128,7 @@ mod host {
 
     use super::ActParams;
     use crate::gpu::gemm::LEAKY_SLOPE;
-    use crate::gpu::host::{no_host_kernel, HostFn};
+    use crate::gpu::host::{lanes, no_host_kernel, HostFn};
     use crate::gpu::HostCall;
 
     /// Elements per task: GELU (erf, exp) pays for threads sooner than the
@@ -146,13 +146,13 @@ mod host {
 
     #[inline(always)]
     fn gelu(v: f32) -> f32 {
-        0.5 * v * (1.0 + libm::erff(v * FRAC_1_SQRT_2))
+        0.5 * v * (1.0 + lanes::erf(v * FRAC_1_SQRT_2))
     }
 
     #[inline(always)]
     fn gelu_slope(v: f32) -> f32 {
-        let cdf = 0.5 * (1.0 + libm::erff(v * FRAC_1_SQRT_2));
-        let pdf = 0.398_942_3 * (-0.5 * v * v).exp();
+        let cdf = 0.5 * (1.0 + lanes::erf(v * FRAC_1_SQRT_2));
+        let pdf = 0.398_942_3 * lanes::exp_nonpositive(-0.5 * v * v);
         cdf + v * pdf
     }
 

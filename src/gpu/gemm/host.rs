@@ -1,5 +1,5 @@
 //! The GEMM kernels on the host device: the same `GemmParams` and bindings
-//! as `shaders/gemm_common.wgsl`, computed with `matrixmultiply`'s sgemm on
+//! as `shaders/gemm_common.wgsl`, computed with the CPU GEMM library (`cpu_sgemm`) on
 //! strided views (it takes any strides, so transposes, batches and slices
 //! need no copies), the epilogue (bias, activation, accumulate) fused in one
 //! pass over each block of C, and the rows split across rayon's threads.
@@ -8,7 +8,8 @@ use std::cell::RefCell;
 
 use rayon::prelude::*;
 
-use super::{narrow, split_k, GemmParams, LEAKY_SLOPE};
+use super::{cpu_sgemm, narrow, split_k, GemmParams, LEAKY_SLOPE};
+use crate::gpu::host::lanes;
 use crate::gpu::HostCall;
 
 const ACT_MASK: u32 = 3;
@@ -258,7 +259,7 @@ unsafe fn block(p: &GemmParams, a: &[f32], b: &[f32], bias: &[f32], c: *mut f32,
                 }
             }
         } else {
-            matrixmultiply::sgemm(
+            cpu_sgemm::sgemm(
                 rows,
                 k,
                 cols,
@@ -327,7 +328,7 @@ unsafe fn slice_product(
             }
         });
     } else {
-        matrixmultiply::sgemm(
+        cpu_sgemm::sgemm(
             m,
             kk,
             n,
@@ -468,7 +469,7 @@ fn epilogue_in_place(row: &mut [f32], bias: Option<&[f32]>, act: u32) {
     }
     match act {
         1 => row.iter_mut().for_each(|v| *v = v.max(0.0)),
-        2 => row.iter_mut().for_each(|v| *v = gelu(*v)),
+        2 => lanes::map_in_place(row, gelu),
         3 => row.iter_mut().for_each(|v| {
             if *v <= 0.0 {
                 *v *= LEAKY_SLOPE
@@ -478,7 +479,9 @@ fn epilogue_in_place(row: &mut [f32], bias: Option<&[f32]>, act: u32) {
     }
 }
 
-/// The exact erf form, as PyTorch's `nn.GELU()` and the WGSL epilogue.
+/// The erf form, as PyTorch's `nn.GELU()`, with the WGSL epilogue's erf
+/// (A&S 7.1.26, vectorisable: `lanes::erf`).
+#[inline(always)]
 pub(crate) fn gelu(x: f32) -> f32 {
-    0.5 * x * (1.0 + libm::erff(x * std::f32::consts::FRAC_1_SQRT_2))
+    0.5 * x * (1.0 + lanes::erf(x * std::f32::consts::FRAC_1_SQRT_2))
 }

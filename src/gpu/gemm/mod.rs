@@ -16,6 +16,7 @@
 //! allows it.
 
 pub mod cpu;
+pub(crate) mod cpu_sgemm;
 mod host;
 mod narrow;
 mod split_k;

@@ -54,9 +54,58 @@ pub fn exp_nonpositive(x: f32) -> f32 {
     p * f32::from_bits(((n as i32 + 127) as u32) << 23)
 }
 
+/// erf(x) by Abramowitz & Stegun 7.1.26, the formula of `shaders/erf.wgsl`
+/// (|error| ≤ 1.5e-7 in exact arithmetic; 5.3e-7 measured in f32), with e^(−x²) by
+/// `exp_nonpositive`, so a loop over a slice vectorises: libm's erff does
+/// not, and it made the GELU epilogue of MπFormer's feed-forward products
+/// cost more than the products themselves (5.3 ms against ~1.4 ms for the
+/// 100 × 2048 outputs of one FF-up, BENCHMARKS.md).
+#[inline(always)]
+pub fn erf(x: f32) -> f32 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t
+        * (0.254_829_6
+            + t * (-0.284_496_74 + t * (1.421_413_8 + t * (-1.453_152 + t * 1.061_405_4))));
+    (1.0 - poly * exp_nonpositive(-z * z)).copysign(x)
+}
+
+/// `x[i] = f(x[i])`, compiled for AVX2 where the CPU has it (the build's
+/// baseline is SSE2; an inlined `erf` runs ~1.3× faster eight lanes wide).
+#[inline(always)]
+pub fn map_in_place(x: &mut [f32], f: impl Fn(f32) -> f32) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above; std caches the answer).
+        unsafe { map_in_place_avx2(x, f) };
+        return;
+    }
+    x.iter_mut().for_each(|v| *v = f(*v));
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn map_in_place_avx2(x: &mut [f32], f: impl Fn(f32) -> f32) {
+    x.iter_mut().for_each(|v| *v = f(*v));
+}
+
 #[cfg(test)]
 mod tests {
-    use super::exp_nonpositive;
+    use super::{erf, exp_nonpositive};
+
+    #[test]
+    fn erf_is_within_6e7_of_the_exact_one() {
+        let mut worst = 0.0f64;
+        let mut x = -9.0f32;
+        while x < 9.0 {
+            worst = worst.max((erf(x) as f64 - libm::erf(x as f64)).abs());
+            x += 0.000_71;
+        }
+        assert!(worst < 6e-7, "worst absolute error {worst:e}");
+        assert_eq!(erf(0.0), 0.0);
+        assert_eq!(erf(20.0), 1.0);
+        assert_eq!(erf(-20.0), -1.0);
+    }
 
     #[test]
     fn exp_nonpositive_is_within_a_few_ulp_of_exp_over_its_range() {

@@ -206,7 +206,7 @@ mod host {
             // SAFETY: the views stay inside qkv and dout (asserted in `new`);
             // s and pv hold nq·L values each.
             unsafe {
-                matrixmultiply::sgemm(
+                crate::gpu::gemm::cpu_sgemm::sgemm(
                     nq,
                     hd,
                     l,
@@ -222,7 +222,7 @@ mod host {
                     l as isize,
                     1,
                 );
-                matrixmultiply::sgemm(
+                crate::gpu::gemm::cpu_sgemm::sgemm(
                     nq,
                     hd,
                     l,
@@ -304,7 +304,7 @@ mod host {
             // SAFETY: dQ rows q0.. of (b, h) lie inside dqkv (asserted) and only
             // this task writes them; K is read from qkv, which dqkv does not alias.
             unsafe {
-                matrixmultiply::sgemm(
+                crate::gpu::gemm::cpu_sgemm::sgemm(
                     pass.nq,
                     l,
                     hd,
@@ -356,7 +356,7 @@ mod host {
             // SAFETY: dK, dV of (b, h) lie inside dqkv (asserted) and only this
             // task writes them; Q and dO are read from other buffers.
             unsafe {
-                matrixmultiply::sgemm(
+                crate::gpu::gemm::cpu_sgemm::sgemm(
                     l,
                     pass.nq,
                     hd,
@@ -372,7 +372,7 @@ mod host {
                     rs,
                     1,
                 );
-                matrixmultiply::sgemm(
+                crate::gpu::gemm::cpu_sgemm::sgemm(
                     l,
                     pass.nq,
                     hd,
