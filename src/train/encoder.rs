@@ -41,6 +41,16 @@ impl LayerShape {
     fn rows(&self) -> usize {
         self.batch * self.tokens
     }
+    /// The attention kernels' view of the batch (every token a query).
+    fn attention(&self) -> AttnShape {
+        AttnShape {
+            batch: self.batch,
+            tokens: self.tokens,
+            heads: self.heads,
+            head_dim: self.d / self.heads,
+            q_begin: 0,
+        }
+    }
 }
 
 /// The layer's parameters in our layout ([in, out] matrices), as f32 host vectors.
@@ -173,270 +183,41 @@ impl EncoderLayerTrain {
         rate: f64,
         io: LayerIo<'_>,
     ) -> Result<Self> {
-        let (r, d, ff) = (s.rows(), s.d, s.ff);
-        let given = |label: &str, t| given_or_zeros(gpu, "encoder layer input", label, t, r * d);
         let dropping = rate > 0.0;
-        let t = |label: &str, n: usize| gpu.zeros::<f32>(label, &[n]);
-        let params: Vec<GpuTensor<f32>> = p
-            .named()
-            .iter()
-            .map(|(name, v)| gpu.tensor(name, &[v.len()], v))
-            .collect::<Result<_>>()?;
-        let grads: Vec<GpuTensor<f32>> = p
-            .named()
-            .iter()
-            .map(|(name, v)| t(&format!("d {name}"), v.len()))
-            .collect();
-        let [g1, b1n, wqkv, bqkv, wo, bo, g2, b2n, w1, b1, w2, b2] = &params[..] else {
-            unreachable!("twelve parameters")
+        let w = Weights::upload(gpu, p)?;
+        let act = Activations::new(gpu, &s, io.x, dropping)?;
+        let attn_params = uniform(gpu, "attention params", &AttnParams::new(s.attention()));
+        let mut drops = Dropouts {
+            rate,
+            sites: Vec::new(),
         };
-        let [dg1, db1n, dwqkv, dbqkv, dwo, dbo, dg2, db2n, dw1, db1, dw2, db2] = &grads[..] else {
-            unreachable!("twelve gradients")
-        };
-        let (x, z1, qkv, att, x1) = (
-            given("x", io.x)?,
-            t("z1", r * d),
-            t("qkv", r * 3 * d),
-            t("att", r * d),
-            t("x1", r * d),
-        );
-        let (z2, h, g, out) = (
-            t("z2", r * d),
-            t("h", r * ff),
-            t("g", r * ff),
-            t("out", r * d),
-        );
-        let rows = Rows::contiguous(r, d);
-        let shape = AttnShape {
-            batch: s.batch,
-            tokens: s.tokens,
-            heads: s.heads,
-            head_dim: d / s.heads,
-            q_begin: 0,
-        };
-        let bias = |m, k, n| GemmSpec::new(m, k, n).with_bias();
-        let attn_params = uniform(gpu, "attention params", &AttnParams::new(shape));
-        let mut forward = vec![
-            Op::Dispatch(layernorm(gpu, &x, rows, g1, b1n, &z1)?),
-            Op::Gemm(Gemm::new(
-                gpu,
-                bias(r, d, 3 * d),
-                &z1,
-                wqkv,
-                Some(bqkv),
-                &qkv,
-            )?),
-            Op::Dispatch(attention_with(gpu, &qkv, shape, &att, attn_params.clone())?),
-            Op::Copy(0, 1),
-        ];
-        // With dropout a residual branch is computed into `branch`, then
-        // dropped onto the stream; without, the GEMM accumulates into it.
-        let branch = t("branch", if dropping { r * d } else { 1 });
-        let gd = if dropping {
-            t("g dropped", r * ff)
-        } else {
-            g.clone_handle()
-        };
-        let drop_fwd =
-            |x: &GpuTensor<f32>, out: &GpuTensor<f32>, acc: bool| -> Result<Arc<Dropout>> {
-                Ok(Arc::new(if acc {
-                    Dropout::accumulating(gpu, rate, x, out)?
-                } else {
-                    Dropout::new(gpu, rate, x, out)?
-                }))
-            };
-        let mut sites: Vec<(u32, Arc<Dropout>)> = Vec::new();
-        let mut push_drop = |forward: &mut Vec<Op>,
-                             site,
-                             x: &GpuTensor<f32>,
-                             out: &GpuTensor<f32>,
-                             acc|
-         -> Result<()> {
-            let dr = drop_fwd(x, out, acc)?;
-            sites.push((site, dr.clone()));
-            forward.push(Op::Shared(dr));
-            Ok(())
-        };
-        if dropping {
-            forward.push(Op::Gemm(Gemm::new(
-                gpu,
-                bias(r, d, d),
-                &att,
-                wo,
-                Some(bo),
-                &branch,
-            )?));
-            push_drop(&mut forward, SITE_ATTN_BRANCH, &branch, &x1, true)?;
-        } else {
-            forward.push(Op::Gemm(Gemm::new(
-                gpu,
-                bias(r, d, d).accumulate(),
-                &att,
-                wo,
-                Some(bo),
-                &x1,
-            )?));
-        }
-        forward.push(Op::Dispatch(layernorm(gpu, &x1, rows, g2, b2n, &z2)?));
-        forward.push(Op::Gemm(Gemm::new(
-            gpu,
-            bias(r, d, ff),
-            &z2,
-            w1,
-            Some(b1),
-            &h,
-        )?));
-        forward.push(Op::Act(ActivationForward::new(
-            gpu,
-            Activation::Gelu,
-            &h,
-            &g,
-        )?));
-        if dropping {
-            push_drop(&mut forward, SITE_FF_HIDDEN, &g, &gd, false)?;
-        }
-        forward.push(Op::Copy(1, 2));
-        if dropping {
-            forward.push(Op::Gemm(Gemm::new(
-                gpu,
-                bias(r, ff, d),
-                &gd,
-                w2,
-                Some(b2),
-                &branch,
-            )?));
-            push_drop(&mut forward, SITE_FF_BRANCH, &branch, &out, true)?;
-        } else {
-            forward.push(Op::Gemm(Gemm::new(
-                gpu,
-                bias(r, ff, d).accumulate(),
-                &g,
-                w2,
-                Some(b2),
-                &out,
-            )?));
-        }
-
-        let (dout, dg, dh, dz2, dx1) = (
-            t("dout", r * d),
-            t("dg", r * ff),
-            t("dh", r * ff),
-            t("dz2", r * d),
-            t("dx1", r * d),
-        );
-        let (datt, dqkv, dz1, dx) = (
-            t("datt", r * d),
-            t("dqkv", r * 3 * d),
-            t("dz1", r * d),
-            given("dx", io.dx)?,
-        );
-        let lin = |x: &GpuTensor<f32>,
-                   w: &GpuTensor<f32>,
-                   dy: &GpuTensor<f32>,
-                   dxs: &GpuTensor<f32>,
-                   dw: &GpuTensor<f32>,
-                   dbias: &GpuTensor<f32>,
-                   m,
-                   k,
-                   n| {
-            let grads = LinearGrads {
-                x,
-                w,
-                dy,
-                dx: Some(dxs),
-                dw,
-                db: Some(dbias),
-            };
-            LinearBackward::new(gpu, m, k, n, grads, false, true)
-        };
-        let ln_back = |x: &GpuTensor<f32>, gamma, dy, dxs, dgamma, dbeta| {
-            let grads = LayerNormGrads {
-                x,
-                gamma,
-                dy,
-                dx: dxs,
-                dgamma,
-                dbeta,
-            };
-            LayerNormBackward::new(gpu, r, d, LN_EPS, grads, true)
-        };
-        // With dropout: dbranch = the dropped stream gradient (same masks),
-        // dgd the gradient of the dropped FF hidden.
-        let dbranch = if dropping {
-            t("d branch", r * d)
-        } else {
-            dout.clone_handle()
-        };
-        let dgd = if dropping {
-            t("d g dropped", r * ff)
-        } else {
-            dg.clone_handle()
-        };
-        let mut backward: Vec<BackStep> = Vec::new();
-        let mut drop_back = |backward: &mut Vec<BackStep>,
-                             site,
-                             x: &GpuTensor<f32>,
-                             out: &GpuTensor<f32>|
-         -> Result<()> {
-            let dr = Arc::new(Dropout::new(gpu, rate, x, out)?);
-            sites.push((site, dr.clone()));
-            backward.push(Box::new(move |rec| dr.record(rec)));
-            Ok(())
-        };
-        if dropping {
-            drop_back(&mut backward, SITE_FF_BRANCH, &dout, &dbranch)?;
-        }
-        let ff2 = lin(&gd, w2, &dbranch, &dgd, dw2, db2, r, ff, d)?;
-        backward.push(Box::new(move |rec| ff2.record(rec)));
-        if dropping {
-            drop_back(&mut backward, SITE_FF_HIDDEN, &dgd, &dg)?;
-        }
-        let gelu = ActivationBackward::new(gpu, Activation::Gelu, &h, &dg, &dh, false)?;
-        let ff1 = lin(&z2, w1, &dh, &dz2, dw1, db1, r, d, ff)?;
-        let ln2 = ln_back(&x1, g2, &dz2, &dx1, dg2, db2n)?;
-        let (c_dout, c_dx1) = (dout.clone_handle(), dx1.clone_handle());
-        backward.push(Box::new(move |rec| gelu.record(rec)));
-        backward.push(Box::new(move |rec| ff1.record(rec)));
-        // dx1 = dout + LN2's input gradient.
-        backward.push(Box::new(move |rec| {
-            rec.copy(&c_dout, &c_dx1).expect("same size")
-        }));
-        backward.push(Box::new(move |rec| ln2.record(rec)));
-        let d_attn_branch = if dropping {
-            drop_back(&mut backward, SITE_ATTN_BRANCH, &dx1, &dbranch)?;
-            dbranch.clone_handle()
-        } else {
-            dx1.clone_handle()
-        };
-        let o = lin(&att, wo, &d_attn_branch, &datt, dwo, dbo, r, d, d)?;
-        let attn = Arc::new(AttentionBackward::new(gpu, &qkv, &datt, &dqkv, shape)?);
-        let proj = lin(&z1, wqkv, &dqkv, &dz1, dwqkv, dbqkv, r, d, 3 * d)?;
-        let ln1 = ln_back(&x, g1, &dz1, &dx, dg1, db1n)?;
-        let (c_dx1, c_dx, c_attn) = (dx1.clone_handle(), dx.clone_handle(), attn.clone());
-        backward.push(Box::new(move |rec| o.record(rec)));
-        backward.push(Box::new(move |rec| c_attn.record(rec)));
-        backward.push(Box::new(move |rec| proj.record(rec)));
-        // dx = dx1 + LN1's input gradient.
-        backward.push(Box::new(move |rec| {
-            rec.copy(&c_dx1, &c_dx).expect("same size")
-        }));
-        backward.push(Box::new(move |rec| ln1.record(rec)));
+        let mut forward = attention_block_forward(gpu, &s, &act, &w, &attn_params, &mut drops)?;
+        forward.extend(ff_block_forward(gpu, &s, &act, &w, &mut drops)?);
+        let grad = Gradients::new(gpu, &s, io.dx, dropping)?;
+        let mut backward = ff_block_backward(gpu, &s, &act, &grad, &w, &mut drops)?;
+        let (attention_steps, attn) =
+            attention_block_backward(gpu, &s, &act, &grad, &w, &mut drops)?;
+        backward.extend(attention_steps);
         let dropout = dropping.then(|| DropoutSites {
             rate,
-            shape,
+            shape: s.attention(),
             attention: attn_params,
-            sites,
+            sites: drops.sites,
             attention_backward: attn,
         });
-        let copies = vec![x.clone_handle(), x1.clone_handle(), out.clone_handle()];
+        let copies = vec![
+            act.x.clone_handle(),
+            act.x1.clone_handle(),
+            act.out.clone_handle(),
+        ];
         Ok(EncoderLayerTrain {
             shape: s,
-            x,
-            out,
-            dout,
-            dx,
-            params,
-            grads,
+            x: act.x,
+            out: act.out,
+            dout: grad.dout,
+            dx: grad.dx,
+            params: w.params,
+            grads: w.grads,
             copies,
             forward,
             backward,
@@ -492,4 +273,489 @@ impl EncoderLayerTrain {
         self.record_zero_grads(&mut rec);
         rec.run()
     }
+}
+
+/// The parameters on the GPU and their zeroed gradients, both in
+/// `LayerParams::named` order.
+struct Weights {
+    params: Vec<GpuTensor<f32>>,
+    grads: Vec<GpuTensor<f32>>,
+}
+
+impl Weights {
+    fn upload(gpu: &Gpu, p: &LayerParams) -> Result<Self> {
+        let params = p
+            .named()
+            .iter()
+            .map(|(name, v)| gpu.tensor(name, &[v.len()], v))
+            .collect::<Result<_>>()?;
+        let grads = p
+            .named()
+            .iter()
+            .map(|(name, v)| gpu.zeros::<f32>(&format!("d {name}"), &[v.len()]))
+            .collect();
+        Ok(Weights { params, grads })
+    }
+}
+
+/// The forward's buffers, kept for the backward: z1 = LN1(x), qkv, the
+/// attention output att, x1, z2 = LN2(x1), the FF hidden h and g = GELU(h).
+struct Activations {
+    x: GpuTensor<f32>,
+    z1: GpuTensor<f32>,
+    qkv: GpuTensor<f32>,
+    att: GpuTensor<f32>,
+    x1: GpuTensor<f32>,
+    z2: GpuTensor<f32>,
+    h: GpuTensor<f32>,
+    g: GpuTensor<f32>,
+    out: GpuTensor<f32>,
+    /// With dropout, each residual branch before it is dropped onto the stream.
+    branch: GpuTensor<f32>,
+    /// g after dropout (g itself without).
+    gd: GpuTensor<f32>,
+}
+
+impl Activations {
+    fn new(
+        gpu: &Gpu,
+        s: &LayerShape,
+        given_x: Option<&GpuTensor<f32>>,
+        dropping: bool,
+    ) -> Result<Self> {
+        let (r, d, ff) = (s.rows(), s.d, s.ff);
+        let t = |label: &str, n: usize| gpu.zeros::<f32>(label, &[n]);
+        let (x, z1, qkv, att, x1) = (
+            given_or_zeros(gpu, "encoder layer input", "x", given_x, r * d)?,
+            t("z1", r * d),
+            t("qkv", r * 3 * d),
+            t("att", r * d),
+            t("x1", r * d),
+        );
+        let (z2, h, g, out) = (
+            t("z2", r * d),
+            t("h", r * ff),
+            t("g", r * ff),
+            t("out", r * d),
+        );
+        // With dropout a residual branch is computed into `branch`, then
+        // dropped onto the stream; without, the GEMM accumulates into it.
+        let branch = t("branch", if dropping { r * d } else { 1 });
+        let gd = if dropping {
+            t("g dropped", r * ff)
+        } else {
+            g.clone_handle()
+        };
+        Ok(Activations {
+            x,
+            z1,
+            qkv,
+            att,
+            x1,
+            z2,
+            h,
+            g,
+            out,
+            branch,
+            gd,
+        })
+    }
+}
+
+/// The backward's buffers: the gradient of each activation, named after it.
+struct Gradients {
+    dout: GpuTensor<f32>,
+    dg: GpuTensor<f32>,
+    dh: GpuTensor<f32>,
+    dz2: GpuTensor<f32>,
+    dx1: GpuTensor<f32>,
+    datt: GpuTensor<f32>,
+    dqkv: GpuTensor<f32>,
+    dz1: GpuTensor<f32>,
+    dx: GpuTensor<f32>,
+    dbranch: GpuTensor<f32>,
+    dgd: GpuTensor<f32>,
+}
+
+impl Gradients {
+    fn new(
+        gpu: &Gpu,
+        s: &LayerShape,
+        given_dx: Option<&GpuTensor<f32>>,
+        dropping: bool,
+    ) -> Result<Self> {
+        let (r, d, ff) = (s.rows(), s.d, s.ff);
+        let t = |label: &str, n: usize| gpu.zeros::<f32>(label, &[n]);
+        let (dout, dg, dh, dz2, dx1) = (
+            t("dout", r * d),
+            t("dg", r * ff),
+            t("dh", r * ff),
+            t("dz2", r * d),
+            t("dx1", r * d),
+        );
+        let (datt, dqkv, dz1, dx) = (
+            t("datt", r * d),
+            t("dqkv", r * 3 * d),
+            t("dz1", r * d),
+            given_or_zeros(gpu, "encoder layer input", "dx", given_dx, r * d)?,
+        );
+        // With dropout: dbranch = the dropped stream gradient (same masks),
+        // dgd the gradient of the dropped FF hidden.
+        let dbranch = if dropping {
+            t("d branch", r * d)
+        } else {
+            dout.clone_handle()
+        };
+        let dgd = if dropping {
+            t("d g dropped", r * ff)
+        } else {
+            dg.clone_handle()
+        };
+        Ok(Gradients {
+            dout,
+            dg,
+            dh,
+            dz2,
+            dx1,
+            datt,
+            dqkv,
+            dz1,
+            dx,
+            dbranch,
+            dgd,
+        })
+    }
+}
+
+/// The layer's dropouts as they are made, with their sites, for
+/// `DropoutSites` (`rate` 0: none are made).
+struct Dropouts {
+    rate: f64,
+    sites: Vec<(u32, Arc<Dropout>)>,
+}
+
+impl Dropouts {
+    fn enabled(&self) -> bool {
+        self.rate > 0.0
+    }
+
+    /// Dropout of `x` into `out` (added onto it if `accumulate`) at `site`.
+    fn add(
+        &mut self,
+        gpu: &Gpu,
+        site: u32,
+        x: &GpuTensor<f32>,
+        out: &GpuTensor<f32>,
+        accumulate: bool,
+    ) -> Result<Arc<Dropout>> {
+        let dr = Arc::new(if accumulate {
+            Dropout::accumulating(gpu, self.rate, x, out)?
+        } else {
+            Dropout::new(gpu, self.rate, x, out)?
+        });
+        self.sites.push((site, dr.clone()));
+        Ok(dr)
+    }
+}
+
+/// The attention block: x1 = x + Wo·MHA(LN1(x)) + bo.
+fn attention_block_forward(
+    gpu: &Gpu,
+    s: &LayerShape,
+    act: &Activations,
+    w: &Weights,
+    attn_params: &crate::gpu::Buffer,
+    drops: &mut Dropouts,
+) -> Result<Vec<Op>> {
+    let [g1, b1n, wqkv, bqkv, wo, bo, _, _, _, _, _, _] = &w.params[..] else {
+        unreachable!("twelve parameters")
+    };
+    let (r, d) = (s.rows(), s.d);
+    let bias = |m, k, n| GemmSpec::new(m, k, n).with_bias();
+    let mut forward = vec![
+        Op::Dispatch(layernorm(
+            gpu,
+            &act.x,
+            Rows::contiguous(r, d),
+            g1,
+            b1n,
+            &act.z1,
+        )?),
+        Op::Gemm(Gemm::new(
+            gpu,
+            bias(r, d, 3 * d),
+            &act.z1,
+            wqkv,
+            Some(bqkv),
+            &act.qkv,
+        )?),
+        Op::Dispatch(attention_with(
+            gpu,
+            &act.qkv,
+            s.attention(),
+            &act.att,
+            attn_params.clone(),
+        )?),
+        // x1 starts as x, the residual the branch is added onto.
+        Op::Copy(0, 1),
+    ];
+    if drops.enabled() {
+        forward.push(Op::Gemm(Gemm::new(
+            gpu,
+            bias(r, d, d),
+            &act.att,
+            wo,
+            Some(bo),
+            &act.branch,
+        )?));
+        let dr = drops.add(gpu, SITE_ATTN_BRANCH, &act.branch, &act.x1, true)?;
+        forward.push(Op::Shared(dr));
+    } else {
+        forward.push(Op::Gemm(Gemm::new(
+            gpu,
+            bias(r, d, d).accumulate(),
+            &act.att,
+            wo,
+            Some(bo),
+            &act.x1,
+        )?));
+    }
+    Ok(forward)
+}
+
+/// The feed-forward block: out = x1 + W2·GELU(W1·LN2(x1) + b1) + b2.
+fn ff_block_forward(
+    gpu: &Gpu,
+    s: &LayerShape,
+    act: &Activations,
+    w: &Weights,
+    drops: &mut Dropouts,
+) -> Result<Vec<Op>> {
+    let [_, _, _, _, _, _, g2, b2n, w1, b1, w2, b2] = &w.params[..] else {
+        unreachable!("twelve parameters")
+    };
+    let (r, d, ff) = (s.rows(), s.d, s.ff);
+    let dropping = drops.enabled();
+    let bias = |m, k, n| GemmSpec::new(m, k, n).with_bias();
+    let mut forward = vec![
+        Op::Dispatch(layernorm(
+            gpu,
+            &act.x1,
+            Rows::contiguous(r, d),
+            g2,
+            b2n,
+            &act.z2,
+        )?),
+        Op::Gemm(Gemm::new(
+            gpu,
+            bias(r, d, ff),
+            &act.z2,
+            w1,
+            Some(b1),
+            &act.h,
+        )?),
+        Op::Act(ActivationForward::new(
+            gpu,
+            Activation::Gelu,
+            &act.h,
+            &act.g,
+        )?),
+    ];
+    if dropping {
+        let dr = drops.add(gpu, SITE_FF_HIDDEN, &act.g, &act.gd, false)?;
+        forward.push(Op::Shared(dr));
+    }
+    // out starts as x1, the residual.
+    forward.push(Op::Copy(1, 2));
+    if dropping {
+        forward.push(Op::Gemm(Gemm::new(
+            gpu,
+            bias(r, ff, d),
+            &act.gd,
+            w2,
+            Some(b2),
+            &act.branch,
+        )?));
+        let dr = drops.add(gpu, SITE_FF_BRANCH, &act.branch, &act.out, true)?;
+        forward.push(Op::Shared(dr));
+    } else {
+        forward.push(Op::Gemm(Gemm::new(
+            gpu,
+            bias(r, ff, d).accumulate(),
+            &act.g,
+            w2,
+            Some(b2),
+            &act.out,
+        )?));
+    }
+    Ok(forward)
+}
+
+/// The feed-forward block's backward: dout → dx1 (through the residual and
+/// LN2), each dropout with its forward's mask, accumulating its gradients.
+fn ff_block_backward(
+    gpu: &Gpu,
+    s: &LayerShape,
+    act: &Activations,
+    grad: &Gradients,
+    w: &Weights,
+    drops: &mut Dropouts,
+) -> Result<Vec<BackStep>> {
+    let [_, _, _, _, _, _, g2, _, w1, _, w2, _] = &w.params[..] else {
+        unreachable!("twelve parameters")
+    };
+    let [_, _, _, _, _, _, dg2, db2n, dw1, db1, dw2, db2] = &w.grads[..] else {
+        unreachable!("twelve gradients")
+    };
+    let (r, d, ff) = (s.rows(), s.d, s.ff);
+    let dropping = drops.enabled();
+    let mut backward: Vec<BackStep> = Vec::new();
+    if dropping {
+        let dr = drops.add(gpu, SITE_FF_BRANCH, &grad.dout, &grad.dbranch, false)?;
+        backward.push(Box::new(move |rec| dr.record(rec)));
+    }
+    let ff2 = linear_backward(
+        gpu,
+        &act.gd,
+        w2,
+        &grad.dbranch,
+        &grad.dgd,
+        (dw2, db2),
+        [r, ff, d],
+    )?;
+    backward.push(Box::new(move |rec| ff2.record(rec)));
+    if dropping {
+        let dr = drops.add(gpu, SITE_FF_HIDDEN, &grad.dgd, &grad.dg, false)?;
+        backward.push(Box::new(move |rec| dr.record(rec)));
+    }
+    let gelu = ActivationBackward::new(gpu, Activation::Gelu, &act.h, &grad.dg, &grad.dh, false)?;
+    let ff1 = linear_backward(
+        gpu,
+        &act.z2,
+        w1,
+        &grad.dh,
+        &grad.dz2,
+        (dw1, db1),
+        [r, d, ff],
+    )?;
+    let ln2 = layernorm_backward(gpu, s, &act.x1, g2, &grad.dz2, &grad.dx1, (dg2, db2n))?;
+    let (c_dout, c_dx1) = (grad.dout.clone_handle(), grad.dx1.clone_handle());
+    backward.push(Box::new(move |rec| gelu.record(rec)));
+    backward.push(Box::new(move |rec| ff1.record(rec)));
+    // dx1 = dout + LN2's input gradient.
+    backward.push(Box::new(move |rec| {
+        rec.copy(&c_dout, &c_dx1).expect("same size")
+    }));
+    backward.push(Box::new(move |rec| ln2.record(rec)));
+    Ok(backward)
+}
+
+/// The attention block's backward: dx1 → dx (through the residual and LN1),
+/// accumulating its gradients. Also returns the attention backward, whose
+/// dropout on the probabilities `set_dropout_seed` sets.
+fn attention_block_backward(
+    gpu: &Gpu,
+    s: &LayerShape,
+    act: &Activations,
+    grad: &Gradients,
+    w: &Weights,
+    drops: &mut Dropouts,
+) -> Result<(Vec<BackStep>, Arc<AttentionBackward>)> {
+    let [g1, _, wqkv, _, wo, _, _, _, _, _, _, _] = &w.params[..] else {
+        unreachable!("twelve parameters")
+    };
+    let [dg1, db1n, dwqkv, dbqkv, dwo, dbo, _, _, _, _, _, _] = &w.grads[..] else {
+        unreachable!("twelve gradients")
+    };
+    let (r, d) = (s.rows(), s.d);
+    let mut backward: Vec<BackStep> = Vec::new();
+    let d_attn_branch = if drops.enabled() {
+        let dr = drops.add(gpu, SITE_ATTN_BRANCH, &grad.dx1, &grad.dbranch, false)?;
+        backward.push(Box::new(move |rec| dr.record(rec)));
+        grad.dbranch.clone_handle()
+    } else {
+        grad.dx1.clone_handle()
+    };
+    let o = linear_backward(
+        gpu,
+        &act.att,
+        wo,
+        &d_attn_branch,
+        &grad.datt,
+        (dwo, dbo),
+        [r, d, d],
+    )?;
+    let attn = Arc::new(AttentionBackward::new(
+        gpu,
+        &act.qkv,
+        &grad.datt,
+        &grad.dqkv,
+        s.attention(),
+    )?);
+    let proj = linear_backward(
+        gpu,
+        &act.z1,
+        wqkv,
+        &grad.dqkv,
+        &grad.dz1,
+        (dwqkv, dbqkv),
+        [r, d, 3 * d],
+    )?;
+    let ln1 = layernorm_backward(gpu, s, &act.x, g1, &grad.dz1, &grad.dx, (dg1, db1n))?;
+    let (c_dx1, c_dx, c_attn) = (
+        grad.dx1.clone_handle(),
+        grad.dx.clone_handle(),
+        attn.clone(),
+    );
+    backward.push(Box::new(move |rec| o.record(rec)));
+    backward.push(Box::new(move |rec| c_attn.record(rec)));
+    backward.push(Box::new(move |rec| proj.record(rec)));
+    // dx = dx1 + LN1's input gradient.
+    backward.push(Box::new(move |rec| {
+        rec.copy(&c_dx1, &c_dx).expect("same size")
+    }));
+    backward.push(Box::new(move |rec| ln1.record(rec)));
+    Ok((backward, attn))
+}
+
+/// A Linear's backward [m, k] → [m, n]: dx from dy, dW and db accumulated.
+fn linear_backward(
+    gpu: &Gpu,
+    x: &GpuTensor<f32>,
+    w: &GpuTensor<f32>,
+    dy: &GpuTensor<f32>,
+    dx: &GpuTensor<f32>,
+    (dw, db): (&GpuTensor<f32>, &GpuTensor<f32>),
+    [m, k, n]: [usize; 3],
+) -> Result<LinearBackward> {
+    let grads = LinearGrads {
+        x,
+        w,
+        dy,
+        dx: Some(dx),
+        dw,
+        db: Some(db),
+    };
+    LinearBackward::new(gpu, m, k, n, grads, false, true)
+}
+
+/// A LayerNorm's backward over the layer's rows: dx from dy, dγ and dβ accumulated.
+fn layernorm_backward(
+    gpu: &Gpu,
+    s: &LayerShape,
+    x: &GpuTensor<f32>,
+    gamma: &GpuTensor<f32>,
+    dy: &GpuTensor<f32>,
+    dx: &GpuTensor<f32>,
+    (dgamma, dbeta): (&GpuTensor<f32>, &GpuTensor<f32>),
+) -> Result<LayerNormBackward> {
+    let grads = LayerNormGrads {
+        x,
+        gamma,
+        dy,
+        dx,
+        dgamma,
+        dbeta,
+    };
+    LayerNormBackward::new(gpu, s.rows(), s.d, LN_EPS, grads, true)
 }

@@ -116,6 +116,14 @@ impl SaShape {
     fn edges(&self) -> usize {
         self.batch * self.k * self.slots
     }
+    /// Rows of the source features (B·n).
+    fn source_rows(&self) -> usize {
+        self.batch * self.n
+    }
+    /// Rows of the output, one per centre (B·k).
+    fn pooled_rows(&self) -> usize {
+        self.batch * self.k
+    }
 }
 
 /// The geometry a layer reads (shared with the sampling pass), and in a
@@ -169,307 +177,24 @@ enum Backward {
 
 impl SaLayerTrain {
     pub fn new(gpu: &Gpu, s: SaShape, values: &[Vec<f32>], g: SaInputs) -> Result<Self> {
-        let sizes = s.param_sizes();
-        let [ci, c1, c2, c3] = s.widths;
-        if values.len() != sizes.len()
-            || values.iter().zip(&sizes).any(|(v, &n)| v.len() != n)
-            || c1 % 4 != 0
-            || g.counts.len() != s.batch * s.k
-        {
-            return Err(Error::shape(
-                "training SA layer",
-                format!(
-                    "{sizes:?} parameter values, c1 % 4 = 0, {} counts",
-                    s.batch * s.k
-                ),
-                format!(
-                    "{:?}, c1 {c1}, {} counts",
-                    values.iter().map(Vec::len).collect::<Vec<_>>(),
-                    g.counts.len()
-                ),
-            ));
-        }
-        let t = |label: &str, n: usize| gpu.zeros::<f32>(label, &[n]);
-        let params: Vec<GpuTensor<f32>> = s
-            .kind
-            .params()
-            .iter()
-            .zip(values)
-            .map(|(name, v)| gpu.tensor(name, &[v.len()], v))
-            .collect::<Result<_>>()?;
-        let grads: Vec<GpuTensor<f32>> = s
-            .kind
-            .params()
-            .iter()
-            .zip(&sizes)
-            .map(|(name, &n)| t(&format!("d {name}"), n))
-            .collect();
-        let (bn_n, e, rows_src) = (s.batch * s.k, s.edges(), s.batch * s.n);
-        let given = |label: &str, t| {
-            given_or_zeros(gpu, "training SA layer input", label, t, rows_src * ci)
-        };
-        let x = given("sa x", g.x)?;
-        let src = t("src part", rows_src * c1);
-        let pre1 = t("pre1", e * c1);
-        let y1 = t("y1", e * c1);
-        let r1 = t("r1", e * c1);
-        let pre2 = t("pre2", e * c2);
-        let y2 = t("y2", e * c2);
-        let r2 = t("r2", e * c2);
-        let pre3 = t("pre3", e * c3);
-        // Without BatchNorm the activations read the Linear outputs directly;
-        // MπNets' last LeakyReLU comes before the max.
-        let plain = !s.kind.batchnorm();
-        let (y1, y2) = if plain {
-            (pre1.clone_handle(), pre2.clone_handle())
-        } else {
-            (y1, y2)
-        };
-        let a3 = if plain {
-            t("a3", e * c3)
-        } else {
-            pre3.clone_handle()
-        };
-        let out = t("sa out", bn_n * c3);
-        let arg = gpu.zeros::<u32>("sa arg", &[bn_n * c3]);
-        let (dout, dpre3, dr2, dpre2) = (
-            t("dout", bn_n * c3),
-            t("dpre3", e * c3),
-            t("dr2", e * c2),
-            t("dpre2", e * c2),
-        );
-        let (dr1, dpre1, dsrc, dx) = (
-            t("dr1", e * c1),
-            t("dpre1", e * c1),
-            t("dsrc", rows_src * c1),
-            given("dx", g.dx)?,
-        );
-        let (dy1, dy2) = if plain {
-            (dpre1.clone_handle(), dpre2.clone_handle())
-        } else {
-            (t("dy1", e * c1), t("dy2", e * c2))
-        };
-        let da3 = if plain {
-            t("da3", e * c3)
-        } else {
-            dpre3.clone_handle()
-        };
-        let running = [
-            gpu.tensor(
-                "bn1 running",
-                &[2 * c1],
-                &[vec![0.0; c1], vec![1.0; c1]].concat(),
-            )?,
-            gpu.tensor(
-                "bn2 running",
-                &[2 * c2],
-                &[vec![0.0; c2], vec![1.0; c2]].concat(),
-            )?,
-        ];
-        let p = &params;
-        let gr = &grads;
-        let at = |name: &str| s.index(name);
-        let chunk = EdgeChunk {
-            n: s.n,
-            k: s.k,
-            slots: s.slots,
-            first: 0,
-            examples: s.batch,
-            nbr_offset: s.nbr_offset,
-        };
-        let bn = |i: usize,
-                  x: &GpuTensor<f32>,
-                  y: &GpuTensor<f32>,
-                  dy: &GpuTensor<f32>,
-                  dxs: &GpuTensor<f32>,
-                  w: usize| {
-            let (gi, bi) = (
-                at(&format!("bn{}.gamma", i + 1)),
-                at(&format!("bn{}.beta", i + 1)),
-            );
-            BatchNormTrain::new(
-                gpu,
-                bn_n,
-                s.slots,
-                w,
-                BN_EPS as f32,
-                BatchNormTensors {
-                    x,
-                    count: g.counts,
-                    gamma: &p[gi],
-                    beta: &p[bi],
-                    y,
-                    running: &running[i],
-                    dy,
-                    dx: dxs,
-                    dgamma: &gr[gi],
-                    dbeta: &gr[bi],
-                },
-            )
-        };
-        let bns = if plain {
-            Vec::new()
-        } else {
-            vec![
-                bn(0, &pre1, &y1, &dy1, &dpre1, c1)?,
-                bn(1, &pre2, &y2, &dy2, &dpre2, c2)?,
-            ]
-        };
-        let pool = MaxPoolTrain::new(
-            gpu,
-            bn_n,
-            s.slots,
-            c3,
-            PoolTensors {
-                h: &a3,
-                out: &out,
-                arg: &arg,
-                dout: &dout,
-                dh: &da3,
-            },
-        )?;
-        let bias = |m, k, n| GemmSpec::new(m, k, n).with_bias();
-        let act = s.kind.hidden();
-        let mut forward = vec![
-            Op::Gemm(Gemm::new(
-                gpu,
-                bias(rows_src, ci, c1),
-                &x,
-                &p[at("w1x")],
-                Some(&p[at("b1")]),
-                &src,
-            )?),
-            Op::Dispatch(edge_hidden(
-                gpu,
-                &src,
-                g.pos,
-                g.centres,
-                &p[at("w1pos")],
-                g.nbr,
-                chunk,
-                Activation::None,
-                &pre1,
-            )?),
-        ];
-        if !plain {
-            forward.push(Op::Bn(0));
-        }
-        forward.extend([
-            Op::Act(ActivationForward::new(gpu, act, &y1, &r1)?),
-            Op::Gemm(Gemm::new(
-                gpu,
-                bias(e, c1, c2),
-                &r1,
-                &p[at("w2")],
-                Some(&p[at("b2")]),
-                &pre2,
-            )?),
-        ]);
-        if !plain {
-            forward.push(Op::Bn(1));
-        }
-        forward.extend([
-            Op::Act(ActivationForward::new(gpu, act, &y2, &r2)?),
-            Op::Gemm(Gemm::new(
-                gpu,
-                bias(e, c2, c3),
-                &r2,
-                &p[at("w3")],
-                Some(&p[at("b3")]),
-                &pre3,
-            )?),
-        ]);
-        if plain {
-            forward.push(Op::Act(ActivationForward::new(gpu, act, &pre3, &a3)?));
-        }
-        forward.push(Op::Pool);
-        let lin =
-            |x: &GpuTensor<f32>, w: usize, dy: &GpuTensor<f32>, dxs: &GpuTensor<f32>, m, k, n| {
-                LinearBackward::new(
-                    gpu,
-                    m,
-                    k,
-                    n,
-                    LinearGrads {
-                        x,
-                        w: &p[w],
-                        dy,
-                        dx: Some(dxs),
-                        dw: &gr[w],
-                        db: Some(&gr[w + 1]),
-                    },
-                    false,
-                    true,
-                )
-            };
-        // The first Linear's bias is b₁, after W_pos.
-        let first = LinearBackward::new(
-            gpu,
-            rows_src,
-            ci,
-            c1,
-            LinearGrads {
-                x: &x,
-                w: &p[at("w1x")],
-                dy: &dsrc,
-                dx: Some(&dx),
-                dw: &gr[at("w1x")],
-                db: Some(&gr[at("b1")]),
-            },
-            false,
-            true,
-        )?;
-        let edges = EdgeBackward::new(
-            gpu,
-            EdgeShape {
-                n: s.n,
-                k: s.k,
-                batch: s.batch,
-                first: 0,
-                slots: s.slots,
-                width: c1,
-                nbr_offset: s.nbr_offset,
-            },
-            EdgeTensors {
-                pos: g.pos,
-                centres: g.centres,
-                nbr: g.nbr,
-                dpre: &dpre1,
-                dsrc: &dsrc,
-                dwpos: &gr[at("w1pos")],
-            },
-        )?;
-        let mut backward = vec![Backward::Pool];
-        if plain {
-            backward.push(Backward::Act(ActivationBackward::new(
-                gpu, act, &pre3, &da3, &dpre3, false,
-            )?));
-        }
-        backward.extend([
-            Backward::Linear(lin(&r2, at("w3"), &dpre3, &dr2, e, c2, c3)?),
-            Backward::Act(ActivationBackward::new(gpu, act, &y2, &dr2, &dy2, false)?),
-        ]);
-        if !plain {
-            backward.push(Backward::Bn(1));
-        }
-        backward.extend([
-            Backward::Linear(lin(&r1, at("w2"), &dpre2, &dr1, e, c1, c2)?),
-            Backward::Act(ActivationBackward::new(gpu, act, &y1, &dr1, &dy1, false)?),
-        ]);
-        if !plain {
-            backward.push(Backward::Bn(0));
-        }
-        backward.extend([Backward::Edges(edges), Backward::Linear(first)]);
+        check_inputs(&s, values, &g)?;
+        let w = Weights::upload(gpu, &s, values)?;
+        let act = Activations::new(gpu, &s, g.x)?;
+        let grad = Gradients::new(gpu, &s, g.dx)?;
+        let (running, bns) = batchnorms(gpu, &s, g.counts, &act, &grad, &w)?;
+        let pool = max_pool(gpu, &s, &act, &grad)?;
+        let forward = forward_ops(gpu, &s, &g, &act, &w)?;
+        let backward = backward_steps(gpu, &s, &g, &act, &grad, &w)?;
         // dsrc is a scatter target: zeroed by zero_grads with the parameters.
-        let mut grads_and_scratch = grads;
-        grads_and_scratch.push(dsrc);
+        let mut grads_and_scratch = w.grads;
+        grads_and_scratch.push(grad.dsrc);
         Ok(SaLayerTrain {
             shape: s,
-            x,
-            out,
-            dout,
-            dx,
-            params,
+            x: act.x,
+            out: act.out,
+            dout: grad.dout,
+            dx: grad.dx,
+            params: w.params,
             grads: grads_and_scratch,
             running,
             bns,
@@ -518,4 +243,493 @@ impl SaLayerTrain {
         self.record_zero_grads(&mut rec);
         rec.run()
     }
+}
+
+/// Refuses parameter values that don't match `s.param_sizes()`, a c1 that
+/// isn't a multiple of 4, and counts that aren't one per centre.
+fn check_inputs(s: &SaShape, values: &[Vec<f32>], g: &SaInputs) -> Result<()> {
+    let sizes = s.param_sizes();
+    let c1 = s.widths[1];
+    if values.len() != sizes.len()
+        || values.iter().zip(&sizes).any(|(v, &n)| v.len() != n)
+        || !c1.is_multiple_of(4)
+        || g.counts.len() != s.batch * s.k
+    {
+        return Err(Error::shape(
+            "training SA layer",
+            format!(
+                "{sizes:?} parameter values, c1 % 4 = 0, {} counts",
+                s.batch * s.k
+            ),
+            format!(
+                "{:?}, c1 {c1}, {} counts",
+                values.iter().map(Vec::len).collect::<Vec<_>>(),
+                g.counts.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The parameters on the GPU and their zeroed gradients, both in
+/// `kind.params()` order (index them with `SaShape::index`).
+struct Weights {
+    params: Vec<GpuTensor<f32>>,
+    grads: Vec<GpuTensor<f32>>,
+}
+
+impl Weights {
+    fn upload(gpu: &Gpu, s: &SaShape, values: &[Vec<f32>]) -> Result<Self> {
+        let params = s
+            .kind
+            .params()
+            .iter()
+            .zip(values)
+            .map(|(name, v)| gpu.tensor(name, &[v.len()], v))
+            .collect::<Result<_>>()?;
+        let grads = s
+            .kind
+            .params()
+            .iter()
+            .zip(s.param_sizes())
+            .map(|(name, n)| gpu.zeros::<f32>(&format!("d {name}"), &[n]))
+            .collect();
+        Ok(Weights { params, grads })
+    }
+}
+
+/// The forward's buffers, kept for the backward: per edge the Linear
+/// outputs `pre*`, the BatchNorm outputs `y*` and the activations `r*`.
+struct Activations {
+    x: GpuTensor<f32>,
+    /// The per-source part of Lin₁ (W₁ₓ·x + b₁), which the edges gather.
+    src: GpuTensor<f32>,
+    pre1: GpuTensor<f32>,
+    y1: GpuTensor<f32>,
+    r1: GpuTensor<f32>,
+    pre2: GpuTensor<f32>,
+    y2: GpuTensor<f32>,
+    r2: GpuTensor<f32>,
+    pre3: GpuTensor<f32>,
+    /// What the max reads: pre3, or MπNets' LeakyReLU of it.
+    a3: GpuTensor<f32>,
+    out: GpuTensor<f32>,
+    /// The max's winning edge per output element.
+    arg: GpuTensor<u32>,
+}
+
+impl Activations {
+    fn new(gpu: &Gpu, s: &SaShape, given_x: Option<&GpuTensor<f32>>) -> Result<Self> {
+        let [ci, c1, c2, c3] = s.widths;
+        let (e, rows_src) = (s.edges(), s.source_rows());
+        let t = |label: &str, n: usize| gpu.zeros::<f32>(label, &[n]);
+        let x = given_or_zeros(
+            gpu,
+            "training SA layer input",
+            "sa x",
+            given_x,
+            rows_src * ci,
+        )?;
+        let src = t("src part", rows_src * c1);
+        let pre1 = t("pre1", e * c1);
+        let y1 = t("y1", e * c1);
+        let r1 = t("r1", e * c1);
+        let pre2 = t("pre2", e * c2);
+        let y2 = t("y2", e * c2);
+        let r2 = t("r2", e * c2);
+        let pre3 = t("pre3", e * c3);
+        // Without BatchNorm the activations read the Linear outputs directly;
+        // MπNets' last LeakyReLU comes before the max.
+        let plain = !s.kind.batchnorm();
+        let (y1, y2) = if plain {
+            (pre1.clone_handle(), pre2.clone_handle())
+        } else {
+            (y1, y2)
+        };
+        let a3 = if plain {
+            t("a3", e * c3)
+        } else {
+            pre3.clone_handle()
+        };
+        let out = t("sa out", s.pooled_rows() * c3);
+        let arg = gpu.zeros::<u32>("sa arg", &[s.pooled_rows() * c3]);
+        Ok(Activations {
+            x,
+            src,
+            pre1,
+            y1,
+            r1,
+            pre2,
+            y2,
+            r2,
+            pre3,
+            a3,
+            out,
+            arg,
+        })
+    }
+}
+
+/// The backward's buffers: the gradient of each activation, named after it.
+struct Gradients {
+    dout: GpuTensor<f32>,
+    dpre3: GpuTensor<f32>,
+    dr2: GpuTensor<f32>,
+    dpre2: GpuTensor<f32>,
+    dr1: GpuTensor<f32>,
+    dpre1: GpuTensor<f32>,
+    dsrc: GpuTensor<f32>,
+    dx: GpuTensor<f32>,
+    dy1: GpuTensor<f32>,
+    dy2: GpuTensor<f32>,
+    da3: GpuTensor<f32>,
+}
+
+impl Gradients {
+    fn new(gpu: &Gpu, s: &SaShape, given_dx: Option<&GpuTensor<f32>>) -> Result<Self> {
+        let [ci, c1, c2, c3] = s.widths;
+        let (e, rows_src) = (s.edges(), s.source_rows());
+        let t = |label: &str, n: usize| gpu.zeros::<f32>(label, &[n]);
+        let (dout, dpre3, dr2, dpre2) = (
+            t("dout", s.pooled_rows() * c3),
+            t("dpre3", e * c3),
+            t("dr2", e * c2),
+            t("dpre2", e * c2),
+        );
+        let (dr1, dpre1, dsrc, dx) = (
+            t("dr1", e * c1),
+            t("dpre1", e * c1),
+            t("dsrc", rows_src * c1),
+            given_or_zeros(
+                gpu,
+                "training SA layer input",
+                "dx",
+                given_dx,
+                rows_src * ci,
+            )?,
+        );
+        // The same aliasing as the activations'.
+        let plain = !s.kind.batchnorm();
+        let (dy1, dy2) = if plain {
+            (dpre1.clone_handle(), dpre2.clone_handle())
+        } else {
+            (t("dy1", e * c1), t("dy2", e * c2))
+        };
+        let da3 = if plain {
+            t("da3", e * c3)
+        } else {
+            dpre3.clone_handle()
+        };
+        Ok(Gradients {
+            dout,
+            dpre3,
+            dr2,
+            dpre2,
+            dr1,
+            dpre1,
+            dsrc,
+            dx,
+            dy1,
+            dy2,
+            da3,
+        })
+    }
+}
+
+/// BN₁ and BN₂ over the real edges (none for MπNets), and their running
+/// statistics (made for both kinds: `running` is public).
+fn batchnorms(
+    gpu: &Gpu,
+    s: &SaShape,
+    counts: &GpuTensor<u32>,
+    act: &Activations,
+    grad: &Gradients,
+    w: &Weights,
+) -> Result<([GpuTensor<f32>; 2], Vec<BatchNormTrain>)> {
+    let [_, c1, c2, _] = s.widths;
+    let running = [
+        gpu.tensor(
+            "bn1 running",
+            &[2 * c1],
+            &[vec![0.0; c1], vec![1.0; c1]].concat(),
+        )?,
+        gpu.tensor(
+            "bn2 running",
+            &[2 * c2],
+            &[vec![0.0; c2], vec![1.0; c2]].concat(),
+        )?,
+    ];
+    if !s.kind.batchnorm() {
+        return Ok((running, Vec::new()));
+    }
+    let bn = |i: usize,
+              x: &GpuTensor<f32>,
+              y: &GpuTensor<f32>,
+              dy: &GpuTensor<f32>,
+              dxs: &GpuTensor<f32>,
+              width: usize| {
+        let (gi, bi) = (
+            s.index(&format!("bn{}.gamma", i + 1)),
+            s.index(&format!("bn{}.beta", i + 1)),
+        );
+        BatchNormTrain::new(
+            gpu,
+            s.pooled_rows(),
+            s.slots,
+            width,
+            BN_EPS as f32,
+            BatchNormTensors {
+                x,
+                count: counts,
+                gamma: &w.params[gi],
+                beta: &w.params[bi],
+                y,
+                running: &running[i],
+                dy,
+                dx: dxs,
+                dgamma: &w.grads[gi],
+                dbeta: &w.grads[bi],
+            },
+        )
+    };
+    let bns = vec![
+        bn(0, &act.pre1, &act.y1, &grad.dy1, &grad.dpre1, c1)?,
+        bn(1, &act.pre2, &act.y2, &grad.dy2, &grad.dpre2, c2)?,
+    ];
+    Ok((running, bns))
+}
+
+/// The max over each centre's edges, forward and backward.
+fn max_pool(gpu: &Gpu, s: &SaShape, act: &Activations, grad: &Gradients) -> Result<MaxPoolTrain> {
+    MaxPoolTrain::new(
+        gpu,
+        s.pooled_rows(),
+        s.slots,
+        s.widths[3],
+        PoolTensors {
+            h: &act.a3,
+            out: &act.out,
+            arg: &act.arg,
+            dout: &grad.dout,
+            dh: &grad.da3,
+        },
+    )
+}
+
+/// x → out: Lin₁, [BN₁], act, Lin₂, [BN₂], act, Lin₃, [MπNets' act], max.
+fn forward_ops(
+    gpu: &Gpu,
+    s: &SaShape,
+    g: &SaInputs,
+    act: &Activations,
+    w: &Weights,
+) -> Result<Vec<Op>> {
+    let [_, c1, c2, c3] = s.widths;
+    let e = s.edges();
+    let p = &w.params;
+    let at = |name: &str| s.index(name);
+    let plain = !s.kind.batchnorm();
+    let bias = |m, k, n| GemmSpec::new(m, k, n).with_bias();
+    let hidden = s.kind.hidden();
+    let mut forward = Vec::from(lin1_forward(gpu, s, g, act, w)?);
+    if !plain {
+        forward.push(Op::Bn(0));
+    }
+    forward.extend([
+        Op::Act(ActivationForward::new(gpu, hidden, &act.y1, &act.r1)?),
+        Op::Gemm(Gemm::new(
+            gpu,
+            bias(e, c1, c2),
+            &act.r1,
+            &p[at("w2")],
+            Some(&p[at("b2")]),
+            &act.pre2,
+        )?),
+    ]);
+    if !plain {
+        forward.push(Op::Bn(1));
+    }
+    forward.extend([
+        Op::Act(ActivationForward::new(gpu, hidden, &act.y2, &act.r2)?),
+        Op::Gemm(Gemm::new(
+            gpu,
+            bias(e, c2, c3),
+            &act.r2,
+            &p[at("w3")],
+            Some(&p[at("b3")]),
+            &act.pre3,
+        )?),
+    ]);
+    if plain {
+        forward.push(Op::Act(ActivationForward::new(
+            gpu, hidden, &act.pre3, &act.a3,
+        )?));
+    }
+    forward.push(Op::Pool);
+    Ok(forward)
+}
+
+/// Lin₁ in two parts: a GEMM per source (W₁ₓ·x_j + b₁), then per edge the
+/// position part added (pre1).
+fn lin1_forward(
+    gpu: &Gpu,
+    s: &SaShape,
+    g: &SaInputs,
+    act: &Activations,
+    w: &Weights,
+) -> Result<[Op; 2]> {
+    let [ci, c1, _, _] = s.widths;
+    let p = &w.params;
+    let at = |name: &str| s.index(name);
+    let chunk = EdgeChunk {
+        n: s.n,
+        k: s.k,
+        slots: s.slots,
+        first: 0,
+        examples: s.batch,
+        nbr_offset: s.nbr_offset,
+    };
+    Ok([
+        Op::Gemm(Gemm::new(
+            gpu,
+            GemmSpec::new(s.source_rows(), ci, c1).with_bias(),
+            &act.x,
+            &p[at("w1x")],
+            Some(&p[at("b1")]),
+            &act.src,
+        )?),
+        Op::Dispatch(edge_hidden(
+            gpu,
+            &act.src,
+            g.pos,
+            g.centres,
+            &p[at("w1pos")],
+            g.nbr,
+            chunk,
+            Activation::None,
+            &act.pre1,
+        )?),
+    ])
+}
+
+/// dout → dx, accumulating the parameter gradients: the forward in reverse.
+fn backward_steps(
+    gpu: &Gpu,
+    s: &SaShape,
+    g: &SaInputs,
+    act: &Activations,
+    grad: &Gradients,
+    w: &Weights,
+) -> Result<Vec<Backward>> {
+    let [_, c1, c2, c3] = s.widths;
+    let e = s.edges();
+    let (p, gr) = (&w.params, &w.grads);
+    let at = |name: &str| s.index(name);
+    let plain = !s.kind.batchnorm();
+    let hidden = s.kind.hidden();
+    // Lin₂ and Lin₃, whose bias follows the weight.
+    let lin = |x: &GpuTensor<f32>, w: usize, dy: &GpuTensor<f32>, dxs: &GpuTensor<f32>, m, k, n| {
+        LinearBackward::new(
+            gpu,
+            m,
+            k,
+            n,
+            LinearGrads {
+                x,
+                w: &p[w],
+                dy,
+                dx: Some(dxs),
+                dw: &gr[w],
+                db: Some(&gr[w + 1]),
+            },
+            false,
+            true,
+        )
+    };
+    let lin1 = lin1_backward(gpu, s, g, act, grad, w)?;
+    let mut backward = vec![Backward::Pool];
+    if plain {
+        backward.push(Backward::Act(ActivationBackward::new(
+            gpu,
+            hidden,
+            &act.pre3,
+            &grad.da3,
+            &grad.dpre3,
+            false,
+        )?));
+    }
+    backward.extend([
+        Backward::Linear(lin(&act.r2, at("w3"), &grad.dpre3, &grad.dr2, e, c2, c3)?),
+        Backward::Act(ActivationBackward::new(
+            gpu, hidden, &act.y2, &grad.dr2, &grad.dy2, false,
+        )?),
+    ]);
+    if !plain {
+        backward.push(Backward::Bn(1));
+    }
+    backward.extend([
+        Backward::Linear(lin(&act.r1, at("w2"), &grad.dpre2, &grad.dr1, e, c1, c2)?),
+        Backward::Act(ActivationBackward::new(
+            gpu, hidden, &act.y1, &grad.dr1, &grad.dy1, false,
+        )?),
+    ]);
+    if !plain {
+        backward.push(Backward::Bn(0));
+    }
+    backward.extend(lin1);
+    Ok(backward)
+}
+
+/// Lin₁'s backward, in the order recorded: the per-edge part (dpre1 → dsrc,
+/// scattered onto the sources, and dW_pos), then the per-source GEMM (dsrc →
+/// dx, dW₁ₓ and db₁).
+fn lin1_backward(
+    gpu: &Gpu,
+    s: &SaShape,
+    g: &SaInputs,
+    act: &Activations,
+    grad: &Gradients,
+    w: &Weights,
+) -> Result<[Backward; 2]> {
+    let [ci, c1, _, _] = s.widths;
+    let (p, gr) = (&w.params, &w.grads);
+    let at = |name: &str| s.index(name);
+    // The first Linear's bias is b₁, after W_pos.
+    let first = LinearBackward::new(
+        gpu,
+        s.source_rows(),
+        ci,
+        c1,
+        LinearGrads {
+            x: &act.x,
+            w: &p[at("w1x")],
+            dy: &grad.dsrc,
+            dx: Some(&grad.dx),
+            dw: &gr[at("w1x")],
+            db: Some(&gr[at("b1")]),
+        },
+        false,
+        true,
+    )?;
+    let edges = EdgeBackward::new(
+        gpu,
+        EdgeShape {
+            n: s.n,
+            k: s.k,
+            batch: s.batch,
+            first: 0,
+            slots: s.slots,
+            width: c1,
+            nbr_offset: s.nbr_offset,
+        },
+        EdgeTensors {
+            pos: g.pos,
+            centres: g.centres,
+            nbr: g.nbr,
+            dpre: &grad.dpre1,
+            dsrc: &grad.dsrc,
+            dwpos: &gr[at("w1pos")],
+        },
+    )?;
+    Ok([Backward::Edges(edges), Backward::Linear(first)])
 }
