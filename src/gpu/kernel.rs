@@ -378,6 +378,24 @@ pub fn uniform<T: bytemuck::Pod>(gpu: &Gpu, label: &str, value: &T) -> Buffer {
     }
 }
 
+/// The entries of one WGSL module that bind the same buffers (an op's
+/// passes, e.g. a backward's input and parameter passes): `dispatch`
+/// compiles an entry (or takes it from the cache) and binds it to them.
+pub struct SharedBindings<'a> {
+    pub sources: &'static [&'static str],
+    pub access: &'static [Access],
+    /// The host version of each entry.
+    pub host_for: fn(&str) -> HostFn,
+    pub buffers: &'a [&'a Buffer],
+}
+
+impl SharedBindings<'_> {
+    pub fn dispatch(&self, gpu: &Gpu, entry: &'static str, grid: [u32; 3]) -> Result<Dispatch> {
+        let desc = KernelDesc::plain(entry, self.sources, self.access, (self.host_for)(entry));
+        gpu.kernel(&desc)?.dispatch(gpu, entry, self.buffers, grid)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

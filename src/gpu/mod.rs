@@ -26,7 +26,9 @@ pub use buffer::{Buffer, GpuTensor};
 pub use context::{Gpu, Submission};
 pub use host::{HostCall, HostFn};
 pub use info::{list_adapters, GpuInfo};
-pub use kernel::{groups_for, strided_span, uniform, Access, Dispatch, Kernel, KernelDesc};
+pub use kernel::{
+    groups_for, strided_span, uniform, Access, Dispatch, Kernel, KernelDesc, SharedBindings,
+};
 pub use profiler::{Peaks, ProfileEntry, ProfileReport, Profiler};
 pub use readback::{ReadTicket, Readback, Readout};
 pub use recorder::Recorder;

@@ -8,7 +8,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
-use crate::gpu::{uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+use crate::gpu::{uniform, Access, Dispatch, Gpu, GpuTensor, Recorder, SharedBindings};
 
 const SRC: &str = include_str!("../../shaders/batchnorm_train.wgsl");
 
@@ -133,15 +133,13 @@ impl BatchNormTrain {
             edges.div_ceil(65_535) as u32,
         ];
         let per_channel = [width as u32, 1, 1];
-        let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(
-                entry,
-                &[SRC],
-                &ACCESS,
-                host::host_for(entry),
-            ))?;
-            k.dispatch(gpu, entry, &buffers, grid)
+        let entries = SharedBindings {
+            sources: &[SRC],
+            access: &ACCESS,
+            host_for: host::host_for,
+            buffers: &buffers,
         };
+        let bind = |entry: &'static str, grid| entries.dispatch(gpu, entry, grid);
         Ok(BatchNormTrain {
             stats: bind("bn_stats", per_channel)?,
             apply: bind("bn_apply", per_element)?,

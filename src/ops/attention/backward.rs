@@ -5,7 +5,7 @@
 
 use super::{AttnParams, AttnShape, COMMON, HASH};
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, Recorder, SharedBindings};
 
 const SRC: &str = include_str!("../../../shaders/attention_backward.wgsl");
 
@@ -60,18 +60,15 @@ impl AttentionBackward {
             stats.buffer(),
             &params,
         ];
-        let bind = |entry: &'static str| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(
-                entry,
-                &[HASH, COMMON, SRC],
-                &ACCESS,
-                host::host_for(entry),
-            ))?;
-            k.dispatch(gpu, entry, &buffers, grid)
+        let entries = SharedBindings {
+            sources: &[HASH, COMMON, SRC],
+            access: &ACCESS,
+            host_for: host::host_for,
+            buffers: &buffers,
         };
         Ok(AttentionBackward {
-            queries: bind("attention_backward_queries")?,
-            keys: bind("attention_backward_keys")?,
+            queries: entries.dispatch(gpu, "attention_backward_queries", grid)?,
+            keys: entries.dispatch(gpu, "attention_backward_keys", grid)?,
             shape: s,
             params,
             _stats: stats,

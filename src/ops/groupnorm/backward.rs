@@ -4,7 +4,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::gemm::Activation;
-use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, Recorder, SharedBindings};
 use crate::ops::groupnorm::{GroupNormShape, Params, COMMON, GROUP_NORM_EPS};
 
 const SRC: &str = include_str!("../../../shaders/groupnorm_backward.wgsl");
@@ -99,15 +99,13 @@ impl GroupNormBackward {
             stats.buffer(),
             &params,
         ];
-        let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(
-                entry,
-                &[COMMON, SRC],
-                &ACCESS,
-                host::host_for(entry),
-            ))?;
-            k.dispatch(gpu, entry, &buffers, grid)
+        let entries = SharedBindings {
+            sources: &[COMMON, SRC],
+            access: &ACCESS,
+            host_for: host::host_for,
+            buffers: &buffers,
         };
+        let bind = |entry: &'static str, grid| entries.dispatch(gpu, entry, grid);
         Ok(GroupNormBackward {
             input: bind(
                 "group_norm_backward_input",

@@ -4,7 +4,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, Recorder, SharedBindings};
 
 const SRC: &str = include_str!("../../../shaders/layernorm_backward.wgsl");
 const ACCESS: [Access; 8] = [
@@ -97,17 +97,15 @@ impl LayerNormBackward {
             stats.buffer(),
             &params,
         ];
-        let bind = |entry: &'static str, count: usize| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(
-                entry,
-                &[super::COMMON, SRC],
-                &ACCESS,
-                host::host_for(entry),
-            ))?;
-            k.dispatch(gpu, entry, &buffers, [groups_for(count, 64), 1, 1])
+        let entries = SharedBindings {
+            sources: &[super::COMMON, SRC],
+            access: &ACCESS,
+            host_for: host::host_for,
+            buffers: &buffers,
         };
-        let input = bind("layernorm_backward_input", rows)?;
-        let params_pass = bind("layernorm_backward_params", width)?;
+        let per = |count: usize| [groups_for(count, 64), 1, 1];
+        let input = entries.dispatch(gpu, "layernorm_backward_input", per(rows))?;
+        let params_pass = entries.dispatch(gpu, "layernorm_backward_params", per(width))?;
         Ok(LayerNormBackward {
             input,
             params: params_pass,

@@ -7,7 +7,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, Recorder, SharedBindings};
 
 const SRC: &str = include_str!("../../../shaders/sa_edges_backward.wgsl");
 
@@ -115,15 +115,13 @@ impl EdgeBackward {
             t.dwpos.buffer(),
             &params,
         ];
-        let bind = |entry: &'static str, grid: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(
-                entry,
-                &[SRC],
-                &ACCESS,
-                host::host_for(entry),
-            ))?;
-            k.dispatch(gpu, entry, &buffers, grid)
+        let entries = SharedBindings {
+            sources: &[SRC],
+            access: &ACCESS,
+            host_for: host::host_for,
+            buffers: &buffers,
         };
+        let bind = |entry: &'static str, grid| entries.dispatch(gpu, entry, grid);
         let per_element = [
             groups_for(s.width, 64),
             edges.min(65_535) as u32,

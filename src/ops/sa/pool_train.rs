@@ -5,7 +5,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
-use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Recorder};
+use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, Recorder, SharedBindings};
 
 const SRC: &str = include_str!("../../../shaders/sa_pool_train.wgsl");
 
@@ -87,15 +87,13 @@ impl MaxPoolTrain {
             t.dh.buffer(),
             &params,
         ];
-        let bind = |entry: &'static str, g: [u32; 3]| -> Result<Dispatch> {
-            let k = gpu.kernel(&KernelDesc::plain(
-                entry,
-                &[SRC],
-                &ACCESS,
-                host::host_for(entry),
-            ))?;
-            k.dispatch(gpu, entry, &buffers, g)
+        let entries = SharedBindings {
+            sources: &[SRC],
+            access: &ACCESS,
+            host_for: host::host_for,
+            buffers: &buffers,
         };
+        let bind = |entry: &'static str, grid| entries.dispatch(gpu, entry, grid);
         Ok(MaxPoolTrain {
             forward: bind("max_pool_argmax", grid(width, rows))?,
             backward: bind("max_pool_backward", grid(width, rows * slots))?,

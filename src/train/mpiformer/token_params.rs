@@ -61,17 +61,14 @@ impl TokenParams {
             &uniform,
         ];
         let grid = [crate::gpu::groups_for(d, 64), TOKEN_CONSTANT_ROWS as u32, 1];
-        let dispatch = |entry: &'static str| -> Result<Dispatch> {
-            gpu.kernel(&crate::gpu::KernelDesc::plain(
-                entry,
-                &[TOKEN_PARAMS],
-                &TOKEN_PARAMS_ACCESS,
-                token_params_host(entry),
-            ))?
-            .dispatch(gpu, entry, &buffers, grid)
+        let entries = crate::gpu::SharedBindings {
+            sources: &[TOKEN_PARAMS],
+            access: &TOKEN_PARAMS_ACCESS,
+            host_for: token_params_host,
+            buffers: &buffers,
         };
-        let pack = dispatch("pack_token_constants")?;
-        let unpack = dispatch("unpack_token_grads")?;
+        let pack = entries.dispatch(gpu, "pack_token_constants", grid)?;
+        let unpack = entries.dispatch(gpu, "unpack_token_grads", grid)?;
         Ok(TokenParams {
             params,
             grads,
