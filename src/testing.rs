@@ -183,20 +183,26 @@ pub fn assert_close(what: &str, got: &[f32], want: &[f32], tol: Tolerance) {
 /// robot points — every 4th of the robot's — and 256 obstacle points) to
 /// `dir/w.safetensors`, for end-to-end tests of the commands.
 pub fn tiny_weights_file(dir: &std::path::Path, seed: u64) -> std::path::PathBuf {
-    let config = crate::model::config::MpiFormerConfig {
+    let w = crate::model::weights::MpiFormerWeights::random(tiny_config(), &mut rng(seed))
+        .expect("a valid config");
+    let path = dir.join("w.safetensors");
+    std::fs::write(&path, w.to_safetensors().expect("serialisable"))
+        .expect("a writable test folder");
+    path
+}
+
+/// The tiny MπFormer: d 32, one layer (8 heads of 4), FF 64, 512 robot and
+/// 256 obstacle points — for tests of what runs around a model (files,
+/// loops, rollouts), not of the model itself.
+pub fn tiny_config() -> crate::model::config::MpiFormerConfig {
+    crate::model::config::MpiFormerConfig {
         d_model: 32,
         n_layers: 1,
         ff_width: 64,
         robot_points: 512,
         obstacle_points: 256,
         ..Default::default()
-    };
-    let w = crate::model::weights::MpiFormerWeights::random(config, &mut rng(seed))
-        .expect("a valid config");
-    let path = dir.join("w.safetensors");
-    std::fs::write(&path, w.to_safetensors().expect("serialisable"))
-        .expect("a writable test folder");
-    path
+    }
 }
 
 /// A safetensors fixture written by the PyTorch references in `tools/reference/`.
@@ -274,11 +280,29 @@ impl Fixture {
 pub fn slow_random_policy(path: &std::path::Path) -> crate::model::weights::MpiFormerWeights {
     use rand::SeedableRng;
     let robot = crate::robot::Robot::panda().unwrap();
-    let mut w = crate::model::weights::MpiFormerWeights::random(
+    let w = crate::model::weights::MpiFormerWeights::random(
         crate::demo::small_model(&robot).0,
         &mut rand_chacha::ChaCha8Rng::seed_from_u64(11),
     )
     .unwrap();
+    slowed(w, path)
+}
+
+/// `slow_random_policy` at the tiny size (`tiny_config`), seeded by `seed`.
+pub fn tiny_slow_random_policy(
+    path: &std::path::Path,
+    seed: u64,
+) -> crate::model::weights::MpiFormerWeights {
+    let w = crate::model::weights::MpiFormerWeights::random(tiny_config(), &mut rng(seed))
+        .expect("a valid config");
+    slowed(w, path)
+}
+
+/// `w` with its decoder scaled by 0.05, written to `path`.
+fn slowed(
+    mut w: crate::model::weights::MpiFormerWeights,
+    path: &std::path::Path,
+) -> crate::model::weights::MpiFormerWeights {
     for name in ["action_decoder.weight", "action_decoder.bias"] {
         let t = w.tensors.get_mut(name).expect("the decoder");
         t.data.iter_mut().for_each(|v| *v *= 0.05);

@@ -578,15 +578,43 @@ fn gen_writes_merges_and_splits_official_files() {
     assert!(!ok && text.contains("nope.hdf5"), "{text}");
 }
 
-/// A small expert file for the training commands, in `dir`.
+/// A small expert file for the training commands, in `dir` (the synthetic
+/// set, generated once per test binary).
 fn training_data(dir: &std::path::Path) -> std::path::PathBuf {
-    let robot = avoid_everything::robot::Robot::panda().unwrap();
     let data = dir.join("data.hdf5");
-    avoid_everything::bench::train::synthetic_data(&robot)
-        .unwrap()
-        .write(&data)
-        .unwrap();
+    common::synthetic_data().write(&data).unwrap();
     data
+}
+
+/// The tiny MπFormer as `avoid train` flags: d 32, one layer (8 heads of 4),
+/// FF 64, every 4th robot point (512) and 256 obstacle points, as
+/// `testing::tiny_weights_file`. The training tests test the command (its
+/// logs, checkpoints, resume, validation, lock and stop), not the model's
+/// size. `small = true` is still read and written back by
+/// `train_reads_a_toml_config_logs_json_and_validates`, and MπNets' `--small`
+/// is trained by `train_trains_mpinets_into_a_model_file_eval_loads`.
+const TINY_MODEL: [&str; 10] = [
+    "--d-model",
+    "32",
+    "--layers",
+    "1",
+    "--ff-width",
+    "64",
+    "--robot-points",
+    "512",
+    "--obstacle-points",
+    "256",
+];
+
+/// The same tiny MπFormer as the keys of a `--config` file.
+const TINY_MODEL_TOML: &str =
+    "d_model = 32\nlayers = 1\nff_width = 64\nrobot_points = 512\nobstacle_points = 256\n";
+
+/// `avoid train` on the tiny MπFormer ([`TINY_MODEL`]); the caller adds the rest.
+fn train_tiny() -> Command {
+    let mut c = avoid();
+    c.arg("train").args(TINY_MODEL);
+    c
 }
 
 #[test]
@@ -596,10 +624,8 @@ fn train_logs_checkpoints_and_resumes() {
     let data = training_data(&dir);
     let run = dir.join("run");
     let train = |steps: &str, extra: &[&str]| {
-        let out = avoid()
-            .args([
-                "train", "--small", "--batch", "2", "--steps", steps, "-q", "--data",
-            ])
+        let out = train_tiny()
+            .args(["--batch", "2", "--steps", steps, "-q", "--data"])
             .arg(&data)
             .arg("--out")
             .arg(&run)
@@ -627,10 +653,8 @@ fn train_logs_checkpoints_and_resumes() {
     // The resume is exact: an uninterrupted 3-step run logs the same losses
     // (up to the last bits of the GPU's scatter adds).
     let straight = dir.join("straight");
-    let out = avoid()
-        .args([
-            "train", "--small", "--batch", "2", "--steps", "3", "-q", "--data",
-        ])
+    let out = train_tiny()
+        .args(["--batch", "2", "--steps", "3", "-q", "--data"])
         .arg(&data)
         .arg("--out")
         .arg(&straight)
@@ -665,16 +689,15 @@ fn an_interrupted_training_writes_a_checkpoint() {
     let dir = dir_tmp.path().to_path_buf();
     let data = training_data(&dir);
     let run = dir.join("run");
-    let child = avoid()
+    // Far more steps than can run before the signal, even on a fast GPU.
+    let child = train_tiny()
         .args([
-            "train",
-            "--small",
             "--batch",
             "2",
             "--steps",
-            "1000",
+            "1000000",
             "--checkpoint-every",
-            "1000",
+            "1000000",
             "-q",
             "--data",
         ])
@@ -689,7 +712,7 @@ fn an_interrupted_training_writes_a_checkpoint() {
     let began = std::time::Instant::now();
     while std::fs::read_to_string(&log).map_or(0, |l| l.lines().count()) < 2 {
         assert!(began.elapsed().as_secs() < 300, "no step logged");
-        std::thread::sleep(std::time::Duration::from_millis(200));
+        std::thread::sleep(std::time::Duration::from_millis(50));
     }
     let status = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
@@ -704,7 +727,7 @@ fn an_interrupted_training_writes_a_checkpoint() {
     );
     assert!(run.join("weights.safetensors").exists() && run.join("optimizer.safetensors").exists());
     let steps = std::fs::read_to_string(&log).unwrap().lines().count() - 1;
-    assert!((1..1000).contains(&steps), "{steps} steps");
+    assert!((1..1000000).contains(&steps), "{steps} steps");
 }
 
 #[test]
@@ -728,11 +751,16 @@ fn train_reads_a_toml_config_logs_json_and_validates() {
         .save(&dir.join("val.json"))
         .unwrap();
     // Paths relative to the file; steps from the file are overridden by the flag.
+    // `small = true` is read and written back (asserted below); the tiny
+    // model's keys override its sizes, as the flags do.
     let config = dir.join("train.toml");
     std::fs::write(
         &config,
-        "data = \"data.hdf5\"\nout = \"run\"\nsmall = true\nbatch = 2\nsteps = 5\n\
-         dropout = 0.1\nval_problems = \"val.json\"\nval_every = 0\nval_count = 1\n",
+        format!(
+            "data = \"data.hdf5\"\nout = \"run\"\nsmall = true\nbatch = 2\nsteps = 5\n\
+             dropout = 0.1\nval_problems = \"val.json\"\nval_every = 0\nval_count = 1\n\
+             {TINY_MODEL_TOML}"
+        ),
     )
     .unwrap();
     let out = avoid()
@@ -794,8 +822,22 @@ fn train_trains_mpinets_into_a_model_file_eval_loads() {
     let data = training_data(&dir);
     let run = dir.join("run");
     let out = avoid()
+        // --small picks MπNets' small widths (its only size flag); the point
+        // flags shrink its clouds to the tiny MπFormer's.
         .args([
-            "train", "--model", "mpinets", "--small", "--batch", "2", "--steps", "2", "-q",
+            "train",
+            "--model",
+            "mpinets",
+            "--small",
+            "--robot-points",
+            "512",
+            "--obstacle-points",
+            "256",
+            "--batch",
+            "2",
+            "--steps",
+            "2",
+            "-q",
             "--data",
         ])
         .arg(&data)
@@ -827,10 +869,8 @@ fn a_run_directory_in_use_is_refused_and_a_dead_runs_lock_is_not() {
     std::fs::create_dir_all(&run).unwrap();
     std::fs::write(run.join(".lock"), "12345\n").unwrap();
     let train = || {
-        avoid()
-            .args([
-                "train", "--small", "--batch", "2", "--steps", "1", "-q", "--data",
-            ])
+        train_tiny()
+            .args(["--batch", "2", "--steps", "1", "-q", "--data"])
             .arg(&data)
             .arg("--out")
             .arg(&run)

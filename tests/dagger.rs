@@ -7,7 +7,6 @@
 
 mod common;
 
-use avoid_everything::bench::train::synthetic_data;
 use avoid_everything::data::expert::ExpertSet;
 use avoid_everything::plan::expert::{ExpertOptions, Planner};
 use avoid_everything::plan::validity::{Validity, CONSERVATIVE_BUFFER_M, PLANNING_BUFFER_M};
@@ -35,16 +34,20 @@ fn dagger_aggregates_valid_demonstrations() {
     let dir = dir_tmp.path().to_path_buf();
     let robot = Robot::panda().unwrap();
     let data = dir.join("data.hdf5");
-    synthetic_data(&robot).unwrap().write(&data).unwrap();
+    common::synthetic_data().write(&data).unwrap();
     // As stored (f32).
     let original = ExpertSet::read(&data, &robot).unwrap();
     let init = dir.join("init.safetensors");
-    testing::slow_random_policy(&init);
+    // The tiny model: what is tested is the round (collide, relabel,
+    // aggregate, train), not the network's size.
+    testing::tiny_slow_random_policy(&init, 11);
     let opts = DaggerOptions {
         data,
         out: dir.join("run"),
         init,
         rounds: 1,
+        // Four (three collide with this seed): two would do on the host
+        // (one collides), too thin a margin for a GPU's rounding.
         problems_per_round: 4,
         states_per_trajectory: 3,
         steps_per_round: 1,
@@ -106,7 +109,7 @@ fn dagger_aggregates_valid_demonstrations() {
 #[test]
 fn the_conservative_expert_drops_states_within_2_cm() {
     let robot = Robot::panda().unwrap();
-    let set = synthetic_data(&robot).unwrap();
+    let set = common::synthetic_data();
     // A start valid for the 5 mm expert but within 2 cm of its scene.
     let (p, state) = set
         .trajectories

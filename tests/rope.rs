@@ -4,7 +4,6 @@
 
 mod common;
 
-use avoid_everything::bench::train::synthetic_data;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::Robot;
 use avoid_everything::rollout::correct::CorrectOptions;
@@ -18,9 +17,11 @@ fn rope_corrects_collisions_and_updates_on_mixed_batches() {
     let dir = dir_tmp.path().to_path_buf();
     let robot = Robot::panda().unwrap();
     let data = dir.join("data.hdf5");
-    synthetic_data(&robot).unwrap().write(&data).unwrap();
+    common::synthetic_data().write(&data).unwrap();
     let init = dir.join("init.safetensors");
-    let w0 = testing::slow_random_policy(&init);
+    // The tiny model: what is tested is the loop (collide, correct, update
+    // on mixed batches), not the network's size.
+    let w0 = testing::tiny_slow_random_policy(&init, 11);
     let opts = RopeOptions {
         data,
         out: dir.join("run"),
@@ -29,7 +30,8 @@ fn rope_corrects_collisions_and_updates_on_mixed_batches() {
         max_iterations: 12,
         batch: 4,
         ratio: 0.5,
-        rollout_steps: 50,
+        // ROPE's 50 would do too: this policy's collisions come sooner.
+        rollout_steps: 20,
         correct: CorrectOptions::default(),
         adamw: RopeOptions::rope_adamw(),
         dropout: 0.1,

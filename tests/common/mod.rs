@@ -51,3 +51,16 @@ impl Drop for TempDir {
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }
+
+/// `bench::train::synthetic_data` (two cubby and two tabletop problems, ten
+/// states each), made once per test binary: generating its problems (IK and
+/// collision checks) is most of a short training test's time, and it is
+/// seeded, so every test gets the same set either way.
+pub fn synthetic_data() -> &'static avoid_everything::data::expert::ExpertSet {
+    static SET: std::sync::OnceLock<avoid_everything::data::expert::ExpertSet> =
+        std::sync::OnceLock::new();
+    SET.get_or_init(|| {
+        let robot = avoid_everything::robot::Robot::panda().expect("the Panda");
+        avoid_everything::bench::train::synthetic_data(&robot).expect("the synthetic set")
+    })
+}
