@@ -102,8 +102,8 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&Shape)) -> Resul
         let mut rng = crate::testing::rng(1000 + i as u64);
         let a = crate::testing::uniform(&mut rng, s.m * s.k, -1.0, 1.0);
         let b = crate::testing::uniform(&mut rng, s.k * s.n, -1.0, 1.0);
-        let (want, cpu_s) = time_cpu_gemm(s, &a, &b, reps, cpu_sgemm);
-        let (_, mm_s) = time_cpu_gemm(s, &a, &b, reps, matrixmultiply_sgemm);
+        let (want, cpu_s) = time_cpu_gemm(s, &a, &b, reps, CPU_SGEMM);
+        let (_, mm_s) = time_cpu_gemm(s, &a, &b, reps, MATRIXMULTIPLY_SGEMM);
         let spec = GemmSpec::new(s.m, s.k, s.n);
         let variants: &[GemmVariant] = if spec.fits_vec4() {
             &[GemmVariant::Vec4, GemmVariant::Strided]
@@ -169,22 +169,33 @@ fn time_gpu(
     Ok((gpu.read(&gc)?, times.wall_s, times.kernel_s()))
 }
 
-fn time_cpu_gemm(
-    s: &Shape,
-    a: &[f32],
-    b: &[f32],
-    reps: usize,
-    product: fn(&Shape, &[f32], &[f32], &mut [f32]),
-) -> (Vec<f32>, f64) {
+/// An sgemm-shaped product (both libraries share matrixmultiply's signature).
+type Sgemm = unsafe fn(
+    usize,
+    usize,
+    usize,
+    f32,
+    *const f32,
+    isize,
+    isize,
+    *const f32,
+    isize,
+    isize,
+    f32,
+    *mut f32,
+    isize,
+    isize,
+);
+
+/// The host GEMM's library (the `gemm` crate) and the one it replaced.
+const CPU_SGEMM: Sgemm = crate::gpu::gemm::cpu_sgemm::sgemm;
+const MATRIXMULTIPLY_SGEMM: Sgemm = matrixmultiply::sgemm;
+
+fn time_cpu_gemm(s: &Shape, a: &[f32], b: &[f32], reps: usize, sgemm: Sgemm) -> (Vec<f32>, f64) {
     let mut c = vec![0.0f32; s.m * s.n];
-    let t = time_cpu(reps, || product(s, a, b, &mut c));
-    (c, t)
-}
-
-fn cpu_sgemm(s: &Shape, a: &[f32], b: &[f32], c: &mut [f32]) {
     // SAFETY: a, b and c are row-major M×K, K×N and M×N slices of exactly those sizes.
-    unsafe {
-        crate::gpu::gemm::cpu_sgemm::sgemm(
+    let t = time_cpu(reps, || unsafe {
+        sgemm(
             s.m,
             s.k,
             s.n,
@@ -199,30 +210,9 @@ fn cpu_sgemm(s: &Shape, a: &[f32], b: &[f32], c: &mut [f32]) {
             c.as_mut_ptr(),
             s.n as isize,
             1,
-        );
-    }
-}
-
-fn matrixmultiply_sgemm(s: &Shape, a: &[f32], b: &[f32], c: &mut [f32]) {
-    // SAFETY: as `cpu_sgemm`.
-    unsafe {
-        matrixmultiply::sgemm(
-            s.m,
-            s.k,
-            s.n,
-            1.0,
-            a.as_ptr(),
-            s.k as isize,
-            1,
-            b.as_ptr(),
-            s.n as isize,
-            1,
-            0.0,
-            c.as_mut_ptr(),
-            s.n as isize,
-            1,
-        );
-    }
+        )
+    });
+    (c, t)
 }
 
 impl fmt::Display for Report {

@@ -43,6 +43,20 @@ impl Default for MpiFormerConfig {
 }
 
 impl MpiFormerConfig {
+    /// The sampling its SA layers run on (torch_cluster's FPS, ball query
+    /// at the SA radii), for a batch of `batch` clouds.
+    pub fn sampling_shape(&self, batch: usize) -> crate::model::sampling::SamplingShape {
+        crate::model::sampling::SamplingShape {
+            batch,
+            n: self.points(),
+            ratio: self.sa_ratio,
+            counts: None,
+            rule: crate::model::fps::FpsRule::TorchCluster,
+            radii: self.sa_radii.to_vec(),
+            max_neighbours: self.max_neighbours,
+        }
+    }
+
     /// A small model for tests: d 64, 2 layers, 8 heads of 8, a 800-point cloud.
     pub fn small() -> Self {
         MpiFormerConfig {

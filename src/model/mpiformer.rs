@@ -12,9 +12,8 @@ use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec, Operand};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::config::MpiFormerConfig;
-use crate::model::fps::FpsRule;
 use crate::model::sa::SaLayer;
-use crate::model::sampling::{Sampling, SamplingShape};
+use crate::model::sampling::Sampling;
 use crate::model::weights::MpiFormerWeights;
 use crate::ops::attention::{attention, AttnShape};
 use crate::ops::layernorm::{self, Rows, LN_EPS};
@@ -127,19 +126,7 @@ impl MpiFormer {
             &feats,
         )?)];
 
-        let sampling = Sampling::new(
-            gpu,
-            &cloud,
-            &SamplingShape {
-                batch,
-                n,
-                ratio: c.sa_ratio,
-                counts: None,
-                rule: FpsRule::TorchCluster,
-                radii: c.sa_radii.to_vec(),
-                max_neighbours: c.max_neighbours,
-            },
-        )?;
+        let sampling = Sampling::new(gpu, &cloud, &c.sampling_shape(batch))?;
         steps.push(Step::Sampling);
         let mut sa: Vec<SaLayer> = Vec::new();
         for i in 0..3 {

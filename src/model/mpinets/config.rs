@@ -25,6 +25,22 @@ pub struct MpiNetsConfig {
     pub decoder: Vec<usize>,
 }
 
+impl MpiNetsConfig {
+    /// The sampling its SA layers run on (pointnet2_ops' FPS at the fixed
+    /// centre counts, ball query at the SA radii), for `batch` clouds.
+    pub fn sampling_shape(&self, batch: usize) -> crate::model::sampling::SamplingShape {
+        crate::model::sampling::SamplingShape {
+            batch,
+            n: self.points(),
+            ratio: 0.25,
+            counts: Some(self.sa_centres.to_vec()),
+            rule: crate::model::fps::FpsRule::Pointnet2,
+            radii: self.sa_radii.to_vec(),
+            max_neighbours: self.max_neighbours,
+        }
+    }
+}
+
 impl Default for MpiNetsConfig {
     /// The paper's model: 2048 / 4096 / 128 points, 19.1 M parameters.
     fn default() -> Self {

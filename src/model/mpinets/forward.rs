@@ -10,11 +10,10 @@
 use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec, Operand};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
-use crate::model::fps::FpsRule;
 use crate::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
 use crate::model::net::{CloudLayout, PolicyNet};
 use crate::model::sa::{Linear, SaGeometry, SaLayer, SaSpec};
-use crate::model::sampling::{Sampling, SamplingShape};
+use crate::model::sampling::Sampling;
 use crate::ops::groupnorm::{group_norm, GroupNormShape};
 use crate::robot::{JointLimits, Robot};
 
@@ -76,19 +75,7 @@ impl MpiNets {
         let n = c.points();
         let cloud = gpu.zeros::<f32>("cloud", &[batch, n, 4]);
         let q = gpu.zeros::<f32>("q", &[batch, 7]);
-        let sampling = Sampling::new(
-            gpu,
-            &cloud,
-            &SamplingShape {
-                batch,
-                n,
-                ratio: 0.25,
-                counts: Some(c.sa_centres.to_vec()),
-                rule: FpsRule::Pointnet2,
-                radii: c.sa_radii.to_vec(),
-                max_neighbours: c.max_neighbours,
-            },
-        )?;
+        let sampling = Sampling::new(gpu, &cloud, &c.sampling_shape(batch))?;
         let mut steps = vec![Step::Sampling];
         let convs = |i: usize| [0, 1, 2].map(|l| w.conv(i, l));
         let mut sa: Vec<SaLayer> = Vec::new();

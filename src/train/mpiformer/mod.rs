@@ -26,8 +26,7 @@ pub use official::Which;
 use crate::error::{Error, Result};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::config::MpiFormerConfig;
-use crate::model::fps::FpsRule;
-use crate::model::sampling::{Sampling, SamplingShape};
+use crate::model::sampling::Sampling;
 use crate::model::weights::MpiFormerWeights;
 use crate::ops::dropout::site_seed;
 use crate::ops::tokens::backward::{EmbeddingBackward, FeatureGrads, TokenGrads};
@@ -104,19 +103,7 @@ impl MpiFormerTrain {
             c.robot_points,
             &feats,
         )?;
-        let sampling = Sampling::new(
-            gpu,
-            &cloud,
-            &SamplingShape {
-                batch,
-                n,
-                ratio: c.sa_ratio,
-                counts: None,
-                rule: FpsRule::TorchCluster,
-                radii: c.sa_radii.to_vec(),
-                max_neighbours: c.max_neighbours,
-            },
-        )?;
+        let sampling = Sampling::new(gpu, &cloud, &c.sampling_shape(batch))?;
         let (sa, counts) = sa_layers(gpu, w, batch, &sampling, &cloud, &feats)?;
 
         let tokens = TokenParams::new(gpu, w)?;

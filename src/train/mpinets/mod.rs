@@ -20,9 +20,8 @@ mod points;
 
 use crate::error::{Error, Result};
 use crate::gpu::{Gpu, GpuTensor, Recorder};
-use crate::model::fps::FpsRule;
 use crate::model::mpinets::{MpiNetsConfig, MpiNetsWeights};
-use crate::model::sampling::{Sampling, SamplingShape};
+use crate::model::sampling::Sampling;
 use crate::train::sa::SaLayerTrain;
 use official::{Official, Registry};
 
@@ -66,19 +65,7 @@ impl MpiNetsTrain {
         let n = c.points();
         let cloud = gpu.zeros::<f32>("train cloud", &[batch, n, 4]);
         let q = gpu.zeros::<f32>("train q", &[batch, 7]);
-        let sampling = Sampling::new(
-            gpu,
-            &cloud,
-            &SamplingShape {
-                batch,
-                n,
-                ratio: 0.25,
-                counts: Some(c.sa_centres.to_vec()),
-                rule: FpsRule::Pointnet2,
-                radii: c.sa_radii.to_vec(),
-                max_neighbours: c.max_neighbours,
-            },
-        )?;
+        let sampling = Sampling::new(gpu, &cloud, &c.sampling_shape(batch))?;
         let prepared = points::prepare(gpu, &c, batch, &cloud, &sampling)?;
         let mut reg = Registry {
             gpu,
