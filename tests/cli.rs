@@ -394,8 +394,8 @@ fn scene_depth_writes_what_the_camera_saw() {
 /// Runs `avoid bench <which> -q <args> --json <tmp>`, asserts it succeeded, and
 /// returns its stdout and the JSON it wrote.
 fn bench(which: &str, args: &[&str]) -> (String, serde_json::Value) {
-    let json =
-        std::env::temp_dir().join(format!("avoid-bench-{which}-{}.json", std::process::id()));
+    let dir = common::TempDir::new(&format!("bench-{which}"));
+    let json = dir.join("report.json");
     let out = avoid()
         .args(["bench", which, "-q"])
         .args(args)
@@ -410,7 +410,6 @@ fn bench(which: &str, args: &[&str]) -> (String, serde_json::Value) {
         String::from_utf8_lossy(&out.stderr)
     );
     let report = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    std::fs::remove_file(&json).ok();
     (stdout, report)
 }
 

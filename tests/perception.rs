@@ -330,10 +330,10 @@ fn a_real_frame_loses_the_robot_by_its_geometry() {
             )
             .unwrap()
             .remove(0);
-        let path = std::env::temp_dir().join(format!("avoid-depth-{}.png", std::process::id()));
+        let dir = common::TempDir::new("depth-png");
+        let path = dir.join("depth.png");
         save_depth_png(&rendered.depth, k.width, k.height, &path).unwrap();
         let depth = load_depth(&path, &k).unwrap();
-        std::fs::remove_file(&path).ok();
         for (a, b) in depth.iter().zip(&rendered.depth) {
             assert!(
                 (a - b).abs() <= 0.0005 + 1e-6,
