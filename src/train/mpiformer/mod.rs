@@ -1,7 +1,7 @@
 //! MπFormer for training: the whole forward with its activations kept and
 //! the whole backward, from the training pieces (`train::sa`,
-//! `train::encoder`, the embedding and LayerNorm backwards), dropout off.
-//! BatchNorms use batch statistics, every encoder layer runs on all tokens,
+//! `train::encoder`, the embedding and LayerNorm backwards), with the
+//! transformer's dropout at the rate given. BatchNorms use batch statistics, every encoder layer runs on all tokens,
 //! and nothing is folded. `gradients` (official.rs) reads every parameter's
 //! gradient back under its official name and layout, for the PyTorch parity
 //! check and the optimiser.
