@@ -71,13 +71,20 @@ pub(crate) unsafe fn sgemm(
 
 #[cfg(test)]
 mod tests {
+    use rand::{Rng, SeedableRng};
+
     use super::sgemm;
+
+    /// Seeded values in [−1, 1) (gpu/ sits below `testing`, so its own).
+    fn uniform(rng: &mut rand_chacha::ChaCha8Rng, n: usize) -> Vec<f32> {
+        (0..n).map(|_| rng.random_range(-1.0..1.0)).collect()
+    }
 
     /// Against a plain triple loop in f64, over transposed, strided and
     /// accumulating views, K = 0 included.
     #[test]
     fn matches_a_triple_loop_on_strided_views() {
-        let mut rng = crate::testing::rng(7);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         for &(m, k, n, ta, tb, beta) in &[
             (1, 5, 3, false, false, 0.0),
             (7, 0, 4, false, true, 0.5),
@@ -85,9 +92,9 @@ mod tests {
             (100, 64, 70, true, true, 0.0),
             (3, 300, 129, false, false, -2.0),
         ] {
-            let a = crate::testing::uniform(&mut rng, m * k, -1.0, 1.0);
-            let b = crate::testing::uniform(&mut rng, k * n, -1.0, 1.0);
-            let c0 = crate::testing::uniform(&mut rng, m * n * 2, -1.0, 1.0);
+            let a = uniform(&mut rng, m * k);
+            let b = uniform(&mut rng, k * n);
+            let c0 = uniform(&mut rng, m * n * 2);
             // A stored transposed when ta (k × m), B when tb (n × k); C with
             // a row stride of 2n (every other row-block left alone).
             let (a_rs, a_cs) = if ta { (1, m) } else { (k, 1) };
