@@ -55,9 +55,9 @@ pub const DEFAULT_WEIGHTS: &[u8] = include_bytes!("../assets/weights/default.saf
 
 /// What the shipped default model is today (its card, assets/weights/README.md, has the numbers).
 pub const DEFAULT_STATUS: &str =
-    "NOTE: the default model (5000 pretraining steps of a d 128, 4-layer MπFormer \
+    "NOTE: the default model (8800 training steps of a d 128, 4-layer MπFormer \
 on 2 CPU cores) does not reach targets yet: 0 % RSR on 128 held-out problems, where it ends 22 cm \
-(tabletop) and 56 cm (cubby) from the target on average (untrained: 138 and 151 cm). \
+(tabletop) and 44 cm (cubby) from the target on average (untrained: 138 and 151 cm). \
 See assets/weights/README.md.";
 
 /// The shipped default model's weights.
