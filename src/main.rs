@@ -455,7 +455,7 @@ enum RobotCommand {
     Points {
         #[arg(long, default_value = "assets/panda/points.safetensors")]
         out: PathBuf,
-        /// Seed (default: the one in robot.json, which made the shipped file).
+        /// Seed (default: the one in robot.toml, which made the shipped file).
         #[arg(long)]
         seed: Option<u64>,
     },

@@ -33,7 +33,7 @@ fn vars_of(robot: &Robot, q: &[f32]) -> Vec<f32> {
     q.chunks(7)
         .flat_map(|c| {
             let mut v = c.to_vec();
-            v.push(robot.finger_opening as f32);
+            v.extend(robot.locked.iter().map(|&l| l as f32));
             v
         })
         .collect()

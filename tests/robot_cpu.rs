@@ -166,6 +166,22 @@ fn sphere_model_counts() {
         .iter()
         .any(|&(a, b)| (a, b) == (l7, hand) || (a, b) == (hand, l7)));
     assert!(pair_links.iter().any(|&(a, b)| (a, b) == (l6, hand)));
+    // spec-world 1.10: a pair is tested exactly when its links are at least two
+    // apart in the order link0, …, link7, hand.
+    let order: Vec<usize> = (0..8)
+        .map(|i| r.chain.frame(&format!("panda_link{i}")).unwrap())
+        .chain([hand])
+        .collect();
+    let id = |f: usize| order.iter().position(|&o| o == f).unwrap();
+    let mut expected = Vec::new();
+    for i in 0..s.len() {
+        for j in i + 1..s.len() {
+            if id(s[i].frame).abs_diff(id(s[j].frame)) >= 2 {
+                expected.push((i as u32, j as u32));
+            }
+        }
+    }
+    assert_eq!(r.spheres.self_pairs, expected);
     // The neutral pose is free of self-collision.
     let f = r.fk(&r.neutral).unwrap();
     let world = |i: u32| f[s[i as usize].frame].transform_point3(s[i as usize].centre);

@@ -45,7 +45,7 @@ fn corrupted_weight_files_and_observations_never_panic_or_give_nan() {
 #[test]
 fn corrupted_robot_files_never_panic_or_give_nan() {
     let reports = fuzz_targets(
-        &["point sets", "URDF", "robot.json", "spheres.json"],
+        &["point sets", "URDF", "robot.toml", "spheres.yml"],
         150,
         112,
     );

@@ -59,7 +59,7 @@ pub struct TargetReport {
 
 /// Every loader of a user-facing file format: weights of both models, an
 /// observation through a whole forward, the robot's point sets, URDF,
-/// robot.json, spheres.json, problems.json, official HDF5 (inference and
+/// robot.toml, spheres.yml, problems.json, official HDF5 (inference and
 /// training layouts), depth PNG and safetensors, camera JSON, TOML settings.
 pub fn targets(gpu: &Gpu) -> Result<Vec<Target<'_>>> {
     let mut t = Vec::new();
@@ -108,11 +108,11 @@ pub fn targets(gpu: &Gpu) -> Result<Vec<Target<'_>>> {
             Ok(Vec::new())
         }),
     ));
-    for (name, which) in [("URDF", 0), ("robot.json", 1), ("spheres.json", 2)] {
+    for (name, which) in [("URDF", 0), ("robot.toml", 1), ("spheres.yml", 2)] {
         let good = match which {
             0 => files.urdf.clone(),
-            1 => files.robot_json.clone(),
-            _ => files.spheres_json.clone(),
+            1 => files.robot_toml.clone(),
+            _ => files.collision_spheres.clone(),
         };
         t.push(Target::new(
             name,
@@ -123,8 +123,8 @@ pub fn targets(gpu: &Gpu) -> Result<Vec<Target<'_>>> {
                 let mut f = RobotFiles::panda();
                 match which {
                     0 => f.urdf = text,
-                    1 => f.robot_json = text,
-                    _ => f.spheres_json = text,
+                    1 => f.robot_toml = text,
+                    _ => f.collision_spheres = text,
                 }
                 // FK of the loaded robot at its neutral pose: a file that
                 // loads must give finite frames.

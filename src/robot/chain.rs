@@ -73,10 +73,7 @@ impl Chain {
     /// Reads a URDF. `base` names the root link; `variables` the actuated joints
     /// in configuration order. Any other movable joint must mimic one of them.
     pub fn from_urdf(text: &str, base: &str, variables: &[String]) -> Result<Chain> {
-        let urdf = urdf_rs::read_from_string(text).map_err(|e| Error::Format {
-            what: "URDF".into(),
-            message: e.to_string(),
-        })?;
+        let urdf = parse(text)?;
         let frames: Vec<String> = urdf.links.iter().map(|l| l.name.clone()).collect();
         let frame = |name: &str| -> Result<usize> {
             frames
@@ -94,11 +91,20 @@ impl Chain {
             });
         }
         for v in variables {
-            if !urdf.joints.iter().any(|j| &j.name == v) {
-                return Err(Error::Format {
-                    what: "URDF".into(),
-                    message: format!("actuated joint {v:?} not found"),
-                });
+            match urdf.joints.iter().find(|j| &j.name == v) {
+                None => {
+                    return Err(Error::Format {
+                        what: "URDF".into(),
+                        message: format!("actuated joint {v:?} not found"),
+                    })
+                }
+                Some(j) if matches!(j.joint_type, urdf_rs::JointType::Fixed) => {
+                    return Err(Error::Format {
+                        what: "URDF".into(),
+                        message: format!("actuated joint {v:?} is a fixed joint"),
+                    })
+                }
+                Some(_) => {}
             }
         }
 
@@ -188,6 +194,44 @@ impl Chain {
         })
     }
 
+    /// The URDF's root: its one link that is no joint's child.
+    pub fn urdf_root(text: &str) -> Result<String> {
+        let urdf = parse(text)?;
+        let roots: Vec<&str> = urdf
+            .links
+            .iter()
+            .map(|l| l.name.as_str())
+            .filter(|l| !urdf.joints.iter().any(|j| j.child.link == *l))
+            .collect();
+        match roots[..] {
+            [root] => Ok(root.to_string()),
+            _ => Err(Error::Format {
+                what: "URDF".into(),
+                message: format!("expected one root link, found {roots:?}; name base_link"),
+            }),
+        }
+    }
+
+    /// The movable joints that mimic no other, depth-first from `base`: a
+    /// robot's actuated joints when its config does not list them.
+    pub fn free_joints(text: &str, base: &str) -> Result<Vec<String>> {
+        let urdf = parse(text)?;
+        let free: Vec<String> = urdf
+            .joints
+            .iter()
+            .filter(|j| j.mimic.is_none())
+            .filter(|j| !matches!(j.joint_type, urdf_rs::JointType::Fixed))
+            .map(|j| j.name.clone())
+            .collect();
+        let chain = Chain::from_urdf(text, base, &free)?;
+        Ok(chain
+            .joints
+            .iter()
+            .filter(|j| free.contains(&j.name))
+            .map(|j| j.name.clone())
+            .collect())
+    }
+
     pub fn frame(&self, name: &str) -> Result<usize> {
         self.frames
             .iter()
@@ -232,6 +276,13 @@ impl Chain {
         }
         poses
     }
+}
+
+fn parse(text: &str) -> Result<urdf_rs::Robot> {
+    urdf_rs::read_from_string(text).map_err(|e| Error::Format {
+        what: "URDF".into(),
+        message: e.to_string(),
+    })
 }
 
 /// Joints in depth-first order from `base`; errors on a link with two parents.

@@ -2,6 +2,8 @@
 //! sphere model, point sets, CPU FK, and batched FK on the GPU.
 
 pub mod chain;
+pub mod config;
+pub mod curobo;
 pub mod ik;
 pub mod kinematics;
 pub mod limits;

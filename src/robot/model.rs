@@ -1,48 +1,28 @@
 //! `Robot`: the arm as data — chain (URDF), limits, sphere model, point sets —
 //! and CPU forward kinematics (f64), the reference for the GPU kernels.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use glam::DMat4;
 
 use crate::error::{Error, Result};
 use crate::robot::chain::Chain;
+use crate::robot::config::{share_by_weight, LinkCounts, RobotConfig, DEFAULT_ACCELERATION};
 use crate::robot::limits::JointLimits;
 use crate::robot::points::{sample_set, PointSets};
-use crate::robot::spheres::SphereModel;
+use crate::robot::spheres::{parse_sphere_file, SelfCollisionRules, SphereModel};
 
-#[derive(Clone, Debug, serde::Deserialize)]
-struct PointSetsConfig {
-    file: String,
-    seed: u64,
-    robot: Vec<(String, usize)>,
-    loss_source: Vec<(String, usize)>,
-    gripper: Vec<(String, usize)>,
-    loss_exclude_links: Vec<String>,
-}
-
-#[derive(Clone, Debug, serde::Deserialize)]
-struct RobotConfig {
-    urdf: String,
-    base_link: String,
-    arm_joints: Vec<String>,
-    finger_joints: Vec<String>,
-    finger_opening: f64,
-    target_frame: String,
-    frames: Vec<String>,
-    gripper_root: String,
-    real_limits: Vec<[f64; 2]>,
-    planning_limit_scale: f64,
-    acceleration_limits: Vec<f64>,
-    neutral: Vec<f64>,
-    point_sets: PointSetsConfig,
-}
-
-/// Where a robot's files come from: embedded in the binary, or a folder.
+/// A robot's files as text: its `robot.toml`, the URDF, the sphere files and
+/// (optionally) cached point sets. Embedded in the binary, read from a
+/// folder, or converted from a cuRobo robot config.
+#[derive(Clone, Debug)]
 pub struct RobotFiles {
-    pub robot_json: String,
+    pub robot_toml: String,
     pub urdf: String,
-    pub spheres_json: String,
+    /// Scene-collision spheres (cuRobo sphere-file YAML).
+    pub collision_spheres: String,
+    /// Self-collision spheres, when robot.toml names a separate file.
+    pub self_spheres: Option<String>,
     /// `None`: sample the point sets from the sphere model.
     pub points: Option<Vec<u8>>,
 }
@@ -51,54 +31,100 @@ impl RobotFiles {
     /// The Panda of `assets/panda/`, compiled into the binary.
     pub fn panda() -> Self {
         RobotFiles {
-            robot_json: include_str!("../../assets/panda/robot.json").into(),
+            robot_toml: include_str!("../../assets/panda/robot.toml").into(),
             urdf: include_str!("../../assets/panda/panda.urdf").into(),
-            spheres_json: include_str!("../../assets/panda/spheres.json").into(),
+            collision_spheres: include_str!("../../assets/panda/spheres.yml").into(),
+            self_spheres: Some(include_str!("../../assets/panda/self_spheres.yml").into()),
             points: Some(include_bytes!("../../assets/panda/points.safetensors").to_vec()),
         }
     }
 
-    /// A robot folder laid out like `assets/panda/` (robot.json names the rest).
+    /// A robot folder laid out like `assets/panda/` (robot.toml names the rest).
     pub fn from_dir(dir: &Path) -> Result<Self> {
-        let read = |name: &str| {
-            std::fs::read_to_string(dir.join(name)).map_err(|e| Error::io(dir.join(name), e))
-        };
-        let robot_json = read("robot.json")?;
-        let config: RobotConfig = parse_config(&robot_json)?;
-        let points_path = dir.join(&config.point_sets.file);
+        let path = dir.join("robot.toml");
+        if !path.exists() {
+            return Err(Error::invalid(
+                "--robot",
+                format!(
+                    "{} has no robot.toml (a robot is a folder with robot.toml, or a cuRobo .yml)",
+                    dir.display()
+                ),
+            ));
+        }
+        let text = read_text(&path)?;
+        let config = RobotConfig::parse(&text, &path.display().to_string())?;
+        Self::from_config(dir, text, &config)
+    }
+
+    /// The files `config` names, relative to `dir`.
+    pub(crate) fn from_config(
+        dir: &Path,
+        robot_toml: String,
+        config: &RobotConfig,
+    ) -> Result<Self> {
+        let points_path = dir.join(&config.points.file);
         let points = if points_path.exists() {
             Some(std::fs::read(&points_path).map_err(|e| Error::io(&points_path, e))?)
         } else {
             None
         };
         Ok(RobotFiles {
-            urdf: read(&config.urdf)?,
-            spheres_json: read("spheres.json")?,
-            robot_json,
+            urdf: read_text(&dir.join(&config.urdf))?,
+            collision_spheres: read_text(&dir.join(&config.collision_spheres))?,
+            self_spheres: match &config.self_collision_spheres {
+                Some(f) => Some(read_text(&dir.join(f))?),
+                None => None,
+            },
+            robot_toml,
             points,
         })
     }
+
+    /// `--robot PATH`: a folder with robot.toml, or a cuRobo robot config (.yml / .yaml).
+    pub fn load(path: &Path) -> Result<Self> {
+        if path.is_dir() {
+            return Self::from_dir(path);
+        }
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("yml" | "yaml") => crate::robot::curobo::files_from_curobo(path),
+            Some("toml") => {
+                let text = read_text(path)?;
+                let config = RobotConfig::parse(&text, &path.display().to_string())?;
+                Self::from_config(path.parent().unwrap_or(Path::new(".")), text, &config)
+            }
+            _ if !path.exists() => Err(Error::io(
+                path,
+                std::io::Error::new(std::io::ErrorKind::NotFound, "no such robot folder or file"),
+            )),
+            _ => Err(Error::invalid(
+                "--robot",
+                format!(
+                    "{}: expected a folder with robot.toml, a robot.toml or a cuRobo .yml",
+                    path.display()
+                ),
+            )),
+        }
+    }
 }
 
-fn parse_config(text: &str) -> Result<RobotConfig> {
-    serde_json::from_str(text).map_err(|e| Error::Format {
-        what: "robot.json".into(),
-        message: e.to_string(),
-    })
+pub(crate) fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| Error::io(PathBuf::from(path), e))
 }
 
 #[derive(Clone, Debug)]
 pub struct Robot {
     pub chain: Chain,
     pub base: usize,
-    /// The reaching frame (`right_gripper`).
+    /// The reaching frame (the Panda's `right_gripper`).
     pub target_frame: usize,
-    /// The frames reported by FK, in the official order (robofin's 14 arm links).
+    /// The frames reported by FK, in order (the Panda's: robofin's 14 arm links).
     pub named_frames: Vec<usize>,
     /// Root of the gripper subtree (`panda_link8`): the gripper at a target pose
     /// is FK of this subtree from `gripper_root_pose(target)`.
     pub gripper_root: usize,
-    pub finger_opening: f64,
+    /// Values of the locked joints (the Panda's finger, 0.04 m), the chain's
+    /// variables after the arm's.
+    pub locked: Vec<f64>,
     pub hard_limits: JointLimits,
     pub published_limits: JointLimits,
     /// The limits the model normalises with.
@@ -113,7 +139,23 @@ pub struct Robot {
     pub loss_exclude_links: Vec<String>,
     /// gripper_root ← target frame, at zero finger motion.
     root_to_target: DMat4,
-    point_config: PointSetsConfig,
+    point_counts: PointCounts,
+}
+
+/// Resolved per-link counts of the three point sets and their seed.
+#[derive(Clone, Debug)]
+struct PointCounts {
+    seed: u64,
+    robot: LinkCounts,
+    loss_source: LinkCounts,
+    gripper: LinkCounts,
+}
+
+fn format_error(message: impl Into<String>) -> Error {
+    Error::Format {
+        what: "robot.toml".into(),
+        message: message.into(),
+    }
 }
 
 impl Robot {
@@ -121,22 +163,44 @@ impl Robot {
         Self::from_files(RobotFiles::panda())
     }
 
+    /// `--robot PATH`, or the shipped Panda when `None`.
+    pub fn load(path: Option<&Path>) -> Result<Self> {
+        match path {
+            None => Self::panda(),
+            Some(p) => Self::from_files(RobotFiles::load(p)?),
+        }
+    }
+
     pub fn from_files(files: RobotFiles) -> Result<Self> {
-        let config = parse_config(&files.robot_json)?;
-        let mut variables = config.arm_joints.clone();
-        variables.push(
-            config
-                .finger_joints
-                .first()
-                .cloned()
-                .ok_or_else(|| Error::Format {
-                    what: "robot.json".into(),
-                    message: "finger_joints is empty".into(),
-                })?,
-        );
-        let chain = Chain::from_urdf(&files.urdf, &config.base_link, &variables)?;
-        let arm: Vec<&crate::robot::chain::ChainJoint> = config
-            .arm_joints
+        let config = RobotConfig::parse(&files.robot_toml, "robot.toml")?;
+        let base_link = match &config.base_link {
+            Some(b) => b.clone(),
+            None => Chain::urdf_root(&files.urdf)?,
+        };
+        let locked_names: Vec<String> = config.lock_joints.keys().cloned().collect();
+        let arm_joints = match &config.joints {
+            Some(j) => j.clone(),
+            None => Chain::free_joints(&files.urdf, &base_link)?
+                .into_iter()
+                .filter(|j| !config.lock_joints.contains_key(j))
+                .collect(),
+        };
+        if arm_joints.is_empty() {
+            return Err(format_error("the robot has no actuated joints"));
+        }
+        if let Some(j) = arm_joints
+            .iter()
+            .find(|j| config.lock_joints.contains_key(*j))
+        {
+            return Err(format_error(format!(
+                "joint {j:?} is both actuated and locked"
+            )));
+        }
+        let dof = arm_joints.len();
+        let variables: Vec<String> = arm_joints.iter().chain(&locked_names).cloned().collect();
+        let chain = Chain::from_urdf(&files.urdf, &base_link, &variables)?;
+        let locked: Vec<f64> = config.lock_joints.values().copied().collect();
+        let arm: Vec<&crate::robot::chain::ChainJoint> = arm_joints
             .iter()
             .map(|n| chain.joint(n))
             .collect::<Result<_>>()?;
@@ -152,72 +216,109 @@ impl Robot {
             soft.iter().map(|s| s.0).collect(),
             soft.iter().map(|s| s.1).collect(),
         )?;
-        let real_limits = JointLimits::new(
-            config.real_limits.iter().map(|l| l[0]).collect(),
-            config.real_limits.iter().map(|l| l[1]).collect(),
-        )?;
-        let dof = config.arm_joints.len();
+        let real_limits = match &config.real_limits {
+            Some(l) => JointLimits::new(
+                l.iter().map(|l| l[0]).collect(),
+                l.iter().map(|l| l[1]).collect(),
+            )?,
+            None => published_limits.clone(),
+        };
+        let acceleration_limits = config
+            .acceleration_limits
+            .clone()
+            .unwrap_or_else(|| vec![DEFAULT_ACCELERATION; dof]);
+        let neutral = config.neutral.clone().unwrap_or_else(|| {
+            (0..dof)
+                .map(|i| 0.5 * (real_limits.lower[i] + real_limits.upper[i]))
+                .collect()
+        });
         for (what, len) in [
             ("real_limits", real_limits.dof()),
-            ("acceleration_limits", config.acceleration_limits.len()),
-            ("neutral", config.neutral.len()),
+            ("acceleration_limits", acceleration_limits.len()),
+            ("neutral", neutral.len()),
         ] {
             if len != dof {
                 return Err(Error::shape(
-                    format!("robot.json {what}"),
+                    format!("robot.toml {what}"),
                     format!("{dof} joints"),
                     len,
                 ));
             }
         }
         let velocity_limits = arm.iter().map(|j| j.velocity_limit).collect();
-        let spheres = SphereModel::from_json(&files.spheres_json, &chain)?;
-        let target_frame = chain.frame(&config.target_frame)?;
-        let gripper_root = chain.frame(&config.gripper_root)?;
-        let named_frames = config
-            .frames
-            .iter()
-            .map(|f| chain.frame(f))
-            .collect::<Result<_>>()?;
+
+        let scene_spheres = parse_sphere_file(&files.collision_spheres, &config.collision_spheres)?;
+        let self_spheres = match (&files.self_spheres, &config.self_collision_spheres) {
+            (Some(text), Some(name)) => parse_sphere_file(text, name)?,
+            _ => scene_spheres.clone(),
+        };
+        let base_only = vec![base_link.clone()];
+        let spheres = SphereModel::new(
+            &scene_spheres,
+            &self_spheres,
+            config.scene_exclude_links.as_ref().unwrap_or(&base_only),
+            SelfCollisionRules {
+                ignore: config.self_collision_ignore.as_ref(),
+                buffer: &config.self_collision_buffer,
+            },
+            &chain,
+        )?;
+        let target_frame = chain.frame(&config.ee_link)?;
+        let gripper_root = match &config.gripper_root {
+            Some(g) => chain.frame(g)?,
+            None => chain.joint(&arm_joints[dof - 1])?.child,
+        };
+        let named_frames = match &config.frames {
+            Some(f) => f.iter().map(|f| chain.frame(f)).collect::<Result<_>>()?,
+            None => std::iter::once(chain.frame(&base_link)?)
+                .chain(chain.joints.iter().map(|j| j.child))
+                .collect(),
+        };
 
         // gripper_root ← target: FK of the gripper subtree from an identity root.
-        let mut vars = vec![0.0; variables.len()];
-        vars[dof] = config.finger_opening;
+        let mut vars = vec![0.0; dof];
+        vars.extend(&locked);
         let sub = chain.forward_from(&vars, gripper_root, DMat4::IDENTITY);
-        if !chain
-            .subtree(gripper_root)
-            .any(|j| chain.joints[j].child == target_frame)
+        if target_frame != gripper_root
+            && !chain
+                .subtree(gripper_root)
+                .any(|j| chain.joints[j].child == target_frame)
         {
-            return Err(Error::Format {
-                what: "robot.json".into(),
-                message: "target_frame is not below gripper_root".into(),
-            });
+            return Err(format_error(format!(
+                "ee_link {:?} is not below gripper_root {:?}",
+                config.ee_link, chain.frames[gripper_root]
+            )));
         }
         let root_to_target = sub[target_frame];
 
+        let point_counts = point_counts(&config, &spheres, &chain, gripper_root)?;
         let points = match &files.points {
             Some(bytes) => PointSets::from_safetensors(bytes)?,
-            None => sample_points(&spheres, &chain, &config.point_sets)?,
+            None => sample_points(&spheres, &chain, &point_counts)?,
         };
         Ok(Robot {
-            base: chain.frame(&config.base_link)?,
+            base: chain.frame(&base_link)?,
             chain,
             target_frame,
             named_frames,
             gripper_root,
-            finger_opening: config.finger_opening,
+            locked,
             hard_limits,
             published_limits,
             real_limits,
             planning_limit_scale: config.planning_limit_scale,
             velocity_limits,
-            acceleration_limits: config.acceleration_limits.clone(),
-            neutral: config.neutral.clone(),
+            acceleration_limits,
+            neutral,
             spheres,
             points,
-            loss_exclude_links: config.point_sets.loss_exclude_links.clone(),
+            loss_exclude_links: config
+                .points
+                .loss_exclude_links
+                .clone()
+                .unwrap_or(base_only),
             root_to_target,
-            point_config: config.point_sets,
+            point_counts,
         })
     }
 
@@ -231,11 +332,11 @@ impl Robot {
         self.real_limits.scaled(self.planning_limit_scale)
     }
 
-    /// The chain's variables for arm configuration `q`: q then the finger opening.
+    /// The chain's variables for arm configuration `q`: q then the locked joints.
     pub fn variables(&self, q: &[f64]) -> Result<Vec<f64>> {
         self.real_limits.check(q)?;
         let mut v = q.to_vec();
-        v.push(self.finger_opening);
+        v.extend(&self.locked);
         Ok(v)
     }
 
@@ -258,21 +359,28 @@ impl Robot {
 
     /// The gripper's frames (hand, fingers, …) placed with its target frame at `target`.
     pub fn gripper_fk(&self, target: DMat4) -> Vec<DMat4> {
-        let mut vars = vec![0.0; self.dof() + 1];
-        vars[self.dof()] = self.finger_opening;
+        let mut vars = vec![0.0; self.dof()];
+        vars.extend(&self.locked);
         self.chain
             .forward_from(&vars, self.gripper_root, self.gripper_root_pose(target))
+    }
+
+    /// The gripper's frames: its root and every link below it.
+    pub fn gripper_links(&self) -> Vec<usize> {
+        std::iter::once(self.gripper_root)
+            .chain(
+                self.chain
+                    .subtree(self.gripper_root)
+                    .map(|j| self.chain.joints[j].child),
+            )
+            .collect()
     }
 
     /// The gripper's scene spheres (hand and fingers; 22 for the Panda) in the
     /// world, with the target frame at `target`: (centre, radius).
     pub fn gripper_spheres(&self, target: DMat4) -> Vec<(glam::DVec3, f64)> {
         let frames = self.gripper_fk(target);
-        let below: Vec<usize> = self
-            .chain
-            .subtree(self.gripper_root)
-            .map(|j| self.chain.joints[j].child)
-            .collect();
+        let below = self.gripper_links();
         self.spheres
             .scene
             .iter()
@@ -284,11 +392,11 @@ impl Robot {
     /// Samples fresh point sets from the sphere model with the configured seed
     /// (how `assets/panda/points.safetensors` was made).
     pub fn sample_point_sets(&self, seed: Option<u64>) -> Result<PointSets> {
-        let config = PointSetsConfig {
-            seed: seed.unwrap_or(self.point_config.seed),
-            ..self.point_config.clone()
+        let counts = PointCounts {
+            seed: seed.unwrap_or(self.point_counts.seed),
+            ..self.point_counts.clone()
         };
-        sample_points(&self.spheres, &self.chain, &config)
+        sample_points(&self.spheres, &self.chain, &counts)
     }
 
     /// The point set the losses use: the loss source without the excluded links.
@@ -301,7 +409,7 @@ impl Robot {
     }
 }
 
-fn sample_points(spheres: &SphereModel, chain: &Chain, c: &PointSetsConfig) -> Result<PointSets> {
+fn sample_points(spheres: &SphereModel, chain: &Chain, c: &PointCounts) -> Result<PointSets> {
     // The union of each link's scene spheres (base sphere included) is our link geometry.
     let all = &spheres.scene_all;
     Ok(PointSets {
@@ -312,5 +420,40 @@ fn sample_points(spheres: &SphereModel, chain: &Chain, c: &PointSetsConfig) -> R
             "avoid-everything sphere-union surface sampler, seed {}",
             c.seed
         ),
+    })
+}
+
+/// The configured per-link counts, or the totals shared by sphere area over
+/// the links that have scene spheres (the gripper's: below gripper_root).
+fn point_counts(
+    config: &RobotConfig,
+    spheres: &SphereModel,
+    chain: &Chain,
+    gripper_root: usize,
+) -> Result<PointCounts> {
+    let area = |frames: &dyn Fn(usize) -> bool| -> Vec<(String, f64)> {
+        let mut links: Vec<(String, f64)> = Vec::new();
+        for s in spheres.scene_all.iter().filter(|s| frames(s.frame)) {
+            let name = &chain.frames[s.frame];
+            let a = 4.0 * std::f64::consts::PI * s.radius * s.radius;
+            match links.iter_mut().find(|l| &l.0 == name) {
+                Some(l) => l.1 += a,
+                None => links.push((name.clone(), a)),
+            }
+        }
+        links
+    };
+    let mut gripper: Vec<usize> = vec![gripper_root];
+    gripper.extend(chain.subtree(gripper_root).map(|j| chain.joints[j].child));
+    let p = &config.points;
+    let pick = |given: &Option<LinkCounts>, total: usize, links: Vec<(String, f64)>| match given {
+        Some(c) => Ok(c.clone()),
+        None => share_by_weight(&links, total),
+    };
+    Ok(PointCounts {
+        seed: p.seed,
+        robot: pick(&p.robot, p.robot_total, area(&|_| true))?,
+        loss_source: pick(&p.loss_source, p.loss_total, area(&|_| true))?,
+        gripper: pick(&p.gripper, p.gripper_total, area(&|f| gripper.contains(&f)))?,
     })
 }

@@ -44,7 +44,8 @@ pub struct SphereJson {
 #[derive(Serialize)]
 pub struct FkReport {
     pub q: Vec<f64>,
-    pub finger_opening: f64,
+    /// Values of the locked joints (the Panda's finger opening).
+    pub locked: Vec<f64>,
     pub target_frame: String,
     pub target: PoseJson,
     pub frames: Vec<FrameJson>,
@@ -76,7 +77,7 @@ pub fn fk_report(robot: &Robot, q: &[f64], with_spheres: bool) -> Result<FkRepor
     });
     Ok(FkReport {
         q: q.to_vec(),
-        finger_opening: robot.finger_opening,
+        locked: robot.locked.clone(),
         target_frame: robot.chain.frames[robot.target_frame].clone(),
         target: PoseJson::of(poses[robot.target_frame]),
         frames,

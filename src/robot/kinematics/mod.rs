@@ -328,7 +328,7 @@ impl GpuRobot {
 /// frames and the bound dispatch. Allocated once per batch size.
 pub struct FkStep {
     pub batch: usize,
-    /// [B, n_vars]: arm joints then the finger opening.
+    /// [B, n_vars]: arm joints then the locked joints.
     pub vars: GpuTensor<f32>,
     /// [B, 12]: a root pose per configuration (identity for a fixed base).
     pub roots: GpuTensor<f32>,
@@ -336,7 +336,8 @@ pub struct FkStep {
     pub frames: GpuTensor<f32>,
     n_vars: usize,
     dof: usize,
-    finger: f32,
+    /// The locked joints' values (the Panda's finger opening).
+    locked: Vec<f32>,
     dispatch: Dispatch,
 }
 
@@ -394,12 +395,12 @@ impl FkStep {
             frames,
             n_vars,
             dof: r.dof(),
-            finger: r.finger_opening as f32,
+            locked: r.locked.iter().map(|&v| v as f32).collect(),
             dispatch,
         })
     }
 
-    /// Writes B arm configurations (radians, `dof` each, flat) plus the finger opening.
+    /// Writes B arm configurations (radians, `dof` each, flat) plus the locked joints.
     pub fn set_configurations(&self, gpu: &Gpu, q: &[f32]) -> Result<()> {
         if q.len() != self.batch * self.dof {
             return Err(Error::shape(
@@ -418,8 +419,8 @@ impl FkStep {
         for b in 0..self.batch {
             vars[b * self.n_vars..b * self.n_vars + self.dof]
                 .copy_from_slice(&q[b * self.dof..(b + 1) * self.dof]);
-            for v in self.dof..self.n_vars {
-                vars[b * self.n_vars + v] = self.finger;
+            for (v, &value) in (self.dof..self.n_vars).zip(&self.locked) {
+                vars[b * self.n_vars + v] = value;
             }
         }
         gpu.write(&self.vars, &vars)

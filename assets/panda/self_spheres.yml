@@ -1,0 +1,125 @@
+# The Panda's self-collision spheres (spec-world 1.8-1.10): 56, no fingers. A pair
+# is tested unless robot.toml's self_collision_ignore names its links (the
+# official rule: links at least two apart in the chain).
+collision_spheres:
+  panda_link0:
+    - center: [-0.08, 0.0, 0.05]
+      radius: 0.06
+    - center: [0.0, 0.0, 0.05]
+      radius: 0.08
+  panda_link1:
+    - center: [0.0, -0.08, 0.0]
+      radius: 0.1
+    - center: [0.0, -0.03, 0.0]
+      radius: 0.1
+    - center: [0.0, 0.0, -0.12]
+      radius: 0.06
+    - center: [0.0, 0.0, -0.17]
+      radius: 0.06
+  panda_link2:
+    - center: [0.0, 0.0, 0.03]
+      radius: 0.1
+    - center: [0.0, 0.0, 0.08]
+      radius: 0.1
+    - center: [0.0, -0.12, 0.0]
+      radius: 0.06
+    - center: [0.0, -0.17, 0.0]
+      radius: 0.06
+  panda_link3:
+    - center: [0.0, 0.0, -0.06]
+      radius: 0.05
+    - center: [0.0, 0.0, -0.1]
+      radius: 0.06
+    - center: [0.08, 0.06, 0.0]
+      radius: 0.055
+    - center: [0.08, 0.02, 0.0]
+      radius: 0.055
+  panda_link4:
+    - center: [0.0, 0.0, 0.02]
+      radius: 0.055
+    - center: [0.0, 0.0, 0.06]
+      radius: 0.055
+    - center: [-0.08, 0.095, 0.0]
+      radius: 0.06
+    - center: [-0.08, 0.06, 0.0]
+      radius: 0.055
+  panda_link5:
+    - center: [0.0, 0.055, 0.0]
+      radius: 0.05
+    - center: [0.0, 0.085, 0.0]
+      radius: 0.055
+    - center: [0.0, 0.0, -0.22]
+      radius: 0.05
+    - center: [0.0, 0.05, -0.18]
+      radius: 0.045
+    - center: [0.015, 0.08, -0.14]
+      radius: 0.03
+    - center: [0.015, 0.085, -0.11]
+      radius: 0.03
+    - center: [0.015, 0.09, -0.08]
+      radius: 0.03
+    - center: [0.015, 0.095, -0.05]
+      radius: 0.03
+    - center: [-0.015, 0.08, -0.14]
+      radius: 0.03
+    - center: [-0.015, 0.085, -0.11]
+      radius: 0.03
+    - center: [-0.015, 0.09, -0.08]
+      radius: 0.03
+    - center: [-0.015, 0.095, -0.05]
+      radius: 0.03
+  panda_link6:
+    - center: [0.0, 0.0, 0.0]
+      radius: 0.05
+    - center: [0.08, 0.035, 0.0]
+      radius: 0.052
+    - center: [0.08, -0.01, 0.0]
+      radius: 0.05
+  panda_link7:
+    - center: [0.0, 0.0, 0.07]
+      radius: 0.05
+    - center: [0.02, 0.04, 0.08]
+      radius: 0.025
+    - center: [0.04, 0.02, 0.08]
+      radius: 0.025
+    - center: [0.04, 0.06, 0.085]
+      radius: 0.02
+    - center: [0.06, 0.04, 0.085]
+      radius: 0.02
+  panda_hand:
+    - center: [0.0, -0.08, 0.01]
+      radius: 0.03
+    - center: [0.0, -0.045, 0.01]
+      radius: 0.03
+    - center: [0.0, -0.015, 0.01]
+      radius: 0.03
+    - center: [0.0, 0.015, 0.01]
+      radius: 0.03
+    - center: [0.0, 0.045, 0.01]
+      radius: 0.03
+    - center: [0.0, 0.08, 0.01]
+      radius: 0.03
+    - center: [0.0, 0.065, -0.02]
+      radius: 0.05
+    - center: [0.0, -0.08, 0.05]
+      radius: 0.05
+    - center: [0.0, -0.045, 0.05]
+      radius: 0.05
+    - center: [0.0, -0.015, 0.05]
+      radius: 0.05
+    - center: [0.0, 0.015, 0.05]
+      radius: 0.05
+    - center: [0.0, 0.045, 0.05]
+      radius: 0.05
+    - center: [0.0, 0.08, 0.05]
+      radius: 0.05
+    - center: [0.0, 0.08, 0.08]
+      radius: 0.05
+    - center: [0.0, -0.08, 0.08]
+      radius: 0.05
+    - center: [0.0, 0.05, 0.08]
+      radius: 0.05
+    - center: [0.0, -0.05, 0.08]
+      radius: 0.05
+    - center: [0.0, 0.0, 0.08]
+      radius: 0.05
