@@ -2,6 +2,7 @@
 //! sphere model, point sets, CPU FK, and batched FK on the GPU.
 
 pub mod chain;
+pub mod fit_spheres;
 pub mod ik;
 pub mod kinematics;
 pub mod limits;
