@@ -71,7 +71,7 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// The robot: forward kinematics, point sets.
+    /// The robot: forward kinematics, point sets, sphere models.
     Robot {
         #[command(subcommand)]
         which: RobotCommand,
@@ -459,6 +459,17 @@ enum RobotCommand {
         #[arg(long)]
         seed: Option<u64>,
     },
+    /// Fit collision spheres to a URDF's <collision> geometry (boxes,
+    /// cylinders, spheres, capsules, STL meshes) and write them as cuRobo YAML.
+    Spheres {
+        #[arg(long)]
+        urdf: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// How far a sphere may reach beyond its shape, metres.
+        #[arg(long, default_value_t = avoid_everything::robot::fit_spheres::DEFAULT_MAX_ERROR, value_parser = avoid_everything::args::positive)]
+        max_error: f64,
+    },
 }
 
 /// Every output path of the command, checked (and its folder made) before
@@ -477,6 +488,9 @@ fn check_outputs(command: &Command) -> Result<()> {
             out, no_pictures, ..
         } if !no_pictures => prepare_out_dir(out)?,
         Command::Bench { which } => prepare_out_file(which.json())?,
+        Command::Robot {
+            which: RobotCommand::Spheres { out, .. },
+        } => prepare_out_file(out)?,
         _ => {}
     }
     Ok(())
@@ -813,6 +827,11 @@ fn robot(which: RobotCommand) -> Result<()> {
                 sets.source
             );
         }
+        RobotCommand::Spheres {
+            urdf,
+            out,
+            max_error,
+        } => cli::robot::spheres(&urdf, &out, max_error)?,
     }
     Ok(())
 }
