@@ -252,15 +252,14 @@ fn random_serial_urdfs_match_an_independent_chain() {
             let want = reference_fk(&robot, &q);
             for (l, w) in want.iter().enumerate() {
                 let g = got[chain.frame(&format!("l{l}")).unwrap()];
-                for i in 0..3 {
-                    for j in 0..4 {
-                        let err = (g.col(j)[i] - w[i][j]).abs();
+                for (i, row) in w.iter().enumerate().take(3) {
+                    for (j, &x) in row.iter().enumerate() {
+                        let err = (g.col(j)[i] - x).abs();
                         worst = worst.max(err);
                         assert!(
                             err <= 1e-9,
-                            "robot {robot_n} link l{l} entry ({i},{j}): {} vs {}\n{text}",
+                            "robot {robot_n} link l{l} entry ({i},{j}): {} vs {x}\n{text}",
                             g.col(j)[i],
-                            w[i][j]
                         );
                     }
                 }

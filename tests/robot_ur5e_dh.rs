@@ -100,15 +100,14 @@ fn tool0_matches_the_published_dh_table_at_random_configurations() {
         });
         let got = chain.forward_from(&q, base, DMat4::IDENTITY)[tool];
         let want = dh_fk(&q);
-        for i in 0..3 {
-            for j in 0..4 {
-                let err = (got.col(j)[i] - want[i][j]).abs();
+        for (i, row) in want.iter().enumerate().take(3) {
+            for (j, &w) in row.iter().enumerate() {
+                let err = (got.col(j)[i] - w).abs();
                 worst = worst.max(err);
                 assert!(
                     err <= 1e-9,
-                    "q {q:?}: entry ({i},{j}) {} vs DH {}",
+                    "q {q:?}: entry ({i},{j}) {} vs DH {w}",
                     got.col(j)[i],
-                    want[i][j]
                 );
             }
         }

@@ -1344,19 +1344,17 @@ mod tests {
 
     #[test]
     fn the_yaml_is_curobo_format_and_reads_back_exactly() {
-        let urdf = format!(
-            r#"<robot name="t"><link name="a"><collision><geometry><cylinder radius="0.03" length="0.1"/></geometry></collision></link>
+        let urdf = r#"<robot name="t"><link name="a"><collision><geometry><cylinder radius="0.03" length="0.1"/></geometry></collision></link>
             <link name="nothing"/>
             <link name="b"><collision><origin xyz="0.1 0 0"/><geometry><sphere radius="0.02"/></geometry></collision></link>
             <joint name="j" type="fixed"><parent link="a"/><child link="nothing"/></joint>
-            <joint name="k" type="fixed"><parent link="a"/><child link="b"/></joint></robot>"#
-        );
-        let fit = fit_spheres(&urdf, Path::new("."), 0.01).unwrap();
+            <joint name="k" type="fixed"><parent link="a"/><child link="b"/></joint></robot>"#;
+        let fit = fit_spheres(urdf, Path::new("."), 0.01).unwrap();
         assert_holds(&fit);
         let yaml = fit.to_curobo_yaml();
         assert_eq!(
             yaml,
-            fit_spheres(&urdf, Path::new("."), 0.01)
+            fit_spheres(urdf, Path::new("."), 0.01)
                 .unwrap()
                 .to_curobo_yaml()
         );
