@@ -4,6 +4,7 @@
 pub mod chain;
 pub mod config;
 pub mod curobo;
+pub mod fit_spheres;
 pub mod ik;
 pub mod kinematics;
 pub mod limits;
