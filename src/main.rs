@@ -33,6 +33,11 @@ struct Cli {
     #[arg(long, global = true, env = "AVOID_ADAPTER", default_value = "auto")]
     adapter: AdapterChoice,
 
+    /// The robot: a folder with robot.toml (assets/panda/ is the form), a
+    /// robot.toml, or a cuRobo robot config (.yml). Default: the shipped Panda.
+    #[arg(long, global = true, env = "AVOID_ROBOT", value_name = "DIR|FILE")]
+    robot: Option<PathBuf>,
+
     /// Threads of the host device and of the CPU work (default: all cores;
     /// RAYON_NUM_THREADS is honoured too).
     #[arg(long, global = true, value_parser = avoid_everything::args::count)]
@@ -359,7 +364,7 @@ fn dagger(
 ) -> Result<()> {
     use avoid_everything::train::dagger;
     let gpu = Gpu::new(adapter)?;
-    let robot = Robot::panda()?;
+    let robot = the_robot()?;
     let opts = args.options();
     let bar = progress::spinner(quiet);
     let summary = dagger::dagger(&gpu, &robot, &opts, |m| bar.set_message(m.to_string()))?;
@@ -408,7 +413,7 @@ fn print_validations(rows: &[avoid_everything::train::run::ValidationRow], unit:
 fn rope(args: RopeArgs, adapter: avoid_everything::gpu::AdapterChoice, quiet: bool) -> Result<()> {
     use avoid_everything::train::rope;
     let gpu = Gpu::new(adapter)?;
-    let robot = Robot::panda()?;
+    let robot = the_robot()?;
     let opts = args.options();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let flag = stop.clone();
@@ -496,8 +501,17 @@ fn check_outputs(command: &Command) -> Result<()> {
     Ok(())
 }
 
+/// `--robot`, set once from the command line before any command runs: every
+/// command that touches a robot loads it through `the_robot`.
+static ROBOT_PATH: std::sync::OnceLock<Option<PathBuf>> = std::sync::OnceLock::new();
+
+fn the_robot() -> Result<Robot> {
+    Ok(Robot::load(ROBOT_PATH.get().and_then(|p| p.as_deref()))?)
+}
+
 fn main() -> Result<()> {
     let cli = parse_cli();
+    ROBOT_PATH.set(cli.robot.clone()).expect("set once");
     if let Some(n) = cli.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n.max(1))
@@ -522,7 +536,7 @@ fn main() -> Result<()> {
             let start = fps_seed.map_or(FpsStart::First, FpsStart::Seeded);
             use avoid_everything::policy::replay;
             let bytes = if replay::is_step_observation(&observation) {
-                replay::step_file(&gpu, &w, &Robot::panda()?, &observation)
+                replay::step_file(&gpu, &w, &the_robot()?, &observation)
             } else {
                 avoid_everything::model::infer::infer(&gpu, &w, &observation, start)
             }
@@ -567,7 +581,9 @@ fn main() -> Result<()> {
         } => {
             let gpu = Gpu::new(cli.adapter)?;
             let w = load_weights(&weights, heads)?;
+            let robot = the_robot()?;
             let run = avoid_everything::rollout::collect::CollectRun {
+                robot: &robot,
                 weights: &w,
                 data: &data,
                 out: &out,
@@ -588,7 +604,7 @@ fn main() -> Result<()> {
             out,
         } => {
             use avoid_everything::perception::{camera::Calibration, depth, image::load_depth};
-            let robot = Robot::panda()?;
+            let robot = the_robot()?;
             robot.real_limits.check(&q).context("--q")?;
             let calib = Calibration::load(&camera)?;
             let image = load_depth(&depth, &calib.intrinsics)?;
@@ -641,7 +657,7 @@ fn main() -> Result<()> {
         Command::InitWeights { out, small, seed } => {
             use rand::SeedableRng;
             let config = if small {
-                avoid_everything::demo::small_model(&Robot::panda()?).0
+                avoid_everything::demo::small_model(&the_robot()?).0
             } else {
                 Default::default()
             };
@@ -736,7 +752,7 @@ fn main() -> Result<()> {
             scene(env, seed, count, &out, ik_retries, !no_pictures, cli.quiet)?;
             if depth {
                 let gpu = Gpu::new(cli.adapter)?;
-                let robot = Robot::panda()?;
+                let robot = the_robot()?;
                 let set = ProblemSet::load(&out.join("problems.json"), robot.dof())?;
                 for p in avoid_everything::perception::pictures::depth_pictures(
                     &gpu,
@@ -760,7 +776,7 @@ fn main() -> Result<()> {
         } => {
             use avoid_everything::train::{config::TrainSettings, run};
             let gpu = Gpu::new(cli.adapter)?;
-            let robot = Robot::panda()?;
+            let robot = the_robot()?;
             let file = match &config {
                 Some(path) => TrainSettings::load(path)?,
                 None => TrainSettings::default(),
@@ -798,14 +814,16 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
-        Command::Bench { which } => cli::bench::run(which, cli.adapter, cli.quiet),
+        Command::Bench { which } => {
+            cli::bench::run(which, cli.adapter, cli.robot.as_deref(), cli.quiet)
+        }
     }
 }
 
 fn robot(which: RobotCommand) -> Result<()> {
     match which {
         RobotCommand::Fk { q, spheres } => {
-            let robot = Robot::panda()?;
+            let robot = the_robot()?;
             let q = q.unwrap_or_else(|| robot.neutral.clone());
             let report = avoid_everything::robot::report::fk_report(&robot, &q, spheres)?;
             println!("{}", serde_json::to_string_pretty(&report)?);
@@ -845,7 +863,7 @@ fn scene(
     pictures: bool,
     quiet: bool,
 ) -> Result<()> {
-    let robot = Robot::panda()?;
+    let robot = the_robot()?;
     let opts = EnvOptions {
         ik_retries,
         ..EnvOptions::default()
@@ -888,9 +906,11 @@ fn eval(
 ) -> Result<()> {
     use avoid_everything::eval::run::{run, EvalRun};
     let bar = progress::bar(quiet, 1);
+    let robot = the_robot()?;
     let (tables, _) = run(
         gpu,
         &EvalRun {
+            robot: &robot,
             weights: w,
             weights_path: weights,
             problems,
@@ -949,7 +969,7 @@ fn load_weights(path: &std::path::Path, heads: Option<usize>) -> Result<ModelWei
 
 fn gen(args: GenArgs, quiet: bool) -> Result<()> {
     use avoid_everything::plan::gen;
-    let robot = Robot::panda()?;
+    let robot = the_robot()?;
     match args.action {
         Some(GenAction::Merge { out, inputs }) => {
             let n = gen::split::merge(&robot, &inputs, &out)?;

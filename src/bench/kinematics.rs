@@ -59,8 +59,12 @@ struct Chunk {
     _outputs: (crate::gpu::GpuTensor<f32>, crate::gpu::GpuTensor<f32>),
 }
 
-pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<Report> {
-    let robot = Robot::panda()?;
+pub fn run(
+    gpu: &Gpu,
+    robot: &Robot,
+    opts: &Options,
+    mut progress: impl FnMut(&str),
+) -> Result<Report> {
     let gr = GpuRobot::new(gpu, &robot)?;
     let points = gr.upload_points(gpu, &robot.points.robot, 0.0)?;
     let spheres = gr.upload_spheres(gpu, &robot.spheres.scene)?;

@@ -126,12 +126,12 @@ fn bench_gen(robot: &Robot, env: EnvKind, scenes: u64) -> Result<GenRow> {
 /// `problems` per environment for each planner, then `gen_scenes` scenes
 /// per environment through `avoid gen`.
 pub fn run(
+    robot: &Robot,
     problems: usize,
     planners: &[Planner],
     gen_scenes: u64,
     mut progress: impl FnMut(&str),
 ) -> Result<Report> {
-    let robot = Robot::panda()?;
     let (mut rows, mut gens) = (Vec::new(), Vec::new());
     for (env, seed) in [(EnvKind::Cubby, 101), (EnvKind::Tabletop, 102)] {
         progress(&format!("{env} problems"));

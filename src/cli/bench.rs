@@ -232,7 +232,13 @@ fn advance(bar: &indicatif::ProgressBar) -> impl FnMut(&str) + '_ {
 }
 
 /// Runs one benchmark on `adapter`.
-pub fn run(which: BenchCommand, adapter: AdapterChoice, quiet: bool) -> Result<()> {
+/// `robot`: `--robot` (the Panda when `None`), for the benches that take one.
+pub fn run(
+    which: BenchCommand,
+    adapter: AdapterChoice,
+    robot: Option<&std::path::Path>,
+    quiet: bool,
+) -> Result<()> {
     match which {
         BenchCommand::Policy {
             reps,
@@ -289,7 +295,8 @@ pub fn run(which: BenchCommand, adapter: AdapterChoice, quiet: bool) -> Result<(
             json,
         } => {
             let bar = progress::spinner(quiet);
-            let report = bench::plan::run(problems, &planners, gen_scenes, |m| {
+            let robot = avoid_everything::robot::Robot::load(robot)?;
+            let report = bench::plan::run(&robot, problems, &planners, gen_scenes, |m| {
                 bar.set_message(m.to_string())
             })?;
             bar.finish_and_clear();
@@ -369,8 +376,10 @@ pub fn run(which: BenchCommand, adapter: AdapterChoice, quiet: bool) -> Result<(
         } => {
             let gpu = Gpu::new(adapter)?;
             let bar = progress::bar(quiet, 2 * batches.len());
+            let robot = avoid_everything::robot::Robot::load(robot)?;
             let report = bench::kinematics::run(
                 &gpu,
+                &robot,
                 &bench::kinematics::Options { reps, batches },
                 advance(&bar),
             )?;

@@ -20,6 +20,8 @@ use crate::scene::max_primitives;
 
 /// What to evaluate and where the results go.
 pub struct EvalRun<'a> {
+    /// The arm (all 2048-point sets; the model's subset is taken here).
+    pub robot: &'a Robot,
     pub weights: &'a ModelWeights,
     /// Where the weights came from (named in the reports).
     pub weights_path: &'a Path,
@@ -50,9 +52,9 @@ pub fn run(
     run: &EvalRun,
     progress: &mut dyn FnMut(&str, usize, usize),
 ) -> Result<(Vec<EvalTable>, Vec<PathBuf>)> {
-    let full = Robot::panda()?;
-    let robot = robot_for(&full, run.weights.robot_points())?;
-    let set = load_problems(run.problems, &full)?;
+    let full = run.robot;
+    let robot = robot_for(full, run.weights.robot_points())?;
+    let set = load_problems(run.problems, full)?;
     let batch = run.batch.clamp(1, set.len().max(1));
     let net = run.weights.build(gpu, batch)?;
     let mut rollout = Rollout::new(

@@ -1,8 +1,10 @@
-//! Inverse kinematics for the target frame with the last arm joint as the free
-//! parameter (as IKFast's Panda solver in the official pipeline): for a given
-//! q7, Levenberg–Marquardt damped least squares on joints 1–6 from a random
-//! seed, each step projected onto the joint limits. Converges to 1e-6 m /
-//! 1e-5 rad or reports failure (`None`).
+//! Inverse kinematics for the target frame. A redundant arm (more than six
+//! joints) keeps its last joint as the free parameter (as IKFast's Panda
+//! solver in the official pipeline): for a given q7, Levenberg–Marquardt damped
+//! least squares on joints 1–6 from a random seed; an arm of six joints or
+//! fewer has no free joint and solves for all of them. Each step is projected
+//! onto the joint limits. Converges to 1e-6 m / 1e-5 rad or reports failure
+//! (`None`).
 //!
 //! Collision-free IK (spec-world §1.7) retries with fresh q7 and seeds.
 
@@ -82,9 +84,10 @@ fn solve(mut a: [[f64; 8]; 8], mut b: [f64; 8], n: usize) -> Option<[f64; 8]> {
 }
 
 impl Robot {
-    /// IK for a target-frame pose with the last joint fixed at `q_free`, from
-    /// `seed` (its last entry is replaced by `q_free`). `None` if it does not
-    /// converge inside `limits`.
+    /// IK for a target-frame pose with the last joint fixed at `q_free` (arms
+    /// of more than six joints; ignored otherwise), from `seed` (its last
+    /// entry is replaced by `q_free`). `None` if it does not converge inside
+    /// `limits`.
     pub fn ik_from(
         &self,
         target: DMat4,
@@ -94,14 +97,20 @@ impl Robot {
         opts: &IkOptions,
     ) -> Option<Vec<f64>> {
         let dof = self.dof();
-        let solve_n = dof - 1;
+        let redundant = dof > 6;
+        let solve_n = if redundant { dof - 1 } else { dof };
+        if solve_n > 8 {
+            return None;
+        }
         let mut q = seed.to_vec();
-        q[dof - 1] = q_free;
+        if redundant {
+            q[dof - 1] = q_free;
+        }
         // The arm joints' indices in the chain, to read their world axes.
         let arm: Vec<usize> = (0..dof)
             .map(|v| {
                 self.chain.joints.iter().position(|j| {
-                    j.drive.is_some_and(|d| d.variable == v) && j.kind == JointKind::Revolute
+                    j.drive.is_some_and(|d| d.variable == v) && j.kind != JointKind::Fixed
                 })
             })
             .collect::<Option<_>>()?;
@@ -122,16 +131,20 @@ impl Robot {
             if dp.length() < opts.position_tolerance && dr.length() < opts.rotation_tolerance {
                 return limits.contains(&q).then_some(q);
             }
-            // Geometric Jacobian of joints 1..dof-1: [z × (p_end − p_i); z].
+            // Geometric Jacobian of the solved joints: revolute [z × (p_end − p_i); z],
+            // prismatic [z; 0].
             let mut jac = [[0.0f64; 8]; 6];
             for (c, &ji) in arm.iter().take(solve_n).enumerate() {
                 let joint = &self.chain.joints[ji];
                 let frame = poses[joint.parent] * joint.origin;
                 let z = DMat3::from_mat4(frame) * joint.axis;
-                let lin = z.cross(end.w_axis.truncate() - frame.w_axis.truncate());
+                let (lin, ang) = match joint.kind {
+                    JointKind::Prismatic => (z, DVec3::ZERO),
+                    _ => (z.cross(end.w_axis.truncate() - frame.w_axis.truncate()), z),
+                };
                 for r in 0..3 {
                     jac[r][c] = lin[r];
-                    jac[r + 3][c] = z[r] * ROTATION_WEIGHT.sqrt();
+                    jac[r + 3][c] = ang[r] * ROTATION_WEIGHT.sqrt();
                 }
             }
             let w = ROTATION_WEIGHT.sqrt();
@@ -181,8 +194,8 @@ impl Robot {
         })
     }
 
-    /// spec-world §1.7: up to `retries + 1` times, a random q7 (inside `limits`)
-    /// and seed; keep solutions `accept` calls valid (the collision check). With
+    /// spec-world §1.7: up to `retries + 1` times, a random q7 (inside `limits`;
+    /// unused by arms of six joints or fewer) and seed; keep solutions `accept` calls valid (the collision check). With
     /// `close_to`, all valid solutions are collected and the nearest returned;
     /// otherwise the first.
     pub fn collision_free_ik(

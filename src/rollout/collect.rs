@@ -105,6 +105,8 @@ pub fn expert_states(rows: &[Vec<Vec<f64>>], max: usize, seed: u64) -> Vec<Exper
 /// `batch`, groups of ⌊0.2·batch⌋ corrected together), the examples written
 /// to `out` (`to_safetensors`).
 pub struct CollectRun<'a> {
+    /// The arm (all its point sets; the model's subset is taken here).
+    pub robot: &'a Robot,
     pub weights: &'a ModelWeights,
     pub data: &'a Path,
     pub out: &'a Path,
@@ -120,10 +122,10 @@ pub fn collect_file(
     run: &CollectRun,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(usize, CollectStats)> {
-    let full = Robot::panda()?;
-    let robot = robot_for(&full, run.weights.robot_points())?;
+    let full = run.robot;
+    let robot = robot_for(full, run.weights.robot_points())?;
     let bytes = std::fs::read(run.data).map_err(|e| Error::io(run.data, e))?;
-    let file = crate::data::official::read_file(&bytes, &full)?;
+    let file = crate::data::official::read_file(&bytes, full)?;
     if file.key == "satisfiable_problems" {
         return Err(Error::invalid(
             run.data.display().to_string(),
