@@ -18,7 +18,7 @@ fn hinge_grad(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     var loss = 0.0;
-    var grad = array<f32, 7>(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    var grad = array<f32, 8>(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0); // MAX_DOF
     for (var i = 0u; i < p.n_spheres; i = i + 1u) {
         let s = spheres[i];
         let f = info[i].x;
@@ -47,7 +47,7 @@ fn hinge_grad(@builtin(global_invocation_id) gid: vec3<u32>) {
             continue;
         }
         loss = loss + violation;
-        for (var j = 0u; j < 7u; j = j + 1u) {
+        for (var j = 0u; j < p.dof; j = j + 1u) {
             if ((mask & (1u << j)) == 0u) {
                 continue;
             }
@@ -62,8 +62,9 @@ fn hinge_grad(@builtin(global_invocation_id) gid: vec3<u32>) {
             grad[j] = grad[j] - dot(normal, dp);
         }
     }
-    out[b * 8u] = loss;
-    for (var j = 0u; j < 7u; j = j + 1u) {
-        out[b * 8u + 1u + j] = grad[j];
+    let w = 1u + p.dof;
+    out[b * w] = loss;
+    for (var j = 0u; j < p.dof; j = j + 1u) {
+        out[b * w + 1u + j] = grad[j];
     }
 }

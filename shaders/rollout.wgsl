@@ -5,8 +5,8 @@
 //   cand[b] = clamp(qn[b] + delta[b], −1, 1), whose radians
 //   lo + (cand + 1)/2 · (hi − lo) go to the FK variables and to trajectory
 //   slot status[b].steps + 1. In ROPE mode an inactive problem is left alone.
-//   Bindings: 0 delta f32 [B, 7] · 1 qn f32 [B, 7] · 2 cand f32 [B, 7]
-//             · 3 vars f32 [B, n_vars] · 4 traj f32 [B, T, 7] · 5 status Status [B]
+//   Bindings: 0 delta f32 [B, dof] · 1 qn f32 [B, dof] · 2 cand f32 [B, dof]
+//             · 3 vars f32 [B, n_vars] · 4 traj f32 [B, T, dof] · 5 status Status [B]
 //             · 6 p Params
 //
 // status: judges the state just checked (status[b].steps, or 0 on the initial
@@ -21,8 +21,8 @@
 //   one that reaches stops; otherwise qn ← cand. A step that both reaches and
 //   collides counts as a collision.
 //   Bindings: 0 frames vec4 [B, n_frames, 3] · 1 targets vec4 [B, 3]
-//             · 2 flags u32 [2, B] (scene, then self) · 3 cand f32 [B, 7]
-//             · 4 qn f32 [B, 7] · 5 status Status [B] · 6 p Params
+//             · 2 flags u32 [2, B] (scene, then self) · 3 cand f32 [B, dof]
+//             · 4 qn f32 [B, dof] · 5 status Status [B] · 6 p Params
 
 struct Status {
     steps: u32,          // index of the newest state in the trajectory
@@ -43,12 +43,12 @@ struct Params {
     n_frames: u32,
     target_frame: u32,
     traj_len: u32,       // T, states per trajectory
-    _pad0: u32,
+    dof: u32,            // the arm's joints, at most 8 (MAX_DOF: lo0..hi1)
     pos_tol: f32,
     ang_tol_deg: f32,
     _pad1: u32,
     _pad2: u32,
-    lo0: vec4<f32>,      // joint limits (Real): joints 0–3 and 4–6
+    lo0: vec4<f32>,      // joint limits (Real): joints 0–3 and 4–7
     lo1: vec4<f32>,
     hi0: vec4<f32>,
     hi1: vec4<f32>,

@@ -19,13 +19,14 @@ fn rollout_advance(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let slot = min(st.steps + 1u, p.traj_len - 1u);
-    for (var j = 0u; j < 7u; j = j + 1u) {
-        let s = clamp(qn[b * 7u + j] + delta[b * 7u + j], -1.0, 1.0);
-        cand[b * 7u + j] = s;
+    let n = p.dof;
+    for (var j = 0u; j < n; j = j + 1u) {
+        let s = clamp(qn[b * n + j] + delta[b * n + j], -1.0, 1.0);
+        cand[b * n + j] = s;
         let lo = limit(p.lo0, p.lo1, j);
         let hi = limit(p.hi0, p.hi1, j);
         let rad = (s + 1.0) / 2.0 * (hi - lo) + lo;
         vars[b * p.n_vars + j] = rad;
-        traj[(b * p.traj_len + slot) * 7u + j] = rad;
+        traj[(b * p.traj_len + slot) * n + j] = rad;
     }
 }

@@ -68,8 +68,8 @@ fn rollout_status(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     if (commit) {
-        for (var j = 0u; j < 7u; j = j + 1u) {
-            qn[b * 7u + j] = cand[b * 7u + j];
+        for (var j = 0u; j < p.dof; j = j + 1u) {
+            qn[b * p.dof + j] = cand[b * p.dof + j];
         }
     }
     status[b] = st;

@@ -4,18 +4,18 @@
 // the joint embedding's bias with its type embedding), so training keeps
 // the parameters apart, as PyTorch does, and repacks them every step.
 //
-// pack_token_constants: one invocation per (channel c, row r < 10):
+// pack_token_constants: one invocation per (channel c, row r < 3 + dof):
 //   row 0 = type[0]; 1 = action + type[2]; 2 = joint_b + type[1]; 3 + k = joint_wt[k].
-// unpack_token_grads: one invocation per (channel c, row r < 10):
+// unpack_token_grads: one invocation per (channel c, row r < 3 + dof):
 //   dtype[0] = dc[0], dtype[1] = dc[2], dtype[2] = dc[1], daction = dc[1],
 //   djoint_b = dc[2], djoint_wt[k] = dc[3 + k] (overwritten).
-// Bindings (both): 0 type [3, d] · 1 action [d] · 2 joint_b [d] · 3 joint_wt [7, d]
-//   · 4 consts [10, d] · 5 dconsts [10, d] · 6 dtype · 7 daction · 8 djoint_b
+// Bindings (both): 0 type [3, d] · 1 action [d] · 2 joint_b [d] · 3 joint_wt [dof, d]
+//   · 4 consts [3 + dof, d] · 5 dconsts [3 + dof, d] · 6 dtype · 7 daction · 8 djoint_b
 //   · 9 djoint_wt · 10 p TokParams
 
 struct TokParams {
     width: u32,
-    _pad0: u32,
+    rows: u32,       // 3 + dof
     _pad1: u32,
     _pad2: u32,
 }
@@ -37,7 +37,7 @@ fn pack_token_constants(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
     let r = gid.y;
     let d = p.width;
-    if (c >= d || r >= 10u) {
+    if (c >= d || r >= p.rows) {
         return;
     }
     var v = 0.0;
@@ -58,7 +58,7 @@ fn unpack_token_grads(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
     let r = gid.y;
     let d = p.width;
-    if (c >= d || r >= 10u) {
+    if (c >= d || r >= p.rows) {
         return;
     }
     let g = dconsts[r * d + c];

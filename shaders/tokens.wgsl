@@ -14,8 +14,8 @@
 //   t = T + 1:  tok[b, t, c] = action[c] (the action token with its type embedding, summed at load)
 //   PE: u = 2π((pos − lo)/(hi − lo) − 0.5); F = ⌈d/6⌉ frequencies; a = u·π / 10000^(f/F);
 //   channel c: coordinate c / 2F, frequency (c % 2F) / 2, sin for even c % 2F, cos for odd.
-//   Bindings: 0 p Params, 1 feat f32 [B, T, d], 2 pos vec4 [B, T], 3 q f32 [B, 7],
-//             4 consts f32 [10, d] (rows type0, action, joint_bias, joint_wt[0..7]),
+//   Bindings: 0 p Params, 1 feat f32 [B, T, d], 2 pos vec4 [B, T], 3 q f32 [B, dof],
+//             4 consts f32 [3 + dof, d] (rows type0, action, joint_bias, joint_wt[0..dof]),
 //             5 bounds f32 [6] (lo xyz, hi xyz), 6 tok f32 [B, T+2, d]
 
 struct Params {
@@ -24,7 +24,7 @@ struct Params {
     width: u32,      // F for point_features, d for point_tokens
     robot_points: u32,
     frequencies: u32,
-    _pad0: u32,
+    joints: u32,     // point_tokens: dof, the joints in the joint token
     _pad1: u32,
     _pad2: u32,
 }

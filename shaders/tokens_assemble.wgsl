@@ -27,8 +27,8 @@ fn point_tokens(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     if (t == t_count) {
         var acc = consts[2u * d + c];
-        for (var k = 0u; k < 7u; k = k + 1u) {
-            acc = acc + q[b * 7u + k] * consts[(3u + k) * d + c];
+        for (var k = 0u; k < p.joints; k = k + 1u) {
+            acc = acc + q[b * p.joints + k] * consts[(3u + k) * d + c];
         }
         tok[out] = acc;
         return;

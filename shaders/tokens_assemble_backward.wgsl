@@ -9,7 +9,7 @@
 fn point_tokens_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
     let r = gid.y;
-    if (c >= p.width || r >= 10u) {
+    if (c >= p.width || r >= 3u + p.joints) {
         return;
     }
     let t = p.points;
@@ -25,7 +25,7 @@ fn point_tokens_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
         } else if (r == 2u) {
             acc = acc + dtok[b * row + t * p.width + c];
         } else {
-            acc = acc + q[b * 7u + (r - 3u)] * dtok[b * row + t * p.width + c];
+            acc = acc + q[b * p.joints + (r - 3u)] * dtok[b * row + t * p.width + c];
         }
     }
     dconsts[r * p.width + c] = dconsts[r * p.width + c] + acc;

@@ -8,16 +8,20 @@
 //             · 3 dpoint_id f32 [R, F] · 4 p TokBackParams (width = F, points = N)
 //
 // point_tokens_backward: one invocation per (row r, channel c) of d consts
-//   [10, d] (rows type0, action, joint_bias, joint_wt[0..7], as tokens.wgsl):
+//   [3 + dof, d] (rows type0, action, joint_bias, joint_wt[0..dof], as tokens.wgsl):
 //   type0 Σ_{b, t < T} dtok[b, t, c]; action Σ_b dtok[b, T + 1, c];
 //   joint_bias Σ_b dtok[b, T, c]; joint_wt[k] Σ_b q[b, k]·dtok[b, T, c].
 //   (The point tokens' own gradient is dtok[b, t < T], read in place.)
-//   Bindings: 0 dtok f32 [B, T + 2, d] · 1 q f32 [B, 7] · 2 dconsts f32 [10, d]
-//             · 3 p TokBackParams (width = d, points = T)
+//   Bindings: 0 dtok f32 [B, T + 2, d] · 1 q f32 [B, dof] · 2 dconsts f32 [3 + dof, d]
+//             · 3 p TokBackParams (width = d, points = T, joints = dof)
 
 struct TokBackParams {
     batch: u32,
     points: u32,
     width: u32,
     robot_points: u32,
+    joints: u32,      // point_tokens_backward: dof (point_features_backward: 0)
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }

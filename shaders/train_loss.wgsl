@@ -3,7 +3,7 @@
 // train_loss_prepare: one invocation per example b: the predicted next state
 //   ŝ = clamp(q̃ + Δq̃, −1, 1) and the supervision s̃ (clamped), both
 //   unnormalised to radians into the FK variables of two FK passes.
-//   Bindings: 0 q f32 [B, 7] · 1 delta f32 [B, 7] · 2 supervision f32 [B, 7]
+//   Bindings: 0 q f32 [B, dof] · 1 delta f32 [B, dof] · 2 supervision f32 [B, dof]
 //             · 3 vars_pred f32 [B, n_vars] · 4 vars_expert f32 [B, n_vars] · 5 p
 //
 // train_loss_grad: one workgroup of 64 per example b, the loss points split
@@ -20,8 +20,9 @@
 //   terms[b] = (Σ point match, Σ collision) (raw sums), grad[b, j] = ∂L/∂Δq̃_bj.
 //   Bindings: 0 frames_pred vec4 [B, F, 3] · 1 frames_expert vec4 [B, F, 3]
 //             · 2 points vec4 [P] (local xyz) · 3 info vec4<u32> [P] (frame,
-//             joint mask) · 4 prims Primitive [B, M] · 5 q f32 [B, 7]
-//             · 6 delta f32 [B, 7] · 7 terms f32 [B, 2] · 8 grad f32 [B, 7] · 9 p
+//             joint mask) · 4 prims Primitive [B, M] · 5 q f32 [B, dof]
+//             · 6 delta f32 [B, dof] · 7 terms f32 [B, 2] · 8 grad f32 [B, dof] · 9 p
+//   (dof ≤ 8, MAX_DOF: the arrays of LossParams and the reduction's slots.)
 
 struct LossParams {
     batch: u32,
@@ -33,12 +34,12 @@ struct LossParams {
     w_pm: f32,
     w_col: f32,
     straight_through: u32,
-    _pad0: u32,
+    dof: u32,                      // arm joints, at most 8 (MAX_DOF)
     _pad1: u32,
     _pad2: u32,
     lo: array<vec4<f32>, 2>,
     hi: array<vec4<f32>, 2>,
-    axes: array<vec4<f32>, 7>,     // local axis xyz, drive multiplier w
+    axes: array<vec4<f32>, 8>,     // local axis xyz, drive multiplier w
     children: array<vec4<u32>, 2>, // child frame of joint j at [j / 4][j % 4]
 }
 

@@ -12,8 +12,8 @@
 @group(0) @binding(9) var<uniform> p: LossParams;
 
 const THREADS: u32 = 64u;
-const SLOTS: u32 = 9u; // point match, collision, 7 joint gradients
-var<workgroup> red: array<f32, 576>; // THREADS × SLOTS
+const SLOTS: u32 = 10u; // point match, collision, MAX_DOF (8) joint gradients
+var<workgroup> red: array<f32, 640>; // THREADS × SLOTS
 
 fn place(b: u32, f: u32, x: vec3<f32>, expert: bool) -> vec3<f32> {
     let k = (b * p.n_frames + f) * 3u;
@@ -36,7 +36,7 @@ fn sgn(v: vec3<f32>) -> vec3<f32> {
 fn train_loss_grad(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let b = wid.x;
     let t = lid.x;
-    var acc = array<f32, 9>(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    var acc = array<f32, 10>(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     if (b < p.batch) {
         for (var i = t; i < p.n_points; i = i + THREADS) {
             let f = info[i].x;
@@ -61,7 +61,7 @@ fn train_loss_grad(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
                 acc[1] = acc[1] + (p.margin - best);
                 g = g - p.w_col * normal;
             }
-            for (var j = 0u; j < 7u; j = j + 1u) {
+            for (var j = 0u; j < p.dof; j = j + 1u) {
                 if ((mask & (1u << j)) == 0u) {
                     continue;
                 }
@@ -92,10 +92,11 @@ fn train_loss_grad(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
     if (t == 0u && b < p.batch) {
         terms[b * 2u] = red[0];
         terms[b * 2u + 1u] = red[1];
-        for (var j = 0u; j < 7u; j = j + 1u) {
-            let s = q[b * 7u + j] + delta[b * 7u + j];
+        let n = p.dof;
+        for (var j = 0u; j < n; j = j + 1u) {
+            let s = q[b * n + j] + delta[b * n + j];
             let inside = (s >= -1.0 && s <= 1.0) || p.straight_through != 0u;
-            grad[b * 7u + j] = select(0.0, red[2u + j] * (upper(j) - lower(j)) / 2.0, inside);
+            grad[b * n + j] = select(0.0, red[2u + j] * (upper(j) - lower(j)) / 2.0, inside);
         }
     }
 }

@@ -13,11 +13,12 @@ fn train_loss_prepare(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (b >= p.batch) {
         return;
     }
-    for (var j = 0u; j < 7u; j = j + 1u) {
+    let n = p.dof;
+    for (var j = 0u; j < n; j = j + 1u) {
         let half_range = (upper(j) - lower(j)) / 2.0;
-        let s = clamp(q[b * 7u + j] + delta[b * 7u + j], -1.0, 1.0);
+        let s = clamp(q[b * n + j] + delta[b * n + j], -1.0, 1.0);
         vars_pred[b * p.n_vars + j] = (s + 1.0) * half_range + lower(j);
-        let t = clamp(supervision[b * 7u + j], -1.0, 1.0);
+        let t = clamp(supervision[b * n + j], -1.0, 1.0);
         vars_expert[b * p.n_vars + j] = (t + 1.0) * half_range + lower(j);
     }
 }

@@ -93,6 +93,20 @@ pub fn check_input(
     Ok(())
 }
 
+/// Refuses a model whose joint width is not the robot's arm.
+pub fn check_model_dof(model_dof: usize, robot: &Robot) -> Result<()> {
+    crate::robot::check_dof("robot", robot.dof())?;
+    if model_dof == robot.dof() {
+        Ok(())
+    } else {
+        Err(Error::shape(
+            "the policy's joints against the robot",
+            format!("the robot's {} arm joints", robot.dof()),
+            format!("a model of {model_dof} joints"),
+        ))
+    }
+}
+
 impl Policy {
     /// A policy of either model (`MpiFormerWeights`, `MpiNetsWeights` or `ModelWeights`).
     pub fn new(gpu: &Gpu, weights: &dyn NetWeights, robot: &Robot, batch: usize) -> Result<Self> {
@@ -108,6 +122,7 @@ impl Policy {
             ));
         }
         let model = weights.build(gpu, batch)?;
+        check_model_dof(model.dof(), robot)?;
         let layout = model.layout();
         let gpu_robot = GpuRobot::new(gpu, robot)?;
         let arm = gpu_robot.arm_fk(gpu, batch)?;
@@ -180,8 +195,9 @@ impl Policy {
             return Err(Error::shape("observations", b, obs.len()));
         }
         let limits = &self.limits;
-        let mut q32 = Vec::with_capacity(b * 7);
-        let mut qn = Vec::with_capacity(b * 7);
+        let dof = self.net.dof();
+        let mut q32 = Vec::with_capacity(b * dof);
+        let mut qn = Vec::with_capacity(b * dof);
         let mut targets = Vec::with_capacity(b);
         for (i, o) in obs.iter().enumerate() {
             check_input(
@@ -224,23 +240,23 @@ impl Policy {
         self.net.record(&mut rec)?;
         let ticket = rec.read(self.net.delta());
         let delta = rec.run_and_read(&mut self.readback)?.get(&ticket);
-        // Δq is read back anyway: checking its 7·B values here costs nothing
+        // Δq is read back anyway: checking its dof·B values here costs nothing
         // and no controller ever acts on a NaN.
         Error::check_finite(
             "the policy's Δq (observation, joint)",
             &delta,
-            7,
+            dof,
             NON_FINITE_HINT,
         )?;
 
         (0..b)
             .map(|i| {
-                let dn: Vec<f64> = delta[i * 7..(i + 1) * 7]
+                let dn: Vec<f64> = delta[i * dof..(i + 1) * dof]
                     .iter()
                     .map(|&v| v as f64)
                     .collect();
-                let next_n: Vec<f64> = (0..7)
-                    .map(|j| (qn[i * 7 + j] as f64 + dn[j]).clamp(-1.0, 1.0))
+                let next_n: Vec<f64> = (0..dof)
+                    .map(|j| (qn[i * dof + j] as f64 + dn[j]).clamp(-1.0, 1.0))
                     .collect();
                 let next_q = limits.unnormalize(&next_n)?;
                 let delta = next_q.iter().zip(obs[i].q).map(|(a, b)| a - b).collect();
@@ -255,9 +271,9 @@ impl Policy {
 }
 
 /// `avoid infer` on a saved control-loop observation: `obstacle_points`
-/// f32 [B, N, 3], `q` f64 [B, 7] (radians) and `target` f64 [B, 4, 4]
+/// f32 [B, N, 3], `q` f64 [B, dof] (radians) and `target` f64 [B, 4, 4]
 /// (world ← right_gripper, row-major) → the serialised step: `next_q`,
-/// `delta` and `delta_normalized`, each f64 [B, 7]. The same `Policy::step`
+/// `delta` and `delta_normalized`, each f64 [B, dof]. The same `Policy::step`
 /// a control loop (or the Python package) runs.
 pub mod replay {
     use super::{Observation, Policy};
@@ -310,12 +326,13 @@ pub mod replay {
         use safetensors::Dtype::{F32, F64};
         let st = crate::tensor_file::deserialize(bytes).map_err(fail)?;
         let n = weights.obstacle_points();
+        let dof = robot.dof();
         let (shape, q) = tensor::<f64>(
             &st,
             "q",
             F64,
-            &|s| s.len() == 2 && s[1] == 7 && s[0] > 0,
-            "f64 [B, 7]",
+            &|s| s.len() == 2 && s[1] == dof && s[0] > 0,
+            &format!("f64 [B, {dof}]"),
         )?;
         let b = shape[0];
         let (_, pts) = tensor::<f32>(
@@ -338,7 +355,7 @@ pub mod replay {
         let pts: &[[f32; 3]] = bytemuck::cast_slice(&pts);
         let obs: Vec<Observation> = (0..b)
             .map(|i| Observation {
-                q: &q[i * 7..(i + 1) * 7],
+                q: &q[i * dof..(i + 1) * dof],
                 target: glam::DMat4::from_cols_slice(&target[i * 16..(i + 1) * 16]).transpose(),
                 obstacle_points: &pts[i * n..(i + 1) * n],
             })
@@ -355,7 +372,7 @@ pub mod replay {
         let views: Vec<(&str, safetensors::tensor::TensorView)> = outputs
             .iter()
             .map(|(name, v)| {
-                safetensors::tensor::TensorView::new(F64, vec![b, 7], bytemuck::cast_slice(v))
+                safetensors::tensor::TensorView::new(F64, vec![b, dof], bytemuck::cast_slice(v))
                     .map(|t| (*name, t))
                     .map_err(|e| fail(e.to_string()))
             })

@@ -191,6 +191,36 @@ pub fn tiny_weights_file(dir: &std::path::Path, seed: u64) -> std::path::PathBuf
     path
 }
 
+/// A 6-joint arm made from the Panda: `panda_joint7` fixed (at 0) in the
+/// URDF, robot.json's arm joints, limits, accelerations and neutral cut to
+/// six — for tests of what must work for any arm, not just seven joints.
+pub fn six_joint_panda() -> crate::robot::Robot {
+    let mut files = crate::robot::RobotFiles::panda();
+    let revolute = r#"<joint name="panda_joint7" type="revolute">"#;
+    assert!(
+        files.urdf.contains(revolute),
+        "the Panda's URDF names panda_joint7"
+    );
+    files.urdf = files
+        .urdf
+        .replace(revolute, r#"<joint name="panda_joint7" type="fixed">"#);
+    let mut json: serde_json::Value =
+        serde_json::from_str(&files.robot_json).expect("the Panda's robot.json");
+    for key in [
+        "arm_joints",
+        "real_limits",
+        "acceleration_limits",
+        "neutral",
+    ] {
+        json[key]
+            .as_array_mut()
+            .unwrap_or_else(|| panic!("robot.json {key} is a list"))
+            .truncate(6);
+    }
+    files.robot_json = json.to_string();
+    crate::robot::Robot::from_files(files).expect("the 6-joint Panda loads")
+}
+
 /// The tiny MπFormer: d 32, one layer (8 heads of 4), FF 64, 512 robot and
 /// 256 obstacle points — for tests of what runs around a model (files,
 /// loops, rollouts), not of the model itself.

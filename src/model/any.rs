@@ -14,6 +14,8 @@ pub trait NetWeights {
     fn build(&self, gpu: &Gpu, batch: usize) -> Result<Box<dyn PolicyNet>>;
     fn robot_points(&self) -> usize;
     fn target_points(&self) -> usize;
+    /// The arm's joints the network reads and writes.
+    fn dof(&self) -> usize;
 }
 
 impl NetWeights for MpiFormerWeights {
@@ -26,6 +28,9 @@ impl NetWeights for MpiFormerWeights {
     fn target_points(&self) -> usize {
         self.config.target_points
     }
+    fn dof(&self) -> usize {
+        self.config.dof
+    }
 }
 
 impl NetWeights for MpiNetsWeights {
@@ -37,6 +42,9 @@ impl NetWeights for MpiNetsWeights {
     }
     fn target_points(&self) -> usize {
         self.config.target_points
+    }
+    fn dof(&self) -> usize {
+        self.config.dof()
     }
 }
 
@@ -93,6 +101,9 @@ impl NetWeights for ModelWeights {
     }
     fn target_points(&self) -> usize {
         self.inner().target_points()
+    }
+    fn dof(&self) -> usize {
+        self.inner().dof()
     }
 }
 

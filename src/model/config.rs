@@ -20,6 +20,19 @@ pub struct MpiFormerConfig {
     pub sa_radii: [f32; 3],
     pub sa_ratio: f64,
     pub max_neighbours: usize,
+    /// The arm's joints: the joint token's input and the head's output width.
+    /// Metadata written before arms varied has none (the Panda's 7), and a
+    /// 7-joint config writes none, so those files stay byte for byte as they were.
+    #[serde(default = "panda_dof", skip_serializing_if = "is_panda_dof")]
+    pub dof: usize,
+}
+
+pub(crate) fn panda_dof() -> usize {
+    crate::robot::PANDA_DOF
+}
+
+pub(crate) fn is_panda_dof(dof: &usize) -> bool {
+    *dof == crate::robot::PANDA_DOF
 }
 
 impl Default for MpiFormerConfig {
@@ -38,6 +51,7 @@ impl Default for MpiFormerConfig {
             sa_radii: [0.05, 0.3, 0.5],
             sa_ratio: 0.25,
             max_neighbours: 64,
+            dof: panda_dof(),
         }
     }
 }
@@ -113,6 +127,7 @@ impl MpiFormerConfig {
 
     pub fn validate(&self) -> Result<()> {
         let bad = |why: String| Err(Error::invalid("MπFormer config", why));
+        crate::robot::check_dof("MπFormer config dof", self.dof)?;
         if self.n_heads == 0 || !self.d_model.is_multiple_of(self.n_heads) {
             return bad(format!(
                 "d_model {} is not divisible by {} heads",

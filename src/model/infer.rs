@@ -1,9 +1,9 @@
 //! `avoid infer`: one step of either model on a saved observation holding the
-//! official `forward` arguments, writing `delta_q` [B, 7] (normalised), so any
+//! official `forward` arguments, writing `delta_q` [B, dof] (normalised), so any
 //! official batch can be checked against us directly. MπFormer:
 //! `point_cloud` [B, N, 3], `point_cloud_labels` [B, N, 1] (0 robot, 1
-//! obstacle, 2 target, as float), `q` [B, 7] normalised, `bounds` [2, 3].
-//! MπNets: `xyz` [B, N, 4] (x, y, z, label) and `q` [B, 7] normalised with its
+//! obstacle, 2 target, as float), `q` [B, dof] normalised, `bounds` [2, 3].
+//! MπNets: `xyz` [B, N, 4] (x, y, z, label) and `q` [B, dof] normalised with its
 //! own limits. The weights file says which model it is.
 
 use std::collections::HashMap;
@@ -64,7 +64,7 @@ pub fn infer(
     }
 }
 
-/// MπNets' `forward(xyz [B, N, 4], q [B, 7])`.
+/// MπNets' `forward(xyz [B, N, 4], q [B, dof])`.
 fn infer_mpinets(gpu: &Gpu, weights: &MpiNetsWeights, observation: &[u8]) -> Result<Vec<u8>> {
     let st = crate::tensor_file::deserialize(observation).map_err(fail)?;
     let (shape, xyz) = input(
@@ -74,7 +74,8 @@ fn infer_mpinets(gpu: &Gpu, weights: &MpiNetsWeights, observation: &[u8]) -> Res
         "[B, N, 4] (x, y, z, label)",
     )?;
     let (b, n) = (shape[0], shape[1]);
-    let (_, q) = input(&st, "q", |s| s == [b, 7], &format!("[{b}, 7]"))?;
+    let dof = weights.config.dof();
+    let (_, q) = input(&st, "q", |s| s == [b, dof], &format!("[{b}, {dof}]"))?;
     let mut config = weights.config.clone();
     let fixed = config.robot_points + config.target_points;
     if n < fixed.max(config.sa_centres[0]) {
@@ -94,7 +95,7 @@ fn infer_mpinets(gpu: &Gpu, weights: &MpiNetsWeights, observation: &[u8]) -> Res
     run_and_write(gpu, &|rec| model.record(rec), &model.delta, b)
 }
 
-/// Records a forward, reads Δq̃ [B, 7] back and serialises it as `delta_q`.
+/// Records a forward, reads Δq̃ [B, dof] back and serialises it as `delta_q`.
 fn run_and_write(
     gpu: &Gpu,
     record: &dyn Fn(&mut Recorder) -> Result<()>,
@@ -105,15 +106,16 @@ fn run_and_write(
     record(&mut rec)?;
     let ticket = rec.read(delta);
     let delta = rec.run_and_read(&mut Readback::new())?.get(&ticket);
+    let dof = delta.len() / b.max(1);
     Error::check_finite(
         "delta_q (batch row, joint)",
         &delta,
-        7,
+        dof,
         crate::error::NON_FINITE_HINT,
     )?;
     let view = safetensors::tensor::TensorView::new(
         safetensors::Dtype::F32,
-        vec![b, 7],
+        vec![b, dof],
         bytemuck::cast_slice(&delta),
     )
     .map_err(|e| fail(e.to_string()))?;
@@ -141,7 +143,8 @@ fn infer_mpiformer(
         |s| s == [b, n, 1],
         &format!("[{b}, {n}, 1]"),
     )?;
-    let (_, q) = input(&st, "q", |s| s == [b, 7], &format!("[{b}, 7]"))?;
+    let dof = weights.config.dof;
+    let (_, q) = input(&st, "q", |s| s == [b, dof], &format!("[{b}, {dof}]"))?;
     let (_, bounds) = input(&st, "bounds", |s| s == [2, 3], "[2, 3]")?;
     if let Some(c) = (0..3).find(|&c| bounds[3 + c] <= bounds[c]) {
         return Err(fail(format!(

@@ -17,7 +17,7 @@ use crate::model::sampling::Sampling;
 use crate::model::weights::MpiFormerWeights;
 use crate::ops::attention::{attention, AttnShape};
 use crate::ops::layernorm::{self, Rows, LN_EPS};
-use crate::ops::tokens::{point_features, point_tokens, token_constants, TOKEN_CONSTANT_ROWS};
+use crate::ops::tokens::{point_features, point_tokens, token_constant_rows, token_constants};
 
 enum Step {
     Dispatch(Dispatch),
@@ -34,7 +34,7 @@ pub struct MpiFormer {
     pub batch: usize,
     /// Input: [B, N, 4], xyz and the label (0 robot, 1 obstacle, 2 target) as w.
     pub cloud: GpuTensor<f32>,
-    /// Input: [B, 7], normalised joints.
+    /// Input: [B, dof], normalised joints.
     pub q: GpuTensor<f32>,
     /// Stages, for parity checks: per-point features [B, N, F] …
     pub point_features: GpuTensor<f32>,
@@ -47,7 +47,7 @@ pub struct MpiFormer {
     /// … the residual stream [B, L, d] (after the encoder, its action-token rows
     /// are the encoder output before the final LayerNorm; see `read_encoded`) …
     pub residual: GpuTensor<f32>,
-    /// … and the output Δq̃ [B, 7].
+    /// … and the output Δq̃ [B, dof].
     pub delta: GpuTensor<f32>,
     /// [lo xyz, hi xyz] of the positional encoding (from the config; `avoid infer` may override).
     pub bounds: GpuTensor<f32>,
@@ -96,6 +96,7 @@ impl MpiFormer {
             return Err(Error::invalid("MπFormer batch", "must be at least 1"));
         }
         let (d, n, l, ff) = (c.d_model, c.points(), c.tokens(), c.ff_width);
+        let dof = c.dof;
         let t = l - 2;
         let mut keep = Vec::new();
         let up = |name: &str, shape: &[usize], data: &[f32]| -> Result<GpuTensor<f32>> {
@@ -103,7 +104,7 @@ impl MpiFormer {
         };
 
         let cloud = gpu.zeros::<f32>("cloud", &[batch, n, 4]);
-        let q = gpu.zeros::<f32>("q", &[batch, 7]);
+        let q = gpu.zeros::<f32>("q", &[batch, dof]);
         let feats = gpu.zeros::<f32>("point features", &[batch, n, c.feature_dim]);
         let label_embedding = up(
             "label embedding",
@@ -157,10 +158,10 @@ impl MpiFormer {
             .zip(&types[d..2 * d])
             .map(|(a, b)| a + b)
             .collect();
-        let joint_wt = transpose(w.get("feature_embedder.weight"), d, 7);
+        let joint_wt = transpose(w.get("feature_embedder.weight"), d, dof);
         let consts = up(
             "token constants",
-            &[TOKEN_CONSTANT_ROWS, d],
+            &[token_constant_rows(dof), d],
             &token_constants(&types[..d], &action, &joint_b, &joint_wt),
         )?;
         let b = c.pc_bounds;
@@ -317,14 +318,14 @@ impl MpiFormer {
         }
         // The final LayerNorm of the action token, folded into the decoder GEMM.
         let (wd, bd) = fold_layernorm(
-            &transpose(w.get("action_decoder.weight"), 7, d),
+            &transpose(w.get("action_decoder.weight"), dof, d),
             w.get("action_decoder.bias"),
             (w.get("encoder.norm.weight"), w.get("encoder.norm.bias")),
         );
-        let wd = up("LN·decoder Wᵀ", &[d, 7], &wd)?;
-        let bd = up("decoder bias", &[7], &bd)?;
-        let delta = gpu.zeros::<f32>("delta q", &[batch, 7]);
-        let mut decode = GemmSpec::new(batch, d, 7).row_norm(LN_EPS).with_bias();
+        let wd = up("LN·decoder Wᵀ", &[d, dof], &wd)?;
+        let bd = up("decoder bias", &[dof], &bd)?;
+        let delta = gpu.zeros::<f32>("delta q", &[batch, dof]);
+        let mut decode = GemmSpec::new(batch, d, dof).row_norm(LN_EPS).with_bias();
         decode.a = action_view(d);
         steps.push(Step::Gemm(Gemm::new(
             gpu,

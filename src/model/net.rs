@@ -34,10 +34,14 @@ pub trait PolicyNet: Send {
     fn layout(&self) -> CloudLayout;
     /// [B, N, 4]: xyz and the label (0 robot, 1 obstacle, 2 target) as w.
     fn cloud(&self) -> &GpuTensor<f32>;
-    /// [B, 7] normalised joints in.
+    /// [B, dof] normalised joints in.
     fn joints(&self) -> &GpuTensor<f32>;
-    /// [B, 7] normalised Δq̃ out.
+    /// [B, dof] normalised Δq̃ out.
     fn delta(&self) -> &GpuTensor<f32>;
+    /// The arm's joints it reads and writes (the width of `joints` and `delta`).
+    fn dof(&self) -> usize {
+        self.delta().len() / self.batch().max(1)
+    }
     /// Records one forward reading `cloud` and `joints`, writing `delta`.
     fn record(&self, rec: &mut Recorder) -> Result<()>;
     /// The limits its joints are normalised with (MπFormer: the robot's Real

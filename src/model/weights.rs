@@ -61,10 +61,10 @@ pub fn expected(c: &MpiFormerConfig) -> Vec<(String, Vec<usize>)> {
         "point_cloud_embedder.feature_encoder.weight".into(),
         vec![3, c.feature_dim],
     ));
-    v.push(("feature_embedder.weight".into(), vec![d, 7]));
+    v.push(("feature_embedder.weight".into(), vec![d, c.dof]));
     v.push(("feature_embedder.bias".into(), vec![d]));
-    v.push(("action_decoder.weight".into(), vec![7, d]));
-    v.push(("action_decoder.bias".into(), vec![7]));
+    v.push(("action_decoder.weight".into(), vec![c.dof, d]));
+    v.push(("action_decoder.bias".into(), vec![c.dof]));
     for l in 0..c.n_layers {
         let p = layer_prefix(l);
         for q in ["query", "key", "value"] {
@@ -216,8 +216,26 @@ impl MpiFormerWeights {
     /// Every expected tensor present with its shape and length, and nothing else.
     pub fn validate(&self) -> Result<()> {
         self.config.validate()?;
+        check_dof_shapes(&self.config, &self.tensors)?;
         check_tensors(&expected(&self.config), &self.tensors, "MπFormer weights")
     }
+}
+
+/// The joint token's and the head's widths against the config's dof, with an
+/// error naming both (before the generic shape check, which names one tensor).
+fn check_dof_shapes(c: &MpiFormerConfig, t: &BTreeMap<String, Tensor>) -> Result<()> {
+    for (name, axis) in [("feature_embedder.weight", 1), ("action_decoder.weight", 0)] {
+        if let Some(w) = t.get(name).and_then(|w| w.shape.get(axis)) {
+            if *w != c.dof {
+                return Err(Error::shape(
+                    format!("MπFormer weights' joints ({name})"),
+                    format!("{} joints (config dof)", c.dof),
+                    format!("{w} joints in the tensor"),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Every f32 tensor of a safetensors file (names without `prefix`; BatchNorm
@@ -305,7 +323,13 @@ fn infer_config(t: &BTreeMap<String, Tensor>) -> Result<MpiFormerConfig> {
         .take_while(|l| t.contains_key(&format!("encoder.layers.{l}.norm_ff.weight")))
         .count();
     let ff = shape("encoder.layers.0.feed_forward.layer1.weight")?[0];
+    // The joint token's width (a missing tensor is reported by the strict check).
+    let dof = t
+        .get("feature_embedder.weight")
+        .and_then(|w| w.shape.get(1).copied())
+        .unwrap_or(crate::robot::PANDA_DOF);
     Ok(MpiFormerConfig {
+        dof,
         d_model: d,
         n_layers,
         ff_width: ff,

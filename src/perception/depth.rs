@@ -268,7 +268,7 @@ impl DepthRig {
             .map(|i| cam(pick(i).camera, &self.intrinsics, pick(i).q.is_some()))
             .collect();
         let scenes: Vec<&Obstacles> = (0..b).map(|i| pick(i).obstacles).collect();
-        let mut q = Vec::with_capacity(b * 7);
+        let mut q = Vec::with_capacity(b * self.neutral.len());
         for i in 0..b {
             crate::robot::pose::check_rigid(pick(i).camera, &format!("view {i} camera pose"))?;
             let at = pick(i).q.unwrap_or(&self.neutral);
@@ -320,7 +320,7 @@ impl DepthRig {
         }
         let pick = |i: usize| &frames[i.min(frames.len() - 1)];
         let mut depth = Vec::with_capacity(b * n);
-        let mut q = Vec::with_capacity(b * 7);
+        let mut q = Vec::with_capacity(b * self.neutral.len());
         for (i, f) in frames.iter().enumerate() {
             if f.depth.len() != n {
                 return Err(Error::shape(

@@ -17,3 +17,22 @@ pub use limits::JointLimits;
 pub use model::{Robot, RobotFiles};
 pub use points::{PointSet, PointSets};
 pub use spheres::{Sphere, SphereModel};
+
+/// The most joints an arm may have: the kernels keep a robot's joint vectors
+/// in fixed arrays of this size (WGSL private arrays, uniform fields).
+pub const MAX_DOF: usize = 8;
+
+/// The Panda's arm joints: the default of every config saved before arms varied.
+pub const PANDA_DOF: usize = 7;
+
+/// Refuses an arm of no joints or more than [`MAX_DOF`].
+pub fn check_dof(what: &str, dof: usize) -> crate::error::Result<()> {
+    if (1..=MAX_DOF).contains(&dof) {
+        Ok(())
+    } else {
+        Err(crate::error::Error::invalid(
+            what,
+            format!("an arm of {dof} joints; 1 to {MAX_DOF} are supported (robot::MAX_DOF)"),
+        ))
+    }
+}

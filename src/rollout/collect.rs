@@ -233,7 +233,7 @@ pub fn collect<N: PolicyNet>(
     Ok((examples, stats))
 }
 
-/// The examples as safetensors: `configuration` and `supervision` [M, 7]
+/// The examples as safetensors: `configuration` and `supervision` [M, dof]
 /// (radians), `problem_index` [M] (i64, into the data file), `target_pose`
 /// [M, 4, 4] (row-major), and the scenes padded as the official layout
 /// (`cuboid_dims` / `cuboid_centers` [M, Mc, 3], `cuboid_quaternions` [M, Mc, 4],
@@ -260,8 +260,9 @@ pub fn to_safetensors(
     let flat = |f: &dyn Fn(&CorrectedExample) -> Vec<f64>| -> Vec<f32> {
         examples.iter().flat_map(f).map(|v| v as f32).collect()
     };
-    t.push(("configuration", vec![m, 7], flat(&|e| e.state.clone())));
-    t.push(("supervision", vec![m, 7], flat(&|e| e.next.clone())));
+    let dof = examples.first().map_or(7, |e| e.state.len());
+    t.push(("configuration", vec![m, dof], flat(&|e| e.state.clone())));
+    t.push(("supervision", vec![m, dof], flat(&|e| e.next.clone())));
     t.push((
         "target_pose",
         vec![m, 4, 4],

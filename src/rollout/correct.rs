@@ -19,7 +19,7 @@ use crate::gpu::{
     groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Readback, Recorder,
 };
 use crate::robot::kinematics::{FkStep, GpuRobot};
-use crate::robot::{JointKind, Robot};
+use crate::robot::{JointKind, Robot, MAX_DOF};
 use crate::scene::collision::GpuScenes;
 use crate::scene::Obstacles;
 
@@ -82,9 +82,11 @@ struct HingeParams {
     n_frames: u32,
     max_prims: u32,
     margin: f32,
-    _pad: [u32; 3],
-    axes: [[f32; 4]; 7],
-    children: [u32; 8],
+    /// The arm's joints (≤ MAX_DOF, the length of `axes` and `children`).
+    dof: u32,
+    _pad: [u32; 2],
+    axes: [[f32; 4]; MAX_DOF],
+    children: [u32; MAX_DOF],
 }
 
 #[repr(C)]
@@ -93,31 +95,40 @@ struct UpdateParams {
     batch: u32,
     n_vars: u32,
     mode: u32,
-    _pad0: u32,
+    /// The arm's joints (≤ MAX_DOF, the length of `lo` and `hi`).
+    dof: u32,
     lr: f32,
     beta1: f32,
     beta2: f32,
     eps: f32,
     weight_decay: f32,
     _pad1: [u32; 3],
-    lo: [f32; 8],
-    hi: [f32; 8],
+    lo: [f32; MAX_DOF],
+    hi: [f32; MAX_DOF],
+}
+
+/// Floats per configuration of the optimiser state: m[0..dof], the step
+/// count at [dof], v[dof + 1..2·dof + 1], one spare (the Panda's 16).
+pub fn state_width(dof: usize) -> usize {
+    2 * dof + 2
 }
 
 /// What the Jacobian needs: per scene sphere [frame, mask of the arm joints
 /// above it, 0, 0]; per arm joint its local axis and drive multiplier, and its
-/// child frame.
-pub type JacobianTables = (Vec<[u32; 4]>, [[f32; 4]; 7], [u32; 8]);
+/// child frame (entries past the robot's dof are zero).
+pub type JacobianTables = (Vec<[u32; 4]>, [[f32; 4]; MAX_DOF], [u32; MAX_DOF]);
 
 pub fn jacobian_tables(robot: &Robot) -> Result<JacobianTables> {
     let chain = &robot.chain;
-    let mut axes = [[0.0f32; 4]; 7];
-    let mut children = [0u32; 8];
+    let dof = robot.dof();
+    crate::robot::check_dof("robot", dof)?;
+    let mut axes = [[0.0f32; 4]; MAX_DOF];
+    let mut children = [0u32; MAX_DOF];
     let mut joint_of_child = vec![None; chain.frames.len()];
     for (k, j) in chain.joints.iter().enumerate() {
         joint_of_child[j.child] = Some(k);
         if let (Some(d), JointKind::Revolute) = (j.drive, j.kind) {
-            if d.variable < 7 {
+            if d.variable < dof {
                 axes[d.variable] = [
                     j.axis.x as f32,
                     j.axis.y as f32,
@@ -128,13 +139,13 @@ pub fn jacobian_tables(robot: &Robot) -> Result<JacobianTables> {
             }
         }
     }
-    if axes
+    if axes[..dof]
         .iter()
         .any(|a| a[0] == 0.0 && a[1] == 0.0 && a[2] == 0.0)
     {
         return Err(Error::invalid(
             "robot",
-            "the correction needs seven revolute arm joints",
+            format!("the correction needs {dof} revolute arm joints (one per arm variable)"),
         ));
     }
     let info = robot
@@ -146,7 +157,7 @@ pub fn jacobian_tables(robot: &Robot) -> Result<JacobianTables> {
     Ok((info, axes, children))
 }
 
-/// Bit j set when arm joint j (a revolute drive of variable j < 7) lies on
+/// Bit j set when arm joint j (a revolute drive of variable j < dof) lies on
 /// the chain from the base to `frame`: the joints that move a point on it.
 pub fn joints_above(robot: &Robot, frame: usize) -> u32 {
     let chain = &robot.chain;
@@ -154,7 +165,7 @@ pub fn joints_above(robot: &Robot, frame: usize) -> u32 {
     let mut f = frame;
     while let Some(j) = chain.joints.iter().find(|j| j.child == f) {
         if let (Some(d), JointKind::Revolute) = (j.drive, j.kind) {
-            if d.variable < 7 {
+            if d.variable < robot.dof() {
                 mask |= 1 << d.variable;
             }
         }
@@ -179,9 +190,9 @@ fn update_dispatch(
         Optimizer::Adam { lr, weight_decay } => (1, lr, weight_decay),
     };
     let limits = &robot.real_limits;
-    let mut lo = [0.0f32; 8];
-    let mut hi = [0.0f32; 8];
-    for j in 0..7 {
+    let mut lo = [0.0f32; MAX_DOF];
+    let mut hi = [0.0f32; MAX_DOF];
+    for j in 0..robot.dof() {
         lo[j] = limits.lower[j] as f32;
         hi[j] = limits.upper[j] as f32;
     }
@@ -204,7 +215,7 @@ fn update_dispatch(
             batch: batch as u32,
             n_vars: (fk.vars.len() / batch) as u32,
             mode,
-            _pad0: 0,
+            dof: robot.dof() as u32,
             lr,
             beta1: 0.9,
             beta2: 0.999,
@@ -237,8 +248,9 @@ pub struct Corrector {
     robot: Robot,
     fk: FkStep,
     scenes: GpuScenes,
-    /// [B, 8]: loss, then the gradient.
+    /// [B, 1 + dof]: loss, then the gradient.
     pub out: GpuTensor<f32>,
+    dof: usize,
     s: GpuTensor<f32>,
     state: GpuTensor<f32>,
     grad: Dispatch,
@@ -262,6 +274,7 @@ impl Corrector {
         let fk = gr.arm_fk(gpu, batch)?;
         let scenes = GpuScenes::new(gpu, batch, max_prims.max(1))?;
         let (info, axes, children) = jacobian_tables(robot)?;
+        let dof = robot.dof();
         let spheres: Vec<f32> = robot
             .spheres
             .scene
@@ -277,9 +290,9 @@ impl Corrector {
             .collect();
         let spheres = gpu.tensor("correction spheres", &[info.len(), 4], &spheres)?;
         let info_t = gpu.tensor("correction sphere info", &[info.len()], &info)?;
-        let out = gpu.zeros::<f32>("hinge loss and gradient", &[batch, 8]);
-        let s = gpu.zeros::<f32>("corrected configurations", &[batch, 7]);
-        let state = gpu.zeros::<f32>("adam state", &[batch, 16]);
+        let out = gpu.zeros::<f32>("hinge loss and gradient", &[batch, 1 + dof]);
+        let s = gpu.zeros::<f32>("corrected configurations", &[batch, dof]);
+        let state = gpu.zeros::<f32>("adam state", &[batch, state_width(dof)]);
         let kernel = gpu.kernel(&KernelDesc::plain(
             "hinge_grad",
             &[SDF_COMMON, COMMON, GRAD],
@@ -302,7 +315,8 @@ impl Corrector {
                 n_frames: robot.chain.frames.len() as u32,
                 max_prims: scenes.max_prims as u32,
                 margin: opts.margin,
-                _pad: [0; 3],
+                dof: dof as u32,
+                _pad: [0; 2],
                 axes,
                 children,
             },
@@ -328,6 +342,7 @@ impl Corrector {
             fk,
             scenes,
             out,
+            dof,
             s,
             state,
             grad,
@@ -349,7 +364,7 @@ impl Corrector {
             ));
         }
         let pick = |i: usize| i.min(configs.len() - 1);
-        let mut s = Vec::with_capacity(b * 7);
+        let mut s = Vec::with_capacity(b * self.dof);
         for i in 0..b {
             s.extend(
                 self.robot
@@ -363,36 +378,41 @@ impl Corrector {
         self.scenes.set(gpu, &all)?;
         self.fk.set_configurations(gpu, &s)?;
         gpu.write(&self.s, &s)?;
-        gpu.write(&self.state, &vec![0.0; b * 16])
+        gpu.write(&self.state, &vec![0.0; b * state_width(self.dof)])
     }
 
     /// Runs the update kernel alone, `steps.len()` times, from `configs`
     /// (radians) with the given gradient at each step (the optimiser state
     /// starts at zero and persists across the steps); returns the states after
     /// each step. For tests and tools: the correction loop computes the
-    /// gradients itself.
-    pub fn update_steps(
+    /// gradients itself. Each gradient has dof values.
+    pub fn update_steps<G: AsRef<[f64]>>(
         &mut self,
         gpu: &Gpu,
         configs: &[Vec<f64>],
-        steps: &[Vec<[f64; 7]>],
+        steps: &[Vec<G>],
     ) -> Result<Vec<Vec<Vec<f64>>>> {
-        let b = self.batch;
-        if configs.len() != b || steps.iter().any(|g| g.len() != b) {
+        let (b, dof) = (self.batch, self.dof);
+        if configs.len() != b
+            || configs.iter().any(|c| c.len() != dof)
+            || steps
+                .iter()
+                .any(|g| g.len() != b || g.iter().any(|g| g.as_ref().len() != dof))
+        {
             return Err(Error::shape(
                 "update steps",
-                format!("{b} configurations and gradients"),
+                format!("{b} configurations and gradients of {dof} joints"),
                 configs.len(),
             ));
         }
         let s: Vec<f32> = configs.iter().flatten().map(|&v| v as f32).collect();
         gpu.write(&self.s, &s)?;
-        gpu.write(&self.state, &vec![0.0; b * 16])?;
+        gpu.write(&self.state, &vec![0.0; b * state_width(dof)])?;
         let mut out = Vec::with_capacity(steps.len());
         for grads in steps {
             let packed: Vec<f32> = grads
                 .iter()
-                .flat_map(|g| std::iter::once(0.0f32).chain(g.iter().map(|&v| v as f32)))
+                .flat_map(|g| std::iter::once(0.0f32).chain(g.as_ref().iter().map(|&v| v as f32)))
                 .collect();
             gpu.write(&self.out, &packed)?;
             let mut rec = Recorder::new(gpu, "hinge update");
@@ -400,7 +420,7 @@ impl Corrector {
             let t = rec.read(&self.s);
             let got = rec.run_and_read(&mut self.readback)?.get(&t);
             out.push(
-                got.chunks(7)
+                got.chunks(dof)
                     .map(|c| c.iter().map(|&v| v as f64).collect())
                     .collect(),
             );
@@ -415,20 +435,21 @@ impl Corrector {
         gpu: &Gpu,
         configs: &[Vec<f64>],
         scenes: &[&Obstacles],
-    ) -> Result<Vec<(f64, [f64; 7])>> {
+    ) -> Result<Vec<(f64, Vec<f64>)>> {
         self.load(gpu, configs, scenes)?;
         let mut rec = Recorder::new(gpu, "hinge loss");
         self.fk.record(&mut rec);
         rec.dispatch(&self.grad);
         let t = rec.read(&self.out);
         let out = rec.run_and_read(&mut self.readback)?.get(&t);
+        let w = 1 + self.dof;
         Ok((0..configs.len())
             .map(|i| {
-                let mut g = [0.0; 7];
-                for j in 0..7 {
-                    g[j] = out[i * 8 + 1 + j] as f64;
-                }
-                (out[i * 8] as f64, g)
+                let g = out[i * w + 1..(i + 1) * w]
+                    .iter()
+                    .map(|&v| v as f64)
+                    .collect();
+                (out[i * w] as f64, g)
             })
             .collect())
     }
@@ -452,7 +473,8 @@ impl Corrector {
             let t_s = rec.read(&self.s);
             let read = rec.run_and_read(&mut self.readback)?;
             let out = read.get(&t_out);
-            loss = (0..k).map(|i| out[i * 8] as f64).sum();
+            let (dof, w) = (self.dof, 1 + self.dof);
+            loss = (0..k).map(|i| out[i * w] as f64).sum();
             if loss > opts.give_up_per_config as f64 * k as f64 {
                 return Ok(Correction::GaveUp { loss, iteration });
             }
@@ -460,7 +482,12 @@ impl Corrector {
                 let s = read.get(&t_s);
                 return Ok(Correction::Succeeded {
                     configs: (0..k)
-                        .map(|i| s[i * 7..i * 7 + 7].iter().map(|&v| v as f64).collect())
+                        .map(|i| {
+                            s[i * dof..(i + 1) * dof]
+                                .iter()
+                                .map(|&v| v as f64)
+                                .collect()
+                        })
                         .collect(),
                     iterations: iteration,
                 });
@@ -480,25 +507,28 @@ pub mod cpu {
     use crate::scene::Obstacles;
 
     /// Adam's moments and step count for one configuration (the twin of the
-    /// kernel's state row).
+    /// kernel's state row; the moments start empty and grow to the arm's joints).
     #[derive(Clone, Debug, Default)]
     pub struct AdamState {
-        pub m: [f64; 7],
-        pub v: [f64; 7],
+        pub m: Vec<f64>,
+        pub v: Vec<f64>,
         pub t: f64,
     }
 
-    /// The twin of hinge_update for one configuration, in f64.
+    /// The twin of hinge_update for one configuration (dof = `limits.dof()`), in f64.
     pub fn update(
         s: &[f64],
-        g: &[f64; 7],
+        g: &[f64],
         state: &mut AdamState,
         opt: Optimizer,
         limits: &JointLimits,
     ) -> Vec<f64> {
         let (b1, b2, eps) = (0.9, 0.999, 1e-8);
         let t = state.t + 1.0;
-        let out = (0..7)
+        let dof = limits.dof();
+        state.m.resize(dof, 0.0);
+        state.v.resize(dof, 0.0);
+        let out = (0..dof)
             .map(|j| {
                 let x = match opt {
                     Optimizer::FreshAdam { lr } => s[j] - lr as f64 * g[j] / (g[j].abs() + eps),
@@ -549,8 +579,8 @@ mod wgsl_layout {
             HingeParams,
             "HingeParams",
             &[SDF_COMMON, COMMON, GRAD],
-            [batch, n_spheres, n_frames, max_prims, margin, axes, children]
+            [batch, n_spheres, n_frames, max_prims, margin, dof, axes, children]
         );
-        assert_mirrors_wgsl!(UpdateParams, "UpdateParams", &[COMMON, UPDATE], [batch, n_vars, mode, lr, beta1, beta2, eps, weight_decay, lo => ["lo0", "lo1"], hi => ["hi0", "hi1"]]);
+        assert_mirrors_wgsl!(UpdateParams, "UpdateParams", &[COMMON, UPDATE], [batch, n_vars, mode, dof, lr, beta1, beta2, eps, weight_decay, lo => ["lo0", "lo1"], hi => ["hi0", "hi1"]]);
     }
 }

@@ -134,6 +134,8 @@ pub struct Rollout<N: PolicyNet> {
     status_start: Dispatch,
     status_step: Dispatch,
     traj_len: usize,
+    /// The arm's joints (the network's and the robot's).
+    dof: usize,
     readback: Readback,
     _points: (GpuPointSet, GpuPointSet),
 }
@@ -159,6 +161,8 @@ impl<N: PolicyNet> Rollout<N> {
                 ),
             ));
         }
+        crate::policy::check_model_dof(net.dof(), robot)?;
+        let dof = robot.dof();
         if mode.steps() == 0 {
             return Err(Error::invalid("rollout", "needs at least one step"));
         }
@@ -197,8 +201,8 @@ impl<N: PolicyNet> Rollout<N> {
             n,
         )?;
         let traj_len = mode.steps() + 1;
-        let cand = gpu.zeros::<f32>("rollout candidates", &[batch, 7]);
-        let traj = gpu.zeros::<f32>("trajectories", &[batch, traj_len, 7]);
+        let cand = gpu.zeros::<f32>("rollout candidates", &[batch, dof]);
+        let traj = gpu.zeros::<f32>("trajectories", &[batch, traj_len, dof]);
         let status = gpu.zeros::<Status>("rollout status", &[batch]);
         let shape = StepShape {
             batch,
@@ -241,6 +245,7 @@ impl<N: PolicyNet> Rollout<N> {
             status_start,
             status_step,
             traj_len,
+            dof,
             readback: Readback::new(),
             _points: (robot_pts, gripper_pts),
         })
@@ -261,9 +266,10 @@ impl<N: PolicyNet> Rollout<N> {
         let n = layout.points();
         let limits = &self.limits;
         let pick = |i: usize| &problems[i.min(problems.len() - 1)];
-        let mut q32 = Vec::with_capacity(b * 7);
-        let mut qn = Vec::with_capacity(b * 7);
-        let mut traj = vec![0.0f32; b * self.traj_len * 7];
+        let dof = self.dof;
+        let mut q32 = Vec::with_capacity(b * dof);
+        let mut qn = Vec::with_capacity(b * dof);
+        let mut traj = vec![0.0f32; b * self.traj_len * dof];
         let mut poses = Vec::with_capacity(b * POSE_FLOATS);
         let mut status = Vec::with_capacity(b);
         let mut scenes = Vec::with_capacity(b);
@@ -285,7 +291,7 @@ impl<N: PolicyNet> Rollout<N> {
                     .map(|&v| v as f32),
             );
             for (j, &v) in p.start.iter().enumerate() {
-                traj[i * self.traj_len * 7 + j] = v as f32;
+                traj[i * self.traj_len * dof + j] = v as f32;
             }
             poses.extend(pose_rows(p.target).concat());
             status.push(Status::fresh(!p.skip && i < problems.len()));
@@ -396,33 +402,34 @@ impl<N: PolicyNet> Rollout<N> {
                     .collect::<Vec<_>>(),
             )
         };
+        let dof = self.dof;
         let outcomes = (0..problems.len())
             .map(|i| {
                 let st = status[i];
                 let written = st.steps as usize + 1;
-                let states = &traj[i * self.traj_len * 7..(i * self.traj_len + written) * 7];
+                let states = &traj[i * self.traj_len * dof..(i * self.traj_len + written) * dof];
                 Error::check_finite(
                     &format!("problem {i}'s rollout (state, joint)"),
                     states,
-                    7,
+                    dof,
                     crate::error::NON_FINITE_HINT,
                 )?;
                 let trajectory = (0..written)
                     .map(|t| {
-                        let at = (i * self.traj_len + t) * 7;
-                        traj[at..at + 7].iter().map(|&v| v as f64).collect()
+                        let at = (i * self.traj_len + t) * dof;
+                        traj[at..at + dof].iter().map(|&v| v as f64).collect()
                     })
                     .collect();
                 let colliding = match self.mode {
                     RolloutMode::Rope { .. } if st.scene_hit != 0 => {
-                        Some(unnorm(&cand[i * 7..i * 7 + 7])?)
+                        Some(unnorm(&cand[i * dof..(i + 1) * dof])?)
                     }
                     _ => None,
                 };
                 Ok(Outcome {
                     trajectory,
                     status: st,
-                    preceding: unnorm(&qn[i * 7..i * 7 + 7])?,
+                    preceding: unnorm(&qn[i * dof..(i + 1) * dof])?,
                     colliding,
                 })
             })

@@ -7,7 +7,7 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc};
-use crate::robot::JointLimits;
+use crate::robot::{JointLimits, MAX_DOF};
 
 const COMMON: &str = include_str!("../../shaders/rollout.wgsl");
 const ADVANCE: &str = include_str!("../../shaders/rollout_advance.wgsl");
@@ -70,12 +70,13 @@ struct Params {
     n_frames: u32,
     target_frame: u32,
     traj_len: u32,
-    _pad0: u32,
+    /// The arm's joints (at most MAX_DOF: the length of `lo`, `hi`).
+    dof: u32,
     pos_tol: f32,
     ang_tol_deg: f32,
     _pad1: [u32; 2],
-    lo: [f32; 8],
-    hi: [f32; 8],
+    lo: [f32; MAX_DOF],
+    hi: [f32; MAX_DOF],
 }
 
 /// What the kernels need to know besides their buffers.
@@ -92,20 +93,22 @@ pub struct StepShape {
 }
 
 fn params(gpu: &Gpu, s: &StepShape, initial: bool) -> Result<crate::gpu::Buffer> {
-    if s.limits.dof() != 7 || s.batch == 0 || s.traj_len < 2 || s.n_vars < 7 {
+    let dof = s.limits.dof();
+    crate::robot::check_dof("rollout step joints", dof)?;
+    if s.batch == 0 || s.traj_len < 2 || s.n_vars < dof {
         return Err(Error::invalid(
             "rollout step",
             format!(
-                "needs 7 joints, a batch and at least 2 states; got {} joints, batch {}, {} states",
-                s.limits.dof(),
+                "needs a batch, at least 2 states and the {dof} joints among the FK variables; got batch {}, {} states, {} variables",
                 s.batch,
-                s.traj_len
+                s.traj_len,
+                s.n_vars
             ),
         ));
     }
-    let mut lo = [0.0f32; 8];
-    let mut hi = [0.0f32; 8];
-    for j in 0..7 {
+    let mut lo = [0.0f32; MAX_DOF];
+    let mut hi = [0.0f32; MAX_DOF];
+    for j in 0..dof {
         lo[j] = s.limits.lower[j] as f32;
         hi[j] = s.limits.upper[j] as f32;
     }
@@ -121,7 +124,7 @@ fn params(gpu: &Gpu, s: &StepShape, initial: bool) -> Result<crate::gpu::Buffer>
             n_frames: u(s.n_frames),
             target_frame: u(s.target_frame),
             traj_len: u(s.traj_len),
-            _pad0: 0,
+            dof: u(dof),
             pos_tol: REACH_POSITION_M,
             ang_tol_deg: REACH_ANGLE_DEG,
             _pad1: [0; 2],
@@ -133,15 +136,15 @@ fn params(gpu: &Gpu, s: &StepShape, initial: bool) -> Result<crate::gpu::Buffer>
 
 /// The buffers both kernels work on.
 pub struct StepBuffers<'a> {
-    /// [B, 7] the policy's output Δq̃.
+    /// [B, dof] the policy's output Δq̃.
     pub delta: &'a GpuTensor<f32>,
-    /// [B, 7] the current normalised state (the policy's input).
+    /// [B, dof] the current normalised state (the policy's input).
     pub qn: &'a GpuTensor<f32>,
-    /// [B, 7] the candidate next state.
+    /// [B, dof] the candidate next state.
     pub cand: &'a GpuTensor<f32>,
     /// [B, n_vars] FK variables (radians; fingers untouched).
     pub vars: &'a GpuTensor<f32>,
-    /// [B, T, 7] radians.
+    /// [B, T, dof] radians.
     pub traj: &'a GpuTensor<f32>,
     pub status: &'a GpuTensor<Status>,
     /// [B, n_frames, 12] FK frames of the checked state.
@@ -153,12 +156,12 @@ pub struct StepBuffers<'a> {
 }
 
 fn check_sizes(s: &StepShape, b: &StepBuffers) -> Result<()> {
-    let n = s.batch;
-    let ok = b.delta.len() >= n * 7
-        && b.qn.len() >= n * 7
-        && b.cand.len() >= n * 7
+    let (n, dof) = (s.batch, s.limits.dof());
+    let ok = b.delta.len() >= n * dof
+        && b.qn.len() >= n * dof
+        && b.cand.len() >= n * dof
         && b.vars.len() >= n * s.n_vars
-        && b.traj.len() >= n * s.traj_len * 7
+        && b.traj.len() >= n * s.traj_len * dof
         && b.status.len() >= n
         && b.frames.len() >= n * s.n_frames * 12
         && b.targets.len() >= n * 12
@@ -251,7 +254,7 @@ pub fn status(gpu: &Gpu, s: &StepShape, b: &StepBuffers, initial: bool) -> Resul
 }
 
 /// The problems a dispatch of `p.batch` over `call`'s grid covers (a few
-/// hundred, 7 joints each: too little work for threads).
+/// hundred, a few joints each: too little work for threads).
 fn host_batch(call: &crate::gpu::HostCall<'_>, p: &Params) -> usize {
     (p.batch as usize).min(call.workgroups()[0] as usize * 64)
 }
@@ -267,15 +270,15 @@ fn host_advance(call: &crate::gpu::HostCall<'_>) {
     let status = call.output::<u32>(5);
     let batch = host_batch(call, &p);
     let status: &[Status] = bytemuck::cast_slice(&status[..batch * 8]);
-    let (n_vars, t_len) = (p.n_vars as usize, p.traj_len as usize);
+    let (n_vars, t_len, dof) = (p.n_vars as usize, p.traj_len as usize, p.dof as usize);
     for (b, st) in status.iter().enumerate() {
         if p.mode == 1 && st.running == 0 {
             continue;
         }
         let slot = (st.steps as usize + 1).min(t_len - 1);
-        let r = b * 7..b * 7 + 7;
-        let tr = &mut traj[(b * t_len + slot) * 7..][..7];
-        let vr = &mut vars[b * n_vars..][..7];
+        let r = b * dof..(b + 1) * dof;
+        let tr = &mut traj[(b * t_len + slot) * dof..][..dof];
+        let vr = &mut vars[b * n_vars..][..dof];
         for (j, ((c, (&q, &d)), (v, t))) in cand[r.clone()]
             .iter_mut()
             .zip(qn[r.clone()].iter().zip(&delta[r]))
@@ -357,7 +360,8 @@ fn host_status(call: &crate::gpu::HostCall<'_>) {
             }
         }
         if commit {
-            qn[b * 7..b * 7 + 7].copy_from_slice(&cand[b * 7..b * 7 + 7]);
+            let dof = p.dof as usize;
+            qn[b * dof..(b + 1) * dof].copy_from_slice(&cand[b * dof..(b + 1) * dof]);
         }
         *out = st;
     }
@@ -379,10 +383,10 @@ pub mod cpu {
         if mode == StatusMode::Rope && st.running == 0 {
             return None;
         }
-        let cand: Vec<f32> = (0..7)
+        let cand: Vec<f32> = (0..limits.dof())
             .map(|j| (qn[j] + delta[j]).clamp(-1.0, 1.0))
             .collect();
-        let rad = (0..7)
+        let rad = (0..limits.dof())
             .map(|j| {
                 let (lo, hi) = (limits.lower[j] as f32, limits.upper[j] as f32);
                 (cand[j] + 1.0) / 2.0 * (hi - lo) + lo
@@ -482,6 +486,6 @@ mod wgsl_layout {
                 running
             ]
         );
-        assert_mirrors_wgsl!(Params, "Params", &[COMMON, ADVANCE], [batch, mode, initial, n_vars, n_frames, target_frame, traj_len, pos_tol, ang_tol_deg, lo => ["lo0", "lo1"], hi => ["hi0", "hi1"]]);
+        assert_mirrors_wgsl!(Params, "Params", &[COMMON, ADVANCE], [batch, mode, initial, n_vars, n_frames, target_frame, traj_len, dof, pos_tol, ang_tol_deg, lo => ["lo0", "lo1"], hi => ["hi0", "hi1"]]);
     }
 }

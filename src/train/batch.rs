@@ -205,9 +205,9 @@ pub struct TrainingBatch {
     pub batch: usize,
     /// [B, N, 4]: robot | obstacles | target, w = label 0 / 1 / 2 (N = 6272 at the paper's sizes).
     pub cloud: GpuTensor<f32>,
-    /// [B, 7] noisy normalised inputs.
+    /// [B, dof] noisy normalised inputs.
     pub q: GpuTensor<f32>,
-    /// [B, 7] normalised supervision.
+    /// [B, dof] normalised supervision.
     pub target: GpuTensor<f32>,
     /// The samples' scenes (for the surface points and the collision loss).
     pub scenes: GpuScenes,
@@ -247,8 +247,8 @@ impl TrainingBatch {
         Ok(TrainingBatch {
             batch,
             cloud,
-            q: gpu.zeros::<f32>("training q", &[batch, 7]),
-            target: gpu.zeros::<f32>("training supervision", &[batch, 7]),
+            q: gpu.zeros::<f32>("training q", &[batch, robot.dof()]),
+            target: gpu.zeros::<f32>("training supervision", &[batch, robot.dof()]),
             scenes,
             fk,
             poses,

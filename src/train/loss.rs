@@ -15,7 +15,7 @@ use glam::DVec3;
 use crate::error::{Error, Result};
 use crate::gpu::{uniform, Access, Dispatch, Gpu, GpuTensor, KernelDesc, Readback, Recorder};
 use crate::robot::kinematics::{FkStep, GpuRobot};
-use crate::robot::Robot;
+use crate::robot::{Robot, MAX_DOF};
 use crate::rollout::correct::{jacobian_tables, joints_above};
 use crate::scene::collision::GpuScenes;
 use crate::scene::Obstacles;
@@ -142,14 +142,16 @@ impl LossPoints {
 pub mod cpu {
     use super::*;
 
-    /// The twin of the GPU loss in f64: the batch's terms and ∂total/∂Δq̃ per example.
+    /// The twin of the GPU loss in f64: the batch's terms and ∂total/∂Δq̃ per
+    /// example (the robot's dof values each).
     pub fn loss_and_grad(
         robot: &Robot,
         points: &LossPoints,
         batch: &[LossInput],
         o: &LossOptions,
-    ) -> Result<(LossTerms, Vec<[f64; 7]>)> {
+    ) -> Result<(LossTerms, Vec<Vec<f64>>)> {
         let (_, axes, children) = jacobian_tables(robot)?;
+        let dof = robot.dof();
         let limits = &robot.real_limits;
         let (nb, np) = (batch.len(), points.len());
         let w_pm = o.point_match_weight / (nb * np * 3) as f64;
@@ -157,13 +159,13 @@ pub mod cpu {
         let (mut pm, mut col) = (0.0, 0.0);
         let mut grads = Vec::with_capacity(nb);
         for x in batch {
-            let raw: Vec<f64> = (0..7).map(|j| x.q[j] + x.delta[j]).collect();
+            let raw: Vec<f64> = (0..dof).map(|j| x.q[j] + x.delta[j]).collect();
             let pred: Vec<f64> = raw.iter().map(|v| v.clamp(-1.0, 1.0)).collect();
             let target: Vec<f64> = x.target.iter().map(|v| v.clamp(-1.0, 1.0)).collect();
             let fp = robot.fk(&limits.unnormalize(&pred)?)?;
             let fe = robot.fk(&limits.unnormalize(&target)?)?;
             let prims = x.scene.primitives();
-            let mut gq = [0.0f64; 7];
+            let mut gq = vec![0.0f64; dof];
             for i in 0..np {
                 let f = points.frame[i];
                 let x_hat = fp[f].transform_point3(points.local[i]);
@@ -194,8 +196,8 @@ pub mod cpu {
                     *gj += a[3] as f64 * g.dot(axis.cross(x_hat - origin));
                 }
             }
-            let mut gd = [0.0; 7];
-            for j in 0..7 {
+            let mut gd = vec![0.0; dof];
+            for j in 0..dof {
                 let half = (limits.upper[j] - limits.lower[j]) / 2.0;
                 let passes = (-1.0..=1.0).contains(&raw[j])
                     || o.clamp_gradient == ClampGradient::StraightThrough;
@@ -229,11 +231,13 @@ struct LossParams {
     w_pm: f32,
     w_col: f32,
     straight_through: u32,
-    _pad: [u32; 3],
-    lo: [f32; 8],
-    hi: [f32; 8],
-    axes: [[f32; 4]; 7],
-    children: [u32; 8],
+    /// The arm's joints (≤ MAX_DOF, the length of the arrays below).
+    dof: u32,
+    _pad: [u32; 2],
+    lo: [f32; MAX_DOF],
+    hi: [f32; MAX_DOF],
+    axes: [[f32; 4]; MAX_DOF],
+    children: [u32; MAX_DOF],
 }
 
 /// The loss for a fixed batch size, its inputs and outputs resident on the GPU.
@@ -241,17 +245,19 @@ pub struct TrainLoss {
     pub batch: usize,
     pub opts: LossOptions,
     pub n_points: usize,
-    /// [B, 7] normalised current configurations.
+    /// [B, dof] normalised current configurations.
     pub q: GpuTensor<f32>,
-    /// [B, 7] the network's output (a handle: the model may own it).
+    /// [B, dof] the network's output (a handle: the model may own it).
     pub delta: GpuTensor<f32>,
-    /// [B, 7] normalised supervision.
+    /// [B, dof] normalised supervision.
     pub target: GpuTensor<f32>,
     pub scenes: GpuScenes,
     /// [B, 2] raw sums of point match and collision per example.
     pub terms: GpuTensor<f32>,
-    /// [B, 7] ∂total/∂Δq̃.
+    /// [B, dof] ∂total/∂Δq̃.
     pub grad: GpuTensor<f32>,
+    /// The robot's arm joints.
+    pub dof: usize,
     pred: FkStep,
     expert: FkStep,
     prepare: Dispatch,
@@ -261,7 +267,7 @@ pub struct TrainLoss {
 }
 
 impl TrainLoss {
-    /// `delta` is where the network writes Δq̃ ([B, 7]).
+    /// `delta` is where the network writes Δq̃ ([B, dof], dof the robot's).
     pub fn new(
         gpu: &Gpu,
         robot: &Robot,
@@ -270,10 +276,11 @@ impl TrainLoss {
         opts: LossOptions,
         delta: &GpuTensor<f32>,
     ) -> Result<Self> {
-        if batch == 0 || delta.len() != batch * 7 {
+        let dof = robot.dof();
+        if batch == 0 || delta.len() != batch * dof {
             return Err(Error::shape(
                 "training loss Δq̃",
-                format!("{batch} × 7 (batch ≥ 1)"),
+                format!("{batch} × {dof} (batch ≥ 1, the robot's joints)"),
                 delta.len(),
             ));
         }
@@ -282,7 +289,7 @@ impl TrainLoss {
         let gr = GpuRobot::new(gpu, robot)?;
         let (pred, expert) = (gr.arm_fk(gpu, batch)?, gr.arm_fk(gpu, batch)?);
         // Sets the finger columns once; the prepare kernel writes the arm joints.
-        let rest = vec![0.0f32; batch * 7];
+        let rest = vec![0.0f32; batch * dof];
         pred.set_configurations(gpu, &rest)?;
         expert.set_configurations(gpu, &rest)?;
         let scenes = GpuScenes::new(gpu, batch, max_prims.max(1))?;
@@ -299,13 +306,13 @@ impl TrainLoss {
             .collect();
         let local = gpu.tensor("loss points", &[points.len(), 4], &local)?;
         let info_t = gpu.tensor("loss point info", &[points.len()], &info)?;
-        let q = gpu.zeros::<f32>("loss q", &[batch, 7]);
-        let target = gpu.zeros::<f32>("loss target", &[batch, 7]);
+        let q = gpu.zeros::<f32>("loss q", &[batch, dof]);
+        let target = gpu.zeros::<f32>("loss target", &[batch, dof]);
         let terms = gpu.zeros::<f32>("loss terms", &[batch, 2]);
-        let grad = gpu.zeros::<f32>("loss gradient", &[batch, 7]);
+        let grad = gpu.zeros::<f32>("loss gradient", &[batch, dof]);
         let limits = &robot.real_limits;
-        let (mut lo, mut hi) = ([0.0f32; 8], [0.0f32; 8]);
-        for j in 0..7 {
+        let (mut lo, mut hi) = ([0.0f32; MAX_DOF], [0.0f32; MAX_DOF]);
+        for j in 0..dof {
             lo[j] = limits.lower[j] as f32;
             hi[j] = limits.upper[j] as f32;
         }
@@ -320,7 +327,8 @@ impl TrainLoss {
             w_pm: (opts.point_match_weight / (batch * np * 3) as f64) as f32,
             w_col: (opts.collision_weight / (batch * np) as f64) as f32,
             straight_through: (opts.clamp_gradient == ClampGradient::StraightThrough) as u32,
-            _pad: [0; 3],
+            dof: dof as u32,
+            _pad: [0; 2],
             lo,
             hi,
             axes,
@@ -398,6 +406,7 @@ impl TrainLoss {
             scenes,
             terms,
             grad,
+            dof,
             pred,
             expert,
             prepare,
@@ -420,7 +429,8 @@ impl TrainLoss {
         &mut self,
         gpu: &Gpu,
         batch: &[LossInput],
-    ) -> Result<(LossTerms, Vec<[f64; 7]>)> {
+    ) -> Result<(LossTerms, Vec<Vec<f64>>)> {
+        let dof = self.dof;
         if batch.len() != self.batch {
             return Err(Error::shape("loss batch", self.batch, batch.len()));
         }
@@ -429,10 +439,10 @@ impl TrainLoss {
                 .iter()
                 .flat_map(|x| pick(x).iter().map(|&v| v as f32))
                 .collect();
-            if v.len() != self.batch * 7 {
+            if v.len() != self.batch * dof {
                 return Err(Error::shape(
                     "loss inputs",
-                    format!("{} × 7", self.batch),
+                    format!("{} × {dof}", self.batch),
                     v.len(),
                 ));
             }
@@ -452,8 +462,8 @@ impl TrainLoss {
         let pm: f64 = terms.chunks(2).map(|c| c[0] as f64).sum();
         let col: f64 = terms.chunks(2).map(|c| c[1] as f64).sum();
         let grads = grad
-            .chunks(7)
-            .map(|c| std::array::from_fn(|j| c[j] as f64))
+            .chunks(dof)
+            .map(|c| c.iter().map(|&v| v as f64).collect())
             .collect();
         Ok((
             LossTerms::from_sums(pm, col, self.batch, self.n_points, &self.opts),
@@ -484,6 +494,7 @@ mod wgsl_layout {
                 w_pm,
                 w_col,
                 straight_through,
+                dof,
                 lo,
                 hi,
                 axes,

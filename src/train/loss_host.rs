@@ -6,10 +6,12 @@ use rayon::prelude::*;
 
 use super::LossParams;
 use crate::gpu::HostCall;
+use crate::robot::MAX_DOF;
 use crate::scene::host_sdf::{sdf_grad, HostPrimitive, FAR};
 
 const THREADS: usize = 64;
-const SLOTS: usize = 9;
+/// Point match, collision, MAX_DOF joint gradients (as the WGSL's SLOTS).
+const SLOTS: usize = 2 + MAX_DOF;
 /// Below this much work (examples · points · (prims + 7)) one thread does it all.
 const PAR_MIN: usize = 1 << 14;
 
@@ -52,13 +54,13 @@ pub(super) fn train_loss_prepare(call: &HostCall<'_>) {
     let vars_pred = call.output::<f32>(3);
     let vars_expert = call.output::<f32>(4);
     let batch = (p.batch as usize).min(call.workgroups()[0] as usize * 64);
-    let nv = p.n_vars as usize;
+    let (nv, n) = (p.n_vars as usize, p.dof as usize);
     for b in 0..batch {
-        for j in 0..7 {
+        for j in 0..n {
             let half_range = (p.hi[j] - p.lo[j]) / 2.0;
-            let s = (q[b * 7 + j] + delta[b * 7 + j]).clamp(-1.0, 1.0);
+            let s = (q[b * n + j] + delta[b * n + j]).clamp(-1.0, 1.0);
             vars_pred[b * nv + j] = (s + 1.0) * half_range + p.lo[j];
-            let t = sup[b * 7 + j].clamp(-1.0, 1.0);
+            let t = sup[b * n + j].clamp(-1.0, 1.0);
             vars_expert[b * nv + j] = (t + 1.0) * half_range + p.lo[j];
         }
     }
@@ -86,7 +88,7 @@ fn place(r: &[[f32; 4]], x: V3) -> V3 {
     std::array::from_fn(|k| dot(xyz(&r[k]), x) + r[k][3])
 }
 
-/// Example b: its workgroup's 9 sums, then its terms and gradient row.
+/// Example b: its workgroup's 2 + dof sums, then its terms and gradient row.
 fn example(inp: &Inputs<'_>, b: usize, terms: &mut [f32], grad: &mut [f32]) {
     let p = &inp.p;
     let mp = p.max_prims as usize;
@@ -114,7 +116,7 @@ fn example(inp: &Inputs<'_>, b: usize, terms: &mut [f32], grad: &mut [f32]) {
             acc[1] += p.margin - best;
             g = std::array::from_fn(|k| g[k] - p.w_col * normal[k]);
         }
-        for j in 0..7 {
+        for j in 0..p.dof as usize {
             if mask & (1 << j) == 0 {
                 continue;
             }
@@ -142,8 +144,9 @@ fn example(inp: &Inputs<'_>, b: usize, terms: &mut [f32], grad: &mut [f32]) {
     let r = &red[0];
     terms[0] = r[0];
     terms[1] = r[1];
-    for j in 0..7 {
-        let s = inp.q[b * 7 + j] + inp.delta[b * 7 + j];
+    let n = p.dof as usize;
+    for j in 0..n {
+        let s = inp.q[b * n + j] + inp.delta[b * n + j];
         let inside = (-1.0..=1.0).contains(&s) || p.straight_through != 0;
         grad[j] = if inside {
             r[2 + j] * (p.hi[j] - p.lo[j]) / 2.0
@@ -167,16 +170,17 @@ pub(super) fn train_loss_grad(call: &HostCall<'_>) {
     };
     let batch = (p.batch as usize).min(call.workgroups()[0] as usize);
     let terms = &mut call.output::<f32>(7)[..batch * 2];
-    let grad = &mut call.output::<f32>(8)[..batch * 7];
+    let n = p.dof as usize;
+    let grad = &mut call.output::<f32>(8)[..batch * n];
     let work = batch * p.n_points as usize * (p.max_prims as usize + 7);
     if work >= PAR_MIN && batch > 1 {
         terms
             .par_chunks_mut(2)
-            .zip(grad.par_chunks_mut(7))
+            .zip(grad.par_chunks_mut(n))
             .enumerate()
             .for_each(|(b, (t, g))| example(&inp, b, t, g));
     } else {
-        for (b, (t, g)) in terms.chunks_mut(2).zip(grad.chunks_mut(7)).enumerate() {
+        for (b, (t, g)) in terms.chunks_mut(2).zip(grad.chunks_mut(n)).enumerate() {
             example(&inp, b, t, g);
         }
     }

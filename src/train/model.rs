@@ -12,10 +12,10 @@ use crate::train::mpiformer::MpiFormerTrain;
 use crate::train::mpinets::MpiNetsTrain;
 
 pub trait TrainModel {
-    /// [B, N, 4] cloud (xyz, label) and [B, 7] normalised joints, written by the batch.
+    /// [B, N, 4] cloud (xyz, label) and [B, dof] normalised joints, written by the batch.
     fn cloud(&self) -> &GpuTensor<f32>;
     fn q(&self) -> &GpuTensor<f32>;
-    /// [B, 7] Δq̃ and its gradient (written by the loss).
+    /// [B, dof] Δq̃ and its gradient (written by the loss).
     fn delta(&self) -> &GpuTensor<f32>;
     fn ddelta(&self) -> &GpuTensor<f32>;
     /// Zeroes the gradients inside the step's recorder.

@@ -86,6 +86,7 @@ impl Trainer {
                 ),
             ));
         }
+        crate::policy::check_model_dof(weights.dof(), robot)?;
         let max_prims = data
             .obstacles
             .iter()

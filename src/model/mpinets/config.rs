@@ -19,9 +19,9 @@ pub struct MpiNetsConfig {
     /// fc_layer widths: SA3's output, the two GroupNorm'd layers, the pc code.
     pub fc: [usize; 4],
     pub groups: usize,
-    /// feature_encoder widths, 7 first.
+    /// feature_encoder widths, the arm's dof (the Panda's 7) first.
     pub joint_encoder: Vec<usize>,
-    /// decoder widths: pc code + joint code first, 7 last.
+    /// decoder widths: pc code + joint code first, the arm's dof last.
     pub decoder: Vec<usize>,
 }
 
@@ -78,6 +78,23 @@ impl MpiNetsConfig {
         self.robot_points + self.obstacle_points + self.target_points
     }
 
+    /// The arm's joints: the joint encoder's input width (= the decoder's output).
+    pub fn dof(&self) -> usize {
+        self.joint_encoder.first().copied().unwrap_or(0)
+    }
+
+    /// This config for an arm of `dof` joints: the joint encoder's input and
+    /// the decoder's output widths.
+    pub fn with_dof(mut self, dof: usize) -> Self {
+        if let Some(w) = self.joint_encoder.first_mut() {
+            *w = dof;
+        }
+        if let Some(w) = self.decoder.last_mut() {
+            *w = dof;
+        }
+        self
+    }
+
     pub fn validate(&self) -> Result<()> {
         let bad = |why: String| Err(Error::invalid("MπNets config", why));
         let [s1, s2, s3] = self.sa_channels;
@@ -88,14 +105,14 @@ impl MpiNetsConfig {
             ));
         }
         let (je, de) = (&self.joint_encoder, &self.decoder);
-        if je.first() != Some(&7)
-            || de.last() != Some(&7)
+        crate::robot::check_dof("MπNets joint encoder input", self.dof())?;
+        if de.last() != je.first()
             || de.first() != Some(&(self.fc[3] + je.last().copied().unwrap_or(0)))
             || je.len() < 2
             || de.len() < 2
         {
             return bad(format!(
-                "joint encoder {je:?} and decoder {de:?} must run 7 → … and pc code + joint code → … → 7"
+                "joint encoder {je:?} and decoder {de:?} must run dof → … and pc code + joint code → … → dof"
             ));
         }
         if self.groups == 0

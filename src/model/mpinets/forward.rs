@@ -29,14 +29,14 @@ pub struct MpiNets {
     pub batch: usize,
     /// Input: [B, N, 4], xyz and the label (0 robot, 1 obstacle, 2 target) as w.
     pub cloud: GpuTensor<f32>,
-    /// Input: [B, 7], joints normalised with MπNets' limits.
+    /// Input: [B, dof], joints normalised with MπNets' limits.
     pub q: GpuTensor<f32>,
     /// Stages, for parity checks: the sampling hierarchy, the three SA layers …
     pub sampling: Sampling,
     pub sa: Vec<SaLayer>,
     /// … the fusion buffer [B, pc code + joint code] …
     pub fusion: GpuTensor<f32>,
-    /// … and Δq̃ [B, 7].
+    /// … and Δq̃ [B, dof].
     pub delta: GpuTensor<f32>,
     steps: Vec<Step>,
     _keep: Vec<GpuTensor<f32>>,
@@ -74,7 +74,7 @@ impl MpiNets {
         }
         let n = c.points();
         let cloud = gpu.zeros::<f32>("cloud", &[batch, n, 4]);
-        let q = gpu.zeros::<f32>("q", &[batch, 7]);
+        let q = gpu.zeros::<f32>("q", &[batch, c.dof()]);
         let sampling = Sampling::new(gpu, &cloud, &c.sampling_shape(batch))?;
         let mut steps = vec![Step::Sampling];
         let convs = |i: usize| [0, 1, 2].map(|l| w.conv(i, l));
@@ -214,12 +214,13 @@ impl MpiNets {
             keep.push(src);
             Ok(())
         };
-        let delta = gpu.zeros::<f32>("delta q", &[batch, 7]);
+        let dof = c.dof();
+        let delta = gpu.zeros::<f32>("delta q", &[batch, dof]);
         chain(
             "feature_encoder",
             &c.joint_encoder,
             &q,
-            columns(0, 7),
+            columns(0, dof),
             &fusion,
             columns(fc[3], fusion_width),
             &mut keep,
@@ -231,7 +232,7 @@ impl MpiNets {
             &fusion,
             columns(0, fusion_width),
             &delta,
-            columns(0, 7),
+            columns(0, dof),
             &mut keep,
             &mut steps,
         )?;
@@ -298,8 +299,11 @@ impl PolicyNet for MpiNets {
 
 /// MπNets' normalisation limits: robofin v0.0.1's Real limits, whose joint 6
 /// lower limit is 0.05 (robofin 0.0.4.4, and our Real limits, have 0.5).
+/// A quirk of the Panda's: other arms keep their Real limits.
 pub fn mpinets_limits(robot: &Robot) -> JointLimits {
     let mut l = robot.real_limits.clone();
-    l.lower[5] = 0.05;
+    if robot.dof() == crate::robot::PANDA_DOF {
+        l.lower[5] = 0.05;
+    }
     l
 }

@@ -20,10 +20,10 @@ struct TokBackParams {
     points: u32,
     width: u32,
     robot_points: u32,
+    /// point_tokens_backward: the joints in the joint token.
+    joints: u32,
+    _pad: [u32; 3],
 }
-
-/// Rows of the token constants (as `ops::tokens::token_constants`).
-pub const CONST_ROWS: usize = 10;
 
 pub struct FeatureGrads<'a> {
     /// [B, N, 4], w = label.
@@ -39,9 +39,9 @@ pub struct FeatureGrads<'a> {
 pub struct TokenGrads<'a> {
     /// [B, T + 2, d].
     pub dtok: &'a GpuTensor<f32>,
-    /// [B, 7] normalised joints.
+    /// [B, dof] normalised joints.
     pub q: &'a GpuTensor<f32>,
-    /// [10, d], accumulated.
+    /// [3 + dof, d], accumulated (its length gives dof).
     pub dconsts: &'a GpuTensor<f32>,
 }
 
@@ -66,14 +66,15 @@ impl EmbeddingBackward {
         fg: FeatureGrads,
         tg: TokenGrads,
     ) -> Result<Self> {
+        let dof = super::constants_joints(tg.dconsts.len(), d).unwrap_or(0);
         let ok = fg.cloud.len() == batch * n * 4
             && fg.dx.len() == batch * n * f
             && fg.dlabel.len() == 3 * f
             && fg.dpoint_id.len() == robot_points * f
             && robot_points <= n
             && tg.dtok.len() == batch * (t + 2) * d
-            && tg.q.len() == batch * 7
-            && tg.dconsts.len() == CONST_ROWS * d;
+            && dof > 0
+            && tg.q.len() == batch * dof;
         if !ok {
             return Err(Error::shape(
                 "embedding backward",
@@ -98,6 +99,8 @@ impl EmbeddingBackward {
                 points: n as u32,
                 width: f as u32,
                 robot_points: robot_points as u32,
+                joints: 0,
+                _pad: [0; 3],
             },
         );
         let pt = uniform(
@@ -108,6 +111,8 @@ impl EmbeddingBackward {
                 points: t as u32,
                 width: d as u32,
                 robot_points: 0,
+                joints: dof as u32,
+                _pad: [0; 3],
             },
         );
         let k = gpu.kernel(&KernelDesc::plain(
@@ -149,7 +154,7 @@ impl EmbeddingBackward {
             gpu,
             "point_tokens_backward",
             &[tg.dtok.buffer(), tg.q.buffer(), tg.dconsts.buffer(), &pt],
-            [groups_for(d, 64), CONST_ROWS as u32, 1],
+            [groups_for(d, 64), (3 + dof) as u32, 1],
         )?;
         Ok(EmbeddingBackward {
             features,
@@ -170,7 +175,7 @@ impl EmbeddingBackward {
 mod host {
     use rayon::prelude::*;
 
-    use super::{TokBackParams, CONST_ROWS};
+    use super::TokBackParams;
     use crate::gpu::HostCall;
     use crate::ops::host_util::{chunk_sums, chunking, PAR_MIN};
 
@@ -258,7 +263,7 @@ mod host {
         }
     }
 
-    /// d consts [10, d]: type0 Σ_{b, t < T} dtok[b, t]; action Σ_b dtok[b, T + 1];
+    /// d consts [3 + dof, d]: type0 Σ_{b, t < T} dtok[b, t]; action Σ_b dtok[b, T + 1];
     /// joint_bias Σ_b dtok[b, T]; joint_wt[k] Σ_b q[b, k]·dtok[b, T].
     pub(super) fn point_tokens_backward(call: &HostCall<'_>) {
         let p: TokBackParams = call.params(3);
@@ -268,12 +273,13 @@ mod host {
         }
         let dtok = call.input::<f32>(0);
         let q = call.input::<f32>(1);
-        let dconsts = &mut call.output::<f32>(2)[..CONST_ROWS * d];
+        let rows = 3 + p.joints as usize;
+        let dconsts = &mut call.output::<f32>(2)[..rows * d];
         let row = (t + 2) * d;
         let (per, chunks) = chunking(batch, row);
         chunk_sums(
             chunks,
-            CONST_ROWS * d,
+            rows * d,
             |k, part| {
                 let (type0, rest) = part.split_at_mut(d);
                 let (action, rest) = rest.split_at_mut(d);
@@ -293,7 +299,7 @@ mod host {
                         *a += v;
                     }
                     for (kk, jr) in joint.chunks_exact_mut(d).enumerate() {
-                        let qk = q[b * 7 + kk];
+                        let qk = q[b * (rows - 3) + kk];
                         for (a, &v) in jr.iter_mut().zip(jt) {
                             *a += qk * v;
                         }
@@ -321,7 +327,7 @@ mod wgsl_layout {
             TokBackParams,
             "TokBackParams",
             &[COMMON, FEATURES],
-            [batch, points, width, robot_points]
+            [batch, points, width, robot_points, joints]
         );
     }
 }

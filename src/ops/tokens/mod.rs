@@ -22,7 +22,9 @@ struct Params {
     width: u32,
     robot_points: u32,
     frequencies: u32,
-    _pad: [u32; 3],
+    /// point_tokens: the joints in the joint token (point_features: 0).
+    joints: u32,
+    _pad: [u32; 2],
 }
 
 /// Frequencies of the positional encoding for width d: ⌈d/6⌉.
@@ -82,7 +84,8 @@ pub fn point_features(
             width: f as u32,
             robot_points: robot_points as u32,
             frequencies: 0,
-            _pad: [0; 3],
+            joints: 0,
+            _pad: [0; 2],
         },
     );
     kernel.dispatch(
@@ -99,11 +102,21 @@ pub fn point_features(
     )
 }
 
-/// Rows of the constants tensor point_tokens reads ([TOKEN_CONSTANT_ROWS, d]):
+/// Rows of the constants tensor point_tokens reads ([token_constant_rows(dof), d]):
 /// the point type embedding, the action token (its type embedding summed in),
 /// the joint token's bias (its type embedding summed in), then the joint
-/// embedding's Wᵀ [7, d].
+/// embedding's Wᵀ [dof, d].
+pub fn token_constant_rows(dof: usize) -> usize {
+    3 + dof
+}
+
+/// The Panda's rows ([`token_constant_rows`] of 7 joints).
 pub const TOKEN_CONSTANT_ROWS: usize = 3 + 7;
+
+/// The joints a constants tensor of `len` values at width `d` carries, if it is one.
+pub fn constants_joints(len: usize, d: usize) -> Option<usize> {
+    (d > 0 && len.is_multiple_of(d) && len / d > 3).then(|| len / d - 3)
+}
 
 /// Packs the constants of point_tokens in the order of [`TOKEN_CONSTANT_ROWS`].
 pub fn token_constants(
@@ -116,8 +129,9 @@ pub fn token_constants(
 }
 
 /// Binds point_tokens: `feat` [B, T, d], `pos` [B, T, 4] and the normalised
-/// joints `q` [B, 7] → `tok` [B, T+2, d]: the point tokens, the joint token
-/// (row T) and the action token (row T+1); `consts` as [`token_constants`].
+/// joints `q` [B, dof] → `tok` [B, T+2, d]: the point tokens, the joint token
+/// (row T) and the action token (row T+1); `consts` as [`token_constants`]
+/// ([3 + dof, d]: its length gives dof).
 #[allow(clippy::too_many_arguments)]
 pub fn point_tokens(
     gpu: &Gpu,
@@ -131,10 +145,11 @@ pub fn point_tokens(
     bounds: &GpuTensor<f32>,
     tok: &GpuTensor<f32>,
 ) -> Result<Dispatch> {
+    let dof = constants_joints(consts.len(), d).unwrap_or(0);
     if feat.len() < batch * t * d
         || pos.len() < batch * t * 4
-        || q.len() < batch * 7
-        || consts.len() != TOKEN_CONSTANT_ROWS * d
+        || dof == 0
+        || q.len() < batch * dof
         || bounds.len() != 6
         || tok.len() < batch * (t + 2) * d
     {
@@ -174,7 +189,8 @@ pub fn point_tokens(
             width: d as u32,
             robot_points: 0,
             frequencies: frequencies(d) as u32,
-            _pad: [0; 3],
+            joints: dof as u32,
+            _pad: [0; 2],
         },
     );
     kernel.dispatch(
@@ -298,8 +314,9 @@ mod host {
                     out.copy_from_slice(&consts[d..d + out.len()]);
                 } else if t == t_count {
                     out.copy_from_slice(&consts[2 * d..2 * d + out.len()]);
-                    for k in 0..7 {
-                        let qk = q[b * 7 + k];
+                    let dof = p.joints as usize;
+                    for k in 0..dof {
+                        let qk = q[b * dof + k];
                         let w = &consts[(3 + k) * d..(3 + k) * d + out.len()];
                         for (o, w) in out.iter_mut().zip(w) {
                             *o += qk * w;
@@ -388,8 +405,8 @@ pub mod cpu {
         x
     }
 
-    /// One example's tokens [T+2, d] from its joints `q` (normalised) and the
-    /// constants of `token_constants`.
+    /// One example's tokens [T+2, d] from its joints `q` (normalised, dof of
+    /// them) and the constants of `token_constants` ([3 + dof, d]).
     pub fn point_tokens(
         feat: &[f32],
         pos: &[[f32; 3]],
@@ -410,7 +427,9 @@ pub mod cpu {
             }
         }
         for c in 0..d {
-            let dot: f64 = (0..7).map(|k| q[k] as f64 * row(3 + k)[c] as f64).sum();
+            let dot: f64 = (0..q.len())
+                .map(|k| q[k] as f64 * row(3 + k)[c] as f64)
+                .sum();
             tok[t * d + c] = (joint_bias[c] as f64 + dot) as f32;
         }
         tok[(t + 1) * d..].copy_from_slice(action);
@@ -430,7 +449,7 @@ mod wgsl_layout {
             Params,
             "Params",
             &[COMMON, FEATURES],
-            [batch, points, width, robot_points, frequencies]
+            [batch, points, width, robot_points, frequencies, joints]
         );
     }
 }

@@ -7,6 +7,7 @@ use rayon::prelude::*;
 
 use super::{HingeParams, UpdateParams};
 use crate::gpu::HostCall;
+use crate::robot::MAX_DOF;
 use crate::scene::host_sdf::{dot3, sdf_grad, HostPrimitive as Prim, FAR};
 
 /// Configurations covered by a 1-D grid of 64-wide groups, within `batch`.
@@ -14,7 +15,7 @@ fn covered(call: &HostCall<'_>, batch: u32) -> usize {
     (call.workgroups()[0] as usize * 64).min(batch as usize)
 }
 
-/// hinge_grad: out[b] = (loss, ∂loss/∂q[0..7]) for each configuration b.
+/// hinge_grad: out[b] = (loss, ∂loss/∂q[0..dof]) for each configuration b.
 pub(super) fn hinge_grad(call: &HostCall<'_>) {
     let p: HingeParams = call.params(5);
     let frames = call.input::<[f32; 4]>(0);
@@ -32,12 +33,14 @@ pub(super) fn hinge_grad(call: &HostCall<'_>) {
         p.max_prims as usize,
     );
     let spheres = &spheres[..ns];
+    let dof = p.dof as usize;
     let info = &info[..ns];
     let one = |b: usize, row: &mut [f32]| {
         let frame = |f: usize, r: usize| &frames[(b * nf + f) * 3 + r];
         let scene = &prims[b * mp..(b + 1) * mp];
         let mut loss = 0.0f32;
-        let mut grad = [0.0f32; 7];
+        let mut grad = [0.0f32; MAX_DOF];
+        let grad = &mut grad[..dof];
         for (s, inf) in spheres.iter().zip(info) {
             let (f, mask) = (inf[0] as usize, inf[1]);
             let sc = [s[0], s[1], s[2]];
@@ -86,23 +89,24 @@ pub(super) fn hinge_grad(call: &HostCall<'_>) {
             }
         }
         row[0] = loss;
-        row[1..8].copy_from_slice(&grad);
+        row[1..].copy_from_slice(grad);
     };
-    let out = &mut out[..batch * 8];
+    let w = 1 + dof;
+    let out = &mut out[..batch * w];
     // ~60 flops per sphere–primitive pair; threads pay from a few thousand pairs.
     if batch * ns * mp < 2048 {
-        out.chunks_mut(8)
+        out.chunks_mut(w)
             .enumerate()
             .for_each(|(b, row)| one(b, row));
     } else {
-        out.par_chunks_mut(8)
+        out.par_chunks_mut(w)
             .enumerate()
             .for_each(|(b, row)| one(b, row));
     }
 }
 
 /// hinge_update: one optimiser step per configuration, clamped, written to
-/// s and to the FK variables. Tiny (7 joints × B): serial.
+/// s and to the FK variables. Tiny (dof joints × B): serial.
 pub(super) fn hinge_update(call: &HostCall<'_>) {
     let p: UpdateParams = call.params(4);
     let g_all = call.input::<f32>(0);
@@ -110,12 +114,13 @@ pub(super) fn hinge_update(call: &HostCall<'_>) {
     let state = call.output::<f32>(2);
     let vars = call.output::<f32>(3);
     let batch = covered(call, p.batch);
-    let nv = p.n_vars as usize;
+    let (nv, dof) = (p.n_vars as usize, p.dof as usize);
+    let (sw, w) = (super::state_width(dof), 1 + dof);
     for b in 0..batch {
-        let st = &mut state[b * 16..b * 16 + 16];
-        let t = st[7] + 1.0;
+        let st = &mut state[b * sw..(b + 1) * sw];
+        let t = st[dof] + 1.0;
         if p.mode == 1 {
-            st[7] = t;
+            st[dof] = t;
         }
         // Only the Adam branch uses them; pow as the WGSL's, per configuration.
         let (c1, c2) = if p.mode != 0 {
@@ -123,23 +128,23 @@ pub(super) fn hinge_update(call: &HostCall<'_>) {
         } else {
             (1.0, 1.0)
         };
-        for j in 0..7 {
-            let g = g_all[b * 8 + 1 + j];
-            let mut x = s[b * 7 + j];
+        for j in 0..dof {
+            let g = g_all[b * w + 1 + j];
+            let mut x = s[b * dof + j];
             if p.mode == 0 {
                 x -= p.lr * g / (g.abs() + p.eps);
             } else {
                 let m = p.beta1 * st[j] + (1.0 - p.beta1) * g;
-                let v = p.beta2 * st[8 + j] + (1.0 - p.beta2) * g * g;
+                let v = p.beta2 * st[dof + 1 + j] + (1.0 - p.beta2) * g * g;
                 st[j] = m;
-                st[8 + j] = v;
+                st[dof + 1 + j] = v;
                 let m_hat = m / c1;
                 let v_hat = v / c2;
                 x = x * (1.0 - p.lr * p.weight_decay) - p.lr * m_hat / (v_hat.sqrt() + p.eps);
             }
             // WGSL clamp(x, lo, hi) = min(max(x, lo), hi) (no panic when lo > hi).
             x = x.max(p.lo[j]).min(p.hi[j]);
-            s[b * 7 + j] = x;
+            s[b * dof + j] = x;
             vars[b * nv + j] = x;
         }
     }

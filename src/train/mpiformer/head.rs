@@ -16,7 +16,7 @@ pub(super) struct Head {
     /// output) and their gradient (copied back into its dout).
     pub x: GpuTensor<f32>,
     pub dx: GpuTensor<f32>,
-    /// Final LayerNorm (γ, β) and decoder (Wᵀ [d, 7], b), and their gradients.
+    /// Final LayerNorm (γ, β) and decoder (Wᵀ [d, dof], b), and their gradients.
     pub norm_params: [GpuTensor<f32>; 2],
     pub norm_grads: [GpuTensor<f32>; 2],
     pub decoder_params: [GpuTensor<f32>; 2],
@@ -38,7 +38,7 @@ impl Head {
         delta: &GpuTensor<f32>,
         ddelta: &GpuTensor<f32>,
     ) -> Result<Self> {
-        let d = w.config.d_model;
+        let (d, dof) = (w.config.d_model, w.config.dof);
         let up = |name: &str, data: &[f32]| gpu.tensor(name, &[data.len()], data);
         let norm_params = [
             up("final γ", w.get("encoder.norm.weight"))?,
@@ -51,13 +51,13 @@ impl Head {
         let decoder_params = [
             up(
                 "decoder Wᵀ",
-                &transpose(w.get("action_decoder.weight"), 7, d),
+                &transpose(w.get("action_decoder.weight"), dof, d),
             )?,
             up("decoder b", w.get("action_decoder.bias"))?,
         ];
         let decoder_grads = [
-            gpu.zeros::<f32>("d decoder Wᵀ", &[d * 7]),
-            gpu.zeros::<f32>("d decoder b", &[7]),
+            gpu.zeros::<f32>("d decoder Wᵀ", &[d * dof]),
+            gpu.zeros::<f32>("d decoder b", &[dof]),
         ];
         let x = gpu.zeros::<f32>("action rows", &[batch, d]);
         let dx = gpu.zeros::<f32>("d action rows", &[batch, d]);
@@ -74,7 +74,7 @@ impl Head {
         )?;
         let decoder = Gemm::new(
             gpu,
-            GemmSpec::new(batch, d, 7).with_bias(),
+            GemmSpec::new(batch, d, dof).with_bias(),
             &encoded,
             &decoder_params[0],
             Some(&decoder_params[1]),
@@ -84,7 +84,7 @@ impl Head {
             gpu,
             batch,
             d,
-            7,
+            dof,
             LinearGrads {
                 x: &encoded,
                 w: &decoder_params[0],

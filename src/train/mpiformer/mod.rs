@@ -40,10 +40,10 @@ use token_params::TokenParams;
 pub struct MpiFormerTrain {
     pub config: MpiFormerConfig,
     pub batch: usize,
-    /// Inputs: [B, N, 4] (w = label) and [B, 7] normalised joints.
+    /// Inputs: [B, N, 4] (w = label) and [B, dof] normalised joints.
     pub cloud: GpuTensor<f32>,
     pub q: GpuTensor<f32>,
-    /// Output Δq̃ [B, 7] and, for the backward, its gradient.
+    /// Output Δq̃ [B, dof] and, for the backward, its gradient.
     pub delta: GpuTensor<f32>,
     pub ddelta: GpuTensor<f32>,
     /// The label embedding and the point ids, and their gradients.
@@ -74,9 +74,9 @@ impl MpiFormerTrain {
         }
         let (d, n, l, f) = (c.d_model, c.points(), c.tokens(), c.feature_dim);
         let cloud = gpu.zeros::<f32>("train cloud", &[batch, n, 4]);
-        let q = gpu.zeros::<f32>("train q", &[batch, 7]);
-        let delta = gpu.zeros::<f32>("train Δq̃", &[batch, 7]);
-        let ddelta = gpu.zeros::<f32>("d Δq̃", &[batch, 7]);
+        let q = gpu.zeros::<f32>("train q", &[batch, c.dof]);
+        let delta = gpu.zeros::<f32>("train Δq̃", &[batch, c.dof]);
+        let ddelta = gpu.zeros::<f32>("d Δq̃", &[batch, c.dof]);
         let up = |name: &str, data: &[f32]| gpu.tensor(name, &[data.len()], data);
         let point_embed = [
             up(

@@ -100,7 +100,7 @@ impl MpiFormerTrain {
         out.insert("feature_embedder.bias".into(), pick(&t[2], &dt[2])?);
         out.insert(
             "feature_embedder.weight".into(),
-            transpose(&pick(&t[3], &dt[3])?, 7, d),
+            transpose(&pick(&t[3], &dt[3])?, c.dof, d),
         );
         for (i, s) in self.sa.iter().enumerate() {
             let p = format!("point_cloud_embedder.sa{}_module.conv.local_nn", i + 1);
@@ -176,7 +176,7 @@ impl MpiFormerTrain {
             pick(&h.norm_params[1], &h.norm_grads[1])?,
         );
         let dw = pick(&h.decoder_params[0], &h.decoder_grads[0])?;
-        out.insert("action_decoder.weight".into(), transpose(&dw, d, 7));
+        out.insert("action_decoder.weight".into(), transpose(&dw, d, c.dof));
         out.insert(
             "action_decoder.bias".into(),
             pick(&h.decoder_params[1], &h.decoder_grads[1])?,

@@ -1,6 +1,6 @@
 //! The token constants of MπFormer's training model: the token-type
 //! embeddings, the action token, the joint embedder's bias and Wᵀ, packed
-//! into the ten rows the token kernels read (`pack`), and their gradients
+//! into the 3 + dof rows the token kernels read (`pack`), and their gradients
 //! unpacked from those rows' gradient after the backward (`unpack`), by
 //! `shaders/token_params.wgsl` and its host twins below.
 
@@ -8,12 +8,12 @@ use crate::error::Result;
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::mpiformer::transpose;
 use crate::model::weights::MpiFormerWeights;
-use crate::ops::tokens::TOKEN_CONSTANT_ROWS;
+use crate::ops::tokens::token_constant_rows;
 
 /// The parameters behind the token constants, their gradients, the packed
 /// constants and the packed constants' gradient, with the two dispatches.
 pub(super) struct TokenParams {
-    /// Token types [3, d], action token [d], joint bias [d], joint Wᵀ [7, d].
+    /// Token types [3, d], action token [d], joint bias [d], joint Wᵀ [dof, d].
     pub params: [GpuTensor<f32>; 4],
     pub grads: [GpuTensor<f32>; 4],
     /// The packed rows the token kernels read, and their gradient.
@@ -26,7 +26,8 @@ pub(super) struct TokenParams {
 
 impl TokenParams {
     pub fn new(gpu: &Gpu, w: &MpiFormerWeights) -> Result<Self> {
-        let d = w.config.d_model;
+        let (d, dof) = (w.config.d_model, w.config.dof);
+        let rows = token_constant_rows(dof);
         let up = |name: &str, data: &[f32]| gpu.tensor(name, &[data.len()], data);
         let params = [
             up("token types", w.get("token_type_embedding.weight"))?,
@@ -34,18 +35,18 @@ impl TokenParams {
             up("joint bias", w.get("feature_embedder.bias"))?,
             up(
                 "joint Wᵀ",
-                &transpose(w.get("feature_embedder.weight"), d, 7),
+                &transpose(w.get("feature_embedder.weight"), d, dof),
             )?,
         ];
         let grads = [
             gpu.zeros::<f32>("d token types", &[3 * d]),
             gpu.zeros::<f32>("d action token", &[d]),
             gpu.zeros::<f32>("d joint bias", &[d]),
-            gpu.zeros::<f32>("d joint Wᵀ", &[7 * d]),
+            gpu.zeros::<f32>("d joint Wᵀ", &[dof * d]),
         ];
-        let consts = gpu.zeros::<f32>("token constants", &[TOKEN_CONSTANT_ROWS * d]);
-        let dconsts = gpu.zeros::<f32>("d token constants", &[TOKEN_CONSTANT_ROWS * d]);
-        let uniform = crate::gpu::uniform(gpu, "token params", &[d as u32, 0, 0, 0]);
+        let consts = gpu.zeros::<f32>("token constants", &[rows * d]);
+        let dconsts = gpu.zeros::<f32>("d token constants", &[rows * d]);
+        let uniform = crate::gpu::uniform(gpu, "token params", &[d as u32, rows as u32, 0, 0]);
         // Both entries bind the same eleven buffers (token_params.wgsl).
         let buffers = [
             params[0].buffer(),
@@ -60,7 +61,7 @@ impl TokenParams {
             grads[3].buffer(),
             &uniform,
         ];
-        let grid = [crate::gpu::groups_for(d, 64), TOKEN_CONSTANT_ROWS as u32, 1];
+        let grid = [crate::gpu::groups_for(d, 64), rows as u32, 1];
         let entries = crate::gpu::SharedBindings {
             sources: &[TOKEN_PARAMS],
             access: &TOKEN_PARAMS_ACCESS,
@@ -107,17 +108,17 @@ fn token_params_host(entry: &str) -> crate::gpu::host::HostFn {
     }
 }
 
-/// The (channels, rows) a token-params grid covers: c < d, r < 10.
+/// The (channels, rows) a token-params grid covers: c < d, r < 3 + dof.
 fn token_params_extent(call: &crate::gpu::HostCall<'_>) -> (usize, usize) {
-    let d = call.params::<[u32; 4]>(10)[0] as usize;
+    let [d, rows, _, _] = call.params::<[u32; 4]>(10);
     let [gx, gy, _] = call.workgroups();
     (
-        d.min(gx as usize * 64),
-        (gy as usize).min(TOKEN_CONSTANT_ROWS),
+        (d as usize).min(gx as usize * 64),
+        (gy as usize).min(rows as usize),
     )
 }
 
-/// Small (10 × d): serial row copies.
+/// Small ((3 + dof) × d): serial row copies.
 fn host_pack_token_constants(call: &crate::gpu::HostCall<'_>) {
     let d = call.params::<[u32; 4]>(10)[0] as usize;
     let (w, rows) = token_params_extent(call);

@@ -78,7 +78,7 @@ fn joint_width(c: &MpiNetsConfig) -> usize {
 pub(super) struct Mlps {
     pub forward: Vec<Step>,
     pub backward: Vec<Step>,
-    /// Δq̃ [B, 7] (the decoder's last output) and its gradient.
+    /// Δq̃ [B, dof] (the decoder's last output) and its gradient.
     pub delta: GpuTensor<f32>,
     pub ddelta: GpuTensor<f32>,
 }
@@ -202,7 +202,7 @@ pub(super) fn mlps(
     };
     let joint = acts.joint.last().unwrap_or(q).clone_handle();
     let forward = forward_steps(&cx, ids, &acts, c, sa3, q)?;
-    let ddelta = cx.rows("d delta", 7);
+    let ddelta = cx.rows("d delta", c.dof());
     let (mut backward, dpc, djoint) = decoder_backward(&cx, ids, &acts, c, &joint, &ddelta)?;
     backward.extend(joint_backward(&cx, ids, &acts, c, q, &djoint)?);
     backward.extend(fc_backward(&cx, ids, &acts, c, (sa3, dsa3), &dpc)?);

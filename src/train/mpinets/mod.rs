@@ -30,10 +30,10 @@ type Step = Box<dyn Fn(&mut Recorder)>;
 pub struct MpiNetsTrain {
     pub config: MpiNetsConfig,
     pub batch: usize,
-    /// Input [B, N, 4] (xyz, label) and q̃ [B, 7] (MπNets' normalisation).
+    /// Input [B, N, 4] (xyz, label) and q̃ [B, dof] (MπNets' normalisation).
     pub cloud: GpuTensor<f32>,
     pub q: GpuTensor<f32>,
-    /// Output Δq̃ [B, 7] and its gradient (the loss writes it).
+    /// Output Δq̃ [B, dof] and its gradient (the loss writes it).
     pub delta: GpuTensor<f32>,
     pub ddelta: GpuTensor<f32>,
     sampling: Sampling,
@@ -64,7 +64,7 @@ impl MpiNetsTrain {
         }
         let n = c.points();
         let cloud = gpu.zeros::<f32>("train cloud", &[batch, n, 4]);
-        let q = gpu.zeros::<f32>("train q", &[batch, 7]);
+        let q = gpu.zeros::<f32>("train q", &[batch, c.dof()]);
         let sampling = Sampling::new(gpu, &cloud, &c.sampling_shape(batch))?;
         let prepared = points::prepare(gpu, &c, batch, &cloud, &sampling)?;
         let mut reg = Registry {
