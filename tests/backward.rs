@@ -598,96 +598,101 @@ fn slope(x: &[f32], i: usize, f: &impl Fn(&[f32]) -> f64) -> f64 {
 fn embedding_backward_matches_the_forward_twins_slopes() {
     testing::each_device(|| {
         let gpu = testing::gpu();
-        let (b, n, f, r, t, d) = (2, 12, 8, 5, 4, 8);
-        let mut rng = testing::rng(50);
-        let labels: Vec<f32> = (0..b * n)
-            .map(|k| {
-                if k % n < r {
-                    0.0
-                } else {
-                    rng.random_range(0..3) as f32
-                }
-            })
-            .collect();
-        let to32 = |v: Vec<f64>| v.into_iter().map(|x| x as f32).collect::<Vec<f32>>();
-        let label_emb = to32(random(3 * f, -1.0, 1.0, 51));
-        let point_id = to32(random(r * f, -1.0, 1.0, 52));
-        let c = to32(random(b * n * f, -1.0, 1.0, 53));
-        let feat_loss = |le: &[f32], pid: &[f32]| -> f64 {
-            (0..b)
-                .map(|e| {
-                    let x = tok_cpu::point_features(&labels[e * n..(e + 1) * n], le, pid, r);
-                    x.iter()
-                        .zip(&c[e * n * f..])
-                        .map(|(a, w)| *a as f64 * *w as f64)
-                        .sum::<f64>()
+        // The Panda's 7 joints first (as before), then a 6-joint arm's.
+        for dof in [7usize, 6] {
+            let (b, n, f, r, t, d) = (2, 12, 8, 5, 4, 8);
+            let mut rng = testing::rng(50);
+            let labels: Vec<f32> = (0..b * n)
+                .map(|k| {
+                    if k % n < r {
+                        0.0
+                    } else {
+                        rng.random_range(0..3) as f32
+                    }
                 })
-                .sum()
-        };
-        let q = to32(random(b * 7, -1.0, 1.0, 54));
-        let consts = to32(random(10 * d, -1.0, 1.0, 55));
-        let feat = to32(random(b * t * d, -1.0, 1.0, 56));
-        let pos: Vec<[f32; 3]> = (0..b * t)
-            .map(|_| [rng.random(), rng.random(), rng.random()])
-            .collect();
-        let c2 = to32(random(b * (t + 2) * d, -1.0, 1.0, 57));
-        let tok_loss = |k: &[f32]| -> f64 {
-            (0..b)
-                .map(|e| {
-                    let tok = tok_cpu::point_tokens(
-                        &feat[e * t * d..(e + 1) * t * d],
-                        &pos[e * t..(e + 1) * t],
-                        &q[e * 7..(e + 1) * 7],
-                        k,
-                        [0.0; 3],
-                        [1.0; 3],
-                        d,
-                    );
-                    tok.iter()
-                        .zip(&c2[e * (t + 2) * d..])
-                        .map(|(a, w)| *a as f64 * *w as f64)
-                        .sum::<f64>()
-                })
-                .sum()
-        };
-        let cloud: Vec<f32> = labels.iter().flat_map(|&l| [0.0, 0.0, 0.0, l]).collect();
-        let up = |l: &str, v: &[f32]| gpu.tensor(l, &[v.len()], v).unwrap();
-        let (gcloud, gdx, gdtok, gq) = (
-            up("cloud", &cloud),
-            up("dx", &c),
-            up("dtok", &c2),
-            up("q", &q),
-        );
-        let (gdl, gdp, gdc) = (
-            gpu.zeros::<f32>("dlabel", &[3 * f]),
-            gpu.zeros::<f32>("dpoint_id", &[r * f]),
-            gpu.zeros::<f32>("dconsts", &[10 * d]),
-        );
-        let fg = FeatureGrads {
-            cloud: &gcloud,
-            dx: &gdx,
-            dlabel: &gdl,
-            dpoint_id: &gdp,
-        };
-        let tg = TokenGrads {
-            dtok: &gdtok,
-            q: &gq,
-            dconsts: &gdc,
-        };
-        let back = EmbeddingBackward::new(gpu, b, n, f, r, t, d, fg, tg).unwrap();
-        let mut rec = Recorder::new(gpu, "embedding backward");
-        back.record(&mut rec);
-        rec.run().unwrap();
-        let want_l: Vec<f64> = (0..3 * f)
-            .map(|i| slope(&label_emb, i, &|v| feat_loss(v, &point_id)))
-            .collect();
-        let want_p: Vec<f64> = (0..r * f)
-            .map(|i| slope(&point_id, i, &|v| feat_loss(&label_emb, v)))
-            .collect();
-        let want_c: Vec<f64> = (0..10 * d).map(|i| slope(&consts, i, &tok_loss)).collect();
-        assert_near("d label embedding", &read(gpu, &gdl), &want_l, 1e-5);
-        assert_near("d point ids", &read(gpu, &gdp), &want_p, 1e-5);
-        assert_near("d token constants", &read(gpu, &gdc), &want_c, 1e-5);
+                .collect();
+            let to32 = |v: Vec<f64>| v.into_iter().map(|x| x as f32).collect::<Vec<f32>>();
+            let label_emb = to32(random(3 * f, -1.0, 1.0, 51));
+            let point_id = to32(random(r * f, -1.0, 1.0, 52));
+            let c = to32(random(b * n * f, -1.0, 1.0, 53));
+            let feat_loss = |le: &[f32], pid: &[f32]| -> f64 {
+                (0..b)
+                    .map(|e| {
+                        let x = tok_cpu::point_features(&labels[e * n..(e + 1) * n], le, pid, r);
+                        x.iter()
+                            .zip(&c[e * n * f..])
+                            .map(|(a, w)| *a as f64 * *w as f64)
+                            .sum::<f64>()
+                    })
+                    .sum()
+            };
+            let q = to32(random(b * dof, -1.0, 1.0, 54));
+            let consts = to32(random((3 + dof) * d, -1.0, 1.0, 55));
+            let feat = to32(random(b * t * d, -1.0, 1.0, 56));
+            let pos: Vec<[f32; 3]> = (0..b * t)
+                .map(|_| [rng.random(), rng.random(), rng.random()])
+                .collect();
+            let c2 = to32(random(b * (t + 2) * d, -1.0, 1.0, 57));
+            let tok_loss = |k: &[f32]| -> f64 {
+                (0..b)
+                    .map(|e| {
+                        let tok = tok_cpu::point_tokens(
+                            &feat[e * t * d..(e + 1) * t * d],
+                            &pos[e * t..(e + 1) * t],
+                            &q[e * dof..(e + 1) * dof],
+                            k,
+                            [0.0; 3],
+                            [1.0; 3],
+                            d,
+                        );
+                        tok.iter()
+                            .zip(&c2[e * (t + 2) * d..])
+                            .map(|(a, w)| *a as f64 * *w as f64)
+                            .sum::<f64>()
+                    })
+                    .sum()
+            };
+            let cloud: Vec<f32> = labels.iter().flat_map(|&l| [0.0, 0.0, 0.0, l]).collect();
+            let up = |l: &str, v: &[f32]| gpu.tensor(l, &[v.len()], v).unwrap();
+            let (gcloud, gdx, gdtok, gq) = (
+                up("cloud", &cloud),
+                up("dx", &c),
+                up("dtok", &c2),
+                up("q", &q),
+            );
+            let (gdl, gdp, gdc) = (
+                gpu.zeros::<f32>("dlabel", &[3 * f]),
+                gpu.zeros::<f32>("dpoint_id", &[r * f]),
+                gpu.zeros::<f32>("dconsts", &[(3 + dof) * d]),
+            );
+            let fg = FeatureGrads {
+                cloud: &gcloud,
+                dx: &gdx,
+                dlabel: &gdl,
+                dpoint_id: &gdp,
+            };
+            let tg = TokenGrads {
+                dtok: &gdtok,
+                q: &gq,
+                dconsts: &gdc,
+            };
+            let back = EmbeddingBackward::new(gpu, b, n, f, r, t, d, fg, tg).unwrap();
+            let mut rec = Recorder::new(gpu, "embedding backward");
+            back.record(&mut rec);
+            rec.run().unwrap();
+            let want_l: Vec<f64> = (0..3 * f)
+                .map(|i| slope(&label_emb, i, &|v| feat_loss(v, &point_id)))
+                .collect();
+            let want_p: Vec<f64> = (0..r * f)
+                .map(|i| slope(&point_id, i, &|v| feat_loss(&label_emb, v)))
+                .collect();
+            let want_c: Vec<f64> = (0..(3 + dof) * d)
+                .map(|i| slope(&consts, i, &tok_loss))
+                .collect();
+            assert_near("d label embedding", &read(gpu, &gdl), &want_l, 1e-5);
+            assert_near("d point ids", &read(gpu, &gdp), &want_p, 1e-5);
+            assert_near("d token constants", &read(gpu, &gdc), &want_c, 1e-5);
+        }
     });
 }
 

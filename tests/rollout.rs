@@ -8,7 +8,7 @@ use avoid_everything::model::mpiformer::MpiFormer;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::policy::{Observation, Policy};
 use avoid_everything::robot::kinematics::pose_rows;
-use avoid_everything::robot::Robot;
+use avoid_everything::robot::{JointLimits, Robot};
 use avoid_everything::rollout::kernels::{
     self, cpu, Status, StatusMode, StepBuffers, StepShape, NONE,
 };
@@ -28,157 +28,175 @@ fn step_kernels_match_their_cpu_twins() {
         // are kept well away from the 1 cm / 15° thresholds.
         let gpu = testing::gpu();
         let robot = Robot::panda().unwrap();
-        let mut rng = testing::rng(141);
-        let (batch, n_vars, n_frames, traj_len, target_frame) = (37, 9, 5, 6, 3);
-        for mode in [StatusMode::Evaluation, StatusMode::Rope] {
-            let qn = testing::uniform(&mut rng, batch * 7, -1.0, 1.0);
-            let delta = testing::uniform(&mut rng, batch * 7, -0.3, 0.3);
-            let statuses: Vec<Status> = (0..batch)
-                .map(|_| {
-                    let mut s = Status::fresh(rng.random_bool(0.7));
-                    s.steps = rng.random_range(0..traj_len as u32);
-                    if rng.random_bool(0.3) {
-                        s.first_reach = rng.random_range(0..=s.steps);
-                    }
-                    s.scene_hit = rng.random_bool(0.2) as u32;
-                    s
-                })
-                .collect();
-            let flags: Vec<u32> = (0..2 * batch)
-                .map(|_| rng.random_bool(0.3) as u32)
-                .collect();
-            // Targets, and FK frames either on them (reaching) or 5 cm / 40° away.
-            let mut frames = vec![0.0f32; batch * n_frames * 12];
-            let mut targets = Vec::new();
-            let mut reached = Vec::new();
-            for b in 0..batch {
-                let t = DMat4::from_rotation_translation(
-                    glam::DQuat::from_euler(
-                        glam::EulerRot::XYZ,
-                        rng.random(),
-                        rng.random(),
-                        rng.random(),
-                    ),
-                    DVec3::new(rng.random(), rng.random(), rng.random()),
-                );
-                let near = rng.random_bool(0.5);
-                let f = if near {
-                    t * DMat4::from_rotation_z(0.05)
-                        * DMat4::from_translation(DVec3::new(0.003, 0.0, 0.0))
-                } else if rng.random_bool(0.5) {
-                    t * DMat4::from_translation(DVec3::new(0.05, 0.0, 0.0))
-                } else {
-                    t * DMat4::from_rotation_x(0.7)
-                };
-                targets.extend(pose_rows(t).concat());
-                let rows = pose_rows(f).concat();
-                frames[(b * n_frames + target_frame) * 12..][..12].copy_from_slice(&rows);
-                reached.push(near);
-            }
-            let t = |name: &str, v: &[f32]| gpu.tensor(name, &[v.len()], v).unwrap();
-            let (g_delta, g_qn, g_frames, g_targets) = (
-                t("delta", &delta),
-                t("qn", &qn),
-                t("frames", &frames),
-                t("targets", &targets),
-            );
-            let g_cand = testing::poisoned(gpu, "cand", &[batch * 7]);
-            let g_vars = gpu.filled("vars", &[batch * n_vars], 0.25f32).unwrap();
-            let g_traj = gpu.filled("traj", &[batch * traj_len * 7], 9.0f32).unwrap();
-            let g_status = gpu.tensor("status", &[batch], &statuses).unwrap();
-            let g_flags = gpu.tensor("flags", &[2 * batch], &flags).unwrap();
-            let shape = StepShape {
-                batch,
-                mode,
-                n_vars,
-                n_frames,
-                target_frame,
-                traj_len,
-                limits: robot.real_limits.clone(),
-            };
-            let bufs = StepBuffers {
-                delta: &g_delta,
-                qn: &g_qn,
-                cand: &g_cand,
-                vars: &g_vars,
-                traj: &g_traj,
-                status: &g_status,
-                frames: &g_frames,
-                targets: &g_targets,
-                flags: &g_flags,
-            };
-            // Initialise cand for inactive ROPE problems (advance leaves them).
-            gpu.write(&g_cand, &qn).unwrap();
-            let mut rec = Recorder::new(gpu, "rollout kernels");
-            rec.dispatch(&kernels::advance(gpu, &shape, &bufs).unwrap());
-            rec.dispatch(&kernels::status(gpu, &shape, &bufs, false).unwrap());
-            rec.run().unwrap();
-            let (cand, vars, traj, st, qn_after) = (
-                gpu.read(&g_cand).unwrap(),
-                gpu.read(&g_vars).unwrap(),
-                gpu.read(&g_traj).unwrap(),
-                gpu.read(&g_status).unwrap(),
-                gpu.read(&g_qn).unwrap(),
-            );
-            for b in 0..batch {
-                let r = b * 7..b * 7 + 7;
-                let what = format!("{mode:?}, problem {b}");
-                let adv = cpu::advance(
-                    &qn[r.clone()],
-                    &delta[r.clone()],
-                    &robot.real_limits,
-                    &statuses[b],
-                    mode,
-                );
-                let want_cand = adv.as_ref().map_or(qn[r.clone()].to_vec(), |a| a.0.clone());
-                testing::assert_close(&what, &cand[r.clone()], &want_cand, Tolerance::EXACT);
-                let slot = (statuses[b].steps as usize + 1).min(traj_len - 1);
-                let traj_row = &traj[(b * traj_len + slot) * 7..][..7];
-                let vars_row = &vars[b * n_vars..b * n_vars + 7];
-                match &adv {
-                    Some((_, rad)) => {
-                        testing::assert_close(&what, traj_row, rad, Tolerance::EXACT);
-                        testing::assert_close(&what, vars_row, rad, Tolerance::EXACT);
-                    }
-                    None => assert!(
-                        traj_row.iter().all(|&v| v == 9.0) && vars_row.iter().all(|&v| v == 0.25)
-                    ),
+        // The Panda's 7 joints (as before), then a 6-joint arm (its first six)
+        // and an 8-joint one (MAX_DOF: a copy of joint 1 appended).
+        let panda = robot.real_limits.clone();
+        let arms = [
+            panda.clone(),
+            JointLimits::new(panda.lower[..6].to_vec(), panda.upper[..6].to_vec()).unwrap(),
+            JointLimits::new(
+                [&panda.lower[..], &panda.lower[..1]].concat(),
+                [&panda.upper[..], &panda.upper[..1]].concat(),
+            )
+            .unwrap(),
+        ];
+        for limits in arms {
+            let dof = limits.dof();
+            let mut rng = testing::rng(141);
+            let (batch, n_vars, n_frames, traj_len, target_frame) = (37, 9, 5, 6, 3);
+            for mode in [StatusMode::Evaluation, StatusMode::Rope] {
+                let qn = testing::uniform(&mut rng, batch * dof, -1.0, 1.0);
+                let delta = testing::uniform(&mut rng, batch * dof, -0.3, 0.3);
+                let statuses: Vec<Status> = (0..batch)
+                    .map(|_| {
+                        let mut s = Status::fresh(rng.random_bool(0.7));
+                        s.steps = rng.random_range(0..traj_len as u32);
+                        if rng.random_bool(0.3) {
+                            s.first_reach = rng.random_range(0..=s.steps);
+                        }
+                        s.scene_hit = rng.random_bool(0.2) as u32;
+                        s
+                    })
+                    .collect();
+                let flags: Vec<u32> = (0..2 * batch)
+                    .map(|_| rng.random_bool(0.3) as u32)
+                    .collect();
+                // Targets, and FK frames either on them (reaching) or 5 cm / 40° away.
+                let mut frames = vec![0.0f32; batch * n_frames * 12];
+                let mut targets = Vec::new();
+                let mut reached = Vec::new();
+                for b in 0..batch {
+                    let t = DMat4::from_rotation_translation(
+                        glam::DQuat::from_euler(
+                            glam::EulerRot::XYZ,
+                            rng.random(),
+                            rng.random(),
+                            rng.random(),
+                        ),
+                        DVec3::new(rng.random(), rng.random(), rng.random()),
+                    );
+                    let near = rng.random_bool(0.5);
+                    let f = if near {
+                        t * DMat4::from_rotation_z(0.05)
+                            * DMat4::from_translation(DVec3::new(0.003, 0.0, 0.0))
+                    } else if rng.random_bool(0.5) {
+                        t * DMat4::from_translation(DVec3::new(0.05, 0.0, 0.0))
+                    } else {
+                        t * DMat4::from_rotation_x(0.7)
+                    };
+                    targets.extend(pose_rows(t).concat());
+                    let rows = pose_rows(f).concat();
+                    frames[(b * n_frames + target_frame) * 12..][..12].copy_from_slice(&rows);
+                    reached.push(near);
                 }
-                assert!(
-                    vars[b * n_vars + 7..(b + 1) * n_vars]
-                        .iter()
-                        .all(|&v| v == 0.25),
-                    "fingers untouched"
+                let t = |name: &str, v: &[f32]| gpu.tensor(name, &[v.len()], v).unwrap();
+                let (g_delta, g_qn, g_frames, g_targets) = (
+                    t("delta", &delta),
+                    t("qn", &qn),
+                    t("frames", &frames),
+                    t("targets", &targets),
                 );
-                assert_eq!(
-                    cpu::reaches(
-                        &frames[(b * n_frames + target_frame) * 12..][..12],
-                        &targets[b * 12..][..12]
-                    ),
-                    reached[b]
-                );
-                let want = cpu::status(
-                    &statuses[b],
-                    reached[b],
-                    flags[b] != 0,
-                    flags[batch + b] != 0,
+                let g_cand = testing::poisoned(gpu, "cand", &[batch * dof]);
+                let g_vars = gpu.filled("vars", &[batch * n_vars], 0.25f32).unwrap();
+                let g_traj = gpu
+                    .filled("traj", &[batch * traj_len * dof], 9.0f32)
+                    .unwrap();
+                let g_status = gpu.tensor("status", &[batch], &statuses).unwrap();
+                let g_flags = gpu.tensor("flags", &[2 * batch], &flags).unwrap();
+                let shape = StepShape {
+                    batch,
                     mode,
-                    false,
-                    traj_len as u32,
+                    n_vars,
+                    n_frames,
+                    target_frame,
+                    traj_len,
+                    limits: limits.clone(),
+                };
+                let bufs = StepBuffers {
+                    delta: &g_delta,
+                    qn: &g_qn,
+                    cand: &g_cand,
+                    vars: &g_vars,
+                    traj: &g_traj,
+                    status: &g_status,
+                    frames: &g_frames,
+                    targets: &g_targets,
+                    flags: &g_flags,
+                };
+                // Initialise cand for inactive ROPE problems (advance leaves them).
+                gpu.write(&g_cand, &qn).unwrap();
+                let mut rec = Recorder::new(gpu, "rollout kernels");
+                rec.dispatch(&kernels::advance(gpu, &shape, &bufs).unwrap());
+                rec.dispatch(&kernels::status(gpu, &shape, &bufs, false).unwrap());
+                rec.run().unwrap();
+                let (cand, vars, traj, st, qn_after) = (
+                    gpu.read(&g_cand).unwrap(),
+                    gpu.read(&g_vars).unwrap(),
+                    gpu.read(&g_traj).unwrap(),
+                    gpu.read(&g_status).unwrap(),
+                    gpu.read(&g_qn).unwrap(),
                 );
-                match want {
-                    Some((want_st, commit)) => {
-                        assert_eq!(st[b], want_st, "{what}");
-                        let want_q = if commit {
-                            &want_cand[..]
-                        } else {
-                            &qn[r.clone()]
-                        };
-                        assert_eq!(&qn_after[r.clone()], want_q, "{what}");
+                for b in 0..batch {
+                    let r = b * dof..(b + 1) * dof;
+                    let what = format!("{mode:?}, {dof} joints, problem {b}");
+                    let adv = cpu::advance(
+                        &qn[r.clone()],
+                        &delta[r.clone()],
+                        &limits,
+                        &statuses[b],
+                        mode,
+                    );
+                    let want_cand = adv.as_ref().map_or(qn[r.clone()].to_vec(), |a| a.0.clone());
+                    testing::assert_close(&what, &cand[r.clone()], &want_cand, Tolerance::EXACT);
+                    let slot = (statuses[b].steps as usize + 1).min(traj_len - 1);
+                    let traj_row = &traj[(b * traj_len + slot) * dof..][..dof];
+                    let vars_row = &vars[b * n_vars..b * n_vars + dof];
+                    match &adv {
+                        Some((_, rad)) => {
+                            testing::assert_close(&what, traj_row, rad, Tolerance::EXACT);
+                            testing::assert_close(&what, vars_row, rad, Tolerance::EXACT);
+                        }
+                        None => assert!(
+                            traj_row.iter().all(|&v| v == 9.0)
+                                && vars_row.iter().all(|&v| v == 0.25)
+                        ),
                     }
-                    None => {
-                        assert_eq!(st[b], statuses[b], "{what}");
-                        assert_eq!(&qn_after[r.clone()], &qn[r.clone()], "{what}");
+                    assert!(
+                        vars[b * n_vars + dof..(b + 1) * n_vars]
+                            .iter()
+                            .all(|&v| v == 0.25),
+                        "fingers untouched"
+                    );
+                    assert_eq!(
+                        cpu::reaches(
+                            &frames[(b * n_frames + target_frame) * 12..][..12],
+                            &targets[b * 12..][..12]
+                        ),
+                        reached[b]
+                    );
+                    let want = cpu::status(
+                        &statuses[b],
+                        reached[b],
+                        flags[b] != 0,
+                        flags[batch + b] != 0,
+                        mode,
+                        false,
+                        traj_len as u32,
+                    );
+                    match want {
+                        Some((want_st, commit)) => {
+                            assert_eq!(st[b], want_st, "{what}");
+                            let want_q = if commit {
+                                &want_cand[..]
+                            } else {
+                                &qn[r.clone()]
+                            };
+                            assert_eq!(&qn_after[r.clone()], want_q, "{what}");
+                        }
+                        None => {
+                            assert_eq!(st[b], statuses[b], "{what}");
+                            assert_eq!(&qn_after[r.clone()], &qn[r.clone()], "{what}");
+                        }
                     }
                 }
             }

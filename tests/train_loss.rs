@@ -32,8 +32,12 @@ fn case(robot: &Robot, n: usize, seed: u64) -> Case {
         scenes: vec![],
     };
     for b in 0..n {
-        let q: Vec<f64> = (0..7).map(|_| rng.random_range(-0.7..0.7)).collect();
-        let mut delta: Vec<f64> = (0..7).map(|_| rng.random_range(-0.05..0.05)).collect();
+        let q: Vec<f64> = (0..robot.dof())
+            .map(|_| rng.random_range(-0.7..0.7))
+            .collect();
+        let mut delta: Vec<f64> = (0..robot.dof())
+            .map(|_| rng.random_range(-0.05..0.05))
+            .collect();
         if b == 1 {
             // Past the limit: the clamp stops this joint's gradient.
             delta[3] = 2.0;
@@ -148,10 +152,19 @@ fn straight_through_passes_the_clamped_joints_gradient_and_changes_nothing_else(
 
 #[test]
 fn the_gpu_loss_matches_the_twin() {
+    gpu_loss_matches_the_twin(&Robot::panda().unwrap());
+}
+
+#[test]
+fn the_gpu_loss_matches_the_twin_for_six_joints() {
+    gpu_loss_matches_the_twin(&testing::six_joint_panda());
+}
+
+fn gpu_loss_matches_the_twin(robot: &Robot) {
     testing::each_device(|| {
         let gpu = testing::gpu();
-        let robot = Robot::panda().unwrap();
-        let points = LossPoints::of(&robot).unwrap();
+        let dof = robot.dof();
+        let points = LossPoints::of(robot).unwrap();
         for (n, seed, clamp_gradient) in [
             (1, 11, ClampGradient::Zero),
             (5, 12, ClampGradient::Zero),
@@ -161,11 +174,11 @@ fn the_gpu_loss_matches_the_twin() {
                 clamp_gradient,
                 ..LossOptions::default()
             };
-            let c = case(&robot, n, seed);
-            let delta = gpu.zeros::<f32>("delta", &[n, 7]);
-            let mut loss = TrainLoss::new(gpu, &robot, n, 4, o, &delta).unwrap();
+            let c = case(robot, n, seed);
+            let delta = gpu.zeros::<f32>("delta", &[n, dof]);
+            let mut loss = TrainLoss::new(gpu, robot, n, 4, o, &delta).unwrap();
             let (got, grads) = loss.evaluate(gpu, &inputs(&c)).unwrap();
-            let (want, want_grads) = cpu::loss_and_grad(&robot, &points, &inputs(&c), &o).unwrap();
+            let (want, want_grads) = cpu::loss_and_grad(robot, &points, &inputs(&c), &o).unwrap();
             for (name, a, b) in [
                 ("point match", got.point_match, want.point_match),
                 ("collision", got.collision, want.collision),
@@ -181,7 +194,7 @@ fn the_gpu_loss_matches_the_twin() {
                 .flatten()
                 .fold(0.0f64, |m, v| m.max(v.abs()));
             for b in 0..n {
-                for j in 0..7 {
+                for j in 0..dof {
                     let (a, w) = (grads[b][j], want_grads[b][j]);
                     assert!(
                         (a - w).abs() <= 2e-3 * w.abs() + 1e-4 * scale,

@@ -155,55 +155,62 @@ fn point_tokens_match_the_cpu_twin() {
     testing::each_device(|| {
         // sin/cos of angles up to π² in f32 (pow and trig): 2e-5 abs.
         let gpu = testing::gpu();
-        let mut rng = testing::rng(94);
-        let (batch, t, d) = (2, 98, 64);
-        let feat = testing::uniform(&mut rng, batch * t * d, -1.0, 1.0);
-        let pos: Vec<[f32; 3]> = (0..batch * t)
-            .map(|_| {
-                [
-                    rng.random_range(-1.5..1.5),
-                    rng.random_range(-1.5..1.5),
-                    rng.random_range(-0.1..1.5),
-                ]
-            })
-            .collect();
-        let consts = testing::uniform(&mut rng, tokens::TOKEN_CONSTANT_ROWS * d, -1.0, 1.0);
-        let q = testing::uniform(&mut rng, batch * 7, -1.0, 1.0);
-        let bounds = [-1.5f32, -1.5, -0.1, 1.5, 1.5, 1.5];
-        let gfeat = gpu.tensor("feat", &[batch, t, d], &feat).unwrap();
-        let gpos = gpu
-            .tensor(
-                "pos",
-                &[batch, t, 4],
-                &pos.iter()
-                    .flat_map(|p| [p[0], p[1], p[2], 0.0])
-                    .collect::<Vec<_>>(),
-            )
-            .unwrap();
-        let (gq, gc, gb) = (
-            gpu.tensor("q", &[batch, 7], &q).unwrap(),
-            gpu.tensor("consts", &[consts.len()], &consts).unwrap(),
-            gpu.tensor("bounds", &[6], &bounds).unwrap(),
-        );
-        let tok = testing::poisoned(gpu, "tok", &[batch, t + 2, d]);
-        run(&tokens::point_tokens(gpu, &gfeat, &gpos, &gq, batch, t, d, &gc, &gb, &tok).unwrap());
-        let got = gpu.read(&tok).unwrap();
-        for b in 0..batch {
-            let want = tokens::cpu::point_tokens(
-                &feat[b * t * d..(b + 1) * t * d],
-                &pos[b * t..(b + 1) * t],
-                &q[b * 7..(b + 1) * 7],
-                &consts,
-                [-1.5, -1.5, -0.1],
-                [1.5, 1.5, 1.5],
-                d,
+        // The Panda's 7 joints first (as before), then other arms'.
+        for dof in [7usize, 6, 8] {
+            let mut rng = testing::rng(94);
+            let (batch, t, d) = (2, 98, 64);
+            let feat = testing::uniform(&mut rng, batch * t * d, -1.0, 1.0);
+            let pos: Vec<[f32; 3]> = (0..batch * t)
+                .map(|_| {
+                    [
+                        rng.random_range(-1.5..1.5),
+                        rng.random_range(-1.5..1.5),
+                        rng.random_range(-0.1..1.5),
+                    ]
+                })
+                .collect();
+            let consts =
+                testing::uniform(&mut rng, tokens::token_constant_rows(dof) * d, -1.0, 1.0);
+            let q = testing::uniform(&mut rng, batch * dof, -1.0, 1.0);
+            let bounds = [-1.5f32, -1.5, -0.1, 1.5, 1.5, 1.5];
+            let gfeat = gpu.tensor("feat", &[batch, t, d], &feat).unwrap();
+            let gpos = gpu
+                .tensor(
+                    "pos",
+                    &[batch, t, 4],
+                    &pos.iter()
+                        .flat_map(|p| [p[0], p[1], p[2], 0.0])
+                        .collect::<Vec<_>>(),
+                )
+                .unwrap();
+            let (gq, gc, gb) = (
+                gpu.tensor("q", &[batch, dof], &q).unwrap(),
+                gpu.tensor("consts", &[consts.len()], &consts).unwrap(),
+                gpu.tensor("bounds", &[6], &bounds).unwrap(),
             );
-            testing::assert_close(
-                &format!("tokens {b}"),
-                &got[b * (t + 2) * d..(b + 1) * (t + 2) * d],
-                &want,
-                Tolerance::abs(2e-5),
+            let tok = testing::poisoned(gpu, "tok", &[batch, t + 2, d]);
+            run(
+                &tokens::point_tokens(gpu, &gfeat, &gpos, &gq, batch, t, d, &gc, &gb, &tok)
+                    .unwrap(),
             );
+            let got = gpu.read(&tok).unwrap();
+            for b in 0..batch {
+                let want = tokens::cpu::point_tokens(
+                    &feat[b * t * d..(b + 1) * t * d],
+                    &pos[b * t..(b + 1) * t],
+                    &q[b * dof..(b + 1) * dof],
+                    &consts,
+                    [-1.5, -1.5, -0.1],
+                    [1.5, 1.5, 1.5],
+                    d,
+                );
+                testing::assert_close(
+                    &format!("tokens {b} (dof {dof})"),
+                    &got[b * (t + 2) * d..(b + 1) * (t + 2) * d],
+                    &want,
+                    Tolerance::abs(2e-5),
+                );
+            }
         }
     });
 }
