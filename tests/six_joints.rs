@@ -93,6 +93,40 @@ fn the_six_joint_arm_loads_and_a_seven_joint_model_is_refused() {
 }
 
 #[test]
+fn arms_past_max_dof_are_refused_with_a_typed_error() {
+    use avoid_everything::error::Error;
+    use avoid_everything::robot::{check_dof, MAX_DOF};
+    assert_eq!(MAX_DOF, 8);
+    for dof in 1..=MAX_DOF {
+        assert!(check_dof("arm", dof).is_ok(), "{dof}");
+    }
+    for dof in [0, MAX_DOF + 1, 12] {
+        let err = check_dof("arm", dof).unwrap_err();
+        assert!(matches!(err, Error::InvalidArgument { .. }), "{err}");
+        assert!(err.to_string().contains(&format!("{dof} joints")), "{err}");
+    }
+    let config = MpiFormerConfig {
+        dof: MAX_DOF + 1,
+        ..testing::tiny_config()
+    };
+    assert!(matches!(
+        MpiFormerWeights::random(config, &mut testing::rng(1)),
+        Err(Error::InvalidArgument { .. })
+    ));
+    let nets = MpiNetsConfig::small_on_robot().with_dof(MAX_DOF + 1);
+    assert!(matches!(
+        nets.validate(),
+        Err(Error::InvalidArgument { .. })
+    ));
+    // Old metadata without the field reads as the Panda's seven joints.
+    let mut json = serde_json::to_value(testing::tiny_config()).unwrap();
+    assert!(json.get("dof").is_none(), "a 7-joint config writes no dof");
+    json.as_object_mut().unwrap().remove("dof");
+    let back: MpiFormerConfig = serde_json::from_value(json).unwrap();
+    assert_eq!(back.dof, 7);
+}
+
+#[test]
 fn a_rollout_of_six_joints_agrees_on_both_devices() {
     let (w, robot) = model(3);
     let scene = block();

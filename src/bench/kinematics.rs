@@ -87,7 +87,8 @@ pub fn run(gpu: &Gpu, opts: &Options, mut progress: impl FnMut(&str)) -> Result<
         for start in (0..batch).step_by(chunk) {
             let b = chunk.min(batch - start);
             let fk = gr.arm_fk(gpu, b)?;
-            let q32: Vec<f32> = q[start * 7..(start + b) * 7]
+            let n = limits.dof();
+            let q32: Vec<f32> = q[start * n..(start + b) * n]
                 .iter()
                 .map(|&v| v as f32)
                 .collect();

@@ -73,7 +73,7 @@ pub fn shallow_collisions(
         if out.len() == n {
             break;
         }
-        let q: Vec<f64> = (0..7)
+        let q: Vec<f64> = (0..l.dof())
             .map(|j| rng.random_range(l.lower[j]..l.upper[j]))
             .collect();
         let loss = hinge_loss(robot, scene, &q, 0.001)?;
