@@ -221,6 +221,46 @@ pub fn six_joint_panda() -> crate::robot::Robot {
     crate::robot::Robot::from_files(files).expect("the 6-joint Panda loads")
 }
 
+/// An 8-joint arm (MAX_DOF) made from the Panda: its fixed `panda_joint8`
+/// (link 7 → link 8) made revolute about z, robot.json's lists extended by one
+/// joint — for the kernels' twin tests at the most joints they hold.
+pub fn eight_joint_panda() -> crate::robot::Robot {
+    let mut files = crate::robot::RobotFiles::panda();
+    let fixed = r#"<joint name="panda_joint8" type="fixed">
+    <parent link="panda_link7"/>
+    <child link="panda_link8"/>
+    <origin xyz="0 0 0.107" rpy="0 0 0"/>"#;
+    assert!(
+        files.urdf.contains(fixed),
+        "the Panda's URDF names panda_joint8"
+    );
+    files.urdf = files.urdf.replace(
+        fixed,
+        r#"<joint name="panda_joint8" type="revolute">
+    <parent link="panda_link7"/>
+    <child link="panda_link8"/>
+    <origin xyz="0 0 0.107" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/>
+    <limit effort="12" lower="-2.9" upper="2.9" velocity="2.6"/>"#,
+    );
+    let mut json: serde_json::Value =
+        serde_json::from_str(&files.robot_json).expect("the Panda's robot.json");
+    let extra = [
+        ("arm_joints", serde_json::json!("panda_joint8")),
+        ("real_limits", serde_json::json!([-2.8, 2.8])),
+        ("acceleration_limits", serde_json::json!(20.0)),
+        ("neutral", serde_json::json!(0.3)),
+    ];
+    for (key, v) in extra {
+        json[key]
+            .as_array_mut()
+            .unwrap_or_else(|| panic!("robot.json {key} is a list"))
+            .push(v);
+    }
+    files.robot_json = json.to_string();
+    crate::robot::Robot::from_files(files).expect("the 8-joint Panda loads")
+}
+
 /// The tiny MπFormer: d 32, one layer (8 heads of 4), FF 64, 512 robot and
 /// 256 obstacle points — for tests of what runs around a model (files,
 /// loops, rollouts), not of the model itself.

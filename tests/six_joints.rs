@@ -1,7 +1,9 @@
 //! An arm of six joints end to end (issue 22): the Panda with its last joint
 //! fixed (`testing::six_joint_panda`) runs a small MπFormer of dof 6 in a
 //! rollout, one training step, and ROPE's correction, on the host device and
-//! on the WGSL device, with outputs of six joints that agree.
+//! on the WGSL device, with outputs of six joints that agree. The
+//! correction's twins also run on an 8-joint arm (`testing::eight_joint_panda`,
+//! MAX_DOF), and arms past MAX_DOF are refused.
 //!
 //! Tolerances are those of the seven-joint tests: states to 1e-3 rad and
 //! losses to 1e-3 relative between the devices (tests/devices_agree.rs), the
@@ -302,15 +304,24 @@ fn colliding(robot: &Robot, scene: &Obstacles, n: usize, lo: f64, hi: f64) -> Ve
 
 #[test]
 fn a_correction_of_six_joints_matches_its_twins_on_both_devices() {
-    let robot = testing::six_joint_panda();
+    correction_matches_its_twins(&testing::six_joint_panda());
+}
+
+#[test]
+fn a_correction_of_eight_joints_matches_its_twins_on_both_devices() {
+    correction_matches_its_twins(&testing::eight_joint_panda());
+}
+
+fn correction_matches_its_twins(robot: &Robot) {
+    let dof = robot.dof();
     let scene = CubbyParams::sample(&mut testing::rng(170)).obstacles();
-    let configs = colliding(&robot, &scene, 4, 0.02, 0.4);
+    let configs = colliding(robot, &scene, 4, 0.02, 0.4);
     let scenes = vec![&scene; configs.len()];
     let mut per_device = Vec::new();
     for gpu in devices() {
         let mut c = Corrector::new(
             gpu,
-            &robot,
+            robot,
             5,
             scene.primitives().len(),
             CorrectOptions::default(),
@@ -319,15 +330,15 @@ fn a_correction_of_six_joints_matches_its_twins_on_both_devices() {
         let got = c.loss_and_gradient(gpu, &configs, &scenes).unwrap();
         let mut checked = 0;
         for (q, (loss, grad)) in configs.iter().zip(&got) {
-            assert_eq!(grad.len(), 6);
-            let want = cpu::hinge_loss(&robot, &scene, q, 0.001).unwrap();
+            assert_eq!(grad.len(), dof);
+            let want = cpu::hinge_loss(robot, &scene, q, 0.001).unwrap();
             assert!((loss - want).abs() < 1e-4, "loss {loss} vs {want}");
-            for j in 0..6 {
+            for j in 0..dof {
                 let h = 1e-6;
                 let at = |d: f64| {
                     let mut x = q.clone();
                     x[j] += d;
-                    cpu::hinge_loss(&robot, &scene, &x, 0.001).unwrap()
+                    cpu::hinge_loss(robot, &scene, &x, 0.001).unwrap()
                 };
                 let fd = (at(h) - at(-h)) / (2.0 * h);
                 assert!(
@@ -341,7 +352,7 @@ fn a_correction_of_six_joints_matches_its_twins_on_both_devices() {
         assert!(checked > 6, "the check must cover real gradients");
         // A correction runs and returns configurations of six joints when it succeeds.
         if let Correction::Succeeded { configs, .. } = c.correct(gpu, &configs, &scenes).unwrap() {
-            assert!(configs.iter().all(|q| q.len() == 6));
+            assert!(configs.iter().all(|q| q.len() == dof));
         }
         per_device.push(got);
     }
@@ -354,13 +365,13 @@ fn a_correction_of_six_joints_matches_its_twins_on_both_devices() {
         );
     }
 
-    // The update kernel against its twin, both optimisers, six joints.
+    // The update kernel against its twin, both optimisers.
     let l = &robot.real_limits;
     let mut rng = testing::rng(172);
     let batch = 3;
     let starts: Vec<Vec<f64>> = (0..batch)
         .map(|b| {
-            (0..6)
+            (0..dof)
                 .map(|j| {
                     if b == 0 {
                         l.upper[j] - 1e-4
@@ -374,7 +385,7 @@ fn a_correction_of_six_joints_matches_its_twins_on_both_devices() {
     let steps: Vec<Vec<Vec<f64>>> = (0..3)
         .map(|_| {
             (0..batch)
-                .map(|_| (0..6).map(|_| rng.random_range(-1.0..1.0)).collect())
+                .map(|_| (0..dof).map(|_| rng.random_range(-1.0..1.0)).collect())
                 .collect()
         })
         .collect();
@@ -390,15 +401,15 @@ fn a_correction_of_six_joints_matches_its_twins_on_both_devices() {
                 optimizer,
                 ..CorrectOptions::default()
             };
-            let mut c = Corrector::new(gpu, &robot, batch, 1, opts).unwrap();
+            let mut c = Corrector::new(gpu, robot, batch, 1, opts).unwrap();
             let got = c.update_steps(gpu, &starts, &steps).unwrap();
             for b in 0..batch {
                 let mut state = cpu::AdamState::default();
                 let mut s = starts[b].clone();
                 for (k, grads) in steps.iter().enumerate() {
                     s = cpu::update(&s, &grads[b], &mut state, optimizer, l);
-                    assert_eq!(got[k][b].len(), 6);
-                    for j in 0..6 {
+                    assert_eq!(got[k][b].len(), dof);
+                    for j in 0..dof {
                         assert!(
                             (got[k][b][j] - s[j]).abs() < 2e-6,
                             "{optimizer:?}, config {b}, step {k}, joint {j}"

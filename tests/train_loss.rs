@@ -160,6 +160,11 @@ fn the_gpu_loss_matches_the_twin_for_six_joints() {
     gpu_loss_matches_the_twin(&testing::six_joint_panda());
 }
 
+#[test]
+fn the_gpu_loss_matches_the_twin_for_eight_joints() {
+    gpu_loss_matches_the_twin(&testing::eight_joint_panda());
+}
+
 fn gpu_loss_matches_the_twin(robot: &Robot) {
     testing::each_device(|| {
         let gpu = testing::gpu();
