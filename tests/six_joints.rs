@@ -133,7 +133,7 @@ fn a_rollout_of_six_joints_agrees_on_both_devices() {
     let (w, robot) = model(3);
     let scene = block();
     let points = scene.surface_points(256, &mut testing::rng(4)).unwrap();
-    let starts = vec![robot.neutral.clone(), {
+    let starts = [robot.neutral.clone(), {
         let mut q = robot.neutral.clone();
         q[0] += 0.3;
         q
