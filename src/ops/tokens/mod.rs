@@ -110,9 +110,6 @@ pub fn token_constant_rows(dof: usize) -> usize {
     3 + dof
 }
 
-/// The Panda's rows ([`token_constant_rows`] of 7 joints).
-pub const TOKEN_CONSTANT_ROWS: usize = 3 + 7;
-
 /// The joints a constants tensor of `len` values at width `d` carries, if it is one.
 pub fn constants_joints(len: usize, d: usize) -> Option<usize> {
     (d > 0 && len.is_multiple_of(d) && len / d > 3).then(|| len / d - 3)
