@@ -102,6 +102,7 @@ pub fn small_model(robot: &Robot) -> (MpiFormerConfig, Robot) {
         robot_points: small.points.robot.len(),
         obstacle_points: 512,
         target_points: robot.points.gripper.len(),
+        dof: robot.dof(),
         ..MpiFormerConfig::default()
     };
     (config, small)

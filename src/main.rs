@@ -656,10 +656,14 @@ fn main() -> Result<()> {
         }
         Command::InitWeights { out, small, seed } => {
             use rand::SeedableRng;
+            let robot = the_robot()?;
             let config = if small {
-                avoid_everything::demo::small_model(&the_robot()?).0
+                avoid_everything::demo::small_model(&robot).0
             } else {
-                Default::default()
+                avoid_everything::model::config::MpiFormerConfig {
+                    dof: robot.dof(),
+                    ..Default::default()
+                }
             };
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let w = MpiFormerWeights::random(config, &mut rng)?;

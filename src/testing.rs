@@ -192,8 +192,13 @@ pub fn tiny_weights_file(dir: &std::path::Path, seed: u64) -> std::path::PathBuf
 }
 
 /// A 6-joint arm made from the Panda: `panda_joint7` fixed (at 0) in the
-/// URDF, robot.json's arm joints, limits, accelerations and neutral cut to
+/// URDF, robot.toml's arm joints, limits, accelerations and neutral cut to
 /// six — for tests of what must work for any arm, not just seven joints.
+fn panda_config(files: &crate::robot::RobotFiles) -> crate::robot::config::RobotConfig {
+    crate::robot::config::RobotConfig::parse(&files.robot_toml, "robot.toml")
+        .expect("the Panda's robot.toml")
+}
+
 pub fn six_joint_panda() -> crate::robot::Robot {
     let mut files = crate::robot::RobotFiles::panda();
     let revolute = r#"<joint name="panda_joint7" type="revolute">"#;
@@ -204,25 +209,20 @@ pub fn six_joint_panda() -> crate::robot::Robot {
     files.urdf = files
         .urdf
         .replace(revolute, r#"<joint name="panda_joint7" type="fixed">"#);
-    let mut json: serde_json::Value =
-        serde_json::from_str(&files.robot_json).expect("the Panda's robot.json");
-    for key in [
-        "arm_joints",
-        "real_limits",
-        "acceleration_limits",
-        "neutral",
-    ] {
-        json[key]
-            .as_array_mut()
-            .unwrap_or_else(|| panic!("robot.json {key} is a list"))
-            .truncate(6);
+    let mut config = panda_config(&files);
+    fn six<T>(v: &mut Option<Vec<T>>) {
+        v.as_mut().expect("the Panda lists it").truncate(6);
     }
-    files.robot_json = json.to_string();
+    six(&mut config.joints);
+    six(&mut config.real_limits);
+    six(&mut config.acceleration_limits);
+    six(&mut config.neutral);
+    files.robot_toml = config.to_toml().expect("robot.toml");
     crate::robot::Robot::from_files(files).expect("the 6-joint Panda loads")
 }
 
 /// An 8-joint arm (MAX_DOF) made from the Panda: its fixed `panda_joint8`
-/// (link 7 → link 8) made revolute about z, robot.json's lists extended by one
+/// (link 7 → link 8) made revolute about z, robot.toml's lists extended by one
 /// joint — for the kernels' twin tests at the most joints they hold.
 pub fn eight_joint_panda() -> crate::robot::Robot {
     let mut files = crate::robot::RobotFiles::panda();
@@ -243,21 +243,21 @@ pub fn eight_joint_panda() -> crate::robot::Robot {
     <axis xyz="0 0 1"/>
     <limit effort="12" lower="-2.9" upper="2.9" velocity="2.6"/>"#,
     );
-    let mut json: serde_json::Value =
-        serde_json::from_str(&files.robot_json).expect("the Panda's robot.json");
-    let extra = [
-        ("arm_joints", serde_json::json!("panda_joint8")),
-        ("real_limits", serde_json::json!([-2.8, 2.8])),
-        ("acceleration_limits", serde_json::json!(20.0)),
-        ("neutral", serde_json::json!(0.3)),
-    ];
-    for (key, v) in extra {
-        json[key]
-            .as_array_mut()
-            .unwrap_or_else(|| panic!("robot.json {key} is a list"))
-            .push(v);
-    }
-    files.robot_json = json.to_string();
+    let mut config = panda_config(&files);
+    let listed = "the Panda lists it";
+    config
+        .joints
+        .as_mut()
+        .expect(listed)
+        .push("panda_joint8".into());
+    config.real_limits.as_mut().expect(listed).push([-2.8, 2.8]);
+    config
+        .acceleration_limits
+        .as_mut()
+        .expect(listed)
+        .push(20.0);
+    config.neutral.as_mut().expect(listed).push(0.3);
+    files.robot_toml = config.to_toml().expect("robot.toml");
     crate::robot::Robot::from_files(files).expect("the 8-joint Panda loads")
 }
 

@@ -197,6 +197,7 @@ impl Robot {
             )));
         }
         let dof = arm_joints.len();
+        crate::robot::check_dof("robot.toml joints", dof)?;
         let variables: Vec<String> = arm_joints.iter().chain(&locked_names).cloned().collect();
         let chain = Chain::from_urdf(&files.urdf, &base_link, &variables)?;
         let locked: Vec<f64> = config.lock_joints.values().copied().collect();

@@ -277,14 +277,17 @@ pub(crate) fn load_weights(path: &Path) -> Result<ModelWeights> {
 }
 
 impl ModelChoice {
-    fn random(&self, seed: u64) -> Result<ModelWeights> {
+    /// Fresh weights for an arm of `dof` joints (the config's joint widths set to it).
+    fn random(&self, seed: u64, dof: usize) -> Result<ModelWeights> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         Ok(match self {
             ModelChoice::MpiFormer(c) => {
-                ModelWeights::MpiFormer(MpiFormerWeights::random(c.clone(), &mut rng)?)
+                let c = crate::model::config::MpiFormerConfig { dof, ..c.clone() };
+                ModelWeights::MpiFormer(MpiFormerWeights::random(c, &mut rng)?)
             }
             ModelChoice::MpiNets(c) => {
-                ModelWeights::MpiNets(MpiNetsWeights::random(c.clone(), &mut rng)?)
+                let c = c.clone().with_dof(dof);
+                ModelWeights::MpiNets(MpiNetsWeights::random(c, &mut rng)?)
             }
         })
     }
@@ -329,7 +332,7 @@ pub fn train(
     } else if let Some(init) = &opts.init {
         load_weights(init)?
     } else {
-        opts.model.random(opts.seed)?
+        opts.model.random(opts.seed, robot.dof())?
     };
     let resumed_at = existing.then_some(());
     let trainer_opts = TrainerOptions {
