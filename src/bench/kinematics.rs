@@ -33,6 +33,8 @@ pub struct Row {
 
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
+    /// `Robot::describe`.
+    pub robot: String,
     pub adapter: GpuInfo,
     pub reps: usize,
     pub rows: Vec<Row>,
@@ -124,7 +126,7 @@ pub fn run(
             cpu_fk_spheres_points(&robot, &q, &mut cpu_out)
         });
         rows.push(Row {
-            what: "FK + 58 spheres + 2048 robot points".into(),
+            what: format!("FK + {ns} spheres + {np} robot points"),
             batch,
             chunks: chunks.len(),
             gpu_wall_ms: wall * 1e3,
@@ -156,7 +158,7 @@ pub fn run(
         }
         let wall = median(&mut walls).as_secs_f64();
         let cpu = time_cpu(opts.reps.min(3), || {
-            for c in q.chunks(7) {
+            for c in q.chunks(robot.dof()) {
                 let _ = crate::scene::collision::cpu::check(
                     &robot,
                     &scene,
@@ -177,6 +179,7 @@ pub fn run(
         });
     }
     Ok(Report {
+        robot: robot.describe(),
         adapter: GpuInfo::of(gpu),
         reps: opts.reps,
         rows,
@@ -192,8 +195,9 @@ fn cpu_fk_spheres_points(robot: &Robot, q: &[f64], out: &mut [f32]) {
         out[k..k + 4].copy_from_slice(&[p.x as f32, p.y as f32, p.z as f32, w]);
         k += 4;
     };
-    for c in q.chunks(7) {
-        let Ok(poses) = robot.fk(c) else { continue };
+    for c in q.chunks(robot.dof()) {
+        // Drawn inside the limits: FK cannot refuse them.
+        let poses = robot.fk(c).expect("a configuration inside the limits");
         for s in &robot.spheres.scene {
             put(poses[s.frame].transform_point3(s.centre), s.radius as f32);
         }
@@ -215,7 +219,8 @@ impl fmt::Display for Report {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "Kinematics on {} ({}, {}), median of {} runs; CPU = our f64 reference, one thread.\n",
+            "Kinematics of {} on {} ({}, {}), median of {} runs; CPU = our f64 reference, one thread.\n",
+            self.robot,
             self.adapter.name, self.adapter.backend, self.adapter.driver_info, self.reps
         )?;
         writeln!(f, "| work | B | chunks | GPU wall ms | GPU kernel ms | of which FK frames ms | configs/s | CPU ms |")?;

@@ -46,6 +46,8 @@ pub struct GenRow {
 
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Report {
+    /// `Robot::describe`.
+    pub robot: String,
     pub rows: Vec<Row>,
     pub gen: Vec<GenRow>,
 }
@@ -146,15 +148,20 @@ pub fn run(
             gens.push(bench_gen(&robot, env, gen_scenes)?);
         }
     }
-    Ok(Report { rows, gen: gens })
+    Ok(Report {
+        robot: robot.describe(),
+        rows,
+        gen: gens,
+    })
 }
 
 impl fmt::Display for Report {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "One core, generated problems (start → goal configuration); time = plan + corner \
-             cutting + shortcut pass + forward and reversed smoothing.\n"
+            "{}; one core, generated problems (start → goal configuration); time = plan + \
+             corner cutting + shortcut pass + forward and reversed smoothing.\n",
+            self.robot
         )?;
         writeln!(
             f,

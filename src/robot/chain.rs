@@ -56,6 +56,8 @@ impl ChainJoint {
 
 #[derive(Clone, Debug)]
 pub struct Chain {
+    /// The URDF's `<robot name>`.
+    pub name: String,
     /// Link names; a frame's index is its position here.
     pub frames: Vec<String>,
     /// Depth-first from the base.
@@ -188,6 +190,7 @@ impl Chain {
             });
         }
         Ok(Chain {
+            name: urdf.name.clone(),
             frames,
             joints,
             variables: variables.to_vec(),

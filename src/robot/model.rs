@@ -323,6 +323,16 @@ impl Robot {
         })
     }
 
+    /// "panda (7 joints, 58 scene spheres)": what a report names.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} ({} joints, {} scene spheres)",
+            self.chain.name,
+            self.dof(),
+            self.spheres.scene.len()
+        )
+    }
+
     /// Arm joints (7 for the Panda).
     pub fn dof(&self) -> usize {
         self.real_limits.dof()
