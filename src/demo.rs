@@ -72,6 +72,9 @@ pub struct DemoOptions {
     pub policy: DemoPolicy,
     pub out: PathBuf,
     pub pictures: bool,
+    /// `--robot`: `None` is the shipped Panda (the default model is a Panda model;
+    /// another arm runs with `--untrained` or weights made for it).
+    pub robot: Option<PathBuf>,
 }
 
 impl Default for DemoOptions {
@@ -81,6 +84,7 @@ impl Default for DemoOptions {
             policy: DemoPolicy::Default,
             out: PathBuf::from("demo-out"),
             pictures: true,
+            robot: None,
         }
     }
 }
@@ -192,7 +196,10 @@ fn policy_weights(
             let config = if small {
                 small_model(full_robot).0
             } else {
-                MpiFormerConfig::default()
+                MpiFormerConfig {
+                    dof: full_robot.dof(),
+                    ..MpiFormerConfig::default()
+                }
             };
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(WEIGHT_SEED);
             let what = if small {
@@ -213,7 +220,7 @@ fn policy_weights(
 
 /// Runs the demo; `progress(message)` as it goes.
 pub fn run(gpu: &Gpu, opts: &DemoOptions, progress: &mut dyn FnMut(String)) -> Result<DemoReport> {
-    let full_robot = Robot::panda()?;
+    let full_robot = Robot::load(opts.robot.as_deref())?;
     let (weights, robot, what, trained) = policy_weights(gpu, &opts.policy, &full_robot)?;
     progress("building the problem set".into());
     let problems = problems(&full_robot, opts.per_env)?;

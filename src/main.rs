@@ -447,10 +447,10 @@ fn rope(args: RopeArgs, adapter: avoid_everything::gpu::AdapterChoice, quiet: bo
 
 #[derive(Subcommand)]
 enum RobotCommand {
-    /// Print the named link frames, the target (right_gripper) pose and, with
+    /// Print the named link frames, the target-frame pose (the Panda's right_gripper) and, with
     /// --spheres, the collision spheres at a configuration, as JSON.
     Fk {
-        /// Seven joint angles in radians, comma-separated (default: the neutral pose).
+        /// The joint angles in radians, comma-separated (default: the neutral pose).
         #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
         q: Option<Vec<f64>>,
         #[arg(long)]
@@ -737,6 +737,7 @@ fn main() -> Result<()> {
                     policy,
                     out,
                     pictures: !no_pictures,
+                    robot: cli.robot.clone(),
                 },
                 &mut |m| bar.set_message(m),
             )?;

@@ -121,6 +121,87 @@ fn robot_fk_prints_the_target_pose_and_spheres() {
 }
 
 #[test]
+fn the_robot_flag_takes_another_arm_and_robot_spheres_fits_one() {
+    // UR5e at zero: tool0 at (a2 + a3, −(d4 + d6), d1 − d5) by its published DH table.
+    let out = avoid()
+        .args([
+            "--robot",
+            "assets/ur5e",
+            "robot",
+            "fk",
+            "--q",
+            "0,0,0,0,0,0",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let p: Vec<f64> = (0..3)
+        .map(|i| v["target"]["position"][i].as_f64().unwrap())
+        .collect();
+    let expected = [-0.425 - 0.3922, -(0.1333 + 0.0996), 0.1625 - 0.0997];
+    for (a, b) in p.iter().zip(expected) {
+        assert!((a - b).abs() < 1e-9, "{p:?} against {expected:?}");
+    }
+    assert_eq!(v["target_frame"], "tool0");
+    // AVOID_ROBOT names it too; seven angles are refused for six joints.
+    let out = avoid()
+        .args(["robot", "fk", "--q", "0,0,0,0,0,0,0"])
+        .env("AVOID_ROBOT", "assets/ur5e")
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(text(&out).contains("6 joints"), "{}", text(&out));
+    let out = avoid()
+        .args(["--robot", "/no/such/robot", "robot", "fk"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(text(&out).contains("/no/such/robot"), "{}", text(&out));
+
+    let dir = common::TempDir::new("cli-spheres");
+    let yml = dir.join("spheres.yml");
+    let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/ur5e/ur5e.urdf");
+    let out = avoid()
+        .args([
+            "robot",
+            "spheres",
+            "--urdf",
+            urdf,
+            "--max-error",
+            "0.04",
+            "--out",
+        ])
+        .arg(&yml)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("protrusion"), "{}", text(&out));
+    let fitted = std::fs::read_to_string(&yml).unwrap();
+    let spheres = avoid_everything::robot::spheres::parse_sphere_file(&fitted, "fitted").unwrap();
+    assert!(spheres
+        .iter()
+        .any(|(link, s)| link == "forearm_link" && !s.is_empty()));
+    let out = avoid()
+        .args([
+            "robot",
+            "spheres",
+            "--urdf",
+            urdf,
+            "--max-error",
+            "0",
+            "--out",
+        ])
+        .arg(dir.join("zero.yml"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(!dir.join("zero.yml").exists());
+}
+
+#[test]
 fn scene_writes_problems_and_pictures() {
     let dir_tmp = common::TempDir::unmade("scene");
     let dir = dir_tmp.path().to_path_buf();
