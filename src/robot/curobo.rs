@@ -10,7 +10,7 @@ use serde_yaml::Value;
 
 use crate::error::{Error, Result};
 use crate::robot::config::RobotConfig;
-use crate::robot::model::{read_text, RobotFiles};
+use crate::robot::files::{read_text, RobotFiles};
 use crate::robot::spheres::{link_spheres, parse_sphere_file, to_curobo_yaml, LinkSpheres};
 
 pub fn files_from_curobo(path: &Path) -> Result<RobotFiles> {

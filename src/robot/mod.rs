@@ -4,6 +4,7 @@
 pub mod chain;
 pub mod config;
 pub mod curobo;
+pub mod files;
 pub mod fit_spheres;
 pub mod ik;
 pub mod kinematics;
@@ -16,8 +17,9 @@ pub mod self_collision;
 pub mod spheres;
 
 pub use chain::{Chain, ChainJoint, JointKind};
+pub use files::RobotFiles;
 pub use limits::JointLimits;
-pub use model::{Robot, RobotFiles};
+pub use model::Robot;
 pub use points::{PointSet, PointSets};
 pub use spheres::{Sphere, SphereModel};
 
