@@ -10,7 +10,6 @@ use std::path::Path;
 use avoid_everything::data::expert::ExpertSet;
 use avoid_everything::plan::gen::split::{merge, scenes, split};
 use avoid_everything::plan::gen::{run, GenOptions, Shard};
-use avoid_everything::plan::smooth::TIMESTEP_S;
 use avoid_everything::plan::validity::Validity;
 use avoid_everything::robot::Robot;
 use avoid_everything::scene::env::EnvKind;
@@ -47,18 +46,7 @@ fn check_problems(robot: &Robot, set: &ExpertSet, buffer: f64) {
         for (k, q) in t.iter().enumerate() {
             assert!(v.is_valid(q), "problem {i}: sample {k} invalid");
         }
-        // f32 storage rounds positions to ~1e-7 rad: small slack.
-        let limits = v.velocity_limits.iter().zip(&v.acceleration_limits);
-        for (j, (&vmax, &amax)) in limits.enumerate() {
-            for w in t.windows(2) {
-                let vel = (w[1][j] - w[0][j]).abs() / TIMESTEP_S;
-                assert!(vel <= vmax + 1e-4, "problem {i}: joint {j} at {vel} rad/s");
-            }
-            for w in t.windows(3) {
-                let acc = (w[2][j] - 2.0 * w[1][j] + w[0][j]).abs() / (TIMESTEP_S * TIMESTEP_S);
-                assert!(acc <= amax + 0.1, "problem {i}: joint {j} at {acc} rad/s²");
-            }
-        }
+        common::assert_within_speed_limits(t, &v.velocity_limits, &v.acceleration_limits, i);
     }
     for p in set.trajectories.chunks(2) {
         assert_eq!(

@@ -22,7 +22,6 @@ use avoid_everything::model::any::ModelWeights;
 use avoid_everything::model::config::MpiFormerConfig;
 use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::plan::gen::{run as gen_run, GenOptions};
-use avoid_everything::plan::smooth::TIMESTEP_S;
 use avoid_everything::plan::validity::Validity;
 use avoid_everything::robot::Robot;
 use avoid_everything::scene::env::{generate_set, EnvKind, EnvOptions};
@@ -232,18 +231,13 @@ fn gen_on_the_ur5e_makes_valid_expert_trajectories() {
             self_min = self_min.min(sf);
             samples += 1;
         }
-        // The time parametrisation's limits at 0.055 s (f32 storage: slack).
-        let limits = robot.velocity_limits.iter().zip(&robot.acceleration_limits);
-        for (j, (&vmax, &amax)) in limits.enumerate() {
-            for w in t.windows(2) {
-                let vel = (w[1][j] - w[0][j]).abs() / TIMESTEP_S;
-                assert!(vel <= vmax + 1e-4, "problem {i}: joint {j} at {vel} rad/s");
-            }
-            for w in t.windows(3) {
-                let acc = (w[2][j] - 2.0 * w[1][j] + w[0][j]).abs() / (TIMESTEP_S * TIMESTEP_S);
-                assert!(acc <= amax + 0.1, "problem {i}: joint {j} at {acc} rad/s²");
-            }
-        }
+        // The time parametrisation's limits at 0.055 s.
+        common::assert_within_speed_limits(
+            t,
+            &robot.velocity_limits,
+            &robot.acceleration_limits,
+            i,
+        );
     }
     // Each pair: one scene, the second problem the first one reversed.
     for (k, p) in set.trajectories.chunks(2).enumerate() {

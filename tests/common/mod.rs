@@ -64,3 +64,32 @@ pub fn synthetic_data() -> &'static avoid_everything::data::expert::ExpertSet {
         avoid_everything::bench::train::synthetic_data(&robot).expect("the synthetic set")
     })
 }
+
+/// Every joint of trajectory `t` (samples `TIMESTEP_S` apart) within its
+/// velocity and acceleration limits; f32 storage rounds positions to ~1e-7
+/// rad, hence the small slack. `problem` names it in failures.
+pub fn assert_within_speed_limits(
+    t: &[Vec<f64>],
+    velocity_limits: &[f64],
+    acceleration_limits: &[f64],
+    problem: usize,
+) {
+    use avoid_everything::plan::smooth::TIMESTEP_S;
+    let limits = velocity_limits.iter().zip(acceleration_limits);
+    for (j, (&vmax, &amax)) in limits.enumerate() {
+        for w in t.windows(2) {
+            let vel = (w[1][j] - w[0][j]).abs() / TIMESTEP_S;
+            assert!(
+                vel <= vmax + 1e-4,
+                "problem {problem}: joint {j} at {vel} rad/s"
+            );
+        }
+        for w in t.windows(3) {
+            let acc = (w[2][j] - 2.0 * w[1][j] + w[0][j]).abs() / (TIMESTEP_S * TIMESTEP_S);
+            assert!(
+                acc <= amax + 0.1,
+                "problem {problem}: joint {j} at {acc} rad/s²"
+            );
+        }
+    }
+}
