@@ -77,19 +77,44 @@ pub fn link_spheres(map: &serde_yaml::Value, what: &str) -> Result<LinkSpheres> 
     Ok(out)
 }
 
-/// Writes spheres in cuRobo's format.
+/// Writes spheres in cuRobo's format (what `parse_sphere_file` reads back).
 pub fn to_curobo_yaml(spheres: &LinkSpheres) -> String {
     let mut out = String::from("collision_spheres:\n");
     for (link, list) in spheres {
-        out.push_str(&format!("  {link}:\n"));
+        out.push_str(&format!("  {}:\n", yaml_key(link)));
         for (c, r) in list {
+            let [x, y, z] = c.map(plain);
             out.push_str(&format!(
-                "    - center: [{:?}, {:?}, {:?}]\n      radius: {r:?}\n",
-                c[0], c[1], c[2]
+                "    - center: [{x}, {y}, {z}]\n      radius: {}\n",
+                plain(*r)
             ));
         }
     }
     out
+}
+
+/// A number as YAML writes it back: shortest round-trip form, no `-0`.
+fn plain(v: f64) -> f64 {
+    if v == 0.0 {
+        0.0
+    } else {
+        v
+    }
+}
+
+/// A link name as a YAML key, quoted when it is not a plain scalar.
+fn yaml_key(name: &str) -> String {
+    let plain = !name.is_empty()
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.' | '/'))
+        && !name.starts_with(['-', '.']);
+    if plain {
+        name.to_string()
+    } else {
+        // A JSON string is a YAML double-quoted scalar.
+        serde_json::to_string(name).unwrap_or_else(|_| format!("{name:?}"))
+    }
 }
 
 /// How the self-collision pairs are chosen (robot.toml's fields).

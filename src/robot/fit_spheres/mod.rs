@@ -99,41 +99,15 @@ impl SphereFit {
 
     /// cuRobo's format: `collision_spheres: {link: [{center: [x, y, z], radius: r}]}`.
     pub fn to_curobo_yaml(&self) -> String {
-        let mut out = String::from("collision_spheres:\n");
-        for link in &self.links {
-            out.push_str(&format!("  {}:\n", yaml_key(&link.link)));
-            for s in &link.spheres {
-                let [x, y, z] = s.center.map(plain);
-                out.push_str(&format!(
-                    "    - center: [{x}, {y}, {z}]\n      radius: {}\n",
-                    plain(s.radius)
-                ));
-            }
-        }
-        out
-    }
-}
-
-/// A number as YAML writes it back: shortest round-trip form, no `-0`.
-fn plain(v: f64) -> f64 {
-    if v == 0.0 {
-        0.0
-    } else {
-        v
-    }
-}
-
-fn yaml_key(name: &str) -> String {
-    let plain = !name.is_empty()
-        && name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.' | '/'))
-        && !name.starts_with(['-', '.']);
-    if plain {
-        name.to_string()
-    } else {
-        // A JSON string is a YAML double-quoted scalar.
-        serde_json::to_string(name).unwrap_or_else(|_| format!("{name:?}"))
+        let links: crate::robot::spheres::LinkSpheres = self
+            .links
+            .iter()
+            .map(|l| {
+                let list = l.spheres.iter().map(|s| (s.center, s.radius)).collect();
+                (l.link.clone(), list)
+            })
+            .collect();
+        crate::robot::spheres::to_curobo_yaml(&links)
     }
 }
 
