@@ -620,3 +620,73 @@ fn row_vector_matches_cpu_for_every_epilogue_and_layout() {
         assert_eq!(one.variant(), GemmVariant::RowVector);
     });
 }
+
+#[test]
+fn a_device_row_count_limits_the_rows_computed() {
+    // `rows_from`: M is read from a device tensor at each record, so the rows
+    // past it keep their sentinel; re-recording after the count changes follows it.
+    const UNTOUCHED: f32 = -7777.0;
+    testing::each_device(|| {
+        let gpu = testing::gpu();
+        let mut rng = testing::rng(23);
+        for variant in [
+            GemmVariant::Vec4,
+            GemmVariant::Strided,
+            GemmVariant::RowVector,
+        ] {
+            let m = if variant == GemmVariant::RowVector {
+                4
+            } else {
+                77
+            };
+            let spec = GemmSpec::new(m, 12, 8)
+                .with_bias()
+                .activation(Activation::Relu);
+            let (na, nb, nbias, nc) = spec.spans();
+            let a = testing::uniform(&mut rng, na, -1.0, 1.0);
+            let b = testing::uniform(&mut rng, nb, -1.0, 1.0);
+            let bias = testing::uniform(&mut rng, nbias, -1.0, 1.0);
+            let t = |name: &str, v: &[f32]| gpu.tensor(name, &[v.len()], v).unwrap();
+            let (ga, gb, gbias) = (t("a", &a), t("b", &b), t("bias", &bias));
+            let gc = gpu.zeros::<f32>("c", &[nc]);
+            let rows = gpu.tensor("rows", &[3], &[9u32, 0, 0]).unwrap();
+            let gemm = Gemm::with_variant(
+                gpu,
+                spec,
+                variant,
+                GemmTuning::for_gpu(gpu),
+                &ga,
+                &gb,
+                Some(&gbias),
+                &gc,
+            )
+            .unwrap()
+            .rows_from(&rows, 1)
+            .unwrap();
+            let mut full = vec![0.0f32; nc];
+            cpu::gemm(&spec, &a, &b, Some(&bias), &mut full);
+            for live in [m - 1, 0, 3] {
+                gpu.write(&rows, &[9, live as u32, 0]).unwrap();
+                gpu.write(&gc, &vec![UNTOUCHED; nc]).unwrap();
+                let mut rec = Recorder::new(gpu, "device rows");
+                gemm.record(&mut rec);
+                rec.run().unwrap();
+                let got = gpu.read(&gc).unwrap();
+                let mut want = vec![UNTOUCHED; nc];
+                want[..live * 8].copy_from_slice(&full[..live * 8]);
+                let cmp = compare_with(&got, &want, |_, w| 1e-5 * (1.0 + w.abs()));
+                testing::assert_comparison(&format!("{variant:?} with {live} of {m} rows"), &cmp);
+            }
+        }
+        // A count index past the tensor, and a product that needs several dispatches, are refused.
+        let spec = GemmSpec::new(8, 4, 4);
+        let t = |n: usize| gpu.zeros::<f32>("t", &[n]);
+        let rows = gpu.zeros::<u32>("rows", &[1]);
+        let small = Gemm::new(gpu, spec, &t(32), &t(16), None, &t(32)).unwrap();
+        assert!(small.rows_from(&rows, 1).is_err());
+        let tall = GemmSpec::new(Gemm::rows_per_dispatch(gpu) + 1, 1, 4);
+        let (na, _, _, nc) = tall.spans();
+        let gemm = Gemm::new(gpu, tall, &t(na), &t(4), None, &t(nc)).unwrap();
+        assert!(gemm.rows_from(&rows, 0).is_err());
+    });
+}

@@ -204,10 +204,11 @@ fn bad_observations_are_typed_errors() {
 }
 
 #[test]
-fn a_step_at_the_papers_depth_stays_within_64_dispatches() {
+fn a_step_at_the_papers_depth_stays_within_66_dispatches() {
     // The count depends on the structure, not the widths: 8 layers as the paper,
     // narrow ones. Per step: FK + 2 placements; point features; FPS + ball
-    // query (all levels); 5 per SA layer; tokens; 5 per encoder layer; decoder.
+    // query (all levels); 6 per SA layer (its edge offsets, then 5 as before
+    // the edges were packed: 63 in all then); tokens; 5 per encoder layer; decoder.
     let gpu = testing::gpu();
     let robot = Robot::panda().unwrap();
     let mut rng = testing::rng(103);
@@ -226,9 +227,9 @@ fn a_step_at_the_papers_depth_stays_within_64_dispatches() {
         obstacle_points: &obstacles,
     }];
     let (_, used) = counters::count(|| policy.step(gpu, &obs).unwrap());
-    let planned = 3 + 1 + 2 + 3 * 5 + 1 + 8 * 5 + 1;
+    let planned = 3 + 1 + 2 + 3 * 6 + 1 + 8 * 5 + 1;
     assert_eq!(used.dispatches, planned, "{used}");
-    assert!(used.dispatches <= 64 && used.submits == 1, "{used}");
+    assert!(used.dispatches <= 66 && used.submits == 1, "{used}");
 }
 
 #[test]

@@ -1,5 +1,5 @@
 //! A set-abstraction layer on the GPU after its sampling (BatchNorm folded, first Linear split,
-//! per-edge GEMMs, max pool) against the unfolded f64 PointNetConv reference.
+//! packed edges, per-edge GEMMs over a device row count, max pool) against the unfolded f64 PointNetConv reference.
 //!
 //! Tolerance |gpu − cpu| ≤ 2e-4 + 1e-4·|cpu|: three f32 Linears of width ≤ 256
 //! with folded BatchNorms (a reordering of the same arithmetic) accumulate a
@@ -56,10 +56,11 @@ fn check_layer(
         layer.record(&mut rec);
         rec.run().unwrap();
     });
-    // FPS and ball query, the source GEMM, then 4 per edge chunk.
+    // FPS and ball query, the source GEMM, then 5 per edge chunk (offsets,
+    // edge_hidden, two GEMMs, max_pool).
     assert_eq!(
         (used.dispatches, used.submits),
-        (3 + 4 * chunks, 1),
+        (3 + 5 * chunks, 1),
         "{used}"
     );
 

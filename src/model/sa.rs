@@ -7,8 +7,11 @@
 //! first Linear is split into a per-source GEMM over the features x_j and the
 //! position part (pos_j − pos_i)·W_pos, three multiply-adds per output that
 //! edge_hidden does itself; so only layers 2 and 3 run per edge: the source
-//! GEMM, edge_hidden, two GEMMs per edge, max_pool (the kernels are
-//! `ops::sa`). `cpu::set_abstraction` is the plain, unfolded reference.
+//! GEMM, edge_offsets, edge_hidden, two GEMMs per edge, max_pool (the kernels
+//! are `ops::sa::packed`). The edges are packed: only a centre's real
+//! neighbours become rows, and the per-edge GEMMs read their row count from
+//! the device (most of SA1's 64 slots are empty on a real cloud).
+//! `cpu::set_abstraction` is the plain, unfolded reference.
 
 use rand::Rng;
 
@@ -16,7 +19,10 @@ use crate::error::{Error, Result};
 use crate::gpu::gemm::{Activation, Gemm, GemmSpec, Operand};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::sampling::{Level, Sampling};
-use crate::ops::sa::{edge_hidden, max_pool, EdgeChunk};
+use crate::ops::sa::packed::{
+    edge_hidden_packed, edge_offsets, max_pool_packed, Counts, EdgeInputs,
+};
+use crate::ops::sa::EdgeChunk;
 
 /// torch.nn.BatchNorm1d's default.
 pub const BN_EPS: f64 = 1e-5;
@@ -131,6 +137,7 @@ pub struct SaLayer {
     pub features: GpuTensor<f32>,
     steps: Vec<Step>,
     _keep: Vec<GpuTensor<f32>>,
+    _offsets: GpuTensor<u32>,
 }
 
 /// One recorded step of the layer, in order.
@@ -174,7 +181,8 @@ impl SaSpec {
 }
 
 /// Where a layer's edges come from: `k` centres [B, k, 4] per example over
-/// `n` sources, each with `slots` neighbour slots in `nbr` from `nbr_offset`.
+/// `n` sources, each with `slots` neighbour slots in `nbr` from `nbr_offset`
+/// of which the first `count[count_offset + centre]` are real.
 #[derive(Clone, Copy)]
 pub struct SaGeometry<'a> {
     pub batch: usize,
@@ -184,6 +192,8 @@ pub struct SaGeometry<'a> {
     pub centres: &'a GpuTensor<f32>,
     pub nbr: &'a GpuTensor<u32>,
     pub nbr_offset: usize,
+    pub count: &'a GpuTensor<u32>,
+    pub count_offset: usize,
 }
 
 impl<'a> SaGeometry<'a> {
@@ -200,6 +210,8 @@ impl<'a> SaGeometry<'a> {
             centres: &sampling.centres[level],
             nbr: &sampling.nbr,
             nbr_offset: lv.nbr_offset,
+            count: &sampling.count,
+            count_offset: lv.count_offset,
         })
     }
 }
@@ -282,10 +294,15 @@ impl SaLayer {
                 format!("{}, {} and {} floats", x.len(), pos.len(), g.centres.len()),
             ));
         }
-        // Examples per edge chunk: the widest per-edge buffer must fit one binding.
+        // Examples per edge chunk: the widest per-edge buffer must fit one
+        // binding, and a chunk's edges one GEMM dispatch (their row count is a
+        // device value, which only a single dispatch can take).
         let limit = max_edge_bytes.unwrap_or(gpu.limits().max_storage_buffer_binding_size);
         let per_example = (k * s * h1.max(h2).max(c_out) * 4) as u64;
-        let chunk = ((limit / per_example.max(1)) as usize).clamp(1, batch);
+        let by_rows = Gemm::rows_per_dispatch(gpu) / (k * s).max(1);
+        let chunk = ((limit / per_example.max(1)) as usize)
+            .min(by_rows)
+            .clamp(1, batch);
         let (bn, be) = (batch * n, chunk * k * s);
         let features = gpu.zeros::<f32>("sa features", &[batch, k, c_out]);
 
@@ -310,6 +327,19 @@ impl SaLayer {
         let e1 = gpu.zeros::<f32>("sa edges 1", &[be, h1]);
         let e2 = gpu.zeros::<f32>("sa edges 2", &[be, h2]);
         let e3 = gpu.zeros::<f32>("sa edges 3", &[be, c_out]);
+        // A chunk's edge starts per centre, then its edge count (reused by every chunk).
+        let offsets = gpu.zeros::<u32>("sa edge offsets", &[chunk * k + 1]);
+        let counts = Counts {
+            count: g.count,
+            offset: g.count_offset,
+        };
+        let inputs = EdgeInputs {
+            src_part: &src_part,
+            pos,
+            centres: g.centres,
+            w_pos: &w1p,
+            nbr: g.nbr,
+        };
 
         let mut source_spec = GemmSpec::new(bn, c_in, h1).with_bias();
         if let Some(v) = x_view {
@@ -335,39 +365,47 @@ impl SaLayer {
                 examples,
                 nbr_offset: g.nbr_offset,
             };
-            steps.push(Step::Dispatch(edge_hidden(
+            let rows = examples * k;
+            steps.push(Step::Dispatch(edge_offsets(
+                gpu, counts, chunk_of, &offsets,
+            )?));
+            steps.push(Step::Dispatch(edge_hidden_packed(
                 gpu,
-                &src_part,
-                pos,
-                g.centres,
-                &w1p,
-                g.nbr,
+                &inputs,
+                counts,
+                &offsets,
                 chunk_of,
                 spec.hidden,
                 &e1,
             )?));
-            steps.push(Step::Gemm(Gemm::new(
-                gpu,
-                GemmSpec::new(edges_here, h1, h2)
-                    .with_bias()
-                    .activation(spec.hidden),
-                &e1,
-                &w2,
-                Some(&b2),
-                &e2,
-            )?));
-            steps.push(Step::Gemm(Gemm::new(
-                gpu,
-                GemmSpec::new(edges_here, h2, c_out)
-                    .with_bias()
-                    .activation(spec.last),
-                &e2,
-                &w3,
-                Some(&b3),
-                &e3,
-            )?));
-            steps.push(Step::Dispatch(max_pool(
-                gpu, &e3, chunk_of, c_out, &features,
+            steps.push(Step::Gemm(
+                Gemm::new(
+                    gpu,
+                    GemmSpec::new(edges_here, h1, h2)
+                        .with_bias()
+                        .activation(spec.hidden),
+                    &e1,
+                    &w2,
+                    Some(&b2),
+                    &e2,
+                )?
+                .rows_from(&offsets, rows)?,
+            ));
+            steps.push(Step::Gemm(
+                Gemm::new(
+                    gpu,
+                    GemmSpec::new(edges_here, h2, c_out)
+                        .with_bias()
+                        .activation(spec.last),
+                    &e2,
+                    &w3,
+                    Some(&b3),
+                    &e3,
+                )?
+                .rows_from(&offsets, rows)?,
+            ));
+            steps.push(Step::Dispatch(max_pool_packed(
+                gpu, &e3, counts, &offsets, chunk_of, c_out, &features,
             )?));
         }
         Ok(SaLayer {
@@ -377,11 +415,13 @@ impl SaLayer {
             features,
             steps,
             _keep: vec![w1x, w1p, b1, w2, b2, w3, b3, src_part, e1, e2, e3],
+            _offsets: offsets,
         })
     }
 
-    /// The per-source GEMM, then per chunk of examples edge_hidden, the two
-    /// per-edge GEMMs and max_pool: 5 dispatches when one chunk holds the batch.
+    /// The per-source GEMM, then per chunk of examples edge_offsets,
+    /// edge_hidden, the two per-edge GEMMs (each after a 4-byte copy of its
+    /// row count) and max_pool: 6 dispatches when one chunk holds the batch.
     pub fn record(&self, rec: &mut Recorder) {
         for step in &self.steps {
             match step {

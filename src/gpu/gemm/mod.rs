@@ -272,6 +272,9 @@ pub(crate) struct GemmParams {
     _pad: [u32; 3],
 }
 
+// `Gemm::rows_from` writes M as the parameters' first word.
+const _: () = assert!(std::mem::offset_of!(GemmParams, m) == 0);
+
 impl GemmParams {
     fn of(spec: &GemmSpec) -> Self {
         let act = match spec.activation {
@@ -352,7 +355,9 @@ pub struct Gemm {
     /// One dispatch, or several over consecutive row ranges when M needs
     /// more workgroups than the adapter allows in one grid dimension.
     dispatches: Vec<Dispatch>,
-    _params: Vec<crate::gpu::Buffer>,
+    params: Vec<crate::gpu::Buffer>,
+    /// Where a device-computed row count comes from (`rows_from`): buffer, byte offset.
+    rows_from: Option<(crate::gpu::Buffer, u64)>,
 }
 
 impl Gemm {
@@ -461,8 +466,43 @@ impl Gemm {
             spec,
             variant,
             dispatches,
-            _params: params,
+            params,
+            rows_from: None,
         })
+    }
+
+    /// The most rows one dispatch of a GEMM covers on `gpu` (`Gemm::new` splits
+    /// taller products into several).
+    pub fn rows_per_dispatch(gpu: &Gpu) -> usize {
+        let max_groups = gpu.limits().max_compute_workgroups_per_dimension.max(1) as usize;
+        // Strided and Vec4 both compute 4 rows per invocation.
+        max_groups * 4 * GemmTuning::for_gpu(gpu).workgroup.1 as usize
+    }
+
+    /// Makes M a value the step computes on the device: each `record` first
+    /// copies element `index` of `rows` into the parameters' M, so the product
+    /// runs over that many rows (at most `spec.m`, which sizes the grid and
+    /// the checks). The packed SA edges use it: their count depends on the
+    /// cloud. The product must fit one dispatch.
+    pub fn rows_from(mut self, rows: &GpuTensor<u32>, index: usize) -> Result<Self> {
+        if self.dispatches.len() != 1 {
+            return Err(Error::invalid(
+                "GEMM device row count",
+                format!(
+                    "{} rows need {} dispatches; a device row count needs one",
+                    self.spec.m,
+                    self.dispatches.len()
+                ),
+            ));
+        }
+        if index >= rows.len() {
+            return Err(Error::invalid(
+                "GEMM device row count",
+                format!("element {index} of a {}-element tensor", rows.len()),
+            ));
+        }
+        self.rows_from = Some((rows.buffer().clone(), 4 * index as u64));
+        Ok(self)
     }
 
     pub fn spec(&self) -> &GemmSpec {
@@ -472,6 +512,10 @@ impl Gemm {
         self.variant
     }
     pub fn record(&self, rec: &mut Recorder) {
+        if let Some((rows, at)) = &self.rows_from {
+            // GemmParams' first field is M.
+            rec.copy_bytes(rows, *at, &self.params[0], 0, 4);
+        }
         for d in &self.dispatches {
             rec.dispatch(d);
         }

@@ -40,7 +40,7 @@ pub struct MpiNets {
     pub delta: GpuTensor<f32>,
     steps: Vec<Step>,
     _keep: Vec<GpuTensor<f32>>,
-    _keep_u32: GpuTensor<u32>,
+    _keep_u32: [GpuTensor<u32>; 2],
 }
 
 /// Wᵀ and the bias of a Linear, uploaded.
@@ -113,6 +113,7 @@ impl MpiNets {
         let origin = gpu.zeros::<f32>("group-all centre", &[batch, 1, 4]);
         let all: Vec<u32> = (0..batch).flat_map(|_| 0..k2 as u32).collect();
         let all = gpu.tensor("group-all neighbours", &[batch, 1, k2], &all)?;
+        let full = gpu.tensor("group-all counts", &[batch], &vec![k2 as u32; batch])?;
         let group_all = SaGeometry {
             batch,
             n: k2,
@@ -121,6 +122,8 @@ impl MpiNets {
             centres: &origin,
             nbr: &all,
             nbr_offset: 0,
+            count: &full,
+            count_offset: 0,
         };
         let spec3 = SaSpec {
             pos_scale: 1.0,
@@ -247,7 +250,7 @@ impl MpiNets {
             delta,
             steps,
             _keep: keep,
-            _keep_u32: all,
+            _keep_u32: [all, full],
         })
     }
 

@@ -1,5 +1,5 @@
-//! edge_hidden and max_pool on the host device: the same `SaParams` and
-//! bindings as `shaders/sa_common.wgsl`, one edge row (or pooled centre) of
+//! edge_hidden on the host device: the same `SaParams` and
+//! bindings as `shaders/sa_common.wgsl`, one edge row of
 //! `width` contiguous channels at a time, rows split across rayon's threads.
 
 use rayon::prelude::*;
@@ -9,12 +9,12 @@ use super::EMPTY;
 use crate::gpu::HostCall;
 
 /// Below this many output floats a call runs on the calling thread.
-const PARALLEL_FROM: usize = 1 << 15;
+pub(super) const PARALLEL_FROM: usize = 1 << 15;
 
 /// Channels the grid covers in row `r` of an example: the kernels run one
 /// invocation per vec4, `groups·64` of them per example.
 #[inline]
-fn covered(row: usize, w4: usize, per_example: usize) -> usize {
+pub(super) fn covered(row: usize, w4: usize, per_example: usize) -> usize {
     4 * per_example.saturating_sub(row * w4).min(w4)
 }
 
@@ -57,29 +57,14 @@ pub(super) fn edge_hidden(call: &HostCall<'_>) {
         let row = (b * n + j as usize).min(last_row);
         let (q, c) = (pos[row], centres[centre]);
         let (dx, dy, dz) = (q[0] - c[0], q[1] - c[1], q[2] - c[2]);
-        let s = &src[row * w..row * w + cols];
-        let out = &mut out[..cols];
         let (wx, wy, wz) = (&wx[..cols], &wy[..cols], &wz[..cols]);
-        // One loop per activation, so each vectorises.
-        match act {
-            1 => {
-                for o in 0..cols {
-                    let v = s[o] + (dx * wx[o] + dy * wy[o] + dz * wz[o]);
-                    out[o] = if v > 0.0 { v } else { v * 0.01 };
-                }
-            }
-            2 => {
-                for o in 0..cols {
-                    out[o] = s[o] + (dx * wx[o] + dy * wy[o] + dz * wz[o]);
-                }
-            }
-            _ => {
-                for o in 0..cols {
-                    let v = s[o] + (dx * wx[o] + dy * wy[o] + dz * wz[o]);
-                    out[o] = if v > 0.0 { v } else { 0.0 };
-                }
-            }
-        }
+        edge_row(
+            act,
+            &src[row * w..row * w + cols],
+            [dx, dy, dz],
+            [wx, wy, wz],
+            &mut out[..cols],
+        );
     };
     let h = &mut h[..examples * rows * w];
     if h.len() >= PARALLEL_FROM {
@@ -94,41 +79,31 @@ pub(super) fn edge_hidden(call: &HostCall<'_>) {
     }
 }
 
-pub(super) fn max_pool(call: &HostCall<'_>) {
-    let p: SaParams = call.params(0);
-    let h = call.input::<f32>(1);
-    let out = call.output::<f32>(2);
-    let [gx, gy, _] = call.workgroups();
-    let (k, slots) = (p.k as usize, p.slots as usize);
-    let w4 = p.width as usize / 4;
-    let w = 4 * w4;
-    let examples = p.batch.min(gy) as usize;
-    if w == 0 || k == 0 || slots == 0 || examples == 0 {
-        return;
-    }
-    let per_example = (k * w4).min(gx as usize * 64);
-    let first = p.first as usize * k * w;
-    let out = &mut out[first..first + examples * k * w];
-    let pool = |centre: usize, o: &mut [f32]| {
-        let cols = covered(centre % k, w4, per_example);
-        if cols == 0 {
-            return;
-        }
-        let edges = &h[centre * slots * w..(centre + 1) * slots * w];
-        let o = &mut o[..cols];
-        o.copy_from_slice(&edges[..cols]);
-        for e in edges.chunks_exact(w).skip(1) {
-            for (m, &v) in o.iter_mut().zip(&e[..cols]) {
-                *m = m.max(v);
+/// One edge's row: act(src_part row + d · W_pos), `act` as the WGSL's.
+#[inline]
+pub(super) fn edge_row(act: u32, s: &[f32], d: [f32; 3], w: [&[f32]; 3], out: &mut [f32]) {
+    let [dx, dy, dz] = d;
+    // Equal lengths up front, so the loops below need no bounds checks.
+    let len = out.len();
+    let (s, wx, wy, wz) = (&s[..len], &w[0][..len], &w[1][..len], &w[2][..len]);
+    // One loop per activation, so each vectorises.
+    match act {
+        1 => {
+            for o in 0..out.len() {
+                let v = s[o] + (dx * wx[o] + dy * wy[o] + dz * wz[o]);
+                out[o] = if v > 0.0 { v } else { v * 0.01 };
             }
         }
-    };
-    if examples * k * slots * w >= PARALLEL_FROM {
-        out.par_chunks_mut(w)
-            .enumerate()
-            .with_min_len(16)
-            .for_each(|(c, o)| pool(c, o));
-    } else {
-        out.chunks_mut(w).enumerate().for_each(|(c, o)| pool(c, o));
+        2 => {
+            for o in 0..out.len() {
+                out[o] = s[o] + (dx * wx[o] + dy * wy[o] + dz * wz[o]);
+            }
+        }
+        _ => {
+            for o in 0..out.len() {
+                let v = s[o] + (dx * wx[o] + dy * wy[o] + dz * wz[o]);
+                out[o] = if v > 0.0 { v } else { 0.0 };
+            }
+        }
     }
 }

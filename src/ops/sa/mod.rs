@@ -1,6 +1,7 @@
 //! The set-abstraction edge kernels (`shaders/sa_*.wgsl`): edge_hidden (the
-//! first Linear's position part per edge, over the per-source product) and
-//! max_pool for inference, their host versions (`host.rs`), and for
+//! first Linear's position part per edge, over the per-source product, every
+//! slot: training's layout) and its host version (`host.rs`); for inference
+//! the packed forms that keep only the real edges (`packed.rs`); for
 //! training the max-pool that keeps each maximum's edge (`pool_train.rs`)
 //! and the edge stage's backward (`edges_backward.rs`). The layers are
 //! assembled in `model::sa` and `train::sa`.
@@ -13,11 +14,12 @@ use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, KernelDe
 
 pub mod edges_backward;
 mod host;
+pub mod packed;
+mod packed_host;
 pub mod pool_train;
 
 const COMMON: &str = include_str!("../../../shaders/sa_common.wgsl");
 const EDGES: &str = include_str!("../../../shaders/sa_edges.wgsl");
-const POOL: &str = include_str!("../../../shaders/sa_pool.wgsl");
 
 /// An unused slot of the ball query's neighbour lists.
 pub const EMPTY: u32 = u32::MAX;
@@ -36,6 +38,9 @@ struct SaParams {
     nbr_offset: u32,
     /// edge_hidden's activation: 0 ReLU, 1 LeakyReLU(0.01), 2 none.
     act: u32,
+    /// The packed kernels: where the layer's block starts in the shared count tensor.
+    count_offset: u32,
+    _pad: [u32; 3],
 }
 
 /// Examples `first .. first + examples` of a batch whose examples have `n`
@@ -51,7 +56,13 @@ pub struct EdgeChunk {
     pub nbr_offset: usize,
 }
 
-fn sa_params(gpu: &Gpu, c: EdgeChunk, width: usize, act: u32) -> crate::gpu::Buffer {
+fn sa_params(
+    gpu: &Gpu,
+    c: EdgeChunk,
+    width: usize,
+    act: u32,
+    count_offset: usize,
+) -> crate::gpu::Buffer {
     let u = |v: usize| v as u32;
     uniform(
         gpu,
@@ -65,8 +76,24 @@ fn sa_params(gpu: &Gpu, c: EdgeChunk, width: usize, act: u32) -> crate::gpu::Buf
             first: u(c.first),
             nbr_offset: u(c.nbr_offset),
             act,
+            count_offset: u(count_offset),
+            _pad: [0; 3],
         },
     )
+}
+
+/// edge_hidden's activation code (the WGSL's `act`).
+fn act_code(act: Activation) -> Result<u32> {
+    match act {
+        Activation::Relu => Ok(0),
+        Activation::LeakyRelu => Ok(1),
+        // Training: the BatchNorm between the Linear and its activation cannot be folded.
+        Activation::None => Ok(2),
+        other => Err(Error::invalid(
+            "edge_hidden activation",
+            format!("{other:?} is not supported (ReLU, LeakyReLU or none)"),
+        )),
+    }
 }
 
 /// Binds edge_hidden for one chunk: `h` [examples·k·slots, width] from the
@@ -85,18 +112,7 @@ pub fn edge_hidden(
     h: &GpuTensor<f32>,
 ) -> Result<Dispatch> {
     let width = w_pos.len() / 3;
-    let act = match act {
-        Activation::Relu => 0,
-        Activation::LeakyRelu => 1,
-        // Training: the BatchNorm between the Linear and its activation cannot be folded.
-        Activation::None => 2,
-        other => {
-            return Err(Error::invalid(
-                "edge_hidden activation",
-                format!("{other:?} is not supported (ReLU, LeakyReLU or none)"),
-            ))
-        }
-    };
+    let act = act_code(act)?;
     let batch = c.first + c.examples;
     if !width.is_multiple_of(4)
         || w_pos.len() != 3 * width
@@ -134,7 +150,7 @@ pub fn edge_hidden(
         ],
         host::edge_hidden,
     ))?;
-    let params = sa_params(gpu, c, width, act);
+    let params = sa_params(gpu, c, width, act, 0);
     kernel.dispatch(
         gpu,
         "sa edge_hidden",
@@ -155,41 +171,7 @@ pub fn edge_hidden(
     )
 }
 
-/// Binds max_pool for one chunk: `out[first + b, i, :]` = max over the slots of
-/// the chunk's `h` [examples·k·slots, width].
-pub fn max_pool(
-    gpu: &Gpu,
-    h: &GpuTensor<f32>,
-    c: EdgeChunk,
-    width: usize,
-    out: &GpuTensor<f32>,
-) -> Result<Dispatch> {
-    if !width.is_multiple_of(4)
-        || h.len() < c.examples * c.k * c.slots * width
-        || out.len() < (c.first + c.examples) * c.k * width
-    {
-        return Err(Error::shape(
-            "max_pool buffers",
-            format!("{c:?}, width {width} (a multiple of 4)"),
-            format!("h {}, out {}", h.len(), out.len()),
-        ));
-    }
-    let kernel = gpu.kernel(&KernelDesc::plain(
-        "max_pool",
-        &[COMMON, POOL],
-        &[Access::Uniform, Access::Read, Access::ReadWrite],
-        host::max_pool,
-    ))?;
-    let params = sa_params(gpu, c, width, 0);
-    kernel.dispatch(
-        gpu,
-        "sa max_pool",
-        &[&params, h.buffer(), out.buffer()],
-        [groups_for(c.k * width / 4, 64), c.examples as u32, 1],
-    )
-}
-
-/// The CPU twins of edge_hidden and max_pool.
+/// The CPU twin of edge_hidden.
 pub mod cpu {
     use super::{EdgeChunk, EMPTY};
     use crate::gpu::gemm::cpu::activate;
@@ -231,19 +213,6 @@ pub mod cpu {
         }
         h
     }
-
-    /// max_pool for one chunk: [examples·k, width] maxima over the slots.
-    pub fn max_pool(h: &[f32], c: EdgeChunk, width: usize) -> Vec<f32> {
-        (0..c.examples * c.k)
-            .flat_map(|centre| {
-                (0..width).map(move |o| {
-                    (0..c.slots)
-                        .map(|s| h[(centre * c.slots + s) * width + o])
-                        .fold(f32::NEG_INFINITY, f32::max)
-                })
-            })
-            .collect()
-    }
 }
 
 /// Each `#[repr(C)]` struct here against the WGSL struct it mirrors.
@@ -258,13 +227,17 @@ mod wgsl_layout {
             SaParams,
             "Params",
             &[COMMON, EDGES],
-            [n, k, batch, width, slots, first, nbr_offset, act]
-        );
-        assert_mirrors_wgsl!(
-            SaParams,
-            "Params",
-            &[COMMON, POOL],
-            [n, k, batch, width, slots, first, nbr_offset, act]
+            [
+                n,
+                k,
+                batch,
+                width,
+                slots,
+                first,
+                nbr_offset,
+                act,
+                count_offset
+            ]
         );
     }
 }
