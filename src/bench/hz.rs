@@ -267,6 +267,22 @@ impl fmt::Display for Report {
             PAPER_HZ.1 / PAPER_HZ.0
         )?;
         for m in &self.models {
+            if let Some(r) = m.rows.iter().find(|r| !r.edge_fill.is_empty()) {
+                let fill: Vec<String> = r
+                    .edge_fill
+                    .iter()
+                    .map(|v| format!("{:.0} %", 100.0 * v))
+                    .collect();
+                writeln!(
+                    f,
+                    "
+{}: neighbour slots holding a real edge, per SA layer: {} (this scene; the edge products run over those only, and the GFLOP/s column counts what ran).",
+                    m.model,
+                    fill.join(" / ")
+                )?;
+            }
+        }
+        for m in &self.models {
             if let Some(t) = &m.torch {
                 match &t.error {
                     None => writeln!(

@@ -29,6 +29,9 @@ pub struct Row {
     /// whole step achieves in those terms (GEMMs are most of the work).
     pub gemm_gflop: f64,
     pub gemm_gflops_per_s: Option<f64>,
+    /// Per SA layer, the share of its neighbour slots that held a real
+    /// edge in the timed steps (the packed edge stage runs only those).
+    pub edge_fill: Vec<f64>,
     /// Why the batch could not run here (a binding limit on this adapter, say).
     pub error: Option<String>,
 }
@@ -127,7 +130,10 @@ pub fn measure_paired(
             })
             .collect();
         policy.step(gpu, &obs)?; // warm-up: pipelines compile at first dispatch
+                                 // The packed edge products run over this cloud's real edges: count those.
+        let edges = policy.net.count_edges(gpu)?;
         let (_, used) = counters::count(|| policy.step(gpu, &obs));
+        let gemm_flops = used.gemm_flops;
         let mut times = Vec::with_capacity(reps);
         for _ in 0..reps.max(1) {
             let t = Instant::now();
@@ -154,8 +160,12 @@ pub fn measure_paired(
             dispatches: used.dispatches,
             submits: used.submits,
             workspace_bytes: built.bytes_allocated,
-            gemm_gflop: used.gemm_flops as f64 / 1e9,
-            gemm_gflops_per_s: Some(used.gemm_flops as f64 / 1e6 / p50),
+            gemm_gflop: gemm_flops as f64 / 1e9,
+            gemm_gflops_per_s: Some(gemm_flops as f64 / 1e6 / p50),
+            edge_fill: edges
+                .iter()
+                .map(|e| e.real as f64 / e.slots.max(1) as f64)
+                .collect(),
             error: None,
         })
     })();
@@ -169,6 +179,7 @@ pub fn measure_paired(
         workspace_bytes: 0,
         gemm_gflop: 0.0,
         gemm_gflops_per_s: None,
+        edge_fill: Vec::new(),
         error: Some(e.to_string()),
     });
     (row, breakdown)

@@ -132,4 +132,7 @@ impl<N: PolicyNet + ?Sized> PolicyNet for Box<N> {
     fn describe(&self) -> String {
         (**self).describe()
     }
+    fn count_edges(&mut self, gpu: &crate::gpu::Gpu) -> Result<Vec<crate::model::sa::EdgeCount>> {
+        (**self).count_edges(gpu)
+    }
 }

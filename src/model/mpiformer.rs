@@ -417,6 +417,12 @@ impl crate::model::net::PolicyNet for MpiFormer {
     fn record(&self, rec: &mut Recorder) -> Result<()> {
         MpiFormer::record(self, rec)
     }
+    fn count_edges(&mut self, gpu: &crate::gpu::Gpu) -> Result<Vec<crate::model::sa::EdgeCount>> {
+        self.sa
+            .iter_mut()
+            .map(|layer| layer.count_edges(gpu))
+            .collect()
+    }
     fn describe(&self) -> String {
         let c = &self.config;
         format!(

@@ -51,4 +51,10 @@ pub trait PolicyNet: Send {
     }
     /// What it is, for reports.
     fn describe(&self) -> String;
+    /// Its set-abstraction layers' edges in the step last run, which their
+    /// GEMMs then count FLOPs at (`SaLayer::count_edges`; benchmarks: the
+    /// packed edges depend on the cloud).
+    fn count_edges(&mut self, _gpu: &crate::gpu::Gpu) -> Result<Vec<crate::model::sa::EdgeCount>> {
+        Ok(Vec::new())
+    }
 }

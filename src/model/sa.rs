@@ -137,7 +137,18 @@ pub struct SaLayer {
     pub features: GpuTensor<f32>,
     steps: Vec<Step>,
     _keep: Vec<GpuTensor<f32>>,
-    _offsets: GpuTensor<u32>,
+    /// Per edge chunk: where its centres' edges start, then its edge count,
+    /// and the steps of its two per-edge GEMMs.
+    chunks: Vec<(GpuTensor<u32>, [usize; 2])>,
+    /// Neighbour slots of the whole batch (B·k·S).
+    slots: usize,
+}
+
+/// A layer's edges in the step last run: the real ones and the slots.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EdgeCount {
+    pub real: u64,
+    pub slots: u64,
 }
 
 /// One recorded step of the layer, in order.
@@ -327,8 +338,6 @@ impl SaLayer {
         let e1 = gpu.zeros::<f32>("sa edges 1", &[be, h1]);
         let e2 = gpu.zeros::<f32>("sa edges 2", &[be, h2]);
         let e3 = gpu.zeros::<f32>("sa edges 3", &[be, c_out]);
-        // A chunk's edge starts per centre, then its edge count (reused by every chunk).
-        let offsets = gpu.zeros::<u32>("sa edge offsets", &[chunk * k + 1]);
         let counts = Counts {
             count: g.count,
             offset: g.count_offset,
@@ -354,6 +363,7 @@ impl SaLayer {
             &src_part,
         )?)];
         // The per-edge stage, chunk by chunk through the same edge buffers.
+        let mut chunks = Vec::new();
         for first in (0..batch).step_by(chunk) {
             let examples = chunk.min(batch - first);
             let edges_here = examples * k * s;
@@ -366,6 +376,8 @@ impl SaLayer {
                 nbr_offset: g.nbr_offset,
             };
             let rows = examples * k;
+            // The chunk's edge starts per centre, then its edge count.
+            let offsets = gpu.zeros::<u32>("sa edge offsets", &[rows + 1]);
             steps.push(Step::Dispatch(edge_offsets(
                 gpu, counts, chunk_of, &offsets,
             )?));
@@ -407,6 +419,8 @@ impl SaLayer {
             steps.push(Step::Dispatch(max_pool_packed(
                 gpu, &e3, counts, &offsets, chunk_of, c_out, &features,
             )?));
+            let gemms = [steps.len() - 3, steps.len() - 2];
+            chunks.push((offsets, gemms));
         }
         Ok(SaLayer {
             batch,
@@ -415,13 +429,35 @@ impl SaLayer {
             features,
             steps,
             _keep: vec![w1x, w1p, b1, w2, b2, w3, b3, src_part, e1, e2, e3],
-            _offsets: offsets,
+            chunks,
+            slots: batch * k * s,
         })
     }
 
     /// The per-source GEMM, then per chunk of examples edge_offsets,
     /// edge_hidden, the two per-edge GEMMs (each after a 4-byte copy of its
     /// row count) and max_pool: 6 dispatches when one chunk holds the batch.
+    /// The edges of the step last run, read back from the device; the
+    /// per-edge GEMMs count their FLOPs at those edges from then on (they are
+    /// sized, and first counted, at every slot). Benchmarks call it after a
+    /// warm-up step, so that rates count the products that ran.
+    pub fn count_edges(&mut self, gpu: &Gpu) -> Result<EdgeCount> {
+        let mut real = 0;
+        for (offsets, gemms) in &self.chunks {
+            let edges = *gpu.read(offsets)?.last().unwrap_or(&0) as usize;
+            for &i in gemms {
+                if let Step::Gemm(g) = &mut self.steps[i] {
+                    g.count_rows(edges);
+                }
+            }
+            real += edges as u64;
+        }
+        Ok(EdgeCount {
+            real,
+            slots: self.slots as u64,
+        })
+    }
+
     pub fn record(&self, rec: &mut Recorder) {
         for step in &self.steps {
             match step {

@@ -508,6 +508,18 @@ impl Gemm {
     pub fn spec(&self) -> &GemmSpec {
         &self.spec
     }
+
+    /// Counts its runs (for `counters` and the cost model) as products of
+    /// `rows` rows: what a device row count (`rows_from`) was in a step.
+    pub fn count_rows(&mut self, rows: usize) {
+        if let [d] = &mut self.dispatches[..] {
+            d.flops = GemmSpec {
+                m: rows,
+                ..self.spec
+            }
+            .flops() as u64;
+        }
+    }
     pub fn variant(&self) -> GemmVariant {
         self.variant
     }

@@ -294,6 +294,12 @@ impl PolicyNet for MpiNets {
     fn limits(&self, robot: &Robot) -> JointLimits {
         mpinets_limits(robot)
     }
+    fn count_edges(&mut self, gpu: &crate::gpu::Gpu) -> Result<Vec<crate::model::sa::EdgeCount>> {
+        self.sa
+            .iter_mut()
+            .map(|layer| layer.count_edges(gpu))
+            .collect()
+    }
     fn describe(&self) -> String {
         let c = &self.config;
         format!("MπNets ({} points, fc {:?})", c.points(), c.fc)

@@ -123,42 +123,23 @@ pub fn attention_with(
 }
 
 /// The host device's attention: the WGSL's formulas in f32, (example, head,
-/// query block) tasks across rayon's threads.
+/// query block) tasks across rayon's threads, each block's scores and its
+/// weighted sum of V as two small products (`cpu_sgemm`) on strided views
+/// of the packed q/k/v rows.
 mod host {
     use std::cell::RefCell;
 
     use rayon::prelude::*;
 
     use super::AttnParams;
+    use crate::gpu::gemm::cpu_sgemm::sgemm;
     use crate::gpu::hash::hash;
     use crate::gpu::host::lanes::{exp_nonpositive, sum};
     use crate::gpu::HostCall;
 
-    /// Lanes of the split sums (8 independent accumulators vectorise; a
-    /// single f32 chain does not).
-    const LANES: usize = 8;
-
     thread_local! {
-        /// Per-thread score row of attention (L values), grown once, reused.
+        /// Per-thread scores of a query block (rows × L values), grown once, reused.
         static SCORES: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
-    }
-
-    #[inline(always)]
-    fn dot(a: &[f32], b: &[f32]) -> f32 {
-        let mut acc = [0.0f32; LANES];
-        let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
-        let tail: f32 = ca
-            .remainder()
-            .iter()
-            .zip(cb.remainder())
-            .map(|(x, y)| x * y)
-            .sum();
-        for (x, y) in ca.zip(cb) {
-            for (a, (&x, &y)) in acc.iter_mut().zip(x.iter().zip(y)) {
-                *a += x * y;
-            }
-        }
-        acc.iter().sum::<f32>() + tail
     }
 
     /// Attention: queries i in q_begin.. (as far as the grid's x reaches),
@@ -178,6 +159,15 @@ mod host {
         let qkv = call.input::<f32>(0);
         let out = call.shared::<f32>(1);
         let d = heads * dk;
+        // The products below address every row of the examples they run.
+        if qkv.len() < nb * l * 3 * d || out.len() < nb * l * d {
+            panic!(
+                "host attention {}: {} q/k/v and {} output floats for {nb} × {l} tokens of width {d}",
+                call.label(),
+                qkv.len(),
+                out.len()
+            );
+        }
 
         let pairs = nb * nh;
         let flops = 4 * pairs * nq * l * dk;
@@ -190,51 +180,80 @@ mod host {
         // The WGSL's dropout factor: rate and 1/(1 − rate) in f32.
         let threshold = p.dropout_threshold;
         let kept = 1.0 / (1.0 - threshold as f32 * 2.3283064e-10);
+        let row = 3 * d as isize;
 
         let run = |task: usize| {
             let (pair, blk) = (task / per_pair, task % per_pair);
             let (b, h) = (pair / nh, pair % nh);
             let i0 = q_begin + blk * qblock;
             let i1 = (i0 + qblock).min(q_begin + nq);
+            let rows = i1 - i0;
             let seq = b * l * 3 * d;
-            let key = |j: usize| &qkv[seq + j * 3 * d + d + h * dk..][..dk];
-            let value = |j: usize| &qkv[seq + j * 3 * d + 2 * d + h * dk..][..dk];
             SCORES.with(|cell| {
                 let scores = &mut *cell.borrow_mut();
-                scores.resize(l, 0.0);
-                for i in i0..i1 {
-                    let q = &qkv[seq + i * 3 * d + h * dk..][..dk];
-                    let mut m = -3.4e38f32;
-                    for (j, s) in scores.iter_mut().enumerate() {
-                        *s = dot(q, key(j)) * p.scale;
-                        m = m.max(*s);
+                scores.resize(rows * l, 0.0);
+                // SAFETY: the views lie inside qkv (checked above: rows
+                // i0..i1 and keys 0..l of example b, head h's dk columns).
+                unsafe {
+                    // scores = scale · Q_h · K_hᵀ ([rows, dk] · [dk, l]).
+                    sgemm(
+                        rows,
+                        dk,
+                        l,
+                        p.scale,
+                        qkv.as_ptr().add(seq + i0 * 3 * d + h * dk),
+                        row,
+                        1,
+                        qkv.as_ptr().add(seq + d + h * dk),
+                        1,
+                        row,
+                        0.0,
+                        scores.as_mut_ptr(),
+                        l as isize,
+                        1,
+                    );
+                }
+                // Each row's weights exp(s − max) over their sum (taken
+                // before dropout, as the WGSL), then dropout.
+                for (r, s) in scores.chunks_exact_mut(l).enumerate() {
+                    let m = s.iter().fold(-3.4e38f32, |m, &v| m.max(v));
+                    for v in s.iter_mut() {
+                        *v = exp_nonpositive(*v - m);
                     }
-                    // SAFETY: the slice is head h of query i of example b,
-                    // which only this task writes.
-                    let o = unsafe { out.slice((b * l + i) * d + h * dk, dk) };
-                    o.fill(0.0);
-                    // The weights first, in one pass that vectorises.
-                    for s in scores.iter_mut() {
-                        *s = exp_nonpositive(*s - m);
-                    }
-                    let total = sum(scores);
-                    let e0 = (((b * heads + h) * l + i) * l) as u32;
-                    for (j, &w) in scores.iter().enumerate() {
-                        // Dropped weights still add 0·V, as the WGSL does.
-                        let wk = if threshold == 0 {
-                            w
+                    let inv = 1.0 / sum(s);
+                    let e0 = (((b * heads + h) * l + i0 + r) * l) as u32;
+                    for (j, w) in s.iter_mut().enumerate() {
+                        *w = if threshold == 0 {
+                            *w * inv
                         } else if hash(p.dropout_seed, e0.wrapping_add(j as u32)) >= threshold {
-                            w * kept
+                            *w * kept * inv
                         } else {
-                            w * 0.0
+                            // Dropped weights still add 0·V, as the WGSL does.
+                            *w * 0.0
                         };
-                        for (o, &v) in o.iter_mut().zip(value(j)) {
-                            *o += wk * v;
-                        }
                     }
-                    for o in o.iter_mut() {
-                        *o /= total;
-                    }
+                }
+                let o0 = (b * l + i0) * d + h * dk;
+                // SAFETY: rows i0..i1 of example b, head h's dk columns: only
+                // this task writes them; the V view lies inside qkv.
+                unsafe {
+                    // out_h = weights · V_h ([rows, l] · [l, dk]).
+                    sgemm(
+                        rows,
+                        l,
+                        dk,
+                        1.0,
+                        scores.as_ptr(),
+                        l as isize,
+                        1,
+                        qkv.as_ptr().add(seq + 2 * d + h * dk),
+                        row,
+                        1,
+                        0.0,
+                        out.as_mut_ptr().add(o0),
+                        d as isize,
+                        1,
+                    );
                 }
             });
         };
