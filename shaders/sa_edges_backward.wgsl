@@ -1,8 +1,8 @@
 // sa_edges_backward.wgsl — the backward of edge_hidden's first Linear
-// (sa_edges.wgsl, activation none for training: pre[e] = src_part[j] +
-// (pos_j − pos_i)·W_pos), given dpre [E, C] over the chunk's edges
-// e = (local·k + i)·S + s of examples first … first + batch − 1.
-// Empty slots (nbr = 0xffffffff) are copies of slot 0 and pass no gradient.
+// (sa_edges_packed.wgsl, activation none for training: pre[e] = src_part[j] +
+// (pos_j − pos_i)·W_pos), given dpre [E, C] over the chunk's packed edges
+// (see sa_packed_rows.wgsl): row e of centre r = local·k + i of examples
+// first … first + batch − 1 is its slot s = e − offsets[r]; E = offsets[batch·k].
 //
 // edge_scatter: one invocation per (edge, channel): dsrc[b·n + j, c] += dpre[e, c]
 //   (sources are shared by many edges: a compare-and-swap float add, so the
@@ -11,6 +11,7 @@
 //   dW_pos[a, c] += Σ_e (pos_j − pos_i)_a · dpre[e, c].
 // Bindings: 0 pos vec4 [B·n] · 1 centres vec4 [B·k] · 2 nbr u32 · 3 dpre f32 [E, C]
 //   · 4 dsrc atomic f32 bits [B·n, C] · 5 dwpos f32 [3, C] · 6 p EdgeBackParams
+//   · 7 offsets u32 [batch·k + 1]
 
 struct EdgeBackParams {
     n: u32,
@@ -30,8 +31,7 @@ struct EdgeBackParams {
 @group(0) @binding(4) var<storage, read_write> dsrc: array<atomic<u32>>;
 @group(0) @binding(5) var<storage, read_write> dwpos: array<f32>;
 @group(0) @binding(6) var<uniform> p: EdgeBackParams;
-
-const EMPTY: u32 = 0xffffffffu;
+@group(0) @binding(7) var<storage, read> offsets: array<u32>;
 
 fn atomic_add_f32(i: u32, v: f32) {
     var old = atomicLoad(&dsrc[i]);
@@ -44,25 +44,24 @@ fn atomic_add_f32(i: u32, v: f32) {
     }
 }
 
-// The edge's example b, centre row and source index j (EMPTY for a copy).
+// Packed row e's example b, centre row (in the whole batch) and source index j.
 fn edge_source(e: u32) -> vec3<u32> {
-    let per_example = p.k * p.slots;
-    let b = p.first + e / per_example;
-    let slot = e % per_example;
-    let centre = b * p.k + slot / p.slots;
-    return vec3<u32>(b, centre, nbr[p.nbr_offset + b * per_example + slot]);
+    let r = centre_of(e, p.batch * p.k);
+    let centre = p.first * p.k + r;
+    let s = e - offsets[r];
+    return vec3<u32>(p.first + r / p.k, centre, nbr[p.nbr_offset + centre * p.slots + s]);
 }
 
 @compute @workgroup_size(64)
 fn edge_scatter(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
     let e = gid.y + gid.z * 65535u;
-    if (c >= p.width || e >= p.batch * p.k * p.slots) {
+    if (c >= p.width || e >= offsets[p.batch * p.k]) {
         return;
     }
     let src = edge_source(e);
     let g = dpre[e * p.width + c];
-    if (src.z == EMPTY || g == 0.0) {
+    if (g == 0.0) {
         return;
     }
     atomic_add_f32((src.x * p.n + src.z) * p.width + c, g);
@@ -77,12 +76,11 @@ fn edge_pos_grad(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
     let a = wid.y;
     let t = lid.x;
     var acc = 0.0;
-    for (var e = t; e < p.batch * p.k * p.slots; e = e + T) {
+    let edges = offsets[p.batch * p.k];
+    for (var e = t; e < edges; e = e + T) {
         let src = edge_source(e);
-        if (src.z != EMPTY) {
-            let d = pos[src.x * p.n + src.z].xyz - centres[src.y].xyz;
-            acc = acc + d[a] * dpre[e * p.width + c];
-        }
+        let d = pos[src.x * p.n + src.z].xyz - centres[src.y].xyz;
+        acc = acc + d[a] * dpre[e * p.width + c];
     }
     red[t] = acc;
     workgroupBarrier();

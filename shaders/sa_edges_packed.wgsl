@@ -1,7 +1,6 @@
-// sa_edges_packed.wgsl — edge_hidden_packed (see sa_common.wgsl): edge_hidden
-// for the real edges only, written packed. Slot s < min(count, S) of centre i
-// (example b = first + local) goes to row offsets[local·k + i] + s of h; the
-// empty slots are skipped, not filled.
+// sa_edges_packed.wgsl — edge_hidden_packed (see sa_common.wgsl): slot
+// s < min(count, S) of centre i (example b = first + local) goes to row
+// offsets[local·k + i] + s of h; the empty slots are skipped.
 // grid (⌈k·S·width/4/64⌉, batch); bindings 1 src_part vec4, 2 pos vec4,
 // 3 centres vec4, 4 W_pos vec4, 5 nbr u32, 6 count u32, 7 offsets u32, 8 h vec4.
 

@@ -3,10 +3,12 @@
 //
 // offsets[c] = Σ_{c' < c} min(count[c'], S) over the chunk's centres
 // c = 0 .. batch·k (the counts of examples first .. first + batch, at
-// count_offset + first·k), and offsets[batch·k] = the chunk's edge count (the
-// row count the per-edge GEMMs then read). One workgroup: each lane sums a
-// run of centres, a scan over the lanes, each lane writes its run.
-// Bindings 1 count u32, 2 offsets u32 [batch·k + 1]; grid (1, 1, 1).
+// count_offset + first·k), offsets[batch·k] = the chunk's edge count E, then
+// E cut into GEMM dispatches of part_rows rows: offsets[batch·k + 1 + j] =
+// clamp(E − j·part_rows, 0, part_rows) for the ⌈batch·k·S / part_rows⌉ parts
+// (the row count each part of a per-edge GEMM reads). One workgroup: each
+// lane sums a run of centres, a scan over the lanes, each lane writes its run.
+// Bindings 1 count u32, 2 offsets u32 [batch·k + 1 + parts]; grid (1, 1, 1).
 
 @group(0) @binding(1) var<storage, read> count: array<u32>;
 @group(0) @binding(2) var<storage, read_write> offsets: array<u32>;
@@ -47,6 +49,12 @@ fn edge_offsets(@builtin(local_invocation_id) lid: vec3<u32>) {
         run = run + min(count[base + c], p.slots);
     }
     if (t == LANES - 1u) {
-        offsets[total] = partial[t];
+        let edges = partial[t];
+        offsets[total] = edges;
+        let parts = (total * p.slots + p.part_rows - 1u) / p.part_rows;
+        for (var j = 0u; j < parts; j = j + 1u) {
+            let before = j * p.part_rows;
+            offsets[total + 1u + j] = min(edges - min(edges, before), p.part_rows);
+        }
     }
 }

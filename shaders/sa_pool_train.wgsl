@@ -1,14 +1,15 @@
-// sa_pool_train.wgsl — the set-abstraction max-pool for training, and its backward.
-//
-// Edges are h[(b·k + i)·S + s, c] (S slots per centre; empty slots repeat
-// slot 0, so the first maximum is always a real edge).
-// max_pool_argmax: one invocation per (centre row r = b·k + i, channel c):
-//   out[r, c] = max_s h[r·S + s, c], arg[r, c] = the first s attaining it.
-// max_pool_backward: one invocation per (edge e = r·S + s, channel c):
-//   dh[e, c] = dout[r, c] if s = arg[r, c], else 0 (the max routes its
-//   gradient to one edge, as torch's max / scatter-max backward).
+// sa_pool_train.wgsl — the set-abstraction max-pool for training, and its
+// backward, over packed edges (see sa_packed_rows.wgsl): centre r owns the
+// rows offsets[r] .. offsets[r + 1] of h; E = offsets[R] rows are real.
+// max_pool_argmax: one invocation per (centre r, channel c):
+//   out[r, c] = the max over its rows, arg[r, c] = the first row attaining it
+//   (a centre without edges: 0 and 0xffffffff, which no row matches).
+// max_pool_backward: one invocation per (row e < R·S, channel c):
+//   dh[e, c] = dout[r, c] if e = arg[r, c] (r = e's centre), else 0 — also
+//   for the rows past E (the max routes its gradient to one edge, as torch's
+//   max / scatter-max backward).
 // Bindings: 0 h f32 [R·S, C] · 1 out f32 [R, C] · 2 arg u32 [R, C]
-//   · 3 dout f32 [R, C] · 4 dh f32 [R·S, C] · 5 p PoolParams
+//   · 3 dout f32 [R, C] · 4 dh f32 [R·S, C] · 5 p PoolParams · 6 offsets u32 [R + 1]
 
 struct PoolParams {
     rows: u32,
@@ -23,6 +24,7 @@ struct PoolParams {
 @group(0) @binding(3) var<storage, read> dout: array<f32>;
 @group(0) @binding(4) var<storage, read_write> dh: array<f32>;
 @group(0) @binding(5) var<uniform> p: PoolParams;
+@group(0) @binding(6) var<storage, read> offsets: array<u32>;
 
 @compute @workgroup_size(64)
 fn max_pool_argmax(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -31,13 +33,19 @@ fn max_pool_argmax(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (c >= p.width || r >= p.rows) {
         return;
     }
-    var best = h[(r * p.slots) * p.width + c];
-    var at = 0u;
-    for (var s = 1u; s < p.slots; s = s + 1u) {
-        let v = h[(r * p.slots + s) * p.width + c];
-        if (v > best) {
-            best = v;
-            at = s;
+    let begin = offsets[r];
+    let end = offsets[r + 1u];
+    var best = 0.0;
+    var at = 0xffffffffu;
+    if (end > begin) {
+        best = h[begin * p.width + c];
+        at = begin;
+        for (var e = begin + 1u; e < end; e = e + 1u) {
+            let v = h[e * p.width + c];
+            if (v > best) {
+                best = v;
+                at = e;
+            }
         }
     }
     out[r * p.width + c] = best;
@@ -51,7 +59,10 @@ fn max_pool_backward(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (c >= p.width || e >= p.rows * p.slots) {
         return;
     }
-    let r = e / p.slots;
-    let s = e % p.slots;
-    dh[e * p.width + c] = select(0.0, dout[r * p.width + c], arg[r * p.width + c] == s);
+    var g = 0.0;
+    if (e < offsets[p.rows]) {
+        let r = centre_of(e, p.rows);
+        g = select(0.0, dout[r * p.width + c], arg[r * p.width + c] == e);
+    }
+    dh[e * p.width + c] = g;
 }

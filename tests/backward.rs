@@ -443,43 +443,61 @@ fn training_batchnorm_matches_its_twin_and_differences() {
     });
 }
 
+/// Exclusive prefix sums of `counts`, then their total (edge_offsets' layout).
+fn offsets_of(counts: &[usize]) -> Vec<u32> {
+    let mut o = vec![0u32];
+    for &c in counts {
+        o.push(o.last().unwrap() + c as u32);
+    }
+    o
+}
+
 #[test]
 fn training_max_pool_routes_the_gradient_to_the_first_maximum() {
     testing::each_device(|| {
         let gpu = testing::gpu();
+        // Packed edges: centre r owns offsets[r] .. offsets[r + 1]; centre 4 has none.
         let (rows, slots, width) = (9, 5, 7);
-        let (h, _, real) = edges(rows, slots, width, 30);
-        // Empty slots are copies of slot 0: perturbing slot 0 moves its copies too.
-        let tie = |h: &[f64]| -> Vec<f64> {
-            let mut t = h.to_vec();
-            for e in (0..rows * slots).filter(|&e| !real[e]) {
-                let first = (e / slots) * slots;
-                for c in 0..width {
-                    t[e * width + c] = t[first * width + c];
+        let mut rng = testing::rng(30);
+        let counts: Vec<usize> = (0..rows)
+            .map(|r| {
+                if r == 4 {
+                    0
+                } else {
+                    rng.random_range(1..=slots)
                 }
-            }
-            t
-        };
-        let dout = random(rows * width, -1.0, 1.0, 31);
-        let (out, arg) = pool_cpu::max_pool_argmax(&h, slots, width);
+            })
+            .collect();
+        let offsets = offsets_of(&counts);
+        let edges = offsets[rows] as usize;
+        // The rows past the edges hold values larger than any edge's: never pooled.
+        let mut h = random(rows * slots * width, -2.0, 2.0, 31);
+        for v in &mut h[edges * width..] {
+            *v = 50.0;
+        }
+        let dout = random(rows * width, -1.0, 1.0, 32);
+        let (out, arg) = pool_cpu::max_pool_argmax(&h[..edges * width], &offsets, width);
+        assert!(arg[4 * width..5 * width].iter().all(|&a| a == u32::MAX));
         let mut want_dh = vec![0.0; h.len()];
         for r in 0..rows {
             for c in 0..width {
-                want_dh[(r * slots + arg[r * width + c] as usize) * width + c] =
-                    dout[r * width + c];
+                if let Some(&e) = arg.get(r * width + c).filter(|&&e| e != u32::MAX) {
+                    want_dh[e as usize * width + c] = dout[r * width + c];
+                }
             }
         }
-        // Slot 0's copies never win: the gradient reaches real edges only.
-        fd_check("dh", &h, &want_dh, |h| {
-            let (o, _) = pool_cpu::max_pool_argmax(&tie(h), slots, width);
+        fd_check("dh", &h[..edges * width], &want_dh[..edges * width], |h| {
+            let (o, _) = pool_cpu::max_pool_argmax(h, &offsets, width);
             o.iter().zip(&dout).map(|(a, b)| a * b).sum()
         });
         let (gh, gdo) = (upload(gpu, "h", &h), upload(gpu, "dout", &dout));
+        let goff = gpu.tensor("offsets", &[rows + 1], &offsets).unwrap();
         let gout = gpu.zeros::<f32>("out", &[rows * width]);
         let garg = gpu.zeros::<u32>("arg", &[rows * width]);
         let gdh = upload(gpu, "dh", &vec![9.0; h.len()]);
         let t = PoolTensors {
             h: &gh,
+            offsets: &goff,
             out: &gout,
             arg: &garg,
             dout: &gdo,
@@ -492,6 +510,7 @@ fn training_max_pool_routes_the_gradient_to_the_first_maximum() {
         rec.run().unwrap();
         assert_eq!(gpu.read(&garg).unwrap(), arg);
         assert_near("out", &read(gpu, &gout), &out, 1e-7);
+        // Every row past the edges is zeroed too.
         assert_near("dh", &read(gpu, &gdh), &want_dh, 1e-7);
     });
 }
@@ -513,31 +532,42 @@ fn edge_backward_scatters_to_shared_sources_and_w_pos() {
         let total = s.first + s.batch;
         let mut rng = testing::rng(40);
         let mut nbr = vec![EMPTY; s.nbr_offset + total * s.k * s.slots];
+        let mut counts = Vec::new();
         for r in 0..total * s.k {
-            let count = rng.random_range(1..=s.slots);
+            let count = if r == 7 {
+                0
+            } else {
+                rng.random_range(1..=s.slots)
+            };
+            if r >= s.first * s.k {
+                counts.push(count);
+            }
             for slot in 0..count {
                 // Shared sources: few of them, so many edges add into each.
                 nbr[s.nbr_offset + r * s.slots + slot] = rng.random_range(0..6);
             }
         }
+        // The chunk's packed edges.
+        let offsets = offsets_of(&counts);
         let pos = random(total * s.n * 4, -1.0, 1.0, 41);
         let centres = random(total * s.k * 4, -1.0, 1.0, 42);
-        let edges = s.batch * s.k * s.slots;
-        let dpre = random(edges * s.width, -1.0, 1.0, 43);
+        let slots_here = s.batch * s.k * s.slots;
+        let mut dpre = random(slots_here * s.width, -1.0, 1.0, 43);
+        // Rows past the edges are stale: they must reach nothing.
+        for v in &mut dpre[offsets[s.batch * s.k] as usize * s.width..] {
+            *v = 1e3;
+        }
         let src_part = random(total * s.n * s.width, -1.0, 1.0, 44);
         let w_pos = random(3 * s.width, -1.0, 1.0, 45);
-        // L = Σ over real edges of dpre · (src_part[j] + (pos_j − pos_i)·W_pos).
+        // L = Σ over the packed edges of dpre · (src_part[j] + (pos_j − pos_i)·W_pos).
         let loss = |sp: &[f64], w: &[f64]| -> f64 {
             let mut l = 0.0;
-            for local in 0..s.batch {
-                let b = s.first + local;
-                for slot in 0..s.k * s.slots {
-                    let j = nbr[s.nbr_offset + b * s.k * s.slots + slot];
-                    if j == EMPTY {
-                        continue;
-                    }
-                    let (src, centre) = (b * s.n + j as usize, b * s.k + slot / s.slots);
-                    let e = local * s.k * s.slots + slot;
+            for r in 0..s.batch * s.k {
+                let (b, centre) = (s.first + r / s.k, s.first * s.k + r);
+                for e in offsets[r] as usize..offsets[r + 1] as usize {
+                    let slot = e - offsets[r] as usize;
+                    let j = nbr[s.nbr_offset + centre * s.slots + slot] as usize;
+                    let src = b * s.n + j;
                     for c in 0..s.width {
                         let rel: f64 = (0..3)
                             .map(|a| {
@@ -550,7 +580,7 @@ fn edge_backward_scatters_to_shared_sources_and_w_pos() {
             }
             l
         };
-        let (dsrc, dwpos) = edge_cpu::edge_backward(&s, &pos, &centres, &nbr, &dpre);
+        let (dsrc, dwpos) = edge_cpu::edge_backward(&s, &pos, &centres, &nbr, &offsets, &dpre);
         fd_check("dsrc", &src_part, &dsrc, |sp| loss(sp, &w_pos));
         fd_check("dW_pos", &w_pos, &dwpos, |w| loss(&src_part, w));
 
@@ -560,12 +590,14 @@ fn edge_backward_scatters_to_shared_sources_and_w_pos() {
             upload(gpu, "dpre", &dpre),
         );
         let gnbr = gpu.tensor("nbr", &[nbr.len()], &nbr).unwrap();
+        let goff = gpu.tensor("offsets", &[offsets.len()], &offsets).unwrap();
         let gdsrc = upload(gpu, "dsrc", &vec![0.25; dsrc.len()]);
         let gdw = upload(gpu, "dwpos", &vec![0.25; dwpos.len()]);
         let t = EdgeTensors {
             pos: &gpos,
             centres: &gcen,
             nbr: &gnbr,
+            offsets: &goff,
             dpre: &gdpre,
             dsrc: &gdsrc,
             dwpos: &gdw,

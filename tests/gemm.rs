@@ -678,7 +678,7 @@ fn a_device_row_count_limits_the_rows_computed() {
                 testing::assert_comparison(&format!("{variant:?} with {live} of {m} rows"), &cmp);
             }
         }
-        // A count index past the tensor, and a product that needs several dispatches, are refused.
+        // A count index past the tensor is refused: one element per dispatch.
         let spec = GemmSpec::new(8, 4, 4);
         let t = |n: usize| gpu.zeros::<f32>("t", &[n]);
         let rows = gpu.zeros::<u32>("rows", &[1]);
@@ -688,5 +688,7 @@ fn a_device_row_count_limits_the_rows_computed() {
         let (na, _, _, nc) = tall.spans();
         let gemm = Gemm::new(gpu, tall, &t(na), &t(4), None, &t(nc)).unwrap();
         assert!(gemm.rows_from(&rows, 0).is_err());
+        let depth = Gemm::new(gpu, spec, &t(32), &t(16), None, &t(32)).unwrap();
+        assert!(depth.depth_from(&rows, 1).is_err());
     });
 }

@@ -154,17 +154,90 @@ fn two_optimiser_steps_update_the_weights_as_pytorch() {
                     &off[..off.len().min(5)]
                 );
             } else {
-                // The second step's gradients are at the first step's weights, where
-                // the two implementations' last-bit differences can move a max-pool's
-                // winner or a ReLU's side: nearly all updates still agree.
+                // The second step's gradients are at the first step's weights,
+                // which differ from PyTorch's where Adam amplified rounding: a
+                // gradient near its eps (1e-8) gets an update of any size up to
+                // lr (an SA3 weight whose gradient is 7e-9 of a 0.1 scale moved
+                // 0.26·lr apart on the host, 0.03·lr on lavapipe), enough to
+                // move a max-pool's winner or a ReLU's side and with them the
+                // gradients of the weights behind it. Most updates still agree
+                // (2 % of them off by more than 2 % of lr on the host in
+                // 2026-12-21's run, none on lavapipe; 0.1 % on lavapipe before
+                // the edges were packed); the gradients themselves are checked
+                // at fixed weights in `both_devices_agree_at_pytorchs_step_1_weights`.
                 assert!(
-                    off.len() * 100 < compared,
-                    "step 2: {} of {compared} updates off by more than 2 % of lr",
-                    off.len()
+                    off.len() * 100 < 3 * compared,
+                    "step 2: {} of {compared} updates off by more than 2 % of lr: {:?}",
+                    off.len(),
+                    &off[..off.len().min(5)]
                 );
-                assert!(worst < 0.5, "step 2: an update off by {worst}·lr");
+                assert!(worst < 1.5, "step 2: an update off by {worst}·lr");
             }
         }
         assert_eq!(opt.steps, 2);
     });
+}
+
+/// The gradients at PyTorch's weights after its first step (where the
+/// second-step comparison above is chaotic), on the WGSL device and on the
+/// host: the two must agree closely, weight by weight.
+#[test]
+fn both_devices_agree_at_pytorchs_step_1_weights() {
+    use std::collections::BTreeMap;
+    use std::sync::Mutex;
+    let per_device: Mutex<Vec<BTreeMap<String, Vec<f32>>>> = Mutex::new(Vec::new());
+    testing::each_device(|| {
+        let gpu = testing::gpu();
+        let f = fixture();
+        let mut w = f.weights();
+        for (name, t) in w.tensors.iter_mut() {
+            let key = format!("step1.{name}");
+            if f.st().names().contains(&key.as_str()) {
+                t.data = f.f32(&key).1;
+            }
+        }
+        let (shape, cloud) = f.f32("point_cloud");
+        let (_, labels) = f.f32("point_cloud_labels");
+        let (batch, n) = (shape[0], shape[1]);
+        let model = MpiFormerTrain::new(gpu, &w, batch, 0.0).unwrap();
+        let cloud4: Vec<f32> = (0..batch * n)
+            .flat_map(|i| [cloud[3 * i], cloud[3 * i + 1], cloud[3 * i + 2], labels[i]])
+            .collect();
+        gpu.write(&model.cloud, &cloud4).unwrap();
+        gpu.write(&model.q, &f.f32("q").1).unwrap();
+        gpu.write(&model.ddelta, &f.f32("train.C").1).unwrap();
+        model.zero_grads(gpu).unwrap();
+        let mut rec = Recorder::new(gpu, "train step");
+        model.record_forward(&mut rec);
+        model.record_backward(&mut rec);
+        rec.run().unwrap();
+        per_device
+            .lock()
+            .unwrap()
+            .push(model.gradients(gpu).unwrap());
+    });
+    let devices = per_device.into_inner().unwrap();
+    let (wgsl, host) = (&devices[0], &devices[1]);
+    let mut checked = 0;
+    for (name, a) in wgsl {
+        // Biases before a normalisation (and the attention keys') have a zero
+        // gradient in exact arithmetic: both sides hold rounding only.
+        let zero_in_exact = name.ends_with("lins.0.bias")
+            || name.ends_with("lins.1.bias")
+            || (name.ends_with("lins.2.bias") && !name.contains("sa3"))
+            || name.contains("key.linear.bias");
+        if zero_in_exact {
+            continue;
+        }
+        let b = &host[name];
+        let scale = a.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-12);
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!(
+                (x - y).abs() <= 1e-4 * scale,
+                "{name}[{i}]: WGSL {x}, host {y} (scale {scale})"
+            );
+        }
+        checked += 1;
+    }
+    assert!(checked > 50, "{checked} gradients compared");
 }

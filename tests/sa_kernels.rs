@@ -1,11 +1,11 @@
-//! The set-abstraction layer's own kernels (training's edge_hidden, inference's packed
-//! edge_offsets / edge_hidden_packed / max_pool_packed) against their CPU twins, on a chunk that does not start at the
-//! first example, with poisoned outputs and empty neighbour slots.
+//! The set-abstraction layer's packed edge kernels (edge_offsets, edge_hidden_packed,
+//! max_pool_packed) against their CPU twins, on a chunk that does not start at the
+//! first example, with untouched-row sentinels, empty centres and clamped counts.
 
 use avoid_everything::gpu::gemm::Activation;
 use avoid_everything::gpu::{Dispatch, Recorder};
 use avoid_everything::model::ball_query::EMPTY;
-use avoid_everything::ops::sa::{self, cpu, packed, EdgeChunk};
+use avoid_everything::ops::sa::{packed, EdgeChunk};
 use avoid_everything::testing::{self, Tolerance};
 use rand::Rng;
 
@@ -14,73 +14,6 @@ fn run(d: &Dispatch) {
     let mut rec = Recorder::new(gpu, "sa kernel");
     rec.dispatch(d);
     rec.run().unwrap();
-}
-
-#[test]
-fn edge_hidden_matches_on_an_offset_chunk() {
-    testing::each_device(|| {
-        // f32 products of three terms against f64: 1e-6 abs on unit-scale values.
-        let gpu = testing::gpu();
-        let mut rng = testing::rng(122);
-        let (batch, n, k, slots, width) = (4, 29, 9, 8, 12);
-        let chunk = EdgeChunk {
-            n,
-            k,
-            slots,
-            first: 1,
-            examples: 2,
-            nbr_offset: 5,
-        };
-        let src_part = testing::uniform(&mut rng, batch * n * width, -1.0, 1.0);
-        let pos = testing::uniform(&mut rng, batch * n * 4, -0.5, 0.5);
-        let centres = testing::uniform(&mut rng, batch * k * 4, -0.5, 0.5);
-        let w_pos = testing::uniform(&mut rng, 3 * width, -1.0, 1.0);
-        // Each centre keeps 1..=slots neighbours, the rest of its slots empty; the
-        // lists start at nbr_offset (garbage before it).
-        let mut nbr = vec![7u32; chunk.nbr_offset];
-        nbr.extend(vec![EMPTY; batch * k * slots]);
-        for c in 0..batch * k {
-            for s in 0..rng.random_range(1..=slots) {
-                nbr[chunk.nbr_offset + c * slots + s] = rng.random_range(0..n as u32);
-            }
-        }
-        let t = |name: &str, v: &[f32]| gpu.tensor(name, &[v.len()], v).unwrap();
-        let (gsrc, gpos, gcen, gw) = (
-            t("src", &src_part),
-            t("pos", &pos),
-            t("centres", &centres),
-            t("w_pos", &w_pos),
-        );
-        let gnbr = gpu.tensor("nbr", &[nbr.len()], &nbr).unwrap();
-        let h = testing::poisoned(gpu, "h", &[chunk.examples * k * slots * width]);
-        for act in [Activation::LeakyRelu, Activation::Relu, Activation::None] {
-            run(&sa::edge_hidden(gpu, &gsrc, &gpos, &gcen, &gw, &gnbr, chunk, act, &h).unwrap());
-            let want_h = cpu::edge_hidden(&src_part, &pos, &centres, &w_pos, &nbr, chunk, act);
-            let got_h = gpu.read(&h).unwrap();
-            testing::assert_close(
-                &format!("edge_hidden {act:?}"),
-                &got_h,
-                &want_h,
-                Tolerance::abs(1e-6),
-            );
-        }
-        // Shapes that do not fit are refused.
-        assert!(sa::edge_hidden(
-            gpu,
-            &gsrc,
-            &gpos,
-            &gcen,
-            &gw,
-            &gnbr,
-            EdgeChunk {
-                examples: 4,
-                ..chunk
-            },
-            Activation::Relu,
-            &h
-        )
-        .is_err());
-    });
 }
 
 #[test]
@@ -134,11 +67,20 @@ fn packed_edge_kernels_match_their_twins() {
                 offset: count_offset,
             };
             let centres_here = chunk.examples * k;
-            let offsets = u("offsets", &vec![u32::MAX; centres_here + 1]);
-            run(&packed::edge_offsets(gpu, counts, chunk, &offsets).unwrap());
-            let want_offsets = packed::cpu::edge_offsets(&count, count_offset, chunk);
+            // GEMM dispatches of 7 rows: E cut into many parts, the last ones empty.
+            let layout = packed::OffsetsLayout::new(chunk, 7);
+            let offsets = u("offsets", &vec![u32::MAX; layout.len()]);
+            run(&packed::edge_offsets(gpu, counts, chunk, layout, &offsets).unwrap());
+            let want_offsets = packed::cpu::edge_offsets(&count, count_offset, chunk, layout);
             assert_eq!(gpu.read(&offsets).unwrap(), want_offsets, "edge_offsets");
-            let edges = want_offsets[centres_here] as usize;
+            let edges = want_offsets[layout.edges_at()] as usize;
+            let parts = &want_offsets[layout.parts_at()..];
+            assert_eq!(parts.iter().map(|&r| r as usize).sum::<usize>(), edges);
+            assert_eq!(
+                *parts.last().unwrap(),
+                0,
+                "{layout:?}: the last parts are past E"
+            );
 
             let inputs = packed::EdgeInputs {
                 src_part: &gsrc,
@@ -202,8 +144,8 @@ fn packed_edge_kernels_match_their_twins() {
                 count: &short,
                 offset: 0,
             };
-            assert!(packed::edge_offsets(gpu, few, chunk, &offsets).is_err());
-            assert!(packed::edge_offsets(gpu, counts, chunk, &short).is_err());
+            assert!(packed::edge_offsets(gpu, few, chunk, layout, &offsets).is_err());
+            assert!(packed::edge_offsets(gpu, counts, chunk, layout, &short).is_err());
             assert!(
                 packed::max_pool_packed(gpu, &h, counts, &offsets, chunk, width + 2, &out).is_err()
             );

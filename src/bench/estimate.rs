@@ -171,8 +171,11 @@ pub fn run(gpu: &Gpu, device: &DeviceFigures) -> Result<Report> {
             target: scene.target,
             obstacle_points: &scene.obstacles,
         };
-        // Once to build everything lazily made, then the step that is traced.
+        // Once to build everything lazily made (and count this scene's real
+        // SA edges, which the packed edge products run over), then the step
+        // that is traced.
         policy.step(gpu, &[obs])?;
+        policy.net.count_edges(gpu)?;
         let (stepped, trace) = counters::trace(|| policy.step(gpu, &[obs]));
         stepped?;
         models.push(estimate(name, &trace, device));

@@ -20,7 +20,7 @@ use crate::gpu::gemm::{Activation, Gemm, GemmSpec, Operand};
 use crate::gpu::{Dispatch, Gpu, GpuTensor, Recorder};
 use crate::model::sampling::{Level, Sampling};
 use crate::ops::sa::packed::{
-    edge_hidden_packed, edge_offsets, max_pool_packed, Counts, EdgeInputs,
+    edge_hidden_packed, edge_offsets, max_pool_packed, Counts, EdgeInputs, OffsetsLayout,
 };
 use crate::ops::sa::EdgeChunk;
 
@@ -137,9 +137,9 @@ pub struct SaLayer {
     pub features: GpuTensor<f32>,
     steps: Vec<Step>,
     _keep: Vec<GpuTensor<f32>>,
-    /// Per edge chunk: where its centres' edges start, then its edge count,
-    /// and the steps of its two per-edge GEMMs.
-    chunks: Vec<(GpuTensor<u32>, [usize; 2])>,
+    /// Per edge chunk: its offsets (`OffsetsLayout`), where its edge count is
+    /// in them, and the steps of its two per-edge GEMMs.
+    chunks: Vec<(GpuTensor<u32>, usize, [usize; 2])>,
     /// Neighbour slots of the whole batch (B·k·S).
     slots: usize,
 }
@@ -375,11 +375,11 @@ impl SaLayer {
                 examples,
                 nbr_offset: g.nbr_offset,
             };
-            let rows = examples * k;
-            // The chunk's edge starts per centre, then its edge count.
-            let offsets = gpu.zeros::<u32>("sa edge offsets", &[rows + 1]);
+            // The chunk's edge starts per centre, its edge count, its GEMMs' parts.
+            let layout = OffsetsLayout::new(chunk_of, Gemm::rows_per_dispatch(gpu));
+            let offsets = gpu.zeros::<u32>("sa edge offsets", &[layout.len()]);
             steps.push(Step::Dispatch(edge_offsets(
-                gpu, counts, chunk_of, &offsets,
+                gpu, counts, chunk_of, layout, &offsets,
             )?));
             steps.push(Step::Dispatch(edge_hidden_packed(
                 gpu,
@@ -401,7 +401,7 @@ impl SaLayer {
                     Some(&b2),
                     &e2,
                 )?
-                .rows_from(&offsets, rows)?,
+                .rows_from(&offsets, layout.parts_at())?,
             ));
             steps.push(Step::Gemm(
                 Gemm::new(
@@ -414,13 +414,13 @@ impl SaLayer {
                     Some(&b3),
                     &e3,
                 )?
-                .rows_from(&offsets, rows)?,
+                .rows_from(&offsets, layout.parts_at())?,
             ));
             steps.push(Step::Dispatch(max_pool_packed(
                 gpu, &e3, counts, &offsets, chunk_of, c_out, &features,
             )?));
             let gemms = [steps.len() - 3, steps.len() - 2];
-            chunks.push((offsets, gemms));
+            chunks.push((offsets, layout.edges_at(), gemms));
         }
         Ok(SaLayer {
             batch,
@@ -443,8 +443,8 @@ impl SaLayer {
     /// warm-up step, so that rates count the products that ran.
     pub fn count_edges(&mut self, gpu: &Gpu) -> Result<EdgeCount> {
         let mut real = 0;
-        for (offsets, gemms) in &self.chunks {
-            let edges = *gpu.read(offsets)?.last().unwrap_or(&0) as usize;
+        for (offsets, edges_at, gemms) in &self.chunks {
+            let edges = gpu.read(offsets)?[*edges_at] as usize;
             for &i in gemms {
                 if let Step::Gemm(g) = &mut self.steps[i] {
                     g.count_rows(edges);

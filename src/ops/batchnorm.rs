@@ -64,7 +64,7 @@ impl BatchNormTrain {
         let ok = [t.x.len(), t.y.len(), t.dy.len(), t.dx.len()] == [e; 4]
             && [t.gamma.len(), t.beta.len(), t.dgamma.len(), t.dbeta.len()] == [width; 4]
             && t.running.len() == 2 * width
-            && t.count.len() == rows;
+            && t.count.len() >= rows;
         if !ok || e == 0 {
             return Err(Error::shape(
                 "training BatchNorm",
@@ -177,6 +177,8 @@ mod host {
     const PAR_MIN: usize = 1 << 16;
     /// Elements per rayon task of the element-wise entries (at least).
     const TASK: usize = 1 << 15;
+    /// Edge rows per partial sum of a reduction.
+    const BLOCK_ROWS: usize = 256;
 
     thread_local! {
         /// Block partial sums and per-channel constants; grows, then stays.
@@ -207,24 +209,22 @@ mod host {
                 width: p.width as usize,
             }
         }
-        /// (centres per block, blocks) for a reduction.
-        fn blocks(&self) -> (usize, usize) {
-            let want = if self.rows * self.slots * self.width >= PAR_MIN {
-                4 * rayon::current_num_threads()
+        /// The edge rows a reduction visits: all R·S, or for one centre (the
+        /// packed layout: E real rows among S) only up to its count.
+        fn rows_to_reduce(&self, count: &[u32]) -> usize {
+            if self.rows == 1 {
+                (count[0] as usize).min(self.slots)
             } else {
-                1
-            };
-            let per = self.rows.div_ceil(want.min(self.rows).max(1)).max(1);
-            (per, self.rows.div_ceil(per))
-        }
-        /// Centres per task of an element-wise entry.
-        fn centres_per_task(&self) -> usize {
-            let per_centre = (self.slots * self.width).max(1);
-            if self.rows * per_centre < PAR_MIN {
-                self.rows.max(1)
-            } else {
-                TASK.div_ceil(per_centre).max(1)
+                self.rows * self.slots
             }
+        }
+        /// Blocks of a reduction (`BLOCK_ROWS` edge rows each).
+        fn blocks(&self, count: &[u32]) -> usize {
+            self.rows_to_reduce(count).div_ceil(BLOCK_ROWS).max(1)
+        }
+        /// Edge rows per task of an element-wise entry.
+        fn rows_per_task(&self) -> usize {
+            TASK.div_ceil(self.width.max(1)).max(1)
         }
     }
 
@@ -233,8 +233,9 @@ mod host {
         (count[r] as usize).min(slots)
     }
 
-    /// Σ over the real rows of each block of centres of `f(acc, e)` into the
-    /// block's `k·C` accumulators, then the blocks added into `total` (k·C).
+    /// Σ over the real rows of `f(acc, e)` into `total` (k·C): each block of
+    /// `BLOCK_ROWS` edge rows into its own partial, then the partials in block
+    /// order (a single running f32 sum over E rows would err by ~E·ε).
     fn reduce(
         sh: &Shape,
         count: &[u32],
@@ -242,24 +243,27 @@ mod host {
         total: &mut [f32],
         f: impl Fn(&mut [f32], usize) + Sync,
     ) {
-        let (per, blocks) = sh.blocks();
+        let end = sh.rows_to_reduce(count);
+        let blocks = sh.blocks(count);
         let k = total.len();
         let run = |blk: usize, acc: &mut [f32]| {
             acc.fill(0.0);
-            for r in blk * per..((blk + 1) * per).min(sh.rows) {
-                for s in 0..real(count, r, sh.slots) {
-                    f(acc, r * sh.slots + s);
+            for e in blk * BLOCK_ROWS..((blk + 1) * BLOCK_ROWS).min(end) {
+                if e % sh.slots < real(count, e / sh.slots, sh.slots) {
+                    f(acc, e);
                 }
             }
         };
         let partial = &mut partial[..blocks * k];
-        if blocks > 1 {
+        if blocks > 1 && end * sh.width >= PAR_MIN {
             partial
                 .par_chunks_mut(k)
                 .enumerate()
                 .for_each(|(b, acc)| run(b, acc));
         } else {
-            run(0, partial);
+            for (b, acc) in partial.chunks_mut(k).enumerate() {
+                run(b, acc);
+            }
         }
         total.copy_from_slice(&partial[..k]);
         for acc in partial.chunks(k).skip(1) {
@@ -310,7 +314,7 @@ mod host {
         let n = (0..sh.rows)
             .map(|r| real(count, r, sh.slots))
             .sum::<usize>() as f32;
-        let (_, blocks) = sh.blocks();
+        let blocks = sh.blocks(count);
         with_scratch((blocks + 2) * c_n, |s| {
             let (partial, rest) = s.split_at_mut(blocks * c_n);
             let (mean, sq) = rest.split_at_mut(c_n);
@@ -367,7 +371,7 @@ mod host {
             unpack_stats(stats, mean, istd);
             let (mean, istd) = (&mean[..wc], &istd[..wc]);
             let (gamma, beta) = (&gamma[..wc], &beta[..wc]);
-            let rows_per_task = sh.centres_per_task() * sh.slots.max(1);
+            let rows_per_task = sh.rows_per_task();
             let run = |t: usize, y: &mut [f32]| {
                 let e0 = t * rows_per_task;
                 for (j, yr) in y.chunks_mut(c_n).enumerate() {
@@ -408,7 +412,7 @@ mod host {
         let gstats = call.output::<f32>(11);
         let c_n = sh.width;
         let wc = channels(call, c_n);
-        let (_, blocks) = sh.blocks();
+        let blocks = sh.blocks(count);
         with_scratch((2 * blocks + 4) * c_n, |s| {
             let (partial, rest) = s.split_at_mut(2 * blocks * c_n);
             let (consts, total) = rest.split_at_mut(2 * c_n);
@@ -470,7 +474,7 @@ mod host {
             }
             let (mean, istd, coef) = (&mean[..wc], &istd[..wc], &coef[..wc]);
             let (nn, sa, sb) = (&nn[..wc], &sa[..wc], &sb[..wc]);
-            let rows_per_task = sh.centres_per_task() * sh.slots.max(1);
+            let rows_per_task = sh.rows_per_task();
             let run = |t: usize, out: &mut [f32]| {
                 let e0 = t * rows_per_task;
                 for (j, o) in out.chunks_mut(c_n).enumerate() {

@@ -20,7 +20,9 @@ pub struct LinearGrads<'a> {
 }
 
 pub struct LinearBackward {
-    gemms: Vec<Gemm>,
+    dx: Option<Gemm>,
+    dw: Gemm,
+    db: Option<Gemm>,
     _ones: Option<GpuTensor<f32>>,
 }
 
@@ -37,29 +39,60 @@ impl LinearBackward {
         accumulate_params: bool,
     ) -> Result<Self> {
         let acc = |s: GemmSpec, on: bool| if on { s.accumulate() } else { s };
-        let mut gemms = Vec::new();
-        if let Some(dx) = t.dx {
+        let dx = match t.dx {
             // dX [M, K] = dY [M, N] · Wᵀ (W stored [K, N]).
-            let spec = acc(GemmSpec::new(m, n, k).trans_b(), accumulate_dx);
-            gemms.push(Gemm::new(gpu, spec, t.dy, t.w, None, dx)?);
-        }
-        // dW [K, N] = Xᵀ (X stored [M, K]) · dY.
-        let spec = acc(GemmSpec::new(k, m, n).trans_a(), accumulate_params);
-        gemms.push(Gemm::new(gpu, spec, t.x, t.dy, None, t.dw)?);
-        let ones = match t.db {
-            Some(db) => {
-                let ones = gpu.filled("ones", &[1, m], 1.0f32)?;
-                let spec = acc(GemmSpec::new(1, m, n), accumulate_params);
-                gemms.push(Gemm::new(gpu, spec, &ones, t.dy, None, db)?);
-                Some(ones)
+            Some(dx) => {
+                let spec = acc(GemmSpec::new(m, n, k).trans_b(), accumulate_dx);
+                Some(Gemm::new(gpu, spec, t.dy, t.w, None, dx)?)
             }
             None => None,
         };
-        Ok(LinearBackward { gemms, _ones: ones })
+        // dW [K, N] = Xᵀ (X stored [M, K]) · dY.
+        let spec = acc(GemmSpec::new(k, m, n).trans_a(), accumulate_params);
+        let dw = Gemm::new(gpu, spec, t.x, t.dy, None, t.dw)?;
+        let (db, ones) = match t.db {
+            Some(db) => {
+                let ones = gpu.filled("ones", &[1, m], 1.0f32)?;
+                let spec = acc(GemmSpec::new(1, m, n), accumulate_params);
+                (
+                    Some(Gemm::new(gpu, spec, &ones, t.dy, None, db)?),
+                    Some(ones),
+                )
+            }
+            None => (None, None),
+        };
+        Ok(LinearBackward {
+            dx,
+            dw,
+            db,
+            _ones: ones,
+        })
+    }
+
+    /// Makes M — the rows of X and dY — a device value (element `count_at`
+    /// of `t`, at most the M built with): dW and db sum over that many rows
+    /// (`Gemm::depth_from`) and dX computes them, its dispatches reading their
+    /// rows from `parts_at` on (`Gemm::rows_from`; the packed SA edges'
+    /// `OffsetsLayout`).
+    pub fn rows_from(
+        mut self,
+        t: &GpuTensor<u32>,
+        count_at: usize,
+        parts_at: usize,
+    ) -> Result<Self> {
+        if let Some(g) = self.dx.take() {
+            self.dx = Some(g.rows_from(t, parts_at)?);
+        }
+        self.dw = self.dw.depth_from(t, count_at)?;
+        if let Some(g) = self.db.take() {
+            self.db = Some(g.depth_from(t, count_at)?);
+        }
+        Ok(self)
     }
 
     pub fn record(&self, rec: &mut Recorder) {
-        for g in &self.gemms {
+        let gemms = self.dx.iter().chain([&self.dw]).chain(self.db.iter());
+        for g in gemms {
             g.record(rec);
         }
     }

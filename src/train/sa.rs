@@ -4,7 +4,10 @@
 //! BN → ReLU → Lin₃, then the max over the edges. BatchNorms use the
 //! mini-batch's real edges (and update their running statistics); Lin₁ is
 //! split into a per-source GEMM over x_j and the position part (edge_hidden
-//! without activation), as the inference layer does.
+//! without activation), as the inference layer does. The edges are packed as
+//! in inference (`ops::sa::packed`): only the real ones are rows, the
+//! per-edge GEMMs and their gradients run over the device's edge count E, and
+//! each BatchNorm sees the packed rows as one centre of E real slots.
 //!
 //! Inputs: source features `x` [B·n, c_in], positions `pos` [B·n, 4],
 //! `centres` [B·k, 4], the layer's neighbour lists and counts (from the
@@ -21,8 +24,9 @@ use crate::ops::activation::{ActivationBackward, ActivationForward};
 use crate::ops::batchnorm::{BatchNormTensors, BatchNormTrain};
 use crate::ops::linear::{LinearBackward, LinearGrads};
 use crate::ops::sa::edges_backward::{EdgeBackward, EdgeShape, EdgeTensors};
+use crate::ops::sa::packed::{edge_hidden_packed, edge_offsets, Counts, EdgeInputs, OffsetsLayout};
 use crate::ops::sa::pool_train::{MaxPoolTrain, PoolTensors};
-use crate::ops::sa::{edge_hidden, EdgeChunk};
+use crate::ops::sa::EdgeChunk;
 use crate::train::given_or_zeros;
 
 /// Which layer: MπFormer's (PyG PointNetConv: Lin → BN → ReLU twice, then
@@ -116,6 +120,21 @@ impl SaShape {
     fn edges(&self) -> usize {
         self.batch * self.k * self.slots
     }
+    /// The whole batch as one edge chunk.
+    fn chunk(&self) -> EdgeChunk {
+        EdgeChunk {
+            n: self.n,
+            k: self.k,
+            slots: self.slots,
+            first: 0,
+            examples: self.batch,
+            nbr_offset: self.nbr_offset,
+        }
+    }
+    /// What edge_offsets writes for the batch (`ops::sa::packed`).
+    fn offsets_layout(&self, gpu: &Gpu) -> OffsetsLayout {
+        OffsetsLayout::new(self.chunk(), Gemm::rows_per_dispatch(gpu))
+    }
     /// Rows of the source features (B·n).
     fn source_rows(&self) -> usize {
         self.batch * self.n
@@ -144,6 +163,8 @@ pub struct SaInputs<'a> {
 
 enum Op {
     Dispatch(Dispatch),
+    /// The edge count E into its own one-element tensor (the BatchNorms' count).
+    CountEdges,
     Gemm(Gemm),
     Act(ActivationForward),
     Bn(usize),
@@ -165,6 +186,10 @@ pub struct SaLayerTrain {
     pool: MaxPoolTrain,
     forward: Vec<Op>,
     backward: Vec<Backward>,
+    /// [B·k + 1]: where each centre's packed edges start, then E.
+    offsets: GpuTensor<u32>,
+    /// [1]: E, copied out of `offsets` each step.
+    edge_count: GpuTensor<u32>,
 }
 
 enum Backward {
@@ -181,7 +206,7 @@ impl SaLayerTrain {
         let w = Weights::upload(gpu, &s, values)?;
         let act = Activations::new(gpu, &s, g.x)?;
         let grad = Gradients::new(gpu, &s, g.dx)?;
-        let (running, bns) = batchnorms(gpu, &s, g.counts, &act, &grad, &w)?;
+        let (running, bns) = batchnorms(gpu, &s, &act, &grad, &w)?;
         let pool = max_pool(gpu, &s, &act, &grad)?;
         let forward = forward_ops(gpu, &s, &g, &act, &w)?;
         let backward = backward_steps(gpu, &s, &g, &act, &grad, &w)?;
@@ -201,6 +226,8 @@ impl SaLayerTrain {
             pool,
             forward,
             backward,
+            offsets: act.offsets,
+            edge_count: act.edge_count,
         })
     }
 
@@ -208,6 +235,16 @@ impl SaLayerTrain {
         for op in &self.forward {
             match op {
                 Op::Dispatch(d) => rec.dispatch(d),
+                Op::CountEdges => {
+                    let rows = self.shape.pooled_rows() as u64;
+                    rec.copy_bytes(
+                        self.offsets.buffer(),
+                        4 * rows,
+                        self.edge_count.buffer(),
+                        0,
+                        4,
+                    )
+                }
                 Op::Gemm(g) => g.record(rec),
                 Op::Act(a) => a.record(rec),
                 Op::Bn(i) => self.bns[*i].record_forward(rec),
@@ -316,6 +353,10 @@ struct Activations {
     out: GpuTensor<f32>,
     /// The max's winning edge per output element.
     arg: GpuTensor<u32>,
+    /// [B·k + 1]: where each centre's packed edges start, then E.
+    offsets: GpuTensor<u32>,
+    /// [1]: E (the BatchNorms' one centre's count).
+    edge_count: GpuTensor<u32>,
 }
 
 impl Activations {
@@ -353,6 +394,8 @@ impl Activations {
         };
         let out = t("sa out", s.pooled_rows() * c3);
         let arg = gpu.zeros::<u32>("sa arg", &[s.pooled_rows() * c3]);
+        let offsets = gpu.zeros::<u32>("sa edge offsets", &[s.offsets_layout(gpu).len()]);
+        let edge_count = gpu.zeros::<u32>("sa edge count", &[1]);
         Ok(Activations {
             x,
             src,
@@ -366,6 +409,8 @@ impl Activations {
             a3,
             out,
             arg,
+            offsets,
+            edge_count,
         })
     }
 }
@@ -437,11 +482,11 @@ impl Gradients {
 }
 
 /// BN₁ and BN₂ over the real edges (none for MπNets), and their running
-/// statistics (made for both kinds: `running` is public).
+/// statistics (made for both kinds: `running` is public). The packed edges
+/// are one "centre" of E real rows among B·k·S.
 fn batchnorms(
     gpu: &Gpu,
     s: &SaShape,
-    counts: &GpuTensor<u32>,
     act: &Activations,
     grad: &Gradients,
     w: &Weights,
@@ -474,13 +519,13 @@ fn batchnorms(
         );
         BatchNormTrain::new(
             gpu,
-            s.pooled_rows(),
-            s.slots,
+            1,
+            s.edges(),
             width,
             BN_EPS as f32,
             BatchNormTensors {
                 x,
-                count: counts,
+                count: &act.edge_count,
                 gamma: &w.params[gi],
                 beta: &w.params[bi],
                 y,
@@ -508,6 +553,7 @@ fn max_pool(gpu: &Gpu, s: &SaShape, act: &Activations, grad: &Gradients) -> Resu
         s.widths[3],
         PoolTensors {
             h: &act.a3,
+            offsets: &act.offsets,
             out: &act.out,
             arg: &act.arg,
             dout: &grad.dout,
@@ -535,30 +581,37 @@ fn forward_ops(
     if !plain {
         forward.push(Op::Bn(0));
     }
+    let parts_at = s.offsets_layout(gpu).parts_at();
     forward.extend([
         Op::Act(ActivationForward::new(gpu, hidden, &act.y1, &act.r1)?),
-        Op::Gemm(Gemm::new(
-            gpu,
-            bias(e, c1, c2),
-            &act.r1,
-            &p[at("w2")],
-            Some(&p[at("b2")]),
-            &act.pre2,
-        )?),
+        Op::Gemm(
+            Gemm::new(
+                gpu,
+                bias(e, c1, c2),
+                &act.r1,
+                &p[at("w2")],
+                Some(&p[at("b2")]),
+                &act.pre2,
+            )?
+            .rows_from(&act.offsets, parts_at)?,
+        ),
     ]);
     if !plain {
         forward.push(Op::Bn(1));
     }
     forward.extend([
         Op::Act(ActivationForward::new(gpu, hidden, &act.y2, &act.r2)?),
-        Op::Gemm(Gemm::new(
-            gpu,
-            bias(e, c2, c3),
-            &act.r2,
-            &p[at("w3")],
-            Some(&p[at("b3")]),
-            &act.pre3,
-        )?),
+        Op::Gemm(
+            Gemm::new(
+                gpu,
+                bias(e, c2, c3),
+                &act.r2,
+                &p[at("w3")],
+                Some(&p[at("b3")]),
+                &act.pre3,
+            )?
+            .rows_from(&act.offsets, parts_at)?,
+        ),
     ]);
     if plain {
         forward.push(Op::Act(ActivationForward::new(
@@ -577,17 +630,21 @@ fn lin1_forward(
     g: &SaInputs,
     act: &Activations,
     w: &Weights,
-) -> Result<[Op; 2]> {
+) -> Result<[Op; 4]> {
     let [ci, c1, _, _] = s.widths;
     let p = &w.params;
     let at = |name: &str| s.index(name);
-    let chunk = EdgeChunk {
-        n: s.n,
-        k: s.k,
-        slots: s.slots,
-        first: 0,
-        examples: s.batch,
-        nbr_offset: s.nbr_offset,
+    let chunk = s.chunk();
+    let counts = Counts {
+        count: g.counts,
+        offset: 0,
+    };
+    let inputs = EdgeInputs {
+        src_part: &act.src,
+        pos: g.pos,
+        centres: g.centres,
+        w_pos: &p[at("w1pos")],
+        nbr: g.nbr,
     };
     Ok([
         Op::Gemm(Gemm::new(
@@ -598,13 +655,19 @@ fn lin1_forward(
             Some(&p[at("b1")]),
             &act.src,
         )?),
-        Op::Dispatch(edge_hidden(
+        Op::Dispatch(edge_offsets(
             gpu,
-            &act.src,
-            g.pos,
-            g.centres,
-            &p[at("w1pos")],
-            g.nbr,
+            counts,
+            chunk,
+            s.offsets_layout(gpu),
+            &act.offsets,
+        )?),
+        Op::CountEdges,
+        Op::Dispatch(edge_hidden_packed(
+            gpu,
+            &inputs,
+            counts,
+            &act.offsets,
             chunk,
             Activation::None,
             &act.pre1,
@@ -627,8 +690,16 @@ fn backward_steps(
     let at = |name: &str| s.index(name);
     let plain = !s.kind.batchnorm();
     let hidden = s.kind.hidden();
+    let layout = s.offsets_layout(gpu);
     // Lin₂ and Lin₃, whose bias follows the weight.
-    let lin = |x: &GpuTensor<f32>, w: usize, dy: &GpuTensor<f32>, dxs: &GpuTensor<f32>, m, k, n| {
+    let lin = |x: &GpuTensor<f32>,
+               w: usize,
+               dy: &GpuTensor<f32>,
+               dxs: &GpuTensor<f32>,
+               m,
+               k,
+               n|
+     -> Result<LinearBackward> {
         LinearBackward::new(
             gpu,
             m,
@@ -644,7 +715,9 @@ fn backward_steps(
             },
             false,
             true,
-        )
+        )?
+        // Over the packed edges: E rows of X and dY.
+        .rows_from(&act.offsets, layout.edges_at(), layout.parts_at())
     };
     let lin1 = lin1_backward(gpu, s, g, act, grad, w)?;
     let mut backward = vec![Backward::Pool];
@@ -726,6 +799,7 @@ fn lin1_backward(
             pos: g.pos,
             centres: g.centres,
             nbr: g.nbr,
+            offsets: &act.offsets,
             dpre: &grad.dpre1,
             dsrc: &grad.dsrc,
             dwpos: &gr[at("w1pos")],

@@ -272,9 +272,6 @@ pub(crate) struct GemmParams {
     _pad: [u32; 3],
 }
 
-// `Gemm::rows_from` writes M as the parameters' first word.
-const _: () = assert!(std::mem::offset_of!(GemmParams, m) == 0);
-
 impl GemmParams {
     fn of(spec: &GemmSpec) -> Self {
         let act = match spec.activation {
@@ -356,8 +353,19 @@ pub struct Gemm {
     /// more workgroups than the adapter allows in one grid dimension.
     dispatches: Vec<Dispatch>,
     params: Vec<crate::gpu::Buffer>,
-    /// Where a device-computed row count comes from (`rows_from`): buffer, byte offset.
-    rows_from: Option<(crate::gpu::Buffer, u64)>,
+    /// Rows of each dispatch but the last.
+    rows_per_part: usize,
+    /// Dimensions the step computes on the device (`rows_from`, `depth_from`).
+    from_device: Vec<DeviceDim>,
+}
+
+/// A u32 copied into a GEMM's parameters before each run: from byte `at`
+/// of `source` to byte `field` of dispatch `part`'s uniform.
+struct DeviceDim {
+    source: crate::gpu::Buffer,
+    at: u64,
+    part: usize,
+    field: u64,
 }
 
 impl Gemm {
@@ -467,7 +475,8 @@ impl Gemm {
             variant,
             dispatches,
             params,
-            rows_from: None,
+            rows_per_part: rows_per_dispatch,
+            from_device: Vec::new(),
         })
     }
 
@@ -480,28 +489,53 @@ impl Gemm {
     }
 
     /// Makes M a value the step computes on the device: each `record` first
-    /// copies element `index` of `rows` into the parameters' M, so the product
-    /// runs over that many rows (at most `spec.m`, which sizes the grid and
-    /// the checks). The packed SA edges use it: their count depends on the
-    /// cloud. The product must fit one dispatch.
+    /// copies element `index + j` of `rows` into dispatch j's M (a product
+    /// taller than one grid is several dispatches over consecutive row
+    /// ranges; each reads the rows of its own range, at most its size), so the
+    /// product runs over that many rows (at most `spec.m`, which sizes the
+    /// grid and the checks). The packed SA edges use it: their count depends
+    /// on the cloud (`ops::sa::packed::OffsetsLayout`).
     pub fn rows_from(mut self, rows: &GpuTensor<u32>, index: usize) -> Result<Self> {
-        if self.dispatches.len() != 1 {
+        let parts = self.dispatches.len();
+        if index + parts > rows.len() {
             return Err(Error::invalid(
                 "GEMM device row count",
                 format!(
-                    "{} rows need {} dispatches; a device row count needs one",
-                    self.spec.m,
-                    self.dispatches.len()
+                    "elements {index}..{} (one per dispatch) of a {}-element tensor",
+                    index + parts,
+                    rows.len()
                 ),
             ));
         }
-        if index >= rows.len() {
+        for j in 0..parts {
+            self.from_device.push(DeviceDim {
+                source: rows.buffer().clone(),
+                at: 4 * (index + j) as u64,
+                part: j,
+                field: std::mem::offset_of!(GemmParams, m) as u64,
+            });
+        }
+        Ok(self)
+    }
+
+    /// Makes K a device value likewise (element `index`, at most `spec.k`,
+    /// for every dispatch): the weight gradients of the packed SA edges,
+    /// Xᵀ·dY summed over the real edges.
+    pub fn depth_from(mut self, depth: &GpuTensor<u32>, index: usize) -> Result<Self> {
+        if index >= depth.len() {
             return Err(Error::invalid(
-                "GEMM device row count",
-                format!("element {index} of a {}-element tensor", rows.len()),
+                "GEMM device depth",
+                format!("element {index} of a {}-element tensor", depth.len()),
             ));
         }
-        self.rows_from = Some((rows.buffer().clone(), 4 * index as u64));
+        for j in 0..self.dispatches.len() {
+            self.from_device.push(DeviceDim {
+                source: depth.buffer().clone(),
+                at: 4 * index as u64,
+                part: j,
+                field: std::mem::offset_of!(GemmParams, k) as u64,
+            });
+        }
         Ok(self)
     }
 
@@ -512,21 +546,30 @@ impl Gemm {
     /// Counts its runs (for `counters` and the cost model) as products of
     /// `rows` rows: what a device row count (`rows_from`) was in a step.
     pub fn count_rows(&mut self, rows: usize) {
-        if let [d] = &mut self.dispatches[..] {
-            d.flops = GemmSpec {
-                m: rows,
-                ..self.spec
-            }
-            .flops() as u64;
+        let per = 2 * (self.spec.n * self.spec.k * self.spec.batch) as u64;
+        let mut left = rows as u64;
+        let parts = self.part_rows();
+        for (d, p) in self.dispatches.iter_mut().zip(parts) {
+            let here = left.min(p as u64);
+            d.flops = here * per;
+            left -= here;
         }
     }
+
+    /// Rows of each dispatch, in order.
+    fn part_rows(&self) -> Vec<usize> {
+        let per = self.rows_per_part;
+        (0..self.dispatches.len())
+            .map(|j| per.min(self.spec.m - j * per))
+            .collect()
+    }
+
     pub fn variant(&self) -> GemmVariant {
         self.variant
     }
     pub fn record(&self, rec: &mut Recorder) {
-        if let Some((rows, at)) = &self.rows_from {
-            // GemmParams' first field is M.
-            rec.copy_bytes(rows, *at, &self.params[0], 0, 4);
+        for d in &self.from_device {
+            rec.copy_bytes(&d.source, d.at, &self.params[d.part], d.field, 4);
         }
         for d in &self.dispatches {
             rec.dispatch(d);

@@ -1,8 +1,10 @@
 //! The backward of a set-abstraction layer's edge stage (the first Linear
 //! split into a per-source GEMM and the position part, `model::sa`):
 //! gradients to the per-source product (scattered over the edges that share
-//! a source) and to W_pos (`shaders/sa_edges_backward.wgsl`). The source
-//! GEMM's own backward is a `LinearBackward`.
+//! a source) and to W_pos (`shaders/sa_edges_backward.wgsl`), over the packed
+//! edges (centre r owns rows `offsets[r] .. offsets[r + 1]`,
+//! `ops::sa::packed::edge_offsets`). The source GEMM's own backward is a
+//! `LinearBackward`.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -10,6 +12,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{groups_for, uniform, Access, Dispatch, Gpu, GpuTensor, Recorder, SharedBindings};
 
 const SRC: &str = include_str!("../../../shaders/sa_edges_backward.wgsl");
+const ROWS: &str = include_str!("../../../shaders/sa_packed_rows.wgsl");
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -43,7 +46,9 @@ pub struct EdgeTensors<'a> {
     /// [B·k, 4] centres.
     pub centres: &'a GpuTensor<f32>,
     pub nbr: &'a GpuTensor<u32>,
-    /// [chunk edges, C] gradient of the first Linear's output.
+    /// [batch·k + 1]: where each centre's packed rows start, then their count.
+    pub offsets: &'a GpuTensor<u32>,
+    /// [batch·k·S, C] gradient of the first Linear's output (the packed rows first).
     pub dpre: &'a GpuTensor<f32>,
     /// [B·n, C] accumulated gradient of the per-source product.
     pub dsrc: &'a GpuTensor<f32>,
@@ -65,6 +70,7 @@ impl EdgeBackward {
             && t.centres.len() >= total * s.k * 4
             && t.nbr.len() >= s.nbr_offset + total * s.k * s.slots
             && t.dpre.len() == edges * s.width
+            && t.offsets.len() > s.batch * s.k
             && t.dsrc.len() >= total * s.n * s.width
             && t.dwpos.len() == 3 * s.width
             && edges > 0;
@@ -73,10 +79,11 @@ impl EdgeBackward {
                 "edge backward",
                 format!("{s:?}"),
                 format!(
-                    "pos {}, centres {}, nbr {}, dpre {}, dsrc {}, dwpos {}",
+                    "pos {}, centres {}, nbr {}, offsets {}, dpre {}, dsrc {}, dwpos {}",
                     t.pos.len(),
                     t.centres.len(),
                     t.nbr.len(),
+                    t.offsets.len(),
                     t.dpre.len(),
                     t.dsrc.len(),
                     t.dwpos.len()
@@ -97,7 +104,7 @@ impl EdgeBackward {
                 _pad: 0,
             },
         );
-        const ACCESS: [Access; 7] = [
+        const ACCESS: [Access; 8] = [
             Access::Read,
             Access::Read,
             Access::Read,
@@ -105,6 +112,7 @@ impl EdgeBackward {
             Access::ReadWrite,
             Access::ReadWrite,
             Access::Uniform,
+            Access::Read,
         ];
         let buffers = [
             t.pos.buffer(),
@@ -114,9 +122,10 @@ impl EdgeBackward {
             t.dsrc.buffer(),
             t.dwpos.buffer(),
             &params,
+            t.offsets.buffer(),
         ];
         let entries = SharedBindings {
-            sources: &[SRC],
+            sources: &[ROWS, SRC],
             access: &ACCESS,
             host_for: host::host_for,
             buffers: &buffers,
@@ -151,7 +160,6 @@ mod host {
     use crate::gpu::host::{no_host_kernel, HostFn};
     use crate::gpu::HostCall;
     use crate::ops::host_util::{chunk_sums, chunking, PAR_MIN};
-    use crate::ops::sa::EMPTY;
 
     pub(super) fn host_for(entry: &str) -> HostFn {
         match entry {
@@ -161,20 +169,46 @@ mod host {
         }
     }
 
-    /// dsrc[b·n + j, c] += dpre[e, c] over the real edges (zeros skipped, as the WGSL).
+    /// The packed rows `rows` (clamped to the real ones) with their local
+    /// centre r and slot s, walking the centres from the one holding the first.
+    fn edges_of(
+        offsets: &[u32],
+        centres: usize,
+        rows: std::ops::Range<usize>,
+    ) -> impl Iterator<Item = (usize, usize, usize)> + '_ {
+        let end = rows.end.min(offsets[centres] as usize);
+        let start = rows.start.min(end);
+        let mut r = offsets[..centres]
+            .partition_point(|&o| o as usize <= start)
+            .saturating_sub(1);
+        (start..end).map(move |e| {
+            while offsets[r + 1] as usize <= e {
+                r += 1;
+            }
+            (e, r, e - offsets[r] as usize)
+        })
+    }
+
+    /// dsrc[b·n + j, c] += dpre[e, c] over the packed edges (zeros skipped, as the WGSL).
     fn scatter(call: &HostCall<'_>) {
         let p: EdgeBackParams = call.params(6);
-        let (n, w, batch) = (p.n as usize, p.width as usize, p.batch as usize);
-        let per_ex = p.k as usize * p.slots as usize;
-        let (first, off) = (p.first as usize, p.nbr_offset as usize);
-        if per_ex == 0 || w == 0 || batch == 0 {
+        let (n, k, w, batch) = (
+            p.n as usize,
+            p.k as usize,
+            p.width as usize,
+            p.batch as usize,
+        );
+        let (slots, first, off) = (p.slots as usize, p.first as usize, p.nbr_offset as usize);
+        if k == 0 || w == 0 || batch == 0 {
             return;
         }
         let nbr = call.input::<u32>(2);
         let dpre = call.input::<f32>(3);
+        let offsets = call.input::<u32>(7);
         let dsrc = call.shared::<f32>(4);
+        let edges = (offsets[batch * k] as usize).min(dpre.len() / w);
         // Channel blocks (≥ 16 wide) when there are fewer examples than threads.
-        let small = batch * per_ex * w < PAR_MIN;
+        let small = edges * w < PAR_MIN;
         let blocks = if small {
             1
         } else {
@@ -189,15 +223,16 @@ mod host {
             let (local, c0) = (t / blocks, (t % blocks) * cb);
             let cw = cb.min(w - c0);
             let b = first + local;
-            let lists = &nbr[off + b * per_ex..][..per_ex];
-            for (slot, &j) in lists.iter().enumerate() {
-                if j == EMPTY || j as usize >= n {
+            let rows = offsets[local * k] as usize..offsets[(local + 1) * k] as usize;
+            for (e, r, s) in edges_of(offsets, batch * k, rows.start..rows.end.min(edges)) {
+                let j = nbr[off + (first * k + r) * slots + s] as usize;
+                if j >= n {
                     continue;
                 }
-                let g = &dpre[(local * per_ex + slot) * w + c0..][..cw];
+                let g = &dpre[e * w + c0..][..cw];
                 // SAFETY: task (example b, channels c0..c0 + cw) alone touches these
                 // elements: rows b·n + j with j < n belong to example b.
-                let d = unsafe { dsrc.slice((b * n + j as usize) * w + c0, cw) };
+                let d = unsafe { dsrc.slice((b * n + j) * w + c0, cw) };
                 for (d, &g) in d.iter_mut().zip(g) {
                     *d = if g != 0.0 { *d + g } else { *d };
                 }
@@ -211,26 +246,26 @@ mod host {
         }
     }
 
-    /// dW_pos[a, c] += Σ_e (pos_j − pos_i)_a · dpre[e, c] over the real edges.
+    /// dW_pos[a, c] += Σ_e (pos_j − pos_i)_a · dpre[e, c] over the packed edges.
     fn pos_grad(call: &HostCall<'_>) {
         let p: EdgeBackParams = call.params(6);
-        let (n, k, w, slots) = (
+        let (n, k, w, batch) = (
             p.n as usize,
             p.k as usize,
             p.width as usize,
-            p.slots as usize,
+            p.batch as usize,
         );
-        let per_ex = k * slots;
-        let (first, off) = (p.first as usize, p.nbr_offset as usize);
-        let edges = p.batch as usize * per_ex;
-        if w == 0 || per_ex == 0 {
+        let (slots, first, off) = (p.slots as usize, p.first as usize, p.nbr_offset as usize);
+        if w == 0 || k == 0 || batch == 0 {
             return;
         }
         let pos = call.input::<[f32; 4]>(0);
         let centres = call.input::<[f32; 4]>(1);
         let nbr = call.input::<u32>(2);
         let dpre = call.input::<f32>(3);
+        let offsets = call.input::<u32>(7);
         let dwpos = &mut call.output::<f32>(5)[..3 * w];
+        let edges = (offsets[batch * k] as usize).min(dpre.len() / w);
         let (per, chunks) = chunking(edges, 3 * w);
         chunk_sums(
             chunks,
@@ -238,13 +273,15 @@ mod host {
             |ck, part| {
                 let (px, rest) = part.split_at_mut(w);
                 let (py, pz) = rest.split_at_mut(w);
-                for e in ck * per..((ck + 1) * per).min(edges) {
-                    let (b, slot) = (first + e / per_ex, e % per_ex);
-                    let j = nbr[off + b * per_ex + slot];
-                    if j == EMPTY || j as usize >= n {
+                let rows = ck * per..((ck + 1) * per).min(edges);
+                for (e, r, s) in edges_of(offsets, batch * k, rows) {
+                    let centre = first * k + r;
+                    let j = nbr[off + centre * slots + s] as usize;
+                    if j >= n {
                         continue;
                     }
-                    let (sp, cp) = (pos[b * n + j as usize], centres[b * k + slot / slots]);
+                    let b = first + r / k;
+                    let (sp, cp) = (pos[b * n + j], centres[centre]);
                     let (dx, dy, dz) = (sp[0] - cp[0], sp[1] - cp[1], sp[2] - cp[2]);
                     let row = &dpre[e * w..][..w];
                     for (((x, y), z), &g) in
@@ -267,27 +304,26 @@ mod host {
 
 pub mod cpu {
     use super::EdgeShape;
-    use crate::ops::sa::EMPTY;
 
-    /// (dsrc [total·n, C], dwpos [3, C]) in f64; `pos`, `centres` as [·, 4].
+    /// (dsrc [total·n, C], dwpos [3, C]) in f64 over the packed edges of dpre
+    /// (centre r = local·k + i owns rows offsets[r] .. offsets[r + 1], slot
+    /// s = row − offsets[r]); `pos`, `centres` as [·, 4].
     pub fn edge_backward(
         s: &EdgeShape,
         pos: &[f64],
         centres: &[f64],
         nbr: &[u32],
+        offsets: &[u32],
         dpre: &[f64],
     ) -> (Vec<f64>, Vec<f64>) {
         let total = s.first + s.batch;
         let (mut dsrc, mut dwpos) = (vec![0.0; total * s.n * s.width], vec![0.0; 3 * s.width]);
-        for local in 0..s.batch {
-            let b = s.first + local;
-            for slot in 0..s.k * s.slots {
-                let j = nbr[s.nbr_offset + b * s.k * s.slots + slot];
-                if j == EMPTY {
-                    continue;
-                }
-                let (src, centre) = (b * s.n + j as usize, b * s.k + slot / s.slots);
-                let e = local * s.k * s.slots + slot;
+        for r in 0..s.batch * s.k {
+            let (b, centre) = (s.first + r / s.k, s.first * s.k + r);
+            for e in offsets[r] as usize..offsets[r + 1] as usize {
+                let slot = e - offsets[r] as usize;
+                let j = nbr[s.nbr_offset + centre * s.slots + slot] as usize;
+                let src = b * s.n + j;
                 for c in 0..s.width {
                     let g = dpre[e * s.width + c];
                     dsrc[src * s.width + c] += g;
@@ -312,7 +348,7 @@ mod wgsl_layout {
         assert_mirrors_wgsl!(
             EdgeBackParams,
             "EdgeBackParams",
-            &[SRC],
+            &[ROWS, SRC],
             [n, k, batch, width, slots, first, nbr_offset]
         );
     }

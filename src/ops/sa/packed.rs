@@ -16,9 +16,9 @@ use crate::error::{Error, Result};
 use crate::gpu::gemm::Activation;
 use crate::gpu::{groups_for, Access, Dispatch, Gpu, GpuTensor, KernelDesc};
 
-const OFFSETS: &str = include_str!("../../../shaders/sa_offsets.wgsl");
-const EDGES: &str = include_str!("../../../shaders/sa_edges_packed.wgsl");
-const POOL: &str = include_str!("../../../shaders/sa_pool_packed.wgsl");
+pub(super) const OFFSETS: &str = include_str!("../../../shaders/sa_offsets.wgsl");
+pub(super) const EDGES: &str = include_str!("../../../shaders/sa_edges_packed.wgsl");
+pub(super) const POOL: &str = include_str!("../../../shaders/sa_pool_packed.wgsl");
 
 /// A layer's neighbour counts: its block of the sampling's count tensor.
 #[derive(Clone, Copy)]
@@ -45,18 +45,55 @@ impl Counts<'_> {
     }
 }
 
-/// `offsets` [examples·k + 1]: where each centre's edges start, then the total.
+/// The layout edge_offsets writes for a chunk whose per-edge GEMMs cut their
+/// rows into dispatches of `part_rows` (`Gemm::rows_per_dispatch`):
+/// `[start of each centre (examples·k), E, rows of part 0, part 1, …]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct OffsetsLayout {
+    pub centres: usize,
+    pub parts: usize,
+    pub part_rows: usize,
+}
+
+impl OffsetsLayout {
+    pub fn new(c: EdgeChunk, part_rows: usize) -> Self {
+        let part_rows = part_rows.max(1);
+        OffsetsLayout {
+            centres: c.examples * c.k,
+            parts: (c.examples * c.k * c.slots).div_ceil(part_rows),
+            part_rows,
+        }
+    }
+    /// Elements of the offsets tensor.
+    pub fn len(&self) -> usize {
+        self.centres + 1 + self.parts
+    }
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+    /// Where the edge count E is.
+    pub fn edges_at(&self) -> usize {
+        self.centres
+    }
+    /// Where part 0's row count is (part j's follows at + j): a GEMM's `rows_from`.
+    pub fn parts_at(&self) -> usize {
+        self.centres + 1
+    }
+}
+
+/// `offsets` (`layout`): where each centre's edges start, the total, its parts.
 pub fn edge_offsets(
     gpu: &Gpu,
     counts: Counts,
     c: EdgeChunk,
+    layout: OffsetsLayout,
     offsets: &GpuTensor<u32>,
 ) -> Result<Dispatch> {
     counts.check(c, "edge_offsets")?;
-    if offsets.len() < c.examples * c.k + 1 {
+    if offsets.len() < layout.len() || layout != OffsetsLayout::new(c, layout.part_rows) {
         return Err(Error::shape(
             "edge_offsets output",
-            format!("at least {} u32", c.examples * c.k + 1),
+            format!("at least {} u32 ({layout:?} of {c:?})", layout.len()),
             format!("{}", offsets.len()),
         ));
     }
@@ -66,7 +103,7 @@ pub fn edge_offsets(
         &[Access::Uniform, Access::Read, Access::ReadWrite],
         super::packed_host::edge_offsets,
     ))?;
-    let params = sa_params(gpu, c, 4, 0, counts.offset);
+    let params = sa_params(gpu, c, 4, 0, counts.offset, layout.part_rows);
     kernel.dispatch(
         gpu,
         "sa edge_offsets",
@@ -150,7 +187,7 @@ pub fn edge_hidden_packed(
         ],
         super::packed_host::edge_hidden_packed,
     ))?;
-    let params = sa_params(gpu, c, width, act, counts.offset);
+    let params = sa_params(gpu, c, width, act, counts.offset, 0);
     kernel.dispatch(
         gpu,
         "sa edge_hidden",
@@ -213,7 +250,7 @@ pub fn max_pool_packed(
         ],
         super::packed_host::max_pool_packed,
     ))?;
-    let params = sa_params(gpu, c, width, 0, counts.offset);
+    let params = sa_params(gpu, c, width, 0, counts.offset, 0);
     kernel.dispatch(
         gpu,
         "sa max_pool",
@@ -230,7 +267,7 @@ pub fn max_pool_packed(
 
 /// The CPU twins of the packed kernels (f64 where they compute).
 pub mod cpu {
-    use super::EdgeChunk;
+    use super::{EdgeChunk, OffsetsLayout};
     use crate::gpu::gemm::cpu::activate;
     use crate::gpu::gemm::Activation;
 
@@ -243,12 +280,24 @@ pub mod cpu {
             .collect()
     }
 
-    /// [examples·k + 1]: the exclusive prefix sums of the counts, then the total.
-    pub fn edge_offsets(count: &[u32], count_offset: usize, c: EdgeChunk) -> Vec<u32> {
+    /// `layout`: the exclusive prefix sums of the counts, the total E, then E
+    /// cut into parts of `part_rows`.
+    pub fn edge_offsets(
+        count: &[u32],
+        count_offset: usize,
+        c: EdgeChunk,
+        layout: OffsetsLayout,
+    ) -> Vec<u32> {
         let mut out = vec![0u32];
         for v in counts(count, count_offset, c) {
             out.push(out.last().unwrap() + v as u32);
         }
+        let edges = *out.last().unwrap() as usize;
+        out.extend((0..layout.parts).map(|j| {
+            edges
+                .saturating_sub(j * layout.part_rows)
+                .min(layout.part_rows) as u32
+        }));
         out
     }
 
@@ -307,35 +356,5 @@ pub mod cpu {
             row += edges;
         }
         out
-    }
-}
-
-/// The `Params` block the packed kernels share with the padded ones.
-#[cfg(test)]
-mod wgsl_layout {
-    use super::super::SaParams;
-    use super::*;
-    use crate::gpu::layout::assert_mirrors_wgsl;
-
-    #[test]
-    fn structs_mirror_the_wgsl() {
-        for sources in [[COMMON, OFFSETS], [COMMON, EDGES], [COMMON, POOL]] {
-            assert_mirrors_wgsl!(
-                SaParams,
-                "Params",
-                &sources,
-                [
-                    n,
-                    k,
-                    batch,
-                    width,
-                    slots,
-                    first,
-                    nbr_offset,
-                    act,
-                    count_offset
-                ]
-            );
-        }
     }
 }

@@ -4,9 +4,47 @@
 
 use rayon::prelude::*;
 
-use super::host::{covered, edge_row, PARALLEL_FROM};
 use super::SaParams;
 use crate::gpu::HostCall;
+
+/// Below this many output floats a call runs on the calling thread.
+const PARALLEL_FROM: usize = 1 << 15;
+
+/// Channels the grid covers in row `r` of an example: the kernels run one
+/// invocation per vec4, `groups·64` of them per example.
+#[inline]
+fn covered(row: usize, w4: usize, per_example: usize) -> usize {
+    4 * per_example.saturating_sub(row * w4).min(w4)
+}
+
+/// One edge's row: act(src_part row + d · W_pos), `act` as the WGSL's.
+#[inline]
+fn edge_row(act: u32, s: &[f32], d: [f32; 3], w: [&[f32]; 3], out: &mut [f32]) {
+    let [dx, dy, dz] = d;
+    // Equal lengths up front, so the loops below need no bounds checks.
+    let len = out.len();
+    let (s, wx, wy, wz) = (&s[..len], &w[0][..len], &w[1][..len], &w[2][..len]);
+    // One loop per activation, so each vectorises.
+    match act {
+        1 => {
+            for o in 0..out.len() {
+                let v = s[o] + (dx * wx[o] + dy * wy[o] + dz * wz[o]);
+                out[o] = if v > 0.0 { v } else { v * 0.01 };
+            }
+        }
+        2 => {
+            for o in 0..out.len() {
+                out[o] = s[o] + (dx * wx[o] + dy * wy[o] + dz * wz[o]);
+            }
+        }
+        _ => {
+            for o in 0..out.len() {
+                let v = s[o] + (dx * wx[o] + dy * wy[o] + dz * wz[o]);
+                out[o] = if v > 0.0 { v } else { 0.0 };
+            }
+        }
+    }
+}
 
 pub(super) fn edge_offsets(call: &HostCall<'_>) {
     let p: SaParams = call.params(0);
@@ -20,6 +58,11 @@ pub(super) fn edge_offsets(call: &HostCall<'_>) {
         run += count[base + c].min(p.slots);
     }
     offsets[total] = run;
+    let part = p.part_rows.max(1);
+    let parts = (total as u32 * p.slots).div_ceil(part) as usize;
+    for (j, slot) in offsets.iter_mut().skip(total + 1).take(parts).enumerate() {
+        *slot = run.saturating_sub(j as u32 * part).min(part);
+    }
 }
 
 pub(super) fn edge_hidden_packed(call: &HostCall<'_>) {
