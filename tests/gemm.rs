@@ -661,7 +661,7 @@ fn a_device_row_count_limits_the_rows_computed() {
                 &gc,
             )
             .unwrap()
-            .rows_from(&rows, 1)
+            .rows_from(&rows, 1, Gemm::rows_per_dispatch(gpu))
             .unwrap();
             let mut full = vec![0.0f32; nc];
             cpu::gemm(&spec, &a, &b, Some(&bias), &mut full);
@@ -683,11 +683,34 @@ fn a_device_row_count_limits_the_rows_computed() {
         let t = |n: usize| gpu.zeros::<f32>("t", &[n]);
         let rows = gpu.zeros::<u32>("rows", &[1]);
         let small = Gemm::new(gpu, spec, &t(32), &t(16), None, &t(32)).unwrap();
-        assert!(small.rows_from(&rows, 1).is_err());
-        let tall = GemmSpec::new(Gemm::rows_per_dispatch(gpu) + 1, 1, 4);
+        assert!(small.rows_from(&rows, 1, 8).is_err());
+        let tall = GemmSpec::new(Gemm::rows_per_dispatch(gpu) + 37, 1, 4);
         let (na, _, _, nc) = tall.spans();
-        let gemm = Gemm::new(gpu, tall, &t(na), &t(4), None, &t(nc)).unwrap();
-        assert!(gemm.rows_from(&rows, 0).is_err());
+        let (ga, gb, gc) = (t(na), t(4), t(nc));
+        let gemm = Gemm::new(gpu, tall, &ga, &gb, None, &gc).unwrap();
+        assert!(gemm
+            .rows_from(&rows, 0, Gemm::rows_per_dispatch(gpu))
+            .is_err());
+        // Two dispatches, each reading its own rows: all of the first part's, 20 of the second's.
+        let part = Gemm::rows_per_dispatch(gpu);
+        let two = gpu.tensor("parts", &[2], &[part as u32, 20]).unwrap();
+        let gemm = Gemm::new(gpu, tall, &ga, &gb, None, &gc).unwrap();
+        assert!(
+            gemm.rows_from(&two, 0, part - 1).is_err(),
+            "a part size that is not the product's"
+        );
+        let gemm = Gemm::new(gpu, tall, &ga, &gb, None, &gc).unwrap();
+        let gemm = gemm.rows_from(&two, 0, part).unwrap();
+        gpu.write(&ga, &vec![1.0f32; na]).unwrap();
+        gpu.write(&gb, &[1.0f32, 2.0, 3.0, 4.0]).unwrap();
+        gpu.write(&gc, &vec![UNTOUCHED; nc]).unwrap();
+        let mut rec = Recorder::new(gpu, "two parts");
+        gemm.record(&mut rec);
+        rec.run().unwrap();
+        let got = gpu.read(&gc).unwrap();
+        let written = |r: usize| got[r * 4..r * 4 + 4] == [1.0, 2.0, 3.0, 4.0];
+        assert!(written(0) && written(part - 1) && written(part) && written(part + 19));
+        assert!(got[(part + 20) * 4..].iter().all(|&v| v == UNTOUCHED));
         let depth = Gemm::new(gpu, spec, &t(32), &t(16), None, &t(32)).unwrap();
         assert!(depth.depth_from(&rows, 1).is_err());
     });

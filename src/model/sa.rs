@@ -305,15 +305,10 @@ impl SaLayer {
                 format!("{}, {} and {} floats", x.len(), pos.len(), g.centres.len()),
             ));
         }
-        // Examples per edge chunk: the widest per-edge buffer must fit one
-        // binding, and a chunk's edges one GEMM dispatch (their row count is a
-        // device value, which only a single dispatch can take).
+        // Examples per edge chunk: the widest per-edge buffer must fit one binding.
         let limit = max_edge_bytes.unwrap_or(gpu.limits().max_storage_buffer_binding_size);
         let per_example = (k * s * h1.max(h2).max(c_out) * 4) as u64;
-        let by_rows = Gemm::rows_per_dispatch(gpu) / (k * s).max(1);
-        let chunk = ((limit / per_example.max(1)) as usize)
-            .min(by_rows)
-            .clamp(1, batch);
+        let chunk = ((limit / per_example.max(1)) as usize).clamp(1, batch);
         let (bn, be) = (batch * n, chunk * k * s);
         let features = gpu.zeros::<f32>("sa features", &[batch, k, c_out]);
 
@@ -401,7 +396,7 @@ impl SaLayer {
                     Some(&b2),
                     &e2,
                 )?
-                .rows_from(&offsets, layout.parts_at())?,
+                .rows_from(&offsets, layout.parts_at(), layout.part_rows)?,
             ));
             steps.push(Step::Gemm(
                 Gemm::new(
@@ -414,7 +409,7 @@ impl SaLayer {
                     Some(&b3),
                     &e3,
                 )?
-                .rows_from(&offsets, layout.parts_at())?,
+                .rows_from(&offsets, layout.parts_at(), layout.part_rows)?,
             ));
             steps.push(Step::Dispatch(max_pool_packed(
                 gpu, &e3, counts, &offsets, chunk_of, c_out, &features,
@@ -434,9 +429,6 @@ impl SaLayer {
         })
     }
 
-    /// The per-source GEMM, then per chunk of examples edge_offsets,
-    /// edge_hidden, the two per-edge GEMMs (each after a 4-byte copy of its
-    /// row count) and max_pool: 6 dispatches when one chunk holds the batch.
     /// The edges of the step last run, read back from the device; the
     /// per-edge GEMMs count their FLOPs at those edges from then on (they are
     /// sized, and first counted, at every slot). Benchmarks call it after a
@@ -458,6 +450,9 @@ impl SaLayer {
         })
     }
 
+    /// The per-source GEMM, then per chunk of examples edge_offsets,
+    /// edge_hidden, the two per-edge GEMMs (each after a 4-byte copy of its
+    /// row count) and max_pool: 6 dispatches when one chunk holds the batch.
     pub fn record(&self, rec: &mut Recorder) {
         for step in &self.steps {
             match step {

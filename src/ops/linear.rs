@@ -72,16 +72,16 @@ impl LinearBackward {
     /// Makes M — the rows of X and dY — a device value (element `count_at`
     /// of `t`, at most the M built with): dW and db sum over that many rows
     /// (`Gemm::depth_from`) and dX computes them, its dispatches reading their
-    /// rows from `parts_at` on (`Gemm::rows_from`; the packed SA edges'
-    /// `OffsetsLayout`).
+    /// rows from `parts.0` on, cut into parts of `parts.1` rows
+    /// (`Gemm::rows_from`; the packed SA edges' `OffsetsLayout`).
     pub fn rows_from(
         mut self,
         t: &GpuTensor<u32>,
         count_at: usize,
-        parts_at: usize,
+        parts: (usize, usize),
     ) -> Result<Self> {
         if let Some(g) = self.dx.take() {
-            self.dx = Some(g.rows_from(t, parts_at)?);
+            self.dx = Some(g.rows_from(t, parts.0, parts.1)?);
         }
         self.dw = self.dw.depth_from(t, count_at)?;
         if let Some(g) = self.db.take() {

@@ -581,7 +581,10 @@ fn forward_ops(
     if !plain {
         forward.push(Op::Bn(0));
     }
-    let parts_at = s.offsets_layout(gpu).parts_at();
+    let (parts_at, part_rows) = {
+        let layout = s.offsets_layout(gpu);
+        (layout.parts_at(), layout.part_rows)
+    };
     forward.extend([
         Op::Act(ActivationForward::new(gpu, hidden, &act.y1, &act.r1)?),
         Op::Gemm(
@@ -593,7 +596,7 @@ fn forward_ops(
                 Some(&p[at("b2")]),
                 &act.pre2,
             )?
-            .rows_from(&act.offsets, parts_at)?,
+            .rows_from(&act.offsets, parts_at, part_rows)?,
         ),
     ]);
     if !plain {
@@ -610,7 +613,7 @@ fn forward_ops(
                 Some(&p[at("b3")]),
                 &act.pre3,
             )?
-            .rows_from(&act.offsets, parts_at)?,
+            .rows_from(&act.offsets, parts_at, part_rows)?,
         ),
     ]);
     if plain {
@@ -717,7 +720,11 @@ fn backward_steps(
             true,
         )?
         // Over the packed edges: E rows of X and dY.
-        .rows_from(&act.offsets, layout.edges_at(), layout.parts_at())
+        .rows_from(
+            &act.offsets,
+            layout.edges_at(),
+            (layout.parts_at(), layout.part_rows),
+        )
     };
     let lin1 = lin1_backward(gpu, s, g, act, grad, w)?;
     let mut backward = vec![Backward::Pool];

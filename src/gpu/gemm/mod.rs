@@ -494,9 +494,25 @@ impl Gemm {
     /// ranges; each reads the rows of its own range, at most its size), so the
     /// product runs over that many rows (at most `spec.m`, which sizes the
     /// grid and the checks). The packed SA edges use it: their count depends
-    /// on the cloud (`ops::sa::packed::OffsetsLayout`).
-    pub fn rows_from(mut self, rows: &GpuTensor<u32>, index: usize) -> Result<Self> {
+    /// on the cloud (`ops::sa::packed::OffsetsLayout`). `part_rows` is the
+    /// size the caller cut the counts by, which must be this product's
+    /// (`rows_per_dispatch`) when it has several dispatches.
+    pub fn rows_from(
+        mut self,
+        rows: &GpuTensor<u32>,
+        index: usize,
+        part_rows: usize,
+    ) -> Result<Self> {
         let parts = self.dispatches.len();
+        if parts > 1 && part_rows != self.rows_per_part {
+            return Err(Error::invalid(
+                "GEMM device row count",
+                format!(
+                    "counts cut into parts of {part_rows} rows; this product's dispatches hold {}",
+                    self.rows_per_part
+                ),
+            ));
+        }
         if index + parts > rows.len() {
             return Err(Error::invalid(
                 "GEMM device row count",
