@@ -25,18 +25,28 @@ fn loaded(
     MpiFormerTrain,
 ) {
     let w = f.weights();
+    let model = model_with(gpu, f, &w);
+    (w, model)
+}
+
+/// A training model of weights `w` holding the fixture's batch and upstream gradient C.
+fn model_with(
+    gpu: &avoid_everything::gpu::Gpu,
+    f: &Fixture,
+    w: &avoid_everything::model::weights::MpiFormerWeights,
+) -> MpiFormerTrain {
     let (shape, cloud) = f.f32("point_cloud");
     let (_, labels) = f.f32("point_cloud_labels");
     let (_, q) = f.f32("q");
     let (batch, n) = (shape[0], shape[1]);
-    let model = MpiFormerTrain::new(gpu, &w, batch, 0.0).unwrap();
+    let model = MpiFormerTrain::new(gpu, w, batch, 0.0).unwrap();
     let cloud4: Vec<f32> = (0..batch * n)
         .flat_map(|i| [cloud[3 * i], cloud[3 * i + 1], cloud[3 * i + 2], labels[i]])
         .collect();
     gpu.write(&model.cloud, &cloud4).unwrap();
     gpu.write(&model.q, &q).unwrap();
     gpu.write(&model.ddelta, &f.f32("train.C").1).unwrap();
-    (w, model)
+    model
 }
 
 #[test]
@@ -196,16 +206,7 @@ fn both_devices_agree_at_pytorchs_step_1_weights() {
                 t.data = f.f32(&key).1;
             }
         }
-        let (shape, cloud) = f.f32("point_cloud");
-        let (_, labels) = f.f32("point_cloud_labels");
-        let (batch, n) = (shape[0], shape[1]);
-        let model = MpiFormerTrain::new(gpu, &w, batch, 0.0).unwrap();
-        let cloud4: Vec<f32> = (0..batch * n)
-            .flat_map(|i| [cloud[3 * i], cloud[3 * i + 1], cloud[3 * i + 2], labels[i]])
-            .collect();
-        gpu.write(&model.cloud, &cloud4).unwrap();
-        gpu.write(&model.q, &f.f32("q").1).unwrap();
-        gpu.write(&model.ddelta, &f.f32("train.C").1).unwrap();
+        let model = model_with(gpu, &f, &w);
         model.zero_grads(gpu).unwrap();
         let mut rec = Recorder::new(gpu, "train step");
         model.record_forward(&mut rec);

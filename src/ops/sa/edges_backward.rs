@@ -189,16 +189,16 @@ mod host {
         })
     }
 
+    /// (n, k, width, batch, slots, first, nbr_offset) as indices.
+    fn dims(p: &EdgeBackParams) -> (usize, usize, usize, usize, usize, usize, usize) {
+        let u = |v: u32| v as usize;
+        let (n, k, w, batch) = (u(p.n), u(p.k), u(p.width), u(p.batch));
+        (n, k, w, batch, u(p.slots), u(p.first), u(p.nbr_offset))
+    }
+
     /// dsrc[b·n + j, c] += dpre[e, c] over the packed edges (zeros skipped, as the WGSL).
     fn scatter(call: &HostCall<'_>) {
-        let p: EdgeBackParams = call.params(6);
-        let (n, k, w, batch) = (
-            p.n as usize,
-            p.k as usize,
-            p.width as usize,
-            p.batch as usize,
-        );
-        let (slots, first, off) = (p.slots as usize, p.first as usize, p.nbr_offset as usize);
+        let (n, k, w, batch, slots, first, off) = dims(&call.params(6));
         if k == 0 || w == 0 || batch == 0 {
             return;
         }
@@ -248,14 +248,7 @@ mod host {
 
     /// dW_pos[a, c] += Σ_e (pos_j − pos_i)_a · dpre[e, c] over the packed edges.
     fn pos_grad(call: &HostCall<'_>) {
-        let p: EdgeBackParams = call.params(6);
-        let (n, k, w, batch) = (
-            p.n as usize,
-            p.k as usize,
-            p.width as usize,
-            p.batch as usize,
-        );
-        let (slots, first, off) = (p.slots as usize, p.first as usize, p.nbr_offset as usize);
+        let (n, k, w, batch, slots, first, off) = dims(&call.params(6));
         if w == 0 || k == 0 || batch == 0 {
             return;
         }
