@@ -186,7 +186,7 @@ pub struct SaLayerTrain {
     pool: MaxPoolTrain,
     forward: Vec<Op>,
     backward: Vec<Backward>,
-    /// [B·k + 1]: where each centre's packed edges start, then E.
+    /// Where each centre's packed edges start, E, its parts (`OffsetsLayout`).
     offsets: GpuTensor<u32>,
     /// [1]: E, copied out of `offsets` each step.
     edge_count: GpuTensor<u32>,
@@ -236,10 +236,11 @@ impl SaLayerTrain {
             match op {
                 Op::Dispatch(d) => rec.dispatch(d),
                 Op::CountEdges => {
-                    let rows = self.shape.pooled_rows() as u64;
+                    // E sits after the centres' starts (`OffsetsLayout::edges_at`).
+                    let at = self.shape.pooled_rows() as u64;
                     rec.copy_bytes(
                         self.offsets.buffer(),
-                        4 * rows,
+                        4 * at,
                         self.edge_count.buffer(),
                         0,
                         4,
@@ -353,7 +354,7 @@ struct Activations {
     out: GpuTensor<f32>,
     /// The max's winning edge per output element.
     arg: GpuTensor<u32>,
-    /// [B·k + 1]: where each centre's packed edges start, then E.
+    /// Where each centre's packed edges start, E, its parts (`OffsetsLayout`).
     offsets: GpuTensor<u32>,
     /// [1]: E (the BatchNorms' one centre's count).
     edge_count: GpuTensor<u32>,
