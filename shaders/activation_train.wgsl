@@ -6,13 +6,19 @@
 // activation_backward: dX = dY ⊙ act′(X) elementwise, X the pre-activation.
 // act: 1 ReLU (1 where x > 0), 2 GELU, exact erf form: Φ(x) + x·φ(x),
 //   3 LeakyReLU(0.01). With accumulate = 1 the result is added to dX.
+// row_width > 0: only the first `rows` rows of that width (a count the step
+//   computed on the device: the packed SA edges) are touched.
 // Bindings: 0 x f32 [N] · 1 dy f32 [N] · 2 dx (or y) f32 [N] · 3 p ActParams
 
 struct ActParams {
     n: u32,
     act: u32,
     accumulate: u32,
-    _pad: u32,
+    row_width: u32,
+    rows: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<storage, read> x: array<f32>;
@@ -21,6 +27,14 @@ struct ActParams {
 @group(0) @binding(3) var<uniform> p: ActParams;
 
 // erf_approx comes from erf.wgsl (prepended by the host).
+
+// Elements the pass covers (the host's `extent`).
+fn extent() -> u32 {
+    if (p.row_width == 0u) {
+        return p.n;
+    }
+    return min(p.rows, p.n / p.row_width) * p.row_width;
+}
 
 fn derivative(v: f32) -> f32 {
     if (p.act == 1u) {
@@ -47,7 +61,7 @@ fn activate(v: f32) -> f32 {
 @compute @workgroup_size(256)
 fn activation_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = gid.x + gid.y * nwg.x * 256u;
-    if (i >= p.n) {
+    if (i >= extent()) {
         return;
     }
     dx[i] = activate(x[i]);
@@ -56,7 +70,7 @@ fn activation_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(nu
 @compute @workgroup_size(256)
 fn activation_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = gid.x + gid.y * nwg.x * 256u;
-    if (i >= p.n) {
+    if (i >= extent()) {
         return;
     }
     let g = dy[i] * derivative(x[i]);

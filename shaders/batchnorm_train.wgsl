@@ -2,9 +2,10 @@
 // a set-abstraction layer, and its backward (spec-models §1.2.2: statistics
 // over all edges of the mini-batch, as PyG's BatchNorm).
 //
-// Rows are edges e = r·S + s of x [R·S, C]; row e is real when s < count[r]
-// (empty slots repeat slot 0: they are normalised like it but take no part
-// in the statistics and receive no gradient). N = the number of real rows.
+// Rows are edges e = r·S + s of x [R·S, C]; row e is real when s < count[r].
+// Only real rows are read or written: the others (padding, or the unused tail
+// of the packed edges, R = 1 with E = count[0] real rows) keep what they held.
+// N = the number of real rows.
 // bn_stats: one workgroup per channel c: mean and biased variance over the
 //   real rows → stats[c] = (mean, 1/√(var + eps), N); the running statistics
 //   move by momentum: rm ← (1 − m)·rm + m·mean, rv ← (1 − m)·rv + m·var·N/(N − 1).
@@ -12,7 +13,7 @@
 // bn_grad_stats: one workgroup per channel: Σ dy and Σ dy·x̂ over real rows
 //   → dγ += Σ dy·x̂, dβ += Σ dy (accumulated), kept in gstats for the next pass.
 // bn_grad_input: one invocation per (row, channel): for real rows
-//   dx = γ·istd/N · (N·dy − Σdy − x̂·Σ dy·x̂), 0 for the repeated slots.
+//   dx = γ·istd/N · (N·dy − Σdy − x̂·Σ dy·x̂).
 // Bindings (all): 0 x f32 [R·S, C] · 1 count u32 [R] · 2 gamma f32 [C]
 //   · 3 beta f32 [C] · 4 y f32 [R·S, C] · 5 stats f32 [C, 3]
 //   · 6 running f32 [2, C] (mean, var) · 7 dy f32 · 8 dx f32 · 9 dgamma f32 [C]
@@ -107,7 +108,7 @@ fn bn_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id)
 fn bn_apply(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
     let e = gid.y + gid.z * 65535u;
-    if (c >= p.width || e >= p.rows * p.slots) {
+    if (c >= p.width || e >= p.rows * p.slots || !is_real(e)) {
         return;
     }
     let xh = (x[e * p.width + c] - stats[c * 3u]) * stats[c * 3u + 1u];
@@ -143,11 +144,7 @@ fn bn_grad_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
 fn bn_grad_input(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
     let e = gid.y + gid.z * 65535u;
-    if (c >= p.width || e >= p.rows * p.slots) {
-        return;
-    }
-    if (!is_real(e)) {
-        dx[e * p.width + c] = 0.0;
+    if (c >= p.width || e >= p.rows * p.slots || !is_real(e)) {
         return;
     }
     let n = stats[c * 3u + 2u];

@@ -4,7 +4,7 @@
 
 use avoid_everything::gpu::gemm::{cpu::activate, Activation};
 use avoid_everything::gpu::{Gpu, GpuTensor, Recorder};
-use avoid_everything::ops::activation::{derivative, ActivationBackward};
+use avoid_everything::ops::activation::{derivative, ActivationBackward, ActivationForward};
 use avoid_everything::ops::attention::backward::{cpu as attn_cpu, AttentionBackward};
 use avoid_everything::ops::attention::{attention_with, AttnParams, AttnShape};
 use avoid_everything::ops::batchnorm::{cpu as bn_cpu, BatchNormTensors, BatchNormTrain};
@@ -167,6 +167,54 @@ fn activation_backward_matches_its_twin_and_differences() {
             false
         )
         .is_err());
+    });
+}
+
+#[test]
+fn activations_over_a_device_row_count_leave_the_other_rows_alone() {
+    testing::each_device(|| {
+        let gpu = testing::gpu();
+        let (rows, width, real) = (50, 6, 37);
+        let n = rows * width;
+        let x = random(n, -3.0, 3.0, 7);
+        let dy = random(n, -1.0, 1.0, 8);
+        let count = gpu.tensor("count", &[2], &[5u32, real as u32]).unwrap();
+        let (gx, gdy) = (upload(gpu, "x", &x), upload(gpu, "dy", &dy));
+        for act in [Activation::Relu, Activation::Gelu, Activation::LeakyRelu] {
+            let (gy, gdx) = (
+                upload(gpu, "y", &vec![UNTOUCHED; n]),
+                upload(gpu, "dx", &vec![UNTOUCHED; n]),
+            );
+            let fwd = ActivationForward::new(gpu, act, &gx, &gy)
+                .unwrap()
+                .rows_from(gpu, &count, 1, width)
+                .unwrap();
+            let back = ActivationBackward::new(gpu, act, &gx, &gdy, &gdx, false)
+                .unwrap()
+                .rows_from(gpu, &count, 1, width)
+                .unwrap();
+            let mut rec = Recorder::new(gpu, "activations over rows");
+            fwd.record(&mut rec);
+            back.record(&mut rec);
+            rec.run().unwrap();
+            let within = |i: usize, v: f64| if i < real * width { v } else { UNTOUCHED };
+            let want_y: Vec<f64> = (0..n).map(|i| within(i, activate(x[i], act))).collect();
+            let want_dx: Vec<f64> = (0..n)
+                .map(|i| within(i, dy[i] * derivative(act, x[i])))
+                .collect();
+            assert_near(&format!("{act:?} forward"), &read(gpu, &gy), &want_y, 1e-6);
+            assert_near(
+                &format!("{act:?} backward"),
+                &read(gpu, &gdx),
+                &want_dx,
+                1e-6,
+            );
+        }
+        // A width that does not divide the tensor, or a count past the tensor's end.
+        let (t, u) = (gpu.zeros::<f32>("t", &[n]), gpu.zeros::<f32>("u", &[n]));
+        let make = || ActivationForward::new(gpu, Activation::Relu, &t, &u).unwrap();
+        assert!(make().rows_from(gpu, &count, 1, 7).is_err());
+        assert!(make().rows_from(gpu, &count, 2, width).is_err());
     });
 }
 
@@ -361,86 +409,120 @@ fn edges(rows: usize, slots: usize, width: usize, seed: u64) -> (Vec<f64>, Vec<u
     (x, counts, real)
 }
 
+/// What the rows that are not real hold before and after a BatchNorm pass:
+/// only real rows are written.
+const UNTOUCHED: f64 = 7.0;
+
 #[test]
 fn training_batchnorm_matches_its_twin_and_differences() {
     testing::each_device(|| {
-        let gpu = testing::gpu();
-        let (rows, slots, width, eps) = (10, 4, 6, 1e-5);
-        let (x, counts, real) = edges(rows, slots, width, 20);
-        let gamma = random(width, 0.5, 1.5, 22);
-        let beta = random(width, -0.5, 0.5, 23);
-        let c = random(x.len(), -1.0, 1.0, 24);
-        // Only real rows reach the loss (the repeated slots never win a max).
-        let dy: Vec<f64> = (0..x.len())
-            .map(|i| if real[i / width] { c[i] } else { 0.0 })
-            .collect();
-        let loss = |x: &[f64], g: &[f64], b: &[f64]| -> f64 {
-            let (y, ..) = bn_cpu::batchnorm_train(x, &real, g, b, &dy, eps);
-            y.iter().zip(&dy).map(|(a, b)| a * b).sum()
-        };
-        let (y, dx, dg, db, mean, var) =
-            bn_cpu::batchnorm_train(&x, &real, &gamma, &beta, &dy, eps);
-        fd_check("dγ", &gamma, &dg, |g| loss(&x, g, &beta));
-        fd_check("dβ", &beta, &db, |b| loss(&x, &gamma, b));
-        // x: perturb real rows only (a repeated slot is a copy, not an input).
-        let real_x: Vec<usize> = (0..x.len()).filter(|&i| real[i / width]).collect();
-        let sub: Vec<f64> = real_x.iter().map(|&i| x[i]).collect();
-        let sub_dx: Vec<f64> = real_x.iter().map(|&i| dx[i]).collect();
-        fd_check("dx", &sub, &sub_dx, |v| {
-            let mut full = x.clone();
-            for (k, &i) in real_x.iter().enumerate() {
-                full[i] = v[k];
-            }
-            loss(&full, &gamma, &beta)
-        });
-
-        let g = |l: &str, v: &[f64]| upload(gpu, l, v);
-        let (gx, gg, gb, gdy) = (
-            g("x", &x),
-            g("gamma", &gamma),
-            g("beta", &beta),
-            g("dy", &dy),
-        );
-        let gc = gpu.tensor("counts", &[rows], &counts).unwrap();
-        let running0: Vec<f64> = [vec![0.0; width], vec![1.0; width]].concat();
-        let grun = g("running", &running0);
-        let (gy, gdx) = (
-            gpu.zeros::<f32>("y", &[x.len()]),
-            gpu.zeros::<f32>("dx", &[x.len()]),
-        );
-        let (gdg, gdb) = (
-            gpu.zeros::<f32>("dg", &[width]),
-            gpu.zeros::<f32>("db", &[width]),
-        );
-        let t = BatchNormTensors {
-            x: &gx,
-            count: &gc,
-            gamma: &gg,
-            beta: &gb,
-            y: &gy,
-            running: &grun,
-            dy: &gdy,
-            dx: &gdx,
-            dgamma: &gdg,
-            dbeta: &gdb,
-        };
-        let bn = BatchNormTrain::new(gpu, rows, slots, width, eps as f32, t).unwrap();
-        let mut rec = Recorder::new(gpu, "bn");
-        bn.record_forward(&mut rec);
-        bn.record_backward(&mut rec);
-        rec.run().unwrap();
-        assert_near("y", &read(gpu, &gy), &y, 1e-5);
-        assert_near("dx", &read(gpu, &gdx), &dx, 1e-4);
-        assert_near("dγ", &read(gpu, &gdg), &dg, 1e-5);
-        assert_near("dβ", &read(gpu, &gdb), &db, 1e-5);
-        let n = real.iter().filter(|&&r| r).count() as f64;
-        let want_running: Vec<f64> = mean
-            .iter()
-            .map(|m| 0.1 * m)
-            .chain(var.iter().map(|v| 0.9 + 0.1 * v * n / (n - 1.0)))
-            .collect();
-        assert_near("running", &read(gpu, &grun), &want_running, 1e-5);
+        // Centres of padded slots, and the packed edges' one centre of E real rows.
+        for (rows, slots, seed) in [(10, 4, 20), (1, 40, 40)] {
+            let (x, counts, real) = edges(rows, slots, 6, seed);
+            assert!(
+                real.iter().any(|r| !r),
+                "{rows} × {slots}: no row to leave untouched"
+            );
+            batchnorm_case(rows, slots, 6, &x, &counts, &real, seed);
+        }
     });
+}
+
+fn batchnorm_case(
+    rows: usize,
+    slots: usize,
+    width: usize,
+    x: &[f64],
+    counts: &[u32],
+    real: &[bool],
+    seed: u64,
+) {
+    let gpu = testing::gpu();
+    let eps = 1e-5;
+    let case = format!("{rows} × {slots}");
+    let gamma = random(width, 0.5, 1.5, seed + 2);
+    let beta = random(width, -0.5, 0.5, seed + 3);
+    let c = random(x.len(), -1.0, 1.0, seed + 4);
+    // Only real rows reach the loss (the repeated slots never win a max).
+    let dy: Vec<f64> = (0..x.len())
+        .map(|i| if real[i / width] { c[i] } else { 0.0 })
+        .collect();
+    let loss = |x: &[f64], g: &[f64], b: &[f64]| -> f64 {
+        let (y, ..) = bn_cpu::batchnorm_train(x, real, g, b, &dy, eps);
+        y.iter().zip(&dy).map(|(a, b)| a * b).sum()
+    };
+    let (y, dx, dg, db, mean, var) = bn_cpu::batchnorm_train(x, real, &gamma, &beta, &dy, eps);
+    fd_check("dγ", &gamma, &dg, |g| loss(x, g, &beta));
+    fd_check("dβ", &beta, &db, |b| loss(x, &gamma, b));
+    // x: perturb real rows only (a repeated slot is a copy, not an input).
+    let real_x: Vec<usize> = (0..x.len()).filter(|&i| real[i / width]).collect();
+    let sub: Vec<f64> = real_x.iter().map(|&i| x[i]).collect();
+    let sub_dx: Vec<f64> = real_x.iter().map(|&i| dx[i]).collect();
+    fd_check("dx", &sub, &sub_dx, |v| {
+        let mut full = x.to_vec();
+        for (k, &i) in real_x.iter().enumerate() {
+            full[i] = v[k];
+        }
+        loss(&full, &gamma, &beta)
+    });
+
+    let g = |l: &str, v: &[f64]| upload(gpu, l, v);
+    let (gx, gg, gb, gdy) = (
+        g("x", x),
+        g("gamma", &gamma),
+        g("beta", &beta),
+        g("dy", &dy),
+    );
+    let gc = gpu.tensor("counts", &[rows], counts).unwrap();
+    let running0: Vec<f64> = [vec![0.0; width], vec![1.0; width]].concat();
+    let grun = g("running", &running0);
+    let (gy, gdx) = (
+        g("y", &vec![UNTOUCHED; x.len()]),
+        g("dx", &vec![UNTOUCHED; x.len()]),
+    );
+    let (gdg, gdb) = (
+        gpu.zeros::<f32>("dg", &[width]),
+        gpu.zeros::<f32>("db", &[width]),
+    );
+    let t = BatchNormTensors {
+        x: &gx,
+        count: &gc,
+        gamma: &gg,
+        beta: &gb,
+        y: &gy,
+        running: &grun,
+        dy: &gdy,
+        dx: &gdx,
+        dgamma: &gdg,
+        dbeta: &gdb,
+    };
+    let bn = BatchNormTrain::new(gpu, rows, slots, width, eps as f32, t).unwrap();
+    let mut rec = Recorder::new(gpu, "bn");
+    bn.record_forward(&mut rec);
+    bn.record_backward(&mut rec);
+    rec.run().unwrap();
+    let kept = |v: &[f64]| -> Vec<f64> {
+        v.iter()
+            .enumerate()
+            .map(|(i, &v)| if real[i / width] { v } else { UNTOUCHED })
+            .collect()
+    };
+    assert_near(&format!("y, {case}"), &read(gpu, &gy), &kept(&y), 1e-5);
+    assert_near(&format!("dx, {case}"), &read(gpu, &gdx), &kept(&dx), 1e-4);
+    assert_near(&format!("dγ, {case}"), &read(gpu, &gdg), &dg, 1e-5);
+    assert_near(&format!("dβ, {case}"), &read(gpu, &gdb), &db, 1e-5);
+    let n = real.iter().filter(|&&r| r).count() as f64;
+    let want_running: Vec<f64> = mean
+        .iter()
+        .map(|m| 0.1 * m)
+        .chain(var.iter().map(|v| 0.9 + 0.1 * v * n / (n - 1.0)))
+        .collect();
+    assert_near(
+        &format!("running, {case}"),
+        &read(gpu, &grun),
+        &want_running,
+        1e-5,
+    );
 }
 
 /// Exclusive prefix sums of `counts`, then their total (edge_offsets' layout).

@@ -16,12 +16,19 @@ struct ActParams {
     n: u32,
     act: u32,
     accumulate: u32,
-    _pad: u32,
+    /// 0: all n elements; else the pass covers the first `rows` rows of this
+    /// width (`rows_from`).
+    row_width: u32,
+    rows: u32,
+    _pad: [u32; 3],
 }
 
 pub struct ActivationBackward {
     dispatch: Dispatch,
-    _params: crate::gpu::Buffer,
+    params: crate::gpu::Buffer,
+    values: ActParams,
+    /// Where `rows` comes from before each run (`rows_from`).
+    rows_at: Option<(crate::gpu::Buffer, u64)>,
 }
 
 /// y = act(x), as its own pass (training keeps x for the backward).
@@ -30,6 +37,18 @@ pub struct ActivationForward(ActivationBackward);
 impl ActivationForward {
     pub fn new(gpu: &Gpu, act: Activation, x: &GpuTensor<f32>, y: &GpuTensor<f32>) -> Result<Self> {
         ActivationBackward::bind(gpu, "activation_forward", act, x, x, y, false)
+            .map(ActivationForward)
+    }
+    /// Covers only the first `count[index]` rows of `width` (`ActivationBackward::rows_from`).
+    pub fn rows_from(
+        self,
+        gpu: &Gpu,
+        count: &GpuTensor<u32>,
+        index: usize,
+        width: usize,
+    ) -> Result<Self> {
+        self.0
+            .rows_from(gpu, count, index, width)
             .map(ActivationForward)
     }
     pub fn record(&self, rec: &mut Recorder) {
@@ -89,16 +108,15 @@ impl ActivationBackward {
             ],
             host::host_for(entry),
         ))?;
-        let params = uniform(
-            gpu,
-            "activation backward params",
-            &ActParams {
-                n: n as u32,
-                act: code,
-                accumulate: accumulate as u32,
-                _pad: 0,
-            },
-        );
+        let values = ActParams {
+            n: n as u32,
+            act: code,
+            accumulate: accumulate as u32,
+            row_width: 0,
+            rows: 0,
+            _pad: [0; 3],
+        };
+        let params = uniform(gpu, "activation backward params", &values);
         let groups = n.div_ceil(256).max(1);
         let gx = groups.min(65_535);
         let dispatch = kernel.dispatch(
@@ -109,11 +127,43 @@ impl ActivationBackward {
         )?;
         Ok(ActivationBackward {
             dispatch,
-            _params: params,
+            params,
+            values,
+            rows_at: None,
         })
     }
 
+    /// Makes the pass cover only the first `count[index]` rows of `width`
+    /// values (at most all n), a count the step computes on the device: the
+    /// packed SA edges, whose rows past the E real ones nothing reads.
+    pub fn rows_from(
+        mut self,
+        gpu: &Gpu,
+        count: &GpuTensor<u32>,
+        index: usize,
+        width: usize,
+    ) -> Result<Self> {
+        let n = self.values.n as usize;
+        if width == 0 || n % width != 0 || index >= count.len() {
+            return Err(Error::invalid(
+                "activation device row count",
+                format!(
+                    "rows of {width} values over {n} (a divisor), counted at element {index} of a {}-element tensor",
+                    count.len()
+                ),
+            ));
+        }
+        self.values.row_width = width as u32;
+        gpu.write_uniform(&self.params, &self.values);
+        self.rows_at = Some((count.buffer().clone(), 4 * index as u64));
+        Ok(self)
+    }
+
     pub fn record(&self, rec: &mut Recorder) {
+        if let Some((source, at)) = &self.rows_at {
+            let field = std::mem::offset_of!(ActParams, rows) as u64;
+            rec.copy_bytes(source, *at, &self.params, field, 4);
+        }
         rec.dispatch(&self.dispatch);
     }
 }
@@ -180,10 +230,19 @@ mod host {
         }
     }
 
+    /// Elements the pass covers: all n, or the first `rows` rows of `row_width`.
+    pub(super) fn extent(p: &ActParams) -> usize {
+        let n = p.n as usize;
+        match p.row_width as usize {
+            0 => n,
+            w => (p.rows as usize).min(n / w) * w,
+        }
+    }
+
     /// y = act(x) (binding 1 is x again, unused).
     fn forward(call: &HostCall<'_>) {
         let p: ActParams = call.params(3);
-        let n = p.n as usize;
+        let n = extent(&p);
         let x = &call.input::<f32>(0)[..n];
         let y = &mut call.output::<f32>(2)[..n];
         match p.act {
@@ -202,7 +261,7 @@ mod host {
     /// dx = dy ⊙ act′(x), or dx += that.
     fn backward(call: &HostCall<'_>) {
         let p: ActParams = call.params(3);
-        let n = p.n as usize;
+        let n = extent(&p);
         let x = &call.input::<f32>(0)[..n];
         let dy = &call.input::<f32>(1)[..n];
         let dx = &mut call.output::<f32>(2)[..n];
@@ -252,6 +311,11 @@ mod wgsl_layout {
 
     #[test]
     fn structs_mirror_the_wgsl() {
-        assert_mirrors_wgsl!(ActParams, "ActParams", &[ERF, SRC], [n, act, accumulate]);
+        assert_mirrors_wgsl!(
+            ActParams,
+            "ActParams",
+            &[ERF, SRC],
+            [n, act, accumulate, row_width, rows]
+        );
     }
 }

@@ -2,8 +2,9 @@
 //! forward and backward (`shaders/batchnorm_train.wgsl`). Inference folds the
 //! BatchNorms into the Linears (`model::sa`); training cannot, because the
 //! statistics are the mini-batch's: mean and biased variance over every real
-//! edge (empty ball-query slots, which repeat slot 0, are excluded), running
-//! statistics updated with momentum 0.1 and the unbiased variance, as torch.
+//! edge (rows that are not real, such as the unused tail of the packed edges,
+//! are neither read nor written), running statistics updated with momentum
+//! 0.1 and the unbiased variance, as torch.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -289,18 +290,28 @@ mod host {
         width.min(call.workgroups()[0] as usize)
     }
 
-    /// Rows the per-element grid covers (e = y + 65535·z) and its channels.
-    fn element_extent(call: &HostCall<'_>, sh: &Shape) -> (usize, usize) {
+    /// Whether edge row e is real (slot e % S of centre e / S below its count).
+    #[inline(always)]
+    fn is_real(count: &[u32], e: usize, slots: usize) -> bool {
+        e % slots < count[e / slots] as usize
+    }
+
+    /// Rows the per-element grid covers (e = y + 65535·z), ending at the last
+    /// real one when there is one centre (the packed edges: E of S real),
+    /// and its channels.
+    fn element_extent(call: &HostCall<'_>, sh: &Shape, count: &[u32]) -> (usize, usize) {
         let [gx, gy, gz] = call.workgroups();
         let covered = if gz <= 1 {
             gy as usize * gz as usize
         } else {
             (gz as usize - 1) * 65_535 + gy as usize
         };
-        (
-            covered.min(sh.rows * sh.slots),
-            sh.width.min(gx as usize * 64),
-        )
+        let rows = if sh.rows == 1 {
+            real(count, 0, sh.slots)
+        } else {
+            sh.rows * sh.slots
+        };
+        (covered.min(rows), sh.width.min(gx as usize * 64))
     }
 
     fn bn_stats(call: &HostCall<'_>) {
@@ -357,15 +368,16 @@ mod host {
     fn bn_apply(call: &HostCall<'_>) {
         let p: BnParams = call.params(12);
         let sh = Shape::of(&p);
-        let (x, gamma, beta) = (
+        let (x, count, gamma, beta) = (
             call.input::<f32>(0),
+            call.input::<u32>(1),
             call.input::<f32>(2),
             call.input::<f32>(3),
         );
         let y = call.output::<f32>(4);
         let stats = &*call.output::<f32>(5);
         let c_n = sh.width;
-        let (lim, wc) = element_extent(call, &sh);
+        let (lim, wc) = element_extent(call, &sh, count);
         with_scratch(2 * c_n, |s| {
             let (mean, istd) = s.split_at_mut(c_n);
             unpack_stats(stats, mean, istd);
@@ -375,6 +387,9 @@ mod host {
             let run = |t: usize, y: &mut [f32]| {
                 let e0 = t * rows_per_task;
                 for (j, yr) in y.chunks_mut(c_n).enumerate() {
+                    if !is_real(count, e0 + j, sh.slots) {
+                        continue;
+                    }
                     let xr = &x[(e0 + j) * c_n..(e0 + j) * c_n + wc];
                     for ((((o, &v), &m), &i), (&g, &b)) in yr[..wc]
                         .iter_mut()
@@ -457,7 +472,7 @@ mod host {
         let dx = call.output::<f32>(8);
         let gstats = &*call.output::<f32>(11);
         let c_n = sh.width;
-        let (lim, wc) = element_extent(call, &sh);
+        let (lim, wc) = element_extent(call, &sh, count);
         with_scratch(6 * c_n, |s| {
             let (mean, rest) = s.split_at_mut(c_n);
             let (istd, rest) = rest.split_at_mut(c_n);
@@ -479,11 +494,10 @@ mod host {
                 let e0 = t * rows_per_task;
                 for (j, o) in out.chunks_mut(c_n).enumerate() {
                     let e = e0 + j;
-                    let o = &mut o[..wc];
-                    if e % sh.slots >= count[e / sh.slots] as usize {
-                        o.fill(0.0);
+                    if !is_real(count, e, sh.slots) {
                         continue;
                     }
+                    let o = &mut o[..wc];
                     let row = e * c_n..e * c_n + wc;
                     for (c, ((o, &v), &g)) in
                         o.iter_mut().zip(&x[row.clone()]).zip(&dy[row]).enumerate()
@@ -507,7 +521,7 @@ mod host {
 
 pub mod cpu {
     /// Forward and backward over real rows in f64: (y, dx, dγ, dβ, batch
-    /// mean, biased batch variance).
+    /// mean, biased batch variance); y and dx are 0 at the other rows.
     #[allow(clippy::type_complexity)]
     pub fn batchnorm_train(
         x: &[f64],
@@ -539,8 +553,8 @@ pub mod cpu {
         let (mut dg, mut db) = (vec![0.0; c], vec![0.0; c]);
         for r in 0..rows {
             for ch in 0..c {
-                y[r * c + ch] = xh(r, ch) * gamma[ch] + beta[ch];
                 if real[r] {
+                    y[r * c + ch] = xh(r, ch) * gamma[ch] + beta[ch];
                     dg[ch] += dy[r * c + ch] * xh(r, ch);
                     db[ch] += dy[r * c + ch];
                 }

@@ -6,8 +6,9 @@
 //! split into a per-source GEMM over x_j and the position part (edge_hidden
 //! without activation), as the inference layer does. The edges are packed as
 //! in inference (`ops::sa::packed`): only the real ones are rows, the
-//! per-edge GEMMs and their gradients run over the device's edge count E, and
-//! each BatchNorm sees the packed rows as one centre of E real slots.
+//! per-edge GEMMs, their gradients and the activations run over the device's
+//! edge count E, and each BatchNorm sees the packed rows as one centre of E
+//! real slots.
 //!
 //! Inputs: source features `x` [B·n, c_in], positions `pos` [B·n, 4],
 //! `centres` [B·k, 4], the layer's neighbour lists and counts (from the
@@ -356,7 +357,7 @@ struct Activations {
     arg: GpuTensor<u32>,
     /// Where each centre's packed edges start, E, its parts (`OffsetsLayout`).
     offsets: GpuTensor<u32>,
-    /// [1]: E (the BatchNorms' one centre's count).
+    /// [1]: E (the BatchNorms' one centre's count, the activations' rows).
     edge_count: GpuTensor<u32>,
 }
 
@@ -578,6 +579,8 @@ fn forward_ops(
     let plain = !s.kind.batchnorm();
     let bias = |m, k, n| GemmSpec::new(m, k, n).with_bias();
     let hidden = s.kind.hidden();
+    // The element-wise passes cover the E real edge rows only.
+    let e_at = &act.edge_count;
     let mut forward = Vec::from(lin1_forward(gpu, s, g, act, w)?);
     if !plain {
         forward.push(Op::Bn(0));
@@ -587,7 +590,9 @@ fn forward_ops(
         (layout.parts_at(), layout.part_rows)
     };
     forward.extend([
-        Op::Act(ActivationForward::new(gpu, hidden, &act.y1, &act.r1)?),
+        Op::Act(
+            ActivationForward::new(gpu, hidden, &act.y1, &act.r1)?.rows_from(gpu, e_at, 0, c1)?,
+        ),
         Op::Gemm(
             Gemm::new(
                 gpu,
@@ -604,7 +609,9 @@ fn forward_ops(
         forward.push(Op::Bn(1));
     }
     forward.extend([
-        Op::Act(ActivationForward::new(gpu, hidden, &act.y2, &act.r2)?),
+        Op::Act(
+            ActivationForward::new(gpu, hidden, &act.y2, &act.r2)?.rows_from(gpu, e_at, 0, c2)?,
+        ),
         Op::Gemm(
             Gemm::new(
                 gpu,
@@ -618,9 +625,9 @@ fn forward_ops(
         ),
     ]);
     if plain {
-        forward.push(Op::Act(ActivationForward::new(
-            gpu, hidden, &act.pre3, &act.a3,
-        )?));
+        forward.push(Op::Act(
+            ActivationForward::new(gpu, hidden, &act.pre3, &act.a3)?.rows_from(gpu, e_at, 0, c3)?,
+        ));
     }
     forward.push(Op::Pool);
     Ok(forward)
@@ -695,6 +702,8 @@ fn backward_steps(
     let plain = !s.kind.batchnorm();
     let hidden = s.kind.hidden();
     let layout = s.offsets_layout(gpu);
+    // The element-wise passes cover the E real edge rows only.
+    let e_at = &act.edge_count;
     // Lin₂ and Lin₃, whose bias follows the weight.
     let lin = |x: &GpuTensor<f32>,
                w: usize,
@@ -730,29 +739,27 @@ fn backward_steps(
     let lin1 = lin1_backward(gpu, s, g, act, grad, w)?;
     let mut backward = vec![Backward::Pool];
     if plain {
-        backward.push(Backward::Act(ActivationBackward::new(
-            gpu,
-            hidden,
-            &act.pre3,
-            &grad.da3,
-            &grad.dpre3,
-            false,
-        )?));
+        backward.push(Backward::Act(
+            ActivationBackward::new(gpu, hidden, &act.pre3, &grad.da3, &grad.dpre3, false)?
+                .rows_from(gpu, e_at, 0, c3)?,
+        ));
     }
     backward.extend([
         Backward::Linear(lin(&act.r2, at("w3"), &grad.dpre3, &grad.dr2, e, c2, c3)?),
-        Backward::Act(ActivationBackward::new(
-            gpu, hidden, &act.y2, &grad.dr2, &grad.dy2, false,
-        )?),
+        Backward::Act(
+            ActivationBackward::new(gpu, hidden, &act.y2, &grad.dr2, &grad.dy2, false)?
+                .rows_from(gpu, e_at, 0, c2)?,
+        ),
     ]);
     if !plain {
         backward.push(Backward::Bn(1));
     }
     backward.extend([
         Backward::Linear(lin(&act.r1, at("w2"), &grad.dpre2, &grad.dr1, e, c1, c2)?),
-        Backward::Act(ActivationBackward::new(
-            gpu, hidden, &act.y1, &grad.dr1, &grad.dy1, false,
-        )?),
+        Backward::Act(
+            ActivationBackward::new(gpu, hidden, &act.y1, &grad.dr1, &grad.dy1, false)?
+                .rows_from(gpu, e_at, 0, c1)?,
+        ),
     ]);
     if !plain {
         backward.push(Backward::Bn(0));
