@@ -448,11 +448,18 @@ fn normalise_rows(
     out.resize(rows * k, 0.0);
     for r in 0..rows {
         let dst = &mut out[r * k..(r + 1) * k];
-        for (j, d) in dst.iter_mut().enumerate() {
-            *d = a[base + r * rs + j * cs];
+        let start = base + r * rs;
+        if cs == 1 {
+            dst.copy_from_slice(&a[start..start + k]);
+        } else {
+            for (j, d) in dst.iter_mut().enumerate() {
+                *d = a[start + j * cs];
+            }
         }
-        let mean = dst.iter().sum::<f32>() / k as f32;
-        let var = dst.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / k as f32;
+        // Split sums (one f32 chain does not vectorise): a column-split
+        // product normalises its rows once per task, so this runs often.
+        let mean = lanes::sum(dst) / k as f32;
+        let var = lanes::sum_sq_dev(dst, mean) / k as f32;
         let inv = 1.0 / (var + eps).sqrt();
         for d in dst.iter_mut() {
             *d = (*d - mean) * inv;

@@ -45,13 +45,18 @@ pub fn exp_nonpositive(x: f32) -> f32 {
     // 1.5·2²³: adding and subtracting it rounds to the nearest integer.
     const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 0.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
+    let t = x * LOG2E + ROUND;
+    let n = t - ROUND;
     let r = (x - n * LN2_HI) - n * LN2_LO;
     let p = 1.0
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    // t = ROUND + n exactly, so its bits are ROUND's plus n: 2ⁿ by integer
+    // operations alone (a float → int cast, saturating in Rust, vectorises
+    // poorly: GELU over a slice ran at 2.1 ns an element with it, 1.3 without).
+    let biased = t.to_bits().wrapping_sub(ROUND.to_bits()).wrapping_add(127);
+    p * f32::from_bits(biased << 23)
 }
 
 /// erf(x) by Abramowitz & Stegun 7.1.26, the formula of `shaders/erf.wgsl`
