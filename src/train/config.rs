@@ -659,6 +659,25 @@ mod tests {
     }
 
     #[test]
+    fn every_recipe_shipped_beside_the_weights_parses() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/weights");
+        let mut recipes: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        recipes.sort();
+        assert!(recipes.len() >= 3, "{recipes:?}");
+        for path in recipes {
+            let mut s = TrainSettings::load(&path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+            // Their data are made by the `prepare` commands; any file will do here.
+            s.data = Some(dir.join("README.md"));
+            s.val_problems = None;
+            s.resolve(false).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+        }
+    }
+
+    #[test]
     fn later_restarts_follow_the_first_and_must_start_after_it() {
         let restart =
             "restart_start = 200\nrestart_lr = 3e-4\nrestart_steps = 100\nrestart_final = 1e-5\n";
