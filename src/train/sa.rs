@@ -579,55 +579,43 @@ fn forward_ops(
     let plain = !s.kind.batchnorm();
     let bias = |m, k, n| GemmSpec::new(m, k, n).with_bias();
     let hidden = s.kind.hidden();
-    // The element-wise passes cover the E real edge rows only.
-    let e_at = &act.edge_count;
+    let layout = s.offsets_layout(gpu);
+    // The activations and Lin₂, Lin₃ run over the E real edge rows only (device counts).
+    let activation = |x: &GpuTensor<f32>, y: &GpuTensor<f32>, width: usize| -> Result<Op> {
+        Ok(Op::Act(
+            ActivationForward::new(gpu, hidden, x, y)?.rows_from(gpu, &act.edge_count, 0, width)?,
+        ))
+    };
+    let linear = |x: &GpuTensor<f32>, layer: &str, out: &GpuTensor<f32>, k, n| -> Result<Op> {
+        Ok(Op::Gemm(
+            Gemm::new(
+                gpu,
+                bias(e, k, n),
+                x,
+                &p[at(&format!("w{layer}"))],
+                Some(&p[at(&format!("b{layer}"))]),
+                out,
+            )?
+            .rows_from(&act.offsets, layout.parts_at(), layout.part_rows)?,
+        ))
+    };
     let mut forward = Vec::from(lin1_forward(gpu, s, g, act, w)?);
     if !plain {
         forward.push(Op::Bn(0));
     }
-    let (parts_at, part_rows) = {
-        let layout = s.offsets_layout(gpu);
-        (layout.parts_at(), layout.part_rows)
-    };
     forward.extend([
-        Op::Act(
-            ActivationForward::new(gpu, hidden, &act.y1, &act.r1)?.rows_from(gpu, e_at, 0, c1)?,
-        ),
-        Op::Gemm(
-            Gemm::new(
-                gpu,
-                bias(e, c1, c2),
-                &act.r1,
-                &p[at("w2")],
-                Some(&p[at("b2")]),
-                &act.pre2,
-            )?
-            .rows_from(&act.offsets, parts_at, part_rows)?,
-        ),
+        activation(&act.y1, &act.r1, c1)?,
+        linear(&act.r1, "2", &act.pre2, c1, c2)?,
     ]);
     if !plain {
         forward.push(Op::Bn(1));
     }
     forward.extend([
-        Op::Act(
-            ActivationForward::new(gpu, hidden, &act.y2, &act.r2)?.rows_from(gpu, e_at, 0, c2)?,
-        ),
-        Op::Gemm(
-            Gemm::new(
-                gpu,
-                bias(e, c2, c3),
-                &act.r2,
-                &p[at("w3")],
-                Some(&p[at("b3")]),
-                &act.pre3,
-            )?
-            .rows_from(&act.offsets, parts_at, part_rows)?,
-        ),
+        activation(&act.y2, &act.r2, c2)?,
+        linear(&act.r2, "3", &act.pre3, c2, c3)?,
     ]);
     if plain {
-        forward.push(Op::Act(
-            ActivationForward::new(gpu, hidden, &act.pre3, &act.a3)?.rows_from(gpu, e_at, 0, c3)?,
-        ));
+        forward.push(activation(&act.pre3, &act.a3, c3)?);
     }
     forward.push(Op::Pool);
     Ok(forward)
@@ -702,8 +690,6 @@ fn backward_steps(
     let plain = !s.kind.batchnorm();
     let hidden = s.kind.hidden();
     let layout = s.offsets_layout(gpu);
-    // The element-wise passes cover the E real edge rows only.
-    let e_at = &act.edge_count;
     // Lin₂ and Lin₃, whose bias follows the weight.
     let lin = |x: &GpuTensor<f32>,
                w: usize,
@@ -736,30 +722,27 @@ fn backward_steps(
             (layout.parts_at(), layout.part_rows),
         )
     };
+    // The activations' slopes over the E real edge rows only.
+    let slope = |x: &GpuTensor<f32>, dy: &GpuTensor<f32>, dx: &GpuTensor<f32>, width: usize| {
+        ActivationBackward::new(gpu, hidden, x, dy, dx, false)?
+            .rows_from(gpu, &act.edge_count, 0, width)
+            .map(Backward::Act)
+    };
     let lin1 = lin1_backward(gpu, s, g, act, grad, w)?;
     let mut backward = vec![Backward::Pool];
     if plain {
-        backward.push(Backward::Act(
-            ActivationBackward::new(gpu, hidden, &act.pre3, &grad.da3, &grad.dpre3, false)?
-                .rows_from(gpu, e_at, 0, c3)?,
-        ));
+        backward.push(slope(&act.pre3, &grad.da3, &grad.dpre3, c3)?);
     }
     backward.extend([
         Backward::Linear(lin(&act.r2, at("w3"), &grad.dpre3, &grad.dr2, e, c2, c3)?),
-        Backward::Act(
-            ActivationBackward::new(gpu, hidden, &act.y2, &grad.dr2, &grad.dy2, false)?
-                .rows_from(gpu, e_at, 0, c2)?,
-        ),
+        slope(&act.y2, &grad.dr2, &grad.dy2, c2)?,
     ]);
     if !plain {
         backward.push(Backward::Bn(1));
     }
     backward.extend([
         Backward::Linear(lin(&act.r1, at("w2"), &grad.dpre2, &grad.dr1, e, c1, c2)?),
-        Backward::Act(
-            ActivationBackward::new(gpu, hidden, &act.y1, &grad.dr1, &grad.dy1, false)?
-                .rows_from(gpu, e_at, 0, c1)?,
-        ),
+        slope(&act.y1, &grad.dr1, &grad.dy1, c1)?,
     ]);
     if !plain {
         backward.push(Backward::Bn(0));
