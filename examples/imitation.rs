@@ -2,7 +2,12 @@
 //! its point cloud at all. For P problems of an expert set:
 //!
 //! 1. open loop: every expert state in, the predicted next q against the
-//!    expert's (a model fitted to the set errs well below the expert's step);
+//!    expert's (a model fitted to the set errs well below the expert's step),
+//!    also as the training's point-match loss (MSE + L1 over the loss points),
+//!    beside two scales: standing still, and the floor the training's input
+//!    noise sets (the loss of the expert's own step taken from a noisy state);
+//!    and that split into each trajectory's first and second half (near the
+//!    target the current q tells which IK solution the expert went to);
 //! 2. the same states through the training forward (`Trainer::loss_on`): its
 //!    Δq̃ must equal the inference Δq̃ up to the obstacle-point draw (and, for
 //!    MπFormer, BatchNorm's batch vs running statistics);
@@ -14,7 +19,7 @@
 //!
 //! The problems are P (`--problems`) from index `--first` of the set.
 //!
-//!     cargo run --release --example imitation -- WEIGHTS.safetensors DATA.hdf5 [--problems 6] [--first 0]
+//!     cargo run --release --example imitation -- WEIGHTS.safetensors DATA.hdf5 [--problems 6] [--first 0] [--draws 1]
 
 use anyhow::{bail, Context};
 use glam::DMat4;
@@ -25,9 +30,26 @@ use avoid_everything::model::any::{ModelWeights, NetWeights};
 use avoid_everything::observe::robot_for;
 use avoid_everything::policy::{JointDelta, Observation, Policy};
 use avoid_everything::robot::Robot;
+use avoid_everything::train::batch::{sample_inputs, INPUT_NOISE_RAD};
 use avoid_everything::train::step::{Trainer, TrainerOptions};
 
 type Points = Vec<Vec<[f32; 3]>>;
+
+/// The released point-match loss between two configurations: mean squared
+/// plus mean absolute coordinate difference over the loss points.
+fn point_match(robot: &Robot, frames: &[u32], a: &[f64], b: &[f64]) -> anyhow::Result<f64> {
+    let (fa, fb) = (robot.fk(a)?, robot.fk(b)?);
+    let points = &robot.loss_points().points;
+    let (mut sq, mut abs) = (0.0, 0.0);
+    for (p, &f) in points.iter().zip(frames) {
+        let local = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        let d = fa[f as usize].transform_point3(local) - fb[f as usize].transform_point3(local);
+        sq += d.length_squared();
+        abs += d.x.abs() + d.y.abs() + d.z.abs();
+    }
+    let n = 3.0 * points.len() as f64;
+    Ok(sq / n + abs / n)
+}
 
 fn distance(a: &[f64], b: &[f64]) -> f64 {
     a.iter()
@@ -45,6 +67,9 @@ struct Probe {
     set: ExpertSet,
     targets: Vec<DMat4>,
     points: Points,
+    /// More obstacle-point draws: the open loop averages the predicted next
+    /// q over `points` and these (`--draws K` makes K − 1 of them).
+    more_draws: Vec<Points>,
     policy: Policy,
 }
 
@@ -93,10 +118,26 @@ impl Probe {
         let points = self.points.clone();
         let (mut q_err, mut step, mut pos_err, mut n) = (0.0, 0.0, 0.0, 0usize);
         let mut per_joint = [0.0f64; 7];
+        let frames = self.robot.loss_points().frames(&self.robot.chain)?;
+        let mut rng = avoid_everything::testing::rng(11);
+        let (mut pm_pred, mut pm_still, mut pm_noise) = (0.0, 0.0, 0.0);
+        // [first half, second half] of each trajectory: (prediction, standing still, count).
+        let mut halves = [(0.0, 0.0, 0usize); 2];
         for t in 0..longest - 1 {
             let states: Vec<Vec<f64>> = self.states_at(t).iter().map(|q| q.to_vec()).collect();
             let refs: Vec<&[f64]> = states.iter().map(Vec::as_slice).collect();
-            let out = self.step(&refs, &|i| i, &points)?;
+            let mut out = self.step(&refs, &|i| i, &points)?;
+            for draw in self.more_draws.clone() {
+                for (o, d) in out.iter_mut().zip(self.step(&refs, &|i| i, &draw)?) {
+                    o.next_q
+                        .iter_mut()
+                        .zip(&d.next_q)
+                        .for_each(|(a, b)| *a += b);
+                }
+            }
+            let k = (1 + self.more_draws.len()) as f64;
+            out.iter_mut()
+                .for_each(|o| o.next_q.iter_mut().for_each(|a| *a /= k));
             for (i, tr) in self.set.trajectories.iter().enumerate() {
                 if t + 1 < tr.len() {
                     q_err += distance(&out[i].next_q, &tr[t + 1]);
@@ -107,17 +148,44 @@ impl Probe {
                     let a = self.robot.target_pose(&out[i].next_q)?.w_axis;
                     let b = self.robot.target_pose(&tr[t + 1])?.w_axis;
                     pos_err += (a - b).truncate().length();
+                    let pred = point_match(&self.robot, &frames, &out[i].next_q, &tr[t + 1])?;
+                    let still = point_match(&self.robot, &frames, &tr[t], &tr[t + 1])?;
+                    let half = &mut halves[usize::from(2 * t >= tr.len() - 1)];
+                    *half = (half.0 + pred, half.1 + still, half.2 + 1);
+                    pm_pred += pred;
+                    pm_still += still;
+                    // The expert's own step, taken from the state as training noises it.
+                    let noisy = sample_inputs(&self.robot, tr, t, INPUT_NOISE_RAD, &mut rng)?.noisy;
+                    let stepped: Vec<f64> = (0..noisy.len())
+                        .map(|j| noisy[j] + tr[t + 1][j] - tr[t][j])
+                        .collect();
+                    pm_noise += point_match(&self.robot, &frames, &stepped, &tr[t + 1])?;
                     n += 1;
                 }
             }
         }
         let n = n.max(1) as f64;
         println!(
-            "open loop, {n} states: |q_pred − q_expert(t+1)| {:.4} rad (expert step {:.4} rad); gripper position error {:.2} cm",
+            "open loop, {n} states, the prediction averaged over {} obstacle draws: |q_pred − q_expert(t+1)| {:.4} rad (expert step {:.4} rad); gripper position error {:.2} cm",
+            1 + self.more_draws.len(),
             q_err / n,
             step / n,
             100.0 * pos_err / n
         );
+        println!(
+            "  point-match loss of the prediction {:.5}; standing still {:.5}; the input noise's floor {:.5}",
+            pm_pred / n,
+            pm_still / n,
+            pm_noise / n
+        );
+        for (name, (pred, still, count)) in ["first", "second"].iter().zip(halves) {
+            let c = count.max(1) as f64;
+            println!(
+                "    {name} halves ({count} states): prediction {:.5}, standing still {:.5}",
+                pred / c,
+                still / c
+            );
+        }
         let joints: Vec<String> = per_joint.iter().map(|e| format!("{:.3}", e / n)).collect();
         println!("  mean |error| per joint (rad): {}", joints.join(" "));
         Ok(())
@@ -197,6 +265,17 @@ impl Probe {
             1 => f64::NAN,
             _ => moved(self.step(&q, &|i| (i + p / 2) % p, &points)?),
         };
+        // The gripper's point set is symmetric under a half turn about its
+        // approach axis; a network that cannot tell the two apart moves ~0 here.
+        let turned: Vec<DMat4> = self
+            .targets
+            .iter()
+            .map(|t| *t * DMat4::from_rotation_z(std::f64::consts::PI))
+            .collect();
+        let original = std::mem::replace(&mut self.targets, turned);
+        let half_turn = self.step(&q, &|i| i, &points);
+        self.targets = original;
+        let half_turn = moved(half_turn?);
         let draw = moved(self.step(&q, &|i| i, &redrawn)?);
         let collapsed = moved(self.step(&q, &|i| i, &origin)?);
         let size = base
@@ -206,6 +285,7 @@ impl Probe {
             / p as f64;
         println!(
             "sensitivity at the starts (|Δq̃| {size:.4}): another problem's target moves Δq̃ by {target:.4}, \
+             the target turned half a turn about its approach axis by {half_turn:.4}, \
              another obstacle draw by {draw:.4}, all obstacle points at the origin by {collapsed:.4}"
         );
         Ok(())
@@ -245,7 +325,9 @@ impl Probe {
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     if args.len() < 3 {
-        bail!("usage: imitation WEIGHTS.safetensors DATA.hdf5 [--problems 6] [--first 0]");
+        bail!(
+            "usage: imitation WEIGHTS.safetensors DATA.hdf5 [--problems 6] [--first 0] [--draws 1]"
+        );
     }
     let flag = |name: &str, default: usize| -> anyhow::Result<usize> {
         match args.iter().position(|a| a == name) {
@@ -257,6 +339,7 @@ fn main() -> anyhow::Result<()> {
         }
     };
     let (problems, first) = (flag("--problems", 6)?, flag("--first", 0)?);
+    let draws = flag("--draws", 1)?.max(1);
     let gpu = Gpu::from_env()?;
     let bytes = std::fs::read(&args[1]).with_context(|| format!("reading {}", args[1]))?;
     let weights = ModelWeights::from_safetensors(&bytes, None)?;
@@ -276,6 +359,14 @@ fn main() -> anyhow::Result<()> {
         .obstacles
         .iter()
         .map(|o| o.surface_points(weights.obstacle_points(), &mut rng))
+        .collect::<Result<_, _>>()?;
+    let more_draws: Vec<Points> = (1..draws)
+        .map(|_| {
+            set.obstacles
+                .iter()
+                .map(|o| o.surface_points(weights.obstacle_points(), &mut rng))
+                .collect::<Result<_, _>>()
+        })
         .collect::<Result<_, _>>()?;
     let targets: Vec<DMat4> = set
         .trajectories
@@ -300,6 +391,7 @@ fn main() -> anyhow::Result<()> {
         set,
         targets,
         points,
+        more_draws,
         policy,
     };
     probe.open_loop()?;
