@@ -5,7 +5,9 @@
 //!    expert's (a model fitted to the set errs well below the expert's step),
 //!    also as the training's point-match loss (MSE + L1 over the loss points),
 //!    beside two scales: standing still, and the floor the training's input
-//!    noise sets (the loss of the expert's own step taken from a noisy state);
+//!    noise sets (the loss of the expert's own step taken from a noisy state),
+//!    and standing still from the noisy state (what the training log shows
+//!    for a policy that has learnt nothing but to stay put);
 //!    and that split into each trajectory's first and second half (near the
 //!    target the current q tells which IK solution the expert went to);
 //! 2. the same states through the training forward (`Trainer::loss_on`): its
@@ -121,6 +123,8 @@ impl Probe {
         let frames = self.robot.loss_points().frames(&self.robot.chain)?;
         let mut rng = avoid_everything::testing::rng(11);
         let (mut pm_pred, mut pm_still, mut pm_noise) = (0.0, 0.0, 0.0);
+        // Standing still from the noisy state: the training loss of a zero Δq.
+        let mut pm_still_noisy = 0.0;
         // [first half, second half] of each trajectory: (prediction, standing still, count).
         let mut halves = [(0.0, 0.0, 0usize); 2];
         for t in 0..longest - 1 {
@@ -160,6 +164,7 @@ impl Probe {
                         .map(|j| noisy[j] + tr[t + 1][j] - tr[t][j])
                         .collect();
                     pm_noise += point_match(&self.robot, &frames, &stepped, &tr[t + 1])?;
+                    pm_still_noisy += point_match(&self.robot, &frames, &noisy, &tr[t + 1])?;
                     n += 1;
                 }
             }
@@ -177,6 +182,10 @@ impl Probe {
             pm_pred / n,
             pm_still / n,
             pm_noise / n
+        );
+        println!(
+            "  the training loss (noisy inputs) of standing still {:.5}",
+            pm_still_noisy / n
         );
         for (name, (pred, still, count)) in ["first", "second"].iter().zip(halves) {
             let c = count.max(1) as f64;
