@@ -2,14 +2,14 @@
 //! its point cloud at all. For P problems of an expert set:
 //!
 //! 1. open loop: every expert state in, the predicted next q against the
-//!    expert's (a model fitted to the set errs well below the expert's step),
-//!    also as the training's point-match loss (MSE + L1 over the loss points),
-//!    beside two scales: standing still, and the floor the training's input
-//!    noise sets (the loss of the expert's own step taken from a noisy state),
-//!    and standing still from the noisy state (what the training log shows
-//!    for a policy that has learnt nothing but to stay put);
-//!    and that split into each trajectory's first and second half (near the
-//!    target the current q tells which IK solution the expert went to);
+//!    expert's (a model fitted to the set errs well below the expert's step).
+//!    Also as the training's point-match loss (MSE + L1 over the loss points),
+//!    beside three scales: standing still (Δq = 0); standing still from the
+//!    state as the training noises it (the training loss of a policy that has
+//!    learnt nothing but to stay put); and the floor that noise sets (the
+//!    expert's own step taken from the noisy state). Split too into each
+//!    trajectory's first and second half (near the target the current q tells
+//!    which IK solution the expert went to);
 //! 2. the same states through the training forward (`Trainer::loss_on`): its
 //!    Δq̃ must equal the inference Δq̃ up to the obstacle-point draw (and, for
 //!    MπFormer, BatchNorm's batch vs running statistics);
@@ -163,6 +163,7 @@ impl Probe {
                     let stepped: Vec<f64> = (0..noisy.len())
                         .map(|j| noisy[j] + tr[t + 1][j] - tr[t][j])
                         .collect();
+                    let stepped = self.robot.real_limits.clamp(&stepped)?;
                     pm_noise += point_match(&self.robot, &frames, &stepped, &tr[t + 1])?;
                     pm_still_noisy += point_match(&self.robot, &frames, &noisy, &tr[t + 1])?;
                     n += 1;
