@@ -13,6 +13,7 @@ use crate::model::config::MpiFormerConfig;
 use crate::model::mpinets::MpiNetsConfig;
 use crate::ops::dropout::DROPOUT;
 use crate::train::adamw::{AdamWOptions, Decay, Restart};
+use crate::train::batch::INPUT_NOISE_RAD;
 use crate::train::loss::ClampGradient;
 
 #[derive(Clone, Debug)]
@@ -32,6 +33,8 @@ pub struct TrainOptions {
     pub dropout: f64,
     /// The loss's gradient through the clamp of the predicted state.
     pub clamp_gradient: crate::train::loss::ClampGradient,
+    /// σ of the normal noise on each input joint (rad).
+    pub input_noise: f64,
     pub checkpoint_every: u64,
     pub validation: Option<ValidationOptions>,
     pub resume: bool,
@@ -147,6 +150,9 @@ pub struct TrainSettings {
     /// zero (released: none past a joint limit) or straight-through [default: zero].
     #[arg(long, value_enum)]
     pub clamp_gradient: Option<ClampGradient>,
+    /// σ of the normal noise added to each input joint, in radians [default: 0.015, as released].
+    #[arg(long, value_parser = crate::args::non_negative)]
+    pub input_noise: Option<f64>,
     /// Steps between checkpoints [default: 100].
     #[arg(long, value_parser = crate::args::count_u64)]
     pub checkpoint_every: Option<u64>,
@@ -235,7 +241,7 @@ impl TrainSettings {
         or_fields!(self, other; model, data, out, steps, batch, d_model, layers, heads, ff_width,
             robot_points, obstacle_points, init, seed, lr_min, lr_max, warmup, decay_start, decay_steps, lr_final,
             restart_start, restart_lr, restart_steps, restart_final,
-            dropout, clamp_gradient, checkpoint_every, val_problems, val_every, val_count, val_batch)
+            dropout, clamp_gradient, input_noise, checkpoint_every, val_problems, val_every, val_count, val_batch)
     }
 
     /// Everything filled in with the paper's defaults (the released
@@ -254,6 +260,7 @@ impl TrainSettings {
             warmup: Some(a.warmup_steps),
             dropout: Some(DROPOUT),
             clamp_gradient: Some(ClampGradient::Zero),
+            input_noise: Some(INPUT_NOISE_RAD),
             checkpoint_every: Some(100),
             val_every: Some(1000),
             val_count: Some(64),
@@ -318,6 +325,7 @@ impl TrainSettings {
             },
             dropout,
             clamp_gradient: s.clamp_gradient.expect("defaulted"),
+            input_noise: s.input_noise.expect("defaulted"),
             checkpoint_every: s.checkpoint_every.expect("defaulted"),
             validation,
             resume,
@@ -358,6 +366,12 @@ impl TrainSettings {
             if let Some(r) = rate.filter(|r| !(r.is_finite() && *r >= 0.0)) {
                 return Err(Error::invalid(what, format!("{r} is not a rate ≥ 0")));
             }
+        }
+        if let Some(n) = self.input_noise.filter(|n| !(n.is_finite() && *n >= 0.0)) {
+            return Err(Error::invalid(
+                "input_noise",
+                format!("{n} is not a standard deviation ≥ 0 (radians)"),
+            ));
         }
         Ok(())
     }
@@ -606,10 +620,19 @@ mod tests {
             ("batch = 0", "batch"),
             ("val_batch = 0", "val_batch"),
             ("lr_max = -1e-3", "lr_max"),
+            ("input_noise = -0.01", "input_noise"),
         ] {
             let err = settings(text).resolve(false).unwrap_err();
             assert!(err.to_string().contains(what), "{text}: {err}");
         }
+    }
+
+    #[test]
+    fn the_input_noise_is_the_released_one_unless_a_recipe_sets_it() {
+        let released = settings("").resolve(false).unwrap().input_noise;
+        assert_eq!(released, crate::train::batch::INPUT_NOISE_RAD);
+        let off = settings("input_noise = 0.0").resolve(false).unwrap();
+        assert_eq!(off.input_noise, 0.0);
     }
 
     #[test]

@@ -341,6 +341,7 @@ pub fn train(
         seed: opts.seed,
         dropout: opts.dropout,
         clamp_gradient: opts.clamp_gradient,
+        input_noise: opts.input_noise,
     };
     // A model on every k-th robot point (the demo's small model) trains on those.
     let model_robot = crate::observe::robot_for(robot, weights.robot_points())?;
@@ -377,6 +378,7 @@ pub fn train(
         "seed": opts.seed,
         "dropout": opts.dropout,
         "clamp_gradient": opts.clamp_gradient,
+        "input_noise": opts.input_noise,
         "model": match &weights {
             ModelWeights::MpiFormer(w) => serde_json::json!({"mpiformer": w.config}),
             ModelWeights::MpiNets(w) => serde_json::json!({"mpinets": w.config}),

@@ -30,6 +30,8 @@ pub struct TrainerOptions {
     pub dropout: f64,
     /// The loss's gradient through the clamp (released: zero outside the limits).
     pub clamp_gradient: ClampGradient,
+    /// σ of the normal noise on each input joint of `step` (released: 0.015 rad).
+    pub input_noise: f64,
 }
 
 impl Default for TrainerOptions {
@@ -40,6 +42,7 @@ impl Default for TrainerOptions {
             seed: 0,
             dropout: DROPOUT,
             clamp_gradient: ClampGradient::Zero,
+            input_noise: INPUT_NOISE_RAD,
         }
     }
 }
@@ -57,6 +60,8 @@ pub struct Trainer {
     /// The input noise's RNG (its position is checkpointed).
     pub rng: rand_chacha::ChaCha8Rng,
     readback: Readback,
+    /// σ of `step`'s input noise (rad).
+    input_noise: f64,
     /// Mixed into each step's dropout seed (from the run's seed).
     dropout_seed: u32,
     /// Times every dispatch of each step when set (`avoid bench train --profile`).
@@ -117,6 +122,7 @@ impl Trainer {
             data,
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x7a11),
             readback: Readback::new(),
+            input_noise: opts.input_noise,
             dropout_seed: (seed ^ (seed >> 32)) as u32,
             profiler: None,
         })
@@ -126,7 +132,7 @@ impl Trainer {
     /// (before the update).
     pub fn step(&mut self, gpu: &Gpu) -> Result<LossTerms> {
         let states = self.sampler.next(self.batch.batch);
-        self.run(gpu, &states, INPUT_NOISE_RAD, true)
+        self.run(gpu, &states, self.input_noise, true)
     }
 
     /// One optimiser step on the given states without input noise (a fixed
