@@ -11,6 +11,7 @@ use avoid_everything::model::weights::MpiFormerWeights;
 use avoid_everything::robot::Robot;
 use avoid_everything::testing;
 use avoid_everything::train::adamw::AdamWOptions;
+use avoid_everything::train::batch::{StateSampler, INPUT_NOISE_RAD};
 use avoid_everything::train::step::{Trainer, TrainerOptions};
 use rand::SeedableRng;
 
@@ -97,4 +98,46 @@ fn a_model_that_does_not_fit_the_robot_is_refused() {
     .err()
     .expect("refused");
     assert!(err.to_string().contains("point sets"), "{err}");
+}
+
+/// `input_noise` reaches the step: with it off, a step's loss (taken before
+/// its update) equals the noise-free loss on the states it drew; with the
+/// released noise it does not.
+#[test]
+fn the_input_noise_setting_decides_whether_a_step_sees_noisy_states() {
+    let gpu = testing::gpu();
+    let robot = Robot::panda().unwrap();
+    let w = ModelWeights::MpiFormer(
+        MpiFormerWeights::random(
+            MpiFormerConfig::small_on_robot(),
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(5),
+        )
+        .unwrap(),
+    );
+    let data = synthetic_data(&robot).unwrap();
+    let first_step_and_clean_loss = |noise: f64| {
+        let opts = TrainerOptions {
+            batch: 2,
+            seed: 4,
+            dropout: 0.0,
+            input_noise: noise,
+            ..TrainerOptions::default()
+        };
+        let mut t = Trainer::new(gpu, &robot, &w, data.clone(), opts).unwrap();
+        // The states the first step draws: a fresh sampler with the run's seed.
+        let states = StateSampler::new(&t.data, 4).unwrap().next(2);
+        let clean = t.loss_on(gpu, &states).unwrap().total;
+        (t.step(gpu).unwrap().total, clean)
+    };
+    let relative = |(a, b): (f64, f64)| (a - b).abs() / b.abs();
+    let off = relative(first_step_and_clean_loss(0.0));
+    assert!(
+        off <= 1e-6,
+        "noise off: the step saw other inputs ({off:e})"
+    );
+    let on = relative(first_step_and_clean_loss(INPUT_NOISE_RAD));
+    assert!(
+        on > 1e-5,
+        "the released noise changed the loss by only {on:e}"
+    );
 }
