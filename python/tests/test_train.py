@@ -14,10 +14,12 @@ from conftest import FIXTURES
 DATA = FIXTURES / "official_train.hdf5"
 TINY = dict(small=True, d_model=32, layers=1, batch=2, checkpoint_every=1000)
 
+# A tiny step takes about a millisecond: the run must be far longer than the
+# wait for its first logged steps, or the SIGINT can come after it has ended.
 SCRIPT = """
 import sys
 import avoid_everything as ae
-ae.train(data=sys.argv[1], out=sys.argv[2], steps=1000, adapter="cpu", quiet=True,
+ae.train(data=sys.argv[1], out=sys.argv[2], steps=1000000, adapter="cpu", quiet=True,
          small=True, d_model=32, layers=1, batch=2, checkpoint_every=1000)
 """
 
@@ -38,7 +40,7 @@ def test_ctrl_c_writes_a_checkpoint_and_the_run_resumes(tmp_path):
     assert child.returncode != 0 and "KeyboardInterrupt" in stderr, stderr
     assert (run / "weights.safetensors").exists() and (run / "optimizer.safetensors").exists()
     done = len(log.read_text().splitlines()) - 1
-    assert 1 <= done < 1000
+    assert 1 <= done < 1000000
 
     summary = ae.train(data=DATA, out=run, steps=done + 2, resume=True, adapter="cpu", quiet=True, **TINY)
     assert summary["resumed_at"] == done and summary["steps"] == done + 2
