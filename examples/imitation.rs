@@ -38,10 +38,16 @@ use avoid_everything::train::step::{Trainer, TrainerOptions};
 type Points = Vec<Vec<[f32; 3]>>;
 
 /// The released point-match loss between two configurations: mean squared
-/// plus mean absolute coordinate difference over the loss points.
-fn point_match(robot: &Robot, frames: &[u32], a: &[f64], b: &[f64]) -> anyhow::Result<f64> {
+/// plus mean absolute coordinate difference over the loss points (`points`,
+/// each in its link `frames[i]`).
+fn point_match(
+    robot: &Robot,
+    points: &[[f32; 3]],
+    frames: &[u32],
+    a: &[f64],
+    b: &[f64],
+) -> anyhow::Result<f64> {
     let (fa, fb) = (robot.fk(a)?, robot.fk(b)?);
-    let points = &robot.loss_points().points;
     let (mut sq, mut abs) = (0.0, 0.0);
     for (p, &f) in points.iter().zip(frames) {
         let local = glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
@@ -120,7 +126,10 @@ impl Probe {
         let points = self.points.clone();
         let (mut q_err, mut step, mut pos_err, mut n) = (0.0, 0.0, 0.0, 0usize);
         let mut per_joint = [0.0f64; 7];
-        let frames = self.robot.loss_points().frames(&self.robot.chain)?;
+        // Out of `self` for the loop (the steps borrow it mutably).
+        let more_draws = std::mem::take(&mut self.more_draws);
+        let loss_points = self.robot.loss_points();
+        let frames = loss_points.frames(&self.robot.chain)?;
         let mut rng = avoid_everything::testing::rng(11);
         let (mut pm_pred, mut pm_still, mut pm_noise) = (0.0, 0.0, 0.0);
         // Standing still from the noisy state: the training loss of a zero Δq.
@@ -131,15 +140,15 @@ impl Probe {
             let states: Vec<Vec<f64>> = self.states_at(t).iter().map(|q| q.to_vec()).collect();
             let refs: Vec<&[f64]> = states.iter().map(Vec::as_slice).collect();
             let mut out = self.step(&refs, &|i| i, &points)?;
-            for draw in self.more_draws.clone() {
-                for (o, d) in out.iter_mut().zip(self.step(&refs, &|i| i, &draw)?) {
+            for draw in &more_draws {
+                for (o, d) in out.iter_mut().zip(self.step(&refs, &|i| i, draw)?) {
                     o.next_q
                         .iter_mut()
                         .zip(&d.next_q)
                         .for_each(|(a, b)| *a += b);
                 }
             }
-            let k = (1 + self.more_draws.len()) as f64;
+            let k = (1 + more_draws.len()) as f64;
             out.iter_mut()
                 .for_each(|o| o.next_q.iter_mut().for_each(|a| *a /= k));
             for (i, tr) in self.set.trajectories.iter().enumerate() {
@@ -152,8 +161,20 @@ impl Probe {
                     let a = self.robot.target_pose(&out[i].next_q)?.w_axis;
                     let b = self.robot.target_pose(&tr[t + 1])?.w_axis;
                     pos_err += (a - b).truncate().length();
-                    let pred = point_match(&self.robot, &frames, &out[i].next_q, &tr[t + 1])?;
-                    let still = point_match(&self.robot, &frames, &tr[t], &tr[t + 1])?;
+                    let pred = point_match(
+                        &self.robot,
+                        &loss_points.points,
+                        &frames,
+                        &out[i].next_q,
+                        &tr[t + 1],
+                    )?;
+                    let still = point_match(
+                        &self.robot,
+                        &loss_points.points,
+                        &frames,
+                        &tr[t],
+                        &tr[t + 1],
+                    )?;
                     let half = &mut halves[usize::from(2 * t >= tr.len() - 1)];
                     *half = (half.0 + pred, half.1 + still, half.2 + 1);
                     pm_pred += pred;
@@ -164,16 +185,29 @@ impl Probe {
                         .map(|j| noisy[j] + tr[t + 1][j] - tr[t][j])
                         .collect();
                     let stepped = self.robot.real_limits.clamp(&stepped)?;
-                    pm_noise += point_match(&self.robot, &frames, &stepped, &tr[t + 1])?;
-                    pm_still_noisy += point_match(&self.robot, &frames, &noisy, &tr[t + 1])?;
+                    pm_noise += point_match(
+                        &self.robot,
+                        &loss_points.points,
+                        &frames,
+                        &stepped,
+                        &tr[t + 1],
+                    )?;
+                    pm_still_noisy += point_match(
+                        &self.robot,
+                        &loss_points.points,
+                        &frames,
+                        &noisy,
+                        &tr[t + 1],
+                    )?;
                     n += 1;
                 }
             }
         }
+        let draws = 1 + more_draws.len();
+        self.more_draws = more_draws;
         let n = n.max(1) as f64;
         println!(
-            "open loop, {n} states, the prediction averaged over {} obstacle draws: |q_pred − q_expert(t+1)| {:.4} rad (expert step {:.4} rad); gripper position error {:.2} cm",
-            1 + self.more_draws.len(),
+            "open loop, {n} states, the prediction averaged over {draws} obstacle draws: |q_pred − q_expert(t+1)| {:.4} rad (expert step {:.4} rad); gripper position error {:.2} cm",
             q_err / n,
             step / n,
             100.0 * pos_err / n
