@@ -725,10 +725,41 @@ fn train_logs_checkpoints_and_resumes() {
     // An existing run is not overwritten; --resume continues it.
     let (ok, text) = train("3", &[]);
     assert!(!ok && text.contains("--resume"), "{text}");
+    // What a run killed after step 3, between checkpoints, leaves behind: a
+    // row past its last checkpoint and a torn line, in both logs.
+    let append = |name: &str, extra: &str| {
+        use std::io::Write;
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(run.join(name))
+            .unwrap();
+        f.write_all(extra.as_bytes()).unwrap();
+    };
+    append("log.csv", "3,1e-3,9e9,0e0,9e9,999.000\n4,1e-3,9e");
+    append(
+        "log.jsonl",
+        "{\"kind\":\"step\",\"step\":3,\"total\":9e9}\n{\"kind\":\"st",
+    );
     let (ok, text) = train("3", &["--resume"]);
     assert!(ok && text.contains("resumed at 2"), "{text}");
     let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
     assert!(log.lines().last().unwrap().starts_with("3,"), "{log}");
+    // Each step is logged once, and the seconds count on across the resume.
+    let steps: Vec<&str> = log.lines().skip(1).map(|l| &l[..2]).collect();
+    assert_eq!(steps, ["1,", "2,", "3,"], "{log}");
+    let seconds: Vec<f64> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.rsplit(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(seconds.windows(2).all(|w| w[0] <= w[1]), "{log}");
+    let json = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    let json_steps = json
+        .lines()
+        .filter(|l| l.contains("\"kind\":\"step\""))
+        .count();
+    assert_eq!(json_steps, 3, "{json}");
+    assert!(!json.contains("9e9") && !log.contains("9e9"), "{json}{log}");
 
     // The resume is exact: an uninterrupted 3-step run logs the same losses
     // (up to the last bits of the GPU's scatter adds).

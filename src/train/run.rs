@@ -7,11 +7,12 @@
 //! and step count), `train.toml` (the resolved settings), `train.json`
 //! (what the run is), `log.csv` and `log.jsonl` (one row per step) and, with
 //! validation problems, `val.csv` (one row per validation rollout; its JSON
-//! lines go to `log.jsonl` too). Checkpoints are written whole or not at all. A resumed run
-//! continues the weights, the moments, the schedule, the step count, the
-//! state sampler and the noise RNG, so it draws the batches an
-//! uninterrupted run would (the GPU's scatter adds may still differ in
-//! their last bits). A stop request (Ctrl-C in `avoid train`) finishes the
+//! lines go to `log.jsonl` too). Checkpoints are written whole or not at
+//! all. A resumed run drops the rows logged after its last checkpoint (a
+//! killed run's) and continues the weights, the moments, the schedule, the
+//! step count, the state sampler and the noise RNG, so it draws the batches
+//! an uninterrupted run would (the GPU's scatter adds may still differ in
+//! their last bits); its `seconds` go on from the last kept row's. A stop request (Ctrl-C in `avoid train`) finishes the
 //! current step and writes a checkpoint.
 
 use std::io::Write;
@@ -75,6 +76,58 @@ pub(crate) fn append_log(path: &Path, header: Option<&str>) -> Result<std::fs::F
         writeln!(f, "{h}").map_err(|e| Error::io(path, e))?;
     }
     Ok(f)
+}
+
+/// Drops what a run killed between checkpoints logged after its last one
+/// (`step`), torn last lines included, so that the resumed run's logs hold
+/// each step once. Returns the training seconds the kept rows had logged,
+/// so that `seconds` keeps counting across resumes.
+fn drop_rows_after(dir: &Path, step: u64) -> Result<f64> {
+    let csv_step = |line: &str, fields: usize| -> Option<u64> {
+        let row: Vec<&str> = line.split(',').collect();
+        (row.len() == fields).then(|| row[0].parse().ok()).flatten()
+    };
+    let json_step = |line: &str| -> Option<u64> {
+        serde_json::from_str::<serde_json::Value>(line).ok()?["step"].as_u64()
+    };
+    let mut seconds = 0.0;
+    for name in [LOG, VAL_LOG, JSON_LOG] {
+        let path = dir.join(name);
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            continue;
+        };
+        let mut lines = text.lines();
+        let header = if name == JSON_LOG { None } else { lines.next() };
+        let fields = header.map_or(0, |h| h.split(',').count());
+        let kept: Vec<&str> = lines
+            .filter(|l| {
+                let at = if name == JSON_LOG {
+                    json_step(l)
+                } else {
+                    csv_step(l, fields)
+                };
+                at.is_some_and(|at| at <= step)
+            })
+            .collect();
+        if name == LOG {
+            seconds = kept
+                .last()
+                .and_then(|l| l.rsplit(',').next()?.parse().ok())
+                .unwrap_or(0.0);
+        }
+        let mut out: String = header
+            .into_iter()
+            .chain(kept)
+            .collect::<Vec<_>>()
+            .join("\n");
+        if !out.is_empty() {
+            out.push('\n');
+        }
+        if out != text {
+            write_atomic(&path, out.as_bytes())?;
+        }
+    }
+    Ok(seconds)
 }
 
 /// The run's logs: a CSV row and a JSON line per step, a CSV row per
@@ -392,6 +445,10 @@ pub fn train(
             .as_bytes(),
     )?;
     write_atomic(&dir.join("train.toml"), opts.settings.to_toml().as_bytes())?;
+    let seconds_before = match resumed_at {
+        Some(step) => drop_rows_after(dir, step)?,
+        None => 0.0,
+    };
     let mut logs = Logs::open(dir)?;
     let mut validations = Vec::new();
     let mut validate = |t: &Trainer, logs: &mut Logs| -> Result<()> {
@@ -418,7 +475,12 @@ pub fn train(
         last = t.step(gpu)?;
         done += 1;
         let step = t.optimizer.steps;
-        logs.step(step, lr, &last, began.elapsed().as_secs_f64())?;
+        logs.step(
+            step,
+            lr,
+            &last,
+            seconds_before + began.elapsed().as_secs_f64(),
+        )?;
         progress(step, &last);
         interrupted = stop.load(std::sync::atomic::Ordering::Relaxed);
         let end = step == opts.steps;
