@@ -403,9 +403,9 @@ fn print_validations(rows: &[avoid_everything::train::run::ValidationRow], unit:
     for v in rows {
         let s = &v.summary;
         println!(
-            "validation at {unit} {}: {} problems, SR {:.1} %, RSR {:.1} %, collision rate {:.1} %, position error {:.2} cm",
+            "validation at {unit} {}: {} problems, SR {:.1} %, RSR {:.1} %, collision rate {:.1} %, position error {:.2} cm (closest {:.2} cm)",
             v.step, s.problems, s.success_rate, s.reaching_success_rate, s.collision_rate,
-            s.mean_position_error_cm
+            s.mean_position_error_cm, s.mean_closest_position_cm
         );
     }
 }

@@ -116,6 +116,7 @@ fn result(reached: Option<usize>, scene: bool, selfc: bool, pos: f64) -> Problem
         joint_limit_violation: false,
         position_error_cm: pos,
         orientation_error_deg: 2.0 * pos,
+        closest_position_cm: pos / 2.0,
         states: 1 + reached.unwrap_or(70),
     }
 }
@@ -149,6 +150,7 @@ fn the_metrics_follow_the_papers_definitions() {
     );
     assert_eq!(s.self_collision_rate, 25.0);
     assert!((s.mean_position_error_cm - 14.1 / 4.0).abs() < 1e-12);
+    assert!((s.mean_closest_position_cm - 14.1 / 8.0).abs() < 1e-12);
     assert_eq!(s.mean_steps_to_reach, Some(20.0));
     // Nobody reaches: no SCR, no steps to reach.
     let none = Summary::of(&[result(None, false, false, 3.0)]);

@@ -23,6 +23,10 @@ pub struct ProblemResult {
     /// Of the cut trajectory's last state: ‖p − p_target‖ (cm) and the rotation angle (°).
     pub position_error_cm: f64,
     pub orientation_error_deg: f64,
+    /// The closest the gripper came to the target's position over the cut
+    /// trajectory (cm): the paper's "reaching error" (§5.1). A policy that
+    /// passes the target and drifts on shows it where the final error cannot.
+    pub closest_position_cm: f64,
     /// States in the cut trajectory.
     pub states: usize,
 }
@@ -56,6 +60,10 @@ pub fn judge(robot: &Robot, index: usize, target: DMat4, o: &Outcome) -> Result<
     let cut = o.cut();
     let last = cut.last().expect("a trajectory holds at least its start");
     let (pos, ang) = pose_errors(robot.target_pose(last)?, target);
+    let mut closest = f64::INFINITY;
+    for q in cut {
+        closest = closest.min(pose_errors(robot.target_pose(q)?, target).0);
+    }
     Ok(ProblemResult {
         index,
         reached_at: o.reached_at(),
@@ -64,6 +72,7 @@ pub fn judge(robot: &Robot, index: usize, target: DMat4, o: &Outcome) -> Result<
         joint_limit_violation: cut.iter().any(|q| !robot.published_limits.contains(q)),
         position_error_cm: pos * 100.0,
         orientation_error_deg: ang,
+        closest_position_cm: closest * 100.0,
         states: cut.len(),
     })
 }
@@ -86,6 +95,8 @@ pub struct Summary {
     pub joint_limit_violation_rate: f64,
     pub mean_position_error_cm: f64,
     pub mean_orientation_error_deg: f64,
+    /// The mean of the problems' closest approach (the paper's reaching error).
+    pub mean_closest_position_cm: f64,
     /// Over the problems that reach.
     pub mean_steps_to_reach: Option<f64>,
 }
@@ -126,6 +137,7 @@ impl Summary {
             joint_limit_violation_rate: percent(count(&|r| r.joint_limit_violation), n),
             mean_position_error_cm: mean(&|r| r.position_error_cm),
             mean_orientation_error_deg: mean(&|r| r.orientation_error_deg),
+            mean_closest_position_cm: mean(&|r| r.closest_position_cm),
             mean_steps_to_reach: (!reached.is_empty()).then(|| {
                 reached
                     .iter()
@@ -134,5 +146,36 @@ impl Summary {
                     / reached.len() as f64
             }),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rollout::kernels::Status;
+
+    #[test]
+    fn the_closest_approach_is_the_nearest_state_not_the_last() {
+        let robot = Robot::panda().unwrap();
+        let at_target = robot.neutral.clone();
+        let target = robot.target_pose(&at_target).unwrap();
+        let mut away = at_target.clone();
+        away[0] += 0.5;
+        let mut further = at_target.clone();
+        further[0] += 1.0;
+        // Passes through the target and drifts on: never judged as reaching.
+        let o = Outcome {
+            trajectory: vec![away.clone(), at_target, further.clone()],
+            status: Status::fresh(false),
+            preceding: Vec::new(),
+            colliding: None,
+        };
+        let r = judge(&robot, 0, target, &o).unwrap();
+        assert!(r.closest_position_cm < 1e-9, "{r:?}");
+        let last = pose_errors(robot.target_pose(&further).unwrap(), target).0;
+        assert!(
+            (r.position_error_cm - 100.0 * last).abs() < 1e-9 && last > 0.1,
+            "{r:?}"
+        );
     }
 }

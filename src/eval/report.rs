@@ -60,6 +60,10 @@ pub fn markdown(info: &RunInfo, e: &Evaluation) -> String {
             format!("{:.2}°", s.mean_orientation_error_deg),
         ),
         (
+            "mean closest approach to the target (paper's reaching error)",
+            format!("{:.2} cm", s.mean_closest_position_cm),
+        ),
+        (
             "mean steps to reach (reaching problems)",
             opt(s.mean_steps_to_reach, &|v| format!("{v:.1}")),
         ),
@@ -102,12 +106,12 @@ pub fn json(info: &RunInfo, e: &Evaluation) -> String {
 /// One row per problem.
 pub fn csv(e: &Evaluation) -> String {
     let mut out = String::from(
-        "index,reached,reached_at,scene_collision,self_collision,success,joint_limit_violation,position_error_cm,orientation_error_deg,states\n",
+        "index,reached,reached_at,scene_collision,self_collision,success,joint_limit_violation,position_error_cm,orientation_error_deg,states,closest_position_cm\n",
     );
     for r in &e.results {
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{:.4},{:.4},{}",
+            "{},{},{},{},{},{},{},{:.4},{:.4},{},{:.4}",
             r.index,
             r.reached(),
             r.reached_at.map_or(String::new(), |t| t.to_string()),
@@ -117,7 +121,8 @@ pub fn csv(e: &Evaluation) -> String {
             r.joint_limit_violation,
             r.position_error_cm,
             r.orientation_error_deg,
-            r.states
+            r.states,
+            r.closest_position_cm
         );
     }
     out
