@@ -12,8 +12,9 @@
 //! killed run's) and continues the weights, the moments, the schedule, the
 //! step count, the state sampler and the noise RNG, so it draws the batches
 //! an uninterrupted run would (the GPU's scatter adds may still differ in
-//! their last bits); its `seconds` go on from the last kept row's. A stop request (Ctrl-C in `avoid train`) finishes the
-//! current step and writes a checkpoint.
+//! their last bits); its `seconds` go on from the last kept row's. A stop
+//! request (Ctrl-C in `avoid train`) finishes the current step and writes a
+//! checkpoint.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
