@@ -16,8 +16,14 @@ TINY = dict(small=True, d_model=32, layers=1, batch=2, checkpoint_every=1000)
 
 # A tiny step takes about a millisecond: the run must be far longer than the
 # wait for its first logged steps, or the SIGINT can come after it has ended.
+# The child sets Python's own Ctrl-C handler, as an interactive session has:
+# a test run started in the background of a shell without job control (`nohup
+# … &`) inherits SIGINT ignored, and Python then leaves it ignored, so the
+# signal would never arrive (two CI runs started that way hung or ran to the end).
 SCRIPT = """
+import signal
 import sys
+signal.signal(signal.SIGINT, signal.default_int_handler)
 import avoid_everything as ae
 ae.train(data=sys.argv[1], out=sys.argv[2], steps=1000000, adapter="cpu", quiet=True,
          small=True, d_model=32, layers=1, batch=2, checkpoint_every=1000)
@@ -36,7 +42,12 @@ def test_ctrl_c_writes_a_checkpoint_and_the_run_resumes(tmp_path):
         assert time.time() - began < 300, "no step logged"
         time.sleep(0.2)
     child.send_signal(signal.SIGINT)
-    _, stderr = child.communicate(timeout=300)
+    try:
+        _, stderr = child.communicate(timeout=300)
+    finally:
+        if child.poll() is None:  # timed out: the run must not outlive the test
+            child.kill()
+            child.communicate()
     assert child.returncode != 0 and "KeyboardInterrupt" in stderr, stderr
     assert (run / "weights.safetensors").exists() and (run / "optimizer.safetensors").exists()
     done = len(log.read_text().splitlines()) - 1
