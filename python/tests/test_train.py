@@ -19,7 +19,7 @@ TINY = dict(small=True, d_model=32, layers=1, batch=2, checkpoint_every=1000)
 # The child sets Python's own Ctrl-C handler, as an interactive session has:
 # a test run started in the background of a shell without job control (`nohup
 # … &`) inherits SIGINT ignored, and Python then leaves it ignored, so the
-# signal would never arrive (two CI runs started that way hung or ran to the end).
+# signal would never arrive (three CI runs started that way hung or ran to the end).
 SCRIPT = """
 import signal
 import sys
