@@ -421,7 +421,7 @@ fn rope(args: RopeArgs, adapter: avoid_everything::gpu::AdapterChoice, quiet: bo
         .context("installing the Ctrl-C handler")?;
     let bar = progress::bar(quiet, opts.updates as usize);
     let summary = rope::rope(&gpu, &robot, &opts, &stop, |it| {
-        bar.set_position(it.step);
+        progress::advance_to(&bar, it.step);
         bar.set_message(format!(
             "iteration {}: {} collided, {} corrected",
             it.iteration, it.collided, it.corrected
@@ -794,14 +794,8 @@ fn main() -> Result<()> {
             ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
                 .context("installing the Ctrl-C handler")?;
             let bar = progress::bar(cli.quiet, steps as usize);
-            let mut first_step = true;
             let summary = run::train(&gpu, &robot, &opts, &stop, |step, terms| {
-                bar.set_position(step);
-                if std::mem::take(&mut first_step) {
-                    // A resumed run's first report jumps from 0 to its step:
-                    // its rate and ETA count from here, not from that jump.
-                    bar.reset_eta();
-                }
+                progress::advance_to(&bar, step);
                 bar.set_message(format!("loss {:.4}", terms.total));
             })?;
             bar.finish_and_clear();

@@ -22,6 +22,17 @@ pub fn bar(quiet: bool, len: usize) -> ProgressBar {
     plain_when_not_a_terminal(bar)
 }
 
+/// Moves a bar over a run's steps to `step`. The first move also restarts
+/// the rate: a resumed run's first report jumps from 0 to its checkpoint's
+/// step, which is not work done now.
+pub fn advance_to(bar: &ProgressBar, step: u64) {
+    let first = bar.position() == 0;
+    bar.set_position(step);
+    if first {
+        bar.reset_eta();
+    }
+}
+
 /// A spinner for work of unknown length.
 pub fn spinner(quiet: bool) -> ProgressBar {
     if quiet {

@@ -209,7 +209,7 @@ pub fn train<'py>(
     let summary = py
         .detach(|| {
             run::train(&gpu, &robot, &opts, &interrupt.stop, |step, terms| {
-                bar.set_position(step);
+                avoid_everything::progress::advance_to(&bar, step);
                 bar.set_message(format!("loss {:.4}", terms.total));
                 interrupt.poll();
             })
@@ -239,7 +239,7 @@ pub fn rope<'py>(
     let summary = py
         .detach(|| {
             avoid_everything::train::rope::rope(&gpu, &robot, &opts, &interrupt.stop, |it| {
-                bar.set_position(it.step);
+                avoid_everything::progress::advance_to(&bar, it.step);
                 bar.set_message(format!(
                     "iteration {}: {} collided, {} corrected",
                     it.iteration, it.collided, it.corrected
