@@ -161,20 +161,12 @@ impl Probe {
                     let a = self.robot.target_pose(&out[i].next_q)?.w_axis;
                     let b = self.robot.target_pose(&tr[t + 1])?.w_axis;
                     pos_err += (a - b).truncate().length();
-                    let pred = point_match(
-                        &self.robot,
-                        &loss_points.points,
-                        &frames,
-                        &out[i].next_q,
-                        &tr[t + 1],
-                    )?;
-                    let still = point_match(
-                        &self.robot,
-                        &loss_points.points,
-                        &frames,
-                        &tr[t],
-                        &tr[t + 1],
-                    )?;
+                    // The training's loss of a state against the expert's next one.
+                    let against_next = |q: &[f64]| {
+                        point_match(&self.robot, &loss_points.points, &frames, q, &tr[t + 1])
+                    };
+                    let pred = against_next(&out[i].next_q)?;
+                    let still = against_next(&tr[t])?;
                     let half = &mut halves[usize::from(2 * t >= tr.len() - 1)];
                     *half = (half.0 + pred, half.1 + still, half.2 + 1);
                     pm_pred += pred;
@@ -185,20 +177,8 @@ impl Probe {
                         .map(|j| noisy[j] + tr[t + 1][j] - tr[t][j])
                         .collect();
                     let stepped = self.robot.real_limits.clamp(&stepped)?;
-                    pm_noise += point_match(
-                        &self.robot,
-                        &loss_points.points,
-                        &frames,
-                        &stepped,
-                        &tr[t + 1],
-                    )?;
-                    pm_still_noisy += point_match(
-                        &self.robot,
-                        &loss_points.points,
-                        &frames,
-                        &noisy,
-                        &tr[t + 1],
-                    )?;
+                    pm_noise += against_next(&stepped)?;
+                    pm_still_noisy += against_next(&noisy)?;
                     n += 1;
                 }
             }
