@@ -58,11 +58,12 @@ pub enum Error {
     #[error("reading back {what} from the GPU failed: {message}")]
     Readback { what: String, message: String },
 
-    #[error("{path}: {source}")]
+    /// The OS error is in the message, not also the `source()`: a report
+    /// (anyhow's "Caused by") would print it twice.
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
 
     #[error("{what}: {message}")]
@@ -108,7 +109,7 @@ impl Error {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io {
             path: path.into(),
-            source,
+            error: source,
         }
     }
 }

@@ -28,6 +28,18 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 /// An output folder, checked and made before any work: a file in its place
 /// is refused now, not after a long run whose results would be lost.
 pub fn prepare_out_dir(path: &Path) -> Result<()> {
+    // A link to a folder that is gone: create_dir_all would only say
+    // "File exists", which names neither the link nor what it points to.
+    if let (Ok(link), Err(_)) = (std::fs::read_link(path), path.metadata()) {
+        return Err(Error::invalid(
+            "--out",
+            format!(
+                "{} is a link to {}, which does not exist: make that folder, or remove the link",
+                path.display(),
+                link.display()
+            ),
+        ));
+    }
     if path.exists() && !path.is_dir() {
         return Err(Error::invalid(
             "--out",
@@ -64,7 +76,7 @@ pub struct RunLock {
 
 impl RunLock {
     pub fn acquire(dir: &Path) -> Result<RunLock> {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        prepare_out_dir(dir)?;
         let path = dir.join(".lock");
         let mut file = std::fs::OpenOptions::new()
             .read(true)
@@ -141,6 +153,19 @@ mod tests {
         prepare_out_file(&dir.join("c/out.json")).unwrap();
         assert!(dir.join("c").is_dir() && !dir.join("c/out.json").exists());
         assert!(prepare_out_file(&dir.join("file/out.json")).is_err());
+        // A link whose folder is gone: named, with where it points.
+        #[cfg(unix)]
+        {
+            std::os::unix::fs::symlink(dir.join("gone"), dir.join("link")).unwrap();
+            let err = prepare_out_dir(&dir.join("link")).unwrap_err();
+            assert!(
+                err.to_string().contains("gone") && err.to_string().contains("does not exist"),
+                "{err}"
+            );
+            assert!(RunLock::acquire(&dir.join("link")).is_err());
+            std::fs::create_dir(dir.join("gone")).unwrap();
+            prepare_out_dir(&dir.join("link")).expect("a link to a folder is a folder");
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -799,7 +799,15 @@ fn main() -> Result<()> {
                 bar.set_message(format!("loss {:.4}", terms.total));
             })?;
             bar.finish_and_clear();
-            println!(
+            if summary.steps_run == 0 {
+                println!(
+                    "{} is already at step {} of --steps {}: nothing to train (raise --steps to go on)",
+                    opts.out.display(),
+                    summary.steps,
+                    opts.steps
+                );
+            } else {
+                println!(
                 "{} steps{}{}: last loss {:.5} (point match {:.5}, collision {:.5}); {:.2} samples/s; weights in {}",
                 summary.steps,
                 summary.resumed_at.map_or(String::new(), |s| format!(" (resumed at {s})")),
@@ -810,6 +818,7 @@ fn main() -> Result<()> {
                 summary.samples_per_s,
                 summary.weights.display()
             );
+            }
             print_validations(&summary.validations, "step");
             if !opts.settings.then.is_empty() && !summary.interrupted {
                 println!(

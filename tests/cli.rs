@@ -760,6 +760,10 @@ fn train_logs_checkpoints_and_resumes() {
         .count();
     assert_eq!(json_steps, 3, "{json}");
     assert!(!json.contains("9e9") && !log.contains("9e9"), "{json}{log}");
+    // Resuming a finished run trains nothing and says so; the log stays.
+    let (ok, text) = train("3", &["--resume"]);
+    assert!(ok && text.contains("nothing to train"), "{text}");
+    assert_eq!(std::fs::read_to_string(run.join("log.csv")).unwrap(), log);
 
     // The resume is exact: an uninterrupted 3-step run logs the same losses
     // (up to the last bits of the GPU's scatter adds).

@@ -11,7 +11,7 @@ use pyo3::types::PyType;
 /// Which exception class of `avoid_everything._errors` an error becomes.
 fn class_name(e: &Error) -> &'static str {
     match e {
-        Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+        Error::Io { error, .. } if error.kind() == std::io::ErrorKind::NotFound => {
             "AvoidFileNotFoundError"
         }
         Error::Io { .. } => "AvoidOSError",

@@ -49,6 +49,8 @@ pub struct ValidationRow {
 pub struct TrainSummary {
     pub steps: u64,
     pub resumed_at: Option<u64>,
+    /// Steps this invocation ran: 0 when a resumed run was already at `steps`.
+    pub steps_run: u64,
     pub last: LossTerms,
     pub seconds: f64,
     pub samples_per_s: f64,
@@ -424,7 +426,7 @@ pub fn train(
         )),
         None => None,
     };
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    crate::fsutil::prepare_out_dir(dir)?;
     let info = serde_json::json!({
         "data": opts.data,
         "batch": opts.batch,
@@ -501,6 +503,7 @@ pub fn train(
     Ok(TrainSummary {
         steps: t.optimizer.steps,
         resumed_at,
+        steps_run: done,
         last,
         seconds,
         samples_per_s: (done as usize * opts.batch) as f64 / seconds.max(1e-9),

@@ -126,7 +126,7 @@ pub fn dagger(
         )?),
         None => None,
     };
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    crate::fsutil::prepare_out_dir(dir)?;
     let log_path = dir.join("dagger.csv");
     let mut log = append_log(
         &log_path,
