@@ -808,16 +808,16 @@ fn main() -> Result<()> {
                 );
             } else {
                 println!(
-                "{} steps{}{}: last loss {:.5} (point match {:.5}, collision {:.5}); {:.2} samples/s; weights in {}",
-                summary.steps,
-                summary.resumed_at.map_or(String::new(), |s| format!(" (resumed at {s})")),
-                if summary.interrupted { " (interrupted; checkpoint written)" } else { "" },
-                summary.last.total,
-                summary.last.point_match,
-                summary.last.collision,
-                summary.samples_per_s,
-                summary.weights.display()
-            );
+                    "{} steps{}{}: last loss {:.5} (point match {:.5}, collision {:.5}); {:.2} samples/s; weights in {}",
+                    summary.steps,
+                    summary.resumed_at.map_or(String::new(), |s| format!(" (resumed at {s})")),
+                    if summary.interrupted { " (interrupted; checkpoint written)" } else { "" },
+                    summary.last.total,
+                    summary.last.point_match,
+                    summary.last.collision,
+                    summary.samples_per_s,
+                    summary.weights.display()
+                );
             }
             print_validations(&summary.validations, "step");
             if !opts.settings.then.is_empty() && !summary.interrupted {
