@@ -426,7 +426,6 @@ pub fn train(
         )),
         None => None,
     };
-    crate::fsutil::prepare_out_dir(dir)?;
     let info = serde_json::json!({
         "data": opts.data,
         "batch": opts.batch,

@@ -126,7 +126,6 @@ pub fn dagger(
         )?),
         None => None,
     };
-    crate::fsutil::prepare_out_dir(dir)?;
     let log_path = dir.join("dagger.csv");
     let mut log = append_log(
         &log_path,

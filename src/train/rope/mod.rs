@@ -178,7 +178,6 @@ pub fn rope(
         )),
         None => None,
     };
-    crate::fsutil::prepare_out_dir(dir)?;
     let info = serde_json::json!({
         "data": opts.data, "init": opts.init, "updates": opts.updates, "batch": opts.batch,
         "ratio": opts.ratio, "rollout_steps": opts.rollout_steps, "seed": opts.seed,
